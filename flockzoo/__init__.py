@@ -1,0 +1,50 @@
+"""flockzoo: multi-robot flocking environments (PettingZoo, TorchRL) and a DDPG pipeline.
+
+``flockzoo.parallel_env(...)`` returns the PettingZoo ``ParallelEnv``; ``flockzoo.env(...)`` the
+AEC version with the same arguments; :class:`flockzoo.batched.BatchedFlock` steps many worlds
+as tensors.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__version__ = "0.1.0"
+
+__all__ = ["FlockConfig", "__version__", "env", "parallel_env"]
+
+from flockzoo.config import FlockConfig
+
+
+def parallel_env(
+    n_agents: int = 9,
+    scenario: Any = "open",
+    max_cycles: int = 1000,
+    render_mode: str | None = None,
+    **options: Any,
+):
+    """The flocking ``ParallelEnv`` (see :mod:`flockzoo.envs.pettingzoo` for the env card)."""
+    from flockzoo.envs.pettingzoo import FlockParallelEnv
+
+    return FlockParallelEnv(
+        n_agents=n_agents,
+        scenario=scenario,
+        max_cycles=max_cycles,
+        render_mode=render_mode,
+        **options,
+    )
+
+
+def env(
+    n_agents: int = 9,
+    scenario: Any = "open",
+    max_cycles: int = 1000,
+    render_mode: str | None = None,
+    **options: Any,
+):
+    """The AEC version of :func:`parallel_env`, same arguments."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(
+        parallel_env(n_agents, scenario, max_cycles, render_mode=render_mode, **options)
+    )

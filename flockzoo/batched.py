@@ -1,0 +1,233 @@
+"""The batched flocking core: B worlds x n robots, stepped as tensors.
+
+This is the one implementation of the flocking task. The PettingZoo env is a B = 1 view of it
+and the TorchRL env wraps it as is, so both see the same physics, observation and reward.
+
+Shapes (B = ``num_envs``, n = ``n_agents``, D = ``obs_dim``, k = state grid side):
+
+* ``reset()`` -> observations (B, n, D) float32
+* ``step(action (B, n, 2))`` -> :class:`FlockStep` with obs (B, n, D), reward (B, n),
+  terminated (B,) bool, truncated (B,) bool and ``info``: a dict of (B,) float tensors
+  (:data:`INFO_KEYS`)
+* ``state()`` -> (B, k, k, 3 or 4) float32 (see :func:`flockzoo.task.state_grid`)
+
+Worlds are not reset automatically: call ``reset(mask=done)`` for the finished ones (that is
+what TorchRL's partial resets do).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+
+from flockzoo import metrics, scenarios, task
+from flockzoo.config import FlockConfig
+from flockzoo.geometry import Scenario
+from flockzoo.sim.world import World
+
+INFO_KEYS = (
+    "alignment",
+    "polarization",
+    "cohesion",
+    "group_area",
+    "min_distance",
+    "robot_collisions",
+    "wall_collisions",
+    "progress",
+    "distance_travelled",
+    "goal_reached",
+    "time",
+)
+"""Per-world metrics of every step (SPEC section 6). ``robot_collisions`` / ``wall_collisions``
+count robots in contact in that step; ``progress`` is the flock centroid's arc length along the
+path over the path length; ``distance_travelled`` the mean distance per robot since reset [m];
+``time`` the simulated time since reset [s]; ``goal_reached`` 1.0 once the centroid is in the
+goal region."""
+
+
+class FlockStep(NamedTuple):
+    """What one batched step returns (module docstring for shapes)."""
+
+    obs: torch.Tensor
+    reward: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    info: dict[str, torch.Tensor]
+
+
+class BatchedFlock:
+    """``num_envs`` flocking worlds of ``n_agents`` TurtleBot3-like robots on one scenario.
+
+    Args:
+        num_envs: number of worlds B stepped together.
+        n_agents: robots per world n.
+        scenario: a registered name (``flockzoo.scenarios.names()``), a GeoJSON file path or a
+            :class:`~flockzoo.geometry.Scenario`.
+        max_cycles: steps before truncation (overrides ``config.max_cycles``).
+        seed: seed of the first reset when ``reset`` is called without one.
+        scenario_seed: seed of the scenario's own randomness (the ``obstacles`` layout); the
+            geometry is fixed for the life of the env, so every world shares it.
+        device, dtype: where and in what precision the state lives.
+        backend: ``"auto"``, ``"numba"``, ``"torch"`` or ``"reference"`` (see
+            :mod:`flockzoo.sim.world`).
+        config: a :class:`FlockConfig`; ``**options`` override its fields by name.
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        n_agents: int = 9,
+        scenario: str | os.PathLike[str] | Scenario = "open",
+        max_cycles: int | None = None,
+        *,
+        seed: int | None = None,
+        scenario_seed: int = 0,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+        backend: str = "auto",
+        config: FlockConfig | None = None,
+        **options: Any,
+    ) -> None:
+        if not isinstance(n_agents, int) or n_agents < 1:
+            raise ValueError(f"n_agents must be a positive int, got {n_agents!r}")
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        if max_cycles is not None:
+            options["max_cycles"] = max_cycles
+        self.config = FlockConfig.from_options(options, base=config)
+        self.scenario = scenarios.make(
+            scenario, n_agents=n_agents, seed=scenario_seed, robot_radius=self.config.robot_radius
+        )
+        self.num_envs = num_envs
+        self.n_agents = n_agents
+        self.device = torch.device(device)
+        self.world = World(
+            self.scenario.wall_segments(),
+            num_envs,
+            n_agents,
+            self.config,
+            device=self.device,
+            dtype=dtype,
+            backend=backend,
+        )
+        self.path = task.PathGeometry(self.scenario.path_points(), self.device, dtype)
+        self.layout = task.ObservationLayout(self.config.lidar_beams)
+        self.obs_dim = self.layout.size
+        k = task.grid_size(n_agents)
+        self.state_shape = (k, k, 4 if self.config.state_occupancy else 3)
+        self._goal_radius = float(self.scenario.goal_radius)
+        self._bounds = tuple(float(b) for b in self.scenario.bounds)
+        self._default_seed = seed
+        self._np_rng: np.random.Generator | None = None
+        self._generator = torch.Generator(device=self.device)
+        self.steps = torch.zeros(num_envs, dtype=torch.long, device=self.device)
+        self.travelled = torch.zeros((num_envs, n_agents), dtype=dtype, device=self.device)
+        self.goal_reached = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
+        self._obs: torch.Tensor | None = None
+
+    # ------------------------------------------------------------------------------------------
+    def seed(self, seed: int | None) -> None:
+        """Re-seed the spawn and dynamics generators (None: fresh OS entropy)."""
+        sequence = np.random.SeedSequence(seed)
+        spawn_seq, torch_seq = sequence.spawn(2)
+        self._np_rng = np.random.default_rng(spawn_seq)
+        self._generator.manual_seed(int(torch_seq.generate_state(1, dtype=np.uint64)[0] >> 1))
+
+    def reset(self, seed: int | None = None, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Re-spawn all worlds (or those where ``mask`` (B,) is True); return (B, n, D) obs."""
+        if seed is not None or self._np_rng is None:
+            self.seed(seed if seed is not None else self._default_seed)
+        if mask is None:
+            worlds = torch.arange(self.num_envs, device=self.device)
+        else:
+            mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device).reshape(-1)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"reset mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
+            worlds = mask.nonzero().flatten()
+        if len(worlds):
+            poses = np.stack(
+                [
+                    scenarios.spawn_poses(
+                        self.scenario, self.n_agents, self.config.robot_radius, self._np_rng
+                    )
+                    for _ in range(len(worlds))
+                ]
+            )
+            self.world.set_poses(torch.as_tensor(poses), worlds)
+            self.world.v[worlds] = 0.0
+            self.steps[worlds] = 0
+            self.travelled[worlds] = 0.0
+            self.goal_reached[worlds] = False
+        path_angle, _ = self.path.project(self.world.pos)
+        self._obs = self._observe(path_angle)
+        return self._obs
+
+    def step(self, action: torch.Tensor) -> FlockStep:
+        """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
+        action = torch.as_tensor(action, device=self.device)
+        expected = (self.num_envs, self.n_agents, 2)
+        if tuple(action.shape) != expected:
+            raise ValueError(f"action must have shape {expected}, got {tuple(action.shape)}")
+        action = action.to(self.world.dtype)
+        if not bool(torch.isfinite(action).all()):
+            bad = (~torch.isfinite(action)).any(-1).nonzero()[0].tolist()
+            raise ValueError(f"action of world {bad[0]}, robot {bad[1]} is not finite (NaN or inf)")
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        action = action.clamp(-1.0, 1.0)
+        u = torch.rand(
+            (self.num_envs, self.n_agents),
+            generator=self._generator,
+            device=self.device,
+            dtype=self.world.dtype,
+        )
+        prev = self.world.pos
+        self.world.step(action, u)
+        world = self.world
+        self.travelled = self.travelled + (world.pos - prev).norm(dim=-1)
+        self.steps = self.steps + 1
+
+        path_angle, _ = self.path.project(world.pos)
+        self._obs = self._observe(path_angle)
+        aligned = torch.cos(world.theta - path_angle)  # (B, n)
+        rew = task.reward(aligned, action, self.config)
+
+        centroid = world.pos.mean(1)  # (B, 2)
+        at_goal = (centroid - self.path.goal).norm(dim=-1) <= self._goal_radius
+        self.goal_reached = self.goal_reached | at_goal
+        terminated = at_goal
+        truncated = (self.steps >= self.config.max_cycles) & ~terminated
+
+        info = metrics.flock_metrics(world.pos, world.theta, path_angle)
+        _, centroid_arc = self.path.project(centroid)
+        dtype = world.dtype
+        info.update(
+            robot_collisions=world.robot_contact.sum(-1).to(dtype),
+            wall_collisions=world.wall_contact.sum(-1).to(dtype),
+            progress=centroid_arc / self.path.length,
+            distance_travelled=self.travelled.mean(-1),
+            goal_reached=self.goal_reached.to(dtype),
+            time=self.steps.to(dtype) * self.config.dt,
+        )
+        return FlockStep(self._obs, rew, terminated, truncated, info)
+
+    def state(self) -> torch.Tensor:
+        """(B, k, k, C) global state grid for centralized critics."""
+        return task.state_grid(
+            self.world.pos, self.world.theta, self._bounds, self.config.state_occupancy
+        )
+
+    # ------------------------------------------------------------------------------------------
+    def _observe(self, path_angle: torch.Tensor) -> torch.Tensor:
+        world = self.world
+        return task.observe(
+            world.lidar(),
+            world.v,
+            world.omega,
+            task.heading_error(world.theta, path_angle),
+            self.config,
+            self._generator,
+        )

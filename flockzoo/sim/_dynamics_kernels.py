@@ -1,0 +1,214 @@
+"""Compiled (numba) CPU kernel of the control step described in :mod:`flockzoo.sim.dynamics`.
+
+Why a kernel: the step is dominated by the n^2 robot-pair tests of the neighbour law and the
+contact loop. Vectorized torch allocates (B, n, n, 2) temporaries for each of them and pays
+per-op overhead that dominates small populations; a loop per world touches each pair once and
+allocates nothing but per-world scratch. ``step_reference`` stays the judge of correctness.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from flockzoo.sim.dynamics import DynamicsParams, StepResult
+
+_TWO_PI = 2.0 * math.pi
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True)
+def _step_world(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v, out_w,
+                robot_contact, wall_contact, proposed, normal, stopped, tested_once):
+    """One world: pos (n, 2), theta (n,), action (n, 2), u (n,), outputs written in place."""
+    (radius, max_speed, max_turn, dt, cruise, gain, nb_range, nb_spacing, nb_gain,
+     spread) = prm
+    n = theta.shape[0]
+    n_seg = segments.shape[0]
+    for i in range(n):
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        gx = 0.0
+        gy = 0.0
+        count = 0
+        for j in range(n):
+            if j == i:
+                continue
+            dx = pos[j, 0] - xi
+            dy = pos[j, 1] - yi
+            d = math.sqrt(dx * dx + dy * dy)
+            if d > 0.0 and d < nb_range:
+                k = (d - nb_spacing) / d
+                gx += k * dx
+                gy += k * dy
+                count += 1
+        if count > 0:
+            gx = nb_gain * gx / count
+            gy = nb_gain * gy / count
+        th = theta[i]
+        c = math.cos(th)
+        s = math.sin(th)
+        dbx = cruise + max_speed * action[i, 0] + c * gx + s * gy
+        dby = max_speed * action[i, 1] - s * gx + c * gy
+        err = math.atan2(dby, dbx)
+        w = min(max_turn, max(-max_turn, gain * err))
+        v = min(max_speed, max(0.0, math.sqrt(dbx * dbx + dby * dby) * max(math.cos(err), 0.0)))
+        mid = th + 0.5 * w * dt
+        proposed[i, 0] = xi + v * dt * math.cos(mid)
+        proposed[i, 1] = yi + v * dt * math.sin(mid)
+        out_theta[i] = th + w * dt
+        out_v[i] = v
+        out_w[i] = w
+        normal[i, 0] = 0.0
+        normal[i, 1] = 0.0
+        robot_contact[i] = False
+        wall_contact[i] = False
+        tested_once[i] = False
+
+    # walls: depend on the proposed pose only
+    for i in range(n):
+        px = proposed[i, 0]
+        py = proposed[i, 1]
+        for q in range(n_seg):
+            x0 = segments[q, 0]
+            y0 = segments[q, 1]
+            ex = segments[q, 2] - x0
+            ey = segments[q, 3] - y0
+            length2 = ex * ex + ey * ey
+            t = 0.0
+            if length2 > 0.0:
+                t = min(1.0, max(0.0, ((px - x0) * ex + (py - y0) * ey) / length2))
+            dx = px - (x0 + t * ex)
+            dy = py - (y0 + t * ey)
+            d = math.sqrt(dx * dx + dy * dy)
+            if d < radius:
+                wall_contact[i] = True
+                if d > 0.0:
+                    normal[i, 0] += dx / d
+                    normal[i, 1] += dy / d
+        stopped[i] = wall_contact[i]
+    for i in range(n):
+        if stopped[i]:
+            out_pos[i, 0] = pos[i, 0]
+            out_pos[i, 1] = pos[i, 1]
+        else:
+            out_pos[i, 0] = proposed[i, 0]
+            out_pos[i, 1] = proposed[i, 1]
+
+    # robots: repeat against the updated positions until nobody else has to stop
+    two_r = 2.0 * radius
+    for _ in range(n + 1):
+        added = 0
+        for i in range(n):
+            if stopped[i] and tested_once[i]:
+                continue
+            tested_once[i] = True
+            px = proposed[i, 0]
+            py = proposed[i, 1]
+            hit = False
+            for j in range(n):
+                if j == i:
+                    continue
+                dx = px - out_pos[j, 0]
+                dy = py - out_pos[j, 1]
+                d2 = dx * dx + dy * dy
+                if d2 < two_r * two_r:
+                    d = math.sqrt(d2)
+                    hit = True
+                    if d > 0.0:
+                        normal[i, 0] += dx / d
+                        normal[i, 1] += dy / d
+            if hit:
+                robot_contact[i] = True
+                if not stopped[i]:
+                    stopped[i] = True
+                    added += 1
+        if added == 0:
+            break
+        for i in range(n):
+            if stopped[i]:
+                out_pos[i, 0] = pos[i, 0]
+                out_pos[i, 1] = pos[i, 1]
+
+    for i in range(n):
+        if stopped[i]:
+            nx = normal[i, 0]
+            ny = normal[i, 1]
+            if nx == 0.0 and ny == 0.0:
+                away = theta[i] + math.pi
+            else:
+                away = math.atan2(ny, nx)
+            out_theta[i] = away + (u[i] - 0.5) * spread
+            out_v[i] = 0.0
+            out_w[i] = 0.0
+        a = out_theta[i] + math.pi
+        out_theta[i] = a - _TWO_PI * math.floor(a / _TWO_PI) - math.pi
+
+
+@nb.njit(cache=True, parallel=True, nogil=True)
+def _step_parallel(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v, out_w,
+                   robot_contact, wall_contact):
+    n_worlds, n = theta.shape
+    for b in nb.prange(n_worlds):
+        proposed = np.empty((n, 2), dtype=pos.dtype)
+        normal = np.empty((n, 2), dtype=pos.dtype)
+        stopped = np.empty(n, dtype=np.bool_)
+        tested = np.empty(n, dtype=np.bool_)
+        _step_world(pos[b], theta[b], action[b], u[b], segments, prm, out_pos[b], out_theta[b],
+                    out_v[b], out_w[b], robot_contact[b], wall_contact[b], proposed, normal,
+                    stopped, tested)
+
+
+@nb.njit(cache=True, nogil=True)
+def _step_serial(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v, out_w,
+                 robot_contact, wall_contact):
+    n_worlds, n = theta.shape
+    proposed = np.empty((n, 2), dtype=pos.dtype)
+    normal = np.empty((n, 2), dtype=pos.dtype)
+    stopped = np.empty(n, dtype=np.bool_)
+    tested = np.empty(n, dtype=np.bool_)
+    for b in range(n_worlds):
+        _step_world(pos[b], theta[b], action[b], u[b], segments, prm, out_pos[b], out_theta[b],
+                    out_v[b], out_w[b], robot_contact[b], wall_contact[b], proposed, normal,
+                    stopped, tested)
+
+
+# Below this many robot pairs in the batch, thread start-up costs more than it saves.
+_PARALLEL_MIN_PAIRS = 20_000
+
+
+def step_numba(
+    pos: np.ndarray,
+    theta: np.ndarray,
+    action: np.ndarray,
+    u: np.ndarray,
+    segments: np.ndarray,
+    params: DynamicsParams,
+) -> StepResult:
+    """Compiled step; numpy arrays in (one float dtype throughout), new numpy arrays out."""
+    n_worlds, n = theta.shape
+    dtype = pos.dtype
+    out_pos = np.empty_like(pos)
+    out_theta = np.empty_like(theta)
+    out_v = np.empty((n_worlds, n), dtype=dtype)
+    out_w = np.empty((n_worlds, n), dtype=dtype)
+    robot_contact = np.empty((n_worlds, n), dtype=np.bool_)
+    wall_contact = np.empty((n_worlds, n), dtype=np.bool_)
+    prm = tuple(float(x) for x in params)
+    kernel = _step_parallel if n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS else _step_serial
+    kernel(
+        np.ascontiguousarray(pos),
+        np.ascontiguousarray(theta),
+        np.ascontiguousarray(action, dtype=dtype),
+        np.ascontiguousarray(u, dtype=dtype),
+        np.ascontiguousarray(segments, dtype=dtype),
+        prm,
+        out_pos,
+        out_theta,
+        out_v,
+        out_w,
+        robot_contact,
+        wall_contact,
+    )
+    return StepResult(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)

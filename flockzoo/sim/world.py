@@ -1,0 +1,144 @@
+"""Batched world state: B independent worlds of n robots sharing one geometry.
+
+The world is physics only (poses, speeds, contacts, LiDAR); it knows nothing of rewards or of
+any RL API. State lives in torch tensors, batch first, on one device:
+
+=================  ===========  =========================================================
+tensor             shape        meaning
+=================  ===========  =========================================================
+``pos``            (B, n, 2)    robot centres x, y [m]
+``theta``          (B, n)       headings [rad], wrapped to [-pi, pi)
+``v``              (B, n)       linear speed driven in the last step [m/s]
+``omega``          (B, n)       angular speed driven in the last step [rad/s]
+``robot_contact``  (B, n) bool  the robot touched another robot in the last step
+``wall_contact``   (B, n) bool  the robot touched a wall or obstacle in the last step
+=================  ===========  =========================================================
+
+Backends: ``"numba"`` (compiled CPU kernels, the default on CPU), ``"torch"`` (vectorized,
+any device, the default on CUDA) and ``"reference"`` (slow loops, for tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from flockzoo.config import FlockConfig
+from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
+from flockzoo.sim.lidar import cast_lidar
+
+BACKENDS = ("auto", "numba", "torch", "reference")
+
+
+def resolve_backend(backend: str, device: torch.device) -> str:
+    """Map ``"auto"`` to the fastest backend for ``device``; reject unknown names."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown simulation backend {backend!r}; choose one of {BACKENDS}")
+    if backend == "auto":
+        return "numba" if device.type == "cpu" else "torch"
+    if backend in ("numba", "reference") and device.type != "cpu":
+        raise ValueError(f"backend {backend!r} runs on the CPU only, not on {device}")
+    return backend
+
+
+class World:
+    """Poses and physics of ``num_worlds`` worlds of ``n_agents`` robots (module docstring)."""
+
+    def __init__(
+        self,
+        segments: np.ndarray,
+        num_worlds: int,
+        n_agents: int,
+        config: FlockConfig,
+        *,
+        device: torch.device | str = "cpu",
+        dtype: torch.dtype = torch.float32,
+        backend: str = "auto",
+    ) -> None:
+        if num_worlds < 1:
+            raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
+        if n_agents < 1:
+            raise ValueError(f"n_agents must be >= 1, got {n_agents}")
+        segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+        self.device = torch.device(device)
+        self.dtype = dtype
+        self.backend = resolve_backend(backend, self.device)
+        self.config = config
+        self.params = DynamicsParams.from_config(config)
+        self.num_worlds = num_worlds
+        self.n_agents = n_agents
+        self.segments = torch.as_tensor(segments, dtype=dtype, device=self.device)
+        self._segments_np = self.segments.numpy() if self.device.type == "cpu" else None
+        shape = (num_worlds, n_agents)
+        self.pos = torch.zeros((*shape, 2), dtype=dtype, device=self.device)
+        self.theta = torch.zeros(shape, dtype=dtype, device=self.device)
+        self.v = torch.zeros(shape, dtype=dtype, device=self.device)
+        self.omega = torch.zeros(shape, dtype=dtype, device=self.device)
+        self.robot_contact = torch.zeros(shape, dtype=torch.bool, device=self.device)
+        self.wall_contact = torch.zeros(shape, dtype=torch.bool, device=self.device)
+
+    def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
+        """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
+
+        ``worlds`` is a (W,) index or bool mask tensor, or None for all worlds. Speeds and
+        contact flags of those worlds are cleared.
+        """
+        poses = torch.as_tensor(poses, dtype=self.dtype, device=self.device)
+        index = slice(None) if worlds is None else worlds
+        self.pos[index] = poses[..., :2]
+        self.theta[index] = poses[..., 2]
+        self.v[index] = 0.0
+        self.omega[index] = 0.0
+        self.robot_contact[index] = False
+        self.wall_contact[index] = False
+
+    @property
+    def poses(self) -> torch.Tensor:
+        """(B, n, 3) tensor of x [m], y [m], theta [rad]."""
+        return torch.cat((self.pos, self.theta.unsqueeze(-1)), dim=-1)
+
+    def step(self, action: torch.Tensor, u: torch.Tensor) -> None:
+        """Advance every world by one control period.
+
+        action (B, n, 2) in [-1, 1] (body-frame desired velocity / v_max; clipped here),
+        u (B, n) uniform samples in [0, 1) that pick new headings after contacts.
+        """
+        action = action.clamp(-1.0, 1.0)
+        if self.backend == "torch":
+            result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
+        else:
+            args = (
+                self.pos.numpy(),
+                self.theta.numpy(),
+                action.numpy(),
+                u.numpy(),
+                self._segments_np,
+                self.params,
+            )
+            if self.backend == "numba":
+                from flockzoo.sim._dynamics_kernels import step_numba
+
+                result = step_numba(*args)
+            else:
+                result = step_reference(*args)
+            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
+        self.pos = result.pos.to(self.dtype)
+        self.theta = result.theta.to(self.dtype)
+        self.v = result.v.to(self.dtype)
+        self.omega = result.omega.to(self.dtype)
+        self.robot_contact = result.robot_contact
+        self.wall_contact = result.wall_contact
+
+    def lidar(self) -> torch.Tensor:
+        """(B, n, beams) ranges [m] in [range_min, range_max] from the current poses."""
+        c = self.config
+        return cast_lidar(
+            self.pos,
+            self.theta,
+            self.segments,
+            c.robot_radius,
+            c.lidar_beams,
+            c.lidar_range_min,
+            c.lidar_range_max,
+            backend="numba" if self.backend == "numba" else self.backend,
+        )

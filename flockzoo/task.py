@@ -1,0 +1,206 @@
+"""The flocking task on top of the physics: observation, reward, goal test, state grid.
+
+Everything here is batched (B worlds first) torch and device-agnostic. Nothing here knows of
+PettingZoo or TorchRL; the adapters in :mod:`flockzoo.envs` only reshape what it returns.
+
+Observation of one robot (float32, ``obs_dim = beams + 4``), see :class:`ObservationLayout`:
+
+==================  =======================  ==================================================
+index [start, end)  name                     meaning
+==================  =======================  ==================================================
+[0, beams)          ``lidar``                ranges / range_max, in [range_min/range_max, 1];
+                                             beam 0 along the heading, counter-clockwise
+[beams, beams+1)    ``speed``                linear speed / v_max, in [0, 1]
+[beams+1, beams+2)  ``turn_rate``            angular speed / w_max, in [-1, 1]
+[beams+2, beams+3)  ``heading_error_sin``    sin(theta - phi), phi = path tangent direction
+                                             at the robot's nearest path point
+[beams+3, beams+4)  ``heading_error_cos``    cos(theta - phi); 1 when aligned with the path
+==================  =======================  ==================================================
+
+Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text):
+``A = mean_i cos(theta_i - phi_i)``, ``e = A_r - A`` with ``A_r = 1``, and
+
+    R = min(R_max, R0 + alpha / (e + eps) + beta * mean_i ||a_i||)
+
+The alignment term grows as the alignment error shrinks, the cap keeps R <= R_max (200).
+With ``per_agent_reward`` robot i gets the same formula with its own ``e_i = 1 - a_i`` and
+``||a_i||``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from flockzoo.config import FlockConfig
+from flockzoo.sim.dynamics import segment_offsets, wrap_angle
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Named slices of the local observation vector (module docstring has the table)."""
+
+    beams: int
+
+    @property
+    def lidar(self) -> slice:
+        return slice(0, self.beams)
+
+    @property
+    def speed(self) -> slice:
+        return slice(self.beams, self.beams + 1)
+
+    @property
+    def turn_rate(self) -> slice:
+        return slice(self.beams + 1, self.beams + 2)
+
+    @property
+    def heading_error_sin(self) -> slice:
+        return slice(self.beams + 2, self.beams + 3)
+
+    @property
+    def heading_error_cos(self) -> slice:
+        return slice(self.beams + 3, self.beams + 4)
+
+    @property
+    def size(self) -> int:
+        return self.beams + 4
+
+    def bounds(self, config: FlockConfig) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) float32 arrays of the observation Box."""
+        low = np.full(self.size, -1.0, dtype=np.float32)
+        high = np.ones(self.size, dtype=np.float32)
+        low[self.lidar] = config.lidar_range_min / config.lidar_range_max
+        low[self.speed] = 0.0
+        return low, high
+
+
+class PathGeometry:
+    """The navigation path as tensors, for nearest-point queries in the hot loop.
+
+    ``vertices`` (P, 2); segments (P-1, 4); ``tangent`` (P-1,) direction of each segment;
+    ``start_length`` (P-1,) arc length at each segment start; ``length`` total [m].
+    """
+
+    def __init__(self, vertices: np.ndarray, device: torch.device, dtype: torch.dtype) -> None:
+        vertices = np.asarray(vertices, dtype=np.float64)
+        delta = np.diff(vertices, axis=0)
+        keep = np.hypot(delta[:, 0], delta[:, 1]) > 0
+        starts, ends = vertices[:-1][keep], vertices[1:][keep]
+        if len(starts) == 0:
+            raise ValueError("the navigation path has no segment of non-zero length")
+        seg_len = np.hypot(*(ends - starts).T)
+        self.segments = torch.as_tensor(np.hstack([starts, ends]), dtype=dtype, device=device)
+        self.tangent = torch.as_tensor(
+            np.arctan2(*(ends - starts).T[::-1]), dtype=dtype, device=device
+        )
+        self.seg_length = torch.as_tensor(seg_len, dtype=dtype, device=device)
+        self.start_length = torch.as_tensor(
+            np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]), dtype=dtype, device=device
+        )
+        self.length = float(seg_len.sum())
+        self.goal = torch.as_tensor(vertices[-1], dtype=dtype, device=device)
+
+    def project(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Nearest path point of each point: (tangent angle, arc length), both points.shape[:-1]."""
+        off = segment_offsets(points, self.segments)  # (..., P-1, 2)
+        nearest = (off * off).sum(-1).argmin(-1)  # (...)
+        seg = self.segments[nearest]  # (..., 4)
+        ab = seg[..., 2:] - seg[..., :2]
+        t = ((points - seg[..., :2]) * ab).sum(-1) / (self.seg_length[nearest] ** 2)
+        arc = self.start_length[nearest] + t.clamp(0.0, 1.0) * self.seg_length[nearest]
+        return self.tangent[nearest], arc
+
+
+def observe(
+    lidar: torch.Tensor,
+    v: torch.Tensor,
+    omega: torch.Tensor,
+    heading_error: torch.Tensor,
+    config: FlockConfig,
+    generator: torch.Generator | None = None,
+) -> torch.Tensor:
+    """Assemble (B, n, obs_dim) float32 observations; applies seeded LiDAR noise/dropout.
+
+    lidar (B, n, beams) [m]; v, omega, heading_error (B, n).
+    """
+    ranges = lidar
+    if config.lidar_noise_std > 0:
+        noise = torch.randn(lidar.shape, generator=generator, device=lidar.device, dtype=lidar.dtype)
+        ranges = ranges + config.lidar_noise_std * noise
+    if config.lidar_dropout > 0:
+        drop = torch.rand(lidar.shape, generator=generator, device=lidar.device, dtype=lidar.dtype)
+        ranges = torch.where(drop < config.lidar_dropout, config.lidar_range_max, ranges)
+    ranges = ranges.clamp(config.lidar_range_min, config.lidar_range_max) / config.lidar_range_max
+    own = torch.stack(
+        (
+            v / config.max_linear_speed,
+            omega / config.max_angular_speed,
+            torch.sin(heading_error),
+            torch.cos(heading_error),
+        ),
+        dim=-1,
+    )
+    return torch.cat((ranges, own), dim=-1).to(torch.float32)
+
+
+def reward(
+    alignment_per_robot: torch.Tensor, action: torch.Tensor, config: FlockConfig
+) -> torch.Tensor:
+    """(B, n) reward from per-robot alignment a_i (B, n) and actions (B, n, 2); module docstring."""
+    magnitude = action.norm(dim=-1)  # (B, n)
+    if config.per_agent_reward:
+        error = 1.0 - alignment_per_robot
+        act = magnitude
+    else:
+        error = (1.0 - alignment_per_robot.mean(-1, keepdim=True)).expand_as(alignment_per_robot)
+        act = magnitude.mean(-1, keepdim=True).expand_as(magnitude)
+    value = config.reward_r0 + config.reward_alpha / (error + config.reward_eps)
+    return (value + config.reward_beta * act).clamp(max=config.reward_max)
+
+
+def grid_size(n_agents: int) -> int:
+    """Side k of the state grid: the smallest k with k * k >= n."""
+    return math.isqrt(n_agents - 1) + 1 if n_agents > 1 else 1
+
+
+# Value of every channel of a grid cell that holds no robot (n not a perfect square).
+EMPTY_CELL = -1.0
+
+
+def state_grid(
+    pos: torch.Tensor,
+    theta: torch.Tensor,
+    bounds: tuple[float, float, float, float],
+    occupancy: bool = False,
+) -> torch.Tensor:
+    """The paper's k x k x C state image, (B, k, k, C) float32.
+
+    Channel 0 = (x - minx) / (maxx - minx), channel 1 = (y - miny) / (maxy - miny), both in
+    [0, 1]; channel 2 = theta / pi in [-1, 1); robot i sits at row i // k, column i % k.
+    Cells without a robot hold ``EMPTY_CELL`` (-1) in every channel; the optional channel 3 is
+    1 where a robot sits and 0 elsewhere.
+    """
+    n_worlds, n = theta.shape
+    k = grid_size(n)
+    minx, miny, maxx, maxy = bounds
+    x = (pos[..., 0] - minx) / (maxx - minx)
+    y = (pos[..., 1] - miny) / (maxy - miny)
+    channels = [x, y, theta / math.pi]
+    if occupancy:
+        channels.append(torch.ones_like(x))
+    cells = torch.stack(channels, dim=-1).to(torch.float32)  # (B, n, C)
+    if k * k > n:
+        pad = torch.full((n_worlds, k * k - n, len(channels)), EMPTY_CELL, device=pos.device)
+        if occupancy:
+            pad[..., 3] = 0.0
+        cells = torch.cat((cells, pad), dim=1)
+    return cells.reshape(n_worlds, k, k, len(channels))
+
+
+def heading_error(theta: torch.Tensor, path_angle: torch.Tensor) -> torch.Tensor:
+    """theta - phi wrapped to [-pi, pi), (B, n)."""
+    return wrap_angle(theta - path_angle)
