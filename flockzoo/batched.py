@@ -145,7 +145,9 @@ class BatchedFlock:
         else:
             mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device).reshape(-1)
             if mask.shape != (self.num_envs,):
-                raise ValueError(f"reset mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
+                raise ValueError(
+                    f"reset mask must have shape ({self.num_envs},), got {tuple(mask.shape)}"
+                )
             worlds = mask.nonzero().flatten()
         if len(worlds):
             poses = np.stack(

@@ -81,6 +81,10 @@ class FlockConfig:
     state_occupancy: bool = False
     """Add a fourth state() channel that is 1 where a grid cell holds a robot."""
 
+    # --- rendering -------------------------------------------------------------------------
+    render_beams: bool = False
+    """Draw every robot's LiDAR beams in rendered frames (busy at large n)."""
+
     def __post_init__(self) -> None:
         positive = (
             "robot_radius",
@@ -95,13 +99,23 @@ class FlockConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"FlockConfig.{name} must be a finite number > 0, got {value!r}")
-        for name in ("cruise_speed", "lidar_range_min", "lidar_noise_std", "neighbour_gain",
-                     "neighbour_spacing", "heading_gain", "reward_alpha", "reward_beta"):
+        for name in (
+            "cruise_speed",
+            "lidar_range_min",
+            "lidar_noise_std",
+            "neighbour_gain",
+            "neighbour_spacing",
+            "heading_gain",
+            "reward_alpha",
+            "reward_beta",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"FlockConfig.{name} must be a finite number >= 0, got {value!r}")
         if not isinstance(self.lidar_beams, int) or self.lidar_beams < 1:
-            raise ValueError(f"FlockConfig.lidar_beams must be an int >= 1, got {self.lidar_beams!r}")
+            raise ValueError(
+                f"FlockConfig.lidar_beams must be an int >= 1, got {self.lidar_beams!r}"
+            )
         if not isinstance(self.max_cycles, int) or self.max_cycles < 1:
             raise ValueError(f"FlockConfig.max_cycles must be an int >= 1, got {self.max_cycles!r}")
         if self.lidar_range_min >= self.lidar_range_max:
@@ -111,10 +125,13 @@ class FlockConfig:
             )
         if not 0.0 <= self.contact_turn_spread < math.pi:
             raise ValueError(
-                f"FlockConfig.contact_turn_spread must be in [0, pi), got {self.contact_turn_spread}"
+                "FlockConfig.contact_turn_spread must be in [0, pi), "
+                f"got {self.contact_turn_spread}"
             )
         if not 0.0 <= self.lidar_dropout < 1.0:
-            raise ValueError(f"FlockConfig.lidar_dropout must be in [0, 1), got {self.lidar_dropout}")
+            raise ValueError(
+                f"FlockConfig.lidar_dropout must be in [0, 1), got {self.lidar_dropout}"
+            )
         if self.cruise_speed > self.max_linear_speed:
             raise ValueError(
                 f"FlockConfig.cruise_speed ({self.cruise_speed}) exceeds max_linear_speed "
@@ -130,7 +147,8 @@ class FlockConfig:
             )
         if self.reward_max <= self.reward_r0:
             raise ValueError(
-                f"FlockConfig.reward_max ({self.reward_max}) must exceed reward_r0 ({self.reward_r0})"
+                f"FlockConfig.reward_max ({self.reward_max}) must exceed "
+                f"reward_r0 ({self.reward_r0})"
             )
 
     @classmethod

@@ -86,7 +86,7 @@ class PathGeometry:
     """
 
     def __init__(self, vertices: np.ndarray, device: torch.device, dtype: torch.dtype) -> None:
-        vertices = np.asarray(vertices, dtype=np.float64)
+        vertices = np.array(vertices, dtype=np.float64)
         delta = np.diff(vertices, axis=0)
         keep = np.hypot(delta[:, 0], delta[:, 1]) > 0
         starts, ends = vertices[:-1][keep], vertices[1:][keep]
@@ -129,7 +129,9 @@ def observe(
     """
     ranges = lidar
     if config.lidar_noise_std > 0:
-        noise = torch.randn(lidar.shape, generator=generator, device=lidar.device, dtype=lidar.dtype)
+        noise = torch.randn(
+            lidar.shape, generator=generator, device=lidar.device, dtype=lidar.dtype
+        )
         ranges = ranges + config.lidar_noise_std * noise
     if config.lidar_dropout > 0:
         drop = torch.rand(lidar.shape, generator=generator, device=lidar.device, dtype=lidar.dtype)

@@ -28,7 +28,7 @@ Version history: v0 — first release.
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -36,6 +36,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from flockzoo.batched import BatchedFlock
+from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
 AgentID = str
@@ -44,7 +45,7 @@ AgentID = str
 class FlockParallelEnv(ParallelEnv):
     """Flocking robots as a PettingZoo ``ParallelEnv`` (module docstring is the env card)."""
 
-    metadata = {
+    metadata: ClassVar[dict[str, Any]] = {
         "name": "flockzoo_v0",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 10,
@@ -80,7 +81,6 @@ class FlockParallelEnv(ParallelEnv):
             low=-1.0, high=1.0, shape=self.core.state_shape, dtype=np.float32
         )
         self._viewer = None
-        self._lidar_cache: np.ndarray | None = None
 
     # --- PettingZoo API ---------------------------------------------------------------------
     def observation_space(self, agent: AgentID) -> spaces.Box:
@@ -98,7 +98,9 @@ class FlockParallelEnv(ParallelEnv):
         infos: dict[AgentID, dict] = {a: {} for a in self.agents}
         return observations, infos
 
-    def step(self, actions: dict[AgentID, Any]) -> tuple[
+    def step(
+        self, actions: dict[AgentID, Any]
+    ) -> tuple[
         dict[AgentID, np.ndarray],
         dict[AgentID, float],
         dict[AgentID, bool],
@@ -166,7 +168,7 @@ class FlockParallelEnv(ParallelEnv):
             self.scenario,
             self.poses,
             self.config.robot_radius,
-            lidar=self.core.world.lidar()[0].numpy(),
+            lidar=self.core.world.lidar()[0].numpy() if self.config.render_beams else None,
         )
         if self.render_mode == "rgb_array":
             return frame
@@ -191,5 +193,6 @@ class FlockParallelEnv(ParallelEnv):
         return self.core.scenario
 
     @property
-    def config(self):  # -> FlockConfig
+    def config(self) -> FlockConfig:
+        """Every setting of this env (frozen)."""
         return self.core.config

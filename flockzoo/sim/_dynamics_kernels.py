@@ -19,11 +19,26 @@ _TWO_PI = 2.0 * math.pi
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True)
-def _step_world(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v, out_w,
-                robot_contact, wall_contact, proposed, normal, stopped, tested_once):
+def _step_world(
+    pos,
+    theta,
+    action,
+    u,
+    segments,
+    prm,
+    out_pos,
+    out_theta,
+    out_v,
+    out_w,
+    robot_contact,
+    wall_contact,
+    proposed,
+    normal,
+    stopped,
+    tested_once,
+):
     """One world: pos (n, 2), theta (n,), action (n, 2), u (n,), outputs written in place."""
-    (radius, max_speed, max_turn, dt, cruise, gain, nb_range, nb_spacing, nb_gain,
-     spread) = prm
+    (radius, max_speed, max_turn, dt, cruise, gain, nb_range, nb_spacing, nb_gain, spread) = prm
     n = theta.shape[0]
     n_seg = segments.shape[0]
     for i in range(n):
@@ -147,31 +162,85 @@ def _step_world(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v,
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
-def _step_parallel(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v, out_w,
-                   robot_contact, wall_contact):
+def _step_parallel(
+    pos,
+    theta,
+    action,
+    u,
+    segments,
+    prm,
+    out_pos,
+    out_theta,
+    out_v,
+    out_w,
+    robot_contact,
+    wall_contact,
+):
     n_worlds, n = theta.shape
     for b in nb.prange(n_worlds):
         proposed = np.empty((n, 2), dtype=pos.dtype)
         normal = np.empty((n, 2), dtype=pos.dtype)
         stopped = np.empty(n, dtype=np.bool_)
         tested = np.empty(n, dtype=np.bool_)
-        _step_world(pos[b], theta[b], action[b], u[b], segments, prm, out_pos[b], out_theta[b],
-                    out_v[b], out_w[b], robot_contact[b], wall_contact[b], proposed, normal,
-                    stopped, tested)
+        _step_world(
+            pos[b],
+            theta[b],
+            action[b],
+            u[b],
+            segments,
+            prm,
+            out_pos[b],
+            out_theta[b],
+            out_v[b],
+            out_w[b],
+            robot_contact[b],
+            wall_contact[b],
+            proposed,
+            normal,
+            stopped,
+            tested,
+        )
 
 
 @nb.njit(cache=True, nogil=True)
-def _step_serial(pos, theta, action, u, segments, prm, out_pos, out_theta, out_v, out_w,
-                 robot_contact, wall_contact):
+def _step_serial(
+    pos,
+    theta,
+    action,
+    u,
+    segments,
+    prm,
+    out_pos,
+    out_theta,
+    out_v,
+    out_w,
+    robot_contact,
+    wall_contact,
+):
     n_worlds, n = theta.shape
     proposed = np.empty((n, 2), dtype=pos.dtype)
     normal = np.empty((n, 2), dtype=pos.dtype)
     stopped = np.empty(n, dtype=np.bool_)
     tested = np.empty(n, dtype=np.bool_)
     for b in range(n_worlds):
-        _step_world(pos[b], theta[b], action[b], u[b], segments, prm, out_pos[b], out_theta[b],
-                    out_v[b], out_w[b], robot_contact[b], wall_contact[b], proposed, normal,
-                    stopped, tested)
+        _step_world(
+            pos[b],
+            theta[b],
+            action[b],
+            u[b],
+            segments,
+            prm,
+            out_pos[b],
+            out_theta[b],
+            out_v[b],
+            out_w[b],
+            robot_contact[b],
+            wall_contact[b],
+            proposed,
+            normal,
+            stopped,
+            tested,
+        )
 
 
 # Below this many robot pairs in the batch, thread start-up costs more than it saves.
@@ -196,7 +265,9 @@ def step_numba(
     robot_contact = np.empty((n_worlds, n), dtype=np.bool_)
     wall_contact = np.empty((n_worlds, n), dtype=np.bool_)
     prm = tuple(float(x) for x in params)
-    kernel = _step_parallel if n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS else _step_serial
+    kernel = (
+        _step_parallel if n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS else _step_serial
+    )
     kernel(
         np.ascontiguousarray(pos),
         np.ascontiguousarray(theta),

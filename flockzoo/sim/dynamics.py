@@ -190,7 +190,9 @@ def step_reference(
         for i in range(n):
             if stopped[i]:
                 nx, ny = normal[i]
-                away = math.atan2(ny, nx) if (nx, ny) != (0.0, 0.0) else float(theta[b, i]) + math.pi
+                away = (
+                    math.atan2(ny, nx) if (nx, ny) != (0.0, 0.0) else float(theta[b, i]) + math.pi
+                )
                 new_theta[i] = away + (float(u[b, i]) - 0.5) * p.turn_spread
                 out_v[b, i] = out_w[b, i] = 0.0
         out_pos[b] = current

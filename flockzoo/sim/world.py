@@ -59,7 +59,7 @@ class World:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
         if n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-        segments = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+        segments = np.array(segments, dtype=np.float64).reshape(-1, 4)
         self.device = torch.device(device)
         self.dtype = dtype
         self.backend = resolve_backend(backend, self.device)

@@ -50,7 +50,9 @@ def test_max_cycles(scenario):
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_render(scenario):
-    render_test(functools.partial(flockzoo.env, N, scenario, max_cycles=20, render_mode="rgb_array"))
+    render_test(
+        functools.partial(flockzoo.env, N, scenario, max_cycles=20, render_mode="rgb_array")
+    )
 
 
 def test_rgb_array_frame():
@@ -125,7 +127,7 @@ def test_unknown_agent_and_missing_action_raise():
         env.step(actions)
     actions = zero_actions(env)
     del actions["robot_2"]
-    with pytest.raises(ValueError, match="missing action.*robot_2"):
+    with pytest.raises(ValueError, match=r"missing action.*robot_2"):
         env.step(actions)
     env.step(zero_actions(env))
 
@@ -165,7 +167,16 @@ def test_infos_carry_flock_metrics():
     env.reset(seed=0)
     *_, infos = env.step(zero_actions(env))
     info = infos["robot_0"]
-    for key in ("alignment", "polarization", "group_area", "cohesion", "min_distance",
-                "robot_collisions", "wall_collisions", "progress", "distance_travelled"):
+    for key in (
+        "alignment",
+        "polarization",
+        "group_area",
+        "cohesion",
+        "min_distance",
+        "robot_collisions",
+        "wall_collisions",
+        "progress",
+        "distance_travelled",
+    ):
         assert key in info and np.isfinite(info[key]), key
     assert -1 <= info["alignment"] <= 1 and 0 <= info["polarization"] <= 1

@@ -78,7 +78,10 @@ def test_no_overlap_and_inside_box_over_many_steps(backend, mode):
     pos, theta, segments = dense_world(rng, 4, 9, 2 * R + 0.02)
     size = segments[1, 0]
     if backend == "torch":
-        pos, theta = torch.tensor(pos, dtype=torch.float32), torch.tensor(theta, dtype=torch.float32)
+        pos, theta = (
+            torch.tensor(pos, dtype=torch.float32),
+            torch.tensor(theta, dtype=torch.float32),
+        )
         seg = torch.tensor(segments, dtype=torch.float32)
     for _ in range(300):
         if mode == "random":
@@ -90,8 +93,12 @@ def test_no_overlap_and_inside_box_over_many_steps(backend, mode):
         u = rng.uniform(0, 1, (4, 9))
         if backend == "torch":
             out = step_torch(
-                pos, theta, torch.tensor(action, dtype=torch.float32),
-                torch.tensor(u, dtype=torch.float32), seg, PARAMS,
+                pos,
+                theta,
+                torch.tensor(action, dtype=torch.float32),
+                torch.tensor(u, dtype=torch.float32),
+                seg,
+                PARAMS,
             )
             pos, theta = out.pos, out.theta
             p = pos.numpy().astype(float)
@@ -116,8 +123,12 @@ def test_zero_action_alone_drives_straight_at_cruise_speed():
 
 def test_full_forward_action_is_speed_limited():
     out = step_numba(
-        np.zeros((1, 1, 2)), np.zeros((1, 1)), np.array([[[1.0, 0.0]]]), np.zeros((1, 1)),
-        np.zeros((0, 4)), PARAMS,
+        np.zeros((1, 1, 2)),
+        np.zeros((1, 1)),
+        np.array([[[1.0, 0.0]]]),
+        np.zeros((1, 1)),
+        np.zeros((0, 4)),
+        PARAMS,
     )
     assert out.v[0, 0] == pytest.approx(PARAMS.max_speed)
 
@@ -141,8 +152,9 @@ def test_wall_contact_points_new_heading_away_from_wall():
     pos = np.array([[[1.0 - R - 0.005, 0.0]]])
     rng = np.random.default_rng(0)
     for u in rng.uniform(0, 1, 20):
-        out = step_reference(pos, np.zeros((1, 1)), np.zeros((1, 1, 2)), np.full((1, 1), u),
-                             wall, PARAMS)
+        out = step_reference(
+            pos, np.zeros((1, 1)), np.zeros((1, 1, 2)), np.full((1, 1), u), wall, PARAMS
+        )
         assert out.wall_contact[0, 0]
         assert math.cos(out.theta[0, 0]) < 0  # heading points away (toward -x)
 

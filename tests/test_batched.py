@@ -1,0 +1,133 @@
+"""Physics invariants of the batched core, as properties over scenarios, seeds and actions."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+import shapely
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from flockzoo import scenarios
+from flockzoo.batched import INFO_KEYS, BatchedFlock
+
+N = 9
+
+
+@functools.cache
+def flock(scenario: str, backend: str = "auto") -> BatchedFlock:
+    return BatchedFlock(
+        num_envs=3, n_agents=N, scenario=scenario, backend=backend, max_cycles=10**6
+    )
+
+
+def check_invariants(core: BatchedFlock, obs: torch.Tensor) -> None:
+    r = core.config.robot_radius
+    pos = core.world.pos.double().numpy()
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
+    d[:, np.arange(N), np.arange(N)] = np.inf
+    assert d.min() >= 2 * r - 1e-4, "robots overlap"
+    # every robot disc lies in free space (inside the arena, outside every obstacle)
+    inner = core.scenario.free_space.buffer(-(r - 1e-3))
+    assert shapely.contains_xy(inner, pos[..., 0].ravel(), pos[..., 1].ravel()).all()
+    lidar = core.world.lidar().numpy()
+    c = core.config
+    assert (lidar >= c.lidar_range_min - 1e-6).all() and (lidar <= c.lidar_range_max + 1e-6).all()
+    assert torch.isfinite(obs).all() and torch.isfinite(core.state()).all()
+
+
+ACTIONS = st.sampled_from(["random", "extreme", "zero", "spin", "full"])
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenario=st.sampled_from(scenarios.names()), seed=st.integers(0, 10**6), mode=ACTIONS)
+def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
+    core = flock(scenario)
+    obs = core.reset(seed=seed)
+    check_invariants(core, obs)
+    rng = np.random.default_rng(seed)
+    shape = (core.num_envs, N, 2)
+    make_action = {
+        "random": lambda: rng.uniform(-1, 1, shape),
+        "extreme": lambda: rng.choice([-1.0, 1.0], shape),
+        "zero": lambda: np.zeros(shape),
+        "spin": lambda: np.broadcast_to([0.0, 1.0], shape),
+        "full": lambda: np.broadcast_to([1.0, 0.0], shape),
+    }[mode]
+    for _ in range(60):
+        action = make_action()
+        result = core.step(torch.as_tensor(action, dtype=torch.float32))
+    check_invariants(core, result.obs)
+    assert set(INFO_KEYS) <= set(result.info)
+    assert result.reward.shape == (core.num_envs, N)
+    assert (result.reward <= core.config.reward_max).all()
+
+
+def test_torch_backend_matches_numba_backend():
+    a = BatchedFlock(
+        num_envs=2, n_agents=N, scenario="obstacles", backend="numba", dtype=torch.float64
+    )
+    b = BatchedFlock(
+        num_envs=2, n_agents=N, scenario="obstacles", backend="torch", dtype=torch.float64
+    )
+    oa, ob = a.reset(seed=5), b.reset(seed=5)
+    torch.testing.assert_close(oa, ob)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(40):
+        action = torch.rand((2, N, 2), generator=gen, dtype=torch.float64) * 2 - 1
+        ra, rb = a.step(action), b.step(action)
+        torch.testing.assert_close(ra.obs, rb.obs, atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(ra.reward, rb.reward, atol=1e-4, rtol=1e-5)
+
+
+def test_partial_reset_only_touches_masked_worlds():
+    core = BatchedFlock(num_envs=3, n_agents=N, max_cycles=10**6)
+    core.reset(seed=0)
+    for _ in range(5):
+        core.step(torch.zeros((3, N, 2)))
+    before = core.world.pos.clone()
+    core.reset(mask=torch.tensor([False, True, False]))
+    torch.testing.assert_close(core.world.pos[[0, 2]], before[[0, 2]])
+    assert not torch.equal(core.world.pos[1], before[1])
+    assert core.steps.tolist() == [5, 0, 5]
+
+
+def test_truncation_at_max_cycles():
+    core = BatchedFlock(num_envs=2, n_agents=N, max_cycles=3)
+    core.reset(seed=0)
+    flags = [core.step(torch.zeros((2, N, 2))).truncated.tolist() for _ in range(3)]
+    assert flags == [[False, False], [False, False], [True, True]]
+
+
+def test_goal_reached_terminates():
+    core = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6)
+    core.reset(seed=0)
+    goal = core.path.goal
+    # move the flock onto the goal: a legal, non-overlapping layout around it
+    offsets = torch.stack(torch.meshgrid(torch.arange(3.0), torch.arange(3.0), indexing="ij"), -1)
+    poses = torch.zeros((1, N, 3))
+    poses[0, :, :2] = goal + (offsets.reshape(-1, 2) - 1.0) * 0.3
+    core.world.set_poses(poses)
+    result = core.step(torch.zeros((1, N, 2)))
+    assert bool(result.terminated[0]) and not bool(result.truncated[0])
+    assert result.info["goal_reached"][0] == 1.0
+
+
+def test_bad_actions_raise():
+    core = BatchedFlock(num_envs=2, n_agents=N)
+    core.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        core.step(torch.zeros((2, N, 3)))
+    bad = torch.zeros((2, N, 2))
+    bad[1, 4, 0] = float("nan")
+    with pytest.raises(ValueError, match="world 1, robot 4"):
+        core.step(bad)
+
+
+@pytest.mark.parametrize("kwargs", [{"n_agents": 0}, {"num_envs": 0}, {"n_agents": 10**5}])
+def test_impossible_population_raises(kwargs):
+    with pytest.raises(ValueError):
+        BatchedFlock(**kwargs)

@@ -1,0 +1,95 @@
+"""Reward formula, state grid and config validation."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flockzoo.config import FlockConfig
+from flockzoo.task import EMPTY_CELL, ObservationLayout, grid_size, reward, state_grid
+
+CFG = FlockConfig()
+
+
+def test_reward_formula_team():
+    aligned = torch.tensor([[1.0, 0.0, 0.5, 0.5]])  # A = 0.5, e = 0.5
+    action = torch.tensor([[[0.6, 0.8]] * 4])  # |a| = 1
+    expected = CFG.reward_r0 + CFG.reward_alpha / (0.5 + CFG.reward_eps) + CFG.reward_beta * 1.0
+    torch.testing.assert_close(reward(aligned, action, CFG), torch.full((1, 4), expected))
+
+
+def test_reward_is_capped_when_aligned():
+    r = reward(torch.ones((2, 9)), torch.zeros((2, 9, 2)), CFG)
+    assert torch.all(r == CFG.reward_max)
+
+
+def test_per_agent_reward_differs_per_robot():
+    cfg = FlockConfig(per_agent_reward=True)
+    r = reward(torch.tensor([[0.9, -0.5]]), torch.zeros((1, 2, 2)), cfg)
+    assert r[0, 0] > r[0, 1]
+    assert r[0, 1] == pytest.approx(cfg.reward_r0 + cfg.reward_alpha / (1.5 + cfg.reward_eps))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1, 1), min_size=1, max_size=20), st.floats(-1, 1))
+def test_reward_grows_as_alignment_error_shrinks(values, shift):
+    a = torch.tensor([values], dtype=torch.float64)
+    better = (a + abs(shift) * (1 - a)).clamp(max=1.0)  # every robot at least as aligned
+    act = torch.zeros((1, len(values), 2), dtype=torch.float64)
+    assert (reward(better, act, CFG) >= reward(a, act, CFG) - 1e-9).all()
+    assert (reward(a, act, CFG) <= CFG.reward_max).all()
+
+
+@pytest.mark.parametrize(("n", "k"), [(1, 1), (4, 2), (9, 3), (10, 4), (100, 10)])
+def test_grid_size(n, k):
+    assert grid_size(n) == k
+
+
+def test_state_grid_layout_and_padding():
+    pos = torch.tensor([[[0.0, 0.0], [10.0, 5.0], [5.0, 2.5]]])
+    theta = torch.tensor([[0.0, math.pi / 2, -math.pi]])
+    grid = state_grid(pos, theta, (0.0, 0.0, 10.0, 5.0), occupancy=True)
+    assert grid.shape == (1, 2, 2, 4)
+    torch.testing.assert_close(grid[0, 0, 1], torch.tensor([1.0, 1.0, 0.5, 1.0]))  # robot 1
+    torch.testing.assert_close(grid[0, 1, 0], torch.tensor([0.5, 0.5, -1.0, 1.0]))  # robot 2
+    torch.testing.assert_close(grid[0, 1, 1], torch.tensor([EMPTY_CELL] * 3 + [0.0]))
+
+
+def test_observation_layout_slices_tile_the_vector():
+    layout = ObservationLayout(36)
+    slices = [
+        layout.lidar,
+        layout.speed,
+        layout.turn_rate,
+        layout.heading_error_sin,
+        layout.heading_error_cos,
+    ]
+    covered = [i for s in slices for i in range(s.start, s.stop)]
+    assert covered == list(range(layout.size)) == list(range(40))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"robot_radius": -1.0},
+        {"dt": float("nan")},
+        {"lidar_beams": 0},
+        {"lidar_range_min": 5.0},
+        {"max_linear_speed": 2.0},  # one step longer than a body radius
+        {"lidar_dropout": 1.0},
+        {"reward_max": 50.0},
+        {"cruise_speed": 1.0},
+    ],
+)
+def test_bad_config_raises(kwargs):
+    with pytest.raises(ValueError, match="FlockConfig"):
+        FlockConfig(**kwargs)
+
+
+def test_unknown_config_option_lists_valid_ones():
+    with pytest.raises(TypeError, match="robot_radius"):
+        FlockConfig.from_options({"robot_radius_m": 0.1})
