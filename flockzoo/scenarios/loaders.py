@@ -1,0 +1,221 @@
+"""Scenarios from files: GeoJSON (full format) and WKT (minimal format).
+
+Why GeoJSON: every GIS tool (QGIS, geojson.io, shapely's ``mapping``) writes it, and feature
+``properties`` let one file say which polygon is the arena, which are obstacles, which line is
+the path and where robots spawn. The format is documented in ``docs/scenarios.md``::
+
+    {"type": "FeatureCollection",
+     "properties": {"name": "custom", "goal_radius": 1.0},          # optional
+     "features": [
+       {"type": "Feature", "properties": {"role": "arena"},    "geometry": <Polygon>},
+       {"type": "Feature", "properties": {"role": "obstacle"}, "geometry": <Polygon>},  # 0..n
+       {"type": "Feature", "properties": {"role": "path"},     "geometry": <LineString>},
+       {"type": "Feature", "properties": {"role": "spawn"},    "geometry": <Polygon>}]}  # opt.
+
+WKT is the minimal alternative: one ``GEOMETRYCOLLECTION`` whose first polygon is the arena,
+whose single line string is the path and whose other polygons are obstacles (no spawn region,
+default goal radius).
+
+Both produce a :class:`~flockzoo.geometry.Scenario`, which validates the geometry; the loaders
+add errors about the file's structure that name the offending feature index.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+from pathlib import Path
+from typing import Any
+
+import shapely
+import shapely.wkt
+from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box, shape
+from shapely.ops import unary_union
+
+from flockzoo.geometry import Scenario
+
+DEFAULT_GOAL_RADIUS = 1.0
+"""Goal radius [m] of a file that does not give one."""
+
+DEFAULT_SPAWN_HALF_SIZE = 1.5
+"""Half side [m] of the default spawn box around the path start (holds 49 TurtleBot3s when
+unobstructed)."""
+
+_ROLES = ("arena", "obstacle", "path", "spawn")
+
+
+def default_spawn_region(arena: Polygon, obstacles: tuple[Polygon, ...], start: Point,
+                         half_size: float = DEFAULT_SPAWN_HALF_SIZE) -> Polygon:
+    """A square of half side ``half_size`` around ``start``, clipped to free space.
+
+    If clipping splits the square, the piece containing (or nearest to) ``start`` is kept, so
+    robots never spawn on the far side of a thin wall.
+    """
+    free = arena.difference(unary_union(obstacles)) if obstacles else arena
+    region = box(start.x - half_size, start.y - half_size,
+                 start.x + half_size, start.y + half_size).intersection(free)
+    pieces = [g for g in getattr(region, "geoms", [region]) if isinstance(g, Polygon)
+              and g.area > 0]
+    if not pieces:
+        raise ValueError(
+            f"no free space within {half_size} m of the path start ({start.x:.3f}, {start.y:.3f}) "
+            "for a default spawn region; add a 'spawn' feature"
+        )
+    return min(pieces, key=lambda g: g.distance(start))
+
+
+def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scenario:
+    """Load a scenario from a GeoJSON FeatureCollection (format in the module docstring).
+
+    Args:
+        path: the ``.geojson`` / ``.json`` file.
+        name: scenario name; default: the collection's ``name`` (top level or in
+            ``properties``), else the file's stem.
+
+    Raises:
+        ValueError: not a FeatureCollection; a feature without a known ``properties.role``;
+            a geometry of the wrong type for its role; a missing or duplicated arena, path or
+            spawn; a bad goal radius; or any geometry problem :class:`Scenario` reports.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+    return scenario_from_geojson(data, name=name, source=str(path), default_name=path.stem)
+
+
+def scenario_from_geojson(data: dict[str, Any], name: str | None = None, *,
+                          source: str = "<geojson>", default_name: str = "geojson") -> Scenario:
+    """Build a scenario from an already parsed GeoJSON FeatureCollection (see :func:`load_geojson`).
+
+    ``source`` prefixes error messages (usually the file name).
+    """
+    if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
+        got = data.get("type") if isinstance(data, dict) else type(data).__name__
+        raise ValueError(f"{source}: expected a GeoJSON FeatureCollection, got {got!r}")
+    features = data.get("features")
+    if not isinstance(features, list):
+        raise ValueError(f"{source}: FeatureCollection has no 'features' list")
+    top = data.get("properties") or {}
+    if not isinstance(top, dict):
+        raise ValueError(f"{source}: top-level 'properties' must be an object")
+
+    found: dict[str, list[tuple[int, Any, dict[str, Any]]]] = {role: [] for role in _ROLES}
+    for index, feature in enumerate(features):
+        where = f"{source}: feature {index}"
+        if not isinstance(feature, dict) or feature.get("type") != "Feature":
+            raise ValueError(f"{where}: expected a GeoJSON Feature object")
+        props = feature.get("properties") or {}
+        role = props.get("role") if isinstance(props, dict) else None
+        if role not in _ROLES:
+            raise ValueError(
+                f"{where}: properties.role must be one of {list(_ROLES)}, got {role!r}"
+            )
+        if feature.get("geometry") is None:
+            raise ValueError(f"{where} ({role}): has no geometry")
+        try:
+            geometry = shapely.force_2d(shape(feature["geometry"]))
+        except Exception as exc:  # shapely raises several types for malformed geometry
+            raise ValueError(f"{where} ({role}): malformed geometry: {exc}") from exc
+        found[role].append((index, geometry, props))
+
+    for role in ("arena", "path", "spawn"):
+        if len(found[role]) > 1:
+            indices = [i for i, _, _ in found[role]]
+            raise ValueError(f"{source}: features {indices} all have role {role!r}; need one")
+    for role in ("arena", "path"):
+        if not found[role]:
+            raise ValueError(f"{source}: no feature with properties.role = {role!r}")
+
+    arena_index, arena, arena_props = found["arena"][0]
+    _expect(arena, Polygon, f"{source}: feature {arena_index} (arena)")
+    path_index, line, _ = found["path"][0]
+    _expect(line, LineString, f"{source}: feature {path_index} (path)")
+    obstacles: list[Polygon] = []
+    for index, geometry, _ in found["obstacle"]:
+        if isinstance(geometry, MultiPolygon):
+            obstacles.extend(geometry.geoms)
+        else:
+            _expect(geometry, Polygon, f"{source}: feature {index} (obstacle)",
+                    extra=" or MultiPolygon")
+            obstacles.append(geometry)
+    if found["spawn"]:
+        spawn_index, spawn, _ = found["spawn"][0]
+        _expect(spawn, Polygon, f"{source}: feature {spawn_index} (spawn)")
+    else:
+        spawn = default_spawn_region(arena, tuple(obstacles), Point(line.coords[0]))
+
+    goal_radius = _goal_radius(top, arena_props, source)
+    scenario_name = name or top.get("name") or data.get("name") or default_name
+    max_agents = top.get("max_agents")
+    try:
+        return Scenario(name=str(scenario_name), arena=arena, obstacles=tuple(obstacles),
+                        path=line, spawn_region=spawn, goal_radius=goal_radius,
+                        max_agents=max_agents)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from exc
+
+
+def load_wkt(path: str | os.PathLike[str], name: str | None = None,
+             goal_radius: float = DEFAULT_GOAL_RADIUS) -> Scenario:
+    """Load a scenario from a WKT ``GEOMETRYCOLLECTION`` (arena polygon first, one path line
+    string, any further polygons are obstacles; spawn is the default box around the start).
+
+    Raises:
+        ValueError: not WKT, not a GEOMETRYCOLLECTION, no polygon, not exactly one line
+            string, another geometry type, or a geometry problem :class:`Scenario` reports.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        collection = shapely.force_2d(shapely.wkt.loads(path.read_text(encoding="utf-8")))
+    except shapely.errors.ShapelyError as exc:
+        raise ValueError(f"{source}: not valid WKT: {exc}") from exc
+    if collection.geom_type != "GeometryCollection":
+        raise ValueError(f"{source}: expected a GEOMETRYCOLLECTION, got {collection.geom_type}")
+    polygons: list[Polygon] = []
+    lines: list[LineString] = []
+    for index, geometry in enumerate(collection.geoms):
+        if isinstance(geometry, Polygon):
+            polygons.append(geometry)
+        elif isinstance(geometry, LineString):
+            lines.append(geometry)
+        else:
+            raise ValueError(
+                f"{source}: member {index} is a {geometry.geom_type}; expected POLYGON "
+                "(arena first, then obstacles) or LINESTRING (the path)"
+            )
+    if not polygons:
+        raise ValueError(f"{source}: no POLYGON; the first polygon is the arena")
+    if len(lines) != 1:
+        raise ValueError(f"{source}: need exactly one LINESTRING (the path), got {len(lines)}")
+    arena, obstacles = polygons[0], tuple(polygons[1:])
+    spawn = default_spawn_region(arena, obstacles, Point(lines[0].coords[0]))
+    try:
+        return Scenario(name=name or path.stem, arena=arena, obstacles=obstacles, path=lines[0],
+                        spawn_region=spawn, goal_radius=goal_radius)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from exc
+
+
+def _expect(geometry: Any, kind: type, where: str, extra: str = "") -> None:
+    if not isinstance(geometry, kind) or geometry.is_empty:
+        got = geometry.geom_type if hasattr(geometry, "geom_type") else type(geometry).__name__
+        raise ValueError(f"{where}: geometry must be a non-empty {kind.__name__}{extra}, got {got}")
+
+
+def _goal_radius(top: dict[str, Any], arena_props: dict[str, Any], source: str) -> float:
+    values = [v for v in (top.get("goal_radius"), arena_props.get("goal_radius")) if v is not None]
+    if len(values) == 2 and values[0] != values[1]:
+        raise ValueError(
+            f"{source}: goal_radius given twice with different values ({values[0]} at top "
+            f"level, {values[1]} on the arena)"
+        )
+    radius = values[0] if values else DEFAULT_GOAL_RADIUS
+    if (not isinstance(radius, numbers.Real) or isinstance(radius, bool)
+            or not math.isfinite(radius) or radius <= 0):
+        raise ValueError(f"{source}: goal_radius must be a number > 0, got {radius!r}")
+    return float(radius)

@@ -1,0 +1,108 @@
+"""Name -> builder registry and :func:`make`, the one entry point for getting a scenario.
+
+Why builders and not fixed instances: a scenario is sized to its population (the spawn region,
+and with it the arena, grows with n) and some are seeded (random obstacles), so a registered
+name maps to ``builder(n_agents, seed, robot_radius) -> Scenario``. :func:`make` always
+validates the result for the requested population, so code downstream can trust it.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from flockzoo.geometry import DEFAULT_ROBOT_RADIUS, Scenario
+
+Builder = Callable[[int, int, float], Scenario]
+"""``builder(n_agents, seed, robot_radius) -> Scenario``."""
+
+_BUILDERS: dict[str, Builder] = {}
+
+_FILE_SUFFIXES = (".geojson", ".json", ".wkt")
+
+
+def register(name: str) -> Callable[[Builder], Builder]:
+    """Decorator registering ``builder(n_agents, seed, robot_radius) -> Scenario`` as ``name``.
+
+    Raises:
+        ValueError: ``name`` is empty, looks like a file path, or is already registered.
+    """
+    if not isinstance(name, str) or not name or name != name.strip():
+        raise ValueError(f"scenario name must be a non-empty string without padding, got {name!r}")
+    if name.lower().endswith(_FILE_SUFFIXES) or "/" in name or os.sep in name:
+        raise ValueError(f"scenario name {name!r} looks like a file path; pick a plain name")
+
+    def decorator(builder: Builder) -> Builder:
+        if name in _BUILDERS:
+            raise ValueError(f"scenario {name!r} is already registered")
+        if not callable(builder):
+            raise TypeError(f"scenario builder for {name!r} must be callable")
+        _BUILDERS[name] = builder
+        return builder
+
+    return decorator
+
+
+def names() -> list[str]:
+    """Registered scenario names, sorted."""
+    return sorted(_BUILDERS)
+
+
+def make(name_or_path: str | os.PathLike[str] | Scenario, n_agents: int = 9, seed: int = 0,
+         robot_radius: float = DEFAULT_ROBOT_RADIUS) -> Scenario:
+    """Get a scenario validated for ``n_agents`` robots of radius ``robot_radius``.
+
+    Args:
+        name_or_path: a registered name (see :func:`names`); a path to a ``.geojson``/``.json``
+            file (:func:`flockzoo.scenarios.load_geojson`) or a ``.wkt`` file
+            (:func:`flockzoo.scenarios.load_wkt`); or a :class:`Scenario`, which is validated
+            and returned unchanged.
+        n_agents: population the scenario must hold (sizes the built-in scenarios).
+        seed: seed of the built-in scenarios' own randomness (e.g. obstacle placement);
+            ignored for files and ``Scenario`` objects.
+        robot_radius: body radius [m] (sizes the built-ins; used for validation).
+
+    Raises:
+        ValueError: unknown name (the message lists :func:`names`), or the scenario is invalid
+            for this population and robot size.
+        FileNotFoundError: a file path that does not exist.
+    """
+    if not isinstance(n_agents, numbers.Integral) or isinstance(n_agents, bool) or n_agents < 1:
+        raise ValueError(f"n_agents must be an int >= 1, got {n_agents!r}")
+    if not isinstance(seed, numbers.Integral) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    if (not isinstance(robot_radius, numbers.Real) or not math.isfinite(robot_radius)
+            or robot_radius <= 0):
+        raise ValueError(f"robot_radius must be a finite number > 0, got {robot_radius!r}")
+    n_agents, seed, robot_radius = int(n_agents), int(seed), float(robot_radius)
+
+    if isinstance(name_or_path, Scenario):
+        scenario = name_or_path
+    elif isinstance(name_or_path, str) and name_or_path in _BUILDERS:
+        scenario = _BUILDERS[name_or_path](n_agents, seed, robot_radius)
+        if not isinstance(scenario, Scenario):
+            raise TypeError(
+                f"builder of scenario {name_or_path!r} returned {type(scenario).__name__}, "
+                "not a Scenario"
+            )
+    elif isinstance(name_or_path, str | os.PathLike):
+        path = Path(name_or_path)
+        suffix = path.suffix.lower()
+        if suffix not in _FILE_SUFFIXES:
+            raise ValueError(
+                f"unknown scenario {os.fspath(name_or_path)!r}; registered scenarios: "
+                f"{names()}; or pass a path to a .geojson, .json or .wkt file"
+            )
+        from flockzoo.scenarios.loaders import load_geojson, load_wkt
+
+        scenario = load_wkt(path) if suffix == ".wkt" else load_geojson(path)
+    else:
+        raise TypeError(
+            "make() takes a scenario name, a file path or a Scenario, "
+            f"got {type(name_or_path).__name__}"
+        )
+    scenario.validate(n_agents, robot_radius)
+    return scenario
