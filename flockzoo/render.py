@@ -1,0 +1,436 @@
+"""Frames, windows and videos of one flockzoo world.
+
+``render_frame`` draws a scenario and its robots into an RGB ``uint8`` array with PIL's
+``ImageDraw`` (about a millisecond per frame at n = 100, fast enough to record every step);
+it backs ``render_mode="rgb_array"``. :class:`HumanViewer` shows such frames in a matplotlib
+window for ``render_mode="human"``. :func:`save_gif` and :func:`save_mp4` write episodes.
+
+What a frame shows (world y axis up, as in the world):
+
+* grey: outside the arena and its holes; white: the arena; dark grey: obstacles;
+* a thin grey outline: the spawn region; a blue polyline: the navigation path;
+  a translucent green disc: the goal region;
+* robots as discs coloured by heading on the hue circle (0 rad = red, pi/2 = yellow-green,
+  pi = cyan, 3 pi/2 = violet), so an aligned flock is one colour, with a dark heading tick
+  from the centre to the rim; optional LiDAR beams as thin red lines and optional trails.
+
+Pillow and matplotlib are optional (``pip install "flockzoo[render]"``) and imported only
+inside the functions that need them, so ``import flockzoo.render`` works headless.
+
+The scenario is used by duck typing: any object with ``arena`` (shapely Polygon),
+``obstacles`` (sequence of Polygons), ``path`` (LineString), ``spawn_region`` (Polygon),
+``goal_radius`` (float), ``goal`` (array ``(2,)``) and ``bounds`` (minx, miny, maxx, maxy).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from PIL import ImageDraw
+
+__all__ = [
+    "MARGIN",
+    "HumanViewer",
+    "RenderableScenario",
+    "heading_colors",
+    "render_frame",
+    "save_gif",
+    "save_mp4",
+]
+
+_INSTALL_HINT = 'pip install "flockzoo[render]"'
+
+MARGIN = 0.03
+"""Blank border around the scenario bounds, as a fraction of their longest side."""
+
+_OUTSIDE = (170, 170, 170)
+_FREE = (255, 255, 255)
+_OBSTACLE = (60, 60, 64)
+_PATH = (40, 90, 200)
+_SPAWN = (120, 120, 120)
+_GOAL_FILL = (40, 180, 80, 70)
+_GOAL_EDGE = (30, 140, 60)
+_BEAM = (230, 60, 60, 110)
+_TICK = (20, 20, 20)
+_MIN_ROBOT_PX = 2.0
+
+
+class RenderableScenario(Protocol):
+    """What :func:`render_frame` reads from a scenario (``flockzoo.geometry.Scenario`` fits)."""
+
+    @property
+    def arena(self) -> Any: ...  # shapely Polygon
+    @property
+    def obstacles(self) -> Sequence[Any]: ...  # shapely Polygons
+    @property
+    def path(self) -> Any: ...  # shapely LineString
+    @property
+    def spawn_region(self) -> Any: ...  # shapely Polygon
+    @property
+    def goal_radius(self) -> float: ...
+    @property
+    def goal(self) -> np.ndarray: ...  # (2,)
+    @property
+    def bounds(self) -> tuple[float, float, float, float]: ...
+
+
+def _require_pil() -> tuple[Any, Any]:
+    """Import Pillow's ``Image`` and ``ImageDraw`` or fail with the install hint."""
+    try:
+        from PIL import Image, ImageDraw
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError(f"flockzoo rendering needs Pillow: {_INSTALL_HINT}") from err
+    return Image, ImageDraw
+
+
+class _Viewport:
+    """World [m] to pixel transform: uniform scale, y axis flipped so world y points up."""
+
+    def __init__(self, bounds: tuple[float, float, float, float], size: int) -> None:
+        minx, miny, maxx, maxy = (float(v) for v in bounds)
+        span = max(maxx - minx, maxy - miny)
+        if not math.isfinite(span) or span <= 0:
+            raise ValueError(f"scenario bounds must have a positive extent, got {bounds}")
+        pad = MARGIN * span
+        self.x0 = minx - pad
+        self.y1 = maxy + pad
+        self.scale = size / (span + 2 * pad)  # pixels per metre
+        self.width = max(1, round((maxx - minx + 2 * pad) * self.scale))
+        self.height = max(1, round((maxy - miny + 2 * pad) * self.scale))
+
+    def to_pixel(self, xy: np.ndarray) -> np.ndarray:
+        """``(..., 2)`` world points -> ``(..., 2)`` float pixel coordinates (column, row)."""
+        xy = np.asarray(xy, dtype=np.float64)
+        col = (xy[..., 0] - self.x0) * self.scale
+        row = (self.y1 - xy[..., 1]) * self.scale
+        return np.stack([col, row], axis=-1)
+
+
+def heading_colors(theta: np.ndarray) -> np.ndarray:
+    """Robot colours by heading: hue = theta / (2 pi) on the HSV circle.
+
+    Args:
+        theta: ``(n,)`` headings [rad].
+
+    Returns:
+        ``(n, 3)`` ``uint8`` RGB colours.
+    """
+    h = np.mod(np.asarray(theta, dtype=np.float64), 2 * np.pi) / (2 * np.pi) * 6.0  # (n,)
+    s, v = 0.85, 0.92
+    i = np.floor(h).astype(np.int64) % 6
+    f = h - np.floor(h)
+    p = np.full_like(h, v * (1 - s))
+    q = v * (1 - s * f)
+    t = v * (1 - s * (1 - f))
+    vv = np.full_like(h, v)
+    table = np.stack(
+        [
+            np.stack([vv, t, p], -1),
+            np.stack([q, vv, p], -1),
+            np.stack([p, vv, t], -1),
+            np.stack([p, q, vv], -1),
+            np.stack([t, p, vv], -1),
+            np.stack([vv, p, q], -1),
+        ]
+    )  # (6, n, 3)
+    rgb = table[i, np.arange(h.shape[0])]  # (n, 3)
+    return np.round(rgb * 255).astype(np.uint8)
+
+
+def _rings(geom: Any) -> Iterable[tuple[np.ndarray, list[np.ndarray]]]:
+    """(exterior, holes) coordinate arrays of each polygon in ``geom`` (Polygon or Multi)."""
+    if geom is None or geom.is_empty:
+        return
+    for poly in getattr(geom, "geoms", (geom,)):
+        if poly.geom_type != "Polygon":
+            continue
+        holes = [np.asarray(r.coords) for r in poly.interiors]
+        yield np.asarray(poly.exterior.coords), holes
+
+
+def _lines(geom: Any) -> Iterable[np.ndarray]:
+    """Coordinate arrays of each line in ``geom`` (LineString or MultiLineString)."""
+    if geom is None or geom.is_empty:
+        return
+    for line in getattr(geom, "geoms", (geom,)):
+        yield np.asarray(line.coords)
+
+
+def _flat(px: np.ndarray) -> list[float]:
+    """``(k, 2)`` pixel coordinates -> the flat ``[x0, y0, x1, y1, ...]`` list PIL wants."""
+    return px.reshape(-1).tolist()
+
+
+def _draw_scenario(
+    draw: ImageDraw.ImageDraw, scenario: RenderableScenario, view: _Viewport, lw: int
+) -> None:
+    for ext, holes in _rings(scenario.arena):
+        draw.polygon(_flat(view.to_pixel(ext)), fill=_FREE)
+        for hole in holes:
+            draw.polygon(_flat(view.to_pixel(hole)), fill=_OUTSIDE)
+    for obstacle in scenario.obstacles:
+        for ext, holes in _rings(obstacle):
+            draw.polygon(_flat(view.to_pixel(ext)), fill=_OBSTACLE)
+            for hole in holes:
+                draw.polygon(_flat(view.to_pixel(hole)), fill=_FREE)
+    for ext, _ in _rings(scenario.spawn_region):
+        draw.line(_flat(view.to_pixel(ext)), fill=_SPAWN, width=max(1, lw // 2))
+    for coords in _lines(scenario.path):
+        draw.line(_flat(view.to_pixel(coords)), fill=_PATH, width=lw, joint="curve")
+    gx, gy = view.to_pixel(np.asarray(scenario.goal, dtype=np.float64)[:2])
+    gr = float(scenario.goal_radius) * view.scale
+    draw.ellipse(
+        (gx - gr, gy - gr, gx + gr, gy + gr), fill=_GOAL_FILL, outline=_GOAL_EDGE, width=lw
+    )
+
+
+def render_frame(
+    scenario: RenderableScenario,
+    poses: np.ndarray,
+    robot_radius: float,
+    *,
+    lidar: np.ndarray | None = None,
+    size: int = 600,
+    trail: np.ndarray | None = None,
+) -> np.ndarray:
+    """Draw one world: arena, obstacles, path, spawn and goal regions, robots.
+
+    Args:
+        scenario: the world's geometry (see :class:`RenderableScenario`).
+        poses: ``(n, 3)`` robot poses ``[x, y, theta]`` [m, m, rad].
+        robot_radius: body radius [m]; robots are drawn at least 2 px in radius.
+        lidar: optional ``(n, beams)`` ranges [m]; beam ``k`` points at
+            ``theta + 2 pi k / beams`` (beam 0 along the heading, counter-clockwise).
+        size: length in pixels of the image's longest side; the other side follows the
+            aspect ratio of ``scenario.bounds`` (plus a :data:`MARGIN` border).
+        trail: optional ``(T, n, 2)`` past positions [m], drawn as one line per robot.
+
+    Returns:
+        ``(H, W, 3)`` ``uint8`` RGB image with ``max(H, W) == size``; image up is world +y.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise ValueError(f"poses must have shape (n, 3) [x, y, theta], got {poses.shape}")
+    n = poses.shape[0]
+    if not isinstance(size, (int, np.integer)) or size < 8:
+        raise ValueError(f"size must be an int >= 8 pixels, got {size!r}")
+    if lidar is not None:
+        lidar = np.asarray(lidar, dtype=np.float64)
+        if lidar.ndim != 2 or lidar.shape[0] != n or lidar.shape[1] < 1:
+            raise ValueError(f"lidar must have shape (n={n}, beams), got {lidar.shape}")
+    if trail is not None:
+        trail = np.asarray(trail, dtype=np.float64)
+        if trail.ndim != 3 or trail.shape[1:] != (n, 2):
+            raise ValueError(f"trail must have shape (T, n={n}, 2), got {trail.shape}")
+
+    Image, ImageDraw = _require_pil()
+    view = _Viewport(scenario.bounds, int(size))
+    lw = max(1, round(view.width / 300 if view.width > view.height else view.height / 300))
+    img = Image.new("RGB", (view.width, view.height), _OUTSIDE)
+    draw = ImageDraw.Draw(img, "RGBA")  # RGBA drawing blends translucent fills into RGB
+    _draw_scenario(draw, scenario, view, lw)
+
+    if n == 0:
+        return np.asarray(img)
+    xy = poses[:, :2]  # (n, 2)
+    theta = poses[:, 2]  # (n,)
+    colors = heading_colors(theta)  # (n, 3)
+    centre = view.to_pixel(xy)  # (n, 2)
+
+    if trail is not None and trail.shape[0] >= 2:
+        tpx = view.to_pixel(trail)  # (T, n, 2)
+        faded = (0.5 * colors + 0.5 * 255).astype(np.uint8)  # (n, 3)
+        for i in range(n):
+            draw.line(_flat(tpx[:, i]), fill=tuple(faded[i].tolist()), width=max(1, lw // 2))
+
+    if lidar is not None:
+        beams = lidar.shape[1]
+        angles = theta[:, None] + 2 * np.pi * np.arange(beams) / beams  # (n, beams)
+        ends = xy[:, None, :] + lidar[..., None] * np.stack(
+            [np.cos(angles), np.sin(angles)], axis=-1
+        )  # (n, beams, 2)
+        epx = view.to_pixel(ends)  # (n, beams, 2)
+        # One polyline per robot, centre -> end 0 -> centre -> end 1 ..., a star of beams:
+        # the same pixels as n * beams separate lines at a fraction of the calls.
+        star = np.empty((n, 2 * beams + 1, 2))
+        star[:, 0::2] = centre[:, None, :]
+        star[:, 1::2] = epx
+        for i in range(n):
+            draw.line(_flat(star[i]), fill=_BEAM, width=1)
+
+    r = max(_MIN_ROBOT_PX, float(robot_radius) * view.scale)
+    tips = centre + r * np.stack([np.cos(theta), -np.sin(theta)], axis=-1)  # (n, 2), y down
+    tick_w = max(1, round(r / 4))
+    for (cx, cy), (tx, ty), c in zip(centre.tolist(), tips.tolist(), colors.tolist(), strict=True):
+        draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=tuple(c), outline=_TICK)
+        draw.line((cx, cy, tx, ty), fill=_TICK, width=tick_w)
+    return np.asarray(img)
+
+
+class HumanViewer:
+    """A matplotlib window showing frames as they come (``render_mode="human"``).
+
+    The first :meth:`show` opens the window (interactive mode) and creates one image artist;
+    later calls only swap its pixels, so showing a frame costs a redraw, not a new plot.
+    Closing the window by hand is fine: the next :meth:`show` opens a new one.
+    """
+
+    def __init__(self, title: str = "flockzoo", pause: float = 1e-3) -> None:
+        """
+        Args:
+            title: window title.
+            pause: seconds given to the GUI event loop after each frame.
+        """
+        self.title = title
+        self.pause = pause
+        self._plt: Any = None
+        self._fig: Any = None
+        self._image: Any = None
+
+    def _open(self, frame: np.ndarray) -> None:
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError as err:  # pragma: no cover - depends on the environment
+            raise ImportError(f"the human viewer needs matplotlib: {_INSTALL_HINT}") from err
+        self._plt = plt
+        plt.ion()
+        height, width = frame.shape[:2]
+        dpi = 100
+        self._fig = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+        if self._fig.canvas.manager is not None:
+            self._fig.canvas.manager.set_window_title(self.title)
+        ax = self._fig.add_axes((0.0, 0.0, 1.0, 1.0))
+        ax.set_axis_off()
+        self._image = ax.imshow(frame, interpolation="nearest")
+        self._fig.show()
+
+    @property
+    def is_open(self) -> bool:
+        """Whether the window exists (it may have been closed by the user)."""
+        return self._fig is not None and self._plt.fignum_exists(self._fig.number)
+
+    def show(self, frame: np.ndarray) -> None:
+        """Display an ``(H, W, 3)`` ``uint8`` frame, reusing the window and image artist."""
+        frame = np.asarray(frame)
+        if frame.ndim != 3 or frame.shape[2] != 3:
+            raise ValueError(f"frame must have shape (H, W, 3), got {frame.shape}")
+        if not self.is_open:
+            self._open(frame)
+        elif self._image.get_array().shape != frame.shape:
+            height, width = frame.shape[:2]
+            self._image.set_extent((-0.5, width - 0.5, height - 0.5, -0.5))
+            self._image.axes.set_xlim(-0.5, width - 0.5)
+            self._image.axes.set_ylim(height - 0.5, -0.5)
+            self._image.set_data(frame)
+        else:
+            self._image.set_data(frame)
+        self._fig.canvas.draw_idle()
+        self._fig.canvas.flush_events()
+        if self.pause > 0 and self._plt.get_backend().lower() != "agg":
+            self._plt.pause(self.pause)
+
+    def close(self) -> None:
+        """Close the window; safe to call more than once."""
+        if self._fig is not None:
+            self._plt.close(self._fig)
+        self._fig = None
+        self._image = None
+
+    def __enter__(self) -> HumanViewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _check_frames(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Validate a non-empty sequence of equal-shape ``(H, W, 3)`` ``uint8`` frames."""
+    out = [np.asarray(f) for f in frames]
+    if not out:
+        raise ValueError("no frames to save")
+    shape = out[0].shape
+    for k, f in enumerate(out):
+        if f.dtype != np.uint8 or f.ndim != 3 or f.shape[2] != 3:
+            raise ValueError(f"frame {k} must be an (H, W, 3) uint8 array, got {f.shape} {f.dtype}")
+        if f.shape != shape:
+            raise ValueError(f"frame {k} has shape {f.shape}, frame 0 has {shape}")
+    return out
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> Path:
+    """Write frames as a looping, palette-optimised GIF with Pillow.
+
+    Pillow merges consecutive identical frames into one longer frame, so the file can hold
+    fewer frames than given while playing for the same total time.
+
+    Args:
+        frames: ``(H, W, 3)`` ``uint8`` frames, all the same shape (e.g. from
+            :func:`render_frame`).
+        path: output file; parent folders are created.
+        fps: frames per second (GIF delays are whole hundredths of a second).
+
+    Returns:
+        The path written.
+    """
+    if fps <= 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    arrays = _check_frames(frames)
+    Image, _ = _require_pil()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f) for f in arrays]
+    images[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=max(10, round(1000 / fps)),
+        loop=0,
+        optimize=True,
+    )
+    return path
+
+
+def save_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> Path:
+    """Write frames as an H.264 MP4 through imageio's ffmpeg plugin.
+
+    Frames with an odd width or height are padded by one white pixel (H.264 with yuv420p
+    needs even sizes).
+
+    Args:
+        frames: ``(H, W, 3)`` ``uint8`` frames, all the same shape.
+        path: output file; parent folders are created.
+        fps: frames per second.
+
+    Returns:
+        The path written.
+
+    Raises:
+        RuntimeError: imageio or its ffmpeg backend is not installed.
+    """
+    if fps <= 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    arrays = _check_frames(frames)
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the backend imageio needs for MP4)
+    except ImportError as err:
+        raise RuntimeError(
+            "saving MP4 needs imageio with ffmpeg: pip install imageio imageio-ffmpeg "
+            "(or use save_gif)"
+        ) from err
+    height, width = arrays[0].shape[:2]
+    pad = ((0, height % 2), (0, width % 2), (0, 0))
+    odd = height % 2 == 1 or width % 2 == 1
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with imageio.get_writer(path, format="FFMPEG", fps=fps, macro_block_size=1) as writer:
+        for f in arrays:
+            writer.append_data(np.pad(f, pad, constant_values=255) if odd else f)
+    return path

@@ -1,0 +1,229 @@
+"""flockzoo.render: frames, the human viewer, GIF/MP4 writing."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point, Polygon, box
+
+from flockzoo import render
+from flockzoo.render import MARGIN, HumanViewer, heading_colors, render_frame, save_gif, save_mp4
+
+
+@dataclass(frozen=True)
+class StandInScenario:
+    """The slice of ``flockzoo.geometry.Scenario`` that rendering reads."""
+
+    arena: Polygon
+    obstacles: tuple[Polygon, ...]
+    path: LineString
+    spawn_region: Polygon
+    goal_radius: float
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.asarray(self.path.coords[-1], dtype=np.float64)
+
+    @property
+    def goal_region(self) -> Polygon:
+        return Point(self.goal).buffer(self.goal_radius)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        return self.arena.bounds
+
+
+def make_scenario(width: float = 20.0, height: float = 10.0) -> StandInScenario:
+    return StandInScenario(
+        arena=box(0, 0, width, height),
+        obstacles=(box(0.45 * width, 0.3 * height, 0.55 * width, 0.6 * height),),
+        path=LineString([(1, 1), (0.5 * width, 0.8 * height), (width - 2, height - 2)]),
+        spawn_region=box(0.5, 0.5, 3, 3),
+        goal_radius=1.0,
+    )
+
+
+def expected_pixel(scenario: StandInScenario, size: int, x: float, y: float) -> tuple[int, int]:
+    """(row, col) of a world point, from the documented layout: MARGIN border, y up."""
+    minx, miny, maxx, maxy = scenario.bounds
+    span = max(maxx - minx, maxy - miny)
+    pad = MARGIN * span
+    scale = size / (span + 2 * pad)
+    return int((maxy + pad - y) * scale), int((x - minx + pad) * scale)
+
+
+def test_shape_dtype_and_aspect() -> None:
+    wide = render_frame(make_scenario(20, 10), np.zeros((0, 3)), 0.1, size=200)
+    assert wide.dtype == np.uint8
+    assert wide.ndim == 3 and wide.shape[2] == 3
+    assert wide.shape[1] == 200
+    assert wide.shape[0] == pytest.approx(200 * (10 + 1.2) / (20 + 1.2), abs=1)
+    tall = render_frame(make_scenario(5, 15), np.zeros((0, 3)), 0.1, size=150)
+    assert tall.shape[0] == 150
+    assert tall.shape[1] == pytest.approx(150 * (5 + 0.9) / (15 + 0.9), abs=1)
+
+
+def test_background_layers() -> None:
+    sc = make_scenario()
+    img = render_frame(sc, np.zeros((0, 3)), 0.1, size=400)
+    assert tuple(img[0, 0]) == render._OUTSIDE  # margin is outside the arena
+    r, c = expected_pixel(sc, 400, 15.0, 2.0)
+    assert tuple(img[r, c]) == render._FREE
+    r, c = expected_pixel(sc, 400, 10.0, 4.5)  # obstacle centre
+    assert tuple(img[r, c]) == render._OBSTACLE
+    r, c = expected_pixel(sc, 400, 18.0, 7.4)  # goal disc, off the path: green over white
+    g = img[r, c].astype(int)
+    assert g[1] > g[0] and g[1] > g[2] and tuple(g) != render._FREE
+
+
+def test_robot_drawn_in_its_heading_colour_with_y_up() -> None:
+    sc = make_scenario()
+    size = 400
+    x, y, theta = 3.0, 8.0, 0.0  # upper-left of the arena, heading +x
+    img = render_frame(sc, np.array([[x, y, theta]]), robot_radius=0.5, size=size)
+    colour = tuple(heading_colors(np.array([theta]))[0])
+    r, c = expected_pixel(sc, size, x - 0.25, y)  # behind the centre: off the heading tick
+    assert tuple(img[r, c]) == colour
+    mirrored_r, _ = expected_pixel(sc, size, x - 0.25, 10.0 - y)
+    assert tuple(img[mirrored_r, c]) != colour
+    assert r < img.shape[0] / 2  # world up is image up
+    # the heading tick is dark and points along +x
+    r_tip, c_tip = expected_pixel(sc, size, x + 0.35, y)
+    assert img[r_tip, c_tip].astype(int).sum() < 3 * 80
+
+
+def test_heading_colours_differ_and_wrap() -> None:
+    cols = heading_colors(np.array([0.0, np.pi / 2, np.pi, 2 * np.pi, -np.pi]))
+    assert cols.shape == (5, 3) and cols.dtype == np.uint8
+    assert tuple(cols[0]) == tuple(cols[3])  # 0 and 2 pi
+    assert tuple(cols[2]) == tuple(cols[4])  # pi and -pi
+    assert len({tuple(c) for c in cols[:3]}) == 3
+
+
+def test_different_poses_give_different_frames() -> None:
+    sc = make_scenario()
+    a = render_frame(sc, np.array([[5.0, 5.0, 0.0], [7.0, 5.0, 1.0]]), 0.2, size=300)
+    b = render_frame(sc, np.array([[5.0, 5.0, 0.0], [7.0, 6.0, 1.0]]), 0.2, size=300)
+    c = render_frame(sc, np.array([[5.0, 5.0, 0.0], [7.0, 5.0, 2.5]]), 0.2, size=300)
+    assert not np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.array_equal(a, render_frame(sc, np.array([[5, 5, 0], [7, 5, 1.0]]), 0.2, size=300))
+
+
+def test_lidar_and_trail() -> None:
+    sc = make_scenario()
+    rng = np.random.default_rng(0)
+    n, beams = 12, 36
+    poses = np.c_[rng.uniform(4, 16, (n, 2)) * [1, 0.5], rng.uniform(-np.pi, np.pi, n)]
+    plain = render_frame(sc, poses, 0.105, size=300)
+    lidar = rng.uniform(0.12, 3.5, (n, beams))
+    trail = poses[None, :, :2] + np.linspace(-1, 0, 8)[:, None, None]
+    drawn = render_frame(sc, poses, 0.105, lidar=lidar, trail=trail, size=300)
+    assert drawn.shape == plain.shape
+    assert not np.array_equal(drawn, plain)
+
+
+def test_lidar_beam_zero_is_along_heading() -> None:
+    sc = make_scenario()
+    pose = np.array([[12.0, 2.0, np.pi / 2]])  # heading +y
+    lidar = np.full((1, 4), 0.01)
+    lidar[0, 0] = 3.0  # only beam 0 is long
+    img = render_frame(sc, pose, 0.1, lidar=lidar, size=400)
+    up_r, up_c = expected_pixel(sc, 400, 12.0, 4.0)
+    down_r, down_c = expected_pixel(sc, 400, 12.0, 0.5)
+    assert tuple(img[up_r, up_c]) != render._FREE
+    assert tuple(img[down_r, down_c]) == render._FREE
+
+
+def test_bad_inputs_raise() -> None:
+    sc = make_scenario()
+    with pytest.raises(ValueError, match="poses"):
+        render_frame(sc, np.zeros((3, 2)), 0.1)
+    with pytest.raises(ValueError, match="lidar"):
+        render_frame(sc, np.zeros((3, 3)), 0.1, lidar=np.ones((2, 8)))
+    with pytest.raises(ValueError, match="trail"):
+        render_frame(sc, np.zeros((3, 3)), 0.1, trail=np.ones((5, 3, 3)))
+    with pytest.raises(ValueError, match="size"):
+        render_frame(sc, np.zeros((3, 3)), 0.1, size=0)
+
+
+def test_missing_pillow_gives_install_hint(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "PIL", None)
+    with pytest.raises(ImportError, match=r"flockzoo\[render\]"):
+        render_frame(make_scenario(), np.zeros((1, 3)), 0.1)
+
+
+def test_import_is_lazy() -> None:
+    code = (
+        "import sys, flockzoo.render; "
+        "assert 'PIL' not in sys.modules and 'matplotlib' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def _frames(k: int) -> list[np.ndarray]:
+    sc = make_scenario()
+    return [render_frame(sc, np.array([[2.0 + i, 5.0, 0.3 * i]]), 0.3, size=120) for i in range(k)]
+
+
+def test_save_gif_round_trip(tmp_path: Path) -> None:
+    from PIL import Image
+
+    frames = _frames(5)
+    out = save_gif(frames, tmp_path / "sub" / "episode.gif", fps=20)
+    assert out == tmp_path / "sub" / "episode.gif" and out.is_file()
+    with Image.open(out) as gif:
+        assert gif.format == "GIF"
+        assert gif.n_frames == 5
+        assert gif.size == (frames[0].shape[1], frames[0].shape[0])
+        assert gif.info.get("loop") == 0
+        assert gif.info.get("duration") == 50
+
+
+def test_save_rejects_bad_frames(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="no frames"):
+        save_gif([], tmp_path / "x.gif")
+    with pytest.raises(ValueError, match="uint8"):
+        save_gif([np.zeros((4, 4, 3))], tmp_path / "x.gif")
+    with pytest.raises(ValueError, match="shape"):
+        save_gif([np.zeros((4, 4, 3), np.uint8), np.zeros((4, 5, 3), np.uint8)], tmp_path / "x")
+
+
+_HAS_FFMPEG = importlib.util.find_spec("imageio_ffmpeg") is not None
+
+
+@pytest.mark.skipif(_HAS_FFMPEG, reason="imageio-ffmpeg is installed")
+def test_save_mp4_without_ffmpeg_says_how_to_install(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match="imageio-ffmpeg"):
+        save_mp4(_frames(2), tmp_path / "episode.mp4")
+
+
+@pytest.mark.skipif(not _HAS_FFMPEG, reason="needs imageio-ffmpeg")
+def test_save_mp4(tmp_path: Path) -> None:
+    out = save_mp4(_frames(3), tmp_path / "episode.mp4")
+    assert out.stat().st_size > 0
+
+
+def test_human_viewer_reuses_its_image(monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    frames = _frames(2)
+    with HumanViewer(title="test") as viewer:
+        viewer.show(frames[0])
+        assert viewer.is_open
+        artist = viewer._image
+        viewer.show(frames[1])
+        assert viewer._image is artist
+        np.testing.assert_array_equal(artist.get_array(), frames[1])
+        smaller = frames[1][:50, :60]
+        viewer.show(smaller)
+        assert viewer._image is artist
+    assert not viewer.is_open
+    viewer.close()  # idempotent
