@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -127,7 +128,17 @@ def test_bad_actions_raise():
         core.step(bad)
 
 
-@pytest.mark.parametrize("kwargs", [{"n_agents": 0}, {"num_envs": 0}, {"n_agents": 10**5}])
-def test_impossible_population_raises(kwargs):
-    with pytest.raises(ValueError):
+EXAMPLE = Path(__file__).parents[1] / "examples" / "scenarios" / "custom.geojson"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"n_agents": 0}, "n_agents"),
+        ({"num_envs": 0}, "num_envs"),
+        ({"n_agents": 500, "scenario": EXAMPLE}, "500"),
+    ],
+)
+def test_impossible_population_raises(kwargs, message):
+    with pytest.raises(ValueError, match=message):
         BatchedFlock(**kwargs)
