@@ -182,12 +182,15 @@ SIDE_AISLE = 1.0
 
 @register("warehouse")
 def build_warehouse(n_agents: int, seed: int, robot_radius: float) -> Scenario:
-    """Rack aisles: a staging area, a field of racks split by a main cross-aisle, a dock.
+    """Rack aisles: a staging area, then a field of racks split by a main cross-aisle.
 
     Robots spawn in the open staging area at the west end; the path runs straight east down
-    the main cross-aisle (width ``max(2.5, 0.6 spawn_side + 1.5)`` m) to the dock at the east
-    end. On both sides of the cross-aisle stand columns of long thin racks (0.4 m x 3 m) with
-    1.0 m aisles between them, so the flock passes a row of openings it must not wander into.
+    the main cross-aisle (width ``max(2.5, 0.6 spawn_side + 1.5)`` m, narrower than a large
+    flock) to the goal near the east wall. On both sides of the cross-aisle stand columns of
+    long thin racks (0.4 m x 3 m) with 1.0 m aisles between them, from 0.5 m past the spawn
+    square to 1 m from the east wall, except racks that would come within 0.2 m of the goal
+    disc; 1 m side aisles run along the long walls. The flock passes a row of openings it
+    must not wander into.
     """
     s, length, g = (spawn_side(n_agents, robot_radius), path_length(n_agents, robot_radius),
                     goal_radius(n_agents, robot_radius))
@@ -196,13 +199,15 @@ def build_warehouse(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     start = (0.5 + 0.5 * s, 0.5 * height)
     goal = (start[0] + length, start[1])
     width = goal[0] + g + 1.0
-    field_start, field_end = 0.5 + s + 0.5, goal[0] - g - 0.5
+    field_start, field_end = 0.5 + s + 0.5, width - SIDE_AISLE
+    goal_clear = Point(goal).buffer(g + 0.2)
     racks: list[Polygon] = []
     x = field_start
     while x + RACK_DEPTH <= field_end + 1e-9:
-        racks.append(box(x, SIDE_AISLE, x + RACK_DEPTH, SIDE_AISLE + RACK_LENGTH))
-        racks.append(box(x, height - SIDE_AISLE - RACK_LENGTH, x + RACK_DEPTH,
-                         height - SIDE_AISLE))
+        for y0 in (SIDE_AISLE, height - SIDE_AISLE - RACK_LENGTH):
+            rack = box(x, y0, x + RACK_DEPTH, y0 + RACK_LENGTH)
+            if not rack.intersects(goal_clear):
+                racks.append(rack)
         x += RACK_DEPTH + AISLE_WIDTH
     return Scenario(name="warehouse", arena=box(0.0, 0.0, width, height),
                     obstacles=tuple(racks), path=LineString([start, goal]),

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import shapely
+import shapely.errors
 import shapely.wkt
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box, shape
 from shapely.ops import unary_union
