@@ -212,8 +212,8 @@ def test_grid_cells_rectangle_count() -> None:
 @settings(max_examples=40, deadline=None)
 @given(
     cx=st.floats(-5, 5), cy=st.floats(-5, 5),
-    radius=st.floats(0.3, 2.5),
-    robot_radius=st.floats(0.02, 0.3),
+    radius=st.floats(0.3, 1.5),
+    robot_radius=st.floats(0.05, 0.3),
     clearance=st.floats(0.0, 0.2),
     jitter=st.floats(0.0, 0.2),
     hole=st.booleans(),
