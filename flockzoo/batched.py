@@ -26,6 +26,7 @@ import torch
 from flockzoo import metrics, scenarios, task
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
+from flockzoo.sim.path import PathGeometry
 from flockzoo.sim.world import World
 
 INFO_KEYS = (
@@ -113,7 +114,7 @@ class BatchedFlock:
             dtype=dtype,
             backend=backend,
         )
-        self.path = task.PathGeometry(self.scenario.path_points(), self.device, dtype)
+        self.path = PathGeometry(self.scenario.path_points(), self.device, dtype)
         self.layout = task.ObservationLayout(self.config.lidar_beams)
         self.obs_dim = self.layout.size
         k = task.grid_size(n_agents)
@@ -174,7 +175,8 @@ class BatchedFlock:
         if tuple(action.shape) != expected:
             raise ValueError(f"action must have shape {expected}, got {tuple(action.shape)}")
         action = action.to(self.world.dtype)
-        if not bool(torch.isfinite(action).all()):
+        finite = np.isfinite(action.numpy()) if action.device.type == "cpu" else None
+        if not (finite.all() if finite is not None else bool(torch.isfinite(action).all())):
             bad = (~torch.isfinite(action)).any(-1).nonzero()[0].tolist()
             raise ValueError(f"action of world {bad[0]}, robot {bad[1]} is not finite (NaN or inf)")
         if self._obs is None:
@@ -186,30 +188,33 @@ class BatchedFlock:
             device=self.device,
             dtype=self.world.dtype,
         )
-        prev = self.world.pos
-        self.world.step(action, u)
         world = self.world
-        self.travelled = self.travelled + (world.pos - prev).norm(dim=-1)
-        self.steps = self.steps + 1
+        prev = world.pos
+        world.step(action, u)
+        self.travelled += (world.pos - prev).norm(dim=-1)
+        self.steps += 1
 
-        path_angle, _ = self.path.project(world.pos)
+        # one path query for every robot and, as point n, the flock centroid
+        centroid = world.pos.mean(1, keepdim=True)  # (B, 1, 2)
+        angles, arcs = self.path.project(torch.cat((world.pos, centroid), dim=1))
+        path_angle = angles[:, :-1]
         self._obs = self._observe(path_angle)
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
         rew = task.reward(aligned, action, self.config)
 
-        centroid = world.pos.mean(1)  # (B, 2)
-        at_goal = (centroid - self.path.goal).norm(dim=-1) <= self._goal_radius
-        self.goal_reached = self.goal_reached | at_goal
+        at_goal = (centroid[:, 0] - self.path.goal).norm(dim=-1) <= self._goal_radius
+        self.goal_reached |= at_goal
         terminated = at_goal
         truncated = (self.steps >= self.config.max_cycles) & ~terminated
 
-        info = metrics.flock_metrics(world.pos, world.theta, path_angle)
-        _, centroid_arc = self.path.project(centroid)
+        info: dict[str, torch.Tensor] = dict(
+            metrics.flock_metrics(world.pos, world.theta, path_angle)
+        )
         dtype = world.dtype
         info.update(
             robot_collisions=world.robot_contact.sum(-1).to(dtype),
             wall_collisions=world.wall_contact.sum(-1).to(dtype),
-            progress=centroid_arc / self.path.length,
+            progress=arcs[:, -1] / self.path.length,
             distance_travelled=self.travelled.mean(-1),
             goal_reached=self.goal_reached.to(dtype),
             time=self.steps.to(dtype) * self.config.dt,

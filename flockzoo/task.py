@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from flockzoo.config import FlockConfig
-from flockzoo.sim.dynamics import segment_offsets, wrap_angle
+from flockzoo.sim.dynamics import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -76,43 +76,6 @@ class ObservationLayout:
         low[self.lidar] = config.lidar_range_min / config.lidar_range_max
         low[self.speed] = 0.0
         return low, high
-
-
-class PathGeometry:
-    """The navigation path as tensors, for nearest-point queries in the hot loop.
-
-    ``vertices`` (P, 2); segments (P-1, 4); ``tangent`` (P-1,) direction of each segment;
-    ``start_length`` (P-1,) arc length at each segment start; ``length`` total [m].
-    """
-
-    def __init__(self, vertices: np.ndarray, device: torch.device, dtype: torch.dtype) -> None:
-        vertices = np.array(vertices, dtype=np.float64)
-        delta = np.diff(vertices, axis=0)
-        keep = np.hypot(delta[:, 0], delta[:, 1]) > 0
-        starts, ends = vertices[:-1][keep], vertices[1:][keep]
-        if len(starts) == 0:
-            raise ValueError("the navigation path has no segment of non-zero length")
-        seg_len = np.hypot(*(ends - starts).T)
-        self.segments = torch.as_tensor(np.hstack([starts, ends]), dtype=dtype, device=device)
-        self.tangent = torch.as_tensor(
-            np.arctan2(*(ends - starts).T[::-1]), dtype=dtype, device=device
-        )
-        self.seg_length = torch.as_tensor(seg_len, dtype=dtype, device=device)
-        self.start_length = torch.as_tensor(
-            np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]), dtype=dtype, device=device
-        )
-        self.length = float(seg_len.sum())
-        self.goal = torch.as_tensor(vertices[-1], dtype=dtype, device=device)
-
-    def project(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Nearest path point of each point: (tangent angle, arc length), both points.shape[:-1]."""
-        off = segment_offsets(points, self.segments)  # (..., P-1, 2)
-        nearest = (off * off).sum(-1).argmin(-1)  # (...)
-        seg = self.segments[nearest]  # (..., 4)
-        ab = seg[..., 2:] - seg[..., :2]
-        t = ((points - seg[..., :2]) * ab).sum(-1) / (self.seg_length[nearest] ** 2)
-        arc = self.start_length[nearest] + t.clamp(0.0, 1.0) * self.seg_length[nearest]
-        return self.tangent[nearest], arc
 
 
 def observe(

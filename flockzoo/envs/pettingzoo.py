@@ -115,7 +115,9 @@ class FlockParallelEnv(ParallelEnv):
         reward = result.reward[0].tolist()
         terminated = bool(result.terminated[0])
         truncated = bool(result.truncated[0])
-        info = {key: float(value[0]) for key, value in result.info.items()}
+        keys = list(result.info)
+        values = torch.stack([result.info[k][0] for k in keys]).tolist()
+        info = dict(zip(keys, values, strict=True))
         agents = self.agents
         observations = {a: obs[self._index[a]] for a in agents}
         rewards = {a: reward[self._index[a]] for a in agents}

@@ -121,11 +121,15 @@ class World:
                 result = step_numba(*args)
             else:
                 result = step_reference(*args)
-            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
-        self.pos = result.pos.to(self.dtype)
-        self.theta = result.theta.to(self.dtype)
-        self.v = result.v.to(self.dtype)
-        self.omega = result.omega.to(self.dtype)
+            result = StepResult(
+                *(torch.from_numpy(np.asarray(x)) for x in result[:4]),
+                torch.from_numpy(result.robot_contact),
+                torch.from_numpy(result.wall_contact),
+            )
+        dtype = self.dtype
+        self.pos, self.theta, self.v, self.omega = (
+            x if x.dtype == dtype else x.to(dtype) for x in result[:4]
+        )
         self.robot_contact = result.robot_contact
         self.wall_contact = result.wall_contact
 

@@ -1,0 +1,105 @@
+"""The navigation path as arrays, for nearest-point queries in the hot loop.
+
+Every step needs, for each robot (and the flock centroid), the nearest point of the path: its
+tangent direction is the alignment reference of the reward and the observation, its arc length
+is the progress metric. Two implementations with one contract: vectorized torch (any device)
+and a compiled loop (CPU, where torch's per-op overhead would dominate small flocks). The tests
+compare them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+import torch
+
+from flockzoo.sim.dynamics import segment_offsets
+
+
+@nb.njit(cache=True, nogil=True)
+def _project_kernel(points, segments, tangent, seg_length, start_length, out_angle, out_arc):
+    """points (m, 2); segments (P, 4); outputs (m,), written in place."""
+    for i in range(points.shape[0]):
+        px = points[i, 0]
+        py = points[i, 1]
+        best = math.inf
+        best_k = 0
+        best_t = 0.0
+        for k in range(segments.shape[0]):
+            x0 = segments[k, 0]
+            y0 = segments[k, 1]
+            ex = segments[k, 2] - x0
+            ey = segments[k, 3] - y0
+            t = ((px - x0) * ex + (py - y0) * ey) / (seg_length[k] * seg_length[k])
+            t = min(1.0, max(0.0, t))
+            dx = px - (x0 + t * ex)
+            dy = py - (y0 + t * ey)
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+                best_k = k
+                best_t = t
+        out_angle[i] = tangent[best_k]
+        out_arc[i] = start_length[best_k] + best_t * seg_length[best_k]
+
+
+class PathGeometry:
+    """A polyline path: ``segments`` (P, 4), ``tangent`` (P,) direction of each segment [rad],
+    ``seg_length`` / ``start_length`` (P,) [m], total ``length`` [m] and ``goal`` (2,)."""
+
+    def __init__(self, vertices: np.ndarray, device: torch.device, dtype: torch.dtype) -> None:
+        vertices = np.array(vertices, dtype=np.float64)
+        delta = np.diff(vertices, axis=0)
+        keep = np.hypot(delta[:, 0], delta[:, 1]) > 0
+        starts, ends = vertices[:-1][keep], vertices[1:][keep]
+        if len(starts) == 0:
+            raise ValueError("the navigation path has no segment of non-zero length")
+        seg_len = np.hypot(*(ends - starts).T)
+        self.device = torch.device(device)
+
+        def tensor(x: np.ndarray) -> torch.Tensor:
+            return torch.as_tensor(np.ascontiguousarray(x), dtype=dtype, device=self.device)
+
+        self.segments = tensor(np.hstack([starts, ends]))
+        self.tangent = tensor(np.arctan2(*(ends - starts).T[::-1]))
+        self.seg_length = tensor(seg_len)
+        self.start_length = tensor(np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]))
+        self.length = float(seg_len.sum())
+        self.goal = tensor(vertices[-1])
+
+    def project(
+        self, points: torch.Tensor, backend: str = "auto"
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Nearest path point of each point: (tangent angle, arc length), each points.shape[:-1].
+
+        backend: "auto" (compiled on CPU, torch elsewhere), "numba" or "torch".
+        """
+        if backend == "auto":
+            backend = "numba" if points.device.type == "cpu" else "torch"
+        if backend == "torch":
+            return self._project_torch(points)
+        flat = points.detach().reshape(-1, 2).contiguous()
+        angle = torch.empty(flat.shape[0], dtype=points.dtype)
+        arc = torch.empty(flat.shape[0], dtype=points.dtype)
+        _project_kernel(
+            flat.numpy(),
+            self.segments.numpy(),
+            self.tangent.numpy(),
+            self.seg_length.numpy(),
+            self.start_length.numpy(),
+            angle.numpy(),
+            arc.numpy(),
+        )
+        shape = points.shape[:-1]
+        return angle.reshape(shape), arc.reshape(shape)
+
+    def _project_torch(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        off = segment_offsets(points, self.segments)  # (..., P, 2)
+        nearest = (off * off).sum(-1).argmin(-1)  # (...)
+        seg = self.segments[nearest]  # (..., 4)
+        ab = seg[..., 2:] - seg[..., :2]
+        t = ((points - seg[..., :2]) * ab).sum(-1) / (self.seg_length[nearest] ** 2)
+        arc = self.start_length[nearest] + t.clamp(0.0, 1.0) * self.seg_length[nearest]
+        return self.tangent[nearest], arc
