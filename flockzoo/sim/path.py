@@ -34,8 +34,10 @@ def _project_kernel(points, segments, tangent, seg_length, start_length, out_ang
             ey = segments[k, 3] - y0
             t = ((px - x0) * ex + (py - y0) * ey) / (seg_length[k] * seg_length[k])
             t = min(1.0, max(0.0, t))
-            dx = px - (x0 + t * ex)
-            dy = py - (y0 + t * ey)
+            # same expression as segment_offsets, so ties (a point nearest to a shared
+            # vertex) round identically in both implementations
+            dx = (px - x0) - t * ex
+            dy = (py - y0) - t * ey
             d2 = dx * dx + dy * dy
             if d2 < best:
                 best = d2
@@ -47,7 +49,11 @@ def _project_kernel(points, segments, tangent, seg_length, start_length, out_ang
 
 class PathGeometry:
     """A polyline path: ``segments`` (P, 4), ``tangent`` (P,) direction of each segment [rad],
-    ``seg_length`` / ``start_length`` (P,) [m], total ``length`` [m] and ``goal`` (2,)."""
+    ``seg_length`` / ``start_length`` (P,) [m], total ``length`` [m] and ``goal`` (2,).
+
+    A point whose nearest path point is a vertex shared by two segments takes the tangent of
+    the earlier segment.
+    """
 
     def __init__(self, vertices: np.ndarray, device: torch.device, dtype: torch.dtype) -> None:
         vertices = np.array(vertices, dtype=np.float64)
@@ -97,7 +103,12 @@ class PathGeometry:
 
     def _project_torch(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         off = segment_offsets(points, self.segments)  # (..., P, 2)
-        nearest = (off * off).sum(-1).argmin(-1)  # (...)
+        dist2 = (off * off).sum(-1)
+        # ties (a point nearest to a shared vertex) go to the lowest segment index, as in
+        # the compiled loop; argmin alone does not promise which tied index it returns
+        index = torch.arange(dist2.shape[-1], device=points.device)
+        tied = dist2 <= dist2.min(-1, keepdim=True).values
+        nearest = torch.where(tied, index, dist2.shape[-1]).min(-1).values  # (...)
         seg = self.segments[nearest]  # (..., 4)
         ab = seg[..., 2:] - seg[..., :2]
         t = ((points - seg[..., :2]) * ab).sum(-1) / (self.seg_length[nearest] ** 2)
