@@ -1,0 +1,288 @@
+"""Compiled (numba) CPU kernels of the LiDAR described in :mod:`flockzoo.sim.lidar`.
+
+Why a kernel: testing every beam against every robot and every segment costs
+B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot this kernel
+
+1. drops every segment farther than ``range_max`` (point-segment distance) and every robot
+   whose disc starts beyond ``range_max``;
+2. tests a surviving object only on the beams inside the angular interval it subtends (the
+   arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
+3. skips the exact test of a beam whose current reading is already nearer than the object's
+   nearest point (occlusion). A disc narrower than half a beam spacing (a far neighbour)
+   can only be hit by the beam nearest its centre direction: that single beam is tested
+   branch-free.
+
+Visiting neighbours nearest first (a counting sort into distance buckets) was tried and
+measured slower: the saved ray tests cost less than the sort. What dominates is the
+per-neighbour angle (hence a polynomial atan2, no integer division, few branches).
+
+Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
+its error added as margin): they may admit a beam that misses, which the exact ray test then
+rejects, never the reverse. Numbers are computed in float64 whatever the input dtype and
+written into ``out`` (float32 or float64). Nothing is allocated per robot: scratch arrays are
+allocated once per chunk of robots, and readings go straight into the robot's row of ``out``.
+
+The geometric tolerances (``PARALLEL_EPS``, ``SEGMENT_EPS``) are shared with the torch and
+reference implementations so that all three agree on degenerate rays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+HALF_PI = 0.5 * math.pi
+PARALLEL_EPS = 1e-12
+"""|cross(beam, edge)| [m] at or below which a beam is treated as parallel to a segment."""
+SEGMENT_EPS = 1e-9
+"""Slack on the segment parameter s in [0, 1], so a ray through a shared corner never slips
+between the two segments meeting there because of rounding."""
+BEAM_EPS = 1e-6
+"""Margin [beam spacings] added on both sides of every culling interval."""
+ATAN_TOL = 1e-5
+"""Margin [rad] covering the error of :func:`fast_atan2` (max error 1.7e-6 rad, tested)."""
+ON_SEGMENT_EPS = 1e-12
+"""Distance [m] from a ray origin to a segment below which every beam is tested against it
+(the angular interval degenerates when the origin lies on the segment)."""
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def fast_atan2(y, x):
+    """atan2(y, x) [rad] to within 1.7e-6 rad, several times cheaper than libm's.
+
+    Octant reduction plus an odd degree-11 minimax polynomial of atan on [0, 1]. Used only
+    for culling intervals, which are widened by ``ATAN_TOL``; returns 0 for (0, 0).
+    """
+    ax = abs(x)
+    ay = abs(y)
+    mx = max(ax, ay)
+    if mx == 0.0:
+        return 0.0
+    a = min(ax, ay) / mx
+    s = a * a
+    r = a * (0.99997726 + s * (-0.33262347 + s * (0.19354346 + s * (
+        -0.11643287 + s * (0.05265332 + s * -0.01172120)))))
+    if ay > ax:
+        r = HALF_PI - r
+    if x < 0.0:
+        r = math.pi - r
+    if y < 0.0:
+        r = -r
+    return r
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _beam_range(u_lo, u_hi, n_beams, inv_n):
+    """The beams whose angle, in beam units from the heading, lies in [u_lo, u_hi]: returns
+    (first beam in [0, n_beams), count), to walk first, first + 1, ... modulo n_beams.
+
+    Floating-point reduction instead of integer ``%``: a 64-bit division per object costs
+    more than everything else it does. inv_n = 1 / n_beams.
+    """
+    base = math.floor(u_lo * inv_n) * n_beams
+    k0 = math.ceil(u_lo - base)
+    count = math.floor(u_hi - base) - k0 + 1.0
+    if count >= n_beams:
+        return 0, n_beams
+    if count <= 0.0:
+        return 0, 0
+    k = int(k0)
+    if k >= n_beams:
+        k -= n_beams
+    return k, int(count)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, b, i,
+               row, dir_x, dir_y):
+    """Readings of robot i of world b, written into ``row`` (n_beams,).
+
+    pos (B, n, 2) [m], theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab
+    (n_beams,) the cosines / sines of the beam offsets 2*pi*k/n_beams; dir_x, dir_y
+    (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors.
+    """
+    n = pos.shape[1]
+    n_beams = row.shape[0]
+    n_seg = segments.shape[0]
+    px = float(pos[b, i, 0])
+    py = float(pos[b, i, 1])
+    th = float(theta[b, i])
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
+        for k in range(n_beams):
+            row[k] = np.nan
+        return
+    ct = math.cos(th)
+    st = math.sin(th)
+    for k in range(n_beams):
+        row[k] = range_max
+        dir_x[k] = cos_tab[k] * ct - sin_tab[k] * st
+        dir_y[k] = sin_tab[k] * ct + cos_tab[k] * st
+    scale = n_beams / TWO_PI  # radians -> beam units
+    inv_n = 1.0 / n_beams
+    th_red = th - TWO_PI * math.floor(th / TWO_PI)  # keeps beam units bounded for any theta
+    margin = ATAN_TOL * scale + BEAM_EPS  # [beam units]
+
+    # --- wall / obstacle segments --------------------------------------------------------
+    rmax2 = range_max * range_max
+    for s in range(n_seg):
+        ax = float(segments[s, 0]) - px
+        ay = float(segments[s, 1]) - py
+        bx = float(segments[s, 2]) - px
+        by = float(segments[s, 3]) - py
+        # Bounding-box distance first: rejects most far segments before any division.
+        gx = max(min(ax, bx), -max(ax, bx), 0.0)
+        gy = max(min(ay, by), -max(ay, by), 0.0)
+        if not (gx * gx + gy * gy <= rmax2):  # also skips NaN segments
+            continue
+        ex = bx - ax
+        ey = by - ay
+        l2 = ex * ex + ey * ey
+        f = 0.0
+        if l2 > 0.0:
+            f = min(max(-(ax * ex + ay * ey) / l2, 0.0), 1.0)
+        cx = ax + f * ex
+        cy = ay + f * ey
+        dist2 = cx * cx + cy * cy
+        if not (dist2 <= rmax2):  # also skips NaN segments
+            continue
+        near = math.sqrt(dist2)
+        if near <= ON_SEGMENT_EPS:
+            k = 0
+            count = n_beams
+        else:
+            a0 = fast_atan2(ay, ax)
+            delta = fast_atan2(by, bx) - a0
+            if delta > math.pi:
+                delta -= TWO_PI
+            elif delta < -math.pi:
+                delta += TWO_PI
+            lo = a0 if delta >= 0.0 else a0 + delta
+            u_lo = (lo - th_red) * scale
+            k, count = _beam_range(u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams,
+                                   inv_n)
+        k -= 1
+        for _ in range(count):
+            k += 1
+            if k == n_beams:
+                k = 0
+            if row[k] <= near:  # occluded
+                continue
+            dx = dir_x[k]
+            dy = dir_y[k]
+            denom = dx * ey - dy * ex
+            cr_ad = ax * dy - ay * dx
+            if abs(denom) <= PARALLEL_EPS:
+                # Parallel: a hit only if the segment lies on the beam's line.
+                if abs(cr_ad) > PARALLEL_EPS:
+                    continue
+                t0 = ax * dx + ay * dy
+                t1 = bx * dx + by * dy
+                if max(t0, t1) < 0.0:
+                    continue
+                t = max(min(t0, t1), 0.0)
+            else:
+                t = (ax * ey - ay * ex) / denom
+                sp = cr_ad / denom
+                if t < 0.0 or sp < -SEGMENT_EPS or sp > 1.0 + SEGMENT_EPS:
+                    continue
+            if t < row[k]:
+                row[k] = t
+
+    # --- other robots' discs -------------------------------------------------------------
+    r2 = radius * radius
+    reach = range_max + radius
+    reach2 = reach * reach
+    # Above cc_narrow = d^2 - r^2, a disc's half-angle plus the culling margin is under half a
+    # beam spacing: r / sqrt(cc) * scale + margin < 0.5.
+    cc_narrow = (radius * scale / max(0.5 - margin, 1e-3)) ** 2
+    for j in range(n):
+        if j == i:
+            continue
+        qx = float(pos[b, j, 0]) - px
+        qy = float(pos[b, j, 1]) - py
+        d2 = qx * qx + qy * qy
+        if not (d2 < reach2):  # also skips NaN neighbours
+            continue
+        cc = d2 - r2
+        if cc <= 0.0:
+            # Origin inside (or on) disc j: every ray hits at distance 0.
+            for k in range(n_beams):
+                row[k] = range_min
+            return
+        u = (fast_atan2(qy, qx) - th_red) * scale
+        if cc > cc_narrow:
+            # Narrow disc (most of a flock): only the beam nearest to its centre direction
+            # can hit it. Tested without branches, which mispredict here more than they save.
+            kc_f = math.floor(u + 0.5)
+            k = int(kc_f - n_beams * math.floor(kc_f * inv_n))
+            if k >= n_beams:
+                k -= n_beams
+            elif k < 0:
+                k += n_beams
+            bb = qx * dir_x[k] + qy * dir_y[k]
+            disc = bb * bb - cc
+            t = cc / (bb + math.sqrt(max(disc, 0.0)))
+            row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
+            continue
+        near = math.sqrt(d2) - radius
+        # tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d): a wider, cheaper half-angle.
+        w = radius / math.sqrt(cc) * scale + margin
+        k, count = _beam_range(u - w, u + w, n_beams, inv_n)
+        k -= 1
+        for _ in range(count):
+            k += 1
+            if k == n_beams:
+                k = 0
+            if row[k] <= near:  # occluded
+                continue
+            bb = qx * dir_x[k] + qy * dir_y[k]
+            if bb <= 0.0:
+                continue
+            disc = bb * bb - cc
+            if disc < 0.0:
+                continue
+            t = cc / (bb + math.sqrt(disc))  # smaller root, written without cancellation
+            if t < row[k]:
+                row[k] = t
+
+    for k in range(n_beams):
+        if row[k] < range_min:
+            row[k] = range_min
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
+                first, last):
+    """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays."""
+    n = pos.shape[1]
+    dir_x = np.empty(out.shape[2], dtype=np.float64)
+    dir_y = np.empty(out.shape[2], dtype=np.float64)
+    for idx in range(first, last):
+        b = idx // n
+        i = idx - b * n
+        scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, b, i,
+                   out[b, i], dir_x, dir_y)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out):
+    """All robots of all worlds on one thread: pos (B, n, 2), theta (B, n), segments (S, 4),
+    cos_tab / sin_tab (K,), out (B, n, K) written in place."""
+    _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
+                0, pos.shape[0] * pos.shape[1])
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", parallel=True)
+def lidar_parallel(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
+                   n_chunks):
+    """Same as :func:`lidar_serial`, the flattened B * n robots split into ``n_chunks``
+    contiguous chunks spread over numba's threads (so a single big world still uses every
+    thread); each chunk allocates its scratch once."""
+    total = pos.shape[0] * pos.shape[1]
+    n_chunks = max(1, min(n_chunks, total))
+    for c in nb.prange(n_chunks):
+        _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
+                    c * total // n_chunks, (c + 1) * total // n_chunks)
