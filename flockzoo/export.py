@@ -1,0 +1,228 @@
+"""Export the trained shared actor to a self-contained file one robot can run.
+
+A real robot (the paper's TurtleBot 3) sees only its own LiDAR and odometry, so what it needs
+is the decentralized :class:`~flockzoo.models.SharedActorNet`: observation (obs_dim,) float32
+-> action (2,) in [-1, 1]. :func:`export_actor` writes exactly that network, without the
+TorchRL wrapper, exploration noise or optimizer state; :func:`load_exported` runs it with
+torch alone (this module imports neither flockzoo's models nor its training code, nor
+TorchRL).
+
+Formats (both need nothing beyond torch):
+
+* ``"torchscript"`` (default): ``torch.jit`` archive, loadable by ``torch.jit.load`` in any
+  Python torch, or LibTorch from C++ (e.g. a ROS node). torch >= 2.11 marks ``torch.jit`` as
+  deprecated; it still works, and this module silences only that warning.
+* ``"torch.export"``: a ``torch.export`` ``.pt2`` archive (``torch.export.load``), the format
+  torch recommends going forward. Its graph is traced for a batch (N, obs_dim) with dynamic
+  N; the callable from :func:`load_exported` also accepts a single (obs_dim,) observation.
+
+Both files carry ``extra/flockzoo_actor.json`` (format, obs_dim, action_dim, hidden widths,
+flockzoo version), which :func:`load_exported` checks, so a wrong or damaged file fails with
+:class:`ExportError` rather than with a torch stack trace.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import os
+import tempfile
+import warnings
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+from torch import nn
+
+if TYPE_CHECKING:
+    from tensordict.nn import TensorDictModule
+
+    from flockzoo.models import SharedActorNet
+
+FORMATS = ("torchscript", "torch.export")
+METADATA_FILE = "flockzoo_actor.json"
+EXPORT_VERSION = 1
+
+
+class ExportError(ValueError):
+    """The file is not an actor written by :func:`export_actor` (wrong kind, corrupt, truncated)."""
+
+
+@contextlib.contextmanager
+def _quiet_jit() -> Iterator[None]:
+    """Silence torch's ``torch.jit ... is deprecated`` warnings, and only those."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`torch\.jit\.", category=DeprecationWarning)
+        yield
+
+
+def _find_shared_net(actor: nn.Module) -> SharedActorNet:
+    """The one :class:`SharedActorNet` inside ``actor`` (itself, a TensorDictModule, a sequence)."""
+    from flockzoo.models import PaperActor, SharedActorNet
+
+    nets = [m for m in actor.modules() if isinstance(m, SharedActorNet)]
+    if len(nets) == 1:
+        return nets[0]
+    if any(isinstance(m, PaperActor) for m in actor.modules()):
+        raise TypeError(
+            "the paper's CNN actor is centralized (it reads the global state grid) and cannot "
+            "run on one robot; export the shared actor (make_shared_actor) instead"
+        )
+    raise TypeError(
+        f"expected a SharedActorNet or a module holding exactly one, found {len(nets)} in "
+        f"{type(actor).__name__}"
+    )
+
+
+def export_actor(
+    actor_net: SharedActorNet | TensorDictModule,
+    path: str | os.PathLike[str],
+    obs_dim: int,
+    format: str = "torchscript",
+) -> Path:
+    """Write the shared actor to ``path``; return the path written.
+
+    The exported network maps one robot's observation (obs_dim,) float32 -> (2,), and a batch
+    (N, obs_dim) -> (N, 2). The trained module is not modified (a CPU float32 copy in eval
+    mode is exported). Missing parent directories are created; the file is written to a
+    temporary name first and renamed, so an interrupted export never leaves a half file.
+
+    Args:
+        actor_net: the :class:`~flockzoo.models.SharedActorNet`, or the TensorDictModule from
+            :func:`~flockzoo.models.make_shared_actor` (possibly inside a sequence with an
+            exploration module, which is left out).
+        path: destination file (suggested suffix ``.pt`` for TorchScript, ``.pt2`` for
+            torch.export).
+        obs_dim: observation length the robot will feed; must match the network's, so the
+            caller states what the deployment expects.
+        format: ``"torchscript"`` or ``"torch.export"``.
+    """
+    if format not in FORMATS:
+        raise ValueError(f"unknown export format {format!r}; choose one of {FORMATS}")
+    shared = _find_shared_net(actor_net)
+    if obs_dim != shared.obs_dim:
+        raise ValueError(f"obs_dim={obs_dim} but the actor was built for obs_dim={shared.obs_dim}")
+    net = copy.deepcopy(shared).to(device="cpu", dtype=torch.float32).eval()
+    for p in net.parameters():
+        p.requires_grad_(False)
+
+    from flockzoo import __version__
+
+    meta = json.dumps(
+        {
+            "flockzoo_export": EXPORT_VERSION,
+            "format": format,
+            "obs_dim": net.obs_dim,
+            "action_dim": net.action_dim,
+            "hidden": list(net.hidden),
+            "flockzoo_version": __version__,
+        }
+    )
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"export path {path} is a directory; give a file name")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        if format == "torchscript":
+            with _quiet_jit():
+                scripted = torch.jit.script(net)
+                torch.jit.save(scripted, tmp_name, _extra_files={METADATA_FILE: meta})
+        else:
+            example = torch.zeros(2, net.obs_dim)
+            program = torch.export.export(
+                net,
+                (example,),
+                dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
+            )
+            torch.export.save(program, tmp_name, extra_files={METADATA_FILE: meta})
+        os.replace(tmp_name, path)
+    finally:
+        if os.path.exists(tmp_name):
+            os.remove(tmp_name)
+    return path
+
+
+class ExportedActor:
+    """A loaded actor: ``actor(obs)`` with obs (obs_dim,) or (..., obs_dim) -> (..., 2).
+
+    Accepts tensors or array-likes (e.g. a numpy LiDAR scan), runs in inference mode on CPU
+    and returns a float32 tensor. ``module`` is the raw TorchScript module or torch.export
+    graph module, ``metadata`` the JSON written at export.
+    """
+
+    def __init__(self, module: Any, metadata: dict[str, Any]) -> None:
+        self.module = module
+        self.metadata = metadata
+        self.format: str = metadata["format"]
+        self.obs_dim: int = int(metadata["obs_dim"])
+        self.action_dim: int = int(metadata["action_dim"])
+
+    def __call__(self, obs: Any) -> torch.Tensor:
+        x = torch.as_tensor(obs, dtype=torch.float32, device="cpu")
+        if x.dim() == 0 or x.shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"observation must have shape (..., {self.obs_dim}), got {tuple(x.shape)}"
+            )
+        lead = x.shape[:-1]
+        with torch.inference_mode(), _quiet_jit():
+            out = self.module(x.reshape(-1, self.obs_dim))
+        return out.reshape(*lead, self.action_dim)
+
+    def __repr__(self) -> str:
+        return f"ExportedActor(format={self.format!r}, obs_dim={self.obs_dim})"
+
+
+def _read_metadata(path: Path) -> dict[str, Any]:
+    """The JSON :func:`export_actor` stored in the archive; :class:`ExportError` if absent."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = [n for n in archive.namelist() if n.endswith(f"extra/{METADATA_FILE}")]
+            if not names:
+                raise ExportError(
+                    f"{path} is a torch archive but not a flockzoo actor export "
+                    f"(no {METADATA_FILE}); write it with flockzoo.export.export_actor"
+                )
+            meta = json.loads(archive.read(names[0]))
+    except (zipfile.BadZipFile, OSError, EOFError) as err:
+        raise ExportError(
+            f"{path} is not an exported flockzoo actor (not a readable TorchScript or "
+            f"torch.export archive: corrupt, truncated or another kind of file): {err}"
+        ) from err
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ExportError(f"{path}: damaged {METADATA_FILE}: {err}") from err
+    if not isinstance(meta, dict) or meta.get("format") not in FORMATS:
+        raise ExportError(f"{path}: {METADATA_FILE} names no known format: {meta!r}")
+    if meta.get("flockzoo_export", 0) > EXPORT_VERSION:
+        raise ExportError(
+            f"{path} was written by a newer flockzoo (export version "
+            f"{meta['flockzoo_export']} > {EXPORT_VERSION}); upgrade flockzoo"
+        )
+    return meta
+
+
+def load_exported(path: str | os.PathLike[str]) -> ExportedActor:
+    """Load a file written by :func:`export_actor` and return a callable actor.
+
+    Needs only torch. Raises ``FileNotFoundError`` for a missing file and
+    :class:`ExportError` for a file that is not a (complete) flockzoo actor export.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no exported actor at {path}")
+    if path.is_dir():
+        raise IsADirectoryError(f"{path} is a directory, not an exported actor file")
+    meta = _read_metadata(path)
+    try:
+        if meta["format"] == "torchscript":
+            with _quiet_jit():
+                module = torch.jit.load(str(path), map_location="cpu")
+        else:
+            module = torch.export.load(str(path)).module()
+    except Exception as err:  # torch raises RuntimeError/KeyError/... for damaged archives
+        raise ExportError(f"{path}: could not load the {meta['format']} actor: {err}") from err
+    return ExportedActor(module, meta)

@@ -1,0 +1,60 @@
+"""Actors and critics for DDPG on the flocking env (SPEC section 7).
+
+===========================  =====================================  ===========================
+builder                      in_keys                                out_keys
+===========================  =====================================  ===========================
+:func:`make_shared_actor`    ``("robot", "observation")``           ``("robot", "action")``
+:func:`make_paper_actor`     ``"state"``                            ``("robot", "action")``
+:func:`make_critic`          ``"state"``, ``("robot", "action")``   ``"state_action_value"``
+===========================  =====================================  ===========================
+
+Every model accepts any leading batch dims: (..., n, D) observations, (..., k, k, C) state
+grids, (..., n, 2) actions. The shared actor is the default (decentralized, any n, exportable
+to one robot with :mod:`flockzoo.export`); the CNN actor is the paper-faithful option.
+"""
+
+from __future__ import annotations
+
+from torch import nn
+
+from flockzoo.models.actors import (
+    ACTION_KEY,
+    OBS_KEY,
+    STATE_KEY,
+    PaperActor,
+    SharedActorNet,
+    make_paper_actor,
+    make_shared_actor,
+)
+from flockzoo.models.critics import (
+    PAPER_CRITIC_PARAMETERS,
+    VALUE_KEY,
+    CentralCritic,
+    make_critic,
+    scatter_actions,
+)
+
+__all__ = [
+    "ACTION_KEY",
+    "OBS_KEY",
+    "PAPER_CRITIC_PARAMETERS",
+    "STATE_KEY",
+    "VALUE_KEY",
+    "CentralCritic",
+    "PaperActor",
+    "SharedActorNet",
+    "count_parameters",
+    "make_critic",
+    "make_paper_actor",
+    "make_shared_actor",
+    "scatter_actions",
+]
+
+
+def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
+    """Number of scalar parameters of ``module`` (a tensor shared by two layers counts once).
+
+    The paper sizes its networks by this number (227,270 for the actor at n = 100), so the
+    tests pin it.
+    """
+    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)

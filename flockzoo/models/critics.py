@@ -1,0 +1,113 @@
+"""The centralized critic Q(s, a): the paper's LeNet-like CNN over the state grid + joint action.
+
+The paper gives the critic the same LeNet structure as the actor (section 3, Figure 3) but
+does not say how the action enters it. Here the joint action is scattered onto the grid as
+two more image channels, so each robot's action sits in the same cell as its pose and the
+convolutions see (pose, action) pairs of neighbouring grid cells together.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from flockzoo.models.actors import ACTION_DIM, ACTION_KEY, STATE_KEY, DeviceLike
+from flockzoo.models.lenet import DENSE, LeNetTrunk, flatten_grid, pad_grid, padded_side
+from flockzoo.task import EMPTY_CELL, grid_size
+
+VALUE_KEY = "state_action_value"
+
+PAPER_CRITIC_PARAMETERS = 125_571
+"""The critic size the paper reports; not reproducible from its description (see
+:class:`CentralCritic`)."""
+
+
+def scatter_actions(action: torch.Tensor, k: int) -> torch.Tensor:
+    """Joint action (..., n, 2) -> action grid (..., k, k, 2).
+
+    Robot i's (vx, vy) goes to row i // k, column i % k, the cell that holds its pose in the
+    state grid (:func:`flockzoo.task.state_grid`); cells without a robot hold 0 ("no
+    action"), which is also the centre of the action range.
+    """
+    n = action.shape[-2]
+    if n > k * k:
+        raise ValueError(f"{n} robots do not fit a {k} x {k} grid")
+    lead = action.shape[:-2]
+    cells = action.new_zeros((*lead, k * k, action.shape[-1]))
+    cells[..., :n, :] = action
+    return cells.reshape(*lead, k, k, action.shape[-1])
+
+
+class CentralCritic(nn.Module):
+    """Q(state, joint action): (..., k, k, C) and (..., n, 2) -> (..., 1).
+
+    Input image, 5 channels for the default C = 3 (channels-last in the env, channels-first
+    inside): 0 = x, 1 = y, 2 = theta (the env's state grid, empty cells -1), 3 = vx,
+    4 = vy of the robot in that cell (:func:`scatter_actions`, empty cells 0). Then the
+    actor's LeNet trunk (conv 5x5 'same' -> 20, ReLU, max-pool 2, conv 5x5 'same' -> 50,
+    ReLU, max-pool 2; 10 x 10 -> 2 x 2 x 50), dense 500 + ReLU, dense 1. The output is linear:
+    Q is a discounted sum of rewards (each up to R_max = 200), and a sigmoid as on the actor
+    would cap it at 1, below even the paper's reported Q of 2.0. Works for any n
+    (k = ceil(sqrt(n)), unused cells empty); k < 4 is padded to 4 x 4 like the actor.
+
+    Parameters at n = 100: conv1 5*25*20 + 20 = 2,520; conv2 20*25*50 + 50 = 25,050;
+    dense 200*500 + 500 = 100,500; output 500 + 1 = 501; total **128,571**.
+
+    The paper reports 125,571, which no critic with the stated stack can have: conv2, the
+    200 -> 500 dense layer and a one-unit output alone hold 25,050 + 100,500 + 501 =
+    126,051 > 125,571 parameters, before any first convolution (>= 520 parameters even for
+    one input channel), and feeding the action into the dense part instead only adds more.
+    Our count differs from the paper's in a single digit (128,571 vs 125,571), so a typo is a
+    plausible explanation, but the paper does not say.
+
+    Args:
+        n_agents: population n (any n >= 1).
+        state_channels: channels C of the state grid (3, or 4 with the occupancy option).
+    """
+
+    def __init__(self, n_agents: int, state_channels: int = 3) -> None:
+        super().__init__()
+        if n_agents < 1:
+            raise ValueError(f"n_agents must be >= 1, got {n_agents}")
+        self.n_agents = n_agents
+        self.k = grid_size(n_agents)
+        self.state_channels = state_channels
+        self.side = padded_side(self.k)
+        self.trunk = LeNetTrunk(state_channels + ACTION_DIM, self.side)
+        self.head = nn.Sequential(
+            nn.Linear(self.trunk.out_features, DENSE),
+            nn.ReLU(),
+            nn.Linear(DENSE, 1),
+        )
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """(..., k, k, C), (..., n, 2) -> (..., 1); leading dims broadcast."""
+        if action.dim() < 2 or tuple(action.shape[-2:]) != (self.n_agents, ACTION_DIM):
+            raise ValueError(
+                f"action must have shape (..., {self.n_agents}, {ACTION_DIM}), "
+                f"got {tuple(action.shape)}"
+            )
+        lead = torch.broadcast_shapes(state.shape[:-3], action.shape[:-2])
+        state = state.expand(*lead, *state.shape[-3:])
+        action = action.expand(*lead, *action.shape[-2:]).to(state.dtype)
+        s, _ = flatten_grid(state, self.k, self.state_channels, "state")
+        a, _ = flatten_grid(scatter_actions(action, self.k), self.k, ACTION_DIM, "action")
+        grid = torch.cat(
+            (pad_grid(s, self.side, EMPTY_CELL), pad_grid(a, self.side, 0.0)), dim=1
+        )  # (N, C + 2, side, side)
+        return self.head(self.trunk(grid)).reshape(*lead, 1)
+
+
+def make_critic(
+    n_agents: int, state_channels: int = 3, device: DeviceLike = None
+) -> TensorDictModule:
+    """The critic as a TensorDictModule.
+
+    ``"state"``, ``("robot", "action")`` -> ``"state_action_value"`` (..., 1), the key
+    TorchRL's DDPG loss reads.
+    """
+    net = CentralCritic(n_agents, state_channels)
+    if device is not None:
+        net = net.to(device)
+    return TensorDictModule(net, in_keys=[STATE_KEY, ACTION_KEY], out_keys=[VALUE_KEY])

@@ -1,0 +1,136 @@
+"""Export of the shared actor to one robot: round trips, loading without the training stack,
+and clear errors for bad files."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+
+from flockzoo.export import FORMATS, ExportError, export_actor, load_exported
+from flockzoo.models import ACTION_KEY, PaperActor, SharedActorNet, make_shared_actor
+
+D = 40
+SUFFIX = {"torchscript": ".pt", "torch.export": ".pt2"}
+
+
+@pytest.fixture(scope="module")
+def actor() -> TensorDictModule:
+    torch.manual_seed(0)
+    return make_shared_actor(D, 9, hidden=(32, 32))
+
+
+@pytest.fixture(scope="module", params=FORMATS)
+def exported(request, actor, tmp_path_factory):
+    fmt = request.param
+    path = tmp_path_factory.mktemp(fmt.replace(".", "_")) / f"nested/actor{SUFFIX[fmt]}"
+    return fmt, export_actor(actor, path, obs_dim=D, format=fmt)
+
+
+def test_round_trip_matches_pytorch(actor, exported):
+    fmt, path = exported
+    loaded = load_exported(path)
+    assert loaded.format == fmt and loaded.obs_dim == D
+    obs = torch.randn(64, D)
+    with torch.no_grad():
+        expected = actor.module(obs)
+    torch.testing.assert_close(loaded(obs), expected, rtol=0, atol=1e-6)
+    # One robot's observation, as a numpy scan: (D,) -> (2,).
+    single = loaded(obs[3].numpy().astype(np.float64))
+    assert single.shape == (2,) and single.dtype == torch.float32
+    torch.testing.assert_close(single, expected[3], rtol=0, atol=1e-6)
+    assert loaded(obs[:1]).shape == (1, 2)
+    assert loaded(obs.reshape(4, 16, D)).shape == (4, 16, 2)
+    with pytest.raises(ValueError, match=rf"\(\.\.\., {D}\)"):
+        loaded(torch.zeros(3, D - 1))
+
+
+def test_torchscript_file_is_plain_torch(actor, tmp_path):
+    """A robot can load the TorchScript file with torch.jit.load and nothing else."""
+    path = export_actor(actor, tmp_path / "actor.pt", obs_dim=D)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        module = torch.jit.load(str(path))
+    obs = torch.randn(5, D)
+    torch.testing.assert_close(module(obs), actor.module(obs).detach(), rtol=0, atol=1e-6)
+    with pytest.raises(Exception, match=f"obs_dim={D}"):  # the shape check is scripted too
+        module(torch.zeros(D + 1))
+
+    # load_exported in a fresh interpreter pulls in neither the models, the trainer nor
+    # TorchRL/tensordict: the robot-side install is torch + this one module.
+    code = textwrap.dedent(
+        f"""
+        import sys
+        import torch
+        from flockzoo.export import load_exported
+        out = load_exported({str(path)!r})(torch.zeros({D}))
+        assert out.shape == (2,), out.shape
+        heavy = [m for m in sys.modules
+                 if m.split(".")[0] in ("torchrl", "tensordict")
+                 or m.startswith(("flockzoo.models", "flockzoo.training"))]
+        assert not heavy, heavy
+        """
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_export_accepts_bare_net_and_wrapped_actor(actor, tmp_path):
+    obs = torch.randn(7, D)
+    expected = actor.module(obs).detach()
+    noise = TensorDictModule(lambda a: a + 1.0, in_keys=[ACTION_KEY], out_keys=[ACTION_KEY])
+    for i, source in enumerate((actor.module, TensorDictSequential(actor, noise))):
+        loaded = load_exported(export_actor(source, tmp_path / f"a{i}.pt", obs_dim=D))
+        torch.testing.assert_close(loaded(obs), expected, rtol=0, atol=1e-6)
+
+
+def test_export_leaves_the_trained_actor_alone(tmp_path):
+    net = SharedActorNet(D, hidden=(8,)).train()
+    export_actor(net, tmp_path / "a.pt", obs_dim=D)
+    assert net.training
+    assert all(p.requires_grad for p in net.parameters())
+    assert not list(tmp_path.glob(".*tmp"))  # no temporary file left behind
+
+
+def test_export_rejects_wrong_inputs(actor, tmp_path):
+    with pytest.raises(ValueError, match="obs_dim=39 but the actor was built for obs_dim=40"):
+        export_actor(actor, tmp_path / "a.pt", obs_dim=39)
+    with pytest.raises(ValueError, match="unknown export format 'onnx'"):
+        export_actor(actor, tmp_path / "a.onnx", obs_dim=D, format="onnx")
+    with pytest.raises(TypeError, match="centralized"):
+        export_actor(PaperActor(9), tmp_path / "a.pt", obs_dim=D)
+    with pytest.raises(TypeError, match="found 0"):
+        export_actor(torch.nn.Linear(D, 2), tmp_path / "a.pt", obs_dim=D)
+    with pytest.raises(IsADirectoryError):
+        export_actor(actor, tmp_path, obs_dim=D)
+
+
+def test_bad_files_raise_clear_errors(exported, tmp_path):
+    _, good = exported
+    with pytest.raises(FileNotFoundError, match="no exported actor"):
+        load_exported(tmp_path / "missing.pt")
+    with pytest.raises(IsADirectoryError):
+        load_exported(tmp_path)
+
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"this is not a model" * 10)
+    with pytest.raises(ExportError, match="not an exported flockzoo actor"):
+        load_exported(garbage)
+
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(ExportError, match="corrupt, truncated"):
+        load_exported(truncated)
+
+    foreign = tmp_path / "foreign.pt"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.jit.save(torch.jit.script(torch.nn.Linear(D, 2)), str(foreign))
+    with pytest.raises(ExportError, match="not a flockzoo actor export"):
+        load_exported(foreign)
+    assert issubclass(ExportError, ValueError)
