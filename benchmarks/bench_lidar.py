@@ -52,19 +52,24 @@ def make_world(n: int, n_worlds: int, seed: int = 0) -> tuple[np.ndarray, np.nda
     return pos, theta, np.concatenate([walls, obstacles], axis=0)
 
 
-def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time of ``fn()`` [ms] over ``repeats`` calls, after one warm-up call."""
+def time_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """(median, best) wall time of ``fn()`` [ms] over ``repeats`` calls, after a warm-up call.
+
+    The median is the figure to quote; a best far below it means other processes were
+    competing for the CPU (the parallel kernel suffers most: it waits for its slowest thread).
+    """
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * statistics.median(times), 1e3 * min(times)
 
 
-def bench_case(n: int, n_worlds: int, repeats: int, with_torch: bool) -> list[tuple[str, float]]:
-    """[(backend, median ms per call)] for one (n, B): numba variants first, torch last, so
+def bench_case(n: int, n_worlds: int, repeats: int,
+               with_torch: bool) -> list[tuple[str, float, float]]:
+    """[(backend, median ms, best ms per call)] for one (n, B): numba variants first, torch last, so
     torch's worker threads (which spin for a while after each op) never compete with numba's."""
     pos, theta, seg = make_world(n, n_worlds)
     out = np.empty((n_worlds, n, N_BEAMS))
@@ -82,7 +87,7 @@ def bench_case(n: int, n_worlds: int, repeats: int, with_torch: bool) -> list[tu
         torch_repeats = max(3, repeats // (10 * n_worlds))
         runs.append(("torch (cpu)", lambda: cast_lidar(tp, tt, ts, *scan, backend="torch"),
                      torch_repeats))
-    return [(name, median_ms(fn, reps)) for name, fn, reps in runs]
+    return [(name, *time_ms(fn, reps)) for name, fn, reps in runs]
 
 
 def main() -> None:
@@ -97,10 +102,12 @@ def main() -> None:
     print(f"numba threads {nb.get_num_threads()}, torch threads {torch.get_num_threads()}, "
           f"{N_BEAMS} beams, 24 segments, parallel kernel from B*n*(n+S) >= "
           f"{PARALLEL_MIN_WORK}")
-    print(f"{'backend':<22}{'n':>5}{'B':>5}{'ms/call':>12}{'robot-steps/s':>16}")
+    print(f"{'backend':<22}{'n':>5}{'B':>5}{'median ms':>12}{'best ms':>10}"
+          f"{'robot-steps/s':>16}")
     for n, n_worlds in CASES:
-        for name, ms in bench_case(n, n_worlds, args.repeats, not args.no_torch):
-            print(f"{name:<22}{n:>5}{n_worlds:>5}{ms:>12.4f}{n * n_worlds / ms * 1e3:>16,.0f}")
+        for name, ms, best in bench_case(n, n_worlds, args.repeats, not args.no_torch):
+            print(f"{name:<22}{n:>5}{n_worlds:>5}{ms:>12.4f}{best:>10.4f}"
+                  f"{n * n_worlds / ms * 1e3:>16,.0f}")
 
 
 if __name__ == "__main__":

@@ -196,8 +196,9 @@ def scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_
     reach = range_max + radius
     reach2 = reach * reach
     # Above cc_narrow = d^2 - r^2, a disc's half-angle plus the culling margin is under half a
-    # beam spacing: r / sqrt(cc) * scale + margin < 0.5.
-    cc_narrow = (radius * scale / max(0.5 - margin, 1e-3)) ** 2
+    # beam spacing: r / sqrt(cc) * scale + margin < 0.5. (Never, with ~100k+ beams, where the
+    # margin itself nears half a spacing.)
+    cc_narrow = (radius * scale / (0.5 - margin)) ** 2 if margin < 0.25 else math.inf
     for j in range(n):
         if j == i:
             continue

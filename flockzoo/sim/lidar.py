@@ -56,17 +56,21 @@ LIDAR_BACKENDS: tuple[str, ...] = ("auto", "numba", "torch", "reference")
 
 PARALLEL_MIN_WORK = 3000
 """``lidar_numba`` runs its multi-threaded kernel when B * n * (n + S) reaches this many
-robot-object pairs (and numba has more than one thread). Below it, the ~10 us cost of waking
-the thread pool exceeds the work; measured with ``benchmarks/bench_lidar.py``."""
+robot-object pairs (and numba has more than one thread). Below it, the 10-20 us cost of waking
+the thread pool exceeds the work: the measured break-even (36 beams, 2 threads) is near 1,500
+pairs, and 3,000 leaves margin for a busy machine, where a descheduled worker thread can stall
+the parallel kernel for a scheduler time slice. ``benchmarks/bench_lidar.py`` shows both."""
 
-CHUNKS_PER_THREAD = 8
-"""The parallel kernel splits the B * n robots into this many chunks per numba thread: enough
-to balance robots of unequal cost (a flock's edge sees more open space than its interior),
-few enough that each chunk's scratch allocation is negligible."""
+CHUNKS_PER_THREAD = 4
+"""The parallel kernel splits the B * n robots into this many contiguous chunks per numba
+thread, each allocating its small scratch once. A scheduler that balances work (TBB) can then
+even out robots of unequal cost (a flock's edge sees more open space than its interior);
+numba's OpenMP and workqueue layers split the chunks statically."""
 
-TORCH_CHUNK_ELEMENTS = 1 << 24
+TORCH_CHUNK_ELEMENTS = 1 << 23
 """Upper bound on the elements of one (worlds, n, n_beams, objects) temporary in
-``lidar_torch``; worlds are processed in chunks that respect it, bounding peak memory."""
+``lidar_torch`` (8M: a few such temporaries, about 0.3 GB in float64, are alive at once);
+worlds are processed in chunks that respect it, bounding peak memory on large batches."""
 
 _FLOAT_NP = (np.float32, np.float64)
 _FLOAT_TORCH = (torch.float32, torch.float64)
@@ -103,6 +107,8 @@ def _check_inputs(pos: Any, theta: Any, segments: Any, radius: float, n_beams: i
 
 
 def _check_dtype(dtype: Any, allowed: tuple, what: str) -> None:
+    """Raise ValueError unless ``dtype`` (numpy or torch) is one of the two float types
+    ``allowed``: the kernels are compiled for, and the outputs promised in, those only."""
     if dtype not in allowed:
         raise ValueError(f"{what} must be float32 or float64, got {dtype}")
 
@@ -208,7 +214,6 @@ def _torch_chunk(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor,
     angle = theta[..., None] + offsets  # (b, n, K)
     dx = torch.cos(angle)
     dy = torch.sin(angle)
-    inf = torch.tensor(math.inf, dtype=pos.dtype, device=pos.device)
     best = torch.full_like(angle, range_max)
 
     # Other robots: q[b, i, j] = pos_j - pos_i; ray/disc quadratic per (beam, j).
@@ -217,10 +222,10 @@ def _torch_chunk(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor,
     bb = dx[..., None] * q[:, :, None, :, 0] + dy[..., None] * q[:, :, None, :, 1]  # (b,n,K,n)
     disc = bb * bb - cc[:, :, None, :]
     t = cc[:, :, None, :] / (bb + torch.sqrt(disc.clamp_min(0.0)))
-    t = torch.where((bb > 0.0) & (disc >= 0.0), t, inf)
-    t = torch.where(cc[:, :, None, :] <= 0.0, torch.zeros_like(t), t)  # origin inside disc
+    t = torch.where((bb > 0.0) & (disc >= 0.0), t, math.inf)
+    t = torch.where(cc[:, :, None, :] <= 0.0, 0.0, t)  # origin inside disc
     itself = torch.eye(n, dtype=torch.bool, device=pos.device)[None, :, None, :]
-    t = torch.where(itself, inf, t)
+    t = torch.where(itself, math.inf, t)
     best = torch.minimum(best, t.amin(-1))
     del q, bb, disc, t
 
@@ -234,7 +239,7 @@ def _torch_chunk(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor,
         cr_ad = ax * dys - ay * dxs
         cr_ae = ax * ey - ay * ex
         par = denom.abs() <= _k.PARALLEL_EPS
-        safe = torch.where(par, torch.ones_like(denom), denom)
+        safe = torch.where(par, 1.0, denom)
         t = cr_ae / safe
         s = cr_ad / safe
         hit = (~par) & (t >= 0.0) & (s >= -_k.SEGMENT_EPS) & (s <= 1.0 + _k.SEGMENT_EPS)
@@ -243,7 +248,7 @@ def _torch_chunk(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor,
         t1 = (ax + ex) * dxs + (ay + ey) * dys
         collinear = par & (cr_ad.abs() <= _k.PARALLEL_EPS) & (torch.maximum(t0, t1) >= 0.0)
         t_col = torch.minimum(t0, t1).clamp_min(0.0)
-        t = torch.where(hit, t, torch.where(collinear, t_col, inf))
+        t = torch.where(hit, t, torch.where(collinear, t_col, math.inf))
         best = torch.minimum(best, t.amin(-1))
 
     return best.clamp(range_min, range_max)
