@@ -329,7 +329,10 @@ def lidar_numba(pos: np.ndarray, theta: np.ndarray, segments: np.ndarray, radius
         out: optional C-contiguous (B, n, n_beams) array of pos's dtype to write into, so a
             simulation loop can reuse one buffer.
         parallel: force the multi-threaded (True) or single-threaded (False) kernel; None
-            picks by problem size (see ``PARALLEL_MIN_WORK``).
+            picks by problem size (see ``PARALLEL_MIN_WORK``). On a machine whose cores are
+            already busy (several collectors, other jobs), a parallel call waits for its
+            slowest thread and can take a scheduler time slice (~10 ms); pass False, or
+            ``numba.set_num_threads(1)`` per process, there.
 
     Returns:
         (B, n, n_beams) ranges [m] in [range_min, range_max], dtype of ``pos`` (``out`` if
