@@ -170,7 +170,8 @@ class BatchedFlock:
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
-        action = torch.as_tensor(action, device=self.device)
+        # actions come from policies that may track gradients; physics never does
+        action = torch.as_tensor(action, device=self.device).detach()
         expected = (self.num_envs, self.n_agents, 2)
         if tuple(action.shape) != expected:
             raise ValueError(f"action must have shape {expected}, got {tuple(action.shape)}")

@@ -1,69 +1,233 @@
-"""``flockzoo`` command line: ``flockzoo rollout`` runs a scripted flock and records it.
+"""``flockzoo`` command line.
 
-``rollout`` is the quickest look at the simulator: one episode of the default scenario driven
-by a scripted policy, a metrics table on stdout, and a GIF plus a CSV of per-step metrics in
-the output folder.
+* ``flockzoo train``     DDPG on a scenario (every :class:`TrainConfig` field is a flag),
+  ``--resume RUN_DIR`` continues an interrupted run exactly.
+* ``flockzoo evaluate``  a checkpoint or a scripted policy -> metrics table (markdown).
+* ``flockzoo render``    one episode of a checkpoint or scripted policy -> GIF (or MP4),
+  per-step metrics CSV and a summary on stdout. ``flockzoo rollout`` is the same command.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
+import dataclasses
+import inspect
+import itertools
+import json
 import sys
+import textwrap
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 
-def _rollout(args: argparse.Namespace) -> int:
-    import flockzoo
-    from flockzoo.baselines import POLICIES
-    from flockzoo.render import save_gif
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass (the string literal under each field)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+        ):
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    return docs
 
-    policy = POLICIES[args.policy]
-    env = flockzoo.parallel_env(
-        args.agents, args.scenario, max_cycles=args.steps, render_mode="rgb_array"
-    )
-    obs, _ = env.reset(seed=args.seed)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    layout = env.core.layout
-    frames = [env.render()]
-    rows: list[dict[str, float]] = []
-    returns = 0.0
-    start = time.perf_counter()
+
+def _parse_option(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"--env-option expects KEY=VALUE, got {text!r}")
     try:
-        from tqdm import tqdm
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
-        progress = tqdm(total=args.steps, desc=f"rollout {args.policy}", unit="step")
-    except ImportError:  # tqdm is optional; plain output then
-        progress = None
-    while env.agents:
-        stacked = np.stack([obs[a] for a in env.agents])
-        actions = dict(zip(env.agents, policy(stacked, layout), strict=True))
-        obs, rewards, _, _, infos = env.step(actions)
-        info = next(iter(infos.values()))
-        returns += float(np.mean(list(rewards.values())))
-        rows.append(
-            {"step": len(rows) + 1, "reward": float(np.mean(list(rewards.values()))), **info}
+
+def _add_train_flags(parser: argparse.ArgumentParser) -> None:
+    from flockzoo.training.config import TrainConfig
+
+    docs = field_docs(TrainConfig)
+    defaults = TrainConfig()
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        default = getattr(defaults, f.name)
+        help_text = docs.get(f.name, "")
+        if f.name == "env_options":
+            parser.add_argument(
+                "--env-option",
+                dest="env_options",
+                action="append",
+                type=_parse_option,
+                default=[],
+                metavar="KEY=VALUE",
+                help=help_text + " (repeatable; VALUE is JSON)",
+            )
+        elif isinstance(default, bool):
+            parser.add_argument(
+                flag,
+                dest=f.name,
+                action=argparse.BooleanOptionalAction,
+                default=default,
+                help=help_text,
+            )
+        elif isinstance(default, tuple):
+            parser.add_argument(
+                flag, dest=f.name, type=int, nargs="+", default=list(default), help=help_text
+            )
+        elif f.name == "buffer_size":
+            parser.add_argument(flag, dest=f.name, type=int, default=None, help=help_text)
+        else:
+            parser.add_argument(
+                flag,
+                dest=f.name,
+                type=type(default),
+                default=default,
+                help=f"{help_text} (default: {default})",
+            )
+    parser.add_argument(
+        "--resume",
+        metavar="RUN_DIR",
+        default=None,
+        help="continue the interrupted run in RUN_DIR with its saved config",
+    )
+
+
+def _train(args: argparse.Namespace) -> int:
+    from flockzoo.training import TrainConfig, train
+
+    if args.resume:
+        result = train(TrainConfig(), resume=args.resume)
+    else:
+        values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)}
+        values["env_options"] = dict(values["env_options"])
+        values["actor_hidden"] = tuple(values["actor_hidden"])
+        result = train(TrainConfig(**values))
+    rows = result.rows
+    if rows:
+        print(
+            f"{'epoch':>5} {'reward':>9} {'q_value':>9} {'align':>7} {'polar':>7} "
+            f"{'collide':>8} {'success':>8} {'wall_s':>8}"
         )
-        if len(rows) % args.frame_every == 0 or not env.agents:
-            frames.append(env.render())
-        if progress is not None:
-            progress.update(1)
-    if progress is not None:
-        progress.close()
-    elapsed = time.perf_counter() - start
+        for r in rows:
+            print(
+                f"{int(r['epoch']):>5} {r['reward']:>9.2f} {r['q_value']:>9.3f} "
+                f"{r['alignment']:>7.3f} {r['polarization']:>7.3f} {r['collisions']:>8.4f} "
+                f"{r['success_rate']:>8.2f} {r['wall_time']:>8.1f}"
+            )
+    print(f"run folder: {result.run} (metrics.csv, reward.png, q_value.png, checkpoints/)")
+    return 0
 
-    with open(out / "metrics.csv", "w", newline="") as handle:
+
+def _policy(args: argparse.Namespace, layout):
+    """(name, policy(obs, state)) from --checkpoint or --policy."""
+    from flockzoo.baselines import POLICIES
+
+    if args.checkpoint:
+        from flockzoo.training.policy import as_policy, load_actor
+
+        _, actor = load_actor(args.checkpoint)
+        return f"checkpoint {args.checkpoint}", as_policy(actor)
+    scripted = POLICIES[args.policy]
+    return args.policy, lambda obs, state: scripted(obs, layout)
+
+
+def _env_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Agents / scenario: from the checkpoint's config unless given on the command line."""
+    agents, scenario, options = args.agents, args.scenario, {}
+    if args.checkpoint:
+        from flockzoo.training.checkpoint import load_checkpoint
+        from flockzoo.training.config import TrainConfig
+        from flockzoo.training.policy import checkpoint_path
+
+        saved = TrainConfig.from_json(load_checkpoint(checkpoint_path(args.checkpoint))["config"])
+        agents = agents or saved.agents
+        scenario = scenario or saved.scenario
+        options = dict(saved.env_options)
+    return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from flockzoo.evaluation import evaluate, format_table
+    from flockzoo.task import ObservationLayout
+
+    env_args = _env_args(args)
+    layout = ObservationLayout(env_args.get("lidar_beams", 36))
+    name, policy = _policy(args, layout)
+    result = evaluate(
+        policy, episodes=args.episodes, seed=args.seed, max_cycles=args.max_cycles, **env_args
+    )
+    summary = result.summary()
+    print(format_table(summary, f"{name} on {env_args['scenario']}, n={env_args['n_agents']}"))
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with open(out, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(result.records[0]))
+            writer.writeheader()
+            writer.writerows(result.records)
+        print(f"wrote {out}")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    import torch
+
+    from flockzoo.batched import BatchedFlock
+    from flockzoo.render import render_frame, save_gif, save_mp4
+
+    env_args = _env_args(args)
+    core = BatchedFlock(num_envs=1, max_cycles=args.max_cycles, **env_args)
+    name, policy = _policy(args, core.layout)
+    obs = core.reset(seed=args.seed)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def frame() -> np.ndarray:
+        return render_frame(
+            core.scenario, core.world.poses[0].double().numpy(), core.config.robot_radius
+        )
+
+    frames, rows = [frame()], []
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    with torch.no_grad(), tqdm(total=args.max_cycles, desc="render", unit="step") as bar:
+        while True:
+            result = core.step(policy(obs, core.state()))
+            obs = result.obs
+            info = {k: float(v[0]) for k, v in result.info.items()}
+            rows.append({"step": len(rows) + 1, "reward": float(result.reward.mean()), **info})
+            done = bool(result.terminated[0] | result.truncated[0])
+            if len(rows) % args.frame_every == 0 or done:
+                frames.append(frame())
+            bar.update(1)
+            if done:
+                break
+    elapsed = time.perf_counter() - start
+    video = (
+        save_mp4(frames, out, fps=args.fps)
+        if out.suffix == ".mp4"
+        else save_gif(frames, out, fps=args.fps)
+    )
+    metrics_path = out.with_suffix(".csv")
+    with open(metrics_path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    gif = save_gif(frames, out / "rollout.gif", fps=10)
     last = rows[-1]
-    print(f"scenario={args.scenario} agents={args.agents} policy={args.policy} seed={args.seed}")
+    print(
+        f"policy={name} scenario={env_args['scenario']} agents={env_args['n_agents']} "
+        f"seed={args.seed}"
+    )
     print(f"steps={len(rows)} wall={elapsed:.2f}s ({len(rows) / elapsed:.0f} steps/s)")
     print(f"{'metric':<20}{'final':>12}{'mean':>12}")
     for key in (
@@ -80,30 +244,54 @@ def _rollout(args: argparse.Namespace) -> int:
     ):
         mean = float(np.mean([r[key] for r in rows]))
         print(f"{key:<20}{last[key]:>12.3f}{mean:>12.3f}")
-    print(
-        f"goal_reached={bool(last['goal_reached'])} time={last['time']:.1f}s return={returns:.1f}"
-    )
-    print(f"wrote {gif} and {out / 'metrics.csv'}")
+    print(f"goal_reached={bool(last['goal_reached'])} time={last['time']:.1f}s")
+    print(f"wrote {video} and {metrics_path}")
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flockzoo", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    roll = sub.add_parser("rollout", help="run one scripted episode, print metrics, write a GIF")
-    roll.add_argument("--agents", type=int, default=9, help="robots in the world")
-    roll.add_argument("--scenario", default="open", help="registered name or GeoJSON file")
-    roll.add_argument(
+def _add_policy_flags(parser: argparse.ArgumentParser, default_out: str | None) -> None:
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--checkpoint", help="run folder or checkpoint file of a trained actor")
+    source.add_argument(
         "--policy",
         choices=["path", "zero"],
         default="path",
-        help="path: follow the path tangent; zero: wild motion alone",
+        help="scripted policy: path = follow the path tangent, zero = wild motion",
     )
-    roll.add_argument("--steps", type=int, default=1000, help="max_cycles of the episode")
-    roll.add_argument("--seed", type=int, default=0)
-    roll.add_argument("--frame-every", type=int, default=4, help="record every k-th step")
-    roll.add_argument("--out", default="runs/rollout", help="output folder")
-    roll.set_defaults(func=_rollout)
+    parser.add_argument(
+        "--agents", type=int, default=None, help="robots (default: the checkpoint's, else 9)"
+    )
+    parser.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario name or GeoJSON file (default: the checkpoint's, else open)",
+    )
+    parser.add_argument("--max-cycles", type=int, default=1000, help="episode length limit")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=default_out, help="output file")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flockzoo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    train = sub.add_parser("train", help="train DDPG (paper defaults); --resume RUN_DIR")
+    _add_train_flags(train)
+    train.set_defaults(func=_train)
+
+    evaluate = sub.add_parser("evaluate", help="metrics of a checkpoint or scripted policy")
+    _add_policy_flags(evaluate, default_out=None)
+    evaluate.add_argument("--episodes", type=int, default=8, help="episodes (parallel worlds)")
+    evaluate.set_defaults(func=_evaluate)
+
+    for name in ("render", "rollout"):
+        render = sub.add_parser(name, help="record one episode as GIF/MP4 and print its metrics")
+        _add_policy_flags(render, default_out="runs/rollout/rollout.gif")
+        render.add_argument("--frame-every", type=int, default=4, help="record every k-th step")
+        render.add_argument("--fps", type=int, default=10)
+        render.set_defaults(func=_render)
     return parser
 
 

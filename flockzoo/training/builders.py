@@ -1,0 +1,155 @@
+"""Builders of the DDPG pieces, each on its own so recipes can swap one (TorchRL style).
+
+``make_env`` -> ``make_actor`` / ``make_critic`` -> ``make_exploration`` -> ``make_loss`` ->
+``make_buffer`` -> ``make_collector``. The trainer in :mod:`flockzoo.training.loop` only wires
+them together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers import RandomSampler
+from torchrl.modules import AdditiveGaussianModule
+from torchrl.objectives import DDPGLoss, SoftUpdate
+
+from flockzoo.envs.torchrl import GROUP, FlockingEnv
+from flockzoo.models import make_critic, make_paper_actor, make_shared_actor
+from flockzoo.training.config import TrainConfig
+
+ACTION = (GROUP, "action")
+
+# Keys a transition keeps in the replay buffer (observations are needed by the shared actor,
+# the state grid by the critic and the paper actor).
+TRANSITION_KEYS = (
+    (GROUP, "observation"),
+    ACTION,
+    "state",
+    ("next", GROUP, "observation"),
+    ("next", "state"),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
+
+
+def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
+    """The batched TorchRL env of a run (``num_envs`` worlds)."""
+    env = FlockingEnv(
+        num_envs=config.num_envs,
+        n_agents=config.agents,
+        scenario=config.scenario,
+        max_cycles=config.max_cycles,
+        device=config.device,
+        seed=config.seed + seed_offset,
+        **config.env_options,
+    )
+    env.set_seed(config.seed + seed_offset)
+    return env
+
+
+def env_factory(config: TrainConfig, worker: int) -> Callable[[], FlockingEnv]:
+    """A picklable-enough closure that builds worker ``worker``'s env (own seed)."""
+
+    def build() -> FlockingEnv:
+        return make_env(config, seed_offset=1000 * (worker + 1))
+
+    return build
+
+
+def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
+    """Shared decentralized MLP actor, or the paper's centralized CNN actor."""
+    if config.actor == "shared":
+        return make_shared_actor(obs_dim, config.agents, config.actor_hidden, device=config.device)
+    return make_paper_actor(config.agents, device=config.device)
+
+
+def make_critic_module(config: TrainConfig, state_channels: int) -> TensorDictModule:
+    """Centralized CNN critic over the state grid and the joint action."""
+    return make_critic(config.agents, state_channels=state_channels, device=config.device)
+
+
+def make_exploration(config: TrainConfig, env: FlockingEnv) -> AdditiveGaussianModule:
+    """Gaussian action noise annealed from ``noise_sigma`` to ``noise_sigma_end``."""
+    return AdditiveGaussianModule(
+        spec=env.full_action_spec_unbatched[ACTION].to(config.device),
+        sigma_init=config.noise_sigma,
+        sigma_end=config.noise_sigma_end,
+        annealing_num_steps=config.derived.noise_anneal_frames,
+        action_key=ACTION,
+        device=config.device,
+    )
+
+
+def make_loss(
+    config: TrainConfig, actor: TensorDictModule, critic: TensorDictModule
+) -> tuple[DDPGLoss, SoftUpdate]:
+    """DDPG loss with target networks and their Polyak update."""
+    loss = DDPGLoss(
+        actor_network=actor,
+        value_network=critic,
+        delay_actor=True,
+        delay_value=True,
+        loss_function="l2",
+    )
+    loss.make_value_estimator(gamma=config.gamma)
+    return loss, SoftUpdate(loss, tau=config.tau)
+
+
+def make_buffer(config: TrainConfig) -> ReplayBuffer:
+    """Uniform replay over every transition kept in memory (``LazyTensorStorage``)."""
+    return ReplayBuffer(
+        storage=LazyTensorStorage(config.derived.buffer_size, device=config.device),
+        sampler=RandomSampler(),
+        batch_size=config.batch_size,
+    )
+
+
+def make_collector(
+    config: TrainConfig, env: FlockingEnv, policy: TensorDictSequential
+) -> Collector | MultiSyncCollector:
+    """One in-process collector over the batched env, or ``workers`` synchronous processes."""
+    derived = config.derived
+    if config.workers == 1:
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=derived.frames_per_batch,
+            total_frames=-1,
+            device=config.device,
+        )
+    return MultiSyncCollector(
+        [env_factory(config, w) for w in range(config.workers)],
+        policy,
+        frames_per_batch=derived.frames_per_batch,
+        total_frames=-1,
+        device=config.device,
+        cat_results="stack",
+    )
+
+
+def team_transitions(batch: TensorDictBase, reward_scale: float) -> TensorDictBase:
+    """Flatten a collector batch to transitions with a scaled team reward at the root.
+
+    The centralized critic values the whole flock, so its reward is the mean of the robots'
+    rewards (identical to each robot's under the default team reward).
+    """
+    flat = batch.reshape(-1)
+    team = flat.get(("next", GROUP, "reward")).mean(-2) * reward_scale  # (N, 1)
+    flat.set(("next", "reward"), team)
+    return flat.select(*TRANSITION_KEYS)
+
+
+def exploration_policy(
+    actor: TensorDictModule, noise: AdditiveGaussianModule
+) -> TensorDictSequential:
+    return TensorDictSequential(actor, noise)
+
+
+def set_global_seed(seed: int) -> None:
+    torch.manual_seed(seed)

@@ -1,0 +1,172 @@
+"""Every setting of a DDPG run in one typed dataclass; the CLI's ``--help`` is built from it.
+
+Defaults are the paper's: Adam with lr 3e-4 for both networks, batch 32, 50 epochs of 1,000
+steps, reward beta = 0.1 (a :class:`~flockzoo.config.FlockConfig` field), on the default
+scenario with the paper's 100 robots. Values derived from the settings (frames per epoch,
+updates per batch, buffer size) are computed in one place, :class:`Derived`, never stored twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A DDPG run: environment, models, algorithm, budget and outputs."""
+
+    # --- environment ------------------------------------------------------------------------
+    agents: int = 100
+    """Robots per world (the paper trains 100)."""
+    scenario: str = "open"
+    """Registered scenario name or GeoJSON file."""
+    max_cycles: int = 1000
+    """Episode length before truncation, in steps."""
+    num_envs: int = 1
+    """Worlds stepped together by the batched env (per collector worker)."""
+    workers: int = 1
+    """Collector worker processes (>1 uses torchrl's MultiSyncCollector)."""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """Extra FlockConfig fields for the env, e.g. {"reward_beta": 0.2}."""
+
+    # --- models -----------------------------------------------------------------------------
+    actor: str = "shared"
+    """"shared": decentralized MLP, one parameter set for all robots; "paper": the paper's
+    centralized CNN over the state grid (needs a square population)."""
+    actor_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the shared actor."""
+
+    # --- DDPG -------------------------------------------------------------------------------
+    lr_actor: float = 3e-4
+    """Adam learning rate of the actor (paper)."""
+    lr_critic: float = 3e-4
+    """Adam learning rate of the critic (paper)."""
+    batch_size: int = 32
+    """Transitions per gradient update (paper)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
+    reward_scale: float = 0.01
+    """Team reward is multiplied by this before learning (keeps Q near the paper's range);
+    logged rewards are unscaled."""
+    noise_sigma: float = 0.2
+    """Std of the Gaussian exploration noise added to actions at the start of training."""
+    noise_sigma_end: float = 0.05
+    """Std the noise anneals to, linearly over the first half of training."""
+    warmup_steps: int = 100
+    """Env steps collected before the first update."""
+    update_every: int = 50
+    """Env steps per collector batch; as many gradient updates follow each batch."""
+    buffer_size: int | None = None
+    """Replay capacity in transitions; None keeps every transition of the run."""
+
+    # --- budget and bookkeeping -------------------------------------------------------------
+    epochs: int = 50
+    """Training epochs (paper: 50)."""
+    steps_per_epoch: int = 1000
+    """Env steps per epoch (paper: 1,000)."""
+    seed: int = 0
+    """Seed of every random generator of the run."""
+    device: str = "cpu"
+    """Where models and the batched env live: "cpu" or "cuda"."""
+    threads: int = 1
+    """torch intra-op threads. The networks are small and batches are 32, so more threads buy
+    little, and on a loaded machine oversubscribed threads are many times slower."""
+    out: str = "runs/ddpg"
+    """Run folder: config, metrics.csv, plots, checkpoints."""
+    tensorboard: bool = False
+    """Also write TensorBoard logs (needs the tensorboard package)."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        positive = (
+            "agents",
+            "max_cycles",
+            "num_envs",
+            "workers",
+            "batch_size",
+            "epochs",
+            "steps_per_epoch",
+            "update_every",
+            "threads",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
+        if self.actor not in ("shared", "paper"):
+            raise ValueError(f"TrainConfig.actor must be 'shared' or 'paper', got {self.actor!r}")
+        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise ValueError(f"TrainConfig.device must be 'cpu' or 'cuda', got {self.device!r}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"TrainConfig.tau must be in (0, 1], got {self.tau}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"TrainConfig.gamma must be in [0, 1), got {self.gamma}")
+        if self.steps_per_epoch % self.update_every:
+            raise ValueError(
+                f"TrainConfig.steps_per_epoch ({self.steps_per_epoch}) must be a multiple of "
+                f"update_every ({self.update_every})"
+            )
+        object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
+
+    @property
+    def derived(self) -> Derived:
+        return Derived.of(self)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> TrainConfig:
+        data = json.loads(text)
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig field(s) {unknown} in saved config")
+        if "actor_hidden" in data:
+            data["actor_hidden"] = tuple(data["actor_hidden"])
+        return cls(**data)
+
+    @classmethod
+    def load(cls, path: str | Path) -> TrainConfig:
+        return cls.from_json(Path(path).read_text())
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Quantities computed from a :class:`TrainConfig`, in one place."""
+
+    worlds: int
+    """Worlds stepped per env step over all workers."""
+    frames_per_batch: int
+    """Transitions per collector batch (a transition = one world's step)."""
+    batches_per_epoch: int
+    """Collector batches per epoch."""
+    updates_per_batch: int
+    """Gradient updates after each batch (one per env step, as in the paper's Algorithm 1)."""
+    buffer_size: int
+    """Replay capacity in transitions."""
+    total_steps: int
+    """Env steps of the whole run."""
+    noise_anneal_frames: int
+    """Frames over which the exploration noise anneals."""
+
+    @classmethod
+    def of(cls, config: TrainConfig) -> Derived:
+        worlds = config.num_envs * config.workers
+        total_steps = config.epochs * config.steps_per_epoch
+        return cls(
+            worlds=worlds,
+            frames_per_batch=config.update_every * worlds,
+            batches_per_epoch=config.steps_per_epoch // config.update_every,
+            updates_per_batch=config.update_every,
+            buffer_size=config.buffer_size or total_steps * worlds,
+            total_steps=total_steps,
+            noise_anneal_frames=max(1, total_steps * worlds // 2),
+        )

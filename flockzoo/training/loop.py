@@ -1,0 +1,264 @@
+"""The DDPG training loop: collect -> extend buffer -> update -> log -> checkpoint.
+
+Each epoch starts fresh episodes (``collector.reset()``), runs ``steps_per_epoch`` env steps
+in batches of ``update_every`` steps and follows each batch with as many gradient updates (one
+per env step, the paper's Algorithm 1), then writes a CSV row, the two plots and a checkpoint.
+Resuming loads the last checkpoint, rebuilds the replay buffer from the per-epoch chunks and
+restores every generator, so with one collector worker the resumed run equals the
+uninterrupted one. (With several worker processes the workers' env generators are not saved:
+a resumed multi-worker run continues from the checkpoint but is not bit-identical.)
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+from flockzoo.envs.torchrl import GROUP, FlockingEnv
+from flockzoo.training import builders
+from flockzoo.training.checkpoint import (
+    CheckpointError,
+    atomic_save,
+    epoch_file,
+    latest_epoch,
+    load_checkpoint,
+    load_run_config,
+    save_checkpoint,
+)
+from flockzoo.training.config import TrainConfig
+from flockzoo.training.logs import TensorBoardLog, plot_curves, write_rows
+
+
+@dataclass
+class EpochStats:
+    """Running sums over one epoch's batches and updates."""
+
+    reward_sum: float = 0.0
+    steps: int = 0
+    alignment_sum: float = 0.0
+    polarization_sum: float = 0.0
+    contacts: float = 0.0
+    successes: int = 0
+    episodes: int = 0
+    q_values: list[float] = field(default_factory=list)
+    critic_losses: list[float] = field(default_factory=list)
+    actor_losses: list[float] = field(default_factory=list)
+    frames: int = 0
+
+    def add_batch(self, batch: TensorDictBase, n_agents: int) -> None:
+        nxt = batch.get("next")
+        worlds_steps = nxt.get("done").numel()
+        self.reward_sum += float(nxt.get((GROUP, "reward")).mean(-2).sum())
+        self.steps += worlds_steps
+        info = nxt.get("info")
+        self.alignment_sum += float(info.get("alignment").sum())
+        self.polarization_sum += float(info.get("polarization").sum())
+        contacts = info.get("robot_collisions") + info.get("wall_collisions")
+        self.contacts += float(contacts.sum()) / n_agents
+        terminated = nxt.get("terminated")
+        self.successes += int(terminated.sum())
+        self.episodes += int(nxt.get("done").sum())
+        self.frames += worlds_steps
+
+    def row(self, epoch: int, updates: int, total_frames: int, wall: float) -> dict[str, float]:
+        def mean(values: list[float]) -> float:
+            return float(np.mean(values)) if values else math.nan
+
+        steps = max(self.steps, 1)
+        return {
+            "epoch": epoch,
+            "reward": self.reward_sum / steps,
+            "q_value": mean(self.q_values),
+            "critic_loss": mean(self.critic_losses),
+            "actor_loss": mean(self.actor_losses),
+            "alignment": self.alignment_sum / steps,
+            "polarization": self.polarization_sum / steps,
+            "collisions": self.contacts / steps,
+            "success_rate": self.successes / self.episodes if self.episodes else math.nan,
+            "episodes": self.episodes,
+            "updates": updates,
+            "frames": total_frames,
+            "wall_time": wall,
+        }
+
+
+@dataclass
+class RunResult:
+    """What :func:`train` returns: the run folder and its per-epoch rows."""
+
+    run: Path
+    rows: list[dict[str, float]]
+
+
+def _rng_state(env: FlockingEnv | None) -> dict:
+    state = {
+        "torch": torch.get_rng_state(),
+        "python": random.getstate(),
+    }
+    if env is not None:
+        core = env.core
+        state["env_numpy"] = core._np_rng.bit_generator.state if core._np_rng else None
+        state["env_torch"] = core._generator.get_state()
+    return state
+
+
+def _set_rng_state(state: dict, env: FlockingEnv | None) -> None:
+    torch.set_rng_state(state["torch"])
+    random.setstate(state["python"])
+    if env is not None and state.get("env_numpy") is not None:
+        core = env.core
+        core.seed(0)  # creates the generators; their states are overwritten next
+        core._np_rng.bit_generator.state = state["env_numpy"]
+        core._generator.set_state(state["env_torch"])
+
+
+def _prepare_run(config: TrainConfig, resume: Path | None) -> tuple[TrainConfig, Path, dict | None]:
+    if resume is not None:
+        run = Path(resume)
+        saved = load_run_config(run)
+        last = latest_epoch(run)
+        if last is None:
+            raise CheckpointError(f"{run} has no checkpoint to resume from")
+        payload = load_checkpoint(epoch_file(run / "checkpoints", last), saved)
+        return saved, run, payload
+    run = Path(config.out)
+    if latest_epoch(run) is not None:
+        raise CheckpointError(
+            f"{run} already holds a run; resume it with --resume {run} or choose another --out"
+        )
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.json").write_text(config.to_json())
+    return config, run, None
+
+
+def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
+    """Train DDPG as configured (or continue the run in ``resume``); returns the run's rows."""
+    config, run, payload = _prepare_run(config, Path(resume) if resume is not None else None)
+    derived = config.derived
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    random.seed(config.seed)
+
+    env = builders.make_env(config)
+    actor = builders.make_actor(config, env.core.obs_dim)
+    critic = builders.make_critic_module(config, env.core.state_shape[-1])
+    loss, target_updater = builders.make_loss(config, actor, critic)
+    optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=config.lr_actor)
+    optim_critic = torch.optim.Adam(
+        loss.value_network_params.values(True, True), lr=config.lr_critic
+    )
+    noise = builders.make_exploration(config, env)
+    policy = builders.exploration_policy(actor, noise)
+    buffer = builders.make_buffer(config)
+    collector = builders.make_collector(config, env, policy)
+    local_env = env if config.workers == 1 else None
+
+    rows: list[dict[str, float]] = []
+    start_epoch, updates, total_frames, wall_before = 0, 0, 0, 0.0
+    if payload is not None:
+        state = payload["state"]
+        loss.load_state_dict(state["loss"])
+        optim_actor.load_state_dict(state["optim_actor"])
+        optim_critic.load_state_dict(state["optim_critic"])
+        noise.load_state_dict(state["noise"])
+        for epoch in range(payload["epoch"] + 1):
+            chunk_path = epoch_file(run / "buffer", epoch)
+            try:
+                chunk = torch.load(chunk_path, weights_only=False)
+            except (OSError, RuntimeError, EOFError) as error:
+                raise CheckpointError(
+                    f"replay chunk {chunk_path} is unreadable: {error}"
+                ) from error
+            buffer.extend(chunk.to(config.device))
+        rows = list(state["rows"])  # the checkpoint's, not the CSV's: it may lag by a row
+        start_epoch = payload["epoch"] + 1
+        updates, total_frames = state["updates"], state["frames"]
+        wall_before = state["wall_time"]
+        _set_rng_state(state["rng"], local_env)
+        if config.workers > 1:
+            collector.update_policy_weights_()
+
+    tensorboard = TensorBoardLog(run / "tensorboard") if config.tensorboard else None
+    progress = None
+    if config.progress:
+        from tqdm import tqdm
+
+        progress = tqdm(
+            total=config.epochs * derived.batches_per_epoch,
+            initial=start_epoch * derived.batches_per_epoch,
+            desc="ddpg",
+            unit="batch",
+        )
+    started = time.perf_counter()
+    iterator = iter(collector)
+    try:
+        for epoch in range(start_epoch, config.epochs):
+            collector.reset()
+            stats = EpochStats()
+            chunks = []
+            for _ in range(derived.batches_per_epoch):
+                batch = next(iterator)
+                noise.step(batch.numel())
+                stats.add_batch(batch, config.agents)
+                transitions = builders.team_transitions(batch, config.reward_scale)
+                buffer.extend(transitions)
+                chunks.append(transitions.cpu())
+                total_frames += transitions.numel()
+                if len(buffer) >= config.warmup_steps * derived.worlds:
+                    for _ in range(derived.updates_per_batch):
+                        sample = buffer.sample()
+                        out = loss(sample)
+                        optim_actor.zero_grad()
+                        optim_critic.zero_grad()
+                        (out["loss_actor"] + out["loss_value"]).backward()
+                        optim_critic.step()
+                        optim_actor.step()
+                        target_updater.step()
+                        updates += 1
+                        stats.q_values.append(float(out["pred_value"].detach().mean()))
+                        stats.critic_losses.append(float(out["loss_value"].detach()))
+                        stats.actor_losses.append(float(out["loss_actor"].detach()))
+                    if config.workers > 1:
+                        collector.update_policy_weights_()
+                if progress is not None:
+                    progress.update(1)
+            wall = wall_before + time.perf_counter() - started
+            row = stats.row(epoch, updates, total_frames, wall)
+            rows.append(row)
+            if progress is not None:
+                progress.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}")
+            atomic_save(
+                torch.cat(chunks) if len(chunks) > 1 else chunks[0],
+                epoch_file(run / "buffer", epoch),
+            )
+            state = {
+                "actor": actor.state_dict(),
+                "loss": loss.state_dict(),
+                "optim_actor": optim_actor.state_dict(),
+                "optim_critic": optim_critic.state_dict(),
+                "noise": noise.state_dict(),
+                "updates": updates,
+                "frames": total_frames,
+                "wall_time": wall,
+                "rng": _rng_state(local_env),
+                "rows": rows,
+            }
+            save_checkpoint(run, epoch, config, state)
+            write_rows(run / "metrics.csv", rows)
+            plot_curves(rows, run, env.config.reward_max)
+            if tensorboard is not None:
+                tensorboard.log(row)
+    finally:
+        if progress is not None:
+            progress.close()
+        if tensorboard is not None:
+            tensorboard.close()
+        collector.shutdown()
+    return RunResult(run, rows)

@@ -1,0 +1,64 @@
+"""Load a trained actor from a run folder or checkpoint, as a batched-tensor policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from flockzoo.envs.torchrl import GROUP
+from flockzoo.task import ObservationLayout
+from flockzoo.training import builders
+from flockzoo.training.checkpoint import (
+    CheckpointError,
+    epoch_file,
+    latest_epoch,
+    load_checkpoint,
+    load_run_config,
+)
+from flockzoo.training.config import TrainConfig
+
+
+def checkpoint_path(path: str | Path) -> Path:
+    """A checkpoint file itself, or a run folder's latest checkpoint."""
+    path = Path(path)
+    if path.is_dir():
+        last = latest_epoch(path)
+        if last is None:
+            raise CheckpointError(f"{path} holds no checkpoint")
+        return epoch_file(path / "checkpoints", last)
+    return path
+
+
+def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
+    """The trained actor of a run folder or checkpoint file, in eval mode."""
+    file = checkpoint_path(path)
+    payload = load_checkpoint(file)
+    config = TrainConfig.from_json(payload["config"])
+    if (file.parent.parent / "config.json").is_file():
+        load_run_config(file.parent.parent)  # a broken run folder should fail loudly too
+    layout = ObservationLayout(config.env_options.get("lidar_beams", 36))
+    actor = builders.make_actor(config, layout.size)
+    try:
+        actor.load_state_dict(payload["state"]["actor"])
+    except (KeyError, RuntimeError) as error:
+        raise CheckpointError(
+            f"checkpoint {file} does not hold a matching actor: {error}"
+        ) from error
+    return config, actor.to(device).eval()
+
+
+def as_policy(actor: TensorDictModule):
+    """Wrap a TensorDict actor as ``policy(obs, state) -> action`` on batched tensors."""
+
+    @torch.no_grad()
+    def policy(obs: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        td = TensorDict(
+            {GROUP: TensorDict({"observation": obs}, batch_size=obs.shape[:2]), "state": state},
+            batch_size=obs.shape[:1],
+        )
+        return actor(td).get((GROUP, "action"))
+
+    return policy
