@@ -1,0 +1,209 @@
+"""DDPG pipeline: config, one update, resume equality, checkpoints, CLI smoke runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import pytest
+import torch
+
+from flockzoo import cli
+from flockzoo.training import CheckpointError, TrainConfig, builders, train
+from flockzoo.training import loop as training_loop
+from flockzoo.training.checkpoint import epoch_file, load_checkpoint
+from flockzoo.training.policy import as_policy, load_actor
+
+TINY = dict(
+    agents=9,
+    epochs=2,
+    steps_per_epoch=40,
+    update_every=20,
+    warmup_steps=20,
+    max_cycles=30,
+    progress=False,
+)
+
+
+def tiny(tmp_path: Path, name: str, **overrides) -> TrainConfig:
+    return TrainConfig(**{**TINY, **overrides, "out": str(tmp_path / name)})
+
+
+def comparable(rows):
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+def folder_digest(folder: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory) -> Path:
+    return train(tiny(tmp_path_factory.mktemp("runs"), "done")).run
+
+
+def test_config_defaults_are_the_papers():
+    c = TrainConfig()
+    assert (c.lr_actor, c.lr_critic, c.batch_size, c.epochs, c.steps_per_epoch) == (
+        3e-4,
+        3e-4,
+        32,
+        50,
+        1000,
+    )
+    assert c.agents == 100 and c.derived.updates_per_batch * c.derived.batches_per_epoch == 1000
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"actor": "big"}, {"epochs": 0}, {"tau": 0.0}, {"steps_per_epoch": 30, "update_every": 20}],
+)
+def test_bad_config_raises(bad):
+    with pytest.raises(ValueError, match="TrainConfig"):
+        TrainConfig(**bad)
+
+
+def test_run_folder_outputs(finished_run):
+    for name in ("config.json", "metrics.csv", "reward.png", "q_value.png"):
+        assert (finished_run / name).is_file(), name
+    assert epoch_file(finished_run / "checkpoints", 1).is_file()
+    rows = (finished_run / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("epoch,reward,q_value") and len(rows) == 3
+
+
+def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, monkeypatch):
+    config = tiny(tmp_path, "interrupted")
+    original = training_loop.save_checkpoint
+
+    def crash_after_first_epoch(run, epoch, cfg, state):
+        path = original(run, epoch, cfg, state)
+        if epoch == 0:
+            raise KeyboardInterrupt  # the process dies right after epoch 0's checkpoint
+        return path
+
+    monkeypatch.setattr(training_loop, "save_checkpoint", crash_after_first_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        train(config)
+    monkeypatch.setattr(training_loop, "save_checkpoint", original)
+    resumed = train(TrainConfig(), resume=config.out)
+    reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
+    assert comparable(resumed.rows) == comparable(reference.rows)
+    a = load_checkpoint(epoch_file(Path(config.out) / "checkpoints", 1))["state"]["loss"]
+    b = load_checkpoint(epoch_file(reference.run / "checkpoints", 1))["state"]["loss"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a.keys())
+
+
+def test_corrupt_checkpoint_raises_and_leaves_the_run_untouched(tmp_path, finished_run):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    epoch_file(run / "checkpoints", 1).write_bytes(b"not a checkpoint")
+    before = folder_digest(run)
+    with pytest.raises(CheckpointError, match="corrupt"):
+        train(TrainConfig(), resume=run)
+    assert folder_digest(run) == before
+
+
+def test_mismatched_checkpoint_raises(tmp_path, finished_run):
+    import shutil
+
+    run = tmp_path / "other"
+    shutil.copytree(finished_run, run)
+    other = dataclasses.replace(TrainConfig.load(run / "config.json"), seed=99)
+    (run / "config.json").write_text(other.to_json())
+    with pytest.raises(CheckpointError, match="different run configuration.*seed"):
+        train(TrainConfig(), resume=run)
+
+
+def test_new_run_never_overwrites_an_existing_one(finished_run):
+    before = folder_digest(finished_run)
+    config = TrainConfig.load(finished_run / "config.json")
+    with pytest.raises(CheckpointError, match="already holds a run"):
+        train(config)
+    assert folder_digest(finished_run) == before
+
+
+def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss():
+    torch.manual_seed(0)
+    config = TrainConfig(**{**TINY, "lr_critic": 1e-3})
+    env = builders.make_env(config)
+    actor = builders.make_actor(config, env.core.obs_dim)
+    critic = builders.make_critic_module(config, env.core.state_shape[-1])
+    loss, _ = builders.make_loss(config, actor, critic)
+    with torch.no_grad():
+        batch = env.rollout(32, actor, break_when_any_done=False)
+    batch = builders.team_transitions(batch, config.reward_scale)
+    optim = torch.optim.Adam(loss.value_network_params.values(True, True), lr=1e-3)
+    before = float(loss(batch)["loss_value"])
+    for _ in range(5):
+        optim.zero_grad()
+        loss(batch)["loss_value"].backward()
+        optim.step()
+    assert float(loss(batch)["loss_value"]) < before
+
+
+def test_checkpoint_round_trip_gives_the_same_actions(finished_run):
+    _, actor = load_actor(finished_run)
+    saved = load_checkpoint(epoch_file(finished_run / "checkpoints", 1))["state"]["actor"]
+    assert all(torch.equal(actor.state_dict()[k], v) for k, v in saved.items())
+    obs = torch.rand(2, 9, 40)
+    state = torch.rand(2, 3, 3, 3)
+    first = as_policy(actor)(obs, state)
+    _, again = load_actor(finished_run)
+    torch.testing.assert_close(as_policy(again)(obs, state), first)
+    assert first.shape == (2, 9, 2) and first.abs().max() <= 1
+
+
+def test_paper_actor_trains(tmp_path):
+    result = train(tiny(tmp_path, "paper", actor="paper", epochs=1))
+    assert len(result.rows) == 1 and result.rows[0]["updates"] > 0
+
+
+def test_cli_train_evaluate_render(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert (
+        cli.main(
+            [
+                "train",
+                "--agents",
+                "9",
+                "--epochs",
+                "1",
+                "--steps-per-epoch",
+                "20",
+                "--update-every",
+                "10",
+                "--warmup-steps",
+                "10",
+                "--max-cycles",
+                "20",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert "reward" in capsys.readouterr().out
+    assert (
+        cli.main(["evaluate", "--checkpoint", str(out), "--episodes", "2", "--max-cycles", "20"])
+        == 0
+    )
+    assert "success_rate" in capsys.readouterr().out
+    gif = tmp_path / "episode.gif"
+    assert (
+        cli.main(["render", "--checkpoint", str(out), "--max-cycles", "12", "--out", str(gif)]) == 0
+    )
+    assert gif.is_file() and gif.with_suffix(".csv").is_file()
+    assert cli.main(["evaluate", "--policy", "path", "--episodes", "2", "--max-cycles", "15"]) == 0
+
+
+def test_cli_resume_of_a_missing_run_is_a_clear_error(tmp_path):
+    with pytest.raises(CheckpointError, match="not a flockzoo run folder"):
+        cli.main(["train", "--resume", str(tmp_path / "nothing")])
