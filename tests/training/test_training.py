@@ -117,7 +117,7 @@ def test_mismatched_checkpoint_raises(tmp_path, finished_run):
     shutil.copytree(finished_run, run)
     other = dataclasses.replace(TrainConfig.load(run / "config.json"), seed=99)
     (run / "config.json").write_text(other.to_json())
-    with pytest.raises(CheckpointError, match="different run configuration.*seed"):
+    with pytest.raises(CheckpointError, match=r"different run configuration.*seed"):
         train(TrainConfig(), resume=run)
 
 
