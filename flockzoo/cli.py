@@ -181,7 +181,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     import torch
 
-    from flockzoo.batched import BatchedFlock
+    from flockzoo.batched import INFO_KEYS, BatchedFlock
     from flockzoo.render import render_frame, save_gif, save_mp4
 
     env_args = _env_args(args)
@@ -230,18 +230,7 @@ def _render(args: argparse.Namespace) -> int:
     )
     print(f"steps={len(rows)} wall={elapsed:.2f}s ({len(rows) / elapsed:.0f} steps/s)")
     print(f"{'metric':<20}{'final':>12}{'mean':>12}")
-    for key in (
-        "reward",
-        "alignment",
-        "polarization",
-        "cohesion",
-        "group_area",
-        "min_distance",
-        "robot_collisions",
-        "wall_collisions",
-        "progress",
-        "distance_travelled",
-    ):
+    for key in ("reward", *(k for k in INFO_KEYS if k not in ("goal_reached", "time"))):
         mean = float(np.mean([r[key] for r in rows]))
         print(f"{key:<20}{last[key]:>12.3f}{mean:>12.3f}")
     print(f"goal_reached={bool(last['goal_reached'])} time={last['time']:.1f}s")

@@ -9,6 +9,7 @@ allocates nothing but per-world scratch. ``step_reference`` stays the judge of c
 from __future__ import annotations
 
 import math
+import types
 
 import numba as nb
 import numpy as np
@@ -161,8 +162,7 @@ def _step_world(
         out_theta[i] = a - _TWO_PI * math.floor(a / _TWO_PI) - math.pi
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
-def _step_parallel(
+def _step_batch(
     pos,
     theta,
     action,
@@ -176,6 +176,7 @@ def _step_parallel(
     robot_contact,
     wall_contact,
 ):
+    """All worlds; compiled twice below, as a serial loop and as a parallel (prange) one."""
     n_worlds, n = theta.shape
     for b in nb.prange(n_worlds):
         proposed = np.empty((n, 2), dtype=pos.dtype)
@@ -202,46 +203,20 @@ def _step_parallel(
         )
 
 
-@nb.njit(cache=True, nogil=True)
-def _step_serial(
-    pos,
-    theta,
-    action,
-    u,
-    segments,
-    prm,
-    out_pos,
-    out_theta,
-    out_v,
-    out_w,
-    robot_contact,
-    wall_contact,
-):
-    n_worlds, n = theta.shape
-    proposed = np.empty((n, 2), dtype=pos.dtype)
-    normal = np.empty((n, 2), dtype=pos.dtype)
-    stopped = np.empty(n, dtype=np.bool_)
-    tested = np.empty(n, dtype=np.bool_)
-    for b in range(n_worlds):
-        _step_world(
-            pos[b],
-            theta[b],
-            action[b],
-            u[b],
-            segments,
-            prm,
-            out_pos[b],
-            out_theta[b],
-            out_v[b],
-            out_w[b],
-            robot_contact[b],
-            wall_contact[b],
-            proposed,
-            normal,
-            stopped,
-            tested,
-        )
+def _named_copy(func: types.FunctionType, name: str) -> types.FunctionType:
+    """The same function under another name: numba's on-disk cache is keyed by the qualified
+    name, not by the compile flags, so the serial and the parallel build need distinct names."""
+    clone = types.FunctionType(
+        func.__code__, func.__globals__, name, func.__defaults__, func.__closure__
+    )
+    clone.__qualname__ = name
+    return clone
 
+
+_step_serial = nb.njit(cache=True, nogil=True)(_named_copy(_step_batch, "_step_serial"))
+_step_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
+    _named_copy(_step_batch, "_step_parallel")
+)
 
 # Below this many robot pairs in the batch, thread start-up costs more than it saves.
 _PARALLEL_MIN_PAIRS = 20_000
