@@ -1,0 +1,134 @@
+"""Peer simulators timed the same way as flockzoo: MPE2 ``simple_spread_v3`` and VMAS ``flocking``.
+
+Both are optional dependencies. Install them pinning the torch already there, or pip may swap
+the CPU build for a multi-GB CUDA one::
+
+    pip install mpe2 vmas torch==2.13.0
+
+A missing one raises ``ImportError`` with that hint.
+
+What one timed step is, and what is left out:
+
+- MPE2: one ``ParallelEnv.step(actions)``, a dict of N continuous actions, float32 in the
+  action space ``Box(0, 1, (5,))``. Out-of-space actions (float64, or [-1, 1]) would make the
+  ``ClipOutOfBoundsWrapper`` clip and log a warning per agent per step, which costs up to about
+  half the throughput at N = 9; we time the env, not its warnings. The env is built with
+  ``max_cycles=10**9`` so no episode ends in a run; should one end, the ``reset`` is done inside
+  the timed step and counted in ``resets``.
+- VMAS: one ``env.step(actions)``, a list of n tensors [B, 2] in ``[-u_range, u_range]``.
+  ``max_steps=None`` and ``flocking`` never terminates, so there are no resets (VMAS does not
+  auto-reset anyway).
+
+Actions are drawn before timing into a pool of ``ACTION_POOL`` sets that the steps cycle
+through. Construction and the first reset are never timed.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import torch
+from _timing import Result, measure
+
+ACTION_POOL = 32
+"""Pre-drawn action sets each benchmark cycles through."""
+WARMUP = 3
+"""Untimed steps before the first repeat."""
+
+
+def require(module: str) -> None:
+    """Import ``module`` or raise ``ImportError`` with the install hint."""
+    try:
+        __import__(module)
+    except ImportError as e:
+        torch_pin = torch.__version__.split("+")[0]
+        raise ImportError(
+            f"benchmark peer '{module}' is not installed: pip install {module} "
+            f"torch=={torch_pin}"
+        ) from e
+
+
+class MPE2SimpleSpread:
+    """MPE2 ``simple_spread_v3`` (N agents, N landmarks) through the ParallelEnv API."""
+
+    name = "MPE2 simple_spread (PZ)"
+
+    def __init__(self, n_agents: int, seed: int = 0) -> None:
+        require("mpe2")
+        from mpe2 import simple_spread_v3
+
+        self.n_agents, self.num_envs, self.resets = n_agents, 1, 0
+        self.env = simple_spread_v3.parallel_env(
+            N=n_agents, max_cycles=10**9, continuous_actions=True
+        )
+        self.env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        pool = []
+        for _ in range(ACTION_POOL):
+            actions = {}
+            for agent in self.env.possible_agents:
+                space = self.env.action_space(agent)
+                actions[agent] = rng.uniform(space.low, space.high).astype(space.dtype)
+            pool.append(actions)
+        self._actions = itertools.cycle(pool)
+
+    def step(self) -> None:
+        _, _, terminations, truncations, _ = self.env.step(next(self._actions))
+        if not self.env.agents or any(terminations.values()) or any(truncations.values()):
+            self.env.reset()
+            self.resets += 1
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class VMASFlocking:
+    """VMAS ``flocking`` on CPU: n agents, one scripted target, 5 obstacles, 12-ray LiDAR."""
+
+    name = "VMAS flocking"
+
+    def __init__(self, n_agents: int, num_envs: int, seed: int = 0) -> None:
+        require("vmas")
+        import vmas
+
+        self.n_agents, self.num_envs, self.resets = n_agents, num_envs, 0
+        self.env = vmas.make_env(
+            "flocking",
+            num_envs=num_envs,
+            device="cpu",
+            continuous_actions=True,
+            seed=seed,
+            n_agents=n_agents,
+        )
+        self.env.reset()
+        # The target is an agent with a scripted action, so it is not among the policy agents.
+        assert self.env.n_agents == n_agents, (self.env.n_agents, n_agents)
+        gen = torch.Generator().manual_seed(seed)
+        pool = []
+        for _ in range(ACTION_POOL):
+            actions = []
+            for agent in self.env.agents:
+                size = self.env.get_agent_action_size(agent)
+                u = torch.rand(num_envs, size, generator=gen) * 2 - 1  # [B, 2] in [-1, 1]
+                actions.append(u * agent.u_range)
+            pool.append(actions)
+        self._actions = itertools.cycle(pool)
+
+    def step(self) -> None:
+        self.env.step(next(self._actions))
+
+    def close(self) -> None:
+        pass
+
+
+def mpe2_simple_spread(n_agents: int, n_steps: int, repeats: int, seed: int = 0) -> Result:
+    """Throughput of MPE2 ``simple_spread_v3`` with N = ``n_agents`` (B = 1)."""
+    return measure(MPE2SimpleSpread(n_agents, seed), n_steps, repeats, WARMUP)
+
+
+def vmas_flocking(
+    n_agents: int, num_envs: int, n_steps: int, repeats: int, seed: int = 0
+) -> Result:
+    """Throughput of VMAS ``flocking`` with n = ``n_agents`` in B = ``num_envs`` worlds."""
+    return measure(VMASFlocking(n_agents, num_envs, seed), n_steps, repeats, WARMUP)
