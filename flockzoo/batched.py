@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
-from flockzoo import metrics, scenarios, task
+from flockzoo import _task_kernels, metrics, scenarios, task
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 from flockzoo.sim.path import PathGeometry
@@ -50,13 +50,21 @@ goal region."""
 
 
 class FlockStep(NamedTuple):
-    """What one batched step returns (module docstring for shapes)."""
+    """What one batched step returns (module docstring for shapes).
+
+    ``info_table`` (B, len(INFO_KEYS)) holds the metrics as columns; ``info`` is the same as
+    a dict of (B,) views, one per key.
+    """
 
     obs: torch.Tensor
     reward: torch.Tensor
     terminated: torch.Tensor
     truncated: torch.Tensor
-    info: dict[str, torch.Tensor]
+    info_table: torch.Tensor
+
+    @property
+    def info(self) -> dict[str, torch.Tensor]:
+        return dict(zip(INFO_KEYS, self.info_table.unbind(1), strict=True))
 
 
 class BatchedFlock:
@@ -121,6 +129,26 @@ class BatchedFlock:
         self.state_shape = (k, k, 4 if self.config.state_occupancy else 3)
         self._goal_radius = float(self.scenario.goal_radius)
         self._bounds = tuple(float(b) for b in self.scenario.bounds)
+        c = self.config
+        goal = self.path.goal.double().cpu().tolist()
+        self._kernel_params = (
+            c.lidar_range_min,
+            c.lidar_range_max,
+            c.max_linear_speed,
+            c.max_angular_speed,
+            c.reward_r0,
+            c.reward_alpha,
+            c.reward_beta,
+            c.reward_max,
+            c.reward_eps,
+            c.per_agent_reward,
+            c.dt,
+            c.max_cycles,
+            goal[0],
+            goal[1],
+            self._goal_radius,
+            self.path.length,
+        )
         self._default_seed = seed
         self._np_rng: np.random.Generator | None = None
         self._generator = torch.Generator(device=self.device)
@@ -128,6 +156,18 @@ class BatchedFlock:
         self.travelled = torch.zeros((num_envs, n_agents), dtype=dtype, device=self.device)
         self.goal_reached = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
         self._obs: torch.Tensor | None = None
+        if self.world.backend == "numba":
+            # numpy views of the persistent tensors (all updated in place) for the kernel
+            path = self.path
+            self._compiled_views = (
+                self.steps.numpy(),
+                self.travelled.numpy(),
+                self.goal_reached.numpy(),
+                tuple(
+                    t.numpy()
+                    for t in (path.segments, path.tangent, path.seg_length, path.start_length)
+                ),
+            )
 
     # ------------------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
@@ -164,8 +204,11 @@ class BatchedFlock:
             self.steps[worlds] = 0
             self.travelled[worlds] = 0.0
             self.goal_reached[worlds] = False
-        path_angle, _ = self.path.project(self.world.pos)
-        self._obs = self._observe(path_angle)
+        world = self.world
+        path_angle, _ = self.path.project(world.pos)
+        lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
+        heading = task.heading_error(world.theta, path_angle)
+        self._obs = task.observe(lidar, world.v, world.omega, heading, self.config)
         return self._obs
 
     def step(self, action: torch.Tensor) -> FlockStep:
@@ -192,14 +235,25 @@ class BatchedFlock:
         world = self.world
         prev = world.pos
         world.step(action, u)
-        self.travelled += (world.pos - prev).norm(dim=-1)
         self.steps += 1
+        lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
+        if world.backend == "numba":
+            return self._finish_compiled(prev, lidar, action)
+        return self._finish_torch(prev, lidar, action)
 
+    def _finish_torch(
+        self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor
+    ) -> FlockStep:
+        """Task step in torch (any device): the definition the compiled path must match."""
+        world = self.world
+        self.travelled += (world.pos - prev).norm(dim=-1)
         # one path query for every robot and, as point n, the flock centroid
         centroid = world.pos.mean(1, keepdim=True)  # (B, 1, 2)
         angles, arcs = self.path.project(torch.cat((world.pos, centroid), dim=1))
         path_angle = angles[:, :-1]
-        self._obs = self._observe(path_angle)
+        self._obs = task.observe(
+            lidar, world.v, world.omega, task.heading_error(world.theta, path_angle), self.config
+        )
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
         rew = task.reward(aligned, action, self.config)
 
@@ -220,22 +274,58 @@ class BatchedFlock:
             goal_reached=self.goal_reached.to(dtype),
             time=self.steps.to(dtype) * self.config.dt,
         )
-        return FlockStep(self._obs, rew, terminated, truncated, info)
+        table = torch.stack([info[k] for k in INFO_KEYS], dim=1)
+        return FlockStep(self._obs, rew, terminated, truncated, table)
+
+    def _finish_compiled(
+        self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor
+    ) -> FlockStep:
+        """The same task step as :meth:`_finish_torch` in one compiled call (CPU)."""
+        world = self.world
+        b, n = self.num_envs, self.n_agents
+        dtype = world.numpy_dtype
+        obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
+        rew = np.empty((b, n), dtype=dtype)
+        table = np.empty((b, len(INFO_KEYS)), dtype=dtype)
+        terminated = np.empty(b, dtype=np.bool_)
+        truncated = np.empty(b, dtype=np.bool_)
+        pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
+        steps, travelled, goal_reached, path_arrays = self._compiled_views
+        _task_kernels.task_step(
+            pos,
+            prev.numpy(),
+            theta,
+            v,
+            omega,
+            lidar.numpy(),
+            action.numpy(),
+            robot_contact,
+            wall_contact,
+            steps,
+            travelled,
+            goal_reached,
+            *path_arrays,
+            self._kernel_params,
+            obs,
+            rew,
+            table,
+            terminated,
+            truncated,
+        )
+        pos64 = pos.astype(np.float64)
+        table[:, _task_kernels.GROUP_AREA] = metrics._hull_areas(pos64)
+        table[:, _task_kernels.MIN_DISTANCE] = metrics._min_distances(pos64)
+        self._obs = torch.from_numpy(obs)
+        return FlockStep(
+            self._obs,
+            torch.from_numpy(rew),
+            torch.from_numpy(terminated),
+            torch.from_numpy(truncated),
+            torch.from_numpy(table),
+        )
 
     def state(self) -> torch.Tensor:
         """(B, k, k, C) global state grid for centralized critics."""
         return task.state_grid(
             self.world.pos, self.world.theta, self._bounds, self.config.state_occupancy
-        )
-
-    # ------------------------------------------------------------------------------------------
-    def _observe(self, path_angle: torch.Tensor) -> torch.Tensor:
-        world = self.world
-        return task.observe(
-            world.lidar(),
-            world.v,
-            world.omega,
-            task.heading_error(world.theta, path_angle),
-            self.config,
-            self._generator,
         )

@@ -78,18 +78,10 @@ class ObservationLayout:
         return low, high
 
 
-def observe(
-    lidar: torch.Tensor,
-    v: torch.Tensor,
-    omega: torch.Tensor,
-    heading_error: torch.Tensor,
-    config: FlockConfig,
-    generator: torch.Generator | None = None,
+def sensor_noise(
+    lidar: torch.Tensor, config: FlockConfig, generator: torch.Generator | None = None
 ) -> torch.Tensor:
-    """Assemble (B, n, obs_dim) float32 observations; applies seeded LiDAR noise/dropout.
-
-    lidar (B, n, beams) [m]; v, omega, heading_error (B, n).
-    """
+    """Seeded Gaussian range noise and beam dropout (each only when enabled), (B, n, beams)."""
     ranges = lidar
     if config.lidar_noise_std > 0:
         noise = torch.randn(
@@ -99,7 +91,21 @@ def observe(
     if config.lidar_dropout > 0:
         drop = torch.rand(lidar.shape, generator=generator, device=lidar.device, dtype=lidar.dtype)
         ranges = torch.where(drop < config.lidar_dropout, config.lidar_range_max, ranges)
-    ranges = ranges.clamp(config.lidar_range_min, config.lidar_range_max) / config.lidar_range_max
+    return ranges
+
+
+def observe(
+    lidar: torch.Tensor,
+    v: torch.Tensor,
+    omega: torch.Tensor,
+    heading_error: torch.Tensor,
+    config: FlockConfig,
+) -> torch.Tensor:
+    """Assemble (B, n, obs_dim) float32 observations (module docstring has the layout).
+
+    lidar (B, n, beams) [m] (after :func:`sensor_noise`); v, omega, heading_error (B, n).
+    """
+    ranges = lidar.clamp(config.lidar_range_min, config.lidar_range_max) / config.lidar_range_max
     own = torch.stack(
         (
             v / config.max_linear_speed,

@@ -67,21 +67,35 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
     assert (result.reward <= core.config.reward_max).all()
 
 
-def test_torch_backend_matches_numba_backend():
-    a = BatchedFlock(
-        num_envs=2, n_agents=N, scenario="obstacles", backend="numba", dtype=torch.float64
-    )
-    b = BatchedFlock(
-        num_envs=2, n_agents=N, scenario="obstacles", backend="torch", dtype=torch.float64
-    )
-    oa, ob = a.reset(seed=5), b.reset(seed=5)
-    torch.testing.assert_close(oa, ob)
+@pytest.mark.parametrize("scenario", ["obstacles", "corridor"])
+@pytest.mark.parametrize(
+    "options", [{}, {"per_agent_reward": True}, {"lidar_noise_std": 0.05, "lidar_dropout": 0.1}]
+)
+def test_compiled_step_matches_torch_step(scenario, options):
+    """The numba backend (compiled physics and task kernels) against the torch definition."""
+
+    def make(backend):
+        return BatchedFlock(
+            num_envs=2,
+            n_agents=N,
+            scenario=scenario,
+            backend=backend,
+            dtype=torch.float64,
+            max_cycles=25,
+            **options,
+        )
+
+    a, b = make("numba"), make("torch")
+    torch.testing.assert_close(a.reset(seed=5), b.reset(seed=5))
     gen = torch.Generator().manual_seed(0)
     for _ in range(40):
         action = torch.rand((2, N, 2), generator=gen, dtype=torch.float64) * 2 - 1
         ra, rb = a.step(action), b.step(action)
-        torch.testing.assert_close(ra.obs, rb.obs, atol=1e-5, rtol=1e-5)
-        torch.testing.assert_close(ra.reward, rb.reward, atol=1e-4, rtol=1e-5)
+        torch.testing.assert_close(ra.obs, rb.obs, atol=1e-6, rtol=1e-6)
+        torch.testing.assert_close(ra.reward, rb.reward, atol=1e-6, rtol=1e-9)
+        torch.testing.assert_close(ra.info_table, rb.info_table, atol=1e-9, rtol=1e-9)
+        assert torch.equal(ra.terminated, rb.terminated)
+        assert torch.equal(ra.truncated, rb.truncated)
 
 
 def test_partial_reset_only_touches_masked_worlds():

@@ -35,7 +35,7 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from flockzoo.batched import BatchedFlock
+from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
@@ -115,12 +115,10 @@ class FlockParallelEnv(ParallelEnv):
         reward = result.reward[0].tolist()
         terminated = bool(result.terminated[0])
         truncated = bool(result.truncated[0])
-        keys = list(result.info)
-        values = torch.stack([result.info[k][0] for k in keys]).tolist()
-        info = dict(zip(keys, values, strict=True))
-        agents = self.agents
-        observations = {a: obs[self._index[a]] for a in agents}
-        rewards = {a: reward[self._index[a]] for a in agents}
+        info = dict(zip(INFO_KEYS, result.info_table[0].tolist(), strict=True))
+        agents = self.agents  # every robot is live until the episode ends for all
+        observations = dict(zip(agents, obs, strict=True))
+        rewards = dict(zip(agents, reward, strict=True))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
         infos = {a: dict(info) for a in agents}
@@ -131,9 +129,24 @@ class FlockParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _action_array(self, actions: dict[AgentID, Any]) -> np.ndarray:
-        """Validate the action dict before anything changes; (n, 2) float32."""
+        """Validate the action dict before anything changes; (n, 2) float32.
+
+        The common case (every live agent present, all well-formed) costs one conversion;
+        anything else takes the per-agent path that names the offending agent.
+        """
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict of agent name -> action, got {type(actions)}")
+        if len(actions) == len(self.possible_agents) and actions.keys() == self._index.keys():
+            try:
+                out = np.asarray([actions[a] for a in self.possible_agents], dtype=np.float32)
+            except (TypeError, ValueError):
+                out = None
+            if out is not None and out.shape == (len(self.possible_agents), 2):
+                if np.isfinite(out).all():
+                    return out
+        return self._action_array_checked(actions)
+
+    def _action_array_checked(self, actions: dict[AgentID, Any]) -> np.ndarray:
         out = np.zeros((len(self.possible_agents), 2), dtype=np.float32)
         for name, value in actions.items():
             index = self._index.get(name)

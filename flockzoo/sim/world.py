@@ -25,7 +25,7 @@ import torch
 
 from flockzoo.config import FlockConfig
 from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
-from flockzoo.sim.lidar import cast_lidar
+from flockzoo.sim.lidar import _lidar_numba, cast_lidar
 
 BACKENDS = ("auto", "numba", "torch", "reference")
 
@@ -76,6 +76,8 @@ class World:
         self.omega = torch.zeros(shape, dtype=dtype, device=self.device)
         self.robot_contact = torch.zeros(shape, dtype=torch.bool, device=self.device)
         self.wall_contact = torch.zeros(shape, dtype=torch.bool, device=self.device)
+        self.numpy_dtype = np.dtype(str(dtype).removeprefix("torch."))
+        self._arrays: tuple[np.ndarray, ...] | None = None
 
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
         """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
@@ -100,10 +102,9 @@ class World:
     def step(self, action: torch.Tensor, u: torch.Tensor) -> None:
         """Advance every world by one control period.
 
-        action (B, n, 2) in [-1, 1] (body-frame desired velocity / v_max; clipped here),
-        u (B, n) uniform samples in [0, 1) that pick new headings after contacts.
+        action (B, n, 2) in [-1, 1] (body-frame desired velocity / v_max; clipped by the
+        caller), u (B, n) uniform samples in [0, 1) that pick new headings after contacts.
         """
-        action = action.clamp(-1.0, 1.0)
         if self.backend == "torch":
             result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
         else:
@@ -121,21 +122,52 @@ class World:
                 result = step_numba(*args)
             else:
                 result = step_reference(*args)
-            result = StepResult(
-                *(torch.from_numpy(np.asarray(x)) for x in result[:4]),
-                torch.from_numpy(result.robot_contact),
-                torch.from_numpy(result.wall_contact),
-            )
+            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
         dtype = self.dtype
         self.pos, self.theta, self.v, self.omega = (
             x if x.dtype == dtype else x.to(dtype) for x in result[:4]
         )
         self.robot_contact = result.robot_contact
         self.wall_contact = result.wall_contact
+        self._arrays = None
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """numpy views (CPU only) of pos, theta, v, omega, robot_contact, wall_contact.
+
+        Cached until the next step; in-place writes (``set_poses``) keep the views valid.
+        """
+        if self._arrays is None:
+            self._arrays = tuple(
+                x.numpy()
+                for x in (
+                    self.pos,
+                    self.theta,
+                    self.v,
+                    self.omega,
+                    self.robot_contact,
+                    self.wall_contact,
+                )
+            )
+        return self._arrays
 
     def lidar(self) -> torch.Tensor:
         """(B, n, beams) ranges [m] in [range_min, range_max] from the current poses."""
         c = self.config
+        if self.backend == "numba":
+            # the world's arrays are already valid and contiguous: skip the public checks
+            pos, theta = self.arrays()[:2]
+            ranges = _lidar_numba(
+                pos,
+                theta,
+                self._segments_np,
+                c.robot_radius,
+                c.lidar_beams,
+                c.lidar_range_min,
+                c.lidar_range_max,
+                None,
+                None,
+            )
+            return torch.from_numpy(ranges)
         return cast_lidar(
             self.pos,
             self.theta,
@@ -144,5 +176,5 @@ class World:
             c.lidar_beams,
             c.lidar_range_min,
             c.lidar_range_max,
-            backend="numba" if self.backend == "numba" else self.backend,
+            backend=self.backend,
         )

@@ -1,0 +1,150 @@
+"""Compiled CPU version of the task step: observation, reward, metrics, episode flags.
+
+Why: after the physics, a step of the task is some forty small tensor operations (path
+projection, observation assembly, reward, metrics). On the CPU each torch operation costs
+microseconds of overhead, which for one world of nine robots is most of the step. This kernel
+does the same arithmetic in one compiled loop. The torch code in :mod:`flockzoo.task`,
+:mod:`flockzoo.metrics` and :mod:`flockzoo.sim.path` stays the definition (and the CUDA
+path); the tests check that both give the same numbers.
+
+Output ``info`` columns follow :data:`flockzoo.batched.INFO_KEYS`; the hull area and the
+minimum distance columns are left to :mod:`flockzoo.metrics`' own kernels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from flockzoo.sim.path import _project_kernel
+
+# columns of ``info`` (must match flockzoo.batched.INFO_KEYS)
+ALIGNMENT, POLARIZATION, COHESION, GROUP_AREA, MIN_DISTANCE = 0, 1, 2, 3, 4
+ROBOT_COLLISIONS, WALL_COLLISIONS, PROGRESS, TRAVELLED, GOAL_REACHED, TIME = 5, 6, 7, 8, 9, 10
+N_INFO = 11
+
+
+@nb.njit(cache=True, nogil=True)
+def task_step(
+    pos,
+    prev_pos,
+    theta,
+    v,
+    omega,
+    ranges,
+    action,
+    robot_contact,
+    wall_contact,
+    steps,
+    travelled,
+    goal_reached,
+    path_seg,
+    path_tangent,
+    path_seg_len,
+    path_start_len,
+    prm,
+    obs,
+    reward,
+    info,
+    terminated,
+    truncated,
+):
+    """One task step for all worlds; every output array is written in place.
+
+    pos, prev_pos (B, n, 2); theta, v, omega (B, n); ranges (B, n, beams) [m]; action
+    (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
+    (B, n) and goal_reached (B,) updated in place. prm = (range_min, range_max, v_max, w_max,
+    r0, alpha, beta, r_max, eps, per_agent, dt, max_cycles, goal_x, goal_y, goal_radius,
+    path_length). Outputs: obs (B, n, beams + 4) float32, reward (B, n), info (B, 11),
+    terminated / truncated (B,) bool.
+    """
+    (
+        range_min,
+        range_max,
+        v_max,
+        w_max,
+        r0,
+        alpha,
+        beta,
+        r_max,
+        eps,
+        per_agent,
+        dt,
+        max_cycles,
+        goal_x,
+        goal_y,
+        goal_radius,
+        path_length,
+    ) = prm
+    n_worlds, n = theta.shape
+    beams = ranges.shape[2]
+    angle = np.empty(n + 1, dtype=pos.dtype)
+    arc = np.empty(n + 1, dtype=pos.dtype)
+    points = np.empty((n + 1, 2), dtype=pos.dtype)
+    for b in range(n_worlds):
+        cx = 0.0
+        cy = 0.0
+        for i in range(n):
+            cx += pos[b, i, 0]
+            cy += pos[b, i, 1]
+            points[i, 0] = pos[b, i, 0]
+            points[i, 1] = pos[b, i, 1]
+        cx /= n
+        cy /= n
+        points[n, 0] = cx
+        points[n, 1] = cy
+        _project_kernel(points, path_seg, path_tangent, path_seg_len, path_start_len, angle, arc)
+
+        align_sum = 0.0
+        act_sum = 0.0
+        hx = 0.0
+        hy = 0.0
+        spread = 0.0
+        robots_hit = 0
+        walls_hit = 0
+        moved = 0.0
+        for i in range(n):
+            th = theta[b, i]
+            for k in range(beams):
+                r = min(max(ranges[b, i, k], range_min), range_max)
+                obs[b, i, k] = r / range_max
+            err = th - angle[i]
+            obs[b, i, beams] = v[b, i] / v_max
+            obs[b, i, beams + 1] = omega[b, i] / w_max
+            obs[b, i, beams + 2] = math.sin(err)
+            obs[b, i, beams + 3] = math.cos(err)
+            a_i = math.cos(err)
+            m_i = math.sqrt(action[b, i, 0] ** 2 + action[b, i, 1] ** 2)
+            align_sum += a_i
+            act_sum += m_i
+            if per_agent:
+                reward[b, i] = min(r_max, r0 + alpha / (1.0 - a_i + eps) + beta * m_i)
+            hx += math.cos(th)
+            hy += math.sin(th)
+            spread += math.sqrt((pos[b, i, 0] - cx) ** 2 + (pos[b, i, 1] - cy) ** 2)
+            robots_hit += robot_contact[b, i]
+            walls_hit += wall_contact[b, i]
+            dx = pos[b, i, 0] - prev_pos[b, i, 0]
+            dy = pos[b, i, 1] - prev_pos[b, i, 1]
+            travelled[b, i] += math.sqrt(dx * dx + dy * dy)
+            moved += travelled[b, i]
+        alignment = align_sum / n
+        if not per_agent:
+            team = min(r_max, r0 + alpha / (1.0 - alignment + eps) + beta * act_sum / n)
+            for i in range(n):
+                reward[b, i] = team
+        at_goal = math.sqrt((cx - goal_x) ** 2 + (cy - goal_y) ** 2) <= goal_radius
+        goal_reached[b] = goal_reached[b] or at_goal
+        terminated[b] = at_goal
+        truncated[b] = steps[b] >= max_cycles and not at_goal
+        info[b, ALIGNMENT] = alignment
+        info[b, POLARIZATION] = math.sqrt(hx * hx + hy * hy) / n
+        info[b, COHESION] = spread / n
+        info[b, ROBOT_COLLISIONS] = robots_hit
+        info[b, WALL_COLLISIONS] = walls_hit
+        info[b, PROGRESS] = arc[n] / path_length
+        info[b, TRAVELLED] = moved / n
+        info[b, GOAL_REACHED] = 1.0 if goal_reached[b] else 0.0
+        info[b, TIME] = steps[b] * dt
