@@ -130,6 +130,7 @@ def make_collector(
         total_frames=-1,
         device=config.device,
         cat_results="stack",
+        auto_register_policy_transforms=False,
     )
 
 

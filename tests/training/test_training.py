@@ -207,3 +207,28 @@ def test_cli_train_evaluate_render(tmp_path, capsys):
 def test_cli_resume_of_a_missing_run_is_a_clear_error(tmp_path):
     with pytest.raises(CheckpointError, match="not a flockzoo run folder"):
         cli.main(["train", "--resume", str(tmp_path / "nothing")])
+
+
+def test_two_collector_worker_processes(tmp_path):
+    result = train(tiny(tmp_path, "workers", workers=2, epochs=1))
+    row = result.rows[0]
+    assert row["frames"] == 2 * TINY["steps_per_epoch"]  # both workers' worlds were collected
+    assert row["updates"] > 0
+
+
+def test_tensorboard_logs_when_asked(tmp_path):
+    pytest.importorskip("tensorboard")
+    run = train(tiny(tmp_path, "tb", epochs=1, tensorboard=True)).run
+    assert any((run / "tensorboard").iterdir())
+
+
+def test_exported_policy_matches_the_trained_actor(tmp_path, finished_run):
+    from flockzoo.export import export_actor, load_exported
+
+    _, actor = load_actor(finished_run)
+    path = export_actor(actor, tmp_path / "actor.pt", obs_dim=40)
+    exported = load_exported(path)
+    obs = torch.rand(16, 40)
+    with torch.no_grad():
+        expected = actor.module(obs)
+    torch.testing.assert_close(torch.as_tensor(exported(obs)), expected, atol=1e-6, rtol=0)
