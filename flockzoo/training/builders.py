@@ -134,14 +134,17 @@ def make_collector(
     )
 
 
-def team_transitions(batch: TensorDictBase, reward_scale: float) -> TensorDictBase:
-    """Flatten a collector batch to transitions with a scaled team reward at the root.
+def team_transitions(
+    batch: TensorDictBase, reward_scale: float, reward_offset: float = 0.0
+) -> TensorDictBase:
+    """Flatten a collector batch to transitions with the learning reward at the root.
 
     The centralized critic values the whole flock, so its reward is the mean of the robots'
-    rewards (identical to each robot's under the default team reward).
+    rewards (identical to each robot's under the default team reward), centred and scaled:
+    ``(mean_i r_i - reward_offset) * reward_scale``.
     """
     flat = batch.reshape(-1)
-    team = flat.get(("next", GROUP, "reward")).mean(-2) * reward_scale  # (N, 1)
+    team = (flat.get(("next", GROUP, "reward")).mean(-2) - reward_offset) * reward_scale
     flat.set(("next", "reward"), team)
     return flat.select(*TRANSITION_KEYS)
 

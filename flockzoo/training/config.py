@@ -47,13 +47,18 @@ class TrainConfig:
     """Adam learning rate of the critic (paper)."""
     batch_size: int = 32
     """Transitions per gradient update (paper)."""
-    gamma: float = 0.99
-    """Discount factor."""
+    gamma: float = 0.9
+    """Discount factor (not given by the paper). 0.9 values about the next second of flight;
+    with 0.99 and this reward the policy gradient was too weak to learn in 8 epochs at n = 9
+    (docs/results.md)."""
     tau: float = 0.005
     """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
+    reward_offset: float = 100.0
+    """Subtracted from the team reward before learning (default: the env's R0), so the critic
+    learns the part that depends on the policy instead of a large constant; logs are raw."""
     reward_scale: float = 0.01
-    """Team reward is multiplied by this before learning (keeps Q near the paper's range);
-    logged rewards are unscaled."""
+    """The centred team reward is multiplied by this before learning (default 1 / (R_max -
+    R0): learning rewards lie in [0, 1]); logged rewards are unscaled."""
     noise_sigma: float = 0.2
     """Std of the Gaussian exploration noise added to actions at the start of training."""
     noise_sigma_end: float = 0.05

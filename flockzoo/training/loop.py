@@ -207,7 +207,9 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                 batch = next(iterator)
                 noise.step(batch.numel())
                 stats.add_batch(batch, config.agents)
-                transitions = builders.team_transitions(batch, config.reward_scale)
+                transitions = builders.team_transitions(
+                    batch, config.reward_scale, config.reward_offset
+                )
                 buffer.extend(transitions)
                 chunks.append(transitions.cpu())
                 total_frames += transitions.numel()
