@@ -177,6 +177,19 @@ class BatchedFlock:
         self._np_rng = np.random.default_rng(spawn_seq)
         self._generator.manual_seed(int(torch_seq.generate_state(1, dtype=np.uint64)[0] >> 1))
 
+    def rng_state(self) -> dict[str, Any]:
+        """The spawn and dynamics generators' states (for exact resume of training)."""
+        if self._np_rng is None:
+            self.seed(self._default_seed)
+        return {"numpy": self._np_rng.bit_generator.state, "torch": self._generator.get_state()}
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`rng_state` returned."""
+        if self._np_rng is None:
+            self.seed(self._default_seed)
+        self._np_rng.bit_generator.state = state["numpy"]
+        self._generator.set_state(state["torch"])
+
     def reset(self, seed: int | None = None, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Re-spawn all worlds (or those where ``mask`` (B,) is True); return (B, n, D) obs."""
         if seed is not None or self._np_rng is None:

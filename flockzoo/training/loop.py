@@ -103,20 +103,15 @@ def _rng_state(env: FlockingEnv | None) -> dict:
         "python": random.getstate(),
     }
     if env is not None:
-        core = env.core
-        state["env_numpy"] = core._np_rng.bit_generator.state if core._np_rng else None
-        state["env_torch"] = core._generator.get_state()
+        state["env"] = env.core.rng_state()
     return state
 
 
 def _set_rng_state(state: dict, env: FlockingEnv | None) -> None:
     torch.set_rng_state(state["torch"])
     random.setstate(state["python"])
-    if env is not None and state.get("env_numpy") is not None:
-        core = env.core
-        core.seed(0)  # creates the generators; their states are overwritten next
-        core._np_rng.bit_generator.state = state["env_numpy"]
-        core._generator.set_state(state["env_torch"])
+    if env is not None and "env" in state:
+        env.core.set_rng_state(state["env"])
 
 
 def _prepare_run(config: TrainConfig, resume: Path | None) -> tuple[TrainConfig, Path, dict | None]:
