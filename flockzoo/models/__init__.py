@@ -1,12 +1,10 @@
 """Actors and critics for DDPG on the flocking env (SPEC section 7).
 
-===========================  =====================================  ===========================
-builder                      in_keys                                out_keys
-===========================  =====================================  ===========================
-:func:`make_shared_actor`    ``("robot", "observation")``           ``("robot", "action")``
-:func:`make_paper_actor`     ``"state"``                            ``("robot", "action")``
-:func:`make_critic`          ``"state"``, ``("robot", "action")``   ``"state_action_value"``
-===========================  =====================================  ===========================
+- :func:`make_shared_actor`: ``("robot", "observation")`` -> ``("robot", "action")``
+- :func:`make_paper_actor`: ``"state"`` -> ``("robot", "action")``
+- :func:`make_critic`: ``"state"``, ``("robot", "action")`` -> ``"state_action_value"``
+- :func:`make_per_robot_critic`: ``"state"``, ``("robot", "action")`` ->
+  ``("robot", "state_action_value")``
 
 Every model accepts any leading batch dims: (..., n, D) observations, (..., k, k, C) state
 grids, (..., n, 2) actions. The shared actor is the default (decentralized, any n, exportable
@@ -28,9 +26,12 @@ from flockzoo.models.actors import (
 )
 from flockzoo.models.critics import (
     PAPER_CRITIC_PARAMETERS,
+    ROBOT_VALUE_KEY,
     VALUE_KEY,
     CentralCritic,
+    PerRobotCritic,
     make_critic,
+    make_per_robot_critic,
     scatter_actions,
 )
 
@@ -38,14 +39,17 @@ __all__ = [
     "ACTION_KEY",
     "OBS_KEY",
     "PAPER_CRITIC_PARAMETERS",
+    "ROBOT_VALUE_KEY",
     "STATE_KEY",
     "VALUE_KEY",
     "CentralCritic",
     "PaperActor",
+    "PerRobotCritic",
     "SharedActorNet",
     "count_parameters",
     "make_critic",
     "make_paper_actor",
+    "make_per_robot_critic",
     "make_shared_actor",
     "scatter_actions",
 ]

@@ -13,7 +13,16 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from flockzoo.models.actors import ACTION_DIM, ACTION_KEY, STATE_KEY, DeviceLike
-from flockzoo.models.lenet import DENSE, LeNetTrunk, flatten_grid, pad_grid, padded_side
+from flockzoo.models.lenet import (
+    CONV1_CHANNELS,
+    CONV2_CHANNELS,
+    DENSE,
+    KERNEL,
+    LeNetTrunk,
+    flatten_grid,
+    pad_grid,
+    padded_side,
+)
 from flockzoo.task import EMPTY_CELL, grid_size
 
 VALUE_KEY = "state_action_value"
@@ -111,3 +120,68 @@ def make_critic(
     if device is not None:
         net = net.to(device)
     return TensorDictModule(net, in_keys=[STATE_KEY, ACTION_KEY], out_keys=[VALUE_KEY])
+
+
+ROBOT_VALUE_KEY = ("robot", VALUE_KEY)
+
+
+class PerRobotCritic(nn.Module):
+    """One Q per robot from the whole flock: (..., k, k, C), (..., n, 2) -> (..., n, 1).
+
+    Beyond the paper. A single team Q over n robots gives each robot's action 1/n of the
+    signal (credit assignment); this critic is still centralized, it sees every pose and
+    action on the same 5-channel grid as :class:`CentralCritic`, but it is fully
+    convolutional: two 5x5 'same' convolutions (20, 50 channels, no pooling) keep one feature
+    vector per cell, the mean over the grid is appended to every cell (the flock context),
+    and a per-cell head (1x1 convolutions 100 -> 64 -> 1) gives robot i's Q in its cell.
+    Trained on per-robot rewards (``per_agent_reward=True``) it is MADDPG's per-agent
+    centralized critic with parameters shared over robots; any n works.
+    """
+
+    def __init__(self, n_agents: int, state_channels: int = 3, hidden: int = 64) -> None:
+        super().__init__()
+        if n_agents < 1:
+            raise ValueError(f"n_agents must be >= 1, got {n_agents}")
+        self.n_agents = n_agents
+        self.k = grid_size(n_agents)
+        self.state_channels = state_channels
+        pad = KERNEL // 2
+        self.features = nn.Sequential(
+            nn.Conv2d(state_channels + ACTION_DIM, CONV1_CHANNELS, KERNEL, padding=pad),
+            nn.ReLU(),
+            nn.Conv2d(CONV1_CHANNELS, CONV2_CHANNELS, KERNEL, padding=pad),
+            nn.ReLU(),
+        )
+        self.head = nn.Sequential(
+            nn.Conv2d(2 * CONV2_CHANNELS, hidden, 1),
+            nn.ReLU(),
+            nn.Conv2d(hidden, 1, 1),
+        )
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """(..., k, k, C), (..., n, 2) -> (..., n, 1); leading dims broadcast."""
+        if action.dim() < 2 or tuple(action.shape[-2:]) != (self.n_agents, ACTION_DIM):
+            raise ValueError(
+                f"action must have shape (..., {self.n_agents}, {ACTION_DIM}), "
+                f"got {tuple(action.shape)}"
+            )
+        lead = torch.broadcast_shapes(state.shape[:-3], action.shape[:-2])
+        state = state.expand(*lead, *state.shape[-3:])
+        action = action.expand(*lead, *action.shape[-2:]).to(state.dtype)
+        s, _ = flatten_grid(state, self.k, self.state_channels, "state")
+        a, _ = flatten_grid(scatter_actions(action, self.k), self.k, ACTION_DIM, "action")
+        cells = self.features(torch.cat((s, a), dim=1))  # (N, 50, k, k)
+        context = cells.mean(dim=(2, 3), keepdim=True).expand_as(cells)
+        q = self.head(torch.cat((cells, context), dim=1))  # (N, 1, k, k)
+        q = q.flatten(1)[:, : self.n_agents]  # robot i at cell i (row-major)
+        return q.reshape(*lead, self.n_agents, 1)
+
+
+def make_per_robot_critic(
+    n_agents: int, state_channels: int = 3, device: DeviceLike = None
+) -> TensorDictModule:
+    """:class:`PerRobotCritic` as a TensorDictModule: -> ``("robot", "state_action_value")``."""
+    net = PerRobotCritic(n_agents, state_channels)
+    if device is not None:
+        net = net.to(device)
+    return TensorDictModule(net, in_keys=[STATE_KEY, ACTION_KEY], out_keys=[ROBOT_VALUE_KEY])

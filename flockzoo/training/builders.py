@@ -19,23 +19,36 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import DDPGLoss, SoftUpdate
 
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
-from flockzoo.models import make_critic, make_paper_actor, make_shared_actor
+from flockzoo.models import (
+    ROBOT_VALUE_KEY,
+    make_critic,
+    make_paper_actor,
+    make_per_robot_critic,
+    make_shared_actor,
+)
 from flockzoo.training.config import TrainConfig
 
 ACTION = (GROUP, "action")
 
 # Keys a transition keeps in the replay buffer (observations are needed by the shared actor,
-# the state grid by the critic and the paper actor).
-TRANSITION_KEYS = (
+# the state grid by the critic and the paper actor); the reward and done flags sit at the root
+# for the team critic and in the robot group for the per-robot critic.
+_COMMON_KEYS = (
     (GROUP, "observation"),
     ACTION,
     "state",
     ("next", GROUP, "observation"),
     ("next", "state"),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
 )
+TRANSITION_KEYS = {
+    "team": (*_COMMON_KEYS, ("next", "reward"), ("next", "done"), ("next", "terminated")),
+    "robot": (
+        *_COMMON_KEYS,
+        ("next", GROUP, "reward"),
+        ("next", GROUP, "done"),
+        ("next", GROUP, "terminated"),
+    ),
+}
 
 
 def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
@@ -70,8 +83,9 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
 
 
 def make_critic_module(config: TrainConfig, state_channels: int) -> TensorDictModule:
-    """Centralized CNN critic over the state grid and the joint action."""
-    return make_critic(config.agents, state_channels=state_channels, device=config.device)
+    """Centralized CNN critic over the state grid and the joint action (team or per robot)."""
+    build = make_critic if config.critic == "team" else make_per_robot_critic
+    return build(config.agents, state_channels=state_channels, device=config.device)
 
 
 def make_exploration(config: TrainConfig, env: FlockingEnv) -> AdditiveGaussianModule:
@@ -97,6 +111,13 @@ def make_loss(
         delay_value=True,
         loss_function="l2",
     )
+    if config.critic == "robot":
+        loss.set_keys(
+            state_action_value=ROBOT_VALUE_KEY,
+            reward=(GROUP, "reward"),
+            done=(GROUP, "done"),
+            terminated=(GROUP, "terminated"),
+        )
     loss.make_value_estimator(gamma=config.gamma)
     return loss, SoftUpdate(loss, tau=config.tau)
 
@@ -135,18 +156,22 @@ def make_collector(
 
 
 def team_transitions(
-    batch: TensorDictBase, reward_scale: float, reward_offset: float = 0.0
+    batch: TensorDictBase, reward_scale: float, reward_offset: float = 0.0, critic: str = "team"
 ) -> TensorDictBase:
-    """Flatten a collector batch to transitions with the learning reward at the root.
+    """Flatten a collector batch to transitions with the learning reward.
 
-    The centralized critic values the whole flock, so its reward is the mean of the robots'
-    rewards (identical to each robot's under the default team reward), centred and scaled:
-    ``(mean_i r_i - reward_offset) * reward_scale``.
+    The team critic values the whole flock, so its reward (at the root) is the mean of the
+    robots' rewards (identical to each robot's under the default team reward); the per-robot
+    critic keeps each robot's reward in the group. Either is centred and scaled:
+    ``(r - reward_offset) * reward_scale``.
     """
     flat = batch.reshape(-1)
-    team = (flat.get(("next", GROUP, "reward")).mean(-2) - reward_offset) * reward_scale
-    flat.set(("next", "reward"), team)
-    return flat.select(*TRANSITION_KEYS)
+    robot_reward = (flat.get(("next", GROUP, "reward")) - reward_offset) * reward_scale
+    if critic == "team":
+        flat.set(("next", "reward"), robot_reward.mean(-2))  # (N, 1)
+    else:
+        flat.set(("next", GROUP, "reward"), robot_reward)  # (N, n, 1)
+    return flat.select(*TRANSITION_KEYS[critic])
 
 
 def exploration_policy(

@@ -39,6 +39,10 @@ class TrainConfig:
     centralized CNN over the state grid (needs a square population)."""
     actor_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the shared actor."""
+    critic: str = "team"
+    """"team": the paper's centralized CNN critic, one Q for the flock from the team reward;
+    "robot": a centralized, fully convolutional critic with one Q per robot, learned from
+    each robot's own reward (beyond the paper: use with --env-option per_agent_reward=true)."""
 
     # --- DDPG -------------------------------------------------------------------------------
     lr_actor: float = 3e-4
@@ -107,6 +111,8 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
         if self.actor not in ("shared", "paper"):
             raise ValueError(f"TrainConfig.actor must be 'shared' or 'paper', got {self.actor!r}")
+        if self.critic not in ("team", "robot"):
+            raise ValueError(f"TrainConfig.critic must be 'team' or 'robot', got {self.critic!r}")
         if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ValueError(f"TrainConfig.device must be 'cpu' or 'cuda', got {self.device!r}")
         if not 0.0 < self.tau <= 1.0:

@@ -203,7 +203,7 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                 noise.step(batch.numel())
                 stats.add_batch(batch, config.agents)
                 transitions = builders.team_transitions(
-                    batch, config.reward_scale, config.reward_offset
+                    batch, config.reward_scale, config.reward_offset, config.critic
                 )
                 buffer.extend(transitions)
                 chunks.append(transitions.cpu())

@@ -3,6 +3,8 @@ parameter sharing, action dependence, TensorDict keys and gradient flow."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -268,3 +270,22 @@ def test_gradients_reach_every_parameter(n):
     critic(state, a).sum().backward()
     per_robot = a.grad.abs().sum(dim=(0, 2))
     assert torch.all(per_robot > 0), "dQ/da is zero for some robot"
+
+
+@pytest.mark.parametrize("n", [9, 10, 100])
+def test_per_robot_critic_gives_one_q_per_robot_that_sees_the_flock(n):
+    from flockzoo.models import ROBOT_VALUE_KEY, PerRobotCritic, make_per_robot_critic
+
+    torch.manual_seed(0)
+    k = math.isqrt(n - 1) + 1
+    critic = PerRobotCritic(n)
+    state, action = torch.rand(3, k, k, 3), torch.rand(3, n, 2) * 2 - 1
+    q = critic(state, action)
+    assert q.shape == (3, n, 1)
+    moved = action.clone()
+    moved[:, 0] = -moved[:, 0]
+    changed = (critic(state, moved) - q).abs().squeeze(-1)
+    assert changed[:, 0].min() > 0  # robot 0's own Q depends on its action
+    assert changed[:, -1].max() > 0  # and the flock context reaches the other robots
+    module = make_per_robot_critic(n)
+    assert module.out_keys == [ROBOT_VALUE_KEY]

@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -232,3 +233,12 @@ def test_exported_policy_matches_the_trained_actor(tmp_path, finished_run):
     with torch.no_grad():
         expected = actor.module(obs)
     torch.testing.assert_close(torch.as_tensor(exported(obs)), expected, atol=1e-6, rtol=0)
+
+
+def test_per_robot_critic_trains_on_per_agent_rewards(tmp_path):
+    config = tiny(tmp_path, "robot_critic", epochs=1, critic="robot",
+                  env_options={"per_agent_reward": True})
+    result = train(config)
+    assert result.rows[0]["updates"] > 0 and np.isfinite(result.rows[0]["q_value"])
+    _, actor = load_actor(result.run)
+    assert as_policy(actor)(torch.rand(1, 9, 40), torch.rand(1, 3, 3, 3)).shape == (1, 9, 2)
