@@ -169,8 +169,14 @@ def measure(stepper: Stepper, n_steps: int, repeats: int, warmup: int) -> Result
         per_step = time_steps(stepper.step, n_steps=n_steps, repeats=repeats, warmup=warmup)
     finally:
         stepper.close()
-    return make_result(stepper.name, stepper.n_agents, stepper.num_envs, per_step,
-                       n_steps=n_steps, resets=stepper.resets)
+    return make_result(
+        stepper.name,
+        stepper.n_agents,
+        stepper.num_envs,
+        per_step,
+        n_steps=n_steps,
+        resets=stepper.resets,
+    )
 
 
 def measure_interleaved(
@@ -267,8 +273,14 @@ def _cpu_model() -> str:
 
 def machine_info() -> dict[str, str]:
     """What a reader needs to compare numbers across machines."""
-    env = ("OMP_NUM_THREADS", "OMP_WAIT_POLICY", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-           "NUMBA_NUM_THREADS", "NUMBA_THREADING_LAYER")
+    env = (
+        "OMP_NUM_THREADS",
+        "OMP_WAIT_POLICY",
+        "OPENBLAS_NUM_THREADS",
+        "MKL_NUM_THREADS",
+        "NUMBA_NUM_THREADS",
+        "NUMBA_THREADING_LAYER",
+    )
     thread_env = ", ".join(f"{k}={os.environ[k]}" for k in env if k in os.environ)
     return {
         "cpu": _cpu_model(),

@@ -87,8 +87,10 @@ class FlockzooParallel:
         self.env.reset(seed=seed)
         rng = np.random.default_rng(seed)
         pool = [
-            {agent: rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
-             for agent in self.env.possible_agents}
+            {
+                agent: rng.uniform(-1.0, 1.0, size=2).astype(np.float32)
+                for agent in self.env.possible_agents
+            }
             for _ in range(ACTION_POOL)
         ]
         self._actions = itertools.cycle(pool)
@@ -117,8 +119,10 @@ class FlockzooBatched:
         )
         self.env.reset()
         gen = torch.Generator().manual_seed(seed)
-        pool = [torch.rand(num_envs, n_agents, 2, generator=gen) * 2 - 1  # [B, n, 2]
-                for _ in range(ACTION_POOL)]
+        pool = [
+            torch.rand(num_envs, n_agents, 2, generator=gen) * 2 - 1  # [B, n, 2]
+            for _ in range(ACTION_POOL)
+        ]
         self._actions = itertools.cycle(pool)
 
     def step(self) -> None:
@@ -197,9 +201,7 @@ def format_targets(results: Sequence[Result]) -> str:
             ratio = f"{r:,.1f}×"
             best = f"{case.best_robot_steps_per_s / base.best_robot_steps_per_s:,.1f}×"
             met = "yes" if r >= t.at_least else "**no**"
-        lines.append(
-            f"| {t.case} | {t.baseline} | {ratio} | {best} | ≥ {t.at_least:g}× | {met} |"
-        )
+        lines.append(f"| {t.case} | {t.baseline} | {ratio} | {best} | ≥ {t.at_least:g}× | {met} |")
     return "\n".join(lines)
 
 
@@ -250,9 +252,12 @@ def report(
     measured = {r.name for r in results}
     has_fz, has_peers = bool(measured & {FZ_PZ, FZ_BATCHED}), bool(measured & {MPE2, VMAS})
     scope = (
-        "nothing (every case was skipped)" if not results
-        else "flockzoo and peers, interleaved in one run" if has_fz and has_peers
-        else "**peers only** (flockzoo not measured in this run)" if has_peers
+        "nothing (every case was skipped)"
+        if not results
+        else "flockzoo and peers, interleaved in one run"
+        if has_fz and has_peers
+        else "**peers only** (flockzoo not measured in this run)"
+        if has_peers
         else "**flockzoo only** (peers not measured in this run)"
     )
     lines = [
@@ -289,18 +294,36 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description="Environment throughput of flockzoo against MPE2 and VMAS, in one run."
     )
-    p.add_argument("--quick", action="store_true",
-                   help="smoke run: repeats of about 0.1 s, 3 of them (numbers not reportable)")
-    p.add_argument("--repeats", type=int, default=None,
-                   help="timed repeats per case; the median is reported (default 5, quick 3)")
-    p.add_argument("--target-s", type=float, default=None,
-                   help="seconds one repeat of one case should last (default 1.5, quick 0.1)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke run: repeats of about 0.1 s, 3 of them (numbers not reportable)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=None,
+        help="timed repeats per case; the median is reported (default 5, quick 3)",
+    )
+    p.add_argument(
+        "--target-s",
+        type=float,
+        default=None,
+        help="seconds one repeat of one case should last (default 1.5, quick 0.1)",
+    )
     p.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
-    p.add_argument("--only", choices=("all", "flockzoo", "peers"), default="all",
-                   help="run one half only (the ratios then show n/a)")
+    p.add_argument(
+        "--only",
+        choices=("all", "flockzoo", "peers"),
+        default="all",
+        help="run one half only (the ratios then show n/a)",
+    )
     p.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
-    p.add_argument("--write-docs", action="store_true",
-                   help=f"rewrite the block between the bench markers in docs/{DOCS.name}")
+    p.add_argument(
+        "--write-docs",
+        action="store_true",
+        help=f"rewrite the block between the bench markers in docs/{DOCS.name}",
+    )
     return p.parse_args(argv)
 
 
@@ -311,8 +334,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     threads = set_threads(args.threads)
     selected = [c for c in cases() if args.only in ("all", c.group)]
     load_start = load_average()
-    print(f"torch {torch.__version__}, {threads} threads; {len(selected)} cases; median of "
-          f"{repeats} repeats of ~{target_s} s; load average {load_start}", file=sys.stderr)
+    print(
+        f"torch {torch.__version__}, {threads} threads; {len(selected)} cases; median of "
+        f"{repeats} repeats of ~{target_s} s; load average {load_start}",
+        file=sys.stderr,
+    )
 
     steppers, n_steps, skipped = build_cases(selected, target_s)
     bar = tqdm(total=repeats * len(steppers), unit="block", file=sys.stderr, desc="time")
@@ -336,7 +362,9 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     if args.out is not None:
         payload = {
-            **run, "machine": info, "skipped": list(skipped),
+            **run,
+            "machine": info,
+            "skipped": list(skipped),
             "results": [asdict(r) | {"key": r.key} for r in results],
             "targets": [asdict(t) for t in TARGETS],
         }

@@ -31,8 +31,7 @@ RANGE_MIN, RANGE_MAX = 0.12, 3.5
 CASES = ((9, 1), (100, 1), (100, 64))
 
 
-def make_world(n: int, n_worlds: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray,
-                                                               np.ndarray]:
+def make_world(n: int, n_worlds: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """pos (B, n, 2) [m], theta (B, n) [rad], segments (24, 4) [m] of one benchmark world."""
     rng = np.random.default_rng(seed)
     k = math.ceil(math.sqrt(n))
@@ -42,8 +41,9 @@ def make_world(n: int, n_worlds: int, seed: int = 0) -> tuple[np.ndarray, np.nda
     # Jitter of +-0.1 m keeps centres >= 0.3 m > 2r apart.
     pos = base[None] + rng.uniform(-0.1, 0.1, size=(n_worlds, n, 2))
     theta = rng.uniform(-math.pi, math.pi, size=(n_worlds, n))
-    walls = np.array([[0, 0, BOX, 0], [BOX, 0, BOX, BOX], [BOX, BOX, 0, BOX], [0, BOX, 0, 0]],
-                     dtype=np.float64)
+    walls = np.array(
+        [[0, 0, BOX, 0], [BOX, 0, BOX, BOX], [BOX, BOX, 0, BOX], [0, BOX, 0, 0]], dtype=np.float64
+    )
     mid = rng.uniform(1.0, BOX - 1.0, size=(20, 2))
     ang = rng.uniform(0, math.pi, size=20)
     half = rng.uniform(0.2, 1.0, size=(20, 1))
@@ -67,8 +67,9 @@ def time_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
     return 1e3 * statistics.median(times), 1e3 * min(times)
 
 
-def bench_case(n: int, n_worlds: int, repeats: int,
-               with_torch: bool) -> list[tuple[str, float, float]]:
+def bench_case(
+    n: int, n_worlds: int, repeats: int, with_torch: bool
+) -> list[tuple[str, float, float]]:
     """[(backend, median ms, best ms per call)] for one (n, B): numba variants first, torch last, so
     torch's worker threads (which spin for a while after each op) never compete with numba's."""
     pos, theta, seg = make_world(n, n_worlds)
@@ -77,16 +78,19 @@ def bench_case(n: int, n_worlds: int, repeats: int,
     scan = (RADIUS, N_BEAMS, RANGE_MIN, RANGE_MAX)
     runs: list[tuple[str, Callable[[], object], int]] = [
         ("numba (auto)", lambda: lidar_numba(pos, theta, seg, *scan, out), repeats),
-        ("numba serial", lambda: lidar_numba(pos, theta, seg, *scan, out, parallel=False),
-         repeats),
-        ("numba parallel", lambda: lidar_numba(pos, theta, seg, *scan, out, parallel=True),
-         repeats),
+        ("numba serial", lambda: lidar_numba(pos, theta, seg, *scan, out, parallel=False), repeats),
+        (
+            "numba parallel",
+            lambda: lidar_numba(pos, theta, seg, *scan, out, parallel=True),
+            repeats,
+        ),
         ("cast_lidar auto (cpu)", lambda: cast_lidar(tp, tt, ts, *scan), repeats),
     ]
     if with_torch:
         torch_repeats = max(3, repeats // (10 * n_worlds))
-        runs.append(("torch (cpu)", lambda: cast_lidar(tp, tt, ts, *scan, backend="torch"),
-                     torch_repeats))
+        runs.append(
+            ("torch (cpu)", lambda: cast_lidar(tp, tt, ts, *scan, backend="torch"), torch_repeats)
+        )
     return [(name, *time_ms(fn, reps)) for name, fn, reps in runs]
 
 
@@ -99,15 +103,18 @@ def main() -> None:
     if args.threads is not None:
         nb.set_num_threads(args.threads)
         torch.set_num_threads(args.threads)
-    print(f"numba threads {nb.get_num_threads()}, torch threads {torch.get_num_threads()}, "
-          f"{N_BEAMS} beams, 24 segments, parallel kernel from B*n*(n+S) >= "
-          f"{PARALLEL_MIN_WORK}")
-    print(f"{'backend':<22}{'n':>5}{'B':>5}{'median ms':>12}{'best ms':>10}"
-          f"{'robot-steps/s':>16}")
+    print(
+        f"numba threads {nb.get_num_threads()}, torch threads {torch.get_num_threads()}, "
+        f"{N_BEAMS} beams, 24 segments, parallel kernel from B*n*(n+S) >= "
+        f"{PARALLEL_MIN_WORK}"
+    )
+    print(f"{'backend':<22}{'n':>5}{'B':>5}{'median ms':>12}{'best ms':>10}{'robot-steps/s':>16}")
     for n, n_worlds in CASES:
         for name, ms, best in bench_case(n, n_worlds, args.repeats, not args.no_torch):
-            print(f"{name:<22}{n:>5}{n_worlds:>5}{ms:>12.4f}{best:>10.4f}"
-                  f"{n * n_worlds / ms * 1e3:>16,.0f}")
+            print(
+                f"{name:<22}{n:>5}{n_worlds:>5}{ms:>12.4f}{best:>10.4f}"
+                f"{n * n_worlds / ms * 1e3:>16,.0f}"
+            )
 
 
 if __name__ == "__main__":

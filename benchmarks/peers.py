@@ -44,8 +44,7 @@ def require(module: str) -> None:
     except ImportError as e:
         torch_pin = torch.__version__.split("+")[0]
         raise ImportError(
-            f"benchmark peer '{module}' is not installed: pip install {module} "
-            f"torch=={torch_pin}"
+            f"benchmark peer '{module}' is not installed: pip install {module} torch=={torch_pin}"
         ) from e
 
 

@@ -24,8 +24,9 @@ def read(run: Path) -> tuple[dict, list[dict[str, float]]]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("runs", nargs="+", type=Path, help="run folders")
     parser.add_argument("--out", type=Path, default=Path("docs/img"))
     args = parser.parse_args()
@@ -43,12 +44,22 @@ def main() -> None:
     ):
         fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
         for _run, config, rows in data:
-            ax.plot([r["epoch"] for r in rows], [r[key] for r in rows], marker="o",
-                    markersize=2.5, label=f"n = {config['agents']} ({config['actor']} actor)")
+            ax.plot(
+                [r["epoch"] for r in rows],
+                [r[key] for r in rows],
+                marker="o",
+                markersize=2.5,
+                label=f"n = {config['agents']} ({config['actor']} actor)",
+            )
         if key == "reward":
             ax.axhline(200, color="grey", linestyle="--", linewidth=1, label="reward cap 200")
-        ax.axvline(claim, color="tab:red", linestyle=":", linewidth=1,
-                   label=f"paper: {'converges' if key == 'reward' else 'rises'} after ~{claim}")
+        ax.axvline(
+            claim,
+            color="tab:red",
+            linestyle=":",
+            linewidth=1,
+            label=f"paper: {'converges' if key == 'reward' else 'rises'} after ~{claim}",
+        )
         ax.set_xlabel("epoch (1,000 steps)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
@@ -58,18 +69,22 @@ def main() -> None:
         plt.close(fig)
         print(f"wrote {args.out / name}")
 
-    print("\n| run | n | epochs | wall time | env steps/s | updates/s | final reward | "
-          "best reward | final alignment | success (last 10 epochs) |")
+    print(
+        "\n| run | n | epochs | wall time | env steps/s | updates/s | final reward | "
+        "best reward | final alignment | success (last 10 epochs) |"
+    )
     print("|---|--:|--:|--:|--:|--:|--:|--:|--:|--:|")
     for run, config, rows in data:
         last = rows[-1]
         wall = last["wall_time"]
         tail = rows[-10:]
         success = sum(r["success_rate"] for r in tail) / len(tail)
-        print(f"| {run.name} | {config['agents']} | {len(rows)} | {wall / 60:.1f} min | "
-              f"{last['frames'] / wall:.0f} | {last['updates'] / wall:.0f} | "
-              f"{last['reward']:.1f} | {max(r['reward'] for r in rows):.1f} | "
-              f"{last['alignment']:.3f} | {success:.2f} |")
+        print(
+            f"| {run.name} | {config['agents']} | {len(rows)} | {wall / 60:.1f} min | "
+            f"{last['frames'] / wall:.0f} | {last['updates'] / wall:.0f} | "
+            f"{last['reward']:.1f} | {max(r['reward'] for r in rows):.1f} | "
+            f"{last['alignment']:.3f} | {success:.2f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -128,8 +128,10 @@ def test_summary_keys() -> None:
         ({"arena": MultiPolygon([box(0, 0, 10, 5)])}, "arena must be a shapely Polygon"),
         ({"obstacles": (box(4, 3.5, 5, 6),)}, "obstacle 0 extends .* outside the arena"),
         ({"obstacles": (box(20, 20, 21, 21),)}, "obstacle 0 lies entirely outside"),
-        ({"obstacles": (box(4, 3.5, 5, 4.5), Polygon([(1, 1), (2, 2), (2, 1), (1, 2)]))},
-         "obstacle 1 is invalid"),
+        (
+            {"obstacles": (box(4, 3.5, 5, 4.5), Polygon([(1, 1), (2, 2), (2, 1), (1, 2)]))},
+            "obstacle 1 is invalid",
+        ),
         ({"obstacles": (Point(1, 1),)}, "obstacle 0 must be a shapely Polygon"),
         ({"obstacles": box(4, 3.5, 5, 4.5)}, "obstacles must be a sequence"),
         ({"obstacles": (box(0, 0, 10, 5),)}, "cover the whole arena"),
@@ -211,16 +213,23 @@ def test_grid_cells_rectangle_count() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(
-    cx=st.floats(-5, 5), cy=st.floats(-5, 5),
+    cx=st.floats(-5, 5),
+    cy=st.floats(-5, 5),
     radius=st.floats(0.3, 1.5),
     robot_radius=st.floats(0.05, 0.3),
     clearance=st.floats(0.0, 0.2),
     jitter=st.floats(0.0, 0.2),
     hole=st.booleans(),
 )
-def test_grid_cells_keep_jitter_disc_inside(cx: float, cy: float, radius: float,
-                                            robot_radius: float, clearance: float,
-                                            jitter: float, hole: bool) -> None:
+def test_grid_cells_keep_jitter_disc_inside(
+    cx: float,
+    cy: float,
+    radius: float,
+    robot_radius: float,
+    clearance: float,
+    jitter: float,
+    hole: bool,
+) -> None:
     """Any point within ``jitter`` of a kept cell keeps a body ``clearance`` inside the region,
     and cells are a pitch apart, whatever the region's shape (disc, disc with a hole)."""
     region = Point(cx, cy).buffer(radius)
@@ -258,8 +267,9 @@ def test_no_rl_imports(package: str) -> None:
     """geometry/ and scenarios/ are the bottom of the stack: numpy + shapely only, and
     geometry never imports upward (scenarios -> geometry, never the reverse)."""
     root = Path(__file__).resolve().parents[1] / "flockzoo" / package
-    allowed_flockzoo = {"flockzoo.geometry"} | ({"flockzoo.scenarios"} if package == "scenarios"
-                                                 else set())
+    allowed_flockzoo = {"flockzoo.geometry"} | (
+        {"flockzoo.scenarios"} if package == "scenarios" else set()
+    )
     for source in root.rglob("*.py"):
         tree = ast.parse(source.read_text())
         for node in ast.walk(tree):
@@ -273,5 +283,6 @@ def test_no_rl_imports(package: str) -> None:
                 top = module.split(".")[0]
                 assert top not in FORBIDDEN, f"{source.name} imports {module}"
                 if top == "flockzoo":
-                    assert any(module == a or module.startswith(a + ".")
-                               for a in allowed_flockzoo), f"{source.name} imports {module}"
+                    assert any(
+                        module == a or module.startswith(a + ".") for a in allowed_flockzoo
+                    ), f"{source.name} imports {module}"

@@ -30,8 +30,9 @@ def built(name: str, n: int, seed: int = 0, robot_radius: float = R) -> Scenario
     return scenarios.make(name, n, seed=seed, robot_radius=robot_radius)
 
 
-def check_spawn(sc: Scenario, poses: np.ndarray, n: int, r: float,
-                clearance: float = DEFAULT_CLEARANCE) -> None:
+def check_spawn(
+    sc: Scenario, poses: np.ndarray, n: int, r: float, clearance: float = DEFAULT_CLEARANCE
+) -> None:
     """Poses are (n, 3), finite, headings in [-pi, pi), bodies ``clearance`` inside the spawn
     region and free space, and pairwise centre distances >= 2 (r + clearance) >= 2 r."""
     assert poses.shape == (n, 3) and poses.dtype == np.float64
@@ -80,9 +81,14 @@ def test_register_custom_builder_and_duplicates() -> None:
 
     @scenarios.register(name)
     def tiny(n_agents: int, seed: int, robot_radius: float) -> Scenario:
-        return Scenario(name=name, arena=box(0, 0, 6, 3), obstacles=(),
-                        path=LineString([(1, 1.5), (5, 1.5)]),
-                        spawn_region=box(0.2, 0.5, 2.2, 2.5), goal_radius=1.0)
+        return Scenario(
+            name=name,
+            arena=box(0, 0, 6, 3),
+            obstacles=(),
+            path=LineString([(1, 1.5), (5, 1.5)]),
+            spawn_region=box(0.2, 0.5, 2.2, 2.5),
+            goal_radius=1.0,
+        )
 
     try:
         assert name in scenarios.names()
@@ -306,8 +312,9 @@ def _retype(role: str, geometry: object) -> dict:
 
 def _extra(role: str) -> dict:
     data = example_data()
-    data["features"].append(copy.deepcopy(
-        next(f for f in data["features"] if f["properties"]["role"] == role)))
+    data["features"].append(
+        copy.deepcopy(next(f for f in data["features"] if f["properties"]["role"] == role))
+    )
     return data
 
 
@@ -317,18 +324,26 @@ def _extra(role: str) -> dict:
         (_drop("arena"), "no feature with properties.role = 'arena'"),
         (_drop("path"), "no feature with properties.role = 'path'"),
         (_extra("arena"), r"features \[0, 6\] all have role 'arena'"),
-        (_retype("arena", LineString([(0, 0), (1, 1)])),
-         "feature 0 \\(arena\\): geometry must be a non-empty Polygon, got LineString"),
-        (_retype("path", box(1, 1, 2, 2)), "feature 4 \\(path\\): geometry must be a non-empty "
-                                           "LineString, got Polygon"),
+        (
+            _retype("arena", LineString([(0, 0), (1, 1)])),
+            "feature 0 \\(arena\\): geometry must be a non-empty Polygon, got LineString",
+        ),
+        (
+            _retype("path", box(1, 1, 2, 2)),
+            "feature 4 \\(path\\): geometry must be a non-empty LineString, got Polygon",
+        ),
         (_retype("obstacle", LineString([(0, 0), (1, 1)])), "feature 1 \\(obstacle\\)"),
         (_retype("path", LineString([(1.6, 2.5), (3.8, 4.2)])), "path leaves free space"),
         (_retype("path", LineString([(1.6, 2.5), (20, 2.5)])), "path leaves free space"),
         (_retype("spawn", box(3, 3.5, 4, 4.5)), "spawn_region is not inside free space"),
         ({"type": "Feature"}, "expected a GeoJSON FeatureCollection"),
-        ({"type": "FeatureCollection", "features": [{"type": "Feature", "geometry": None,
-                                                     "properties": {"role": "wall"}}]},
-         "feature 0: properties.role must be one of"),
+        (
+            {
+                "type": "FeatureCollection",
+                "features": [{"type": "Feature", "geometry": None, "properties": {"role": "wall"}}],
+            },
+            "feature 0: properties.role must be one of",
+        ),
         ({**example_data(), "properties": {"goal_radius": -1}}, "goal_radius must be"),
     ],
 )
@@ -354,8 +369,10 @@ def test_geojson_too_many_robots() -> None:
 
 
 def test_wkt_loader(tmp_path: Path) -> None:
-    text = ("GEOMETRYCOLLECTION (POLYGON ((0 0, 10 0, 10 6, 0 6, 0 0)), "
-            "LINESTRING (2 3, 6 3, 8 5), POLYGON ((4 4, 5 4, 5 5, 4 5, 4 4)))")
+    text = (
+        "GEOMETRYCOLLECTION (POLYGON ((0 0, 10 0, 10 6, 0 6, 0 0)), "
+        "LINESTRING (2 3, 6 3, 8 5), POLYGON ((4 4, 5 4, 5 5, 4 5, 4 4)))"
+    )
     path = tmp_path / "room.wkt"
     path.write_text(text)
     sc = scenarios.make(path, 9)

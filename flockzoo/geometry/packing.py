@@ -38,8 +38,9 @@ DEFAULT_JITTER = 0.05
 """Radius [m] of the random offset of a spawned robot around its grid-cell centre."""
 
 
-def spawn_pitch(robot_radius: float, clearance: float = DEFAULT_CLEARANCE,
-                jitter: float = DEFAULT_JITTER) -> float:
+def spawn_pitch(
+    robot_radius: float, clearance: float = DEFAULT_CLEARANCE, jitter: float = DEFAULT_JITTER
+) -> float:
     """Distance [m] between neighbouring spawn-grid cell centres: ``2 (r + clearance + jitter)``.
 
     With the defaults and the TurtleBot3 radius 0.105 m this is 0.41 m.
@@ -48,9 +49,12 @@ def spawn_pitch(robot_radius: float, clearance: float = DEFAULT_CLEARANCE,
     return 2.0 * (robot_radius + clearance + jitter)
 
 
-def grid_cells(region: Polygon | MultiPolygon, robot_radius: float,
-               clearance: float = DEFAULT_CLEARANCE,
-               jitter: float = DEFAULT_JITTER) -> np.ndarray:
+def grid_cells(
+    region: Polygon | MultiPolygon,
+    robot_radius: float,
+    clearance: float = DEFAULT_CLEARANCE,
+    jitter: float = DEFAULT_JITTER,
+) -> np.ndarray:
     """Centres of the spawn-grid cells that fit entirely inside ``region``.
 
     The square grid has pitch :func:`spawn_pitch` and is centred on the region's bounding box

@@ -48,8 +48,7 @@ def _readonly(array: np.ndarray) -> np.ndarray:
 
 def _is_count(value: object) -> bool:
     """True for an integer >= 1 (numpy integers included, bools excluded)."""
-    return (isinstance(value, numbers.Integral) and not isinstance(value, bool)
-            and int(value) >= 1)
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) >= 1
 
 
 def _fmt_xy(point: Point | tuple[float, float] | np.ndarray) -> str:
@@ -153,8 +152,11 @@ class Scenario:
                 raise ValueError(f"scenario {self.name!r}: obstacle {i} is empty (zero area)")
             outside = obstacle.difference(self.arena).area
             if outside > _AREA_TOL * max(1.0, obstacle.area):
-                where = ("lies entirely outside the arena" if outside >= obstacle.area * (1 - 1e-9)
-                         else f"extends {outside:.4g} m^2 outside the arena")
+                where = (
+                    "lies entirely outside the arena"
+                    if outside >= obstacle.area * (1 - 1e-9)
+                    else f"extends {outside:.4g} m^2 outside the arena"
+                )
                 raise ValueError(
                     f"scenario {self.name!r}: obstacle {i} {where}; clip it with "
                     "obstacle.intersection(arena) or enlarge the arena"
@@ -170,8 +172,7 @@ class Scenario:
         coords = np.asarray(path.coords, dtype=np.float64)
         if len(coords) < 2 or path.length <= 0.0:
             raise ValueError(
-                f"scenario {self.name!r}: path needs at least 2 distinct points, "
-                f"got {len(coords)}"
+                f"scenario {self.name!r}: path needs at least 2 distinct points, got {len(coords)}"
             )
         if not np.all(np.isfinite(coords)):
             raise ValueError(f"scenario {self.name!r}: path has non-finite coordinates")
@@ -206,8 +207,12 @@ class Scenario:
 
     def _check_goal(self, free: Polygon | MultiPolygon) -> None:
         radius = self.goal_radius
-        if (not isinstance(radius, numbers.Real) or isinstance(radius, bool)
-                or not math.isfinite(radius) or radius <= 0.0):
+        if (
+            not isinstance(radius, numbers.Real)
+            or isinstance(radius, bool)
+            or not math.isfinite(radius)
+            or radius <= 0.0
+        ):
             raise ValueError(
                 f"scenario {self.name!r}: goal_radius must be a finite number > 0, got {radius!r}"
             )
@@ -274,8 +279,12 @@ class Scenario:
             self._cache["spawn_area"] = self.spawn_region.intersection(self.free_space)
         return self._cache["spawn_area"]
 
-    def spawn_cells(self, robot_radius: float, clearance: float = DEFAULT_CLEARANCE,
-                    jitter: float = DEFAULT_JITTER) -> np.ndarray:
+    def spawn_cells(
+        self,
+        robot_radius: float,
+        clearance: float = DEFAULT_CLEARANCE,
+        jitter: float = DEFAULT_JITTER,
+    ) -> np.ndarray:
         """Spawn-grid cell centres for this robot size, cached per (radius, clearance, jitter).
 
         See :mod:`flockzoo.geometry.packing`. Their count is the spawn capacity.
@@ -291,8 +300,9 @@ class Scenario:
 
     # ------------------------------------------------------------------------- validation
 
-    def validate(self, n_agents: int, robot_radius: float,
-                 clearance: float = DEFAULT_CLEARANCE) -> None:
+    def validate(
+        self, n_agents: int, robot_radius: float, clearance: float = DEFAULT_CLEARANCE
+    ) -> None:
         """Check that ``n_agents`` robots of radius ``robot_radius`` can run this scenario.
 
         Raises:
@@ -305,8 +315,11 @@ class Scenario:
             raise ValueError(
                 f"scenario {self.name!r}: n_agents must be an int >= 1, got {n_agents!r}"
             )
-        if (not isinstance(robot_radius, numbers.Real) or not math.isfinite(robot_radius)
-                or robot_radius <= 0.0):
+        if (
+            not isinstance(robot_radius, numbers.Real)
+            or not math.isfinite(robot_radius)
+            or robot_radius <= 0.0
+        ):
             raise ValueError(
                 f"scenario {self.name!r}: robot_radius must be a finite number > 0, "
                 f"got {robot_radius!r}"

@@ -70,8 +70,11 @@ def build_open(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     The baseline task: flock and travel. 1 m of wall behind the spawn square, 1 m beyond the
     goal disc, height ``max(6, spawn_side + 3)`` m.
     """
-    s, length, g = (spawn_side(n_agents, robot_radius), path_length(n_agents, robot_radius),
-                    goal_radius(n_agents, robot_radius))
+    s, length, g = (
+        spawn_side(n_agents, robot_radius),
+        path_length(n_agents, robot_radius),
+        goal_radius(n_agents, robot_radius),
+    )
     height = max(6.0, s + 3.0)
     start = (1.0 + 0.5 * s, 0.5 * height)
     goal = (start[0] + length, start[1])
@@ -104,8 +107,9 @@ def build_corridor(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     spawn = _square((0.0, 0.0), s)
     dx, dy = -arena.bounds[0], -arena.bounds[1]
     arena, path, spawn = (affinity.translate(geom, dx, dy) for geom in (arena, path, spawn))
-    return Scenario(name="corridor", arena=arena, obstacles=(), path=path,
-                    spawn_region=spawn, goal_radius=g)
+    return Scenario(
+        name="corridor", arena=arena, obstacles=(), path=path, spawn_region=spawn, goal_radius=g
+    )
 
 
 OBSTACLE_DENSITY = 1.0 / 9.0
@@ -138,8 +142,11 @@ def build_obstacles(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     ``max(8, spawn_side + 5)`` m.
     """
     rng = np.random.default_rng(seed)
-    s, length, g = (spawn_side(n_agents, robot_radius), path_length(n_agents, robot_radius),
-                    goal_radius(n_agents, robot_radius))
+    s, length, g = (
+        spawn_side(n_agents, robot_radius),
+        path_length(n_agents, robot_radius),
+        goal_radius(n_agents, robot_radius),
+    )
     clear = max(1.0, 0.25 * s)
     height = max(8.0, s + 5.0)
     start = (1.0 + 0.5 * s, 0.5 * height)
@@ -166,8 +173,14 @@ def build_obstacles(n_agents: int, seed: int, robot_radius: float) -> Scenario:
         if any(candidate.distance(other) < OBSTACLE_GAP for other in obstacles):
             continue
         obstacles.append(candidate)
-    return Scenario(name="obstacles", arena=arena, obstacles=tuple(obstacles), path=path,
-                    spawn_region=spawn, goal_radius=g)
+    return Scenario(
+        name="obstacles",
+        arena=arena,
+        obstacles=tuple(obstacles),
+        path=path,
+        spawn_region=spawn,
+        goal_radius=g,
+    )
 
 
 RACK_DEPTH = 0.4
@@ -192,8 +205,11 @@ def build_warehouse(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     disc; 1 m side aisles run along the long walls. The flock passes a row of openings it
     must not wander into.
     """
-    s, length, g = (spawn_side(n_agents, robot_radius), path_length(n_agents, robot_radius),
-                    goal_radius(n_agents, robot_radius))
+    s, length, g = (
+        spawn_side(n_agents, robot_radius),
+        path_length(n_agents, robot_radius),
+        goal_radius(n_agents, robot_radius),
+    )
     cross = max(2.5, 0.6 * s + 1.5)
     height = cross + 2.0 * (RACK_LENGTH + SIDE_AISLE)
     start = (0.5 + 0.5 * s, 0.5 * height)
@@ -209,9 +225,14 @@ def build_warehouse(n_agents: int, seed: int, robot_radius: float) -> Scenario:
             if not rack.intersects(goal_clear):
                 racks.append(rack)
         x += RACK_DEPTH + AISLE_WIDTH
-    return Scenario(name="warehouse", arena=box(0.0, 0.0, width, height),
-                    obstacles=tuple(racks), path=LineString([start, goal]),
-                    spawn_region=_square(start, s), goal_radius=g)
+    return Scenario(
+        name="warehouse",
+        arena=box(0.0, 0.0, width, height),
+        obstacles=tuple(racks),
+        path=LineString([start, goal]),
+        spawn_region=_square(start, s),
+        goal_radius=g,
+    )
 
 
 WALL_THICKNESS = 0.2
@@ -225,8 +246,11 @@ def build_doorway(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     Same arena as ``open``; a 0.2 m wall across it halfway along the path, with a door of
     width ``max(1.5, spawn_side / 2)`` m centred on the path. The flock must narrow to pass.
     """
-    s, length, g = (spawn_side(n_agents, robot_radius), path_length(n_agents, robot_radius),
-                    goal_radius(n_agents, robot_radius))
+    s, length, g = (
+        spawn_side(n_agents, robot_radius),
+        path_length(n_agents, robot_radius),
+        goal_radius(n_agents, robot_radius),
+    )
     height = max(6.0, s + 3.0)
     start = (1.0 + 0.5 * s, 0.5 * height)
     goal = (start[0] + length, start[1])
@@ -234,6 +258,11 @@ def build_doorway(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     x0 = start[0] + 0.5 * length - 0.5 * WALL_THICKNESS
     x1 = x0 + WALL_THICKNESS
     walls = (box(x0, 0.0, x1, 0.5 * (height - door)), box(x0, 0.5 * (height + door), x1, height))
-    return Scenario(name="doorway", arena=box(0.0, 0.0, goal[0] + g + 1.0, height),
-                    obstacles=walls, path=LineString([start, goal]),
-                    spawn_region=_square(start, s), goal_radius=g)
+    return Scenario(
+        name="doorway",
+        arena=box(0.0, 0.0, goal[0] + g + 1.0, height),
+        obstacles=walls,
+        path=LineString([start, goal]),
+        spawn_region=_square(start, s),
+        goal_radius=g,
+    )

@@ -47,18 +47,24 @@ unobstructed)."""
 _ROLES = ("arena", "obstacle", "path", "spawn")
 
 
-def default_spawn_region(arena: Polygon, obstacles: tuple[Polygon, ...], start: Point,
-                         half_size: float = DEFAULT_SPAWN_HALF_SIZE) -> Polygon:
+def default_spawn_region(
+    arena: Polygon,
+    obstacles: tuple[Polygon, ...],
+    start: Point,
+    half_size: float = DEFAULT_SPAWN_HALF_SIZE,
+) -> Polygon:
     """A square of half side ``half_size`` around ``start``, clipped to free space.
 
     If clipping splits the square, the piece containing (or nearest to) ``start`` is kept, so
     robots never spawn on the far side of a thin wall.
     """
     free = arena.difference(unary_union(obstacles)) if obstacles else arena
-    region = box(start.x - half_size, start.y - half_size,
-                 start.x + half_size, start.y + half_size).intersection(free)
-    pieces = [g for g in getattr(region, "geoms", [region]) if isinstance(g, Polygon)
-              and g.area > 0]
+    region = box(
+        start.x - half_size, start.y - half_size, start.x + half_size, start.y + half_size
+    ).intersection(free)
+    pieces = [
+        g for g in getattr(region, "geoms", [region]) if isinstance(g, Polygon) and g.area > 0
+    ]
     if not pieces:
         raise ValueError(
             f"no free space within {half_size} m of the path start ({start.x:.3f}, {start.y:.3f}) "
@@ -88,8 +94,13 @@ def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scena
     return scenario_from_geojson(data, name=name, source=str(path), default_name=path.stem)
 
 
-def scenario_from_geojson(data: dict[str, Any], name: str | None = None, *,
-                          source: str = "<geojson>", default_name: str = "geojson") -> Scenario:
+def scenario_from_geojson(
+    data: dict[str, Any],
+    name: str | None = None,
+    *,
+    source: str = "<geojson>",
+    default_name: str = "geojson",
+) -> Scenario:
     """Build a scenario from an already parsed GeoJSON FeatureCollection (see :func:`load_geojson`).
 
     ``source`` prefixes error messages (usually the file name).
@@ -140,8 +151,9 @@ def scenario_from_geojson(data: dict[str, Any], name: str | None = None, *,
         if isinstance(geometry, MultiPolygon):
             obstacles.extend(geometry.geoms)
         else:
-            _expect(geometry, Polygon, f"{source}: feature {index} (obstacle)",
-                    extra=" or MultiPolygon")
+            _expect(
+                geometry, Polygon, f"{source}: feature {index} (obstacle)", extra=" or MultiPolygon"
+            )
             obstacles.append(geometry)
     if found["spawn"]:
         spawn_index, spawn, _ = found["spawn"][0]
@@ -153,15 +165,22 @@ def scenario_from_geojson(data: dict[str, Any], name: str | None = None, *,
     scenario_name = name or top.get("name") or data.get("name") or default_name
     max_agents = top.get("max_agents")
     try:
-        return Scenario(name=str(scenario_name), arena=arena, obstacles=tuple(obstacles),
-                        path=line, spawn_region=spawn, goal_radius=goal_radius,
-                        max_agents=max_agents)
+        return Scenario(
+            name=str(scenario_name),
+            arena=arena,
+            obstacles=tuple(obstacles),
+            path=line,
+            spawn_region=spawn,
+            goal_radius=goal_radius,
+            max_agents=max_agents,
+        )
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from exc
 
 
-def load_wkt(path: str | os.PathLike[str], name: str | None = None,
-             goal_radius: float = DEFAULT_GOAL_RADIUS) -> Scenario:
+def load_wkt(
+    path: str | os.PathLike[str], name: str | None = None, goal_radius: float = DEFAULT_GOAL_RADIUS
+) -> Scenario:
     """Load a scenario from a WKT ``GEOMETRYCOLLECTION`` (arena polygon first, one path line
     string, any further polygons are obstacles; spawn is the default box around the start).
 
@@ -196,8 +215,14 @@ def load_wkt(path: str | os.PathLike[str], name: str | None = None,
     arena, obstacles = polygons[0], tuple(polygons[1:])
     spawn = default_spawn_region(arena, obstacles, Point(lines[0].coords[0]))
     try:
-        return Scenario(name=name or path.stem, arena=arena, obstacles=obstacles, path=lines[0],
-                        spawn_region=spawn, goal_radius=goal_radius)
+        return Scenario(
+            name=name or path.stem,
+            arena=arena,
+            obstacles=obstacles,
+            path=lines[0],
+            spawn_region=spawn,
+            goal_radius=goal_radius,
+        )
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from exc
 
@@ -216,7 +241,11 @@ def _goal_radius(top: dict[str, Any], arena_props: dict[str, Any], source: str) 
             f"level, {values[1]} on the arena)"
         )
     radius = values[0] if values else DEFAULT_GOAL_RADIUS
-    if (not isinstance(radius, numbers.Real) or isinstance(radius, bool)
-            or not math.isfinite(radius) or radius <= 0):
+    if (
+        not isinstance(radius, numbers.Real)
+        or isinstance(radius, bool)
+        or not math.isfinite(radius)
+        or radius <= 0
+    ):
         raise ValueError(f"{source}: goal_radius must be a number > 0, got {radius!r}")
     return float(radius)

@@ -51,8 +51,12 @@ def names() -> list[str]:
     return sorted(_BUILDERS)
 
 
-def make(name_or_path: str | os.PathLike[str] | Scenario, n_agents: int = 9, seed: int = 0,
-         robot_radius: float = DEFAULT_ROBOT_RADIUS) -> Scenario:
+def make(
+    name_or_path: str | os.PathLike[str] | Scenario,
+    n_agents: int = 9,
+    seed: int = 0,
+    robot_radius: float = DEFAULT_ROBOT_RADIUS,
+) -> Scenario:
     """Get a scenario validated for ``n_agents`` robots of radius ``robot_radius``.
 
     Args:
@@ -74,8 +78,11 @@ def make(name_or_path: str | os.PathLike[str] | Scenario, n_agents: int = 9, see
         raise ValueError(f"n_agents must be an int >= 1, got {n_agents!r}")
     if not isinstance(seed, numbers.Integral) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be an int >= 0, got {seed!r}")
-    if (not isinstance(robot_radius, numbers.Real) or not math.isfinite(robot_radius)
-            or robot_radius <= 0):
+    if (
+        not isinstance(robot_radius, numbers.Real)
+        or not math.isfinite(robot_radius)
+        or robot_radius <= 0
+    ):
         raise ValueError(f"robot_radius must be a finite number > 0, got {robot_radius!r}")
     n_agents, seed, robot_radius = int(n_agents), int(seed), float(robot_radius)
 

@@ -22,16 +22,26 @@ import numpy as np
 from flockzoo.geometry import DEFAULT_CLEARANCE, DEFAULT_JITTER, Scenario
 
 
-def spawn_capacity(scenario: Scenario, robot_radius: float,
-                   clearance: float = DEFAULT_CLEARANCE, *,
-                   jitter: float = DEFAULT_JITTER) -> int:
+def spawn_capacity(
+    scenario: Scenario,
+    robot_radius: float,
+    clearance: float = DEFAULT_CLEARANCE,
+    *,
+    jitter: float = DEFAULT_JITTER,
+) -> int:
     """How many robots of radius ``robot_radius`` :func:`spawn_poses` can place in ``scenario``."""
     return len(scenario.spawn_cells(robot_radius, clearance, jitter))
 
 
-def spawn_poses(scenario: Scenario, n_agents: int, robot_radius: float,
-                rng: np.random.Generator, clearance: float = DEFAULT_CLEARANCE, *,
-                jitter: float = DEFAULT_JITTER) -> np.ndarray:
+def spawn_poses(
+    scenario: Scenario,
+    n_agents: int,
+    robot_radius: float,
+    rng: np.random.Generator,
+    clearance: float = DEFAULT_CLEARANCE,
+    *,
+    jitter: float = DEFAULT_JITTER,
+) -> np.ndarray:
     """Draw initial poses for ``n_agents`` robots inside the scenario's spawn area.
 
     Args:

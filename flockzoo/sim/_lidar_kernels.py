@@ -63,8 +63,11 @@ def fast_atan2(y, x):
         return 0.0
     a = min(ax, ay) / mx
     s = a * a
-    r = a * (0.99997726 + s * (-0.33262347 + s * (0.19354346 + s * (
-        -0.11643287 + s * (0.05265332 + s * -0.01172120)))))
+    r = a * (
+        0.99997726
+        + s
+        * (-0.33262347 + s * (0.19354346 + s * (-0.11643287 + s * (0.05265332 + s * -0.01172120))))
+    )
     if ay > ax:
         r = HALF_PI - r
     if x < 0.0:
@@ -96,8 +99,9 @@ def _beam_range(u_lo, u_hi, n_beams, inv_n):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, b, i,
-               row, dir_x, dir_y):
+def scan_robot(
+    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, b, i, row, dir_x, dir_y
+):
     """Readings of robot i of world b, written into ``row`` (n_beams,).
 
     pos (B, n, 2) [m], theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab
@@ -161,8 +165,9 @@ def scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_
                 delta += TWO_PI
             lo = a0 if delta >= 0.0 else a0 + delta
             u_lo = (lo - th_red) * scale
-            k, count = _beam_range(u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams,
-                                   inv_n)
+            k, count = _beam_range(
+                u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams, inv_n
+            )
         k -= 1
         for _ in range(count):
             k += 1
@@ -255,8 +260,9 @@ def scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
-                first, last):
+def _scan_range(
+    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out, first, last
+):
     """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays."""
     n = pos.shape[1]
     dir_x = np.empty(out.shape[2], dtype=np.float64)
@@ -264,26 +270,62 @@ def _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin
     for idx in range(first, last):
         b = idx // n
         i = idx - b * n
-        scan_robot(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, b, i,
-                   out[b, i], dir_x, dir_y)
+        scan_robot(
+            pos,
+            theta,
+            segments,
+            radius,
+            range_min,
+            range_max,
+            cos_tab,
+            sin_tab,
+            b,
+            i,
+            out[b, i],
+            dir_x,
+            dir_y,
+        )
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out):
     """All robots of all worlds on one thread: pos (B, n, 2), theta (B, n), segments (S, 4),
     cos_tab / sin_tab (K,), out (B, n, K) written in place."""
-    _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
-                0, pos.shape[0] * pos.shape[1])
+    _scan_range(
+        pos,
+        theta,
+        segments,
+        radius,
+        range_min,
+        range_max,
+        cos_tab,
+        sin_tab,
+        out,
+        0,
+        pos.shape[0] * pos.shape[1],
+    )
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", parallel=True)
-def lidar_parallel(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
-                   n_chunks):
+def lidar_parallel(
+    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out, n_chunks
+):
     """Same as :func:`lidar_serial`, the flattened B * n robots split into ``n_chunks``
     contiguous chunks spread over numba's threads (so a single big world still uses every
     thread); each chunk allocates its scratch once."""
     total = pos.shape[0] * pos.shape[1]
     n_chunks = max(1, min(n_chunks, total))
     for c in nb.prange(n_chunks):
-        _scan_range(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out,
-                    c * total // n_chunks, (c + 1) * total // n_chunks)
+        _scan_range(
+            pos,
+            theta,
+            segments,
+            radius,
+            range_min,
+            range_max,
+            cos_tab,
+            sin_tab,
+            out,
+            c * total // n_chunks,
+            (c + 1) * total // n_chunks,
+        )

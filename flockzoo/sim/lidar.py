@@ -81,8 +81,15 @@ _FLOAT_TORCH = (torch.float32, torch.float64)
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_inputs(pos: Any, theta: Any, segments: Any, radius: float, n_beams: int,
-                  range_min: float, range_max: float) -> None:
+def _check_inputs(
+    pos: Any,
+    theta: Any,
+    segments: Any,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+) -> None:
     """Raise ValueError unless pos is (B, n, 2), theta (B, n), segments (S, 4) and the scalars
     are sane. Works on numpy arrays and torch tensors alike (only ``.shape`` is read)."""
     p_shape = tuple(pos.shape)
@@ -91,7 +98,8 @@ def _check_inputs(pos: Any, theta: Any, segments: Any, radius: float, n_beams: i
     t_shape = tuple(theta.shape)
     if t_shape != p_shape[:2]:
         raise ValueError(
-            f"theta must have shape (B, n) = {p_shape[:2]} matching pos, got {t_shape}")
+            f"theta must have shape (B, n) = {p_shape[:2]} matching pos, got {t_shape}"
+        )
     s_shape = tuple(segments.shape)
     if len(s_shape) != 2 or s_shape[1] != 4:
         raise ValueError(f"segments must have shape (S, 4) rows [x0, y0, x1, y1], got {s_shape}")
@@ -99,11 +107,13 @@ def _check_inputs(pos: Any, theta: Any, segments: Any, radius: float, n_beams: i
         raise ValueError(f"n_beams must be a positive int, got {n_beams!r}")
     if not (math.isfinite(radius) and radius >= 0.0):
         raise ValueError(f"radius must be finite and >= 0 [m], got {radius!r}")
-    if not (math.isfinite(range_min) and math.isfinite(range_max)
-            and 0.0 <= range_min <= range_max):
+    if not (
+        math.isfinite(range_min) and math.isfinite(range_max) and 0.0 <= range_min <= range_max
+    ):
         raise ValueError(
             "need finite 0 <= range_min <= range_max [m], "
-            f"got range_min={range_min!r}, range_max={range_max!r}")
+            f"got range_min={range_min!r}, range_max={range_max!r}"
+        )
 
 
 def _check_dtype(dtype: Any, allowed: tuple, what: str) -> None:
@@ -118,8 +128,9 @@ def _check_dtype(dtype: Any, allowed: tuple, what: str) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _ray_disc(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float,
-              radius: float) -> float:
+def _ray_disc(
+    ox: float, oy: float, dx: float, dy: float, cx: float, cy: float, radius: float
+) -> float:
     """Distance along the unit ray (ox, oy) + t (dx, dy), t >= 0, to the disc of centre
     (cx, cy); inf on a miss, 0 when the origin is inside or on the disc."""
     qx, qy = cx - ox, cy - oy
@@ -133,8 +144,9 @@ def _ray_disc(ox: float, oy: float, dx: float, dy: float, cx: float, cy: float,
     return cc / (bb + math.sqrt(disc))  # = bb - sqrt(disc), without cancellation
 
 
-def _ray_segment(ox: float, oy: float, dx: float, dy: float, x0: float, y0: float,
-                 x1: float, y1: float) -> float:
+def _ray_segment(
+    ox: float, oy: float, dx: float, dy: float, x0: float, y0: float, x1: float, y1: float
+) -> float:
     """Distance along the unit ray (ox, oy) + t (dx, dy), t >= 0, to segment (x0, y0)-(x1, y1);
     inf on a miss. A segment lying on the ray's line is hit at its nearest point."""
     ax, ay = x0 - ox, y0 - oy
@@ -156,8 +168,15 @@ def _ray_segment(ox: float, oy: float, dx: float, dy: float, x0: float, y0: floa
     return t
 
 
-def lidar_reference(pos: np.ndarray, theta: np.ndarray, segments: np.ndarray, radius: float,
-                    n_beams: int, range_min: float, range_max: float) -> np.ndarray:
+def lidar_reference(
+    pos: np.ndarray,
+    theta: np.ndarray,
+    segments: np.ndarray,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+) -> np.ndarray:
     """LiDAR ranges by brute force: every beam against every segment and every other robot.
 
     Args:
@@ -191,8 +210,9 @@ def lidar_reference(pos: np.ndarray, theta: np.ndarray, segments: np.ndarray, ra
                 best = range_max
                 for j in range(n):
                     if j != i:
-                        t = _ray_disc(ox, oy, dx, dy, float(pos[b, j, 0]), float(pos[b, j, 1]),
-                                      radius)
+                        t = _ray_disc(
+                            ox, oy, dx, dy, float(pos[b, j, 0]), float(pos[b, j, 1]), radius
+                        )
                         best = min(best, t)
                 for x0, y0, x1, y1 in segs:
                     best = min(best, _ray_segment(ox, oy, dx, dy, x0, y0, x1, y1))
@@ -205,12 +225,18 @@ def lidar_reference(pos: np.ndarray, theta: np.ndarray, segments: np.ndarray, ra
 # ---------------------------------------------------------------------------------------------
 
 
-def _torch_chunk(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, radius: float,
-                 n_beams: int, range_min: float, range_max: float) -> torch.Tensor:
+def _torch_chunk(
+    pos: torch.Tensor,
+    theta: torch.Tensor,
+    segments: torch.Tensor,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+) -> torch.Tensor:
     """Dense ranges for a chunk of worlds: pos (b, n, 2), theta (b, n) -> (b, n, n_beams)."""
     n = pos.shape[1]
-    offsets = torch.arange(n_beams, dtype=pos.dtype, device=pos.device) * (2.0 * math.pi
-                                                                           / n_beams)
+    offsets = torch.arange(n_beams, dtype=pos.dtype, device=pos.device) * (2.0 * math.pi / n_beams)
     angle = theta[..., None] + offsets  # (b, n, K)
     dx = torch.cos(angle)
     dy = torch.sin(angle)
@@ -254,8 +280,15 @@ def _torch_chunk(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor,
     return best.clamp(range_min, range_max)
 
 
-def lidar_torch(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, radius: float,
-                n_beams: int, range_min: float, range_max: float) -> torch.Tensor:
+def lidar_torch(
+    pos: torch.Tensor,
+    theta: torch.Tensor,
+    segments: torch.Tensor,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+) -> torch.Tensor:
     """LiDAR ranges in dense vectorized torch: every beam x every segment and other robot.
 
     Args:
@@ -276,12 +309,20 @@ def lidar_torch(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, 
     """
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
     _check_dtype(pos.dtype, _FLOAT_TORCH, "pos")
-    return _lidar_torch(pos, theta, segments, float(radius), int(n_beams), float(range_min),
-                        float(range_max))
+    return _lidar_torch(
+        pos, theta, segments, float(radius), int(n_beams), float(range_min), float(range_max)
+    )
 
 
-def _lidar_torch(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, radius: float,
-                 n_beams: int, range_min: float, range_max: float) -> torch.Tensor:
+def _lidar_torch(
+    pos: torch.Tensor,
+    theta: torch.Tensor,
+    segments: torch.Tensor,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+) -> torch.Tensor:
     """:func:`lidar_torch` without validation (inputs already checked)."""
     theta = theta.to(dtype=pos.dtype, device=pos.device)
     segments = segments.to(dtype=pos.dtype, device=pos.device)
@@ -294,8 +335,15 @@ def _lidar_torch(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor,
         if chunk >= n_worlds:
             return _torch_chunk(pos, theta, segments, radius, n_beams, range_min, range_max)
         parts = [
-            _torch_chunk(pos[s:s + chunk], theta[s:s + chunk], segments, radius, n_beams,
-                         range_min, range_max)
+            _torch_chunk(
+                pos[s : s + chunk],
+                theta[s : s + chunk],
+                segments,
+                radius,
+                n_beams,
+                range_min,
+                range_max,
+            )
             for s in range(0, n_worlds, chunk)
         ]
         return torch.cat(parts, dim=0)
@@ -313,9 +361,18 @@ def _beam_table(n_beams: int) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(offsets), np.sin(offsets)
 
 
-def lidar_numba(pos: np.ndarray, theta: np.ndarray, segments: np.ndarray, radius: float,
-                n_beams: int, range_min: float, range_max: float, out: np.ndarray | None = None,
-                *, parallel: bool | None = None) -> np.ndarray:
+def lidar_numba(
+    pos: np.ndarray,
+    theta: np.ndarray,
+    segments: np.ndarray,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+    out: np.ndarray | None = None,
+    *,
+    parallel: bool | None = None,
+) -> np.ndarray:
     """LiDAR ranges from the compiled, culled CPU kernel.
 
     Args:
@@ -345,13 +402,30 @@ def lidar_numba(pos: np.ndarray, theta: np.ndarray, segments: np.ndarray, radius
     pos = np.asarray(pos)
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
     _check_dtype(pos.dtype, _FLOAT_NP, "pos")
-    return _lidar_numba(pos, theta, segments, float(radius), int(n_beams), float(range_min),
-                        float(range_max), out, parallel)
+    return _lidar_numba(
+        pos,
+        theta,
+        segments,
+        float(radius),
+        int(n_beams),
+        float(range_min),
+        float(range_max),
+        out,
+        parallel,
+    )
 
 
-def _lidar_numba(pos: np.ndarray, theta: Any, segments: Any, radius: float, n_beams: int,
-                 range_min: float, range_max: float, out: np.ndarray | None,
-                 parallel: bool | None) -> np.ndarray:
+def _lidar_numba(
+    pos: np.ndarray,
+    theta: Any,
+    segments: Any,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+    out: np.ndarray | None,
+    parallel: bool | None,
+) -> np.ndarray:
     """:func:`lidar_numba` without validation of shapes and scalars (already checked)."""
     dtype = pos.dtype
     pos = np.ascontiguousarray(pos)
@@ -364,17 +438,28 @@ def _lidar_numba(pos: np.ndarray, theta: Any, segments: Any, radius: float, n_be
     elif out.shape != shape or out.dtype != dtype or not out.flags.c_contiguous:
         raise ValueError(
             f"out must be a C-contiguous {dtype} array of shape {shape}, "
-            f"got {out.dtype} {out.shape}")
+            f"got {out.dtype} {out.shape}"
+        )
     if parallel is None:
-        parallel = (n_worlds * n * (n + segments.shape[0]) >= PARALLEL_MIN_WORK
-                    and nb.get_num_threads() > 1)
+        parallel = (
+            n_worlds * n * (n + segments.shape[0]) >= PARALLEL_MIN_WORK and nb.get_num_threads() > 1
+        )
     cos_tab, sin_tab = _beam_table(n_beams)
     if parallel:
-        _k.lidar_parallel(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab,
-                          out, CHUNKS_PER_THREAD * nb.get_num_threads())
+        _k.lidar_parallel(
+            pos,
+            theta,
+            segments,
+            radius,
+            range_min,
+            range_max,
+            cos_tab,
+            sin_tab,
+            out,
+            CHUNKS_PER_THREAD * nb.get_num_threads(),
+        )
     else:
-        _k.lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab,
-                        out)
+        _k.lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out)
     return out
 
 
@@ -383,9 +468,16 @@ def _lidar_numba(pos: np.ndarray, theta: Any, segments: Any, radius: float, n_be
 # ---------------------------------------------------------------------------------------------
 
 
-def cast_lidar(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, radius: float,
-               n_beams: int, range_min: float, range_max: float,
-               backend: str = "auto") -> torch.Tensor:
+def cast_lidar(
+    pos: torch.Tensor,
+    theta: torch.Tensor,
+    segments: torch.Tensor,
+    radius: float,
+    n_beams: int,
+    range_min: float,
+    range_max: float,
+    backend: str = "auto",
+) -> torch.Tensor:
     """LiDAR ranges of B batched worlds, computed by the best backend for the tensors' device.
 
     Args:
@@ -418,8 +510,11 @@ def cast_lidar(pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, r
 
     on_cpu = pos.is_cpu
     pos_np = _to_numpy(pos)
-    args = (pos_np, _to_numpy(theta).astype(pos_np.dtype, copy=False),
-            _to_numpy(segments).astype(pos_np.dtype, copy=False))
+    args = (
+        pos_np,
+        _to_numpy(theta).astype(pos_np.dtype, copy=False),
+        _to_numpy(segments).astype(pos_np.dtype, copy=False),
+    )
     if backend == "numba":
         result = _lidar_numba(*args, radius, n_beams, range_min, range_max, None, None)
     else:

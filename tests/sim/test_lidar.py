@@ -57,8 +57,9 @@ def assert_all_equal(results, expected=None, atol=ATOL):
 
 def box(x0, y0, x1, y1):
     """The 4 wall segments (4, 4) of an axis-aligned box."""
-    return np.array([[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]],
-                    dtype=np.float64)
+    return np.array(
+        [[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]], dtype=np.float64
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -220,8 +221,7 @@ def worlds(draw):
     range_min = draw(st.floats(0.0, 0.3))
     range_max = draw(st.floats(range_min, 6.0))
     seed = draw(st.integers(0, 2**32 - 1))
-    pos, theta, seg = random_world(np.random.default_rng(seed), n_worlds, n, radius, side,
-                                   n_extra)
+    pos, theta, seg = random_world(np.random.default_rng(seed), n_worlds, n, radius, side, n_extra)
     return pos, theta, seg, radius, n_beams, range_min, range_max
 
 
@@ -248,7 +248,7 @@ def test_backends_agree_on_a_dense_flock():
     """A jittered 0.5 m grid as in the benchmark: many narrow, partly occluded discs."""
     rng = np.random.default_rng(7)
     grid = np.stack(np.meshgrid(np.arange(5), np.arange(5), indexing="ij"), -1).reshape(-1, 2)
-    pos = (1.0 + 0.5 * grid + rng.uniform(-0.1, 0.1, size=(2, 25, 2)))
+    pos = 1.0 + 0.5 * grid + rng.uniform(-0.1, 0.1, size=(2, 25, 2))
     theta = rng.uniform(-math.pi, math.pi, size=(2, 25))
     seg = np.concatenate([box(0, 0, 5, 5), rng.uniform(0, 5, size=(6, 4))])
     res = all_backends(pos, theta, seg, n_beams=36)
@@ -266,8 +266,9 @@ def test_float32_matches_reference():
         assert out.dtype == np.float32
         np.testing.assert_allclose(out, ref, atol=1e-4)
     for backend in ("torch", "numba", "auto"):
-        out = cast_lidar(*(torch.from_numpy(x) for x in (p32, t32, s32)), R, 36, RMIN, RMAX,
-                         backend=backend)
+        out = cast_lidar(
+            *(torch.from_numpy(x) for x in (p32, t32, s32)), R, 36, RMIN, RMAX, backend=backend
+        )
         assert out.dtype == torch.float32
         np.testing.assert_allclose(out.numpy(), ref, atol=1e-4)
 
@@ -322,8 +323,7 @@ def test_lidar_numba_writes_into_out():
     out = np.full((2, 4, 36), -1.0)
     got = lidar_numba(pos, theta, seg, R, 36, RMIN, RMAX, out)
     assert got is out
-    np.testing.assert_allclose(out, lidar_reference(pos, theta, seg, R, 36, RMIN, RMAX),
-                               atol=ATOL)
+    np.testing.assert_allclose(out, lidar_reference(pos, theta, seg, R, 36, RMIN, RMAX), atol=ATOL)
     with pytest.raises(ValueError, match="out must be"):
         lidar_numba(pos, theta, seg, R, 36, RMIN, RMAX, np.empty((2, 4, 35)))
     with pytest.raises(ValueError, match="out must be"):
@@ -372,8 +372,15 @@ def test_bad_input_raises_clear_value_error(change, message):
 
 def test_bad_dtype_and_backend_raise_value_error():
     with pytest.raises(ValueError, match="float32 or float64"):
-        lidar_numba(np.zeros((1, 2, 2), dtype=np.int64), np.zeros((1, 2)), np.zeros((0, 4)),
-                    R, 8, RMIN, RMAX)
+        lidar_numba(
+            np.zeros((1, 2, 2), dtype=np.int64),
+            np.zeros((1, 2)),
+            np.zeros((0, 4)),
+            R,
+            8,
+            RMIN,
+            RMAX,
+        )
     t = (torch.zeros(1, 2, 2), torch.zeros(1, 2), torch.zeros(0, 4))
     with pytest.raises(ValueError, match="float32 or float64"):
         lidar_torch(t[0].long(), t[1], t[2], R, 8, RMIN, RMAX)

@@ -236,8 +236,9 @@ def test_exported_policy_matches_the_trained_actor(tmp_path, finished_run):
 
 
 def test_per_robot_critic_trains_on_per_agent_rewards(tmp_path):
-    config = tiny(tmp_path, "robot_critic", epochs=1, critic="robot",
-                  env_options={"per_agent_reward": True})
+    config = tiny(
+        tmp_path, "robot_critic", epochs=1, critic="robot", env_options={"per_agent_reward": True}
+    )
     result = train(config)
     assert result.rows[0]["updates"] > 0 and np.isfinite(result.rows[0]["q_value"])
     _, actor = load_actor(result.run)
