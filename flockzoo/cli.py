@@ -3,6 +3,8 @@
 * ``flockzoo train``     DDPG on a scenario (every :class:`TrainConfig` field is a flag),
   ``--resume RUN_DIR`` continues an interrupted run exactly.
 * ``flockzoo evaluate``  a checkpoint or a scripted policy -> metrics table (markdown).
+* ``flockzoo sweep``     scripted policies (and checkpoints) x scenarios x population sizes
+  x seeds -> table.csv / table.md with 95% CIs, bar charts, trajectories, one GIF per policy.
 * ``flockzoo render``    one episode of a checkpoint or scripted policy -> GIF (or MP4),
   per-step metrics CSV and a summary on stdout. ``flockzoo rollout`` is the same command.
 """
@@ -129,15 +131,14 @@ def _train(args: argparse.Namespace) -> int:
 
 def _policy(args: argparse.Namespace, layout):
     """(name, policy(obs, state)) from --checkpoint or --policy."""
-    from flockzoo.baselines import POLICIES
+    from flockzoo.baselines import make_policy
 
     if args.checkpoint:
         from flockzoo.training.policy import as_policy, load_actor
 
         _, actor = load_actor(args.checkpoint)
         return f"checkpoint {args.checkpoint}", as_policy(actor)
-    scripted = POLICIES[args.policy]
-    return args.policy, lambda obs, state: scripted(obs, layout)
+    return args.policy, make_policy(args.policy, layout, seed=args.seed)
 
 
 def _env_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -243,9 +244,10 @@ def _add_policy_flags(parser: argparse.ArgumentParser, default_out: str | None) 
     source.add_argument("--checkpoint", help="run folder or checkpoint file of a trained actor")
     source.add_argument(
         "--policy",
-        choices=["path", "zero"],
+        choices=list(SCRIPTED),
         default="path",
-        help="scripted policy: path = follow the path tangent, zero = wild motion",
+        help="scripted policy: path = follow the path tangent, zero = wild motion, boids, "
+        "vicsek, random (seeded by --seed)",
     )
     parser.add_argument(
         "--agents", type=int, default=None, help="robots (default: the checkpoint's, else 9)"
@@ -258,6 +260,129 @@ def _add_policy_flags(parser: argparse.ArgumentParser, default_out: str | None) 
     parser.add_argument("--max-cycles", type=int, default=1000, help="episode length limit")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=default_out, help="output file")
+
+
+SCRIPTED = ("path", "zero", "boids", "vicsek", "random")
+"""Scripted policy names on the command line (:data:`flockzoo.baselines.NAMES`)."""
+
+
+def _parse_policy_option(text: str) -> tuple[str, str, Any]:
+    name, value = _parse_option(text)
+    policy, dot, field = name.partition(".")
+    if not dot or not field:
+        raise argparse.ArgumentTypeError(
+            f"--policy-option expects POLICY.FIELD=VALUE (e.g. boids.cohesion_weight=0.8), "
+            f"got {text!r}"
+        )
+    return policy, field, value
+
+
+def _parse_checkpoint(text: str) -> tuple[str, str]:
+    label, sep, path = text.partition("=")
+    if not sep or not label or not path:
+        raise argparse.ArgumentTypeError(f"--checkpoint expects LABEL=RUN_DIR, got {text!r}")
+    return label, path
+
+
+def _checkpoint_factory(path: str):
+    """A sweep factory for a trained actor: loaded once, the same for every cell and seed."""
+    from flockzoo.training.policy import as_policy, load_actor
+
+    _, actor = load_actor(path)
+    policy = as_policy(actor)
+    return lambda config, seed: policy
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from flockzoo.baselines import policy_factory
+    from flockzoo.evaluation import run_sweep
+
+    params: dict[str, dict[str, Any]] = {}
+    for policy, field, value in args.policy_options:
+        if policy not in args.policies:
+            raise SystemExit(f"--policy-option {policy}.{field}: {policy!r} is not in --policies")
+        params.setdefault(policy, {})[field] = value
+    try:
+        factories: dict[str, Any] = {
+            p: policy_factory(p, **params.get(p, {})) for p in args.policies
+        }
+    except (TypeError, ValueError) as error:
+        raise SystemExit(f"flockzoo sweep: {error}") from error
+    for label, path in args.checkpoints:
+        if label in factories:
+            raise SystemExit(f"--checkpoint label {label!r} clashes with a policy name")
+        factories[label] = _checkpoint_factory(path)
+    report = run_sweep(
+        args.out,
+        factories,
+        args.scenarios,
+        args.agents,
+        args.seeds,
+        args.episodes,
+        args.max_cycles,
+        num_envs=args.num_envs,
+        plots=args.plots,
+        media=args.media,
+        gif_every=args.gif_every,
+        **dict(args.env_options),
+    )
+    print(report.table.to_markdown(legend=False))
+    print(f"wrote {len(report.files)} files under {report.out} (table.csv, table.md, plots/, ...)")
+    return 0
+
+
+def _add_sweep_flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        choices=list(SCRIPTED),
+        default=list(SCRIPTED),
+        help="scripted policies to compare (default: all)",
+    )
+    parser.add_argument(
+        "--checkpoint",
+        dest="checkpoints",
+        action="append",
+        type=_parse_checkpoint,
+        default=[],
+        metavar="LABEL=RUN_DIR",
+        help="also evaluate a trained actor under LABEL (repeatable)",
+    )
+    parser.add_argument(
+        "--policy-option",
+        dest="policy_options",
+        action="append",
+        type=_parse_policy_option,
+        default=[],
+        metavar="POLICY.FIELD=VALUE",
+        help="a controller parameter, e.g. boids.cohesion_weight=0.8 (repeatable; JSON value)",
+    )
+    parser.add_argument("--scenarios", nargs="+", default=["open"], help="names or GeoJSON files")
+    parser.add_argument("--agents", nargs="+", type=int, default=[9], help="population sizes")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="seeds (CI over)")
+    parser.add_argument("--episodes", type=int, default=4, help="episodes per seed")
+    parser.add_argument("--max-cycles", type=int, default=1000, help="episode length limit")
+    parser.add_argument("--num-envs", type=int, default=None, help="parallel worlds per core")
+    parser.add_argument(
+        "--env-option",
+        dest="env_options",
+        action="append",
+        type=_parse_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a FlockConfig field for every cell (repeatable; VALUE is JSON)",
+    )
+    parser.add_argument("--out", default="runs/sweep", help="output folder")
+    parser.add_argument(
+        "--plots", action=argparse.BooleanOptionalAction, default=True, help="bar charts"
+    )
+    parser.add_argument(
+        "--media",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="trajectory images and one GIF per policy",
+    )
+    parser.add_argument("--gif-every", type=int, default=5, help="GIF frame every k steps")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -274,6 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_policy_flags(evaluate, default_out=None)
     evaluate.add_argument("--episodes", type=int, default=8, help="episodes (parallel worlds)")
     evaluate.set_defaults(func=_evaluate)
+
+    sweep = sub.add_parser(
+        "sweep", help="policies x scenarios x sizes x seeds -> table.csv/md, plots, GIFs"
+    )
+    _add_sweep_flags(sweep)
+    sweep.set_defaults(func=_sweep)
 
     for name in ("render", "rollout"):
         render = sub.add_parser(name, help="record one episode as GIF/MP4 and print its metrics")

@@ -1,35 +1,170 @@
 """Scripted controllers that act from a robot's own observation only.
 
-Each policy maps observations (..., obs_dim) to actions (..., 2) in [-1, 1], so the same
-function drives the PettingZoo env (one robot at a time or stacked) and the batched core.
+Each controller maps observations (..., obs_dim) to actions (..., 2) in [-1, 1], numpy or
+torch, one robot (D,) or stacked (n, D) or batched (B, n, D), so the same function drives the
+PettingZoo env (one robot at a time or stacked) and the batched core, with identical actions.
+
+==========  =========================================  =====================
+name        controller                                 parameters
+==========  =========================================  =====================
+``zero``    wild motion alone, action 0 (no learning)  none
+``path``    full speed along the path tangent          ``gain``
+``random``  uniform random actions, seeded             ``scale``
+``boids``   Reynolds boids from LiDAR + path term      :class:`BoidsParams`
+``vicsek``  Vicsek heading rule with noise, seeded     :class:`VicsekParams`
+==========  =========================================  =====================
+
+``zero``, ``path`` and ``random`` live in :mod:`.simple`.
+
+What a robot can and cannot sense, and how neighbours are inferred from the scan, is in
+:mod:`flockzoo.baselines.perception`.
+
+Two ways in:
+
+* the plain functions, ``boids(obs, sensing, params)`` etc.; :data:`POLICIES` holds the
+  deterministic ones under the ``fn(obs, layout)`` signature;
+* :func:`make_policy` ``(name, sensing, seed, **params)`` -> a :class:`ScriptedPolicy`
+  ``policy(obs, state=None) -> action`` for :func:`flockzoo.evaluation.evaluate`, with its
+  own seeded generator; :func:`policy_factory` wraps that as the ``factory(config, seed)``
+  that :func:`flockzoo.evaluation.sweep` builds once per seed.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
 import torch
 
-from flockzoo.task import ObservationLayout
+from flockzoo.baselines._arrays import Array, Generator, torch_generator
+from flockzoo.baselines.boids import BoidsParams, boids
+from flockzoo.baselines.perception import Sensing, SensingLike, as_sensing
+from flockzoo.baselines.simple import path_follower, random_policy, zero_policy
+from flockzoo.baselines.vicsek import VicsekParams, vicsek
+from flockzoo.config import FlockConfig
 
-Array = np.ndarray | torch.Tensor
+POLICIES: dict[str, Callable[..., Array]] = {
+    "zero": zero_policy,
+    "path": path_follower,
+    "boids": boids,
+}
+"""Deterministic controllers as ``fn(obs, layout) -> action`` (defaults for every parameter)."""
+
+NAMES = ("boids", "vicsek", "zero", "random", "path")
+"""Every name :func:`make_policy` knows."""
+
+_PARAMS: dict[str, type] = {"boids": BoidsParams, "vicsek": VicsekParams}
+_PLAIN_PARAMS: dict[str, dict[str, float]] = {
+    "zero": {},
+    "path": {"gain": 1.0},
+    "random": {"scale": 1.0},
+}
 
 
-def zero_policy(obs: Array, layout: ObservationLayout) -> Array:
-    """Wild motion alone: the paper's no-learning dynamics (action 0)."""
-    return obs[..., :2] * 0
+class ScriptedPolicy:
+    """A controller bound to its sensor facts, parameters and generator.
 
-
-def path_follower(obs: Array, layout: ObservationLayout, gain: float = 1.0) -> Array:
-    """Drive along the path tangent: the path direction written in the body frame.
-
-    With heading error e = theta - phi the path direction in the robot's frame is
-    (cos e, -sin e); the action asks for full speed that way (times ``gain``).
+    ``policy(obs, state=None) -> action``: the evaluation signature; ``state`` is ignored
+    because a scripted robot acts on its own observation only.
     """
-    s = obs[..., layout.heading_error_sin]
-    c = obs[..., layout.heading_error_cos]
-    if isinstance(obs, torch.Tensor):
-        return (gain * torch.cat((c, -s), dim=-1)).clamp(-1.0, 1.0)
-    return np.clip(gain * np.concatenate((c, -s), axis=-1), -1.0, 1.0)
+
+    def __init__(
+        self,
+        name: str,
+        act: Callable[[Array], Array],
+        params: dict[str, Any],
+        generator: Generator | None = None,
+    ) -> None:
+        self.name = name
+        self.params = params
+        self.generator = generator
+        self._act = act
+
+    def __call__(self, obs: Array, state: torch.Tensor | None = None) -> Array:
+        return self._act(obs)
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
+        return f"ScriptedPolicy({self.name!r}, {args})"
 
 
-POLICIES = {"zero": zero_policy, "path": path_follower}
+def make_policy(
+    name: str, sensing: SensingLike = None, seed: int = 0, **params: Any
+) -> ScriptedPolicy:
+    """Build the scripted controller ``name`` (one of :data:`NAMES`).
+
+    Args:
+        name: controller name.
+        sensing: the env's :class:`~flockzoo.config.FlockConfig` (best), a :class:`Sensing`,
+            or an :class:`~flockzoo.task.ObservationLayout` (beam count only, default ranges).
+        seed: seeds the controller's own torch generator (``random``, ``vicsek``).
+        **params: fields of :class:`BoidsParams` / :class:`VicsekParams`, ``gain`` for
+            ``path``, ``scale`` for ``random``. An unknown name is a ``TypeError``.
+    """
+    if name not in NAMES:
+        raise ValueError(f"unknown scripted policy {name!r}; known: {list(NAMES)}")
+    sense = as_sensing(sensing)
+    if name in _PARAMS:
+        bound = _PARAMS[name](**params)
+        values = dataclasses.asdict(bound)
+    else:
+        allowed = _PLAIN_PARAMS[name]
+        unknown = sorted(set(params) - set(allowed))
+        if unknown:
+            raise TypeError(
+                f"policy {name!r} takes no parameter(s) {unknown}; valid: {sorted(allowed)}"
+            )
+        values = {**allowed, **params}
+    if name == "boids":
+        return ScriptedPolicy(name, lambda obs: boids(obs, sense, bound), values)
+    if name == "vicsek":
+        gen = torch_generator(seed)
+        return ScriptedPolicy(
+            name, lambda obs: vicsek(obs, sense, bound, generator=gen), values, gen
+        )
+    if name == "random":
+        gen, scale = torch_generator(seed), float(values["scale"])
+        if not 0.0 <= scale <= 1.0:
+            raise ValueError(f"random policy scale must be in [0, 1], got {scale}")
+        return ScriptedPolicy(
+            name, lambda obs: random_policy(obs, sense, generator=gen, scale=scale), values, gen
+        )
+    if name == "path":
+        gain = float(values["gain"])
+        return ScriptedPolicy(name, lambda obs: path_follower(obs, sense, gain), values)
+    return ScriptedPolicy(name, lambda obs: zero_policy(obs, sense), values)
+
+
+PolicyFactory = Callable[[FlockConfig, int], Callable[..., Any]]
+"""``factory(config, seed) -> policy(obs, state)``: what :func:`flockzoo.evaluation.sweep`
+calls once per (scenario, population size, seed) cell so stochastic policies restart."""
+
+
+def policy_factory(name: str, **params: Any) -> PolicyFactory:
+    """A :data:`PolicyFactory` for a scripted controller; parameters are checked now."""
+    make_policy(name, None, 0, **params)  # fail at construction, not in the middle of a sweep
+
+    def factory(config: FlockConfig, seed: int) -> ScriptedPolicy:
+        return make_policy(name, config, seed, **params)
+
+    return factory
+
+
+__all__ = [
+    "NAMES",
+    "POLICIES",
+    "BoidsParams",
+    "PolicyFactory",
+    "ScriptedPolicy",
+    "Sensing",
+    "VicsekParams",
+    "as_sensing",
+    "boids",
+    "make_policy",
+    "path_follower",
+    "policy_factory",
+    "random_policy",
+    "vicsek",
+    "zero_policy",
+]

@@ -77,6 +77,18 @@ def evaluate(
     core = BatchedFlock(
         num_envs=num_envs, n_agents=n_agents, scenario=scenario, max_cycles=max_cycles, **options
     )
+    return evaluate_on(core, policy, episodes, seed)
+
+
+@torch.no_grad()
+def evaluate_on(core: BatchedFlock, policy: Policy, episodes: int, seed: int = 0) -> EvalResult:
+    """:func:`evaluate` on an existing core (reused across policies and seeds by a sweep).
+
+    Rounds of ``core.num_envs`` parallel episodes run until ``episodes`` are done; round j
+    resets with seed ``seed + 7919 j``, so the result depends only on (core setup, seed).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     records: list[dict[str, float]] = []
     round_index = 0
     while len(records) < episodes:

@@ -1,0 +1,44 @@
+"""Evaluation: single-policy episodes, multi-policy sweeps, tables, figures.
+
+* :func:`evaluate` (:mod:`.episodes`): one policy, one scenario and population size ->
+  per-episode records (:class:`EvalResult`), on the batched core.
+* :func:`sweep` (:mod:`.sweep`): policies x scenarios x population sizes x seeds -> one tidy
+  :class:`SweepTable` (:mod:`.table`) with means and 95% t-intervals over seeds
+  (:mod:`.stats`), written as CSV and markdown.
+* :func:`run_sweep` (:mod:`.report`): a sweep plus bar charts, trajectory images and GIFs in a
+  folder (:mod:`.plots`); what ``flockzoo sweep`` runs.
+"""
+
+from __future__ import annotations
+
+from flockzoo.evaluation.episodes import (
+    RECORD_KEYS,
+    EvalResult,
+    Policy,
+    evaluate,
+    evaluate_on,
+    format_table,
+)
+from flockzoo.evaluation.report import SweepReport, run_sweep
+from flockzoo.evaluation.stats import mean_ci95, t_critical
+from flockzoo.evaluation.sweep import PolicyFactory, scenario_label, sweep
+from flockzoo.evaluation.table import METRICS, UNITS, SweepTable
+
+__all__ = [
+    "METRICS",
+    "RECORD_KEYS",
+    "UNITS",
+    "EvalResult",
+    "Policy",
+    "PolicyFactory",
+    "SweepReport",
+    "SweepTable",
+    "evaluate",
+    "evaluate_on",
+    "format_table",
+    "mean_ci95",
+    "run_sweep",
+    "scenario_label",
+    "sweep",
+    "t_critical",
+]

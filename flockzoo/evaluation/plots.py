@@ -1,0 +1,149 @@
+"""Figures of a sweep: bar charts per metric, trajectory images, one GIF per policy.
+
+matplotlib and Pillow are imported only when a figure is drawn, and bar charts draw on a bare
+``matplotlib.figure.Figure`` with the Agg canvas, so nothing here touches pyplot's global
+backend (a sweep can run headless, or inside a session that has a GUI window open).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from flockzoo.batched import BatchedFlock
+from flockzoo.evaluation.episodes import Policy
+from flockzoo.evaluation.table import AXIS_LABELS, METRICS, SweepTable
+
+
+def bar_charts(
+    table: SweepTable, out_dir: str | os.PathLike[str], metrics: Sequence[str] = METRICS
+) -> list[Path]:
+    """One PNG per metric: cells (scenario, n) on x, one bar per policy, 95% CI error bars.
+
+    Bars whose mean is NaN (e.g. navigation time with no success) are left out; NaN error
+    bars (one seed) are drawn as none.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    policies = list(dict.fromkeys(r["policy"] for r in table.rows))
+    cells = list(dict.fromkeys((r["scenario"], r["n_agents"]) for r in table.rows))
+    width = 0.8 / max(1, len(policies))
+    x = np.arange(len(cells))
+    paths = []
+    for metric in metrics:
+        wide = max(6.0, 0.4 * len(cells) * max(1, len(policies)) + 2.0)
+        fig = Figure(figsize=(wide, 4.0), layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        for j, policy in enumerate(policies):
+            mean = np.full(len(cells), np.nan)
+            err = np.zeros(len(cells))
+            for i, (scenario, n) in enumerate(cells):
+                try:
+                    row = table.cell(policy, scenario, n)
+                except KeyError:
+                    continue
+                mean[i] = row[metric]
+                half = row[f"{metric}_ci95"]
+                err[i] = half if math.isfinite(half) else 0.0
+            shown = np.isfinite(mean)
+            offset = (j - (len(policies) - 1) / 2) * width
+            ax.bar(
+                x[shown] + offset,
+                mean[shown],
+                width,
+                yerr=err[shown],
+                capsize=2,
+                label=policy,
+            )
+        ax.set_xticks(x, [f"{s}\nn={n}" for s, n in cells])
+        ax.set_title(metric)
+        ax.set_ylabel(AXIS_LABELS.get(metric, metric))
+        fig.legend(loc="outside right upper", fontsize="small")
+        ax.grid(axis="y", alpha=0.3)
+        path = out / f"{metric}.png"
+        fig.savefig(path, dpi=100)
+        paths.append(path)
+    return paths
+
+
+@dataclass
+class Episode:
+    """One recorded episode of world 0: poses (T + 1, n, 3) [x, y, theta], reset included."""
+
+    poses: np.ndarray
+    success: bool
+
+    @property
+    def steps(self) -> int:
+        return self.poses.shape[0] - 1
+
+
+@torch.no_grad()
+def record_episode(core: BatchedFlock, policy: Policy, seed: int) -> Episode:
+    """Run world 0 of ``core`` (num_envs 1) from ``reset(seed)`` to its end, keeping poses."""
+    if core.num_envs != 1:
+        raise ValueError(f"record_episode needs a core with num_envs=1, got {core.num_envs}")
+    obs = core.reset(seed=seed)
+    poses = [core.world.poses[0].double().cpu().numpy().copy()]
+    while True:
+        result = core.step(policy(obs, core.state()))
+        obs = result.obs
+        poses.append(core.world.poses[0].double().cpu().numpy().copy())
+        if bool(result.terminated[0]) or bool(result.truncated[0]):
+            return Episode(np.stack(poses), bool(result.terminated[0]))
+
+
+def trajectory_image(core: BatchedFlock, episode: Episode, size: int = 600) -> np.ndarray:
+    """The final poses on the scenario with every robot's path as a trail, (H, W, 3) uint8."""
+    from flockzoo.render import render_frame
+
+    return render_frame(
+        core.scenario,
+        episode.poses[-1],
+        core.config.robot_radius,
+        trail=episode.poses[:, :, :2],
+        size=size,
+    )
+
+
+def episode_frames(
+    core: BatchedFlock, episode: Episode, every: int = 5, size: int = 400, trail: int = 50
+) -> list[np.ndarray]:
+    """Frames every ``every`` steps (and the last), each with the last ``trail`` positions."""
+    from flockzoo.render import render_frame
+
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    times = list(range(0, episode.steps + 1, every))
+    if times[-1] != episode.steps:
+        times.append(episode.steps)
+    return [
+        render_frame(
+            core.scenario,
+            episode.poses[t],
+            core.config.robot_radius,
+            trail=episode.poses[max(0, t - trail) : t + 1, :, :2],
+            size=size,
+        )
+        for t in times
+    ]
+
+
+def save_png(image: np.ndarray, path: str | os.PathLike[str]) -> Path:
+    """Write an (H, W, 3) uint8 image as PNG with Pillow."""
+    from PIL import Image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(image).save(path)
+    return path
