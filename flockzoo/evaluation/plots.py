@@ -26,11 +26,12 @@ def bar_charts(
 ) -> list[Path]:
     """One PNG per metric: cells (scenario, n) on x, one bar per policy, 95% CI error bars.
 
-    Bars whose mean is NaN (e.g. navigation time with no success) are left out; NaN error
-    bars (one seed) are drawn as none.
+    Bars whose mean is NaN (e.g. navigation time with no success) are marked "n/a"; NaN
+    error bars (one seed) are drawn as none.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -57,18 +58,23 @@ def bar_charts(
                 err[i] = half if math.isfinite(half) else 0.0
             shown = np.isfinite(mean)
             offset = (j - (len(policies) - 1) / 2) * width
+            color = f"C{j % 10}"  # fixed per policy, so the legend holds for empty bars too
             ax.bar(
                 x[shown] + offset,
                 mean[shown],
                 width,
                 yerr=err[shown],
                 capsize=2,
-                label=policy,
+                color=color,
             )
+            for xi in x[~shown] + offset:  # NaN: say so instead of leaving a silent gap
+                ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=7, color=color,
+                        rotation=90)  # fmt: skip
         ax.set_xticks(x, [f"{s}\nn={n}" for s, n in cells])
         ax.set_title(metric)
         ax.set_ylabel(AXIS_LABELS.get(metric, metric))
-        fig.legend(loc="outside right upper", fontsize="small")
+        handles = [Patch(color=f"C{j % 10}", label=p) for j, p in enumerate(policies)]
+        fig.legend(handles=handles, loc="outside right upper", fontsize="small")
         ax.grid(axis="y", alpha=0.3)
         path = out / f"{metric}.png"
         fig.savefig(path, dpi=100)
