@@ -5,6 +5,8 @@
 * ``flockzoo evaluate``  a checkpoint or a scripted policy -> metrics table (markdown).
 * ``flockzoo sweep``     scripted policies (and checkpoints) x scenarios x population sizes
   x seeds -> table.csv / table.md with 95% CIs, bar charts, trajectories, one GIF per policy.
+* ``flockzoo tune``      random search over the boids weights per (scenario, n), then default /
+  best-overall / per-case tuned boids (and checkpoints) on fresh seeds -> best.md, table.md.
 * ``flockzoo render``    one episode of a checkpoint or scripted policy -> GIF (or MP4),
   per-step metrics CSV and a summary on stdout. ``flockzoo rollout`` is the same command.
 """
@@ -385,6 +387,168 @@ def _add_sweep_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gif-every", type=int, default=5, help="GIF frame every k steps")
 
 
+def _parse_case(text: str) -> tuple[str, int]:
+    scenario, sep, n = text.rpartition(":")
+    if not sep or not scenario or not n.isdigit():
+        raise argparse.ArgumentTypeError(f"--case expects SCENARIO:N (e.g. open:100), got {text!r}")
+    return scenario, int(n)
+
+
+def _parse_range(text: str) -> tuple[str, tuple[float, float]]:
+    name, sep, bounds = text.partition("=")
+    low, comma, high = bounds.partition(",")
+    try:
+        if not sep or not comma:
+            raise ValueError
+        return name, (float(low), float(high))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--range expects FIELD=LOW,HIGH (e.g. cohesion_weight=0,2), got {text!r}"
+        ) from None
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from flockzoo.evaluation.plots import bar_charts
+    from flockzoo.evaluation.tuning import (
+        DEFAULT_RANGES,
+        Objective,
+        SearchSpace,
+        compare,
+        plot_best_params,
+        suite_markdown,
+        tune_boids,
+    )
+
+    cases = [(s, n) for s in args.scenarios for n in args.agents] + list(args.cases)
+    try:
+        space = SearchSpace({**DEFAULT_RANGES, **dict(args.ranges)})
+        objective = Objective(args.failure_time, args.collision_weight)
+    except ValueError as error:
+        raise SystemExit(f"flockzoo tune: {error}") from error
+    extra: dict[str, Any] = {}
+    for label, path in args.checkpoints:
+        extra[label] = _checkpoint_factory(path)
+    out = Path(args.out)
+    start = time.perf_counter()
+    result = tune_boids(
+        cases, args.candidates, args.seeds, args.episodes, args.max_cycles, space=space,
+        objective=objective, search_seed=args.search_seed, num_envs=args.num_envs,
+        **dict(args.env_options),
+    )  # fmt: skip
+    search_s = time.perf_counter() - start
+    files = result.write(out, args.tolerance)
+    print(result.best_markdown(args.tolerance))
+    compare_s = 0.0
+    if args.confirm_seeds:
+        start = time.perf_counter()
+        table = compare(result, extra, args.confirm_seeds, args.episodes)
+        compare_s = time.perf_counter() - start
+        title = (f"held-out seeds {list(args.confirm_seeds)} x {args.episodes} episodes; "
+                 f"max_cycles {args.max_cycles}")  # fmt: skip
+        files += [
+            table.to_csv(out / "table.csv"),
+            table.seeds_to_csv(out / "seeds.csv"),
+            table.write_markdown(out / "table.md", title=title),
+        ]
+        (out / "suite.md").write_text(suite_markdown(table), encoding="utf-8")
+        files.append(out / "suite.md")
+        print(suite_markdown(table))
+        if args.plots:
+            metrics = ("cost", "navigation_time", "success_rate", "collisions_per_robot_minute")
+            files += bar_charts(table, out / "plots", metrics)
+    if args.plots:
+        files.append(plot_best_params(result, out / "plots" / "best_params.png"))
+    meta = {
+        "cases": [list(c) for c in result.cases],
+        "candidates": args.candidates,
+        "search_seeds": list(args.seeds),
+        "confirm_seeds": list(args.confirm_seeds),
+        "episodes_per_seed": args.episodes,
+        "max_cycles": args.max_cycles,
+        "search_seed": args.search_seed,
+        "ranges": {k: list(v) for k, v in space.ranges.items()},
+        "objective": dataclasses.asdict(objective),
+        "checkpoints": dict(args.checkpoints),
+        "env_options": dict(args.env_options),
+        "wall_s": {"search": round(search_s, 1), "compare": round(compare_s, 1)},
+    }
+    (out / "tune.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    files.append(out / "tune.json")
+    print(
+        f"search {search_s:.0f} s, compare {compare_s:.0f} s; wrote {len(files)} files under {out}"
+    )
+    return 0
+
+
+def _add_tune_flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--scenarios", nargs="+", default=["open"], help="names or GeoJSON files (x --agents)"
+    )
+    parser.add_argument("--agents", nargs="+", type=int, default=[9], help="population sizes")
+    parser.add_argument(
+        "--case",
+        dest="cases",
+        action="append",
+        type=_parse_case,
+        default=[],
+        metavar="SCENARIO:N",
+        help="an extra case beyond scenarios x agents, e.g. open:100 (repeatable)",
+    )
+    parser.add_argument("--candidates", type=int, default=32, help="settings, defaults included")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1], help="search seeds")
+    parser.add_argument(
+        "--confirm-seeds",
+        nargs="*",
+        type=int,
+        default=[100, 101, 102],
+        help="fresh seeds for the default/overall/tuned comparison (none: skip it)",
+    )
+    parser.add_argument("--episodes", type=int, default=4, help="episodes per seed")
+    parser.add_argument("--max-cycles", type=int, default=1000, help="episode length limit")
+    parser.add_argument("--num-envs", type=int, default=None, help="parallel worlds per core")
+    parser.add_argument("--search-seed", type=int, default=0, help="seeds the random sample")
+    parser.add_argument(
+        "--range",
+        dest="ranges",
+        action="append",
+        type=_parse_range,
+        default=[],
+        metavar="FIELD=LOW,HIGH",
+        help="override or add a BoidsParams search range (repeatable)",
+    )
+    parser.add_argument(
+        "--failure-time", type=float, default=200.0, help="cost [s] of an episode that fails"
+    )
+    parser.add_argument(
+        "--collision-weight", type=float, default=1.0, help="cost [s] per contact/robot/min"
+    )
+    parser.add_argument(
+        "--tolerance", type=float, default=1.0, help="cost gap [s] counted as a near-tie"
+    )
+    parser.add_argument(
+        "--checkpoint",
+        dest="checkpoints",
+        action="append",
+        type=_parse_checkpoint,
+        default=[],
+        metavar="LABEL=RUN_DIR",
+        help="also compare a trained actor under LABEL (repeatable)",
+    )
+    parser.add_argument(
+        "--env-option",
+        dest="env_options",
+        action="append",
+        type=_parse_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help="a FlockConfig field for every case (repeatable; VALUE is JSON)",
+    )
+    parser.add_argument("--out", default="runs/tune", help="output folder")
+    parser.add_argument(
+        "--plots", action=argparse.BooleanOptionalAction, default=True, help="PNG figures"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="flockzoo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -405,6 +569,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_sweep_flags(sweep)
     sweep.set_defaults(func=_sweep)
+
+    tune = sub.add_parser(
+        "tune", help="random search of boids weights per case; tuned vs default vs checkpoints"
+    )
+    _add_tune_flags(tune)
+    tune.set_defaults(func=_tune)
 
     for name in ("render", "rollout"):
         render = sub.add_parser(name, help="record one episode as GIF/MP4 and print its metrics")

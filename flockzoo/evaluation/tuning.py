@@ -1,0 +1,509 @@
+"""Random search over the boids weights per case, and other policies against the result.
+
+Why this exists: the paper's case for learning is that classical flocking must be re-tuned by
+hand for every environment and flock size. This module measures that claim instead of
+asserting it. One shared random sample of :class:`~flockzoo.baselines.BoidsParams` (the
+defaults are always candidate 0) is evaluated on every case (scenario, n) with the same seeds,
+so every candidate faces the same spawn layouts (common random numbers: differences between
+candidates are differences between settings, not between draws). From the cost matrix
+(candidates x cases):
+
+* :meth:`TuningResult.best_per_case`: the setting a hand-tuner would pick for each case (how
+  far the optimum moves between cases is the manual-tuning problem);
+* :meth:`TuningResult.best_overall`: the one setting with the lowest mean cost over all cases,
+  the best a single hand-tuned boids can do on the whole suite;
+* :func:`compare`: default vs best overall vs per-case tuned boids, plus any other policies
+  (a trained actor), on *fresh* seeds: the search seeds pick the winners, so their own costs
+  are optimistically biased (winner's curse) and are not what a comparison should report.
+
+Cost (lower is better, in seconds; :class:`Objective`): per episode ``T`` is the time to the
+goal if the flock reached it, else ``failure_time`` (200 s by default, twice the default
+episode length, so any success ranks ahead of any failure); the cost of a seed is
+``mean(T) + collision_weight * contacts per robot-minute``. Success comes first, then
+navigation time, and each contact per robot-minute costs ``collision_weight`` seconds (1 s by
+default: a flock that bumps 10 times per robot-minute must be 10 s faster to tie).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flockzoo.baselines import BoidsParams, policy_factory
+from flockzoo.evaluation.stats import mean_ci95
+from flockzoo.evaluation.sweep import PolicyFactory, ScenarioSpec, scenario_label, sweep
+from flockzoo.evaluation.table import METRICS, SweepTable
+
+Case = tuple[str, int]
+"""(scenario label, population size n): one column of the cost matrix."""
+
+DEFAULT_RANGES: dict[str, tuple[float, float]] = {
+    "separation_weight": (0.0, 3.0),
+    "separation_radius": (0.1, 0.6),
+    "cohesion_weight": (0.0, 1.5),
+    "cohesion_radius": (0.5, 3.0),
+    "alignment_weight": (0.0, 1.5),
+    "path_weight": (0.25, 2.0),
+}
+"""Search ranges (uniform) of the flocking weights and radii. ``neighbour_jump`` (a perception
+threshold, not a flocking weight) and ``max_action`` (the speed cap) keep their defaults."""
+
+COST = "cost"
+"""Name of the cost column added to tables by this module."""
+
+DEFAULT_LABEL = "boids-default"
+OVERALL_LABEL = "boids-best-overall"
+TUNED_LABEL = "boids-tuned"
+"""Policy labels of :func:`compare`'s table."""
+
+
+@dataclass(frozen=True)
+class Objective:
+    """How a seed's metrics become one cost [s] (module docstring). Lower is better."""
+
+    failure_time: float = 200.0
+    """Time [s] charged to an episode that did not reach the goal (> the episode length, so a
+    success always ranks first)."""
+    collision_weight: float = 1.0
+    """Seconds of cost per contact per robot-minute (robot-robot plus robot-wall)."""
+
+    def __post_init__(self) -> None:
+        if not self.failure_time > 0:
+            raise ValueError(f"Objective.failure_time must be > 0, got {self.failure_time}")
+        if not self.collision_weight >= 0:
+            raise ValueError(
+                f"Objective.collision_weight must be >= 0, got {self.collision_weight}"
+            )
+
+    def cost(self, row: Mapping[str, Any]) -> float:
+        """Cost of one seed's summary (``success_rate``, ``navigation_time`` over successful
+        episodes, ``collisions_per_robot_minute``): ``E[T] + w * contacts``."""
+        success = float(row["success_rate"])
+        time = float(row["navigation_time"]) if success > 0 else 0.0
+        expected = success * time + (1.0 - success) * self.failure_time
+        return expected + self.collision_weight * float(row["collisions_per_robot_minute"])
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """Uniform ranges ``name -> (low, high)`` over :class:`BoidsParams` fields; the fields not
+    named keep their defaults. An unknown name or an empty/inverted range is an error."""
+
+    ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: dict(DEFAULT_RANGES))
+
+    def __post_init__(self) -> None:
+        known = {f.name for f in dataclasses.fields(BoidsParams)}
+        unknown = sorted(set(self.ranges) - known)
+        if unknown:
+            raise ValueError(f"unknown BoidsParams field(s) {unknown}; known: {sorted(known)}")
+        if not self.ranges:
+            raise ValueError("SearchSpace needs at least one range")
+        for name, (low, high) in self.ranges.items():
+            if not (math.isfinite(low) and math.isfinite(high) and low <= high):
+                raise ValueError(
+                    f"range of {name} must be finite with low <= high, got {low, high}"
+                )
+            BoidsParams(**{name: low})  # both ends must be valid parameters
+            BoidsParams(**{name: high})
+
+    def sample(self, count: int, seed: int = 0) -> list[BoidsParams]:
+        """``count`` settings: the defaults first, then uniform draws from ``seed``'s stream."""
+        if count < 1:
+            raise ValueError(f"count must be >= 1, got {count}")
+        rng = np.random.default_rng(seed)
+        out = [BoidsParams()]
+        for _ in range(count - 1):
+            draw = {n: float(rng.uniform(lo, hi)) for n, (lo, hi) in self.ranges.items()}
+            out.append(BoidsParams(**draw))
+        return out
+
+    def position(self, params: BoidsParams) -> dict[str, float]:
+        """Where each searched value sits in its range, 0 = low end, 1 = high end."""
+        return {
+            name: (getattr(params, name) - lo) / (hi - lo) if hi > lo else 0.5
+            for name, (lo, hi) in self.ranges.items()
+        }
+
+
+@dataclass
+class TuningResult:
+    """The search: candidates, cases, the candidate x case table and its cost matrix."""
+
+    candidates: list[BoidsParams]
+    cases: list[Case]
+    specs: list[ScenarioSpec]
+    """The scenario of each case as given (name, file or object), for re-running it."""
+    table: SweepTable
+    """One row per (candidate label, scenario, n) with a ``cost`` column; per-seed rows too."""
+    costs: np.ndarray
+    """(candidates, cases) mean cost over the search seeds."""
+    objective: Objective
+    space: SearchSpace
+    settings: dict[str, Any] = field(default_factory=dict)
+    """Search seeds, episodes per seed, max_cycles, search seed and env options."""
+
+    @property
+    def labels(self) -> list[str]:
+        """Candidate labels in the table: ``c000`` (the defaults), ``c001``, ..."""
+        return [candidate_label(i) for i in range(len(self.candidates))]
+
+    def best_per_case(self) -> list[int]:
+        """Index of the lowest-cost candidate of each case."""
+        return [int(i) for i in np.argmin(self.costs, axis=0)]
+
+    def best_overall(self) -> int:
+        """Index of the candidate with the lowest mean cost over all cases."""
+        return int(np.argmin(self.costs.mean(axis=1)))
+
+    def regret(self, index: int) -> np.ndarray:
+        """(cases,) cost of candidate ``index`` minus the best cost of each case (>= 0)."""
+        return self.costs[index] - self.costs.min(axis=0)
+
+    def near_best(self, tolerance: float = 1.0) -> list[int]:
+        """Per case, how many candidates are within ``tolerance`` seconds of its best: a flat
+        optimum (many near-ties) means the search seeds, not the setting, pick the winner."""
+        return [int(c) for c in (self.regret_matrix() <= tolerance).sum(axis=0)]
+
+    def regret_matrix(self) -> np.ndarray:
+        """(candidates, cases) cost minus each case's best cost."""
+        return self.costs - self.costs.min(axis=0, keepdims=True)
+
+    def best_table(self, tolerance: float = 1.0) -> list[dict[str, Any]]:
+        """One row per case: its best candidate, cost, every searched value, the regret of the
+        defaults and of the best-overall setting there, and the near-tie count."""
+        overall, names = self.best_overall(), list(self.space.ranges)
+        rows = []
+        for k, ((scenario, n), best) in enumerate(
+            zip(self.cases, self.best_per_case(), strict=True)
+        ):
+            params = self.candidates[best]
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "n_agents": n,
+                    "best": candidate_label(best),
+                    "best_cost": float(self.costs[best, k]),
+                    **{name: getattr(params, name) for name in names},
+                    "default_regret": float(self.regret(0)[k]),
+                    "overall_regret": float(self.regret(overall)[k]),
+                    "near_best": self.near_best(tolerance)[k],
+                }
+            )
+        return rows
+
+    def best_markdown(self, tolerance: float = 1.0) -> str:
+        """:meth:`best_table` as markdown, plus the defaults and the best-overall setting."""
+        names = list(self.space.ranges)
+        short = [_SHORT.get(n, n) for n in names]
+        head = ["scenario", "n", "best", "cost [s]", *short, "default +s", "overall +s",
+                f"within {tolerance:g} s"]  # fmt: skip
+        lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+        for row in self.best_table(tolerance):
+            cells = [row["scenario"], str(row["n_agents"]), row["best"], f"{row['best_cost']:.1f}"]
+            cells += [f"{row[n]:.2f}" for n in names]
+            cells += [f"{row['default_regret']:.1f}", f"{row['overall_regret']:.1f}",
+                      str(row["near_best"])]  # fmt: skip
+            lines.append("| " + " | ".join(cells) + " |")
+        overall = self.best_overall()
+        mean = self.costs.mean(axis=1)
+        for label, index in (("defaults", 0), ("best overall", overall)):
+            params = self.candidates[index]
+            cells = ["**" + label + "**", "all", candidate_label(index), f"{mean[index]:.1f}"]
+            cells += [f"{getattr(params, n):.2f}" for n in names]
+            mean_regret = f"{self.regret(index).mean():.1f}"
+            cells += [mean_regret, "", ""] if label == "defaults" else ["", mean_regret, ""]
+            lines.append("| " + " | ".join(cells) + " |")
+        legend = (
+            f"\ncost = E[time to goal, {self.objective.failure_time:g} s if not reached] + "
+            f"{self.objective.collision_weight:g} s x contacts per robot-minute, mean over the "
+            f"search seeds {list(self.settings.get('seeds', []))} x "
+            f"{self.settings.get('episodes_per_seed', '?')} episodes. `default +s` / "
+            "`overall +s`: extra cost of the defaults / of the best-overall setting in that case "
+            "(the bottom rows: mean over cases). Columns: "
+            + ", ".join(f"{s} = `{n}`" for s, n in zip(short, names, strict=True))
+            + ".\n"
+        )
+        return "\n".join(lines) + "\n" + legend
+
+    def write(self, out: str | os.PathLike[str], tolerance: float = 1.0) -> list[Path]:
+        """``candidates.csv`` (label + every parameter), ``search.csv`` (candidate x case
+        table with cost and CIs), ``search_seeds.csv``, ``best.csv`` and ``best.md``."""
+        root = Path(out)
+        root.mkdir(parents=True, exist_ok=True)
+        params = [{"candidate": label, **dataclasses.asdict(p)}
+                  for label, p in zip(self.labels, self.candidates, strict=True)]  # fmt: skip
+        return [
+            _write_rows(root / "candidates.csv", params),
+            self.table.to_csv(root / "search.csv"),
+            self.table.seeds_to_csv(root / "search_seeds.csv"),
+            _write_rows(root / "best.csv", self.best_table(tolerance)),
+            _write_text(root / "best.md", self.best_markdown(tolerance)),
+        ]
+
+
+_SHORT = {
+    "separation_weight": "w_sep",
+    "separation_radius": "r_sep",
+    "cohesion_weight": "w_coh",
+    "cohesion_radius": "r_coh",
+    "alignment_weight": "w_ali",
+    "path_weight": "w_path",
+    "neighbour_jump": "jump",
+    "max_action": "a_max",
+}
+
+
+def candidate_label(index: int) -> str:
+    """The table label of candidate ``index`` (``c000`` is the defaults)."""
+    return f"c{index:03d}"
+
+
+def with_cost(table: SweepTable, objective: Objective) -> SweepTable:
+    """A copy of a sweep table with a ``cost`` metric: per seed from :class:`Objective`, per
+    cell the mean and 95% t-interval over seeds, like every other metric."""
+    seed_rows = [{**r, COST: objective.cost(r)} for r in table.seed_rows]
+    rows = []
+    for row in table.rows:
+        key = (row["policy"], row["scenario"], row["n_agents"])
+        values = [r[COST] for r in seed_rows if (r["policy"], r["scenario"], r["n_agents"]) == key]
+        mean, half, _ = mean_ci95(values)
+        rows.append({**row, COST: mean, f"{COST}_ci95": half})
+    metrics = table.metrics if COST in table.metrics else (*table.metrics, COST)
+    return SweepTable(rows, seed_rows, metrics)
+
+
+def tune_boids(
+    cases: Sequence[tuple[ScenarioSpec, int]],
+    candidates: int = 32,
+    seeds: Sequence[int] = (0, 1),
+    episodes_per_seed: int = 4,
+    max_cycles: int = 1000,
+    *,
+    space: SearchSpace | None = None,
+    objective: Objective | None = None,
+    search_seed: int = 0,
+    progress: bool = True,
+    **options: Any,
+) -> TuningResult:
+    """Evaluate ``candidates`` boids settings on every case (module docstring).
+
+    Args:
+        cases: (scenario, n) pairs; scenario is a registered name, a GeoJSON/WKT file or a
+            :class:`~flockzoo.geometry.Scenario`.
+        candidates: settings to try, the defaults included (``space.sample``).
+        seeds: search seeds (the same for every candidate and case).
+        episodes_per_seed: parallel episodes per seed.
+        max_cycles: episode length limit [steps].
+        space: the ranges (default :data:`DEFAULT_RANGES`).
+        objective: the cost (default :class:`Objective`).
+        search_seed: seeds the random sample of settings.
+        progress: a tqdm bar per case.
+        **options: env options for every case, as in :func:`~flockzoo.evaluation.sweep`.
+    """
+    if not cases:
+        raise ValueError("tune_boids needs at least one (scenario, n) case")
+    space = space or SearchSpace()
+    objective = objective or Objective()
+    params = space.sample(candidates, search_seed)
+    labels = [candidate_label(i) for i in range(len(params))]
+    factories = {
+        label: policy_factory("boids", **dataclasses.asdict(p))
+        for label, p in zip(labels, params, strict=True)
+    }
+    keys = [(scenario_label(s), int(n)) for s, n in cases]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"cases must be distinct, got {keys}")
+    rows, seed_rows = [], []
+    for scenario, n in cases:
+        part = sweep(factories, [scenario], [int(n)], seeds, episodes_per_seed, max_cycles,
+                     progress=progress, **options)  # fmt: skip
+        rows += part.rows
+        seed_rows += part.seed_rows
+    table = with_cost(SweepTable(rows, seed_rows, METRICS), objective)
+    costs = np.array([[table.cell(label, s, n)[COST] for s, n in keys] for label in labels])
+    settings = {
+        "seeds": [int(s) for s in seeds],
+        "episodes_per_seed": episodes_per_seed,
+        "max_cycles": max_cycles,
+        "search_seed": search_seed,
+        "options": dict(options),
+    }
+    return TuningResult(params, keys, [s for s, _ in cases], table, costs, objective, space,
+                        settings)  # fmt: skip
+
+
+def compare(
+    result: TuningResult,
+    policies: Mapping[str, PolicyFactory | str] | None = None,
+    seeds: Sequence[int] = (100, 101, 102),
+    episodes_per_seed: int = 4,
+    *,
+    progress: bool = True,
+) -> SweepTable:
+    """Default, best-overall and per-case tuned boids, plus ``policies``, on every case of the
+    search, with fresh ``seeds`` (module docstring: the search seeds are biased).
+
+    The env options and ``max_cycles`` are the search's. Rows are ordered case by case, then
+    :data:`DEFAULT_LABEL`, :data:`OVERALL_LABEL`, :data:`TUNED_LABEL`, then ``policies``; the
+    table has a ``cost`` column (:func:`with_cost`).
+    """
+    extra = dict(policies or {})
+    clash = {DEFAULT_LABEL, OVERALL_LABEL, TUNED_LABEL} & set(extra)
+    if clash:
+        raise ValueError(f"policy label(s) {sorted(clash)} are reserved by compare")
+    if set(seeds) & set(result.settings.get("seeds", [])):
+        raise ValueError(f"compare seeds {list(seeds)} overlap the search seeds")
+    best, overall = result.best_per_case(), result.best_overall()
+    options = dict(result.settings.get("options", {}))
+    max_cycles = int(result.settings.get("max_cycles", 1000))
+    rows, seed_rows = [], []
+    for k, (spec, (_, n)) in enumerate(zip(result.specs, result.cases, strict=True)):
+        chosen = {
+            DEFAULT_LABEL: result.candidates[0],
+            OVERALL_LABEL: result.candidates[overall],
+            TUNED_LABEL: result.candidates[best[k]],
+        }
+        factories: dict[str, PolicyFactory | str] = {
+            label: policy_factory("boids", **dataclasses.asdict(p)) for label, p in chosen.items()
+        }
+        factories.update(extra)
+        part = sweep(factories, [spec], [n], seeds, episodes_per_seed, max_cycles,
+                     progress=progress, **options)  # fmt: skip
+        rows += part.rows
+        seed_rows += part.seed_rows
+    return with_cost(SweepTable(rows, seed_rows, METRICS), result.objective)
+
+
+def suite_summary(table: SweepTable) -> list[dict[str, Any]]:
+    """Per policy of a :func:`compare` table, means over all its cases: the suite-level numbers
+    the issue's goal is about (mean navigation time over cases where it is defined, mean
+    contacts, mean success, mean cost, and in how many cases the policy never succeeded)."""
+    out = []
+    for policy in dict.fromkeys(r["policy"] for r in table.rows):
+        cells = [r for r in table.rows if r["policy"] == policy]
+        times = [r["navigation_time"] for r in cells if math.isfinite(r["navigation_time"])]
+        out.append(
+            {
+                "policy": policy,
+                "cases": len(cells),
+                "success_rate": float(np.mean([r["success_rate"] for r in cells])),
+                "navigation_time": float(np.mean(times)) if times else math.nan,
+                "cases_without_success": len(cells) - len(times),
+                "collisions_per_robot_minute": float(
+                    np.mean([r["collisions_per_robot_minute"] for r in cells])
+                ),
+                COST: float(np.mean([r[COST] for r in cells])),
+            }
+        )
+    return out
+
+
+def suite_markdown(table: SweepTable) -> str:
+    """:func:`suite_summary` as a markdown table."""
+    lines = [
+        "| policy | cases | mean success | mean time to goal [s] | cases with no success "
+        "| mean contacts / robot / min | mean cost [s] |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in suite_summary(table):
+        lines.append(
+            f"| {r['policy']} | {r['cases']} | {r['success_rate']:.3f} | "
+            f"{r['navigation_time']:.1f} | {r['cases_without_success']} | "
+            f"{r['collisions_per_robot_minute']:.2f} | {r[COST]:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_best_params(result: TuningResult, path: str | os.PathLike[str]) -> Path:
+    """One PNG: for each searched parameter (x), where each case's best value sits in its
+    search range (y, 0 = low end); the defaults and the best-overall setting as lines.
+
+    Why this picture: if the best settings of different cases scatter over the whole range,
+    one hand-tuned setting cannot be best everywhere (the paper's manual-tuning argument); if
+    they cluster, it can.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    names = list(result.space.ranges)
+    fig = Figure(figsize=(7.5, 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(len(names))
+    scenarios = list(dict.fromkeys(s for s, _ in result.cases))
+    sizes = sorted({n for _, n in result.cases})
+    markers = "osD^v<>p"
+    best = result.best_per_case()
+    for k, (scenario, n) in enumerate(result.cases):
+        pos = result.space.position(result.candidates[best[k]])
+        j = scenarios.index(scenario)
+        jitter = (j - (len(scenarios) - 1) / 2) * 0.07
+        ax.scatter(
+            x + jitter,
+            [pos[name] for name in names],
+            color=f"C{j % 10}",
+            marker=markers[sizes.index(n) % len(markers)],
+            s=28,
+            label=f"{scenario} n={n}",
+            zorder=3,
+        )
+    for index, style, label in (
+        (0, "k--", "defaults"),
+        (result.best_overall(), "k-", "best overall"),
+    ):
+        pos = result.space.position(result.candidates[index])
+        ax.plot(x, [pos[name] for name in names], style, lw=1.2, label=label, zorder=2)
+    ticks = [f"{_SHORT.get(n, n)}\n[{lo:g}, {hi:g}]" for n, (lo, hi) in result.space.ranges.items()]
+    ax.set_xticks(x, ticks)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_ylabel("position in search range")
+    ax.set_title("best boids setting per case")
+    ax.grid(axis="y", alpha=0.3)
+    fig.legend(loc="outside right upper", fontsize="x-small")
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    return out
+
+
+def _write_rows(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]) if rows else [])
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def _write_text(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+__all__ = [
+    "COST",
+    "DEFAULT_LABEL",
+    "DEFAULT_RANGES",
+    "OVERALL_LABEL",
+    "TUNED_LABEL",
+    "Case",
+    "Objective",
+    "SearchSpace",
+    "TuningResult",
+    "candidate_label",
+    "compare",
+    "plot_best_params",
+    "suite_markdown",
+    "suite_summary",
+    "tune_boids",
+    "with_cost",
+]
