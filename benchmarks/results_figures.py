@@ -49,7 +49,8 @@ def main() -> None:
                 [r[key] for r in rows],
                 marker="o",
                 markersize=2.5,
-                label=f"n = {config['agents']} ({config['actor']} actor)",
+                label=f"n = {config['agents']} ({config['actor']} actor, "
+                f"{config.get('critic', 'team')} critic)",
             )
         if key == "reward":
             ax.axhline(200, color="grey", linestyle="--", linewidth=1, label="reward cap 200")

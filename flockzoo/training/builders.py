@@ -143,6 +143,7 @@ def make_collector(
             frames_per_batch=derived.frames_per_batch,
             total_frames=-1,
             device=config.device,
+            auto_register_policy_transforms=False,  # the policy needs no env transforms
         )
     return MultiSyncCollector(
         [env_factory(config, w) for w in range(config.workers)],
