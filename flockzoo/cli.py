@@ -56,6 +56,19 @@ def _parse_option(text: str) -> tuple[str, Any]:
         return key, value
 
 
+def _add_env_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--env-option KEY=VALUE`` (repeatable): FlockConfig fields, VALUE parsed as JSON."""
+    parser.add_argument(
+        "--env-option",
+        dest="env_options",
+        action="append",
+        type=_parse_option,
+        default=[],
+        metavar="KEY=VALUE",
+        help=help_text + " (repeatable; VALUE is JSON)",
+    )
+
+
 def _add_train_flags(parser: argparse.ArgumentParser) -> None:
     from flockzoo.training.config import TrainConfig
 
@@ -66,15 +79,7 @@ def _add_train_flags(parser: argparse.ArgumentParser) -> None:
         default = getattr(defaults, f.name)
         help_text = docs.get(f.name, "")
         if f.name == "env_options":
-            parser.add_argument(
-                "--env-option",
-                dest="env_options",
-                action="append",
-                type=_parse_option,
-                default=[],
-                metavar="KEY=VALUE",
-                help=help_text + " (repeatable; VALUE is JSON)",
-            )
+            _add_env_option(parser, help_text)
         elif isinstance(default, bool):
             parser.add_argument(
                 flag,
@@ -365,15 +370,7 @@ def _add_sweep_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=4, help="episodes per seed")
     parser.add_argument("--max-cycles", type=int, default=1000, help="episode length limit")
     parser.add_argument("--num-envs", type=int, default=None, help="parallel worlds per core")
-    parser.add_argument(
-        "--env-option",
-        dest="env_options",
-        action="append",
-        type=_parse_option,
-        default=[],
-        metavar="KEY=VALUE",
-        help="a FlockConfig field for every cell (repeatable; VALUE is JSON)",
-    )
+    _add_env_option(parser, "a FlockConfig field for every cell")
     parser.add_argument("--out", default="runs/sweep", help="output folder")
     parser.add_argument(
         "--plots", action=argparse.BooleanOptionalAction, default=True, help="bar charts"
@@ -534,15 +531,7 @@ def _add_tune_flags(parser: argparse.ArgumentParser) -> None:
         metavar="LABEL=RUN_DIR",
         help="also compare a trained actor under LABEL (repeatable)",
     )
-    parser.add_argument(
-        "--env-option",
-        dest="env_options",
-        action="append",
-        type=_parse_option,
-        default=[],
-        metavar="KEY=VALUE",
-        help="a FlockConfig field for every case (repeatable; VALUE is JSON)",
-    )
+    _add_env_option(parser, "a FlockConfig field for every case")
     parser.add_argument("--out", default="runs/tune", help="output folder")
     parser.add_argument(
         "--plots", action=argparse.BooleanOptionalAction, default=True, help="PNG figures"

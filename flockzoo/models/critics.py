@@ -48,6 +48,23 @@ def scatter_actions(action: torch.Tensor, k: int) -> torch.Tensor:
     return cells.reshape(*lead, k, k, action.shape[-1])
 
 
+def state_action_grids(
+    state: torch.Tensor, action: torch.Tensor, n_agents: int, k: int, state_channels: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Size]:
+    """Broadcast (..., k, k, C) states and (..., n, 2) joint actions to common leading dims and
+    return them as channels-first images (N, C, k, k), (N, 2, k, k) plus those leading dims."""
+    if action.dim() < 2 or tuple(action.shape[-2:]) != (n_agents, ACTION_DIM):
+        raise ValueError(
+            f"action must have shape (..., {n_agents}, {ACTION_DIM}), got {tuple(action.shape)}"
+        )
+    lead = torch.broadcast_shapes(state.shape[:-3], action.shape[:-2])
+    state = state.expand(*lead, *state.shape[-3:])
+    action = action.expand(*lead, *action.shape[-2:]).to(state.dtype)
+    s, _ = flatten_grid(state, k, state_channels, "state")
+    a, _ = flatten_grid(scatter_actions(action, k), k, ACTION_DIM, "action")
+    return s, a, lead
+
+
 class CentralCritic(nn.Module):
     """Q(state, joint action): (..., k, k, C) and (..., n, 2) -> (..., 1).
 
@@ -92,16 +109,7 @@ class CentralCritic(nn.Module):
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(..., k, k, C), (..., n, 2) -> (..., 1); leading dims broadcast."""
-        if action.dim() < 2 or tuple(action.shape[-2:]) != (self.n_agents, ACTION_DIM):
-            raise ValueError(
-                f"action must have shape (..., {self.n_agents}, {ACTION_DIM}), "
-                f"got {tuple(action.shape)}"
-            )
-        lead = torch.broadcast_shapes(state.shape[:-3], action.shape[:-2])
-        state = state.expand(*lead, *state.shape[-3:])
-        action = action.expand(*lead, *action.shape[-2:]).to(state.dtype)
-        s, _ = flatten_grid(state, self.k, self.state_channels, "state")
-        a, _ = flatten_grid(scatter_actions(action, self.k), self.k, ACTION_DIM, "action")
+        s, a, lead = state_action_grids(state, action, self.n_agents, self.k, self.state_channels)
         grid = torch.cat(
             (pad_grid(s, self.side, EMPTY_CELL), pad_grid(a, self.side, 0.0)), dim=1
         )  # (N, C + 2, side, side)
@@ -160,16 +168,7 @@ class PerRobotCritic(nn.Module):
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(..., k, k, C), (..., n, 2) -> (..., n, 1); leading dims broadcast."""
-        if action.dim() < 2 or tuple(action.shape[-2:]) != (self.n_agents, ACTION_DIM):
-            raise ValueError(
-                f"action must have shape (..., {self.n_agents}, {ACTION_DIM}), "
-                f"got {tuple(action.shape)}"
-            )
-        lead = torch.broadcast_shapes(state.shape[:-3], action.shape[:-2])
-        state = state.expand(*lead, *state.shape[-3:])
-        action = action.expand(*lead, *action.shape[-2:]).to(state.dtype)
-        s, _ = flatten_grid(state, self.k, self.state_channels, "state")
-        a, _ = flatten_grid(scatter_actions(action, self.k), self.k, ACTION_DIM, "action")
+        s, a, lead = state_action_grids(state, action, self.n_agents, self.k, self.state_channels)
         cells = self.features(torch.cat((s, a), dim=1))  # (N, 50, k, k)
         context = cells.mean(dim=(2, 3), keepdim=True).expand_as(cells)
         q = self.head(torch.cat((cells, context), dim=1))  # (N, 1, k, k)
