@@ -40,6 +40,7 @@ def task_step(
     steps,
     travelled,
     goal_reached,
+    centroid_arc,
     path_seg,
     path_tangent,
     path_seg_len,
@@ -55,10 +56,10 @@ def task_step(
 
     pos, prev_pos (B, n, 2); theta, v, omega (B, n); ranges (B, n, beams) [m]; action
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
-    (B, n) and goal_reached (B,) updated in place. prm = (range_min, range_max, v_max, w_max,
-    r0, alpha, beta, r_max, eps, per_agent, dt, max_cycles, goal_x, goal_y, goal_radius,
-    path_length). Outputs: obs (B, n, beams + 4) float32, reward (B, n), info (B, 11),
-    terminated / truncated (B,) bool.
+    (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm = (range_min,
+    range_max, v_max, w_max, r0, alpha, beta, r_max, eps, per_agent, dt, max_cycles, goal_x,
+    goal_y, goal_radius, path_length, progress_weight). Outputs: obs (B, n, beams + 4) float32,
+    reward (B, n), info (B, 11), terminated / truncated (B,) bool.
     """
     (
         range_min,
@@ -77,6 +78,7 @@ def task_step(
         goal_y,
         goal_radius,
         path_length,
+        progress_weight,
     ) = prm
     n_worlds, n = theta.shape
     beams = ranges.shape[2]
@@ -135,6 +137,11 @@ def task_step(
             team = min(r_max, r0 + alpha / (1.0 - alignment + eps) + beta * act_sum / n)
             for i in range(n):
                 reward[b, i] = team
+        if progress_weight != 0.0:
+            bonus = progress_weight * (arc[n] - centroid_arc[b]) / (v_max * dt)
+            for i in range(n):
+                reward[b, i] += bonus
+        centroid_arc[b] = arc[n]
         at_goal = math.sqrt((cx - goal_x) ** 2 + (cy - goal_y) ** 2) <= goal_radius
         goal_reached[b] = goal_reached[b] or at_goal
         terminated[b] = at_goal

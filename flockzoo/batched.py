@@ -148,6 +148,7 @@ class BatchedFlock:
             goal[1],
             self._goal_radius,
             self.path.length,
+            c.reward_progress,
         )
         self._default_seed = seed
         self._np_rng: np.random.Generator | None = None
@@ -155,6 +156,8 @@ class BatchedFlock:
         self.steps = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.travelled = torch.zeros((num_envs, n_agents), dtype=dtype, device=self.device)
         self.goal_reached = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
+        # the flock centroid's arc length along the path after the last step (progress reward)
+        self.centroid_arc = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self._obs: torch.Tensor | None = None
         if self.world.backend == "numba":
             # numpy views of the persistent tensors (all updated in place) for the kernel
@@ -163,6 +166,7 @@ class BatchedFlock:
                 self.steps.numpy(),
                 self.travelled.numpy(),
                 self.goal_reached.numpy(),
+                self.centroid_arc.numpy(),
                 tuple(
                     t.numpy()
                     for t in (path.segments, path.tangent, path.seg_length, path.start_length)
@@ -217,6 +221,8 @@ class BatchedFlock:
             self.steps[worlds] = 0
             self.travelled[worlds] = 0.0
             self.goal_reached[worlds] = False
+            _, arc = self.path.project(self.world.pos[worlds].mean(1))
+            self.centroid_arc[worlds] = arc
         world = self.world
         path_angle, _ = self.path.project(world.pos)
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
@@ -269,6 +275,12 @@ class BatchedFlock:
         )
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
         rew = task.reward(aligned, action, self.config)
+        if self.config.reward_progress:
+            gain = (arcs[:, -1] - self.centroid_arc) / (
+                self.config.max_linear_speed * self.config.dt
+            )
+            rew = rew + self.config.reward_progress * gain.unsqueeze(-1)
+        self.centroid_arc.copy_(arcs[:, -1])
 
         at_goal = (centroid[:, 0] - self.path.goal).norm(dim=-1) <= self._goal_radius
         self.goal_reached |= at_goal
@@ -303,7 +315,7 @@ class BatchedFlock:
         terminated = np.empty(b, dtype=np.bool_)
         truncated = np.empty(b, dtype=np.bool_)
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
-        steps, travelled, goal_reached, path_arrays = self._compiled_views
+        steps, travelled, goal_reached, centroid_arc, path_arrays = self._compiled_views
         _task_kernels.task_step(
             pos,
             prev.numpy(),
@@ -317,6 +329,7 @@ class BatchedFlock:
             steps,
             travelled,
             goal_reached,
+            centroid_arc,
             *path_arrays,
             self._kernel_params,
             obs,

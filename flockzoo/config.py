@@ -72,6 +72,10 @@ class FlockConfig:
     """Cap R_max: the reward never exceeds it."""
     reward_eps: float = 1e-3
     """eps in the alignment term; keeps it finite at perfect alignment."""
+    reward_progress: float = 0.0
+    """Beyond the paper: weight of a progress term added after the cap, weight * (gain of the
+    flock centroid's arc length along the path this step) / (v_max * dt), so about +weight
+    per step at full speed along the path; 0 keeps the paper's reward."""
     per_agent_reward: bool = False
     """False: every robot gets the team reward. True: each robot's own alignment term."""
 

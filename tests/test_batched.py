@@ -69,7 +69,13 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
 
 @pytest.mark.parametrize("scenario", ["obstacles", "corridor"])
 @pytest.mark.parametrize(
-    "options", [{}, {"per_agent_reward": True}, {"lidar_noise_std": 0.05, "lidar_dropout": 0.1}]
+    "options",
+    [
+        {},
+        {"per_agent_reward": True},
+        {"lidar_noise_std": 0.05, "lidar_dropout": 0.1},
+        {"reward_progress": 2.0},
+    ],
 )
 def test_compiled_step_matches_torch_step(scenario, options):
     """The numba backend (compiled physics and task kernels) against the torch definition."""
@@ -156,3 +162,19 @@ EXAMPLE = Path(__file__).parents[1] / "examples" / "scenarios" / "custom.geojson
 def test_impossible_population_raises(kwargs, message):
     with pytest.raises(ValueError, match=message):
         BatchedFlock(**kwargs)
+
+
+def test_progress_reward_pays_for_moving_along_the_path():
+    plain = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6)
+    paid = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6, reward_progress=1.0)
+    plain.reset(seed=0)
+    paid.reset(seed=0)
+    poses = torch.zeros((1, N, 3))
+    poses[0, :, :2] = paid.world.pos[0]  # everybody heads straight down the open path (+x)
+    plain.world.set_poses(poses)
+    paid.world.set_poses(poses)
+    forward = torch.tensor([1.0, 0.0]).expand(1, N, 2)
+    for _ in range(5):
+        a, b = plain.step(forward), paid.step(forward)
+    bonus = b.reward - a.reward
+    assert torch.allclose(bonus, bonus[0, 0]) and 0.9 < float(bonus[0, 0]) <= 1.0 + 1e-5
