@@ -92,8 +92,9 @@ def _add_train_flags(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(
                 flag, dest=f.name, type=int, nargs="+", default=list(default), help=help_text
             )
-        elif f.name == "buffer_size":
-            parser.add_argument(flag, dest=f.name, type=int, default=None, help=help_text)
+        elif default is None:  # optional fields: buffer_size (int), init_actor (path)
+            kind = int if f.name == "buffer_size" else str
+            parser.add_argument(flag, dest=f.name, type=kind, default=None, help=help_text)
         else:
             parser.add_argument(
                 flag,

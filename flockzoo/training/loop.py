@@ -114,6 +114,20 @@ def _set_rng_state(state: dict, env: FlockingEnv | None) -> None:
         env.core.set_rng_state(state["env"])
 
 
+def _init_actor_from(actor, source: str) -> None:
+    """Load the trained actor of ``source`` (run folder or checkpoint) into ``actor``."""
+    from flockzoo.training.policy import load_actor
+
+    _, trained = load_actor(source)
+    try:
+        actor.load_state_dict(trained.state_dict())
+    except RuntimeError as error:
+        raise CheckpointError(
+            f"the actor in {source} does not fit this run's actor (actor type and "
+            f"--actor-hidden must match): {error}"
+        ) from error
+
+
 def _prepare_run(config: TrainConfig, resume: Path | None) -> tuple[TrainConfig, Path, dict | None]:
     if resume is not None:
         run = Path(resume)
@@ -143,7 +157,10 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
 
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
+    if config.init_actor is not None and payload is None:
+        _init_actor_from(actor, config.init_actor)
     critic = builders.make_critic_module(config, env.core.state_shape[-1])
+    # the loss copies the actor into its target network, so any initial weights go in first
     loss, target_updater = builders.make_loss(config, actor, critic)
     optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=config.lr_actor)
     optim_critic = torch.optim.Adam(

@@ -243,3 +243,21 @@ def test_per_robot_critic_trains_on_per_agent_rewards(tmp_path):
     assert result.rows[0]["updates"] > 0 and np.isfinite(result.rows[0]["q_value"])
     _, actor = load_actor(result.run)
     assert as_policy(actor)(torch.rand(1, 9, 40), torch.rand(1, 3, 3, 3)).shape == (1, 9, 2)
+
+
+def test_init_actor_seeds_a_run_at_another_population_size(tmp_path, finished_run):
+    # no update happens (warm-up longer than the run), so the actor stays as initialised
+    config = tiny(
+        tmp_path, "seeded", agents=16, epochs=1, warmup_steps=10**6, init_actor=str(finished_run)
+    )
+    run = train(config).run
+    _, seeded = load_actor(run)
+    _, source = load_actor(finished_run)
+    for key, value in source.state_dict().items():
+        assert torch.equal(seeded.state_dict()[key], value), key
+
+
+def test_init_actor_that_does_not_fit_raises(tmp_path, finished_run):
+    config = tiny(tmp_path, "misfit", epochs=1, actor_hidden=(32,), init_actor=str(finished_run))
+    with pytest.raises(CheckpointError, match="does not fit"):
+        train(config)
