@@ -73,6 +73,9 @@ class TrainConfig:
     """Std the noise anneals to, linearly over the first half of training."""
     warmup_steps: int = 100
     """Env steps collected before the first update."""
+    actor_warmup_updates: int = 0
+    """Gradient updates that train only the critic before the actor starts learning: with a
+    pre-trained actor (--init-actor) a fresh critic's early gradients would unlearn it."""
     update_every: int = 50
     """Env steps per collector batch; as many gradient updates follow each batch."""
     buffer_size: int | None = None
@@ -123,6 +126,11 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.tau must be in (0, 1], got {self.tau}")
         if not 0.0 <= self.gamma < 1.0:
             raise ValueError(f"TrainConfig.gamma must be in [0, 1), got {self.gamma}")
+        if not isinstance(self.actor_warmup_updates, int) or self.actor_warmup_updates < 0:
+            raise ValueError(
+                f"TrainConfig.actor_warmup_updates must be an int >= 0, got "
+                f"{self.actor_warmup_updates!r}"
+            )
         if self.steps_per_epoch % self.update_every:
             raise ValueError(
                 f"TrainConfig.steps_per_epoch ({self.steps_per_epoch}) must be a multiple of "

@@ -229,11 +229,16 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                     for _ in range(derived.updates_per_batch):
                         sample = buffer.sample()
                         out = loss(sample)
+                        train_actor = updates >= config.actor_warmup_updates
                         optim_actor.zero_grad()
                         optim_critic.zero_grad()
-                        (out["loss_actor"] + out["loss_value"]).backward()
+                        total = out["loss_value"]
+                        if train_actor:
+                            total = total + out["loss_actor"]
+                        total.backward()
                         optim_critic.step()
-                        optim_actor.step()
+                        if train_actor:
+                            optim_actor.step()
                         target_updater.step()
                         updates += 1
                         stats.q_values.append(float(out["pred_value"].detach().mean()))

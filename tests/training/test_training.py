@@ -261,3 +261,15 @@ def test_init_actor_that_does_not_fit_raises(tmp_path, finished_run):
     config = tiny(tmp_path, "misfit", epochs=1, actor_hidden=(32,), init_actor=str(finished_run))
     with pytest.raises(CheckpointError, match="does not fit"):
         train(config)
+
+
+def test_actor_warmup_trains_only_the_critic(tmp_path, finished_run):
+    config = tiny(
+        tmp_path, "critic_first", epochs=1, init_actor=str(finished_run), actor_warmup_updates=10**6
+    )
+    result = train(config)
+    assert result.rows[0]["updates"] > 0
+    _, actor = load_actor(result.run)
+    _, source = load_actor(finished_run)
+    assert all(torch.equal(actor.state_dict()[k], v) for k, v in source.state_dict().items())
+    assert np.isfinite(result.rows[0]["critic_loss"])  # the critic did learn meanwhile
