@@ -55,7 +55,7 @@ from _timing import (
     measure_interleaved,
     set_threads,
 )
-from peers import ACTION_POOL, WARMUP, MPE2SimpleSpread, VMASFlocking
+from peers import ACTION_POOL, WARMUP, MPE2SimpleSpread, ParallelEnvCase, VMASFlocking
 from tqdm import tqdm
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "performance.md"
@@ -74,7 +74,7 @@ FLOCKZOO_HINT = (
 # --------------------------------------------------------------------------- flockzoo cases
 
 
-class FlockzooParallel:
+class FlockzooParallel(ParallelEnvCase):
     """flockzoo ``open`` scenario through the PettingZoo ParallelEnv API (B = 1)."""
 
     name = FZ_PZ
@@ -94,15 +94,6 @@ class FlockzooParallel:
             for _ in range(ACTION_POOL)
         ]
         self._actions = itertools.cycle(pool)
-
-    def step(self) -> None:
-        _, _, terminations, truncations, _ = self.env.step(next(self._actions))
-        if not self.env.agents or any(terminations.values()) or any(truncations.values()):
-            self.env.reset()
-            self.resets += 1
-
-    def close(self) -> None:
-        self.env.close()
 
 
 class FlockzooBatched:

@@ -48,7 +48,27 @@ def require(module: str) -> None:
         ) from e
 
 
-class MPE2SimpleSpread:
+class ParallelEnvCase:
+    """A PettingZoo ParallelEnv stepped through a pre-drawn pool of action dicts.
+
+    Subclasses set ``self.env`` (reset) and ``self._actions`` (an endless iterator of action
+    dicts). A step is one ``env.step``, plus a ``reset()`` if the episode ended (counted)."""
+
+    env: object
+    _actions: object
+    resets: int
+
+    def step(self) -> None:
+        _, _, terminations, truncations, _ = self.env.step(next(self._actions))
+        if not self.env.agents or any(terminations.values()) or any(truncations.values()):
+            self.env.reset()
+            self.resets += 1
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class MPE2SimpleSpread(ParallelEnvCase):
     """MPE2 ``simple_spread_v3`` (N agents, N landmarks) through the ParallelEnv API."""
 
     name = "MPE2 simple_spread (PZ)"
@@ -71,15 +91,6 @@ class MPE2SimpleSpread:
                 actions[agent] = rng.uniform(space.low, space.high).astype(space.dtype)
             pool.append(actions)
         self._actions = itertools.cycle(pool)
-
-    def step(self) -> None:
-        _, _, terminations, truncations, _ = self.env.step(next(self._actions))
-        if not self.env.agents or any(terminations.values()) or any(truncations.values()):
-            self.env.reset()
-            self.resets += 1
-
-    def close(self) -> None:
-        self.env.close()
 
 
 class VMASFlocking:

@@ -69,6 +69,19 @@ def _add_env_option(parser: argparse.ArgumentParser, help_text: str) -> None:
     )
 
 
+def _add_checkpoint_option(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--checkpoint LABEL=RUN_DIR`` (repeatable): trained actors to compare by label."""
+    parser.add_argument(
+        "--checkpoint",
+        dest="checkpoints",
+        action="append",
+        type=_parse_checkpoint,
+        default=[],
+        metavar="LABEL=RUN_DIR",
+        help=help_text + " (repeatable)",
+    )
+
+
 def _add_train_flags(parser: argparse.ArgumentParser) -> None:
     from flockzoo.training.config import TrainConfig
 
@@ -347,15 +360,7 @@ def _add_sweep_flags(parser: argparse.ArgumentParser) -> None:
         default=list(SCRIPTED),
         help="scripted policies to compare (default: all)",
     )
-    parser.add_argument(
-        "--checkpoint",
-        dest="checkpoints",
-        action="append",
-        type=_parse_checkpoint,
-        default=[],
-        metavar="LABEL=RUN_DIR",
-        help="also evaluate a trained actor under LABEL (repeatable)",
-    )
+    _add_checkpoint_option(parser, "also evaluate a trained actor under LABEL")
     parser.add_argument(
         "--policy-option",
         dest="policy_options",
@@ -523,15 +528,7 @@ def _add_tune_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tolerance", type=float, default=1.0, help="cost gap [s] counted as a near-tie"
     )
-    parser.add_argument(
-        "--checkpoint",
-        dest="checkpoints",
-        action="append",
-        type=_parse_checkpoint,
-        default=[],
-        metavar="LABEL=RUN_DIR",
-        help="also compare a trained actor under LABEL (repeatable)",
-    )
+    _add_checkpoint_option(parser, "also compare a trained actor under LABEL")
     _add_env_option(parser, "a FlockConfig field for every case")
     parser.add_argument("--out", default="runs/tune", help="output folder")
     parser.add_argument(
