@@ -77,7 +77,11 @@ class TrainConfig:
     """Gradient updates that train only the critic before the actor starts learning: with a
     pre-trained actor (--init-actor) a fresh critic's early gradients would unlearn it."""
     update_every: int = 50
-    """Env steps per collector batch; as many gradient updates follow each batch."""
+    """Env steps per collector batch; ``updates_per_step`` gradient updates per step of it
+    follow each batch."""
+    updates_per_step: float = 1.0
+    """Gradient updates per env step (the update-to-data ratio; paper: 1, its Algorithm 1).
+    At n = 100 an update costs ~20x an env step, so 0.5 halves the run's wall time."""
     buffer_size: int | None = None
     """Replay capacity in transitions; None keeps every transition of the run."""
 
@@ -131,6 +135,12 @@ class TrainConfig:
                 f"TrainConfig.actor_warmup_updates must be an int >= 0, got "
                 f"{self.actor_warmup_updates!r}"
             )
+        per_batch = self.update_every * self.updates_per_step
+        if not (self.updates_per_step > 0 and per_batch >= 1 and float(per_batch).is_integer()):
+            raise ValueError(
+                f"TrainConfig.updates_per_step ({self.updates_per_step}) times update_every "
+                f"({self.update_every}) must be a whole number of updates >= 1"
+            )
         if self.steps_per_epoch % self.update_every:
             raise ValueError(
                 f"TrainConfig.steps_per_epoch ({self.steps_per_epoch}) must be a multiple of "
@@ -172,7 +182,8 @@ class Derived:
     batches_per_epoch: int
     """Collector batches per epoch."""
     updates_per_batch: int
-    """Gradient updates after each batch (one per env step, as in the paper's Algorithm 1)."""
+    """Gradient updates after each batch (``updates_per_step`` per env step; the paper's
+    Algorithm 1 does one)."""
     buffer_size: int
     """Replay capacity in transitions."""
     total_steps: int
@@ -188,7 +199,7 @@ class Derived:
             worlds=worlds,
             frames_per_batch=config.update_every * worlds,
             batches_per_epoch=config.steps_per_epoch // config.update_every,
-            updates_per_batch=config.update_every,
+            updates_per_batch=round(config.update_every * config.updates_per_step),
             buffer_size=config.buffer_size or total_steps * worlds,
             total_steps=total_steps,
             noise_anneal_frames=max(1, total_steps * worlds // 2),

@@ -1,8 +1,9 @@
 """The DDPG training loop: collect -> extend buffer -> update -> log -> checkpoint.
 
 Each epoch starts fresh episodes (``collector.reset()``), runs ``steps_per_epoch`` env steps
-in batches of ``update_every`` steps and follows each batch with as many gradient updates (one
-per env step, the paper's Algorithm 1), then writes a CSV row, the two plots and a checkpoint.
+in batches of ``update_every`` steps and follows each batch with ``updates_per_step`` gradient
+updates per step (default one, the paper's Algorithm 1), then writes a CSV row, the two plots
+and a checkpoint.
 Resuming loads the last checkpoint, rebuilds the replay buffer from the per-epoch chunks and
 restores every generator, so with one collector worker the resumed run equals the
 uninterrupted one. (With several worker processes the workers' env generators are not saved:

@@ -60,9 +60,21 @@ def test_config_defaults_are_the_papers():
     assert c.agents == 100 and c.derived.updates_per_batch * c.derived.batches_per_epoch == 1000
 
 
+def test_updates_per_step_sets_updates_per_batch():
+    assert TrainConfig(update_every=50, updates_per_step=0.5).derived.updates_per_batch == 25
+    assert TrainConfig(update_every=50, updates_per_step=2.0).derived.updates_per_batch == 100
+
+
 @pytest.mark.parametrize(
     "bad",
-    [{"actor": "big"}, {"epochs": 0}, {"tau": 0.0}, {"steps_per_epoch": 30, "update_every": 20}],
+    [
+        {"actor": "big"},
+        {"epochs": 0},
+        {"tau": 0.0},
+        {"steps_per_epoch": 30, "update_every": 20},
+        {"updates_per_step": 0.0},
+        {"updates_per_step": 0.31, "update_every": 50},
+    ],
 )
 def test_bad_config_raises(bad):
     with pytest.raises(ValueError, match="TrainConfig"):
