@@ -79,7 +79,8 @@ class BatchedFlock:
         seed: seed of the first reset when ``reset`` is called without one.
         scenario_seed: seed of the scenario's own randomness (the ``obstacles`` layout); the
             geometry is fixed for the life of the env, so every world shares it.
-        device, dtype: where and in what precision the state lives.
+        device: where the state lives.
+        dtype: the precision of the state.
         backend: ``"auto"``, ``"numba"``, ``"torch"`` or ``"reference"`` (see
             :mod:`flockzoo.sim.world`).
         config: a :class:`FlockConfig`; ``**options`` override its fields by name.

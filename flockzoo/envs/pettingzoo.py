@@ -10,9 +10,9 @@ Arguments:
     n_agents (int, 9): robots in the world.
     scenario (str | path | Scenario, "open"): registered name, GeoJSON file or Scenario.
     max_cycles (int, 1000): steps before truncation.
-    render_mode (None | "rgb_array" | "human").
-    **options: any :class:`flockzoo.config.FlockConfig` field, plus ``scenario_seed``,
-    ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``.
+    render_mode (None | "rgb_array" | "human", None): what ``render()`` returns or shows.
+    **options (Any): any :class:`flockzoo.config.FlockConfig` field, plus ``scenario_seed``,
+        ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``.
 
 Observation: ``Box(float32, (beams + 4,))``, index table in :mod:`flockzoo.task`.
 Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max.

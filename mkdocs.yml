@@ -1,0 +1,108 @@
+site_name: flockzoo
+site_description: >-
+  Multi-robot flocking for reinforcement learning research: PettingZoo and TorchRL
+  environments, a DDPG pipeline, scripted baselines and evaluation.
+docs_dir: docs
+# Build: pip install -e ".[docs]" && mkdocs build --strict   (serve: mkdocs serve)
+
+# Run folders hold binary checkpoints (and replay buffers when a run keeps them): not site
+# content. Their CSV, JSON, Markdown and PNG files stay, so pages can link to them.
+exclude_docs: |
+  *.pt
+  *.py
+  runs/**/buffer/
+  runs/**/tensorboard/
+# The run folders' tables (runs/**/table.md, best.md, ...) are pages of their own, reached
+# from the results, not part of the navigation.
+not_in_nav: |
+  runs/**
+
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+    absolute_links: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - search.highlight
+  palette:
+    - scheme: default
+      primary: indigo
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      primary: indigo
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.details
+
+plugins:
+  - search
+  - autorefs
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            # Sphinx roles, RST tables and "::" blocks of the package's docstrings as Markdown.
+            extensions:
+              - docs/api/rst_docstrings.py:RstDocstrings:
+                  # no API page: the CLI (`flockzoo --help`), the integrations being written
+                  quiet: [flockzoo.cli, flockzoo.integrations]
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
+            show_signature_annotations: true
+            separate_signature: true
+            signature_crossrefs: true
+            merge_init_into_class: true
+            members_order: source
+            filters: ["!^_"]
+            heading_level: 2
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Environment card: environment.md
+  - Scenarios: scenarios.md
+  - Training guide: training.md
+  - Results: results.md
+  - Baselines and evaluation: baselines.md
+  - Performance: performance.md
+  - API reference:
+      - api/index.md
+      - Package and configuration: api/flockzoo.md
+      - Scenarios and geometry: api/scenarios.md
+      - Batched core, task, metrics: api/core.md
+      - Environments: api/envs.md
+      - Models: api/models.md
+      - Training: api/training.md
+      - Baselines: api/baselines.md
+      - Evaluation: api/evaluation.md
+      - Export and rendering: api/export-render.md
