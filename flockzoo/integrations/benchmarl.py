@@ -1,0 +1,421 @@
+"""flockzoo as a BenchMARL task: ``FlockzooTask.FLOCKING``.
+
+BenchMARL (https://github.com/facebookresearch/BenchMARL) runs its algorithms on a task through
+two objects: a :class:`benchmarl.environments.Task` enum member that names it and a
+:class:`benchmarl.environments.TaskClass` that builds the env and tells the algorithms its specs.
+This module provides both for flockzoo's native batched TorchRL env
+(:class:`flockzoo.envs.torchrl.FlockingEnv`), so every continuous-action BenchMARL algorithm
+(MADDPG, IDDPG, MAPPO, IPPO, MASAC, ISAC) runs on flockzoo with BenchMARL's own runner::
+
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.models import MlpConfig
+    from flockzoo.integrations.benchmarl import FlockzooTask   # import before benchmarl's modules
+
+    task = FlockzooTask.FLOCKING.get_task({"n_agents": 9, "scenario": "open"})
+    Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
+               model_config=MlpConfig.get_from_yaml(), seed=0,
+               config=ExperimentConfig.get_from_yaml()).run()
+
+What BenchMARL sees (group ``"robot"``, agents ``robot_0 ... robot_{n-1}``):
+
+=====================  ==================================  ===================================
+BenchMARL asks for     flockzoo gives                      why
+=====================  ==================================  ===================================
+observation spec       ``("robot", "observation")`` (n, D)  the robots' local observations
+action spec            ``("robot", "action")`` (n, 2)       in [-1, 1], continuous only
+state spec             ``"state"`` (k*k*C,) (``state``)     centralized critics; flattened so
+                                                            BenchMARL's MLP critics take it
+reward                 ``("robot", "reward")`` (n, 1)       (r - reward_offset) * reward_scale
+done flags             root and ``("robot", ...)``          BenchMARL's losses read the group's
+max steps              ``max_cycles``                       the evaluation rollout length
+=====================  ==================================  ===================================
+
+The flock metrics (``("info", <metric>)`` at the root) are not part of any spec; BenchMARL logs
+them as ``collection/info/<metric>``, and :meth:`FlockzooClass.log_info` adds
+``collection/success_rate`` (finished episodes that reached the goal).
+
+Task configuration: :class:`FlockzooTaskConfig` (a dataclass; its defaults are the config of
+``FlockzooTask.FLOCKING``, so loading the default config never yields ``None`` or a partial
+dict, and an unknown key raises ``TypeError``).
+
+Compatibility: BenchMARL 1.5.2, the newest release, pins ``torchrl<0.12`` and imports
+``torchrl.collectors.SyncDataCollector``, which torchrl 0.14 renamed to ``Collector``. flockzoo
+needs torchrl >= 0.14, so BenchMARL is installed with ``pip install --no-deps benchmarl==1.5.2``
+and this module, before importing BenchMARL, adds the old name as an alias of the new class
+when torchrl lacks it (:func:`_install_torchrl_compat`; docs/benchmarl.md says why and what was
+checked). Import this module before ``benchmarl`` for that reason.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+import torchrl.collectors
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Composite
+from torchrl.envs import EnvBase, FlattenObservation, RewardScaling, Transform
+
+from flockzoo.envs.torchrl import GROUP, FlockingEnv
+
+INSTALL_HINT = (
+    "flockzoo.integrations.benchmarl needs BenchMARL: "
+    'pip install "flockzoo[benchmarl]" && pip install --no-deps benchmarl==1.5.2 '
+    "(why --no-deps: docs/benchmarl.md)"
+)
+
+
+def _install_torchrl_compat() -> None:
+    """Give torchrl >= 0.14 the collector name BenchMARL 1.5.2 imports, if it lacks it.
+
+    BenchMARL's experiment module does ``from torchrl.collectors import SyncDataCollector``;
+    torchrl 0.14 renamed that class ``Collector`` (same constructor for the arguments BenchMARL
+    passes: env factory, policy, device, storing_device, frames_per_batch, total_frames,
+    init_random_frames). The alias is only added when the old name is missing, so with a
+    torchrl that still has it nothing changes.
+    """
+    if not hasattr(torchrl.collectors, "SyncDataCollector"):
+        torchrl.collectors.SyncDataCollector = torchrl.collectors.Collector
+
+
+_install_torchrl_compat()
+
+try:
+    import yaml
+    from benchmarl.algorithms import (
+        IddpgConfig,
+        IppoConfig,
+        IsacConfig,
+        MaddpgConfig,
+        MappoConfig,
+        MasacConfig,
+    )
+    from benchmarl.algorithms.common import AlgorithmConfig
+    from benchmarl.environments import Task, TaskClass
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models import MlpConfig
+except ImportError as err:  # pragma: no cover - exercised only without benchmarl
+    raise ImportError(f"{INSTALL_HINT} ({err})") from err
+
+STATE_MODES = ("flat", "grid", "none")
+
+ALGORITHMS: dict[str, type[AlgorithmConfig]] = {
+    "maddpg": MaddpgConfig,
+    "iddpg": IddpgConfig,
+    "mappo": MappoConfig,
+    "ippo": IppoConfig,
+    "masac": MasacConfig,
+    "isac": IsacConfig,
+}
+"""BenchMARL's continuous-action algorithms by lower-case name (flockzoo actions are continuous)."""
+
+
+@dataclass
+class FlockzooTaskConfig:
+    """The configuration of a flockzoo BenchMARL task; the defaults are ``FLOCKING``'s."""
+
+    n_agents: int = 9
+    """Robots per world (the BenchMARL group ``"robot"`` has this many agents)."""
+    scenario: str = "open"
+    """Registered scenario name (``flockzoo.scenarios.names()``) or a GeoJSON file."""
+    max_cycles: int = 1000
+    """Episode length before truncation; also BenchMARL's evaluation rollout length."""
+    scenario_seed: int = 0
+    """Seed of the scenario's geometry (random obstacles)."""
+    state: str = "flat"
+    """Global state for centralized critics: "flat" (the k x k x C grid flattened, what
+    BenchMARL's MLP critics take), "grid" (the grid as is, for a CNN critic) or "none" (no
+    state: centralized critics see all robots' observations instead)."""
+    reward_offset: float = 100.0
+    """Subtracted from the reward before learning; default: the env's R0, as in ``flockzoo
+    train``, so that critics learn the part of the reward the policy changes."""
+    reward_scale: float = 0.01
+    """Multiplies the centred reward (default 1 / (R_max - R0): rewards in about [0, 1], as in
+    ``flockzoo train``). BenchMARL's logged returns are of this learning reward."""
+    env_options: dict[str, Any] = field(default_factory=dict)
+    """Other :class:`flockzoo.config.FlockConfig` fields, e.g. ``{"reward_beta": 0.2}``."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_agents, int) or self.n_agents < 1:
+            raise ValueError(f"n_agents must be an int >= 1, got {self.n_agents!r}")
+        if not isinstance(self.max_cycles, int) or self.max_cycles < 1:
+            raise ValueError(f"max_cycles must be an int >= 1, got {self.max_cycles!r}")
+        if self.state not in STATE_MODES:
+            raise ValueError(f"state must be one of {STATE_MODES}, got {self.state!r}")
+        if not (math.isfinite(self.reward_scale) and self.reward_scale > 0):
+            raise ValueError(f"reward_scale must be a finite number > 0, got {self.reward_scale}")
+        if not math.isfinite(self.reward_offset):
+            raise ValueError(f"reward_offset must be finite, got {self.reward_offset}")
+        if not isinstance(self.env_options, Mapping):
+            raise TypeError(f"env_options must be a mapping, got {type(self.env_options)}")
+        self.env_options = dict(self.env_options)
+
+    @classmethod
+    def from_dict(cls, config: Mapping[str, Any] | None) -> FlockzooTaskConfig:
+        """Defaults updated by ``config`` (``None`` or ``{}``: the defaults); unknown keys raise."""
+        config = dict(config or {})
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(config) - known)
+        if unknown:
+            raise TypeError(
+                f"unknown flockzoo task option(s) {unknown}; known: {sorted(known)} "
+                "(FlockConfig fields go under env_options)"
+            )
+        return cls(**config)
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str]) -> FlockzooTaskConfig:
+        """Read a YAML mapping of options (an empty file gives the defaults)."""
+        with open(path) as stream:
+            loaded = yaml.safe_load(stream)
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, Mapping):
+            raise ValueError(f"{path}: a task config must be a YAML mapping, got {type(loaded)}")
+        loaded = {k: v for k, v in loaded.items() if k != "defaults"}  # hydra's header
+        return cls.from_dict(loaded)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A plain dict (what BenchMARL stores as ``task.config``)."""
+        return copy.deepcopy(dataclasses.asdict(self))
+
+
+class FlockzooClass(TaskClass):
+    """Builds :class:`~flockzoo.envs.torchrl.FlockingEnv` for BenchMARL and describes its specs.
+
+    ``config`` is completed with :class:`FlockzooTaskConfig`'s defaults and validated here, so
+    ``task.config`` is always the full dict (never ``None``, whichever way BenchMARL builds the
+    task: ``get_task()``, ``get_task({...})``, ``get_from_yaml(path)`` or a reload from a
+    checkpoint's pickle).
+    """
+
+    def __init__(self, name: str, config: Mapping[str, Any] | None) -> None:
+        super().__init__(name=name, config=FlockzooTaskConfig.from_dict(config).to_dict())
+
+    @property
+    def options(self) -> FlockzooTaskConfig:
+        """``self.config`` as a validated dataclass (BenchMARL may edit the dict in place)."""
+        return FlockzooTaskConfig.from_dict(self.config)
+
+    def get_env_fun(
+        self,
+        num_envs: int,
+        continuous_actions: bool,
+        seed: int | None,
+        device: Any,
+    ) -> Callable[[], EnvBase]:
+        if not continuous_actions:
+            raise ValueError("flockzoo's actions are continuous; pick a continuous algorithm")
+        options = self.options
+        # flockzoo's env is natively batched: num_envs worlds in one tensor step, so BenchMARL
+        # uses it as is (no SerialEnv/ParallelEnv around it).
+        return lambda: FlockingEnv(
+            num_envs=num_envs,
+            n_agents=options.n_agents,
+            scenario=options.scenario,
+            max_cycles=options.max_cycles,
+            device=device,
+            seed=seed,
+            scenario_seed=options.scenario_seed,
+            **options.env_options,
+        )
+
+    def supports_continuous_actions(self) -> bool:
+        return True
+
+    def supports_discrete_actions(self) -> bool:
+        return False
+
+    def max_steps(self, env: EnvBase) -> int:
+        return self.options.max_cycles
+
+    def has_render(self, env: EnvBase) -> bool:
+        # FlockingEnv has no render(); use flockzoo.render or `flockzoo render` for videos.
+        return False
+
+    def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        return {GROUP: [f"robot_{i}" for i in range(self.options.n_agents)]}
+
+    def get_env_transforms(self, env: EnvBase) -> list[Transform]:
+        options = self.options
+        transforms: list[Transform] = [
+            # (r - offset) * scale, written as torchrl's standard-normal form (r - loc) / scale.
+            RewardScaling(
+                loc=options.reward_offset,
+                scale=1.0 / options.reward_scale,
+                standard_normal=True,
+                in_keys=[(GROUP, "reward")],
+            )
+        ]
+        if options.state == "flat":
+            transforms.append(FlattenObservation(-3, -1, in_keys=["state"]))
+        return transforms
+
+    def observation_spec(self, env: EnvBase) -> Composite:
+        spec = env.full_observation_spec_unbatched
+        return Composite(
+            {
+                GROUP: Composite(
+                    observation=spec[GROUP, "observation"].clone(), shape=spec[GROUP].shape
+                )
+            }
+        )
+
+    def info_spec(self, env: EnvBase) -> Composite | None:
+        # The metrics are per world, at the root ("info", <metric>); BenchMARL's info spec is
+        # per group. BenchMARL still logs the root metrics (collection/info/<metric>).
+        return None
+
+    def state_spec(self, env: EnvBase) -> Composite | None:
+        if self.options.state == "none":
+            return None
+        return Composite({"state": env.full_observation_spec_unbatched["state"].clone()})
+
+    def action_spec(self, env: EnvBase) -> Composite:
+        return env.full_action_spec_unbatched.clone()
+
+    def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        return None
+
+    @staticmethod
+    def env_name() -> str:
+        return "flockzoo"
+
+    @staticmethod
+    def log_info(batch: TensorDictBase) -> dict[str, float]:
+        """Share of the batch's finished episodes whose flock reached the goal."""
+        done = batch.get(("next", "done"))
+        if not bool(done.any()):
+            return {}
+        reached = batch.get(("next", "terminated")) & done
+        return {"collection/success_rate": float(reached.sum()) / float(done.sum())}
+
+
+class FlockzooTask(Task):
+    """BenchMARL's enum of flockzoo tasks (one: the scenario is a config option)."""
+
+    FLOCKING = None
+
+    @staticmethod
+    def associated_class() -> type[FlockzooClass]:
+        return FlockzooClass
+
+    def get_from_yaml(self, path: str | None = None) -> FlockzooClass:
+        """The task from a YAML file, or with the defaults when ``path`` is None.
+
+        BenchMARL's own version reads ``benchmarl/conf/task/<env>/<task>.yaml`` inside the
+        installed BenchMARL package, where flockzoo has no file: the defaults live in
+        :class:`FlockzooTaskConfig` instead.
+        """
+        config = FlockzooTaskConfig() if path is None else FlockzooTaskConfig.from_yaml(path)
+        return self.get_task(config=config.to_dict())
+
+
+# ------------------------------------------------------------------------------------------
+# Running experiments and evaluating their policies
+# ------------------------------------------------------------------------------------------
+def experiment_config(**overrides: Any) -> ExperimentConfig:
+    """BenchMARL's default :class:`ExperimentConfig` with ``overrides`` set (names checked).
+
+    Defaults differ from BenchMARL's in two ways: ``loggers=["csv"]`` (no wandb account
+    needed) and ``render=False`` (FlockingEnv has no renderer).
+    """
+    config = ExperimentConfig.get_from_yaml()
+    settings: dict[str, Any] = {"loggers": ["csv"], "render": False, **overrides}
+    for name, value in settings.items():
+        if not hasattr(config, name):
+            raise TypeError(f"ExperimentConfig has no field {name!r}")
+        setattr(config, name, value)
+    return config
+
+
+def make_experiment(
+    algorithm: str,
+    task: FlockzooClass,
+    seed: int,
+    config: ExperimentConfig,
+    algorithm_options: Mapping[str, Any] | None = None,
+) -> Experiment:
+    """A BenchMARL :class:`Experiment` of ``algorithm`` (a key of :data:`ALGORITHMS`) on ``task``.
+
+    Actor and critic are BenchMARL's default MLP (``MlpConfig.get_from_yaml()``); algorithm
+    settings are BenchMARL's defaults updated by ``algorithm_options``.
+    """
+    try:
+        algorithm_class = ALGORITHMS[algorithm.lower()]
+    except KeyError:
+        raise ValueError(f"unknown algorithm {algorithm!r}; known: {sorted(ALGORITHMS)}") from None
+    algorithm_config = algorithm_class.get_from_yaml()
+    for name, value in (algorithm_options or {}).items():
+        if not hasattr(algorithm_config, name):
+            raise TypeError(f"{algorithm_class.__name__} has no field {name!r}")
+        setattr(algorithm_config, name, value)
+    return Experiment(
+        task=task,
+        algorithm_config=algorithm_config,
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=seed,
+        config=config,
+    )
+
+
+def as_policy(experiment: Experiment) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """The experiment's trained policy as a :data:`flockzoo.evaluation.Policy`.
+
+    Deterministic (the mean action of stochastic policies, no exploration noise), so that
+    BenchMARL's policies are scored exactly as ``flockzoo evaluate`` scores flockzoo's DDPG
+    actor: ``flockzoo.evaluation.evaluate(as_policy(experiment), n_agents=9, ...)``.
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    policy = experiment.policy
+    device = experiment.config.sampling_device
+
+    def act(obs: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        b, n, _ = obs.shape  # obs (B, n, D) -> action (B, n, 2); the actor is decentralized
+        td = TensorDict(
+            {GROUP: TensorDict({"observation": obs.to(device)}, batch_size=(b, n))},
+            batch_size=(b,),
+        )
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return policy(td).get((GROUP, "action")).to(obs.device)
+
+    return act
+
+
+def csv_scalars(experiment: Experiment, name: str) -> list[tuple[int, float]]:
+    """(iteration, value) rows of one scalar of the experiment's CSV log (``loggers=["csv"]``),
+    e.g. ``"eval/reward/episode_reward_mean"``; empty when it was not logged."""
+    # torchrl's CSV logger writes <save_folder>/<name>/<name>/scalars/<key with / as _>.csv
+    path = Path(experiment.folder_name) / experiment.name / "scalars"
+    path = path / f"{name.replace('/', '_')}.csv"
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        step, value = line.split(",")[:2]
+        rows.append((int(float(step)), float(value)))
+    return rows
+
+
+__all__ = [
+    "ALGORITHMS",
+    "INSTALL_HINT",
+    "STATE_MODES",
+    "FlockzooClass",
+    "FlockzooTask",
+    "FlockzooTaskConfig",
+    "as_policy",
+    "csv_scalars",
+    "experiment_config",
+    "make_experiment",
+]
