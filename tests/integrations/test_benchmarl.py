@@ -16,13 +16,12 @@ import torch
 if importlib.util.find_spec("benchmarl") is None:
     pytest.skip("BenchMARL is not installed (docs/benchmarl.md)", allow_module_level=True)
 
-import flockzoo.integrations.benchmarl as bm  # noqa: E402
+from tensordict import TensorDict
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.utils import check_env_specs
 
-from tensordict import TensorDict  # noqa: E402
-from torchrl.envs import Compose, TransformedEnv  # noqa: E402
-from torchrl.envs.utils import check_env_specs  # noqa: E402
-
-from flockzoo.evaluation import evaluate  # noqa: E402
+import flockzoo.integrations.benchmarl as bm
+from flockzoo.evaluation import evaluate
 
 N = 9  # the brief's population: 9 robots, a 3 x 3 x 3 state grid
 
