@@ -96,7 +96,7 @@ nav:
   - Baselines and evaluation: baselines.md
   - Performance: performance.md
   - API reference:
-      - api/index.md
+      - Overview: api/index.md
       - Package and configuration: api/flockzoo.md
       - Scenarios and geometry: api/scenarios.md
       - Batched core, task, metrics: api/core.md

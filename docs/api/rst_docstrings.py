@@ -77,6 +77,12 @@ def _exists(collection: griffe.ModulesCollection, path: str, package: str) -> bo
     return True
 
 
+def _escape_pipes(cell: str) -> str:
+    """Escape ``|`` outside code spans (Markdown tables leave pipes in code spans alone)."""
+    parts = re.split(r"(``.*?``|`[^`]*`)", cell)
+    return "".join(p if p.startswith("`") else p.replace("|", r"\|") for p in parts)
+
+
 def _tables(text: str) -> str:
     """Turn RST simple tables into Markdown tables; leave everything else alone."""
     lines = text.splitlines()
@@ -106,18 +112,19 @@ def _tables(text: str) -> str:
                 lines[j][start : (starts[k + 1] if k + 1 < len(starts) else None)].strip()
                 for k, start in enumerate(starts)
             ]
-            if rows and not cells[0]:  # continuation line of the row above
+            if rows and (not cells[0] or not any(cells[1:])):  # the row above, continued
                 rows[-1] = [f"{a} {b}".strip() for a, b in zip(rows[-1], cells, strict=True)]
             else:
                 rows.append(cells)
             j += 1
-        if header_rows == 0 or header_rows == len(rows):
-            header_rows = 1
+        if header_rows == len(rows):  # top and bottom borders only: a table without header
+            header_rows = 0
         header = [" ".join(col).strip() for col in zip(*rows[:header_rows], strict=True)]
+        header = header or [""] * len(starts)
         indent = match.group(1)
 
         def row(cells: list[str], indent: str = indent) -> str:
-            return indent + "| " + " | ".join(c.replace("|", r"\|") for c in cells) + " |"
+            return indent + "| " + " | ".join(_escape_pipes(c) for c in cells) + " |"
 
         out.extend(["", row(header), row(["---"] * len(header))])
         out.extend(row(cells) for cells in rows[header_rows:])

@@ -14,13 +14,13 @@ Arguments:
     **options (Any): any :class:`flockzoo.config.FlockConfig` field, plus ``scenario_seed``,
         ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``.
 
-Observation: ``Box(float32, (beams + 4,))``, index table in :mod:`flockzoo.task`.
-Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max.
-Reward: :func:`flockzoo.task.reward` (shared team reward by default).
-Episode end: every robot terminates when the flock centroid is in the goal region;
-truncation after ``max_cycles`` steps.
-State: ``state()`` is the k x k x 3 grid of :func:`flockzoo.task.state_grid`.
-Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`.
+* Observation: ``Box(float32, (beams + 4,))``, index table in :mod:`flockzoo.task`.
+* Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max.
+* Reward: :func:`flockzoo.task.reward` (shared team reward by default).
+* Episode end: every robot terminates when the flock centroid is in the goal region;
+  truncation after ``max_cycles`` steps.
+* State: ``state()`` is the k x k x 3 grid of :func:`flockzoo.task.state_grid`.
+* Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`.
 
 Version history: v0 — first release.
 """
