@@ -58,8 +58,8 @@ def task_step(
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
     (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm = (range_min,
     range_max, v_max, w_max, r0, alpha, beta, r_max, eps, per_agent, dt, max_cycles, goal_x,
-    goal_y, goal_radius, path_length, progress_weight). Outputs: obs (B, n, beams + 4) float32,
-    reward (B, n), info (B, 11), terminated / truncated (B,) bool.
+    goal_y, goal_radius, path_length, progress_weight, contact_weight). Outputs: obs (B, n,
+    beams + 4) float32, reward (B, n), info (B, 11), terminated / truncated (B,) bool.
     """
     (
         range_min,
@@ -79,6 +79,7 @@ def task_step(
         goal_radius,
         path_length,
         progress_weight,
+        contact_weight,
     ) = prm
     n_worlds, n = theta.shape
     beams = ranges.shape[2]
@@ -141,6 +142,19 @@ def task_step(
             bonus = progress_weight * (arc[n] - centroid_arc[b]) / (v_max * dt)
             for i in range(n):
                 reward[b, i] += bonus
+        if contact_weight != 0.0:
+            if per_agent:
+                for i in range(n):
+                    if robot_contact[b, i] or wall_contact[b, i]:
+                        reward[b, i] -= contact_weight
+            else:
+                touching = 0
+                for i in range(n):
+                    if robot_contact[b, i] or wall_contact[b, i]:
+                        touching += 1
+                penalty = contact_weight * touching / n
+                for i in range(n):
+                    reward[b, i] -= penalty
         centroid_arc[b] = arc[n]
         at_goal = math.sqrt((cx - goal_x) ** 2 + (cy - goal_y) ** 2) <= goal_radius
         goal_reached[b] = goal_reached[b] or at_goal

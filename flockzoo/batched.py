@@ -150,6 +150,7 @@ class BatchedFlock:
             self._goal_radius,
             self.path.length,
             c.reward_progress,
+            c.reward_contact,
         )
         self._default_seed = seed
         self._np_rng: np.random.Generator | None = None
@@ -281,6 +282,11 @@ class BatchedFlock:
                 self.config.max_linear_speed * self.config.dt
             )
             rew = rew + self.config.reward_progress * gain.unsqueeze(-1)
+        if self.config.reward_contact:
+            touching = (world.robot_contact | world.wall_contact).to(rew.dtype)  # (B, n)
+            if not self.config.per_agent_reward:
+                touching = touching.mean(-1, keepdim=True)
+            rew = rew - self.config.reward_contact * touching
         self.centroid_arc.copy_(arcs[:, -1])
 
         at_goal = (centroid[:, 0] - self.path.goal).norm(dim=-1) <= self._goal_radius

@@ -76,6 +76,11 @@ class FlockConfig:
     """Beyond the paper: weight of a progress term added after the cap, weight * (gain of the
     flock centroid's arc length along the path this step) / (v_max * dt), so about +weight
     per step at full speed along the path; 0 keeps the paper's reward."""
+    reward_contact: float = 0.0
+    """Beyond the paper: penalty subtracted after the cap for each robot in contact (with a
+    robot, wall or obstacle) this step: its own contact with per_agent_reward, else weight x
+    the fraction of the flock in contact. The paper's reward ignores contacts, so nothing
+    teaches a policy to avoid them; 0 keeps the paper's reward."""
     per_agent_reward: bool = False
     """False: every robot gets the team reward. True: each robot's own alignment term."""
 
@@ -112,6 +117,7 @@ class FlockConfig:
             "heading_gain",
             "reward_alpha",
             "reward_beta",
+            "reward_contact",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):

@@ -75,6 +75,8 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
         {"per_agent_reward": True},
         {"lidar_noise_std": 0.05, "lidar_dropout": 0.1},
         {"reward_progress": 2.0},
+        {"reward_contact": 3.0},
+        {"reward_contact": 3.0, "per_agent_reward": True},
     ],
 )
 def test_compiled_step_matches_torch_step(scenario, options):
@@ -178,3 +180,24 @@ def test_progress_reward_pays_for_moving_along_the_path():
         a, b = plain.step(forward), paid.step(forward)
     bonus = b.reward - a.reward
     assert torch.allclose(bonus, bonus[0, 0]) and 0.9 < float(bonus[0, 0]) <= 1.0 + 1e-5
+
+
+@pytest.mark.parametrize("per_agent", [False, True])
+def test_contact_reward_charges_robots_in_contact(per_agent):
+    """Same world, same actions: the penalized reward is lower exactly where robots touch."""
+    plain = BatchedFlock(num_envs=2, n_agents=N, max_cycles=10**6, per_agent_reward=per_agent)
+    charged = BatchedFlock(
+        num_envs=2, n_agents=N, max_cycles=10**6, per_agent_reward=per_agent, reward_contact=2.0
+    )
+    plain.reset(seed=3)
+    charged.reset(seed=3)
+    gen = torch.Generator().manual_seed(1)
+    touched = 0
+    for _ in range(80):
+        action = torch.rand((2, N, 2), generator=gen) * 2 - 1
+        a, b = plain.step(action), charged.step(action)
+        contact = (charged.world.robot_contact | charged.world.wall_contact).float()
+        expected = contact if per_agent else contact.mean(-1, keepdim=True).expand_as(contact)
+        torch.testing.assert_close(a.reward - b.reward, 2.0 * expected)
+        touched += int(contact.sum())
+    assert touched > 0  # the check above saw contacts, not only zeros
