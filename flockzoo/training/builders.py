@@ -8,6 +8,7 @@ them together.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
@@ -27,6 +28,9 @@ from flockzoo.models import (
     make_shared_actor,
 )
 from flockzoo.training.config import TrainConfig
+
+if TYPE_CHECKING:
+    from flockzoo.training.distributed import RayCollection
 
 ACTION = (GROUP, "action")
 
@@ -64,6 +68,12 @@ def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
     )
     env.set_seed(config.seed + seed_offset)
     return env
+
+
+def uses_remote_collectors(config: TrainConfig) -> bool:
+    """Whether collection runs outside the learner's process (worker processes or Ray), so
+    the policy's weights must be sent to the collectors after updates."""
+    return config.workers > 1 or config.ray_address is not None
 
 
 def env_factory(config: TrainConfig, worker: int) -> Callable[[], FlockingEnv]:
@@ -133,9 +143,14 @@ def make_buffer(config: TrainConfig) -> ReplayBuffer:
 
 def make_collector(
     config: TrainConfig, env: FlockingEnv, policy: TensorDictSequential
-) -> Collector | MultiSyncCollector:
-    """One in-process collector over the batched env, or ``workers`` synchronous processes."""
+) -> Collector | MultiSyncCollector | RayCollection:
+    """One in-process collector over the batched env, ``workers`` synchronous processes, or
+    ``ray_collectors`` remote collectors on the Ray cluster at ``ray_address``."""
     derived = config.derived
+    if config.ray_address is not None:
+        from flockzoo.training.distributed import RayCollection
+
+        return RayCollection(config, policy)
     if config.workers == 1:
         return Collector(
             env,

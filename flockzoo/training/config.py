@@ -30,6 +30,15 @@ class TrainConfig:
     """Worlds stepped together by the batched env (per collector worker)."""
     workers: int = 1
     """Collector worker processes (>1 uses torchrl's MultiSyncCollector)."""
+    ray_address: str | None = None
+    """Ray cluster to collect on: "auto" (the cluster `ray start` runs on this node),
+    "HOST:PORT" (the head node), or "local" (a private one-machine instance). Collection then
+    runs in ``ray_collectors`` remote TorchRL collectors; None (default) never touches Ray.
+    Needs the distributed extra (docs/distributed.md)."""
+    ray_collectors: int = 1
+    """Remote collectors (Ray actors, one CPU each, ``num_envs`` worlds each) with
+    --ray-address; their batches are stacked, so a batch holds ray_collectors x num_envs
+    worlds."""
     env_options: dict[str, Any] = field(default_factory=dict)
     """Extra FlockConfig fields for the env, e.g. {"reward_beta": 0.2}."""
 
@@ -110,6 +119,7 @@ class TrainConfig:
             "max_cycles",
             "num_envs",
             "workers",
+            "ray_collectors",
             "batch_size",
             "epochs",
             "steps_per_epoch",
@@ -146,7 +156,25 @@ class TrainConfig:
                 f"TrainConfig.steps_per_epoch ({self.steps_per_epoch}) must be a multiple of "
                 f"update_every ({self.update_every})"
             )
+        self._check_ray()
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
+
+    def _check_ray(self) -> None:
+        if self.ray_address is None:
+            if self.ray_collectors != 1:
+                raise ValueError("TrainConfig.ray_collectors needs ray_address (e.g. 'auto')")
+            return
+        if not isinstance(self.ray_address, str) or not self.ray_address:
+            raise ValueError(
+                f"TrainConfig.ray_address must be a non-empty string, got {self.ray_address!r}"
+            )
+        if self.workers != 1:
+            raise ValueError(
+                "TrainConfig.workers > 1 and ray_address exclude each other: with Ray, set "
+                "ray_collectors instead"
+            )
+        if self.device != "cpu":
+            raise ValueError("Ray collectors run on CPU only: use device='cpu' with ray_address")
 
     @property
     def derived(self) -> Derived:
@@ -176,7 +204,7 @@ class Derived:
     """Quantities computed from a :class:`TrainConfig`, in one place."""
 
     worlds: int
-    """Worlds stepped per env step over all workers."""
+    """Worlds stepped per env step over all workers (local processes or Ray collectors)."""
     frames_per_batch: int
     """Transitions per collector batch (a transition = one world's step)."""
     batches_per_epoch: int
@@ -193,7 +221,8 @@ class Derived:
 
     @classmethod
     def of(cls, config: TrainConfig) -> Derived:
-        worlds = config.num_envs * config.workers
+        collectors = config.workers if config.ray_address is None else config.ray_collectors
+        worlds = config.num_envs * collectors
         total_steps = config.epochs * config.steps_per_epoch
         return cls(
             worlds=worlds,

@@ -7,7 +7,8 @@ and a checkpoint.
 Resuming loads the last checkpoint, rebuilds the replay buffer from the per-epoch chunks and
 restores every generator, so with one collector worker the resumed run equals the
 uninterrupted one. (With several worker processes the workers' env generators are not saved:
-a resumed multi-worker run continues from the checkpoint but is not bit-identical.)
+a resumed multi-worker run continues from the checkpoint but is not bit-identical; the same
+holds for Ray collectors, :mod:`flockzoo.training.distributed`.)
 """
 
 from __future__ import annotations
@@ -171,7 +172,8 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
     policy = builders.exploration_policy(actor, noise)
     buffer = builders.make_buffer(config)
     collector = builders.make_collector(config, env, policy)
-    local_env = env if config.workers == 1 else None
+    remote = builders.uses_remote_collectors(config)
+    local_env = None if remote else env
 
     rows: list[dict[str, float]] = []
     start_epoch, updates, total_frames, wall_before = 0, 0, 0, 0.0
@@ -195,7 +197,7 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
         updates, total_frames = state["updates"], state["frames"]
         wall_before = state["wall_time"]
         _set_rng_state(state["rng"], local_env)
-        if config.workers > 1:
+        if remote:
             collector.update_policy_weights_()
 
     tensorboard = TensorBoardLog(run / "tensorboard") if config.tensorboard else None
@@ -245,7 +247,7 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                         stats.q_values.append(float(out["pred_value"].detach().mean()))
                         stats.critic_losses.append(float(out["loss_value"].detach()))
                         stats.actor_losses.append(float(out["loss_actor"].detach()))
-                    if config.workers > 1:
+                    if remote:
                         collector.update_policy_weights_()
                 if progress is not None:
                     progress.update(1)
