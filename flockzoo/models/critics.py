@@ -77,8 +77,8 @@ class CentralCritic(nn.Module):
     would cap it at 1, below even the paper's reported Q of 2.0. Works for any n
     (k = ceil(sqrt(n)), unused cells empty); k < 4 is padded to 4 x 4 like the actor.
 
-    Parameters at n = 100: conv1 5*25*20 + 20 = 2,520; conv2 20*25*50 + 50 = 25,050;
-    dense 200*500 + 500 = 100,500; output 500 + 1 = 501; total **128,571**.
+    Parameters at n = 100: conv1 5 x 25 x 20 + 20 = 2,520; conv2 20 x 25 x 50 + 50 = 25,050;
+    dense 200 x 500 + 500 = 100,500; output 500 + 1 = 501; total **128,571**.
 
     The paper reports 125,571, which no critic with the stated stack can have: conv2, the
     200 -> 500 dense layer and a one-unit output alone hold 25,050 + 100,500 + 501 =
