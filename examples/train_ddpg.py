@@ -16,8 +16,9 @@ Run it::
     python examples/train_ddpg.py --epochs 8 --out runs/examples         # the curve's start
     python examples/train_ddpg.py --tiny --out /tmp/ex   # 2 epochs x 50 steps: seconds
 
-The run folder is ``--out``/ddpg_n{agents}; an existing one is resumed rather than overwritten
-with ``--resume``. The last lines printed are ``key=value`` summaries (final epoch, evaluation).
+The run folder is ``--out``/ddpg_n{agents}; an existing one is never overwritten: continue it
+with ``--resume`` (which trains with the folder's own ``config.json``). The last lines printed
+are ``key=value`` summaries (final epoch, evaluation).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pathlib import Path
 
 from flockzoo.baselines import make_policy
 from flockzoo.evaluation import evaluate
-from flockzoo.training import TrainConfig, train
+from flockzoo.training import CheckpointError, TrainConfig, train
 from flockzoo.training.policy import as_policy, load_actor
 
 SHOWN = ("epoch", "reward", "q_value", "critic_loss", "alignment", "success_rate", "wall_time")
@@ -42,7 +43,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--epochs", type=int, default=None, help="training epochs (paper: 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the run")
     parser.add_argument("--eval-episodes", type=int, default=None, help="evaluation episodes")
-    parser.add_argument("--resume", action="store_true", help="continue the run in the folder")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in the folder, with its own config.json (other flags ignored)",
+    )
     parser.add_argument("--tiny", action="store_true", help="2 epochs of 50 steps: seconds")
     parser.add_argument("--out", default="runs/examples", help="parent of the run folder")
     return parser.parse_args(argv)
@@ -71,7 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     config = make_config(args)
     print(f"training {config.agents} robots on {config.scenario!r} into {config.out}")
-    result = train(config, resume=config.out if args.resume else None)
+    try:
+        result = train(config, resume=config.out if args.resume else None)
+    except CheckpointError as error:  # an existing run folder, or a broken one
+        print(f"cannot train: {error} (in this example: the --resume flag)")
+        return 2
 
     print(" ".join(f"{k:>12}" for k in SHOWN))
     for row in result.rows:
