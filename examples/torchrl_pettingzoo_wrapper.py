@@ -118,6 +118,7 @@ def make_actor(env: TransformedEnv, hidden: int) -> ProbabilisticActor:
 
 
 def make_critic(env: TransformedEnv, hidden: int) -> TensorDictModule:
+    """The critic reads what ``return_state=True`` adds: the global grid, no robot sees it."""
     state_shape = tuple(env.full_observation_spec_unbatched["state"].shape)
     n_agents = env.full_action_spec_unbatched[ACTION].shape[0]
     return TensorDictModule(
