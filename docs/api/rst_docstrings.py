@@ -4,12 +4,12 @@ The package's docstrings are Google style (``Args:``, ``Returns:``) with three p
 reStructuredText in them, which Markdown would print verbatim:
 
 * Sphinx roles, ``:class:`Scenario```, ``:func:`~flockzoo.task.state_grid```, ``:mod:`.sweep```:
-  each becomes a cross-reference ``[`Scenario`][flockzoo.geometry.scenario.Scenario]`` with the
-  name resolved in the docstring's own scope (its module's imports and members, like Python
-  would), so the link goes to the object's API entry. A name that does not resolve is a
-  warning, which fails ``mkdocs build --strict``: a stale name in a docstring breaks CI the
-  way a broken link in a page does. A resolved object that has no API entry (a private
-  module, a third-party class) is rendered as plain code.
+  the name is resolved in the docstring's own scope (its module's imports and members, as
+  Python would) and becomes a cross-reference to the object's API entry; an object without
+  one (a private module, a third-party class) is rendered as plain code. A name that does
+  not resolve, or a ``flockzoo.*`` path that does not exist, is a warning, which fails
+  ``mkdocs build --strict``: a stale name in a docstring breaks CI the way a broken link in a
+  page does.
 * simple tables (``=====  =====`` borders): converted to Markdown tables;
 * ``Text::`` before a literal block: the block is already indented, which Markdown renders as
   code; only the second colon is dropped.
