@@ -345,6 +345,7 @@ def _sweep(args: argparse.Namespace) -> int:
         plots=args.plots,
         media=args.media,
         gif_every=args.gif_every,
+        ray_address=args.ray_address,
         **dict(args.env_options),
     )
     print(report.table.to_markdown(legend=False))
@@ -388,6 +389,12 @@ def _add_sweep_flags(parser: argparse.ArgumentParser) -> None:
         help="trajectory images and one GIF per policy",
     )
     parser.add_argument("--gif-every", type=int, default=5, help="GIF frame every k steps")
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        help="run the cells as Ray tasks (one per scenario x n x seed) on this cluster: auto, "
+        "HOST:PORT or local; same table (needs the distributed extra, docs/distributed.md)",
+    )
 
 
 def _parse_case(text: str) -> tuple[str, int]:

@@ -55,12 +55,15 @@ def run_sweep(
     media: bool = True,
     gif_every: int = 5,
     progress: bool = True,
+    ray_address: str | None = None,
     **options: Any,
 ) -> SweepReport:
     """:func:`~flockzoo.evaluation.sweep.sweep`, then write everything under ``out``.
 
     ``plots`` writes the bar charts, ``media`` the trajectory images and GIFs (one extra
     episode per policy x scenario x n at the first seed, in a single-world core).
+    ``ray_address`` runs the sweep's cells on Ray (:mod:`flockzoo.evaluation.distributed`);
+    figures and media are drawn here.
     """
     factories = resolve_factories(policies)
     table = sweep(
@@ -72,6 +75,7 @@ def run_sweep(
         max_cycles,
         num_envs=num_envs,
         progress=progress,
+        ray_address=ray_address,
         **options,
     )
     root = Path(out)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -83,6 +83,7 @@ def sweep(
     *,
     num_envs: int | None = None,
     progress: bool = True,
+    ray_address: str | None = None,
     **options: Any,
 ) -> SweepTable:
     """Evaluate every policy on every (scenario, n) for every seed (module docstring).
@@ -96,6 +97,9 @@ def sweep(
         max_cycles: episode length limit [steps].
         num_envs: parallel worlds per core (default ``episodes_per_seed``).
         progress: show a tqdm bar over cells.
+        ray_address: run the cells as Ray tasks, one per (scenario, n, seed), on the cluster
+            at this address ("auto", "HOST:PORT", "local"); the table is the same as
+            without it. Needs the distributed extra.
         **options: :class:`FlockConfig` fields and ``scenario_seed`` / ``backend`` /
             ``device`` / ``dtype``, the same for every cell.
 
@@ -115,41 +119,96 @@ def sweep(
         raise ValueError(f"scenario labels must be distinct, got {labels}")
     worlds = min(episodes_per_seed, num_envs or episodes_per_seed)
 
-    from tqdm.auto import tqdm
-
-    total = len(factories) * len(scenarios) * len(population_sizes)
-    rows: dict[tuple[str, str, int], dict[str, Any]] = {}
-    seed_rows: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
-    with tqdm(total=total, desc="sweep", unit="cell", disable=not progress) as bar:
+    jobs = [
+        (scenario, label, int(n))
         for (scenario, label), n in itertools.product(
             zip(scenarios, labels, strict=True), population_sizes
-        ):
-            core = BatchedFlock(
-                num_envs=worlds, n_agents=int(n), scenario=scenario, config=config, **core_options
-            )
-            for name, factory in factories.items():
-                bar.set_postfix_str(f"{name} {label} n={n}")
-                per_seed = []
-                for seed in seeds:
-                    summary = evaluate_on(
-                        core, factory(core.config, int(seed)), episodes_per_seed, int(seed)
-                    ).summary()
-                    per_seed.append(
-                        {
-                            "policy": name,
-                            "scenario": label,
-                            "n_agents": int(n),
-                            "seed": int(seed),
-                            "episodes": episodes_per_seed,
-                            **{m: summary[m] for m in METRICS},
-                        }
-                    )
-                key = (name, label, int(n))
-                seed_rows[key] = per_seed
-                rows[key] = _reduce(name, label, int(n), per_seed, episodes_per_seed)
-                bar.update(1)
+        )
+    ]
+    shared = {
+        "factories": factories,
+        "episodes_per_seed": episodes_per_seed,
+        "config": config,
+        "core_options": core_options,
+        "worlds": worlds,
+    }
+    if ray_address is None:
+        results = _local_cells(jobs, seeds, shared, progress)
+    else:
+        from flockzoo.evaluation.distributed import ray_cells
+
+        results = ray_cells(ray_address, jobs, seeds, shared, progress)
+    rows: dict[tuple[str, str, int], dict[str, Any]] = {}
+    seed_rows: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
+    for (_, label, n), by_policy in zip(jobs, results, strict=True):
+        for name, per_seed in by_policy.items():
+            seed_rows[name, label, n] = per_seed
+            rows[name, label, n] = _reduce(name, label, n, per_seed, episodes_per_seed)
     order = list(itertools.product(factories, labels, [int(n) for n in population_sizes]))
     return SweepTable([rows[k] for k in order], [r for k in order for r in seed_rows[k]], METRICS)
+
+
+CellRows = dict[str, list[dict[str, Any]]]
+"""Policy label -> one row per seed (in the order of the seeds given)."""
+
+
+@torch.no_grad()
+def cell_rows(
+    scenario: ScenarioSpec,
+    label: str,
+    n: int,
+    seeds: Sequence[int],
+    factories: Mapping[str, PolicyFactory],
+    episodes_per_seed: int,
+    config: FlockConfig,
+    core_options: Mapping[str, Any],
+    worlds: int,
+) -> CellRows:
+    """The sweep's unit of work: every policy on one (scenario, n) for the given seeds.
+
+    One core is built and reused across policies and seeds; a seed's row depends only on
+    (scenario, n, config, seed), not on what the core ran before
+    (:func:`~flockzoo.evaluation.episodes.evaluate_on`). That is what lets a sweep run a cell
+    for all seeds here or split it into one task per seed on Ray
+    (:mod:`flockzoo.evaluation.distributed`) and get the same table.
+    """
+    core = BatchedFlock(
+        num_envs=worlds, n_agents=int(n), scenario=scenario, config=config, **core_options
+    )
+    out: CellRows = {}
+    for name, factory in factories.items():
+        out[name] = []
+        for seed in seeds:
+            summary = evaluate_on(
+                core, factory(core.config, int(seed)), episodes_per_seed, int(seed)
+            ).summary()
+            out[name].append(
+                {
+                    "policy": name,
+                    "scenario": label,
+                    "n_agents": int(n),
+                    "seed": int(seed),
+                    "episodes": episodes_per_seed,
+                    **{m: summary[m] for m in METRICS},
+                }
+            )
+    return out
+
+
+def _local_cells(
+    jobs: Sequence[tuple[ScenarioSpec, str, int]],
+    seeds: Sequence[int],
+    shared: Mapping[str, Any],
+    progress: bool,
+) -> Iterator[CellRows]:
+    """:func:`cell_rows` for each (scenario, label, n) in this process, all seeds at once."""
+    from tqdm.auto import tqdm
+
+    with tqdm(total=len(jobs), desc="sweep", unit="cell", disable=not progress) as bar:
+        for scenario, label, n in jobs:
+            bar.set_postfix_str(f"{label} n={n}")
+            yield cell_rows(scenario, label, n, seeds, **shared)
+            bar.update(1)
 
 
 def _reduce(

@@ -1,0 +1,62 @@
+"""``sweep(..., ray_address=...)`` / ``flockzoo sweep --ray-address``: the cells run as Ray
+tasks (one per scenario x n x seed) and the table equals the one-process sweep's."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from flockzoo import cli
+from flockzoo.evaluation import sweep
+
+torch.set_num_threads(1)
+
+TINY = {"seeds": (0, 1), "episodes_per_seed": 2, "max_cycles": 20, "progress": False}
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A private Ray instance on this machine (loopback, 2 CPUs), shut down afterwards."""
+    ray = pytest.importorskip(
+        "ray", reason='needs the distributed extra: pip install ".[distributed]"'
+    )
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        _node_ip_address="127.0.0.1",
+    )
+    yield ray
+    ray.shutdown()
+
+
+def half_speed(config, seed):
+    """A factory defined in the test module: Ray ships it to the workers by value."""
+    return lambda obs, state: torch.full((*obs.shape[:-1], 2), 0.5)
+
+
+def test_ray_sweep_equals_the_local_sweep(local_ray, tmp_path):
+    policies = {"random": "random", "boids": "boids", "half": half_speed}
+    args = (policies, ["open", "corridor"], [4])
+    local = sweep(*args, **TINY)
+    remote = sweep(*args, **TINY, ray_address="auto")  # already connected: auto not consulted
+    assert local_ray.is_initialized()
+    assert (
+        remote.to_csv(tmp_path / "r.csv").read_text()
+        == local.to_csv(tmp_path / "l.csv").read_text()
+    )
+    assert (
+        remote.seeds_to_csv(tmp_path / "rs.csv").read_text()
+        == local.seeds_to_csv(tmp_path / "ls.csv").read_text()
+    )
+    assert [r["seed"] for r in remote.seed_rows[:2]] == [0, 1]
+
+
+def test_cli_sweep_ray_address(local_ray, tmp_path):
+    argv = ["sweep", "--policies", "zero", "path", "--scenarios", "open", "--agents", "4",
+            "--seeds", "0", "1", "--episodes", "1", "--max-cycles", "15", "--no-plots",
+            "--no-media"]  # fmt: skip
+    assert cli.main([*argv, "--out", str(tmp_path / "ray"), "--ray-address", "auto"]) == 0
+    assert cli.main([*argv, "--out", str(tmp_path / "local")]) == 0
+    for name in ("table.csv", "seeds.csv"):
+        assert (tmp_path / "ray" / name).read_text() == (tmp_path / "local" / name).read_text()
