@@ -70,8 +70,8 @@ plugins:
             # Sphinx roles, RST tables and "::" blocks of the package's docstrings as Markdown.
             extensions:
               - docs/api/rst_docstrings.py:RstDocstrings:
-                  # no API page: the CLI (`flockzoo --help`), the integrations being written
-                  quiet: [flockzoo.cli, flockzoo.integrations]
+                  # unresolvable names not reported here: the CLI has no API page (`--help`)
+                  quiet: [flockzoo.cli]
             docstring_style: google
             show_source: false
             show_root_heading: true

@@ -166,7 +166,13 @@ class RstDocstrings(griffe.Extension):
                 short, name = match.groups()
                 title = name.rsplit(".", 1)[-1] if short else name
                 target = _resolve(obj, name)
-                if target is None or not _exists(collection, target, pkg.name):
+                if target is not None and not _exists(collection, target, pkg.name):
+                    # ``benchmarl.experiment.Experiment`` inside flockzoo.integrations, whose
+                    # submodule ``benchmarl`` shadows the name: read it as an absolute path
+                    # outside the package, as Sphinx does.
+                    dotted_outside = "." in name and not name.startswith((".", pkg.name + "."))
+                    target = name if dotted_outside else None
+                if target is None:
                     self._report(obj, where, name)
                     return f"`{title}`"
                 return f'<autoref identifier="{target}" optional><code>{title}</code></autoref>'
