@@ -7,10 +7,10 @@ This module provides both for flockzoo's native batched TorchRL env
 (:class:`flockzoo.envs.torchrl.FlockingEnv`), so every continuous-action BenchMARL algorithm
 (MADDPG, IDDPG, MAPPO, IPPO, MASAC, ISAC) runs on flockzoo with BenchMARL's own runner::
 
-    from benchmarl.experiment import Experiment, ExperimentConfig
+    from flockzoo.integrations.benchmarl import FlockzooTask   # first: before any benchmarl
     from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models import MlpConfig
-    from flockzoo.integrations.benchmarl import FlockzooTask   # import before benchmarl's modules
 
     task = FlockzooTask.FLOCKING.get_task({"n_agents": 9, "scenario": "open"})
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
@@ -19,17 +19,17 @@ This module provides both for flockzoo's native batched TorchRL env
 
 What BenchMARL sees (group ``"robot"``, agents ``robot_0 ... robot_{n-1}``):
 
-=====================  ==================================  ===================================
-BenchMARL asks for     flockzoo gives                      why
-=====================  ==================================  ===================================
-observation spec       ``("robot", "observation")`` (n, D)  the robots' local observations
-action spec            ``("robot", "action")`` (n, 2)       in [-1, 1], continuous only
-state spec             ``"state"`` (k*k*C,) (``state``)     centralized critics; flattened so
-                                                            BenchMARL's MLP critics take it
-reward                 ``("robot", "reward")`` (n, 1)       (r - reward_offset) * reward_scale
-done flags             root and ``("robot", ...)``          BenchMARL's losses read the group's
-max steps              ``max_cycles``                       the evaluation rollout length
-=====================  ==================================  ===================================
+==================  ===================================  ===================================
+BenchMARL asks for  flockzoo gives                       why
+==================  ===================================  ===================================
+observation spec    ``("robot", "observation")`` (n, D)  the robots' local observations
+action spec         ``("robot", "action")`` (n, 2)       in [-1, 1], continuous only
+state spec          ``"state"`` (k * k * C,)             for centralized critics; flat for
+                                                         BenchMARL's MLP critics (``state``)
+reward              ``("robot", "reward")`` (n, 1)       (r - reward_offset) * reward_scale
+done flags          root and ``("robot", ...)``          the losses read the group's flags
+max steps           ``max_cycles``                       the evaluation rollout length
+==================  ===================================  ===================================
 
 The flock metrics (``("info", <metric>)`` at the root) are not part of any spec; BenchMARL logs
 them as ``collection/info/<metric>``, and :meth:`FlockzooClass.log_info` adds
