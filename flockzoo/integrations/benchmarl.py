@@ -154,6 +154,8 @@ class FlockzooTaskConfig:
             raise ValueError(f"reward_scale must be a finite number > 0, got {self.reward_scale}")
         if not math.isfinite(self.reward_offset):
             raise ValueError(f"reward_offset must be finite, got {self.reward_offset}")
+        if self.env_options is None:  # an empty "env_options:" line in YAML
+            self.env_options = {}
         if not isinstance(self.env_options, Mapping):
             raise TypeError(f"env_options must be a mapping, got {type(self.env_options)}")
         self.env_options = dict(self.env_options)

@@ -51,7 +51,7 @@ def test_default_task_config_is_complete_whichever_way_it_is_loaded(tmp_path):
     empty = tmp_path / "empty.yaml"
     empty.write_text("")
     hydra_style = tmp_path / "hydra.yaml"
-    hydra_style.write_text("defaults:\n  - _self_\nn_agents: 16\n")
+    hydra_style.write_text("defaults:\n  - _self_\nn_agents: 16\nenv_options:\n")
 
     assert bm.FlockzooTask.FLOCKING.get_task().config == defaults
     assert bm.FlockzooTask.FLOCKING.get_task(config=None).config == defaults
