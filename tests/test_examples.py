@@ -68,6 +68,8 @@ EXPECT = {
     "torchrl_pettingzoo_wrapper.py": Expect(
         files=("torchrl_ddpg_actor.pt",), metrics=("reward", "alignment")
     ),
+    # written by another helper; its folder name is BenchMARL's, so only the metrics are checked
+    "benchmarl_experiment.py": Expect(metrics=("reward", "alignment", "polarization")),
     "exported_policy_inference.py": Expect(
         files=("actor.pt",), metrics=("mean_alignment", "us_per_step")
     ),
