@@ -3,6 +3,8 @@ tasks (one per scenario x n x seed) and the table equals the one-process sweep's
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -37,7 +39,8 @@ def half_speed(config, seed):
 
 def test_ray_sweep_equals_the_local_sweep(local_ray, tmp_path):
     policies = {"random": "random", "boids": "boids", "half": half_speed}
-    args = (policies, ["open", "corridor"], [4])
+    custom = Path(__file__).parents[1] / "examples" / "scenarios" / "custom.geojson"
+    args = (policies, ["open", custom], [4])  # a file is read in the driver, not by workers
     local = sweep(*args, **TINY)
     remote = sweep(*args, **TINY, ray_address="auto")  # already connected: auto not consulted
     assert local_ray.is_initialized()

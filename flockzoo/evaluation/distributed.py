@@ -5,7 +5,8 @@ seed, so a sweep of S scenarios x N sizes x K seeds is S N K independent tasks o
 each, spread over the cluster as cores free up. Each task builds its own core; a seed's
 row depends only on (scenario, n, config, seed), so the table equals the one-process sweep
 row for row (``tests/test_sweep_ray.py``). The policies (scripted factories or a trained
-actor) are put in Ray's object store once and shared by every task; remote nodes need
+actor) are put in Ray's object store once and shared by every task, and scenario files are
+read in the driver, so remote nodes need neither checkpoints nor GeoJSON files, only
 flockzoo installed, as for training (docs/distributed.md).
 
 Ray is imported only inside :func:`ray_cells`.
@@ -17,7 +18,17 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from flockzoo._ray import ray_session
+from flockzoo.config import FlockConfig
 from flockzoo.evaluation.sweep import CellRows, ScenarioSpec, cell_rows
+from flockzoo.geometry import Scenario
+from flockzoo.scenarios import make, names
+
+
+def _portable(scenario: ScenarioSpec, n: int, config: FlockConfig) -> ScenarioSpec:
+    """A scenario file is read here, in the driver, so remote nodes need not have it."""
+    if isinstance(scenario, Scenario) or (isinstance(scenario, str) and scenario in names()):
+        return scenario
+    return make(scenario, n_agents=n, robot_radius=config.robot_radius)
 
 
 def ray_cells(
@@ -45,8 +56,9 @@ def ray_cells(
     with ray_session(address) as ray:
         task = ray.remote(num_cpus=1)(cell_rows)
         refs = {name: ray.put(value) for name, value in shared.items()}
+        config = shared["config"]
         pending = {
-            task.remote(scenario, label, n, [seed], **refs): (j, s)
+            task.remote(_portable(scenario, n, config), label, n, [seed], **refs): (j, s)
             for j, (scenario, label, n) in enumerate(jobs)
             for s, seed in enumerate(seeds)
         }
