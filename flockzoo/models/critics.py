@@ -167,13 +167,18 @@ class PerRobotCritic(nn.Module):
         )
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """(..., k, k, C), (..., n, 2) -> (..., n, 1); leading dims broadcast."""
-        s, a, lead = state_action_grids(state, action, self.n_agents, self.k, self.state_channels)
+        """(..., k, k, C), (..., n, 2) -> (..., n, 1); leading dims broadcast.
+
+        n is read from the action, not fixed at construction (``n_agents`` is only the
+        default population), so one critic serves flocks of several sizes in a run."""
+        n = action.shape[-2] if action.dim() >= 2 else self.n_agents
+        k = grid_size(n)
+        s, a, lead = state_action_grids(state, action, n, k, self.state_channels)
         cells = self.features(torch.cat((s, a), dim=1))  # (N, 50, k, k)
         context = cells.mean(dim=(2, 3), keepdim=True).expand_as(cells)
         q = self.head(torch.cat((cells, context), dim=1))  # (N, 1, k, k)
-        q = q.flatten(1)[:, : self.n_agents]  # robot i at cell i (row-major)
-        return q.reshape(*lead, self.n_agents, 1)
+        q = q.flatten(1)[:, :n]  # robot i at cell i (row-major)
+        return q.reshape(*lead, n, 1)
 
 
 def make_per_robot_critic(

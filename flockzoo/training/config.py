@@ -22,6 +22,12 @@ class TrainConfig:
     # --- environment ------------------------------------------------------------------------
     agents: int = 100
     """Robots per world (the paper trains 100)."""
+    agents_mix: tuple[int, ...] = ()
+    """Beyond the paper: more population sizes the same actor and critic train on, one epoch
+    each in turn after ``agents`` (epoch e uses sizes[e % len(sizes)], sizes = (agents,
+    *agents_mix)), each with its own env and replay buffer: a policy that only ever met one
+    flock size fails at others (docs/results.md). Needs the size-free pieces: the shared actor
+    and the per-robot critic."""
     scenario: str = "open"
     """Registered scenario name or GeoJSON file."""
     max_cycles: int = 1000
@@ -157,7 +163,33 @@ class TrainConfig:
                 f"update_every ({self.update_every})"
             )
         self._check_ray()
+        self._check_mix()
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
+
+    def _check_mix(self) -> None:
+        mix = tuple(self.agents_mix)
+        if any(not isinstance(n, int) or n < 1 for n in mix):
+            raise ValueError(f"TrainConfig.agents_mix must hold ints >= 1, got {mix!r}")
+        object.__setattr__(self, "agents_mix", mix)
+        if not mix:
+            return
+        if self.actor != "shared" or self.critic != "robot":
+            raise ValueError(
+                "TrainConfig.agents_mix needs actor='shared' and critic='robot' (the paper's "
+                f"CNN actor and the team critic are sized for one n), got actor={self.actor!r}, "
+                f"critic={self.critic!r}"
+            )
+        if self.ray_address is not None:
+            raise ValueError("TrainConfig.agents_mix does not combine with ray_address yet")
+
+    @property
+    def population_sizes(self) -> tuple[int, ...]:
+        """Robots per world of each population the run trains on, in epoch order."""
+        return (self.agents, *self.agents_mix)
+
+    def for_population(self, agents: int) -> TrainConfig:
+        """This config with one population size: what the per-size builders read."""
+        return dataclasses.replace(self, agents=agents, agents_mix=())
 
     def _check_ray(self) -> None:
         if self.ray_address is None:
@@ -190,8 +222,9 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown TrainConfig field(s) {unknown} in saved config")
-        if "actor_hidden" in data:
-            data["actor_hidden"] = tuple(data["actor_hidden"])
+        for name in ("actor_hidden", "agents_mix"):
+            if name in data:
+                data[name] = tuple(data[name])
         return cls(**data)
 
     @classmethod

@@ -13,6 +13,7 @@ from pathlib import Path
 
 COLUMNS = (
     "epoch",
+    "agents",
     "reward",
     "q_value",
     "critic_loss",

@@ -16,12 +16,16 @@ from __future__ import annotations
 import math
 import random
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torchrl.data import ReplayBuffer
+from torchrl.modules import AdditiveGaussianModule
 
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.training import builders
@@ -42,6 +46,8 @@ from flockzoo.training.logs import TensorBoardLog, plot_curves, write_rows
 class EpochStats:
     """Running sums over one epoch's batches and updates."""
 
+    agents: int
+    """Robots per world of the population this epoch collected with."""
     reward_sum: float = 0.0
     steps: int = 0
     alignment_sum: float = 0.0
@@ -54,7 +60,7 @@ class EpochStats:
     actor_losses: list[float] = field(default_factory=list)
     frames: int = 0
 
-    def add_batch(self, batch: TensorDictBase, n_agents: int) -> None:
+    def add_batch(self, batch: TensorDictBase) -> None:
         nxt = batch.get("next")
         worlds_steps = nxt.get("done").numel()
         self.reward_sum += float(nxt.get((GROUP, "reward")).mean(-2).sum())
@@ -63,7 +69,7 @@ class EpochStats:
         self.alignment_sum += float(info.get("alignment").sum())
         self.polarization_sum += float(info.get("polarization").sum())
         contacts = info.get("robot_collisions") + info.get("wall_collisions")
-        self.contacts += float(contacts.sum()) / n_agents
+        self.contacts += float(contacts.sum()) / self.agents
         terminated = nxt.get("terminated")
         self.successes += int(terminated.sum())
         self.episodes += int(nxt.get("done").sum())
@@ -76,6 +82,7 @@ class EpochStats:
         steps = max(self.steps, 1)
         return {
             "epoch": epoch,
+            "agents": self.agents,
             "reward": self.reward_sum / steps,
             "q_value": mean(self.q_values),
             "critic_loss": mean(self.critic_losses),
@@ -99,21 +106,63 @@ class RunResult:
     rows: list[dict[str, float]]
 
 
-def _rng_state(env: FlockingEnv | None) -> dict:
-    state = {
+@dataclass
+class Population:
+    """What a run keeps per population size: env, exploration noise, collector and replay.
+
+    The actor, critic, loss and optimizers are shared by every population (the shared actor
+    and the per-robot critic do not depend on n); a run with one size has one population.
+    """
+
+    agents: int
+    env: FlockingEnv
+    noise: AdditiveGaussianModule
+    collector: Any
+    buffer: ReplayBuffer
+    remote: bool
+    """Whether collection runs outside this process (then weights are pushed after updates
+    and the env generators are not part of the checkpoint)."""
+    _batches: Iterator[TensorDictBase] | None = None
+
+    @classmethod
+    def build(cls, config: TrainConfig, env: FlockingEnv, actor) -> Population:
+        """The per-size pieces for ``config`` (a single-size config, ``for_population``)."""
+        noise = builders.make_exploration(config, env)
+        policy = builders.exploration_policy(actor, noise)
+        return cls(
+            agents=config.agents,
+            env=env,
+            noise=noise,
+            collector=builders.make_collector(config, env, policy),
+            buffer=builders.make_buffer(config),
+            remote=builders.uses_remote_collectors(config),
+        )
+
+    def next_batch(self) -> TensorDictBase:
+        if self._batches is None:
+            self._batches = iter(self.collector)
+        return next(self._batches)
+
+    @property
+    def local_env(self) -> FlockingEnv | None:
+        return None if self.remote else self.env
+
+
+def _rng_state(populations: list[Population]) -> dict:
+    return {
         "torch": torch.get_rng_state(),
         "python": random.getstate(),
+        "envs": [p.local_env.core.rng_state() if p.local_env else None for p in populations],
     }
-    if env is not None:
-        state["env"] = env.core.rng_state()
-    return state
 
 
-def _set_rng_state(state: dict, env: FlockingEnv | None) -> None:
+def _set_rng_state(state: dict, populations: list[Population]) -> None:
     torch.set_rng_state(state["torch"])
     random.setstate(state["python"])
-    if env is not None and "env" in state:
-        env.core.set_rng_state(state["env"])
+    envs = state.get("envs", [state.get("env")])  # "env": checkpoints of one-size runs
+    for population, env_state in zip(populations, envs, strict=False):
+        if population.local_env is not None and env_state is not None:
+            population.local_env.core.set_rng_state(env_state)
 
 
 def _init_actor_from(actor, source: str) -> None:
@@ -157,7 +206,9 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
     torch.manual_seed(config.seed)
     random.seed(config.seed)
 
-    env = builders.make_env(config)
+    sizes = config.population_sizes
+    envs = [builders.make_env(config.for_population(n)) for n in sizes]
+    env = envs[0]
     actor = builders.make_actor(config, env.core.obs_dim)
     if config.init_actor is not None and payload is None:
         _init_actor_from(actor, config.init_actor)
@@ -168,12 +219,10 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
     optim_critic = torch.optim.Adam(
         loss.value_network_params.values(True, True), lr=config.lr_critic
     )
-    noise = builders.make_exploration(config, env)
-    policy = builders.exploration_policy(actor, noise)
-    buffer = builders.make_buffer(config)
-    collector = builders.make_collector(config, env, policy)
-    remote = builders.uses_remote_collectors(config)
-    local_env = None if remote else env
+    populations = [
+        Population.build(config.for_population(n), e, actor)
+        for n, e in zip(sizes, envs, strict=True)
+    ]
 
     rows: list[dict[str, float]] = []
     start_epoch, updates, total_frames, wall_before = 0, 0, 0, 0.0
@@ -182,7 +231,9 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
         loss.load_state_dict(state["loss"])
         optim_actor.load_state_dict(state["optim_actor"])
         optim_critic.load_state_dict(state["optim_critic"])
-        noise.load_state_dict(state["noise"])
+        noises = state["noise"] if isinstance(state["noise"], list) else [state["noise"]]
+        for population, noise_state in zip(populations, noises, strict=True):
+            population.noise.load_state_dict(noise_state)
         for epoch in range(payload["epoch"] + 1):
             chunk_path = epoch_file(run / "buffer", epoch)
             try:
@@ -191,14 +242,15 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                 raise CheckpointError(
                     f"replay chunk {chunk_path} is unreadable: {error}"
                 ) from error
-            buffer.extend(chunk.to(config.device))
+            populations[epoch % len(populations)].buffer.extend(chunk.to(config.device))
         rows = list(state["rows"])  # the checkpoint's, not the CSV's: it may lag by a row
         start_epoch = payload["epoch"] + 1
         updates, total_frames = state["updates"], state["frames"]
         wall_before = state["wall_time"]
-        _set_rng_state(state["rng"], local_env)
-        if remote:
-            collector.update_policy_weights_()
+        _set_rng_state(state["rng"], populations)
+        for population in populations:
+            if population.remote:
+                population.collector.update_policy_weights_()
 
     tensorboard = TensorBoardLog(run / "tensorboard") if config.tensorboard else None
     progress = None
@@ -212,16 +264,18 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
             unit="batch",
         )
     started = time.perf_counter()
-    iterator = iter(collector)
     try:
         for epoch in range(start_epoch, config.epochs):
-            collector.reset()
-            stats = EpochStats()
+            population = populations[epoch % len(populations)]
+            buffer = population.buffer
+            population.collector.reset()
+            stats = EpochStats(agents=population.agents)
             chunks = []
             for _ in range(derived.batches_per_epoch):
-                batch = next(iterator)
-                noise.step(batch.numel())
-                stats.add_batch(batch, config.agents)
+                batch = population.next_batch()
+                for each in populations:  # one noise schedule over the run's frames
+                    each.noise.step(batch.numel())
+                stats.add_batch(batch)
                 transitions = builders.team_transitions(
                     batch, config.reward_scale, config.reward_offset, config.critic
                 )
@@ -247,8 +301,9 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                         stats.q_values.append(float(out["pred_value"].detach().mean()))
                         stats.critic_losses.append(float(out["loss_value"].detach()))
                         stats.actor_losses.append(float(out["loss_actor"].detach()))
-                    if remote:
-                        collector.update_policy_weights_()
+                    for each in populations:
+                        if each.remote:
+                            each.collector.update_policy_weights_()
                 if progress is not None:
                     progress.update(1)
             wall = wall_before + time.perf_counter() - started
@@ -265,11 +320,11 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                 "loss": loss.state_dict(),
                 "optim_actor": optim_actor.state_dict(),
                 "optim_critic": optim_critic.state_dict(),
-                "noise": noise.state_dict(),
+                "noise": [p.noise.state_dict() for p in populations],
                 "updates": updates,
                 "frames": total_frames,
                 "wall_time": wall,
-                "rng": _rng_state(local_env),
+                "rng": _rng_state(populations),
                 "rows": rows,
             }
             save_checkpoint(run, epoch, config, state)
@@ -282,5 +337,6 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
             progress.close()
         if tensorboard is not None:
             tensorboard.close()
-        collector.shutdown()
+        for population in populations:
+            population.collector.shutdown()
     return RunResult(run, rows)

@@ -86,7 +86,7 @@ def test_run_folder_outputs(finished_run):
         assert (finished_run / name).is_file(), name
     assert epoch_file(finished_run / "checkpoints", 1).is_file()
     rows = (finished_run / "metrics.csv").read_text().splitlines()
-    assert rows[0].startswith("epoch,reward,q_value") and len(rows) == 3
+    assert rows[0].startswith("epoch,agents,reward,q_value") and len(rows) == 3
 
 
 def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, monkeypatch):

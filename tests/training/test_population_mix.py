@@ -1,0 +1,83 @@
+"""Training on several population sizes in one run (``TrainConfig.agents_mix``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from flockzoo.models import make_per_robot_critic
+from flockzoo.training import TrainConfig, train
+from flockzoo.training import loop as training_loop
+
+MIX = dict(
+    agents=9,
+    agents_mix=(4,),
+    critic="robot",
+    env_options={"per_agent_reward": True},
+    epochs=3,
+    steps_per_epoch=40,
+    update_every=20,
+    warmup_steps=20,
+    max_cycles=30,
+    progress=False,
+)
+
+
+def mixed(tmp_path: Path, name: str) -> TrainConfig:
+    return TrainConfig(**{**MIX, "out": str(tmp_path / name)})
+
+
+def test_epochs_take_the_sizes_in_turn(tmp_path):
+    rows = train(mixed(tmp_path, "mix")).rows
+    assert [r["agents"] for r in rows] == [9, 4, 9]
+    for row in rows:
+        assert all(math.isfinite(row[k]) for k in ("reward", "q_value", "alignment"))
+    assert rows[-1]["updates"] > rows[0]["updates"] > 0
+
+
+def test_resume_of_a_mixed_run_equals_the_uninterrupted_one(tmp_path, monkeypatch):
+    config = mixed(tmp_path, "interrupted")
+    original = training_loop.save_checkpoint
+
+    def crash_after_second_epoch(run, epoch, cfg, state):
+        path = original(run, epoch, cfg, state)
+        if epoch == 1:  # both populations have collected and hold replay
+            raise KeyboardInterrupt
+        return path
+
+    monkeypatch.setattr(training_loop, "save_checkpoint", crash_after_second_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        train(config)
+    monkeypatch.setattr(training_loop, "save_checkpoint", original)
+    resumed = train(TrainConfig(), resume=config.out)
+    reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
+
+    def comparable(rows):
+        return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+    assert comparable(resumed.rows) == comparable(reference.rows)
+
+
+def test_per_robot_critic_serves_any_population_size():
+    critic = make_per_robot_critic(100)
+    for n in (4, 9, 100):
+        k = math.isqrt(n - 1) + 1
+        out = critic.module(torch.zeros(2, k, k, 3), torch.zeros(2, n, 2))
+        assert out.shape == (2, n, 1)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"agents_mix": (0,)},
+        {"agents_mix": (9,), "critic": "team"},
+        {"agents_mix": (9,), "critic": "robot", "actor": "paper"},
+    ],
+)
+def test_bad_mix_raises(bad):
+    with pytest.raises(ValueError, match="agents_mix"):
+        TrainConfig(**bad)
