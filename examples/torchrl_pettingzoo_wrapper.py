@@ -9,20 +9,24 @@ with ``return_state=True``, puts the env's global ``state()`` grid at the root a
 * actor: one MLP shared by every robot (``MultiAgentMLP(share_params=True,
   centralized=False)``): each robot acts from its own observation, which is what runs on a
   real robot; ``TanhDelta`` bounds the action to the action spec;
-* critic: centralized, for training only: the global state grid plus the joint action ->
-  one Q per robot (:class:`StateActionCritic`), matching the per-robot reward key;
+* critic, for training only: one Q per robot from its own observation and action plus the
+  global state grid (:func:`make_critic`), parameters shared;
+* reward: flockzoo's ``per_agent_reward=True`` option pays each robot for its own alignment
+  with the path. With the default shared team reward a robot's action moves the reward by
+  1/n of its effect, and this recipe did not learn in 20,000 frames; with per-robot rewards
+  it flies aligned within a few thousand (measured numbers in ``examples/README.md``);
 * exploration: ``AdditiveGaussianModule`` (annealed Gaussian noise);
 * the loop: ``Collector`` -> ``ReplayBuffer.extend`` -> ``DDPGLoss`` updates -> ``SoftUpdate``
   -> log, then a noise-free evaluation rollout.
 
 Rewards are rescaled by a ``RewardScaling`` transform from [R0, R_max] = [100, 200] to [0, 1]
 (the critic learns the part that depends on the policy, not a large constant); logs show env
-units. flockzoo's own trainer (``examples/train_ddpg.py``) does the same job on the natively
-batched ``FlockingEnv`` with its CNN critic, and is much faster: this env steps one world.
+units, the mean over robots. flockzoo's own trainer (``examples/train_ddpg.py``) does this job
+on the natively batched ``FlockingEnv`` with the paper's CNN critic; this env steps one world.
 
 Run it::
 
-    python examples/torchrl_pettingzoo_wrapper.py                   # 9 robots, 20,000 frames
+    python examples/torchrl_pettingzoo_wrapper.py                   # 9 robots, 5,000 frames
     python examples/torchrl_pettingzoo_wrapper.py --tiny --out /tmp/ex   # 100 frames: seconds
 
 Writes ``torchrl_ddpg_actor.pt`` (the actor's state dict) into ``--out``; the last line
@@ -43,7 +47,6 @@ from torchrl.data import LazyTensorStorage, RandomSampler, ReplayBuffer
 from torchrl.envs import PettingZooWrapper, RewardScaling, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import (
-    MLP,
     AdditiveGaussianModule,
     MultiAgentMLP,
     ProbabilisticActor,
@@ -57,34 +60,23 @@ from flockzoo.task import ObservationLayout
 GROUP = "robot"
 """The group PettingZooWrapper forms from the agent names robot_0 ... robot_{n-1}."""
 OBS, ACTION, REWARD = (GROUP, "observation"), (GROUP, "action"), (GROUP, "reward")
-Q_VALUE = (GROUP, "state_action_value")
+Q_VALUE, CRITIC_IN = (GROUP, "state_action_value"), (GROUP, "critic_input")
 
 REWARD_LOC, REWARD_SCALE = -1.0, 0.01
 """Learning reward = env reward * REWARD_SCALE + REWARD_LOC: R0 = 100 -> 0, the cap 200 -> 1."""
 
 
-class StateActionCritic(nn.Module):
-    """Centralized critic: state grid (..., k, k, C) + joint action (..., n, 2) -> Q (..., n, 1).
+class CriticInput(nn.Module):
+    """Each robot's critic input: its observation, its action and the global state grid.
 
-    One MLP over the flattened grid and every robot's action, with one output per robot, so
-    each robot's Q is learned from its own reward key and done flags.
+    obs (..., n, obs_dim), action (..., n, 2), state (..., k, k, C) -> (..., n, obs_dim + 2 +
+    k k C). The grid, flattened, is repeated for every robot; the robots' own entries say
+    whose Q it is.
     """
 
-    def __init__(self, state_shape: tuple[int, ...], n_agents: int, hidden: int) -> None:
-        super().__init__()
-        self.state_shape = state_shape
-        state_size = int(torch.Size(state_shape).numel())
-        self.mlp = MLP(
-            in_features=state_size + 2 * n_agents,
-            out_features=n_agents,
-            num_cells=[hidden, hidden],
-            activation_class=nn.ReLU,
-        )
-
-    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        lead = state.shape[: state.dim() - len(self.state_shape)]
-        x = torch.cat([state.reshape(*lead, -1), action.reshape(*lead, -1)], dim=-1)
-        return self.mlp(x).unsqueeze(-1)
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        grid = state.flatten(-3).unsqueeze(-2).expand(*obs.shape[:-1], -1)  # (..., n, k k C)
+        return torch.cat([obs, action, grid], dim=-1)
 
 
 def make_env(flock: ParallelEnv, seed: int) -> TransformedEnv:
@@ -117,14 +109,27 @@ def make_actor(env: TransformedEnv, hidden: int) -> ProbabilisticActor:
     )
 
 
-def make_critic(env: TransformedEnv, hidden: int) -> TensorDictModule:
-    """The critic reads what ``return_state=True`` adds: the global grid, no robot sees it."""
-    state_shape = tuple(env.full_observation_spec_unbatched["state"].shape)
-    n_agents = env.full_action_spec_unbatched[ACTION].shape[0]
-    return TensorDictModule(
-        StateActionCritic(state_shape, n_agents, hidden),
-        in_keys=["state", ACTION],
-        out_keys=[Q_VALUE],
+def make_critic(env: TransformedEnv, hidden: int) -> TensorDictSequential:
+    """Per-robot Q from own observation and action plus the global state, parameters shared.
+
+    The state is what ``return_state=True`` adds and what no robot sees: training may use it,
+    acting does not (centralized training, decentralized execution).
+    """
+    obs_dim = env.full_observation_spec_unbatched[OBS].shape[-1]
+    state_size = env.full_observation_spec_unbatched["state"].shape.numel()
+    net = MultiAgentMLP(
+        n_agent_inputs=obs_dim + 2 + state_size,
+        n_agent_outputs=1,
+        n_agents=env.full_action_spec_unbatched[ACTION].shape[0],
+        centralized=False,  # each robot's own row; True would give every robot one shared Q
+        share_params=True,
+        depth=2,
+        num_cells=hidden,
+        activation_class=nn.ReLU,
+    )
+    return TensorDictSequential(
+        TensorDictModule(CriticInput(), in_keys=[OBS, ACTION, "state"], out_keys=[CRITIC_IN]),
+        TensorDictModule(net, in_keys=[CRITIC_IN], out_keys=[Q_VALUE]),
     )
 
 
@@ -176,7 +181,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", default="runs/examples", help="folder for the actor weights")
     args = parser.parse_args(argv)
     args.max_cycles = args.max_cycles or (50 if args.tiny else 1000)
-    args.frames = args.frames or (100 if args.tiny else 20_000)
+    args.frames = args.frames or (100 if args.tiny else 5_000)
     args.frames_per_batch = args.frames_per_batch or 50
     return args
 
@@ -187,7 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)  # small nets, batch 32: more threads only contend
 
     flock = flockzoo.parallel_env(
-        n_agents=args.agents, scenario=args.scenario, max_cycles=args.max_cycles
+        n_agents=args.agents,
+        scenario=args.scenario,
+        max_cycles=args.max_cycles,
+        per_agent_reward=True,  # each robot's reward is its own alignment: see the docstring
     )
     env = make_env(flock, args.seed)
     actor = make_actor(env, args.hidden)
