@@ -219,8 +219,10 @@ def main(argv: list[str] | None = None) -> None:
                     writer.writeheader()
                 writer.writerow(row)
             rows.append({k: str(v) for k, v in row.items()})
-    (args.out / "table.md").write_text(table(rows))
-    print(table(rows))
+    # The table covers the learners and seeds asked for (results.csv may hold more).
+    asked = [r for r in rows if r["learner"] in args.learners and int(r["seed"]) in args.seeds]
+    (args.out / "table.md").write_text(table(asked))
+    print(table(asked))
 
 
 if __name__ == "__main__":
