@@ -7,6 +7,8 @@
   (:mod:`.stats`), written as CSV and markdown.
 * :func:`run_sweep` (:mod:`.report`): a sweep plus bar charts, trajectory images and GIFs in a
   folder (:mod:`.plots`); what ``flockzoo sweep`` runs.
+* ``sweep(..., ray_address=...)`` (:mod:`.distributed`): the same sweep with its cells as Ray
+  tasks, one per (scenario, n, seed), on a cluster; the same table.
 """
 
 from __future__ import annotations

@@ -41,6 +41,14 @@ def test_ray_fields_are_validated():
     assert config.derived.frames_per_batch == 300
 
 
+def test_missing_ray_raises_with_the_install_hint(monkeypatch):
+    from flockzoo._ray import require_ray
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ImportError, match=r"flockzoo\[distributed\]"):
+        require_ray()
+
+
 NO_RAY_RUN = """
 import json, sys
 if sys.argv[1] == "blocked":
