@@ -95,6 +95,7 @@ nav:
   - Results: results.md
   - Baselines and evaluation: baselines.md
   - Performance: performance.md
+  - Distributed: distributed.md
   - BenchMARL: benchmarl.md
   - API reference:
       - Overview: api/index.md
