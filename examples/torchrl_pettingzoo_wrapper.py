@@ -12,9 +12,10 @@ with ``return_state=True``, puts the env's global ``state()`` grid at the root a
 * critic, for training only: one Q per robot from its own observation and action plus the
   global state grid (:func:`make_critic`), parameters shared;
 * reward: flockzoo's ``per_agent_reward=True`` option pays each robot for its own alignment
-  with the path. With the default shared team reward a robot's action moves the reward by
-  1/n of its effect, and this recipe did not learn in 20,000 frames; with per-robot rewards
-  it flies aligned within a few thousand (measured numbers in ``examples/README.md``);
+  with the path. Under the default shared team reward a robot's action moves the reward by
+  1/n of its effect: with it (and a critic over the state and the joint action) this loop
+  did not learn in 20,000 frames; with per-robot rewards it reaches the reward cap within
+  about 1,000 (measured numbers in ``examples/README.md``);
 * exploration: ``AdditiveGaussianModule`` (annealed Gaussian noise);
 * the loop: ``Collector`` -> ``ReplayBuffer.extend`` -> ``DDPGLoss`` updates -> ``SoftUpdate``
   -> log, then a noise-free evaluation rollout.
