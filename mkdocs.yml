@@ -69,9 +69,7 @@ plugins:
           options:
             # Sphinx roles, RST tables and "::" blocks of the package's docstrings as Markdown.
             extensions:
-              - docs/api/rst_docstrings.py:RstDocstrings:
-                  # unresolvable names not reported here: the CLI has no API page (`--help`)
-                  quiet: [flockzoo.cli]
+              - docs/api/rst_docstrings.py:RstDocstrings
             docstring_style: google
             show_source: false
             show_root_heading: true
@@ -108,3 +106,4 @@ nav:
       - Baselines: api/baselines.md
       - Evaluation: api/evaluation.md
       - Export and rendering: api/export-render.md
+      - Integrations (BenchMARL): api/integrations.md

@@ -1,6 +1,6 @@
 """``flockzoo`` command line.
 
-* ``flockzoo train``     DDPG on a scenario (every :class:`TrainConfig` field is a flag),
+* ``flockzoo train``     DDPG on a scenario (every :class:`~flockzoo.training.TrainConfig` field is a flag),
   ``--resume RUN_DIR`` continues an interrupted run exactly.
 * ``flockzoo evaluate``  a checkpoint or a scripted policy -> metrics table (markdown).
 * ``flockzoo sweep``     scripted policies (and checkpoints) x scenarios x population sizes
