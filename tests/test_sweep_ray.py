@@ -33,7 +33,7 @@ def local_ray():
 
 
 def half_speed(config, seed):
-    """A factory defined in the test module: Ray ships it to the workers by value."""
+    """A factory defined outside flockzoo (here, in the test module)."""
     return lambda obs, state: torch.full((*obs.shape[:-1], 2), 0.5)
 
 

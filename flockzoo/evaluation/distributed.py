@@ -56,10 +56,10 @@ def ray_cells(
     with ray_session(address) as ray:
         task = ray.remote(num_cpus=1)(cell_rows)
         refs = {name: ray.put(value) for name, value in shared.items()}
-        config = shared["config"]
+        specs = [_portable(scenario, n, shared["config"]) for scenario, _, n in jobs]
         pending = {
-            task.remote(_portable(scenario, n, config), label, n, [seed], **refs): (j, s)
-            for j, (scenario, label, n) in enumerate(jobs)
+            task.remote(specs[j], label, n, [seed], **refs): (j, s)
+            for j, (_, label, n) in enumerate(jobs)
             for s, seed in enumerate(seeds)
         }
         done: dict[tuple[int, int], CellRows] = {}
