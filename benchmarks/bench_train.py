@@ -1,11 +1,13 @@
 """Training throughput: one DDPG update and one collector step, at n = 9 and n = 100.
 
     python benchmarks/bench_train.py [--agents 9 100] [--threads 1 2] [--hidden 256,256 128,128]
+        [--critic team robot] [--updates-per-step 1 0.5]
 
 Times (medians of 5 repeats of 10 updates) one full update of the trainer's loss (actor and
 critic losses, backward, both Adam steps, the Polyak target update) on a fixed replay batch of
 32, and one step of the trainer's collector (batched env + actor + exploration noise). The
-paper's budget is 50,000 of each, so ``50,000 * (update + step)`` is the run's wall time.
+paper's budget is 50,000 steps with one update each, so a run costs about
+``50,000 * (updates_per_step * update + step)``.
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ import torch
 from flockzoo.training import TrainConfig, builders
 
 
-def time_update(agents: int, hidden: tuple[int, ...], repeats: int = 5) -> float:
+def time_update(
+    agents: int, hidden: tuple[int, ...], critic: str = "team", repeats: int = 5
+) -> float:
     """Median seconds of one DDPG update."""
-    config = TrainConfig(agents=agents, actor_hidden=hidden)
+    options = {"per_agent_reward": True} if critic == "robot" else {}
+    config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     critic = builders.make_critic_module(config, env.core.state_shape[-1])
@@ -29,7 +34,9 @@ def time_update(agents: int, hidden: tuple[int, ...], repeats: int = 5) -> float
     optim = torch.optim.Adam(loss.parameters(), lr=config.lr_actor)
     with torch.no_grad():
         batch = env.rollout(40, actor, break_when_any_done=False)
-    batch = builders.team_transitions(batch, config.reward_scale, config.reward_offset)[:32]
+    batch = builders.team_transitions(
+        batch, config.reward_scale, config.reward_offset, config.critic
+    )[:32]
 
     def update() -> None:
         out = loss(batch)
@@ -76,24 +83,30 @@ def main() -> None:
     parser.add_argument(
         "--hidden", nargs="+", default=["256,256"], help="shared-actor widths, comma separated"
     )
+    parser.add_argument("--critic", nargs="+", default=["team"], choices=["team", "robot"])
+    parser.add_argument(
+        "--updates-per-step", nargs="+", type=float, default=[1.0], help="update-to-data ratios"
+    )
     args = parser.parse_args()
     print(
-        "| n | threads | actor hidden | update [ms] | collector step [ms] | "
-        "50k steps + updates [min] |"
+        "| n | threads | actor hidden | critic | update [ms] | collector step [ms] | "
+        "updates per step | 50k steps [min] |"
     )
-    print("|--:|--:|---|--:|--:|--:|")
+    print("|--:|--:|---|---|--:|--:|--:|--:|")
     for agents in args.agents:
         for threads in args.threads:
             torch.set_num_threads(threads)
             step = time_collector_step(agents)
             for hidden_text in args.hidden:
                 hidden = tuple(int(h) for h in hidden_text.split(","))
-                update = time_update(agents, hidden)
-                total = 50_000 * (update + step) / 60
-                print(
-                    f"| {agents} | {threads} | {hidden} | {update * 1e3:.1f} | "
-                    f"{step * 1e3:.2f} | {total:.1f} |"
-                )
+                for critic in args.critic:
+                    update = time_update(agents, hidden, critic)
+                    for ratio in args.updates_per_step:
+                        total = 50_000 * (ratio * update + step) / 60
+                        print(
+                            f"| {agents} | {threads} | {hidden} | {critic} | "
+                            f"{update * 1e3:.1f} | {step * 1e3:.2f} | {ratio:g} | {total:.1f} |"
+                        )
 
 
 if __name__ == "__main__":
