@@ -9,10 +9,12 @@
   folder (:mod:`.plots`); what ``flockzoo sweep`` runs.
 * ``sweep(..., ray_address=...)`` (:mod:`.distributed`): the same sweep with its cells as Ray
   tasks, one per (scenario, n, seed), on a cluster; the same table.
+* :func:`navigation_time_bound` (:mod:`.bounds`): the time no policy can beat on a scenario.
 """
 
 from __future__ import annotations
 
+from flockzoo.evaluation.bounds import navigation_time_bound
 from flockzoo.evaluation.episodes import (
     RECORD_KEYS,
     EvalResult,
@@ -39,6 +41,7 @@ __all__ = [
     "evaluate_on",
     "format_table",
     "mean_ci95",
+    "navigation_time_bound",
     "run_sweep",
     "scenario_label",
     "sweep",
