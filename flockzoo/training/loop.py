@@ -283,8 +283,11 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                 chunks.append(transitions.cpu())
                 total_frames += transitions.numel()
                 if len(buffer) >= config.warmup_steps * derived.worlds:
+                    # every size that has collected takes its turn, update by update, so the
+                    # actor never follows one population for a whole epoch
+                    ready = [p.buffer for p in populations if len(p.buffer) > 0]
                     for _ in range(derived.updates_per_batch):
-                        sample = buffer.sample()
+                        sample = ready[updates % len(ready)].sample()
                         out = loss(sample)
                         train_actor = updates >= config.actor_warmup_updates
                         optim_actor.zero_grad()
