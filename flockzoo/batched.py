@@ -294,6 +294,13 @@ class BatchedFlock:
         terminated = at_goal
         truncated = (self.steps >= self.config.max_cycles) & ~terminated
 
+        table = self._info_table(path_angle, arcs[:, -1])
+        return FlockStep(self._obs, rew, terminated, truncated, table)
+
+    def _info_table(self, path_angle: torch.Tensor, centroid_arc: torch.Tensor) -> torch.Tensor:
+        """(B, len(INFO_KEYS)) metrics of the worlds as they are now, from the robots' path
+        tangents (B, n) and the centroid's arc length (B,): the torch definition."""
+        world = self.world
         info: dict[str, torch.Tensor] = dict(
             metrics.flock_metrics(world.pos, world.theta, path_angle)
         )
@@ -301,13 +308,23 @@ class BatchedFlock:
         info.update(
             robot_collisions=world.robot_contact.sum(-1).to(dtype),
             wall_collisions=world.wall_contact.sum(-1).to(dtype),
-            progress=arcs[:, -1] / self.path.length,
+            progress=centroid_arc / self.path.length,
             distance_travelled=self.travelled.mean(-1),
             goal_reached=self.goal_reached.to(dtype),
             time=self.steps.to(dtype) * self.config.dt,
         )
-        table = torch.stack([info[k] for k in INFO_KEYS], dim=1)
-        return FlockStep(self._obs, rew, terminated, truncated, table)
+        return torch.stack([info[k] for k in INFO_KEYS], dim=1)
+
+    def info_now(self) -> dict[str, torch.Tensor]:
+        """The :data:`INFO_KEYS` metrics of the worlds as they are now, (B,) each.
+
+        A step's info describes the state after that step; this is the same for the state a
+        reset left, so adapters can report metrics from the first observation on (TorchRL's
+        ``PettingZooWrapper`` builds its info specs from the reset infos)."""
+        centroid = self.world.pos.mean(1, keepdim=True)
+        angles, arcs = self.path.project(torch.cat((self.world.pos, centroid), dim=1))
+        table = self._info_table(angles[:, :-1], arcs[:, -1])
+        return dict(zip(INFO_KEYS, table.unbind(1), strict=True))
 
     def _finish_compiled(
         self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor

@@ -1,7 +1,7 @@
 """``flockzoo`` command line.
 
-* ``flockzoo train``     DDPG on a scenario (every :class:`~flockzoo.training.TrainConfig` field is a flag),
-  ``--resume RUN_DIR`` continues an interrupted run exactly.
+* ``flockzoo train``     DDPG on a scenario (every :class:`~flockzoo.training.TrainConfig`
+  field is a flag), ``--resume RUN_DIR`` continues an interrupted run exactly.
 * ``flockzoo evaluate``  a checkpoint or a scripted policy -> metrics table (markdown).
 * ``flockzoo sweep``     scripted policies (and checkpoints) x scenarios x population sizes
   x seeds -> table.csv / table.md with 95% CIs, bar charts, trajectories, one GIF per policy.

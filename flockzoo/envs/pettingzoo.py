@@ -20,7 +20,8 @@ Arguments:
 * Episode end: every robot terminates when the flock centroid is in the goal region;
   truncation after ``max_cycles`` steps.
 * State: ``state()`` is the k x k x 3 grid of :func:`flockzoo.task.state_grid`.
-* Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`.
+* Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`,
+  from ``reset`` on.
 
 Version history: v0 — first release.
 """
@@ -95,7 +96,8 @@ class FlockParallelEnv(ParallelEnv):
         obs = self.core.reset(seed=seed)[0].numpy()
         self.agents = list(self.possible_agents)
         observations = {a: obs[i] for i, a in enumerate(self.agents)}
-        infos: dict[AgentID, dict] = {a: {} for a in self.agents}
+        info = {k: float(v[0]) for k, v in self.core.info_now().items()}
+        infos: dict[AgentID, dict] = {a: dict(info) for a in self.agents}
         return observations, infos
 
     def step(

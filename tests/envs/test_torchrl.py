@@ -59,3 +59,15 @@ def test_pettingzoo_wrapper_resets_across_episode_ends():
     group = next(iter(env.group_map))
     assert td[group, "observation"].shape == (20, 9, 40)
     check_env_specs(env)
+
+
+def test_pettingzoo_wrapper_keeps_the_flock_metrics():
+    """Reset infos carry the metrics, so the wrapper builds info specs and fills them."""
+    base = flockzoo.parallel_env(n_agents=9, max_cycles=6)
+    env = PettingZooWrapper(base, return_state=True, use_mask=True, seed=0)
+    td = env.rollout(8, break_when_any_done=False)
+    group = next(iter(env.group_map))
+    time = td["next", group, "info", "time"]  # (steps, robots)
+    assert time.shape == (8, 9)
+    assert torch.allclose(time[:6, 0].double(), 0.1 * torch.arange(1, 7, dtype=torch.float64))
+    assert torch.isfinite(td["next", group, "info", "alignment"]).all()
