@@ -25,11 +25,11 @@ def time_update(
     agents: int, hidden: tuple[int, ...], critic: str = "team", repeats: int = 5
 ) -> float:
     """Median seconds of one DDPG update."""
-    options = {"per_agent_reward": True} if critic == "robot" else {}
+    options = {"per_agent_reward": True} if critic != "team" else {}
     config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
-    critic = builders.make_critic_module(config, env.core.state_shape[-1])
+    critic = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
     loss, target = builders.make_loss(config, actor, critic)
     optim = torch.optim.Adam(loss.parameters(), lr=config.lr_actor)
     with torch.no_grad():
@@ -83,7 +83,7 @@ def main() -> None:
     parser.add_argument(
         "--hidden", nargs="+", default=["256,256"], help="shared-actor widths, comma separated"
     )
-    parser.add_argument("--critic", nargs="+", default=["team"], choices=["team", "robot"])
+    parser.add_argument("--critic", nargs="+", default=["team"], choices=["team", "robot", "local"])
     parser.add_argument(
         "--updates-per-step", nargs="+", type=float, default=[1.0], help="update-to-data ratios"
     )

@@ -5,6 +5,8 @@
 - :func:`make_critic`: ``"state"``, ``("robot", "action")`` -> ``"state_action_value"``
 - :func:`make_per_robot_critic`: ``"state"``, ``("robot", "action")`` ->
   ``("robot", "state_action_value")``
+- :func:`make_local_critic`: ``("robot", "observation")``, ``("robot", "action")`` ->
+  ``("robot", "state_action_value")`` (decentralized)
 
 Every model accepts any leading batch dims: (..., n, D) observations, (..., k, k, C) state
 grids, (..., n, 2) actions. The shared actor is the default (decentralized, any n, exportable
@@ -34,6 +36,7 @@ from flockzoo.models.critics import (
     make_per_robot_critic,
     scatter_actions,
 )
+from flockzoo.models.local_critic import LocalCritic, make_local_critic
 
 __all__ = [
     "ACTION_KEY",
@@ -43,11 +46,13 @@ __all__ = [
     "STATE_KEY",
     "VALUE_KEY",
     "CentralCritic",
+    "LocalCritic",
     "PaperActor",
     "PerRobotCritic",
     "SharedActorNet",
     "count_parameters",
     "make_critic",
+    "make_local_critic",
     "make_paper_actor",
     "make_per_robot_critic",
     "make_shared_actor",

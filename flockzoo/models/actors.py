@@ -40,6 +40,16 @@ ACTION_DIM = 2
 DeviceLike = torch.device | str | None
 
 
+def mlp_layers(width_in: int, hidden: Sequence[int], width_out: int) -> list[nn.Module]:
+    """Linear + ReLU per hidden width, then a linear output layer (no output activation)."""
+    layers: list[nn.Module] = []
+    width = width_in
+    for h in hidden:
+        layers += [nn.Linear(width, h), nn.ReLU()]
+        width = h
+    return [*layers, nn.Linear(width, width_out)]
+
+
 class SharedActorNet(nn.Module):
     """One robot's policy: observation (..., obs_dim) -> action (..., 2) in [-1, 1].
 
@@ -61,13 +71,7 @@ class SharedActorNet(nn.Module):
             raise ValueError(f"obs_dim and action_dim must be >= 1, got {obs_dim}, {action_dim}")
         if any(h < 1 for h in hidden):
             raise ValueError(f"hidden widths must be >= 1, got {tuple(hidden)}")
-        layers: list[nn.Module] = []
-        width = obs_dim
-        for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU()]
-            width = h
-        layers += [nn.Linear(width, action_dim), nn.Tanh()]
-        self.mlp = nn.Sequential(*layers)
+        self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, action_dim), nn.Tanh())
         self.obs_dim = obs_dim
         self.action_dim = action_dim
         self.hidden = tuple(int(h) for h in hidden)

@@ -23,6 +23,7 @@ from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.models import (
     ROBOT_VALUE_KEY,
     make_critic,
+    make_local_critic,
     make_paper_actor,
     make_per_robot_critic,
     make_shared_actor,
@@ -53,6 +54,7 @@ TRANSITION_KEYS = {
         ("next", GROUP, "terminated"),
     ),
 }
+TRANSITION_KEYS["local"] = TRANSITION_KEYS["robot"]  # per-robot rewards and flags too
 
 
 def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
@@ -92,8 +94,15 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
     return make_paper_actor(config.agents, device=config.device)
 
 
-def make_critic_module(config: TrainConfig, state_channels: int) -> TensorDictModule:
-    """Centralized CNN critic over the state grid and the joint action (team or per robot)."""
+def make_critic_module(
+    config: TrainConfig, state_channels: int, obs_dim: int | None = None
+) -> TensorDictModule:
+    """Centralized CNN critic over the state grid and the joint action (team or per robot),
+    or the decentralized per-robot critic over each robot's observation (needs ``obs_dim``)."""
+    if config.critic == "local":
+        if obs_dim is None:
+            raise ValueError("the local critic needs obs_dim")
+        return make_local_critic(obs_dim, config.actor_hidden, device=config.device)
     build = make_critic if config.critic == "team" else make_per_robot_critic
     return build(config.agents, state_channels=state_channels, device=config.device)
 
@@ -121,7 +130,7 @@ def make_loss(
         delay_value=True,
         loss_function="l2",
     )
-    if config.critic == "robot":
+    if config.critic != "team":  # one Q per robot, from each robot's reward
         loss.set_keys(
             state_action_value=ROBOT_VALUE_KEY,
             reward=(GROUP, "reward"),

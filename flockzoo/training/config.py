@@ -61,7 +61,9 @@ class TrainConfig:
     critic: str = "team"
     """"team": the paper's centralized CNN critic, one Q for the flock from the team reward;
     "robot": a centralized, fully convolutional critic with one Q per robot, learned from
-    each robot's own reward (beyond the paper: use with --env-option per_agent_reward=true)."""
+    each robot's own reward (beyond the paper: use with --env-option per_agent_reward=true);
+    "local": a decentralized critic Q(own observation, own action) per robot, shared
+    parameters (independent DDPG; beyond the paper, with per_agent_reward=true)."""
 
     # --- DDPG -------------------------------------------------------------------------------
     lr_actor: float = 3e-4
@@ -138,8 +140,10 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
         if self.actor not in ("shared", "paper"):
             raise ValueError(f"TrainConfig.actor must be 'shared' or 'paper', got {self.actor!r}")
-        if self.critic not in ("team", "robot"):
-            raise ValueError(f"TrainConfig.critic must be 'team' or 'robot', got {self.critic!r}")
+        if self.critic not in ("team", "robot", "local"):
+            raise ValueError(
+                f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"
+            )
         if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
             raise ValueError(f"TrainConfig.device must be 'cpu' or 'cuda', got {self.device!r}")
         if not 0.0 < self.tau <= 1.0:
@@ -173,9 +177,10 @@ class TrainConfig:
         object.__setattr__(self, "agents_mix", mix)
         if not mix:
             return
-        if self.actor != "shared" or self.critic != "robot":
+        if self.actor != "shared" or self.critic == "team":
             raise ValueError(
-                "TrainConfig.agents_mix needs actor='shared' and critic='robot' (the paper's "
+                "TrainConfig.agents_mix needs actor='shared' and critic 'robot' or 'local' (the "
+                "paper's "
                 f"CNN actor and the team critic are sized for one n), got actor={self.actor!r}, "
                 f"critic={self.critic!r}"
             )

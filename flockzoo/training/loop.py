@@ -212,7 +212,7 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
     actor = builders.make_actor(config, env.core.obs_dim)
     if config.init_actor is not None and payload is None:
         _init_actor_from(actor, config.init_actor)
-    critic = builders.make_critic_module(config, env.core.state_shape[-1])
+    critic = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
     # the loss copies the actor into its target network, so any initial weights go in first
     loss, target_updater = builders.make_loss(config, actor, critic)
     optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=config.lr_actor)

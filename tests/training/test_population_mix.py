@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from flockzoo.models import make_per_robot_critic
+from flockzoo.models import make_local_critic, make_per_robot_critic
 from flockzoo.training import TrainConfig, train
 from flockzoo.training import loop as training_loop
 
@@ -31,8 +31,9 @@ def mixed(tmp_path: Path, name: str) -> TrainConfig:
     return TrainConfig(**{**MIX, "out": str(tmp_path / name)})
 
 
-def test_epochs_take_the_sizes_in_turn(tmp_path):
-    rows = train(mixed(tmp_path, "mix")).rows
+@pytest.mark.parametrize("critic", ["robot", "local"])
+def test_epochs_take_the_sizes_in_turn(tmp_path, critic):
+    rows = train(dataclasses.replace(mixed(tmp_path, "mix"), critic=critic)).rows
     assert [r["agents"] for r in rows] == [9, 4, 9]
     for row in rows:
         assert all(math.isfinite(row[k]) for k in ("reward", "q_value", "alignment"))
@@ -62,12 +63,21 @@ def test_resume_of_a_mixed_run_equals_the_uninterrupted_one(tmp_path, monkeypatc
     assert comparable(resumed.rows) == comparable(reference.rows)
 
 
-def test_per_robot_critic_serves_any_population_size():
-    critic = make_per_robot_critic(100)
+def test_per_robot_critics_serve_any_population_size():
+    central, local = make_per_robot_critic(100), make_local_critic(40)
     for n in (4, 9, 100):
         k = math.isqrt(n - 1) + 1
-        out = critic.module(torch.zeros(2, k, k, 3), torch.zeros(2, n, 2))
-        assert out.shape == (2, n, 1)
+        assert central.module(torch.zeros(2, k, k, 3), torch.zeros(2, n, 2)).shape == (2, n, 1)
+        assert local.module(torch.zeros(2, n, 40), torch.zeros(2, n, 2)).shape == (2, n, 1)
+
+
+def test_local_critic_depends_on_its_own_robot_only():
+    critic = make_local_critic(40).module
+    obs, action = torch.rand(1, 9, 40), torch.rand(1, 9, 2)
+    other = obs.clone()
+    other[0, 3] += 1.0  # only robot 3 sees something else
+    changed = (critic(obs, action) != critic(other, action)).squeeze(-1)[0]
+    assert changed.tolist() == [i == 3 for i in range(9)]
 
 
 @pytest.mark.parametrize(

@@ -142,16 +142,20 @@ def test_new_run_never_overwrites_an_existing_one(finished_run):
     assert folder_digest(finished_run) == before
 
 
-def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss():
+@pytest.mark.parametrize("critic", ["team", "robot", "local"])
+def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
     torch.manual_seed(0)
-    config = TrainConfig(**{**TINY, "lr_critic": 1e-3})
+    options = {"per_agent_reward": True} if critic != "team" else {}
+    config = TrainConfig(**{**TINY, "lr_critic": 1e-3, "critic": critic, "env_options": options})
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
-    critic = builders.make_critic_module(config, env.core.state_shape[-1])
-    loss, _ = builders.make_loss(config, actor, critic)
+    critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
+    loss, _ = builders.make_loss(config, actor, critic_module)
     with torch.no_grad():
         batch = env.rollout(32, actor, break_when_any_done=False)
-    batch = builders.team_transitions(batch, config.reward_scale)
+    batch = builders.team_transitions(
+        batch, config.reward_scale, config.reward_offset, config.critic
+    )
     optim = torch.optim.Adam(loss.value_network_params.values(True, True), lr=1e-3)
     before = float(loss(batch)["loss_value"])
     for _ in range(5):
