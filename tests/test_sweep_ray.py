@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 import torch
 
 from flockzoo import cli
@@ -14,22 +13,6 @@ from flockzoo.evaluation import sweep
 torch.set_num_threads(1)
 
 TINY = {"seeds": (0, 1), "episodes_per_seed": 2, "max_cycles": 20, "progress": False}
-
-
-@pytest.fixture(scope="module")
-def local_ray():
-    """A private Ray instance on this machine (loopback, 2 CPUs), shut down afterwards."""
-    ray = pytest.importorskip(
-        "ray", reason='needs the distributed extra: pip install ".[distributed]"'
-    )
-    ray.init(
-        num_cpus=2,
-        include_dashboard=False,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
-    yield ray
-    ray.shutdown()
 
 
 def half_speed(config, seed):

@@ -81,22 +81,6 @@ def test_training_without_an_address_never_touches_ray(tmp_path, ray_installed):
         assert report["ray_imported"] is False
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    """A private Ray instance on this machine (loopback, 2 CPUs), shut down afterwards."""
-    ray = pytest.importorskip(
-        "ray", reason='needs the distributed extra: pip install ".[distributed]"'
-    )
-    ray.init(
-        num_cpus=2,
-        include_dashboard=False,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
-    yield ray
-    ray.shutdown()
-
-
 def ray_config(tmp_path, name: str, **overrides) -> TrainConfig:
     # the process is already connected (fixture): "auto" is kept as is and not consulted
     return TrainConfig(
