@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import random
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -245,6 +246,12 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
             populations[epoch % len(populations)].buffer.extend(chunk.to(config.device))
         rows = list(state["rows"])  # the checkpoint's, not the CSV's: it may lag by a row
         start_epoch = payload["epoch"] + 1
+        if start_epoch >= config.epochs:
+            warnings.warn(
+                f"{run} already finished its {config.epochs} epochs: nothing to resume (a run "
+                "continues with its own saved config; start a new run to train longer)",
+                stacklevel=2,
+            )
         updates, total_frames = state["updates"], state["frames"]
         wall_before = state["wall_time"]
         _set_rng_state(state["rng"], populations)

@@ -111,6 +111,14 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, 
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a.keys())
 
 
+def test_resuming_a_finished_run_says_so_and_changes_nothing(finished_run):
+    before = folder_digest(finished_run)
+    with pytest.warns(UserWarning, match="already finished its 2 epochs"):
+        result = train(TrainConfig(), resume=finished_run)
+    assert len(result.rows) == 2
+    assert folder_digest(finished_run) == before
+
+
 def test_corrupt_checkpoint_raises_and_leaves_the_run_untouched(tmp_path, finished_run):
     import shutil
 
