@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from flockzoo.training import TrainConfig, builders, train
-from flockzoo.training import loop as training_loop
+from tests.training.interrupt import train_until_killed
 
 TINY = dict(
     agents=4,
@@ -93,18 +93,7 @@ def test_two_remote_collectors_train_and_resume(tmp_path, local_ray, monkeypatch
     """A tiny run on two Ray collectors, interrupted after epoch 0 and resumed: both epochs'
     rows are written, finite, and count both collectors' worlds."""
     config = ray_config(tmp_path, "ray")
-    original = training_loop.save_checkpoint
-
-    def crash_after_first_epoch(run, epoch, cfg, state):
-        path = original(run, epoch, cfg, state)
-        if epoch == 0:
-            raise KeyboardInterrupt
-        return path
-
-    monkeypatch.setattr(training_loop, "save_checkpoint", crash_after_first_epoch)
-    with pytest.raises(KeyboardInterrupt):
-        train(config)
-    monkeypatch.setattr(training_loop, "save_checkpoint", original)
+    train_until_killed(config, 0, monkeypatch)
     result = train(TrainConfig(), resume=config.out)
 
     assert local_ray.is_initialized()  # the run used the test's connection and left it open

@@ -11,7 +11,7 @@ import torch
 
 from flockzoo.models import make_local_critic, make_per_robot_critic
 from flockzoo.training import TrainConfig, train
-from flockzoo.training import loop as training_loop
+from tests.training.interrupt import comparable, train_until_killed
 
 MIX = dict(
     agents=9,
@@ -42,24 +42,9 @@ def test_epochs_take_the_sizes_in_turn(tmp_path, critic):
 
 def test_resume_of_a_mixed_run_equals_the_uninterrupted_one(tmp_path, monkeypatch):
     config = mixed(tmp_path, "interrupted")
-    original = training_loop.save_checkpoint
-
-    def crash_after_second_epoch(run, epoch, cfg, state):
-        path = original(run, epoch, cfg, state)
-        if epoch == 1:  # both populations have collected and hold replay
-            raise KeyboardInterrupt
-        return path
-
-    monkeypatch.setattr(training_loop, "save_checkpoint", crash_after_second_epoch)
-    with pytest.raises(KeyboardInterrupt):
-        train(config)
-    monkeypatch.setattr(training_loop, "save_checkpoint", original)
+    train_until_killed(config, 1, monkeypatch)  # both sizes have collected by then
     resumed = train(TrainConfig(), resume=config.out)
     reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
-
-    def comparable(rows):
-        return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
-
     assert comparable(resumed.rows) == comparable(reference.rows)
 
 

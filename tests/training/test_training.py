@@ -12,9 +12,9 @@ import torch
 
 from flockzoo import cli
 from flockzoo.training import CheckpointError, TrainConfig, builders, train
-from flockzoo.training import loop as training_loop
 from flockzoo.training.checkpoint import epoch_file, load_checkpoint
 from flockzoo.training.policy import as_policy, load_actor
+from tests.training.interrupt import comparable, train_until_killed
 
 TINY = dict(
     agents=9,
@@ -29,10 +29,6 @@ TINY = dict(
 
 def tiny(tmp_path: Path, name: str, **overrides) -> TrainConfig:
     return TrainConfig(**{**TINY, **overrides, "out": str(tmp_path / name)})
-
-
-def comparable(rows):
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
 
 
 def folder_digest(folder: Path) -> dict[str, str]:
@@ -91,18 +87,7 @@ def test_run_folder_outputs(finished_run):
 
 def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, monkeypatch):
     config = tiny(tmp_path, "interrupted")
-    original = training_loop.save_checkpoint
-
-    def crash_after_first_epoch(run, epoch, cfg, state):
-        path = original(run, epoch, cfg, state)
-        if epoch == 0:
-            raise KeyboardInterrupt  # the process dies right after epoch 0's checkpoint
-        return path
-
-    monkeypatch.setattr(training_loop, "save_checkpoint", crash_after_first_epoch)
-    with pytest.raises(KeyboardInterrupt):
-        train(config)
-    monkeypatch.setattr(training_loop, "save_checkpoint", original)
+    train_until_killed(config, 0, monkeypatch)
     resumed = train(TrainConfig(), resume=config.out)
     reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
     assert comparable(resumed.rows) == comparable(reference.rows)
