@@ -112,7 +112,8 @@ class Population:
     """What a run keeps per population size: env, exploration noise, collector and replay.
 
     The actor, critic, loss and optimizers are shared by every population (the shared actor
-    and the per-robot critic do not depend on n); a run with one size has one population.
+    and the per-robot and local critics do not depend on n); a run with one size has one
+    population.
     """
 
     agents: int
