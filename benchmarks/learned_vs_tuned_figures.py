@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flockzoo.cli import parse_case
 from flockzoo.evaluation import SweepTable
 
 COLUMNS = (
@@ -168,7 +169,8 @@ def main() -> None:
     parser.add_argument("--tuning", type=Path, default=None, help="flockzoo tune folder")
     parser.add_argument("--checkpoint", type=Path, default=None, help="for the trajectories")
     parser.add_argument(
-        "--cells", nargs="+", default=["corridor:9", "open:25", "open:100"],
+        "--cells", nargs="+", type=parse_case,
+        default=[("corridor", 9), ("open", 25), ("open", 100)],
         help="SCENARIO:N cells of the trajectory sheet",
     )  # fmt: skip
     parser.add_argument("--out", type=Path, default=Path("docs/img"))
@@ -188,8 +190,9 @@ def main() -> None:
         print("\n## tuning comparison (held-out seeds)\n")
         print(compact_markdown(table.rows, COLUMNS[:3], cost))
     if args.checkpoint is not None:
-        cells = [(c.rpartition(":")[0], int(c.rpartition(":")[2])) for c in args.cells]
-        out = trajectories(args.checkpoint, cells, args.out / "learned_vs_boids_trajectories.png")
+        out = trajectories(
+            args.checkpoint, args.cells, args.out / "learned_vs_boids_trajectories.png"
+        )
         print(f"wrote {out}")
 
 

@@ -18,16 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from flockzoo.cli import parse_case
 from flockzoo.evaluation import SweepTable, navigation_time_bound
 
 SCENARIOS = ("open", "corridor", "obstacles", "warehouse", "doorway")
 # the 12 cases of docs/runs/tuning: every scenario at n = 9 and 25, open and corridor at 100
-DEFAULT_CASES = [*(f"{s}:{n}" for s in SCENARIOS for n in (9, 25)), "open:100", "corridor:100"]
-
-
-def parse_case(text: str) -> tuple[str, int]:
-    scenario, _, n = text.rpartition(":")
-    return scenario, int(n)
+DEFAULT_CASES = [*((s, n) for s in SCENARIOS for n in (9, 25)), ("open", 100), ("corridor", 100)]
 
 
 def summary(table: SweepTable, cases: list[tuple[str, int]]) -> str:
@@ -88,10 +84,12 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("table", type=Path, help="table.csv of a flockzoo sweep")
-    parser.add_argument("--cases", nargs="+", default=DEFAULT_CASES, help="scenario:n")
+    parser.add_argument(
+        "--cases", nargs="+", type=parse_case, default=DEFAULT_CASES, help="SCENARIO:N"
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the markdown here")
     args = parser.parse_args()
-    text = summary(SweepTable.read_csv(args.table), [parse_case(c) for c in args.cases])
+    text = summary(SweepTable.read_csv(args.table), args.cases)
     print(text)
     if args.out is not None:
         args.out.write_text(text)

@@ -397,10 +397,11 @@ def _add_sweep_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _parse_case(text: str) -> tuple[str, int]:
+def parse_case(text: str) -> tuple[str, int]:
+    """``SCENARIO:N`` (e.g. ``open:100``) -> (scenario, n); an argparse ``type``."""
     scenario, sep, n = text.rpartition(":")
     if not sep or not scenario or not n.isdigit():
-        raise argparse.ArgumentTypeError(f"--case expects SCENARIO:N (e.g. open:100), got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected SCENARIO:N (e.g. open:100), got {text!r}")
     return scenario, int(n)
 
 
@@ -499,7 +500,7 @@ def _add_tune_flags(parser: argparse.ArgumentParser) -> None:
         "--case",
         dest="cases",
         action="append",
-        type=_parse_case,
+        type=parse_case,
         default=[],
         metavar="SCENARIO:N",
         help="an extra case beyond scenarios x agents, e.g. open:100 (repeatable)",
