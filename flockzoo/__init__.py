@@ -42,9 +42,11 @@ def env(
     render_mode: str | None = None,
     **options: Any,
 ):
-    """The AEC version of :func:`parallel_env`, same arguments."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC version of :func:`parallel_env`, same arguments.
 
-    return parallel_to_aec(
-        parallel_env(n_agents, scenario, max_cycles, render_mode=render_mode, **options)
-    )
+    Each agent's action is checked at its own ``step`` (a bad one raises ``ValueError``
+    naming that agent and leaves the env usable).
+    """
+    from flockzoo.envs.pettingzoo import aec_env
+
+    return aec_env(parallel_env(n_agents, scenario, max_cycles, render_mode=render_mode, **options))

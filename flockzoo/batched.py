@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from flockzoo import _task_kernels, metrics, scenarios, task
-from flockzoo.config import FlockConfig
+from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.sim.path import PathGeometry
 from flockzoo.sim.world import World
@@ -152,7 +152,7 @@ class BatchedFlock:
             c.reward_progress,
             c.reward_contact,
         )
-        self._default_seed = seed
+        self._default_seed = check_seed(seed)
         self._np_rng: np.random.Generator | None = None
         self._generator = torch.Generator(device=self.device)
         self.steps = torch.zeros(num_envs, dtype=torch.long, device=self.device)
@@ -177,8 +177,12 @@ class BatchedFlock:
 
     # ------------------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
-        """Re-seed the spawn and dynamics generators (None: fresh OS entropy)."""
-        sequence = np.random.SeedSequence(seed)
+        """Re-seed the spawn and dynamics generators (None: fresh OS entropy).
+
+        Raises:
+            TypeError, ValueError: ``seed`` is not None or an int >= 0.
+        """
+        sequence = np.random.SeedSequence(check_seed(seed))
         spawn_seq, torch_seq = sequence.spawn(2)
         self._np_rng = np.random.default_rng(spawn_seq)
         self._generator.manual_seed(int(torch_seq.generate_state(1, dtype=np.uint64)[0] >> 1))
@@ -197,13 +201,22 @@ class BatchedFlock:
         self._generator.set_state(state["torch"])
 
     def reset(self, seed: int | None = None, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Re-spawn all worlds (or those where ``mask`` (B,) is True); return (B, n, D) obs."""
+        """Re-spawn all worlds (or those where ``mask`` (B,) is True); return (B, n, D) obs.
+
+        Raises:
+            TypeError, ValueError: ``seed`` is not None or an int >= 0; ``mask`` has the wrong
+                shape or is not boolean.
+        """
+        seed = check_seed(seed)
         if seed is not None or self._np_rng is None:
             self.seed(seed if seed is not None else self._default_seed)
         if mask is None:
             worlds = torch.arange(self.num_envs, device=self.device)
         else:
-            mask = torch.as_tensor(mask, dtype=torch.bool, device=self.device).reshape(-1)
+            mask = torch.as_tensor(mask, device=self.device)
+            if mask.dtype != torch.bool:
+                raise TypeError(f"reset mask must be a bool tensor, got dtype {mask.dtype}")
+            mask = mask.reshape(-1)
             if mask.shape != (self.num_envs,):
                 raise ValueError(
                     f"reset mask must have shape ({self.num_envs},), got {tuple(mask.shape)}"
@@ -234,8 +247,7 @@ class BatchedFlock:
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
-        # actions come from policies that may track gradients; physics never does
-        action = torch.as_tensor(action, device=self.device).detach()
+        action = _action_tensor(action, self.device)
         expected = (self.num_envs, self.n_agents, 2)
         if tuple(action.shape) != expected:
             raise ValueError(f"action must have shape {expected}, got {tuple(action.shape)}")
@@ -379,3 +391,27 @@ class BatchedFlock:
         return task.state_grid(
             self.world.pos, self.world.theta, self._bounds, self.config.state_occupancy
         )
+
+
+def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:
+    """``action`` as a tensor on ``device``, refusing anything that is not real numbers.
+
+    Tensors that track gradients are detached (actions come from policies; physics never
+    differentiates). Bool, complex, string and object data raise ``TypeError``.
+    """
+    if isinstance(action, torch.Tensor):
+        if action.dtype == torch.bool or action.is_complex():
+            raise TypeError(f"action must hold real numbers, got a tensor of dtype {action.dtype}")
+        return action.detach().to(device)
+    kind = getattr(getattr(action, "dtype", None), "kind", None)
+    if kind is not None and kind not in "fiu":
+        raise TypeError(f"action must hold real numbers, got an array of dtype {action.dtype}")
+    try:
+        array = np.asarray(action)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"action must be a numeric (B, n, 2) array or tensor: {error}") from error
+    if array.dtype.kind not in "fiu":
+        raise TypeError(
+            f"action must hold real numbers, got {type(action).__name__} of dtype {array.dtype}"
+        )
+    return torch.as_tensor(array, device=device)

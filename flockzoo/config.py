@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -95,52 +96,13 @@ class FlockConfig:
     """Draw every robot's LiDAR beams in rendered frames (busy at large n)."""
 
     def __post_init__(self) -> None:
-        positive = (
-            "robot_radius",
-            "max_linear_speed",
-            "max_angular_speed",
-            "dt",
-            "lidar_range_max",
-            "neighbour_range",
-            "reward_eps",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"FlockConfig.{name} must be a finite number > 0, got {value!r}")
-        for name in (
-            "cruise_speed",
-            "lidar_range_min",
-            "lidar_noise_std",
-            "neighbour_gain",
-            "neighbour_spacing",
-            "heading_gain",
-            "reward_alpha",
-            "reward_beta",
-            "reward_contact",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"FlockConfig.{name} must be a finite number >= 0, got {value!r}")
-        if not isinstance(self.lidar_beams, int) or self.lidar_beams < 1:
-            raise ValueError(
-                f"FlockConfig.lidar_beams must be an int >= 1, got {self.lidar_beams!r}"
-            )
-        if not isinstance(self.max_cycles, int) or self.max_cycles < 1:
-            raise ValueError(f"FlockConfig.max_cycles must be an int >= 1, got {self.max_cycles!r}")
+        for name, spec in FIELD_SPECS.items():
+            object.__setattr__(self, name, spec.check(f"FlockConfig.{name}", getattr(self, name)))
+        # relations between fields
         if self.lidar_range_min >= self.lidar_range_max:
             raise ValueError(
                 f"FlockConfig.lidar_range_min ({self.lidar_range_min}) must be below "
                 f"lidar_range_max ({self.lidar_range_max})"
-            )
-        if not 0.0 <= self.contact_turn_spread < math.pi:
-            raise ValueError(
-                "FlockConfig.contact_turn_spread must be in [0, pi), "
-                f"got {self.contact_turn_spread}"
-            )
-        if not 0.0 <= self.lidar_dropout < 1.0:
-            raise ValueError(
-                f"FlockConfig.lidar_dropout must be in [0, 1), got {self.lidar_dropout}"
             )
         if self.cruise_speed > self.max_linear_speed:
             raise ValueError(
@@ -176,3 +138,128 @@ class FlockConfig:
                 f"unknown flockzoo option(s) {unknown}; valid options are: {sorted(known)}"
             )
         return dataclasses.replace(base or cls(), **options)
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """Type and allowed range of one setting: the one validation rule of every config field.
+
+    ``kind`` is ``bool``, ``int`` or ``float``. Booleans must be real ``bool`` (not ``"0"`` or
+    ``1``), ints real integers (not ``True``, not ``2.0``), floats real numbers (ints accepted,
+    not strings, not bools, never NaN or inf). ``low``/``high`` bound numbers; ``low_open`` /
+    ``high_open`` make a bound exclusive. Every number has a finite upper bound so that no
+    setting can overflow float32 arithmetic in the simulation.
+    """
+
+    kind: type
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def allowed(self) -> str:
+        """The allowed values in words, e.g. ``'a float in (0, 10]'``."""
+        if self.kind is bool:
+            return "a bool (True or False)"
+        left = "(" if self.low_open else "["
+        right = ")" if self.high_open else "]"
+        return f"{'an int' if self.kind is int else 'a float'} in {left}{self.low:g}, {self.high:g}{right}"
+
+    def check(self, name: str, value: Any) -> Any:
+        """``value`` as a plain ``bool``/``int``/``float``, or an error naming ``name``.
+
+        Raises:
+            TypeError: the value has the wrong type.
+            ValueError: the value is NaN, infinite or outside the range.
+        """
+        if self.kind is bool:
+            if _is_bool(value):
+                return bool(value)
+            raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+        if _is_bool(value) or isinstance(value, str | bytes):
+            raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+        if self.kind is int:
+            if not isinstance(value, numbers.Integral):
+                raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+            number: float = int(value)
+        else:
+            if not isinstance(value, numbers.Real):
+                raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+            number = float(value)
+            if not math.isfinite(number):
+                raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
+        too_low = self.low is not None and (
+            number <= self.low if self.low_open else number < self.low
+        )
+        too_high = self.high is not None and (
+            number >= self.high if self.high_open else number > self.high
+        )
+        if too_low or too_high:
+            raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
+        return number
+
+
+def _is_bool(value: Any) -> bool:
+    """A Python or numpy bool (numpy is not imported just for this check)."""
+    kind = type(value)
+    return kind is bool or (kind.__module__ == "numpy" and kind.__name__ in ("bool", "bool_"))
+
+
+_POSITIVE = {"low": 0.0, "low_open": True}
+_MAX_LENGTH = 1e4
+"""Upper bound [m] of every length and range: 10 km, far beyond any arena flockzoo simulates in
+float32 (see ``docs/scenarios.md``, coordinates far from the origin), and far below overflow."""
+_MAX_SPEED = 100.0
+"""Upper bound [m/s] of the linear speeds (and [rad/s] / 10 of the turn rate)."""
+_MAX_WEIGHT = 1e6
+"""Upper bound of every reward constant and gain (magnitude)."""
+
+FIELD_SPECS: dict[str, FieldSpec] = {
+    "robot_radius": FieldSpec(float, high=10.0, **_POSITIVE),
+    "max_linear_speed": FieldSpec(float, high=_MAX_SPEED, **_POSITIVE),
+    "max_angular_speed": FieldSpec(float, high=10 * _MAX_SPEED, **_POSITIVE),
+    "dt": FieldSpec(float, high=10.0, **_POSITIVE),
+    "cruise_speed": FieldSpec(float, 0.0, _MAX_SPEED),
+    "heading_gain": FieldSpec(float, 0.0, _MAX_WEIGHT),
+    "contact_turn_spread": FieldSpec(float, 0.0, math.pi, high_open=True),
+    "lidar_beams": FieldSpec(int, 1, 4096),
+    "lidar_range_min": FieldSpec(float, 0.0, _MAX_LENGTH),
+    "lidar_range_max": FieldSpec(float, high=_MAX_LENGTH, **_POSITIVE),
+    "lidar_noise_std": FieldSpec(float, 0.0, _MAX_LENGTH),
+    "lidar_dropout": FieldSpec(float, 0.0, 1.0, high_open=True),
+    "neighbour_range": FieldSpec(float, high=_MAX_LENGTH, **_POSITIVE),
+    "neighbour_spacing": FieldSpec(float, 0.0, _MAX_LENGTH),
+    "neighbour_gain": FieldSpec(float, 0.0, _MAX_WEIGHT),
+    "reward_r0": FieldSpec(float, -_MAX_WEIGHT, _MAX_WEIGHT),
+    "reward_alpha": FieldSpec(float, 0.0, _MAX_WEIGHT),
+    "reward_beta": FieldSpec(float, 0.0, _MAX_WEIGHT),
+    "reward_max": FieldSpec(float, -_MAX_WEIGHT, _MAX_WEIGHT),
+    "reward_eps": FieldSpec(float, high=_MAX_WEIGHT, **_POSITIVE),
+    "reward_progress": FieldSpec(float, -_MAX_WEIGHT, _MAX_WEIGHT),
+    "reward_contact": FieldSpec(float, 0.0, _MAX_WEIGHT),
+    "per_agent_reward": FieldSpec(bool),
+    "max_cycles": FieldSpec(int, 1, 10**9),
+    "state_occupancy": FieldSpec(bool),
+    "render_beams": FieldSpec(bool),
+}
+"""Type and range of every :class:`FlockConfig` field (one row per field; a test checks that
+the table and the dataclass name the same fields). ``docs/environment.md`` lists them."""
+
+
+def check_seed(seed: Any, name: str = "seed") -> int | None:
+    """``seed`` as a plain int, or None; an error naming ``name`` for anything else.
+
+    A seed is None (fresh OS entropy) or an integer >= 0 (numpy integers accepted, bools not:
+    ``True`` is almost always a mistake for ``1``).
+
+    Raises:
+        TypeError: not None and not an integer.
+        ValueError: a negative integer.
+    """
+    if seed is None:
+        return None
+    if _is_bool(seed) or not isinstance(seed, numbers.Integral):
+        raise TypeError(f"{name} must be None or an int >= 0, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"{name} must be None or an int >= 0, got {seed!r}")
+    return int(seed)

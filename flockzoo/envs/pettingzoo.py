@@ -12,8 +12,17 @@ Arguments:
     max_cycles (int, 1000): steps before truncation.
     render_mode (None | "rgb_array" | "human", None): what ``render()`` returns or shows.
     **options (Any): any :class:`flockzoo.config.FlockConfig` field, plus ``scenario_seed``,
-        ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``.
+        ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``; every
+        field is checked for type and range at construction (``FlockConfig.FIELD_SPECS``).
 
+* Reset: ``reset(seed=None, options=None)``. ``seed`` is None or an int >= 0 (else
+  ``TypeError``/``ValueError`` naming ``seed``). There are no reset options
+  (:data:`RESET_OPTIONS` is empty): unknown keys warn that they are ignored (PettingZoo's
+  conformance test passes one, so they cannot raise).
+* Actions: a dict with one action per live agent, each real numbers of shape (2,) (numpy
+  array, list, tuple or tensor), finite; strings, bools, complex or object data and tensors
+  that require grad raise ``ValueError`` naming the agent, before anything changes. The AEC
+  env checks each action at that agent's own ``step``.
 * Observation: ``Box(float32, (beams + 4,))``, index table in :mod:`flockzoo.task`.
 * Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max.
 * Reward: :func:`flockzoo.task.reward` (shared team reward by default).
@@ -29,6 +38,7 @@ Version history: v0 — first release.
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any, ClassVar
 
 import numpy as np
@@ -36,11 +46,17 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
 from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
 AgentID = str
+
+_REAL_KINDS = frozenset("fiu")
+"""numpy dtype kinds of real numbers (float, signed and unsigned int); bool is kind "b"."""
 
 
 class FlockParallelEnv(ParallelEnv):
@@ -93,6 +109,14 @@ class FlockParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict]]:
+        """Start an episode; ``seed`` None or an int >= 0; ``options``: none are defined
+        (unknown keys warn, see :func:`check_reset_options`).
+
+        Raises:
+            TypeError, ValueError: ``seed`` is not None or an int >= 0; ``options`` is not a
+                dict.
+        """
+        check_reset_options(options)
         obs = self.core.reset(seed=seed)[0].numpy()
         self.agents = list(self.possible_agents)
         observations = {a: obs[i] for i, a in enumerate(self.agents)}
@@ -133,18 +157,25 @@ class FlockParallelEnv(ParallelEnv):
     def _action_array(self, actions: dict[AgentID, Any]) -> np.ndarray:
         """Validate the action dict before anything changes; (n, 2) float32.
 
-        The common case (every live agent present, all well-formed) costs one conversion;
-        anything else takes the per-agent path that names the offending agent.
+        The common case (every live agent present, each action a real-valued numpy array)
+        costs one dtype look-up per agent and one conversion; anything else (lists, tensors,
+        missing or unknown agents, bad values) takes the per-agent path that names the
+        offending agent.
         """
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict of agent name -> action, got {type(actions)}")
         if len(actions) == len(self.possible_agents) and actions.keys() == self._index.keys():
+            values = [actions[a] for a in self.possible_agents]
             try:
-                out = np.asarray([actions[a] for a in self.possible_agents], dtype=np.float32)
-            except (TypeError, ValueError):
-                out = None
-            if out is not None and out.shape == (len(self.possible_agents), 2):
-                if np.isfinite(out).all():
+                kinds = {v.dtype.kind for v in values}  # numpy only: torch dtypes have no kind
+            except AttributeError:
+                kinds = None
+            if kinds is not None and kinds <= _REAL_KINDS:
+                try:
+                    out = np.asarray(values, dtype=np.float32)
+                except ValueError:  # ragged shapes
+                    out = None
+                if out is not None and out.shape == (len(values), 2) and np.isfinite(out).all():
                     return out
         return self._action_array_checked(actions)
 
@@ -156,15 +187,7 @@ class FlockParallelEnv(ParallelEnv):
                 raise ValueError(
                     f"unknown agent {name!r}: agents are robot_0 ... robot_{len(self._index) - 1}"
                 )
-            try:
-                array = np.asarray(value, dtype=np.float32)
-            except (TypeError, ValueError) as error:
-                raise ValueError(f"action of {name} is not numeric: {value!r}") from error
-            if array.shape != (2,):
-                raise ValueError(f"action of {name} must have shape (2,), got {array.shape}")
-            if not np.isfinite(array).all():
-                raise ValueError(f"action of {name} is not finite: {array.tolist()}")
-            out[index] = array
+            out[index] = check_action(name, value)
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"missing action for live agent(s) {missing}")
@@ -213,3 +236,93 @@ class FlockParallelEnv(ParallelEnv):
     def config(self) -> FlockConfig:
         """Every setting of this env (frozen)."""
         return self.core.config
+
+
+RESET_OPTIONS: tuple[str, ...] = ()
+"""Keys ``reset(options=...)`` understands: none. Everything about an episode is fixed at
+construction (scenario, population, config); only the seed varies per reset."""
+
+
+def check_reset_options(options: Any) -> None:
+    """Check ``reset(options=...)``: None or a dict; keys it does not know are reported.
+
+    Unknown keys warn rather than raise because PettingZoo's own conformance tests
+    (``api_test``, ``parallel_api_test``) call ``reset(options={"options": 1})`` and require
+    an env to accept it; a warning still tells a user that the option does nothing.
+
+    Raises:
+        TypeError: ``options`` is neither None nor a dict.
+    """
+    if options is None:
+        return
+    if not isinstance(options, dict):
+        raise TypeError(f"reset options must be None or a dict, got {type(options).__name__}")
+    unknown = sorted(map(repr, set(options) - set(RESET_OPTIONS)))
+    if unknown:
+        warnings.warn(
+            f"reset option(s) {', '.join(unknown)} ignored: flockzoo_v0 has no reset options; "
+            "pass settings (scenario, FlockConfig fields) when creating the env",
+            UserWarning,
+            stacklevel=3,
+        )
+
+
+def check_action(name: AgentID, value: Any) -> np.ndarray:
+    """One agent's action as a (2,) float32 array, or a ``ValueError`` naming the agent.
+
+    Accepted: real numbers (ints or floats) as a numpy array, list, tuple or tensor of shape
+    (2,), finite. Refused: strings, bools, complex or object data, tensors that track
+    gradients (call ``.detach()``; an env step is not differentiable), NaN and inf.
+    """
+    if isinstance(value, torch.Tensor):
+        if value.requires_grad:
+            raise ValueError(
+                f"action of {name} is a tensor that requires grad; pass tensor.detach() "
+                "(env steps are not differentiable)"
+            )
+        if value.dtype == torch.bool or value.is_complex():
+            raise ValueError(f"action of {name} must hold real numbers, got dtype {value.dtype}")
+        value = value.cpu().numpy()
+    elif isinstance(value, str | bytes):
+        raise ValueError(f"action of {name} is not numeric: {value!r}")
+    elif isinstance(value, list | tuple) and any(
+        isinstance(x, bool | np.bool_ | str | bytes) for x in value
+    ):
+        raise ValueError(f"action of {name} must hold real numbers, got {value!r}")
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"action of {name} is not numeric: {value!r}") from error
+    if array.dtype.kind not in "fiu":
+        raise ValueError(
+            f"action of {name} is not numeric: {value!r} (dtype {array.dtype}); actions are "
+            "real numbers in [-1, 1]"
+        )
+    if array.shape != (2,):
+        raise ValueError(f"action of {name} must have shape (2,), got {array.shape}")
+    array = array.astype(np.float32)
+    if not np.isfinite(array).all():
+        raise ValueError(f"action of {name} is not finite: {array.tolist()}")
+    return array
+
+
+class FlockAECEnv(parallel_to_aec_wrapper):
+    """The AEC view of :class:`FlockParallelEnv` (what ``flockzoo.env(...)`` wraps).
+
+    PettingZoo's converter buffers each agent's action and hands the batch to the parallel env
+    after the last agent, so a bad action would only fail there, blamed on a later agent, and
+    stay buffered. This subclass checks every action at its own agent's step, with the same
+    rule as the parallel env (:func:`check_action`), before buffering it; a refused action
+    leaves the env as it was, and the same agent can step again.
+    """
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if action is not None or not (self.terminations[agent] or self.truncations[agent]):
+            action = check_action(agent, action)
+        super().step(action)
+
+
+def aec_env(parallel: FlockParallelEnv) -> OrderEnforcingWrapper:
+    """``parallel`` as an AEC env that checks each action at its own agent's step."""
+    return OrderEnforcingWrapper(FlockAECEnv(parallel))
