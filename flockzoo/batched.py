@@ -111,6 +111,9 @@ class BatchedFlock:
         self.scenario = scenarios.make(
             scenario, n_agents=n_agents, seed=scenario_seed, robot_radius=self.config.robot_radius
         )
+        self.scenario.check_resolution(
+            self.config.max_linear_speed * self.config.dt, torch.finfo(dtype).eps
+        )
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)

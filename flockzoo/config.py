@@ -163,7 +163,8 @@ class FieldSpec:
             return "a bool (True or False)"
         left = "(" if self.low_open else "["
         right = ")" if self.high_open else "]"
-        return f"{'an int' if self.kind is int else 'a float'} in {left}{self.low:g}, {self.high:g}{right}"
+        kind = "an int" if self.kind is int else "a float"
+        return f"{kind} in {left}{self.low:g}, {self.high:g}{right}"
 
     def check(self, name: str, value: Any) -> Any:
         """``value`` as a plain ``bool``/``int``/``float``, or an error naming ``name``.

@@ -11,14 +11,21 @@ from flockzoo.geometry.packing import (
     grid_cells,
     spawn_pitch,
 )
-from flockzoo.geometry.scenario import DEFAULT_ROBOT_RADIUS, Scenario
+from flockzoo.geometry.scenario import (
+    DEFAULT_ROBOT_RADIUS,
+    RESOLUTION_FRACTION,
+    Scenario,
+    check_geometry,
+)
 from flockzoo.geometry.segments import polygon_segments, ring_segments
 
 __all__ = [
     "DEFAULT_CLEARANCE",
     "DEFAULT_JITTER",
     "DEFAULT_ROBOT_RADIUS",
+    "RESOLUTION_FRACTION",
     "Scenario",
+    "check_geometry",
     "grid_cells",
     "polygon_segments",
     "ring_segments",

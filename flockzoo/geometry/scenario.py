@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+import shapely.errors
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
 from shapely.ops import unary_union
 
@@ -39,6 +40,35 @@ compute ``Scenario.max_agents`` when it is not given."""
 
 _AREA_TOL = 1e-9
 """Relative area [m^2 per m^2] below which a difference of polygons counts as round-off."""
+
+RESOLUTION_FRACTION = 0.01
+"""Coarsest allowed position resolution, as a fraction of one step (``max_linear_speed * dt``):
+the simulation's float spacing at the scenario's farthest coordinate from the origin must be at
+most this (see :meth:`Scenario.check_resolution`). In float32 and with the TurtleBot3 defaults
+(a 0.022 m step) that allows coordinates below 2048 m in magnitude."""
+
+
+def check_geometry(geometry: Any, what: str) -> None:
+    """Refuse non-finite coordinates and invalid polygons, naming ``what`` and the problem.
+
+    Run before any shapely set operation: GEOS raises its own, unhelpful exceptions (or
+    silently gives nonsense) on NaN coordinates and self-intersecting rings.
+
+    Raises:
+        ValueError: a NaN or infinite coordinate; an invalid (e.g. self-intersecting) polygon.
+    """
+    coords = shapely.get_coordinates(geometry)
+    bad = ~np.isfinite(coords).all(axis=1)
+    if bad.any():
+        raise ValueError(
+            f"{what} has a non-finite coordinate (NaN or inf): vertex {int(np.argmax(bad))} is "
+            f"{tuple(coords[bad][0].tolist())}"
+        )
+    if isinstance(geometry, Polygon | MultiPolygon) and not geometry.is_valid:
+        raise ValueError(
+            f"{what} is an invalid polygon: {shapely.is_valid_reason(geometry)} (rings must "
+            "not cross themselves or each other; shapely.make_valid can repair it)"
+        )
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -96,6 +126,20 @@ class Scenario:
                 f"got {type(self.obstacles).__name__}"
             )
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        try:
+            self._check_all()
+        except shapely.errors.ShapelyError as exc:  # a safety net: GEOS failing on odd input
+            raise ValueError(f"scenario {self.name!r}: geometry operation failed: {exc}") from exc
+
+    def _check_all(self) -> None:
+        for what, geometry in (
+            ("arena", self.arena),
+            *((f"obstacle {i}", o) for i, o in enumerate(self.obstacles)),
+            ("path", self.path),
+            ("spawn_region", self.spawn_region),
+        ):
+            if isinstance(geometry, shapely.Geometry):
+                check_geometry(geometry, f"scenario {self.name!r}: {what}")
         self._check_arena()
         self._check_obstacles()
         free = self.arena.difference(unary_union(self.obstacles)) if self.obstacles else self.arena
@@ -299,6 +343,40 @@ class Scenario:
         return self._cache[key]
 
     # ------------------------------------------------------------------------- validation
+
+    def check_resolution(
+        self, step_length: float, eps: float = float(np.finfo(np.float32).eps)
+    ) -> None:
+        """Refuse a scenario so far from the origin that positions cannot resolve one step.
+
+        Positions are simulated in the file's own frame, in float32 by default. Far from the
+        origin float spacing grows (0.06 m at 1e6 m): robots stop moving or every step
+        looks like a contact. This refuses the scenario when the spacing at its farthest
+        coordinate (``eps * 2**floor(log2(max|coordinate|))``) exceeds :data:`RESOLUTION_FRACTION` of
+        ``step_length`` (``max_linear_speed * dt``).
+
+        Args:
+            step_length: the longest distance [m] a robot moves in one step.
+            eps: machine epsilon of the simulation's dtype (``torch.finfo(dtype).eps``).
+
+        Raises:
+            ValueError: the coordinates are too far from the origin; the message says how far
+                is allowed.
+        """
+        far = max(abs(v) for v in self.bounds)
+        allowed = RESOLUTION_FRACTION * step_length
+        # the spacing of binary floats in [2^k, 2^(k+1)) is eps * 2^k
+        spacing = eps * 2.0 ** math.floor(math.log2(far)) if far > 0 else 0.0
+        if spacing > allowed:
+            limit = 2.0 ** (math.floor(math.log2(allowed / eps)) + 1)
+            raise ValueError(
+                f"scenario {self.name!r}: coordinates reach {far:.4g} m from the origin, where "
+                f"positions are spaced {spacing:.3g} m apart, more than "
+                f"{RESOLUTION_FRACTION:.0%} of one step ({step_length:.4g} m = "
+                f"max_linear_speed * dt); keep every coordinate below {limit:g} m in magnitude "
+                "(translate the map, e.g. with shapely.affinity.translate) or simulate in "
+                "float64 (dtype=torch.float64)"
+            )
 
     def validate(
         self, n_agents: int, robot_radius: float, clearance: float = DEFAULT_CLEARANCE

@@ -18,6 +18,11 @@ default goal radius).
 
 Both produce a :class:`~flockzoo.geometry.Scenario`, which validates the geometry; the loaders
 add errors about the file's structure that name the offending feature index.
+
+Files are untrusted input. Only regular files are read (a FIFO or device, also behind a
+symlink, is refused before it is opened), at most :data:`MAX_FILE_BYTES`, nested at most
+:data:`MAX_NESTING` levels deep; undecodable text, bad JSON/WKT, non-finite coordinates and
+invalid polygons raise ``ValueError`` naming the file.
 """
 
 from __future__ import annotations
@@ -26,16 +31,18 @@ import json
 import math
 import numbers
 import os
+import stat
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import shapely
 import shapely.errors
 import shapely.wkt
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box, shape
 from shapely.ops import unary_union
 
-from flockzoo.geometry import Scenario
+from flockzoo.geometry import Scenario, check_geometry
 
 DEFAULT_GOAL_RADIUS = 1.0
 """Goal radius [m] of a file that does not give one."""
@@ -45,6 +52,87 @@ DEFAULT_SPAWN_HALF_SIZE = 1.5
 unobstructed)."""
 
 _ROLES = ("arena", "obstacle", "path", "spawn")
+
+MAX_FILE_BYTES = 16 * 2**20
+"""Largest scenario file read [bytes] (16 MiB); a hand-drawn map is a few kB, and a larger file
+is refused before it is read rather than filling memory."""
+
+MAX_NESTING = 32
+"""Deepest nesting of JSON arrays/objects or WKT parentheses accepted (a GeoJSON
+FeatureCollection needs 7); deeper input is refused instead of exhausting the parser's stack."""
+
+
+def read_scenario_text(path: str | os.PathLike[str]) -> str:
+    """The text of a scenario file, read safely (the checks are in the module docstring).
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: not a regular file; larger than :data:`MAX_FILE_BYTES`; not UTF-8 text.
+        OSError: the file cannot be opened (e.g. no permission); the message names it.
+    """
+    source = os.fspath(path)
+    info = os.stat(source)  # follows symlinks: a link to /dev/zero is a character device
+    if not stat.S_ISREG(info.st_mode):
+        raise ValueError(f"{source}: not a regular file (a directory, FIFO, socket or device)")
+    if info.st_size > MAX_FILE_BYTES:
+        raise ValueError(
+            f"{source}: {info.st_size} bytes, larger than the {MAX_FILE_BYTES} bytes "
+            "(MAX_FILE_BYTES) a scenario file may have"
+        )
+    # O_NONBLOCK: if the path was swapped for a FIFO since the stat, open must not block
+    fd = os.open(source, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    with os.fdopen(fd, "rb") as handle:
+        if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
+            raise ValueError(f"{source}: not a regular file (it changed while being opened)")
+        data = handle.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise ValueError(
+            f"{source}: larger than the {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES) allowed"
+        )
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8"
+        ) from exc
+
+
+def _parse_json(text: str, source: str) -> Any:
+    def refuse_constant(name: str) -> None:
+        raise ValueError(f"non-finite number {name} (JSON has no NaN or Infinity)")
+
+    try:
+        data = json.loads(text, parse_constant=refuse_constant)
+    except RecursionError as exc:
+        raise ValueError(f"{source}: nested deeper than {MAX_NESTING} levels") from exc
+    except ValueError as exc:  # json.JSONDecodeError and the checks above
+        raise ValueError(f"{source}: not valid JSON: {exc}") from exc
+    stack = [(data, 1)]
+    while stack:  # iterative: the depth check itself must not recurse
+        value, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise ValueError(f"{source}: nested deeper than {MAX_NESTING} levels")
+        children = value.values() if isinstance(value, dict) else value
+        if isinstance(value, dict | list):
+            stack.extend((child, depth + 1) for child in children if isinstance(child, dict | list))
+    return data
+
+
+def _check_wkt_nesting(text: str, source: str) -> None:
+    # WKT has no strings, so every parenthesis counts; numpy keeps a 16 MiB scan fast
+    chars = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    depth = np.cumsum((chars == ord("(")).astype(np.int32) - (chars == ord(")")))
+    if depth.size and int(depth.max()) > MAX_NESTING:
+        raise ValueError(f"{source}: nested deeper than {MAX_NESTING} levels")
+
+
+def _check_free_space_inputs(
+    arena: Polygon, obstacles: list[Polygon] | tuple[Polygon, ...], source: str
+) -> None:
+    """Check arena and obstacles before the default spawn region is cut out of them."""
+    check_geometry(arena, f"{source}: arena")
+    for i, obstacle in enumerate(obstacles):
+        check_geometry(obstacle, f"{source}: obstacle {i}")
 
 
 def default_spawn_region(
@@ -87,10 +175,7 @@ def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scena
             spawn; a bad goal radius; or any geometry problem :class:`Scenario` reports.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+    data = _parse_json(read_scenario_text(path), str(path))
     return scenario_from_geojson(data, name=name, source=str(path), default_name=path.stem)
 
 
@@ -159,6 +244,8 @@ def scenario_from_geojson(
         spawn_index, spawn, _ = found["spawn"][0]
         _expect(spawn, Polygon, f"{source}: feature {spawn_index} (spawn)")
     else:
+        _check_free_space_inputs(arena, obstacles, source)
+        check_geometry(line, f"{source}: feature {path_index} (path)")
         spawn = default_spawn_region(arena, tuple(obstacles), Point(line.coords[0]))
 
     goal_radius = _goal_radius(top, arena_props, source)
@@ -190,8 +277,10 @@ def load_wkt(
     """
     path = Path(path)
     source = str(path)
+    text = read_scenario_text(path)
+    _check_wkt_nesting(text, source)
     try:
-        collection = shapely.force_2d(shapely.wkt.loads(path.read_text(encoding="utf-8")))
+        collection = shapely.force_2d(shapely.wkt.loads(text))
     except shapely.errors.ShapelyError as exc:
         raise ValueError(f"{source}: not valid WKT: {exc}") from exc
     if collection.geom_type != "GeometryCollection":
@@ -213,6 +302,8 @@ def load_wkt(
     if len(lines) != 1:
         raise ValueError(f"{source}: need exactly one LINESTRING (the path), got {len(lines)}")
     arena, obstacles = polygons[0], tuple(polygons[1:])
+    _check_free_space_inputs(arena, obstacles, source)
+    check_geometry(lines[0], f"{source}: path")
     spawn = default_spawn_region(arena, obstacles, Point(lines[0].coords[0]))
     try:
         return Scenario(
