@@ -2,7 +2,8 @@
 
 ``flockzoo.parallel_env(...)`` returns the PettingZoo ``ParallelEnv``; ``flockzoo.env(...)`` the
 AEC version with the same arguments; :class:`flockzoo.batched.BatchedFlock` steps many worlds
-as tensors.
+as tensors. ``flockzoo.scenarios``, ``flockzoo.geometry`` and the other core submodules are
+attributes of the package (imported on first use).
 """
 
 from __future__ import annotations
@@ -14,6 +15,24 @@ __version__ = "0.1.0"
 __all__ = ["FlockConfig", "__version__", "env", "parallel_env"]
 
 from flockzoo.config import FlockConfig
+
+_SUBMODULES = frozenset(
+    {"baselines", "batched", "geometry", "metrics", "render", "scenarios", "task"}
+)
+"""Submodules reachable as attributes after ``import flockzoo`` (``flockzoo.scenarios.names()``),
+imported on first access so that ``import flockzoo`` itself stays light."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"flockzoo.{name}")
+    raise AttributeError(f"module 'flockzoo' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_SUBMODULES})
 
 
 def parallel_env(

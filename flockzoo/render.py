@@ -25,6 +25,7 @@ The scenario is used by duck typing: any object with ``arena`` (shapely Polygon)
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -45,6 +46,10 @@ __all__ = [
 ]
 
 _INSTALL_HINT = 'pip install "flockzoo[render]"'
+
+_NON_INTERACTIVE_BACKENDS = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
+"""matplotlib's built-in backends that draw no window (``agg`` is its fallback without a
+display)."""
 
 MARGIN = 0.03
 """Blank border around the scenario bounds, as a fraction of their longest side."""
@@ -279,6 +284,10 @@ class HumanViewer:
     The first :meth:`show` opens the window (interactive mode) and creates one image artist;
     later calls only swap its pixels, so showing a frame costs a redraw, not a new plot.
     Closing the window by hand is fine: the next :meth:`show` opens a new one.
+
+    Without a display matplotlib falls back to a non-interactive backend (``agg``) and no
+    window can appear; the first :meth:`show` then warns once (``UserWarning``) and points to
+    ``render_mode="rgb_array"``, which returns the frames instead.
     """
 
     def __init__(self, title: str = "flockzoo", pause: float = 1e-3) -> None:
@@ -292,6 +301,7 @@ class HumanViewer:
         self._plt: Any = None
         self._fig: Any = None
         self._image: Any = None
+        self._warned_headless = False
 
     def _open(self, frame: np.ndarray) -> None:
         try:
@@ -299,6 +309,17 @@ class HumanViewer:
         except ImportError as err:  # pragma: no cover - depends on the environment
             raise ImportError(f"the human viewer needs matplotlib: {_INSTALL_HINT}") from err
         self._plt = plt
+        backend = plt.get_backend()
+        if backend.lower() in _NON_INTERACTIVE_BACKENDS and not self._warned_headless:
+            self._warned_headless = True
+            warnings.warn(
+                f"render_mode='human' shows nothing: matplotlib uses the non-interactive "
+                f"backend {backend!r} (no display found). To get frames, create the env with "
+                "render_mode='rgb_array' (render() returns them; flockzoo.render.save_gif "
+                "writes a GIF), or run where a display is available.",
+                UserWarning,
+                stacklevel=4,
+            )
         plt.ion()
         height, width = frame.shape[:2]
         dpi = 100

@@ -352,8 +352,8 @@ class Scenario:
         Positions are simulated in the file's own frame, in float32 by default. Far from the
         origin float spacing grows (0.06 m at 1e6 m): robots stop moving or every step
         looks like a contact. This refuses the scenario when the spacing at its farthest
-        coordinate (``eps * 2**floor(log2(max|coordinate|))``) exceeds :data:`RESOLUTION_FRACTION` of
-        ``step_length`` (``max_linear_speed * dt``).
+        coordinate (``eps * 2**floor(log2(max|coordinate|))``) exceeds
+        :data:`RESOLUTION_FRACTION` of ``step_length`` (``max_linear_speed * dt``).
 
         Args:
             step_length: the longest distance [m] a robot moves in one step.
