@@ -148,7 +148,9 @@ class FieldSpec:
     ``1``), ints real integers (not ``True``, not ``2.0``), floats real numbers (ints accepted,
     not strings, not bools, never NaN or inf). ``low``/``high`` bound numbers; ``low_open`` /
     ``high_open`` make a bound exclusive. Every number has a finite upper bound so that no
-    setting can overflow float32 arithmetic in the simulation.
+    setting can overflow float32 arithmetic in the simulation, and every quantity the
+    simulation divides by (speeds, ranges, ``dt``, ``reward_eps``) a small positive lower bound
+    instead of just ``> 0``, so that it cannot underflow to zero in float32.
     """
 
     kind: type
@@ -206,7 +208,6 @@ def _is_bool(value: Any) -> bool:
     return kind is bool or (kind.__module__ == "numpy" and kind.__name__ in ("bool", "bool_"))
 
 
-_POSITIVE = {"low": 0.0, "low_open": True}
 _MAX_LENGTH = 1e4
 """Upper bound [m] of every length and range: 10 km, far beyond any arena flockzoo simulates in
 float32 (see ``docs/scenarios.md``, coordinates far from the origin), and far below overflow."""
@@ -216,26 +217,26 @@ _MAX_WEIGHT = 1e6
 """Upper bound of every reward constant and gain (magnitude)."""
 
 FIELD_SPECS: dict[str, FieldSpec] = {
-    "robot_radius": FieldSpec(float, high=10.0, **_POSITIVE),
-    "max_linear_speed": FieldSpec(float, high=_MAX_SPEED, **_POSITIVE),
-    "max_angular_speed": FieldSpec(float, high=10 * _MAX_SPEED, **_POSITIVE),
-    "dt": FieldSpec(float, high=10.0, **_POSITIVE),
+    "robot_radius": FieldSpec(float, 1e-3, 10.0),
+    "max_linear_speed": FieldSpec(float, 1e-3, _MAX_SPEED),
+    "max_angular_speed": FieldSpec(float, 1e-3, 10 * _MAX_SPEED),
+    "dt": FieldSpec(float, 1e-4, 10.0),
     "cruise_speed": FieldSpec(float, 0.0, _MAX_SPEED),
     "heading_gain": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "contact_turn_spread": FieldSpec(float, 0.0, math.pi, high_open=True),
     "lidar_beams": FieldSpec(int, 1, 4096),
     "lidar_range_min": FieldSpec(float, 0.0, _MAX_LENGTH),
-    "lidar_range_max": FieldSpec(float, high=_MAX_LENGTH, **_POSITIVE),
+    "lidar_range_max": FieldSpec(float, 1e-3, _MAX_LENGTH),
     "lidar_noise_std": FieldSpec(float, 0.0, _MAX_LENGTH),
     "lidar_dropout": FieldSpec(float, 0.0, 1.0, high_open=True),
-    "neighbour_range": FieldSpec(float, high=_MAX_LENGTH, **_POSITIVE),
+    "neighbour_range": FieldSpec(float, 1e-3, _MAX_LENGTH),
     "neighbour_spacing": FieldSpec(float, 0.0, _MAX_LENGTH),
     "neighbour_gain": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "reward_r0": FieldSpec(float, -_MAX_WEIGHT, _MAX_WEIGHT),
     "reward_alpha": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "reward_beta": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "reward_max": FieldSpec(float, -_MAX_WEIGHT, _MAX_WEIGHT),
-    "reward_eps": FieldSpec(float, high=_MAX_WEIGHT, **_POSITIVE),
+    "reward_eps": FieldSpec(float, 1e-6, _MAX_WEIGHT),
     "reward_progress": FieldSpec(float, -_MAX_WEIGHT, _MAX_WEIGHT),
     "reward_contact": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "per_agent_reward": FieldSpec(bool),

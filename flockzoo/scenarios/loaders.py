@@ -246,7 +246,7 @@ def scenario_from_geojson(
     else:
         _check_free_space_inputs(arena, obstacles, source)
         check_geometry(line, f"{source}: feature {path_index} (path)")
-        spawn = default_spawn_region(arena, tuple(obstacles), Point(line.coords[0]))
+        spawn = _default_spawn(arena, tuple(obstacles), Point(line.coords[0]), source)
 
     goal_radius = _goal_radius(top, arena_props, source)
     scenario_name = name or top.get("name") or data.get("name") or default_name
@@ -304,7 +304,7 @@ def load_wkt(
     arena, obstacles = polygons[0], tuple(polygons[1:])
     _check_free_space_inputs(arena, obstacles, source)
     check_geometry(lines[0], f"{source}: path")
-    spawn = default_spawn_region(arena, obstacles, Point(lines[0].coords[0]))
+    spawn = _default_spawn(arena, obstacles, Point(lines[0].coords[0]), source)
     try:
         return Scenario(
             name=name or path.stem,
@@ -314,6 +314,15 @@ def load_wkt(
             spawn_region=spawn,
             goal_radius=goal_radius,
         )
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from exc
+
+
+def _default_spawn(
+    arena: Polygon, obstacles: tuple[Polygon, ...], start: Point, source: str
+) -> Polygon:
+    try:
+        return default_spawn_region(arena, obstacles, start)
     except ValueError as exc:
         raise ValueError(f"{source}: {exc}") from exc
 
