@@ -340,7 +340,7 @@ def test_missing_file_is_file_not_found(tmp_path):
         ("nan.geojson", '{"type": "FeatureCollection", "x": NaN}', "non-finite number NaN"),
         ("bad.geojson", "{not json", "not valid JSON"),
         ("bad.wkt", "POLYGON((0 0, 1", "not valid WKT"),
-        ("bow.geojson", collection(BOW_TIE), "arena is an invalid polygon: Self-intersection"),
+        ("bow.geojson", collection(BOW_TIE), "arena is invalid: Self-intersection"),
         (
             "inf.geojson",
             json.dumps(collection(SQUARE)).replace("20.0", "1e999", 1),
@@ -349,7 +349,7 @@ def test_missing_file_is_file_not_found(tmp_path):
         (
             "bow.wkt",
             "GEOMETRYCOLLECTION(POLYGON((0 0, 20 10, 20 0, 0 10, 0 0)), LINESTRING(2 5, 18 5))",
-            "arena is an invalid polygon",
+            "arena is invalid",
         ),
     ],
 )
@@ -363,14 +363,14 @@ def test_bad_file_content_names_file_and_problem(tmp_path, name, content, messag
 def test_scenario_from_python_objects_refuses_nan_and_self_intersection():
     path = LineString([(2, 5), (18, 5)])
     spawn = box(1, 4, 3, 6)
-    with pytest.raises(ValueError, match="arena is an invalid polygon: Self-intersection"):
+    with pytest.raises(ValueError, match="arena polygon is invalid: Self-intersection"):
         Scenario("bow", Polygon(BOW_TIE), (), path, spawn, 1.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # shapely warns building a NaN ring
         nan_arena = Polygon([(0, 0), (20, math.nan), (20, 10), (0, 10)])
     with pytest.raises(ValueError, match="arena has a non-finite coordinate"):
         Scenario("nan", nan_arena, (), path, spawn, 1.0)
-    with pytest.raises(ValueError, match="obstacle 0 is an invalid polygon"):
+    with pytest.raises(ValueError, match="obstacle 0 is invalid"):
         Scenario(
             "bow", box(0, 0, 20, 10), (Polygon([(5, 1), (7, 3), (7, 1), (5, 3)]),), path, spawn, 1.0
         )

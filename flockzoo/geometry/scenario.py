@@ -48,11 +48,12 @@ most this (see :meth:`Scenario.check_resolution`). In float32 and with the Turtl
 (a 0.022 m step) that allows coordinates below 2048 m in magnitude."""
 
 
-def check_geometry(geometry: Any, what: str) -> None:
+def check_geometry(geometry: Any, what: str, validity: bool = True) -> None:
     """Refuse non-finite coordinates and invalid polygons, naming ``what`` and the problem.
 
     Run before any shapely set operation: GEOS raises its own, unhelpful exceptions (or
-    silently gives nonsense) on NaN coordinates and self-intersecting rings.
+    silently gives nonsense) on NaN coordinates and self-intersecting rings. ``validity=False``
+    checks the coordinates only.
 
     Raises:
         ValueError: a NaN or infinite coordinate; an invalid (e.g. self-intersecting) polygon.
@@ -64,9 +65,9 @@ def check_geometry(geometry: Any, what: str) -> None:
             f"{what} has a non-finite coordinate (NaN or inf): vertex {int(np.argmax(bad))} is "
             f"{tuple(coords[bad][0].tolist())}"
         )
-    if isinstance(geometry, Polygon | MultiPolygon) and not geometry.is_valid:
+    if validity and isinstance(geometry, Polygon | MultiPolygon) and not geometry.is_valid:
         raise ValueError(
-            f"{what} is an invalid polygon: {shapely.is_valid_reason(geometry)} (rings must "
+            f"{what} is invalid: {shapely.is_valid_reason(geometry)} (a polygon's rings must "
             "not cross themselves or each other; shapely.make_valid can repair it)"
         )
 
@@ -138,8 +139,8 @@ class Scenario:
             ("path", self.path),
             ("spawn_region", self.spawn_region),
         ):
-            if isinstance(geometry, shapely.Geometry):
-                check_geometry(geometry, f"scenario {self.name!r}: {what}")
+            if isinstance(geometry, shapely.Geometry):  # validity: the _check_* below
+                check_geometry(geometry, f"scenario {self.name!r}: {what}", validity=False)
         self._check_arena()
         self._check_obstacles()
         free = self.arena.difference(unary_union(self.obstacles)) if self.obstacles else self.arena
