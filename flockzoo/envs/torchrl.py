@@ -27,9 +27,15 @@ import os
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict import TensorDict, TensorDictBase
+    from torchrl.data import Bounded, Categorical, Composite, Unbounded
+    from torchrl.envs import EnvBase
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.envs.torchrl (the TorchRL env)", error) from error
 
 from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.geometry import Scenario

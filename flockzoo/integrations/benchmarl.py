@@ -59,10 +59,16 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torchrl.collectors
-from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Composite
-from torchrl.envs import EnvBase, FlattenObservation, RewardScaling, Transform
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    import torchrl.collectors
+    from tensordict import TensorDict, TensorDictBase
+    from torchrl.data import Composite
+    from torchrl.envs import EnvBase, FlattenObservation, RewardScaling, Transform
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.integrations.benchmarl", error) from error
 
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 

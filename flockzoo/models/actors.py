@@ -19,8 +19,14 @@ import math
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict.nn import TensorDictModule
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.models", error) from error
 
 from flockzoo.models.lenet import (
     DENSE,

@@ -9,8 +9,14 @@ convolutions see (pose, action) pairs of neighbouring grid cells together.
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict.nn import TensorDictModule
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.models", error) from error
 
 from flockzoo.models.actors import ACTION_DIM, ACTION_KEY, STATE_KEY, DeviceLike
 from flockzoo.models.lenet import (

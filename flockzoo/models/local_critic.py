@@ -14,8 +14,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict.nn import TensorDictModule
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.models", error) from error
 
 from flockzoo.models.actors import ACTION_DIM, ACTION_KEY, OBS_KEY, DeviceLike, mlp_layers
 from flockzoo.models.critics import ROBOT_VALUE_KEY

@@ -11,13 +11,19 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.data.replay_buffers import RandomSampler
-from torchrl.modules import AdditiveGaussianModule
-from torchrl.objectives import DDPGLoss, SoftUpdate
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict import TensorDictBase
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.collectors import Collector, MultiSyncCollector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import RandomSampler
+    from torchrl.modules import AdditiveGaussianModule
+    from torchrl.objectives import DDPGLoss, SoftUpdate
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.models import (

@@ -29,8 +29,14 @@ from collections.abc import Iterator
 from contextlib import ExitStack
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict import TensorDictBase
+    from tensordict.nn import TensorDictSequential
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.training.distributed", error) from error
 
 from flockzoo._ray import ray_session
 from flockzoo.envs.torchrl import FlockingEnv

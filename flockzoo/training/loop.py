@@ -24,9 +24,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
-from torchrl.data import ReplayBuffer
-from torchrl.modules import AdditiveGaussianModule
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict import TensorDictBase
+    from torchrl.data import ReplayBuffer
+    from torchrl.modules import AdditiveGaussianModule
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.training import builders

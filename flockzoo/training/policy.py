@@ -5,8 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
+
+from flockzoo._extras import missing_train_extra
+
+try:
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+except ImportError as error:  # the 'train' extra
+    raise missing_train_extra("flockzoo.training.policy (trained checkpoints)", error) from error
 
 from flockzoo.envs.torchrl import GROUP
 from flockzoo.task import ObservationLayout
