@@ -28,7 +28,7 @@ EXAMPLES = sorted(p.name for p in EXAMPLES_DIR.glob("*.py"))
 TIMEOUT_S = 300
 """Per example; a tiny run takes 4-15 s on 2 idle cores, far more on a loaded machine."""
 
-OPTIONAL_DEPENDENCY = {"benchmarl_experiment.py": "benchmarl"}
+OPTIONAL_DEPENDENCY = {"benchmarl_experiment.py": "benchmarl", "agilerl_maddpg.py": "agilerl"}
 """Examples that need a package flockzoo does not require: skipped when it is missing."""
 
 EXTRA_ARGS = {"random_rollout.py": ["--render"]}
@@ -70,6 +70,11 @@ EXPECT = {
     ),
     # written by another helper; its folder name is BenchMARL's, so only the metrics are checked
     "benchmarl_experiment.py": Expect(metrics=("reward", "alignment", "polarization")),
+    # AgileRL pins tensordict 0.13 and lives in its own venv (docs/getting-started.md): skipped here
+    "agilerl_maddpg.py": Expect(
+        files=("agilerl_maddpg.pt",),
+        metrics=("episode_return", "success_rate", "alignment", "collisions_per_robot_minute"),
+    ),
     "exported_policy_inference.py": Expect(
         files=("actor.pt",), metrics=("mean_alignment", "us_per_step")
     ),
