@@ -1,7 +1,8 @@
 """``flockzoo`` command line.
 
 * ``flockzoo train``     DDPG on a scenario (every :class:`~flockzoo.training.TrainConfig`
-  field is a flag), ``--resume RUN_DIR`` continues an interrupted run exactly.
+  field is a flag), ``--resume RUN_DIR`` continues an interrupted run exactly, ``--resume
+  RUN_DIR --epochs N`` extends a finished one; one line per epoch as it ends.
 * ``flockzoo evaluate``  a checkpoint or a scripted policy -> metrics table (markdown).
 * ``flockzoo sweep``     scripted policies (and checkpoints) x scenarios x population sizes
   x seeds -> table.csv / table.md with 95% CIs, bar charts, trajectories, one GIF per policy.
@@ -83,6 +84,8 @@ def _add_checkpoint_option(parser: argparse.ArgumentParser, help_text: str) -> N
 
 
 def _add_train_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per TrainConfig field. Defaults are left out of the namespace (SUPPRESS), so
+    ``_train`` knows which flags were given (a resumed run accepts only --epochs/--progress)."""
     from flockzoo.training.config import TrainConfig
 
     docs = field_docs(TrainConfig)
@@ -91,63 +94,135 @@ def _add_train_flags(parser: argparse.ArgumentParser) -> None:
         flag = "--" + f.name.replace("_", "-")
         default = getattr(defaults, f.name)
         help_text = docs.get(f.name, "")
+        common = {"dest": f.name, "default": argparse.SUPPRESS}
         if f.name == "env_options":
             _add_env_option(parser, help_text)
+            parser._actions[-1].default = argparse.SUPPRESS
         elif isinstance(default, bool):
             parser.add_argument(
                 flag,
-                dest=f.name,
                 action=argparse.BooleanOptionalAction,
-                default=default,
-                help=help_text,
+                help=f"{help_text} (default: {default})",
+                **common,
             )
         elif isinstance(default, tuple):
+            shown = " ".join(map(str, default)) or "none"
             parser.add_argument(
-                flag, dest=f.name, type=int, nargs="+", default=list(default), help=help_text
-            )
+                flag, type=int, nargs="*" if not default else "+",
+                help=f"{help_text} (default: {shown})", **common,
+            )  # fmt: skip
         elif default is None:  # optional fields: buffer_size (int), init_actor (path)
             kind = int if f.name == "buffer_size" else str
-            parser.add_argument(flag, dest=f.name, type=kind, default=None, help=help_text)
+            parser.add_argument(flag, type=kind, help=help_text, **common)
         else:
             parser.add_argument(
-                flag,
-                dest=f.name,
-                type=type(default),
-                default=default,
-                help=f"{help_text} (default: {default})",
+                flag, type=type(default), help=f"{help_text} (default: {default})", **common
             )
     parser.add_argument(
         "--resume",
         metavar="RUN_DIR",
         default=None,
-        help="continue the interrupted run in RUN_DIR with its saved config",
+        help="continue the run in RUN_DIR with its saved config (after Ctrl-C or a crash); "
+        "with --epochs N, extend it to N epochs in all",
     )
+
+
+RESUME_FLAGS = ("epochs", "progress")
+"""TrainConfig flags a resumed run accepts (the rest come from the run's config.json)."""
 
 
 def _train(args: argparse.Namespace) -> int:
     from flockzoo.training import TrainConfig, train
+    from flockzoo.training.checkpoint import latest_epoch, load_run_config
+    from flockzoo.training.loop import TrainingInterrupted
 
-    if args.resume:
-        result = train(TrainConfig(), resume=args.resume)
-    else:
-        values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)}
-        values["env_options"] = dict(values["env_options"])
-        values["actor_hidden"] = tuple(values["actor_hidden"])
-        result = train(TrainConfig(**values))
-    rows = result.rows
-    if rows:
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+             if hasattr(args, f.name)}  # fmt: skip
+    printer = EpochPrinter()
+    try:
+        if args.resume:
+            other = sorted(set(given) - set(RESUME_FLAGS))
+            if other:
+                flags = ", ".join("--" + k.replace("_", "-") for k in other)
+                raise ValueError(
+                    f"--resume continues {args.resume} with its saved config.json; {flags} "
+                    "cannot be changed (only --epochs N, to extend the run, and --[no-]progress)"
+                )
+            saved = load_run_config(Path(args.resume))
+            done = (latest_epoch(Path(args.resume)) or -1) + 1
+            target = given.get("epochs", saved.epochs)
+            if done and done >= target and "epochs" not in given:
+                print(
+                    f"{args.resume} is complete: {done} of {saved.epochs} epochs trained. To "
+                    f"train longer, extend it: flockzoo train --resume {args.resume} --epochs N "
+                    f"(N > {done})"
+                )
+                return 0
+            if done and done >= target:
+                raise ValueError(
+                    f"--epochs {target}: {args.resume} has already trained {done} epochs; "
+                    f"give a larger N to extend it"
+                )
+            result = train(
+                saved, resume=args.resume, epochs=given.get("epochs"),
+                progress=given.get("progress"), on_epoch=printer,
+            )  # fmt: skip
+        else:
+            values = {**given}
+            if "env_options" in values:
+                values["env_options"] = dict(values["env_options"])
+            for name in ("actor_hidden", "agents_mix"):
+                if name in values:
+                    values[name] = tuple(values[name])
+            result = train(TrainConfig(**values), on_epoch=printer)
+    except TrainingInterrupted as stop:
         print(
-            f"{'epoch':>5} {'reward':>9} {'q_value':>9} {'align':>7} {'polar':>7} "
-            f"{'collide':>8} {'success':>8} {'wall_s':>8}"
+            f"\nflockzoo: interrupted; {str(stop).split(': ', 1)[1]}. Continue with: "
+            f"{stop.resume_command}",
+            file=sys.stderr,
         )
-        for r in rows:
-            print(
-                f"{int(r['epoch']):>5} {r['reward']:>9.2f} {r['q_value']:>9.3f} "
-                f"{r['alignment']:>7.3f} {r['polarization']:>7.3f} {r['collisions']:>8.4f} "
-                f"{r['success_rate']:>8.2f} {r['wall_time']:>8.1f}"
-            )
+        return 130
     print(f"run folder: {result.run} (metrics.csv, reward.png, q_value.png, checkpoints/)")
     return 0
+
+
+class EpochPrinter:
+    """Prints one line per finished epoch (through tqdm, so a progress bar stays intact),
+    with a header and a legend before the first."""
+
+    HEADER = (
+        f"{'epoch':>5} {'n':>4} {'reward':>8} {'q_value':>8} {'align':>6} {'polar':>6} "
+        f"{'contacts':>8} {'train_success':>14} {'wall_s':>7}"
+    )
+    LEGEND = (
+        "reward: mean team reward per step; q_value: mean critic estimate (discounted return "
+        "of the scaled reward, docs/training.md); contacts: robots in contact per robot-step; "
+        "train_success: training episodes (with exploration noise) that reached the goal / "
+        "episodes that ended this epoch; `flockzoo evaluate` measures the policy without noise"
+    )
+
+    def __init__(self) -> None:
+        self.lines = 0
+
+    def __call__(self, row: dict[str, float]) -> None:
+        from tqdm import tqdm
+
+        if not self.lines:
+            for line in textwrap.wrap(self.LEGEND, 96):
+                tqdm.write(line)
+            tqdm.write(self.HEADER)
+        episodes = int(row["episodes"])
+        success = (
+            f"{row['train_success']:.2f} ({round(row['train_success'] * episodes)}/{episodes})"
+            if episodes
+            else "- (0/0)"
+        )
+        tqdm.write(
+            f"{int(row['epoch']):>5} {int(row['agents']):>4} {row['reward']:>8.2f} "
+            f"{row['q_value']:>8.3f} {row['alignment']:>6.3f} {row['polarization']:>6.3f} "
+            f"{row['collisions']:>8.4f} {success:>14} {row['wall_time']:>7.1f}"
+        )
+        self.lines += 1
 
 
 def _policy(args: argparse.Namespace, layout):
@@ -548,6 +623,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="flockzoo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    parser.add_argument(
+        "--traceback",
+        action="store_true",
+        help="show the full traceback of an error (accepted anywhere on the command line)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser("train", help="train DDPG (paper defaults); --resume RUN_DIR")
@@ -581,8 +661,44 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run a command. Errors flockzoo raises about its input print one line
+    (``flockzoo: error: ...``) and return 2; ``--traceback`` (anywhere) shows the full one."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    traceback = "--traceback" in argv
+    argv = [a for a in argv if a != "--traceback"]
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except Exception as error:
+        if traceback or not _is_input_error(error):
+            raise
+        print(f"flockzoo: error: {error}", file=sys.stderr)
+        print("(run with --traceback for the full traceback)", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        if traceback:
+            raise
+        print("\nflockzoo: interrupted", file=sys.stderr)
+        return 130
+
+
+def _is_input_error(error: BaseException) -> bool:
+    """A CheckpointError, or a ValueError / TypeError / OSError / ImportError raised by
+    flockzoo's own code (a bad argument, file or missing extra: the message names it), as
+    opposed to a failure deep inside a dependency, which keeps its traceback."""
+    from flockzoo.training.checkpoint import CheckpointError
+
+    if isinstance(error, CheckpointError):
+        return True
+    if not isinstance(error, (ValueError, TypeError, OSError, ImportError)):
+        return False
+    tb = error.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    package = str(Path(__file__).resolve().parent)
+    return tb is not None and str(Path(tb.tb_frame.f_code.co_filename).resolve()).startswith(
+        package
+    )
 
 
 if __name__ == "__main__":

@@ -1,21 +1,50 @@
-"""Run folders and checkpoints: one file per epoch, written atomically, validated on load.
+"""Run folders and checkpoints: data files with a checksum, written atomically under a lock.
 
 A run folder holds ``config.json``, ``metrics.csv``, ``reward.png`` / ``q_value.png``,
 ``checkpoints/epoch_XXXX.pt`` (networks, targets, optimizers, exploration noise, every random
 generator, the env's generators) and ``buffer/epoch_XXXX.pt`` (the transitions added in that
 epoch, so the replay buffer is rebuilt exactly on resume without rewriting it every epoch).
 
-Why so strict: a resumed run must equal the uninterrupted one, and a bad file must never cost a
-user their run. Loading checks the file's format tag and the run's config before anything is
-touched; writes go to a temporary name first and are renamed into place.
+**Files are data.** Each file is one JSON header line followed by a ``torch.save`` payload::
+
+    {"format": "flockzoo-checkpoint/2", "kind": "checkpoint", "bytes": N, "sha256": "..."}\\n
+    <N bytes: torch.save of tensors in plain dicts, lists, tuples, numbers and strings>
+
+Loading reads the header, checks the payload's length and SHA-256 (a truncated, zeroed or
+bit-flipped file is refused before anything is parsed) and only then reads the payload with
+``torch.load(weights_only=True)``: torch's restricted unpickler, which rebuilds tensors and
+plain containers and refuses every other object, so a file cannot run code. Why this and not
+safetensors: the training state is nested (optimizer state dicts keyed by int, the Python
+generator's state tuple, the env's 128-bit PCG64 state), which the weights-only unpickler
+restores exactly as saved, while safetensors holds one flat dict of tensors and would need a
+JSON side channel with type tags for the rest. Replay chunks are stored as plain dicts (key
+paths, tensors, batch sizes) and rebuilt into TensorDicts here, never unpickled as objects.
+Needs torch >= 2.6 (earlier ``weights_only`` loaders had a code-execution bypass,
+CVE-2025-32434).
+
+Files from flockzoo versions before this format are pickles (``torch.save`` of arbitrary
+objects); they are refused with a message, never unpickled. A user who trusts such a run can
+convert it once with ``python -m flockzoo.training.checkpoint --trust-pickle RUN_DIR``.
+
+**One writer per run folder.** :func:`run_lock` holds an exclusive ``fcntl.flock`` on
+``RUN/.lock`` (with the holder's pid in it) while a run trains; the kernel releases it when
+the process exits, however it exits. Temporary files are unique per process
+(``tempfile.mkstemp`` in the target's folder) and renamed into place with ``os.replace``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import hashlib
+import io
+import json
 import os
 import pickle
 import re
-import zipfile
+import sys
+import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +52,14 @@ import torch
 
 from flockzoo.training.config import TrainConfig
 
-FORMAT = "flockzoo-ddpg-checkpoint/1"
+FORMAT = "flockzoo-checkpoint/2"
+"""Format tag in every file's header (checkpoints and replay chunks)."""
+LOCK_NAME = ".lock"
+RESUMABLE_FIELDS = ("epochs", "progress")
+"""Config fields a resumed run may change: the epoch budget (to extend a run) and the bar."""
 _EPOCH_FILE = re.compile(r"epoch_(\d{4,})\.pt$")
+_MAX_HEADER = 4096
+_UPGRADE = "python -m flockzoo.training.checkpoint --trust-pickle RUN_DIR"
 
 
 class CheckpointError(RuntimeError):
@@ -35,25 +70,116 @@ def epoch_file(folder: Path, epoch: int) -> Path:
     return folder / f"epoch_{epoch:04d}.pt"
 
 
-def atomic_save(obj: Any, path: Path) -> None:
-    """torch.save to ``path`` through a temporary file, so a crash leaves no half file."""
+# --- atomic, checksummed files -----------------------------------------------------------
+
+
+def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
+    """Call ``write(handle)`` on a temporary file unique to this process, then rename it to
+    ``path``: a crash leaves either the old file or the new one, never half a file."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_record(path: Path, kind: str, payload: Any) -> None:
+    """Write ``payload`` (tensors in plain containers) as a checksummed ``kind`` file."""
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    data = buffer.getvalue()
+    header = {
+        "format": FORMAT,
+        "kind": kind,
+        "bytes": len(data),
+        "sha256": hashlib.sha256(data).hexdigest(),
+    }
+    line = (json.dumps(header, sort_keys=True) + "\n").encode()
+
+    def write(handle) -> None:
+        handle.write(line)
+        handle.write(data)
+
+    atomic_write(path, write)
+
+
+def _legacy(path: Path, what: str) -> CheckpointError:
+    return CheckpointError(
+        f"{what} {path} was written by an older flockzoo: it is a pickle, and it is not loaded "
+        f"because unpickling a file can run code. If you trust this run, convert it once with: "
+        f"{_UPGRADE}"
+    )
+
+
+def read_record(path: Path, kind: str, what: str | None = None) -> Any:
+    """The payload of a ``kind`` file written by :func:`write_record`, after checking its
+    header, length and checksum; anything else raises :class:`CheckpointError` naming it."""
+    what = what or kind
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{what} {path} does not exist")
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise CheckpointError(f"{what} {path} is unreadable: {error}") from error
+    if raw[:2] == b"PK" or raw[:1] == b"\x80":  # a torch zip archive or a bare pickle
+        raise _legacy(path, what)
+    end = raw.find(b"\n", 0, _MAX_HEADER)
+    try:
+        header = json.loads(raw[:end]) if end > 0 else None
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        header = None
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        state = "empty" if not raw else "zeroed" if not raw.strip(b"\x00") else "not one"
+        raise CheckpointError(
+            f"{what} {path} is not a flockzoo {kind} file ({state}: no {FORMAT} header); it is "
+            "corrupt, truncated or another kind of file"
+        )
+    if header.get("kind") != kind:
+        raise CheckpointError(f"{what} {path} is a {header.get('kind')!r} file, not a {kind}")
+    data = raw[end + 1 :]
+    if len(data) != header.get("bytes"):
+        raise CheckpointError(
+            f"{what} {path} is truncated or corrupt: its header announces {header.get('bytes')} "
+            f"bytes, the file holds {len(data)}"
+        )
+    if hashlib.sha256(data).hexdigest() != header.get("sha256"):
+        raise CheckpointError(
+            f"{what} {path} is corrupt: its SHA-256 does not match the one in its header"
+        )
+    try:
+        return torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        raise CheckpointError(
+            f"{what} {path} holds objects other than tensors and plain data; refused (loaded "
+            f"weights-only, nothing in it was run): {str(error).splitlines()[0]}"
+        ) from error
+    except Exception as error:  # any parse failure is a corrupt file
+        raise CheckpointError(f"{what} {path} is corrupt or unreadable: {error}") from error
+
+
+# --- checkpoints -------------------------------------------------------------------------
 
 
 def save_checkpoint(run: Path, epoch: int, config: TrainConfig, state: dict[str, Any]) -> Path:
     """Write ``checkpoints/epoch_XXXX.pt`` with the config it belongs to."""
-    payload = {"format": FORMAT, "epoch": epoch, "config": config.to_json(), "state": state}
+    payload = {"epoch": epoch, "config": config.to_json(), "state": state}
     path = epoch_file(run / "checkpoints", epoch)
-    atomic_save(payload, path)
+    write_record(path, "checkpoint", payload)
     return path
 
 
 def latest_epoch(run: Path) -> int | None:
     """Highest epoch with a checkpoint file, or None."""
-    folder = run / "checkpoints"
+    folder = Path(run) / "checkpoints"
     epochs = [
         int(m.group(1)) for p in folder.glob("epoch_*.pt") if (m := _EPOCH_FILE.search(p.name))
     ]
@@ -61,27 +187,24 @@ def latest_epoch(run: Path) -> int | None:
 
 
 def load_checkpoint(path: Path, config: TrainConfig | None = None) -> dict[str, Any]:
-    """Load and validate a checkpoint; ``config`` must match the one it was saved with."""
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+    """Load and validate a checkpoint; ``config`` must match the one it was saved with (up to
+    :data:`RESUMABLE_FIELDS`). The result has ``epoch``, ``config`` (its JSON) and
+    ``state``."""
+    path = Path(path)
+    payload = read_record(path, "checkpoint")
+    if not isinstance(payload, dict) or not {"epoch", "config", "state"} <= payload.keys():
+        raise CheckpointError(f"checkpoint {path} lacks its epoch, config or state")
+    if not isinstance(payload["epoch"], int) or not isinstance(payload["state"], dict):
+        raise CheckpointError(f"checkpoint {path} has a malformed epoch or state")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except (
-        pickle.UnpicklingError,
-        EOFError,
-        RuntimeError,
-        zipfile.BadZipFile,
-        OSError,
-        ValueError,
-    ) as error:
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {error}") from error
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a flockzoo DDPG checkpoint (format {FORMAT})")
-    if config is not None:
         saved = TrainConfig.from_json(payload["config"])
-        if saved != config:
+    except (ValueError, TypeError, KeyError) as error:
+        raise CheckpointError(f"checkpoint {path} holds an invalid run config: {error}") from error
+    if config is not None:
+        ours = dataclasses.replace(config, **{k: getattr(saved, k) for k in RESUMABLE_FIELDS})
+        if ours != saved:
             diff = sorted(
-                k for k in saved.__dataclass_fields__ if getattr(saved, k) != getattr(config, k)
+                k for k in saved.__dataclass_fields__ if getattr(saved, k) != getattr(ours, k)
             )
             raise CheckpointError(
                 f"checkpoint {path} belongs to a different run configuration "
@@ -91,11 +214,150 @@ def load_checkpoint(path: Path, config: TrainConfig | None = None) -> dict[str, 
 
 
 def load_run_config(run: Path) -> TrainConfig:
-    """The config a run folder was started with."""
-    path = run / "config.json"
+    """The config a run folder was started with (or extended to)."""
+    path = Path(run) / "config.json"
     if not path.is_file():
         raise CheckpointError(f"{run} is not a flockzoo run folder (no config.json)")
     try:
         return TrainConfig.load(path)
-    except (ValueError, TypeError) as error:
+    except (ValueError, TypeError, KeyError, UnicodeDecodeError) as error:
         raise CheckpointError(f"{path} is not a valid run config: {error}") from error
+
+
+def write_run_config(run: Path, config: TrainConfig) -> None:
+    atomic_write(Path(run) / "config.json", lambda h: h.write(config.to_json().encode()))
+
+
+# --- replay chunks -----------------------------------------------------------------------
+
+
+def save_chunk(path: Path, epoch: int, transitions) -> None:
+    """Write one epoch's transitions (a TensorDict) as plain key paths, tensors and the
+    batch size of every nested TensorDict."""
+    nodes = [[[], list(transitions.batch_size)]]
+    keys, tensors = [], []
+    for key, value in transitions.items(include_nested=True):
+        key = [key] if isinstance(key, str) else list(key)
+        if isinstance(value, torch.Tensor):
+            keys.append(key)
+            tensors.append(value)
+        elif hasattr(value, "batch_size"):
+            nodes.append([key, list(value.batch_size)])
+        else:
+            raise TypeError(f"replay chunk entry {key} is neither a tensor nor a TensorDict")
+    payload = {"epoch": epoch, "nodes": nodes, "keys": keys, "tensors": tensors}
+    write_record(path, "replay-chunk", payload)
+
+
+def load_chunk(path: Path, epoch: int):
+    """The TensorDict :func:`save_chunk` wrote for ``epoch``."""
+    from tensordict import TensorDict
+
+    payload = read_record(path, "replay-chunk", "replay chunk")
+    try:
+        if payload["epoch"] != epoch:
+            raise ValueError(f"it holds epoch {payload['epoch']}, expected {epoch}")
+        (_, batch), *nested = payload["nodes"]
+        chunk = TensorDict({}, batch_size=batch)
+        for key, size in nested:
+            chunk.set(tuple(key), TensorDict({}, batch_size=size))
+        for key, tensor in zip(payload["keys"], payload["tensors"], strict=True):
+            chunk.set(tuple(key), tensor)
+    except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as error:
+        raise CheckpointError(f"replay chunk {path} is malformed: {error}") from error
+    return chunk
+
+
+# --- the run lock ------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def run_lock(run: Path) -> Iterator[Path]:
+    """Hold ``RUN/.lock`` exclusively while the block runs; another holder -> CheckpointError
+    naming the lock file and the holder's pid. The lock dies with the process."""
+    path = Path(run) / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        _lock(fd)
+    except OSError:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise CheckpointError(
+            f"{run} is being written by another flockzoo train (pid {holder}; lock file {path}); "
+            "wait for it to finish, stop it, or choose another --out"
+        ) from None
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield path
+    finally:
+        with contextlib.suppress(OSError):
+            os.ftruncate(fd, 0)
+        os.close(fd)  # closing the descriptor releases the lock
+
+
+def _lock(fd: int) -> None:
+    if sys.platform == "win32":  # pragma: no cover - POSIX CI
+        import msvcrt
+
+        msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+    else:
+        import fcntl
+
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+# --- converting runs written by older flockzoo versions ----------------------------------
+
+
+def upgrade_legacy_run(run: Path) -> list[Path]:
+    """Rewrite a run folder's pickled checkpoints and replay chunks in this format.
+
+    This UNPICKLES the old files (``torch.load(weights_only=False)``), which runs any code
+    they hold: call it only on runs you trust. Returns the files rewritten."""
+    run = Path(run)
+    load_run_config(run)
+    written = []
+    for folder, kind in (("checkpoints", "checkpoint"), ("buffer", "replay-chunk")):
+        for path in sorted((run / folder).glob("epoch_*.pt")):
+            if path.read_bytes()[:1] == b"{":
+                continue  # already in this format
+            epoch = int(_EPOCH_FILE.search(path.name).group(1))
+            old = torch.load(path, map_location="cpu", weights_only=False)  # trusted by the caller
+            if kind == "checkpoint":
+                state = old["state"]
+                if not isinstance(state["noise"], list):  # one-size runs of early versions
+                    state["noise"] = [state["noise"]]
+                if "env" in state["rng"]:
+                    state["rng"]["envs"] = [state["rng"].pop("env")]
+                for row in state.get("rows", []):
+                    if "success_rate" in row:
+                        row["train_success"] = row.pop("success_rate")
+                save_checkpoint(run, old["epoch"], TrainConfig.from_json(old["config"]), state)
+            else:
+                save_chunk(path, epoch, old)
+            written.append(path)
+    return written
+
+
+def _main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m flockzoo.training.checkpoint",
+        description="Convert a run folder written by an older flockzoo (pickled checkpoints) "
+        "to the data-only format. Unpickling runs code: only for runs you trust.",
+    )
+    parser.add_argument("run", help="run folder")
+    parser.add_argument(
+        "--trust-pickle", action="store_true", required=True, help="I trust these files"
+    )
+    args = parser.parse_args(argv)
+    with run_lock(Path(args.run)):
+        files = upgrade_legacy_run(Path(args.run))
+    print(f"converted {len(files)} files in {args.run}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())

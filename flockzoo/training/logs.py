@@ -7,9 +7,13 @@ reward per epoch, with the reward cap drawn) and Figure 5 (mean Q-value per epoc
 from __future__ import annotations
 
 import csv
+import io
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+
+from flockzoo.training.checkpoint import atomic_write
 
 COLUMNS = (
     "epoch",
@@ -21,16 +25,44 @@ COLUMNS = (
     "alignment",
     "polarization",
     "collisions",
-    "success_rate",
+    "train_success",
     "episodes",
     "updates",
     "frames",
     "wall_time",
 )
 """``reward``: mean team reward per step (unscaled); ``q_value``: mean critic estimate over the
-epoch's updates; ``collisions``: robots in contact per robot-step; ``success_rate``: share of
-the epoch's finished episodes that reached the goal; ``wall_time``: seconds since the run began
-(including earlier sessions of a resumed run)."""
+epoch's updates, in the critic's units (:class:`QScale`); ``collisions``: robots in contact per
+robot-step; ``train_success``: share of the epoch's finished *training* episodes (exploration
+noise on, the run's ``max_cycles``) that ended at the goal, out of ``episodes`` (episodes
+still running when the epoch ends are not counted; ``flockzoo evaluate`` measures the policy
+itself, without noise, on fresh seeds); ``wall_time``: seconds since the run began (including
+earlier sessions of a resumed run)."""
+
+
+@dataclass(frozen=True)
+class QScale:
+    """What the critic's Q estimates: the discounted return of the *scaled* reward the
+    replay buffer holds, sum_t gamma^t (r_t - reward_offset) * reward_scale (the loss's TD(0)
+    target is r' + gamma Q'). A reward held at r forever has Q = (r - offset) * scale /
+    (1 - gamma)."""
+
+    gamma: float
+    reward_scale: float
+    reward_offset: float = 0.0
+
+    def steady(self, reward: float) -> float:
+        """Q of a reward ``reward`` (unscaled, per step) held forever."""
+        return (reward - self.reward_offset) * self.reward_scale / (1.0 - self.gamma)
+
+    @property
+    def label(self) -> str:
+        offset = f" - {self.reward_offset:g}" if self.reward_offset else ""
+        return (
+            f"mean Q: discounted return of (r{offset}) x {self.reward_scale:g}, "
+            f"gamma {self.gamma:g}\n(Q = {self.steady(self.reward_offset + 1.0):g} per unit of "
+            "reward held forever)"
+        )
 
 
 def read_rows(path: Path) -> list[dict[str, float]]:
@@ -42,44 +74,84 @@ def read_rows(path: Path) -> list[dict[str, float]]:
 
 def write_rows(path: Path, rows: Sequence[dict[str, float]]) -> None:
     """Rewrite the CSV (small: one row per epoch), keeping it consistent after a resume."""
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(COLUMNS))
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: row[k] for k in COLUMNS})
-    tmp.replace(path)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(COLUMNS))
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row[k] for k in COLUMNS})
+    atomic_write(path, lambda handle: handle.write(text.getvalue().encode()))
 
 
 def plot_curves(
-    rows: Sequence[dict[str, float]], out: Path, reward_cap: float | None
+    rows: Sequence[dict[str, float]],
+    out: Path,
+    reward_cap: float | None,
+    q_scale: QScale | None = None,
 ) -> list[Path]:
-    """Write ``reward.png`` and ``q_value.png``; returns their paths."""
-    import matplotlib
+    """Write ``reward.png`` and ``q_value.png``; returns their paths.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Whole-number epoch ticks, y axes fitted to the data; the reward cap (and the Q of a reward
+    held at the cap, with ``q_scale``) is drawn when it is near the data, else named in the
+    legend as off scale. Draws on a bare Agg figure: pyplot's backend is left alone.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     epochs = [int(r["epoch"]) for r in rows]
+    q_cap = q_scale.steady(reward_cap) if q_scale is not None and reward_cap is not None else None
     written = []
-    for key, label, name in (
-        ("reward", "mean reward per step", "reward.png"),
-        ("q_value", "mean Q-value", "q_value.png"),
+    for key, label, name, reference, ref_label in (
+        ("reward", "mean team reward per step", "reward.png", reward_cap, "reward cap"),
+        (
+            "q_value",
+            q_scale.label if q_scale is not None else "mean Q-value",
+            "q_value.png",
+            q_cap,
+            "Q of the reward cap held forever",
+        ),
     ):
-        fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
-        ax.plot(epochs, [r[key] for r in rows], marker="o", markersize=3)
-        if key == "reward" and reward_cap is not None:
-            ax.axhline(reward_cap, color="grey", linestyle="--", linewidth=1, label="reward cap")
-            ax.legend(loc="lower right")
+        fig = Figure(figsize=(6, 3.8), dpi=110, layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+        values = [r[key] for r in rows]
+        ax.plot(epochs, values, marker="o", markersize=3)
+        finite = [v for v in values if math.isfinite(v)]
+        if finite:
+            low, high = _fitted(finite, reference)
+            ax.set_ylim(low, high)
+            if reference is not None:
+                if low <= reference <= high:
+                    ax.axhline(reference, color="grey", linestyle="--", linewidth=1,
+                               label=f"{ref_label} ({reference:g})")  # fmt: skip
+                else:
+                    where = "above" if reference > high else "below"
+                    ax.plot([], [], " ", label=f"{ref_label}: {reference:g} (off scale, {where})")
+                ax.legend(loc="best", fontsize="small")
+        else:
+            ax.text(0.5, 0.5, "no gradient updates yet", ha="center", transform=ax.transAxes)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        if epochs:
+            ax.set_xlim(min(epochs) - 0.5, max(epochs) + 0.5)
         ax.set_xlabel("epoch")
-        ax.set_ylabel(label)
+        ax.set_ylabel(label, fontsize="small" if "\n" in label else "medium")
         ax.grid(alpha=0.3)
-        fig.tight_layout()
-        path = out / name
-        fig.savefig(path)
-        plt.close(fig)
+        path = Path(out) / name
+        atomic_write(path, lambda handle, fig=fig: fig.savefig(handle, format="png"))
         written.append(path)
     return written
+
+
+def _fitted(values: Sequence[float], reference: float | None) -> tuple[float, float]:
+    """y limits around ``values``, widened to ``reference`` when it lies within a quarter of
+    the data's span (or within 10% of its magnitude) of them."""
+    low, high = min(values), max(values)
+    span = high - low or max(abs(high) * 0.1, 1e-3)
+    if reference is not None and low - 0.25 * span <= reference <= high + 0.25 * span:
+        low, high = min(low, reference), max(high, reference)
+        span = high - low or span
+    pad = 0.08 * span
+    return low - pad, high + pad
 
 
 class TensorBoardLog:

@@ -6,18 +6,22 @@ updates per step (default one, the paper's Algorithm 1), then writes a CSV row, 
 and a checkpoint.
 Resuming loads the last checkpoint, rebuilds the replay buffer from the per-epoch chunks and
 restores every generator, so with one collector worker the resumed run equals the
-uninterrupted one. (With several worker processes the workers' env generators are not saved:
-a resumed multi-worker run continues from the checkpoint but is not bit-identical; the same
-holds for Ray collectors, :mod:`flockzoo.training.distributed`.)
+uninterrupted one; ``train(..., resume=RUN, epochs=N)`` extends a finished run to N epochs.
+The run folder is locked while a run writes it (:func:`~flockzoo.training.checkpoint.run_lock`);
+Ctrl-C raises :class:`TrainingInterrupted`, which names the run and its last saved epoch.
+(With several worker processes the workers' env generators are not saved: a resumed
+multi-worker run continues from the checkpoint but is not bit-identical; the same holds for
+Ray collectors, :mod:`flockzoo.training.distributed`.)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,15 +36,18 @@ from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import (
     CheckpointError,
-    atomic_save,
     epoch_file,
     latest_epoch,
     load_checkpoint,
+    load_chunk,
     load_run_config,
+    run_lock,
     save_checkpoint,
+    save_chunk,
+    write_run_config,
 )
 from flockzoo.training.config import TrainConfig
-from flockzoo.training.logs import TensorBoardLog, plot_curves, write_rows
+from flockzoo.training.logs import QScale, TensorBoardLog, plot_curves, write_rows
 
 
 @dataclass
@@ -55,7 +62,9 @@ class EpochStats:
     polarization_sum: float = 0.0
     contacts: float = 0.0
     successes: int = 0
+    """Training episodes (exploration noise on) that ended at the goal this epoch."""
     episodes: int = 0
+    """Training episodes that ended this epoch (goal or time limit)."""
     q_values: list[float] = field(default_factory=list)
     critic_losses: list[float] = field(default_factory=list)
     actor_losses: list[float] = field(default_factory=list)
@@ -91,7 +100,7 @@ class EpochStats:
             "alignment": self.alignment_sum / steps,
             "polarization": self.polarization_sum / steps,
             "collisions": self.contacts / steps,
-            "success_rate": self.successes / self.episodes if self.episodes else math.nan,
+            "train_success": self.successes / self.episodes if self.episodes else math.nan,
             "episodes": self.episodes,
             "updates": updates,
             "frames": total_frames,
@@ -150,7 +159,22 @@ class Population:
         return None if self.remote else self.env
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGINT) during :func:`train`: the run folder holds every epoch up to
+    ``epoch`` (None: none yet) and continues with ``flockzoo train --resume RUN``."""
+
+    def __init__(self, run: Path, epoch: int | None) -> None:
+        self.run, self.epoch = run, epoch
+        saved = f"epochs 0-{epoch} are saved" if epoch is not None else "no epoch ended yet"
+        super().__init__(f"training interrupted: {saved} in {run}")
+
+    @property
+    def resume_command(self) -> str:
+        return f"flockzoo train --resume {self.run}"
+
+
 def _rng_state(populations: list[Population]) -> dict:
+    """Every generator's state as tensors and plain Python values (weights-only loadable)."""
     return {
         "torch": torch.get_rng_state(),
         "python": random.getstate(),
@@ -160,9 +184,9 @@ def _rng_state(populations: list[Population]) -> dict:
 
 def _set_rng_state(state: dict, populations: list[Population]) -> None:
     torch.set_rng_state(state["torch"])
-    random.setstate(state["python"])
-    envs = state.get("envs", [state.get("env")])  # "env": checkpoints of one-size runs
-    for population, env_state in zip(populations, envs, strict=False):
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    for population, env_state in zip(populations, state["envs"], strict=False):
         if population.local_env is not None and env_state is not None:
             population.local_env.core.set_rng_state(env_state)
 
@@ -181,173 +205,263 @@ def _init_actor_from(actor, source: str) -> None:
         ) from error
 
 
-def _prepare_run(config: TrainConfig, resume: Path | None) -> tuple[TrainConfig, Path, dict | None]:
-    if resume is not None:
-        run = Path(resume)
-        saved = load_run_config(run)
-        last = latest_epoch(run)
-        if last is None:
-            raise CheckpointError(f"{run} has no checkpoint to resume from")
-        payload = load_checkpoint(epoch_file(run / "checkpoints", last), saved)
-        return saved, run, payload
-    run = Path(config.out)
-    if latest_epoch(run) is not None:
-        raise CheckpointError(
-            f"{run} already holds a run; resume it with --resume {run} or choose another --out"
+def _prepare_run(
+    config: TrainConfig, run: Path, resume: bool, epochs: int | None, progress: bool | None
+) -> tuple[TrainConfig, dict | None]:
+    """The run's config and (when resuming) its last checkpoint; the caller holds the lock."""
+    overrides = {k: v for k, v in (("epochs", epochs), ("progress", progress)) if v is not None}
+    if not resume:
+        if latest_epoch(run) is not None:
+            raise CheckpointError(
+                f"{run} already holds a run; resume it with --resume {run} or choose another --out"
+            )
+        config = dataclasses.replace(config, **overrides)
+        write_run_config(run, config)
+        return config, None
+    saved = load_run_config(run)
+    last = latest_epoch(run)
+    if last is None:  # stopped before its first epoch ended: start it again from its config
+        config = dataclasses.replace(saved, **overrides)
+        write_run_config(run, config)
+        return config, None
+    payload = load_checkpoint(epoch_file(run / "checkpoints", last), saved)
+    if epochs is not None and epochs < last + 1:
+        raise ValueError(
+            f"epochs={epochs}: {run} has already trained {last + 1} epochs; a run can be "
+            "extended, not shortened"
         )
+    config = dataclasses.replace(saved, **overrides)
+    if config.epochs != saved.epochs:
+        write_run_config(run, dataclasses.replace(saved, epochs=config.epochs))
+    return config, payload
+
+
+def train(
+    config: TrainConfig,
+    resume: str | Path | None = None,
+    *,
+    epochs: int | None = None,
+    progress: bool | None = None,
+    on_epoch: Callable[[dict[str, float]], None] | None = None,
+) -> RunResult:
+    """Train DDPG as configured (or continue the run in ``resume``); returns the run's rows.
+
+    ``epochs`` overrides the epoch budget; with ``resume`` it extends the run (to ``epochs``
+    epochs in all; its config.json is updated). ``progress`` overrides the progress bar.
+    ``on_epoch(row)`` is called after each epoch's checkpoint is written. Another process
+    training into the same folder, a broken checkpoint or a config mismatch raise
+    :class:`CheckpointError`; Ctrl-C raises :class:`TrainingInterrupted`.
+    """
+    run = Path(resume if resume is not None else config.out)
+    if resume is not None:
+        load_run_config(run)  # a clear error, and no folder created, for a wrong path
     run.mkdir(parents=True, exist_ok=True)
-    (run / "config.json").write_text(config.to_json())
-    return config, run, None
-
-
-def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
-    """Train DDPG as configured (or continue the run in ``resume``); returns the run's rows."""
-    config, run, payload = _prepare_run(config, Path(resume) if resume is not None else None)
-    derived = config.derived
-    torch.set_num_threads(config.threads)
-    torch.manual_seed(config.seed)
-    random.seed(config.seed)
-
-    sizes = config.population_sizes
-    envs = [builders.make_env(config.for_population(n)) for n in sizes]
-    env = envs[0]
-    actor = builders.make_actor(config, env.core.obs_dim)
-    if config.init_actor is not None and payload is None:
-        _init_actor_from(actor, config.init_actor)
-    critic = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
-    # the loss copies the actor into its target network, so any initial weights go in first
-    loss, target_updater = builders.make_loss(config, actor, critic)
-    optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=config.lr_actor)
-    optim_critic = torch.optim.Adam(
-        loss.value_network_params.values(True, True), lr=config.lr_critic
-    )
-    populations = [
-        Population.build(config.for_population(n), e, actor)
-        for n, e in zip(sizes, envs, strict=True)
-    ]
-
-    rows: list[dict[str, float]] = []
-    start_epoch, updates, total_frames, wall_before = 0, 0, 0, 0.0
-    if payload is not None:
-        state = payload["state"]
-        loss.load_state_dict(state["loss"])
-        optim_actor.load_state_dict(state["optim_actor"])
-        optim_critic.load_state_dict(state["optim_critic"])
-        noises = state["noise"] if isinstance(state["noise"], list) else [state["noise"]]
-        for population, noise_state in zip(populations, noises, strict=True):
-            population.noise.load_state_dict(noise_state)
-        for epoch in range(payload["epoch"] + 1):
-            chunk_path = epoch_file(run / "buffer", epoch)
-            try:
-                chunk = torch.load(chunk_path, weights_only=False)
-            except (OSError, RuntimeError, EOFError) as error:
-                raise CheckpointError(
-                    f"replay chunk {chunk_path} is unreadable: {error}"
-                ) from error
-            populations[epoch % len(populations)].buffer.extend(chunk.to(config.device))
-        rows = list(state["rows"])  # the checkpoint's, not the CSV's: it may lag by a row
-        start_epoch = payload["epoch"] + 1
-        if start_epoch >= config.epochs:
+    with run_lock(run):
+        config, payload = _prepare_run(config, run, resume is not None, epochs, progress)
+        if payload is not None and payload["epoch"] + 1 >= config.epochs:
             warnings.warn(
-                f"{run} already finished its {config.epochs} epochs: nothing to resume (a run "
-                "continues with its own saved config; start a new run to train longer)",
+                f"{run} already finished its {config.epochs} epochs: nothing to resume; extend "
+                f"it with epochs=N (flockzoo train --resume {run} --epochs N), N > "
+                f"{config.epochs}",
                 stacklevel=2,
             )
-        updates, total_frames = state["updates"], state["frames"]
-        wall_before = state["wall_time"]
-        _set_rng_state(state["rng"], populations)
-        for population in populations:
+            return RunResult(run, list(payload["state"]["rows"]))
+        return _Trainer(config, run, payload, on_epoch).run()
+
+
+class _Trainer:
+    """One session of a run: the networks, populations and counters, built or restored."""
+
+    def __init__(self, config: TrainConfig, run: Path, payload: dict | None, on_epoch) -> None:
+        self.config, self.run_dir, self.on_epoch = config, run, on_epoch
+        self.derived = config.derived
+        torch.set_num_threads(config.threads)
+        torch.manual_seed(config.seed)
+        random.seed(config.seed)
+
+        sizes = config.population_sizes
+        envs = [builders.make_env(config.for_population(n)) for n in sizes]
+        self.env = envs[0]
+        self.actor = builders.make_actor(config, self.env.core.obs_dim)
+        if config.init_actor is not None and payload is None:
+            _init_actor_from(self.actor, config.init_actor)
+        critic = builders.make_critic_module(
+            config, self.env.core.state_shape[-1], self.env.core.obs_dim
+        )
+        # the loss copies the actor into its target network, so any initial weights go in first
+        self.loss, self.target_updater = builders.make_loss(config, self.actor, critic)
+        self.optim_actor = torch.optim.Adam(
+            self.loss.actor_network_params.values(True, True), lr=config.lr_actor
+        )
+        self.optim_critic = torch.optim.Adam(
+            self.loss.value_network_params.values(True, True), lr=config.lr_critic
+        )
+        self.populations = [
+            Population.build(config.for_population(n), e, self.actor)
+            for n, e in zip(sizes, envs, strict=True)
+        ]
+        self.rows: list[dict[str, float]] = []
+        self.start_epoch, self.updates, self.total_frames, self.wall_before = 0, 0, 0, 0.0
+        self.saved_epoch: int | None = None
+        if payload is not None:
+            self._restore(payload)
+
+    def _restore(self, payload: dict) -> None:
+        """Load the checkpoint's state and rebuild the replay buffers from the chunks."""
+        path = epoch_file(self.run_dir / "checkpoints", payload["epoch"])
+        state = payload["state"]
+        try:
+            self.loss.load_state_dict(state["loss"])
+            self.optim_actor.load_state_dict(state["optim_actor"])
+            self.optim_critic.load_state_dict(state["optim_critic"])
+            for population, noise_state in zip(self.populations, state["noise"], strict=True):
+                population.noise.load_state_dict(noise_state)
+            rows = list(state["rows"])  # the checkpoint's, not the CSV's: it may lag by a row
+            updates, frames, wall = state["updates"], state["frames"], state["wall_time"]
+            rng = state["rng"]
+        except (KeyError, TypeError, ValueError, RuntimeError) as error:
+            raise CheckpointError(
+                f"checkpoint {path} does not hold a usable training state for this run: "
+                f"{type(error).__name__}: {error}"
+            ) from error
+        for epoch in range(payload["epoch"] + 1):
+            chunk = load_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch)
+            population = self.populations[epoch % len(self.populations)]
+            population.buffer.extend(chunk.to(self.config.device))
+        self.rows = rows
+        self.start_epoch = self.saved_epoch = payload["epoch"]
+        self.start_epoch += 1
+        self.updates, self.total_frames, self.wall_before = updates, frames, wall
+        try:
+            _set_rng_state(rng, self.populations)
+        except (KeyError, TypeError, ValueError, RuntimeError) as error:
+            raise CheckpointError(
+                f"checkpoint {path} holds unusable generator states: {error}"
+            ) from error
+        for population in self.populations:
             if population.remote:
                 population.collector.update_policy_weights_()
 
-    tensorboard = TensorBoardLog(run / "tensorboard") if config.tensorboard else None
-    progress = None
-    if config.progress:
-        from tqdm import tqdm
+    def run(self) -> RunResult:
+        config = self.config
+        tensorboard = TensorBoardLog(self.run_dir / "tensorboard") if config.tensorboard else None
+        bar = None
+        if config.progress:
+            from tqdm import tqdm
 
-        progress = tqdm(
-            total=config.epochs * derived.batches_per_epoch,
-            initial=start_epoch * derived.batches_per_epoch,
-            desc="ddpg",
-            unit="batch",
-        )
-    started = time.perf_counter()
-    try:
-        for epoch in range(start_epoch, config.epochs):
-            population = populations[epoch % len(populations)]
-            buffer = population.buffer
-            population.collector.reset()
-            stats = EpochStats(agents=population.agents)
-            chunks = []
-            for _ in range(derived.batches_per_epoch):
-                batch = population.next_batch()
-                for each in populations:  # one noise schedule over the run's frames
-                    each.noise.step(batch.numel())
-                stats.add_batch(batch)
-                transitions = builders.team_transitions(
-                    batch, config.reward_scale, config.reward_offset, config.critic
-                )
-                buffer.extend(transitions)
-                chunks.append(transitions.cpu())
-                total_frames += transitions.numel()
-                if len(buffer) >= config.warmup_steps * derived.worlds:
-                    # every size that has collected takes its turn, update by update, so the
-                    # actor never follows one population for a whole epoch
-                    ready = [p.buffer for p in populations if len(p.buffer) > 0]
-                    for _ in range(derived.updates_per_batch):
-                        sample = ready[updates % len(ready)].sample()
-                        out = loss(sample)
-                        train_actor = updates >= config.actor_warmup_updates
-                        optim_actor.zero_grad()
-                        optim_critic.zero_grad()
-                        total = out["loss_value"]
-                        if train_actor:
-                            total = total + out["loss_actor"]
-                        total.backward()
-                        optim_critic.step()
-                        if train_actor:
-                            optim_actor.step()
-                        target_updater.step()
-                        updates += 1
-                        stats.q_values.append(float(out["pred_value"].detach().mean()))
-                        stats.critic_losses.append(float(out["loss_value"].detach()))
-                        stats.actor_losses.append(float(out["loss_actor"].detach()))
-                    for each in populations:
-                        if each.remote:
-                            each.collector.update_policy_weights_()
-                if progress is not None:
-                    progress.update(1)
-            wall = wall_before + time.perf_counter() - started
-            row = stats.row(epoch, updates, total_frames, wall)
-            rows.append(row)
-            if progress is not None:
-                progress.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}")
-            atomic_save(
-                torch.cat(chunks) if len(chunks) > 1 else chunks[0],
-                epoch_file(run / "buffer", epoch),
+            per_epoch = self.derived.batches_per_epoch
+            bar = tqdm(
+                total=config.epochs * per_epoch,
+                initial=self.start_epoch * per_epoch,
+                desc="ddpg",
+                unit="batch",
             )
-            state = {
-                "actor": actor.state_dict(),
-                "loss": loss.state_dict(),
-                "optim_actor": optim_actor.state_dict(),
-                "optim_critic": optim_critic.state_dict(),
-                "noise": [p.noise.state_dict() for p in populations],
-                "updates": updates,
-                "frames": total_frames,
-                "wall_time": wall,
-                "rng": _rng_state(populations),
-                "rows": rows,
-            }
-            save_checkpoint(run, epoch, config, state)
-            write_rows(run / "metrics.csv", rows)
-            plot_curves(rows, run, env.config.reward_max)
+        started = time.perf_counter()
+        interrupted = False
+        try:
+            for epoch in range(self.start_epoch, config.epochs):
+                population = self.populations[epoch % len(self.populations)]
+                stats, chunks = self._collect_and_update(population, bar)
+                wall = self.wall_before + time.perf_counter() - started
+                row = stats.row(epoch, self.updates, self.total_frames, wall)
+                self.rows.append(row)
+                if bar is not None:
+                    bar.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}")
+                self._save(epoch, chunks, wall)
+                if tensorboard is not None:
+                    tensorboard.log(row)
+                if self.on_epoch is not None:
+                    self.on_epoch(row)
+        except KeyboardInterrupt:
+            interrupted = True
+            raise TrainingInterrupted(self.run_dir, self.saved_epoch) from None
+        finally:
+            if bar is not None:
+                bar.close()
             if tensorboard is not None:
-                tensorboard.log(row)
-    finally:
-        if progress is not None:
-            progress.close()
-        if tensorboard is not None:
-            tensorboard.close()
-        for population in populations:
-            population.collector.shutdown()
-    return RunResult(run, rows)
+                tensorboard.close()
+            for population in self.populations:
+                try:
+                    population.collector.shutdown()
+                except Exception:  # a second error would hide the first
+                    if not interrupted:
+                        raise
+        return RunResult(self.run_dir, self.rows)
+
+    def _collect_and_update(self, population: Population, bar) -> tuple[EpochStats, list]:
+        """One epoch: fresh episodes, batches of ``update_every`` steps, each followed by its
+        gradient updates."""
+        config, derived = self.config, self.derived
+        buffer = population.buffer
+        population.collector.reset()
+        stats = EpochStats(agents=population.agents)
+        chunks = []
+        for _ in range(derived.batches_per_epoch):
+            batch = population.next_batch()
+            for each in self.populations:  # one noise schedule over the run's frames
+                each.noise.step(batch.numel())
+            stats.add_batch(batch)
+            transitions = builders.team_transitions(
+                batch, config.reward_scale, config.reward_offset, config.critic
+            )
+            buffer.extend(transitions)
+            chunks.append(transitions.cpu())
+            self.total_frames += transitions.numel()
+            if len(buffer) >= config.warmup_steps * derived.worlds:
+                # every size that has collected takes its turn, update by update, so the
+                # actor never follows one population for a whole epoch
+                ready = [p.buffer for p in self.populations if len(p.buffer) > 0]
+                for _ in range(derived.updates_per_batch):
+                    self._update(ready[self.updates % len(ready)].sample(), stats)
+                for each in self.populations:
+                    if each.remote:
+                        each.collector.update_policy_weights_()
+            if bar is not None:
+                bar.update(1)
+        return stats, chunks
+
+    def _update(self, sample: TensorDictBase, stats: EpochStats) -> None:
+        """One DDPG update: critic always, actor after ``actor_warmup_updates``, targets."""
+        out = self.loss(sample)
+        train_actor = self.updates >= self.config.actor_warmup_updates
+        self.optim_actor.zero_grad()
+        self.optim_critic.zero_grad()
+        total = out["loss_value"]
+        if train_actor:
+            total = total + out["loss_actor"]
+        total.backward()
+        self.optim_critic.step()
+        if train_actor:
+            self.optim_actor.step()
+        self.target_updater.step()
+        self.updates += 1
+        stats.q_values.append(float(out["pred_value"].detach().mean()))
+        stats.critic_losses.append(float(out["loss_value"].detach()))
+        stats.actor_losses.append(float(out["loss_actor"].detach()))
+
+    def _save(self, epoch: int, chunks: list, wall: float) -> None:
+        """The epoch's replay chunk, then its checkpoint, then the CSV and the plots."""
+        chunk = torch.cat(chunks) if len(chunks) > 1 else chunks[0]
+        save_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch, chunk)
+        state = {
+            "actor": self.actor.state_dict(),
+            "loss": self.loss.state_dict(),
+            "optim_actor": self.optim_actor.state_dict(),
+            "optim_critic": self.optim_critic.state_dict(),
+            "noise": [p.noise.state_dict() for p in self.populations],
+            "updates": self.updates,
+            "frames": self.total_frames,
+            "wall_time": wall,
+            "rng": _rng_state(self.populations),
+            "rows": self.rows,
+        }
+        save_checkpoint(self.run_dir, epoch, self.config, state)
+        self.saved_epoch = epoch
+        write_rows(self.run_dir / "metrics.csv", self.rows)
+        config = self.config
+        plot_curves(
+            self.rows,
+            self.run_dir,
+            self.env.config.reward_max,
+            q_scale=QScale(config.gamma, config.reward_scale, config.reward_offset),
+        )

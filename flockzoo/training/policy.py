@@ -24,6 +24,8 @@ from flockzoo.training.config import TrainConfig
 def checkpoint_path(path: str | Path) -> Path:
     """A checkpoint file itself, or a run folder's latest checkpoint."""
     path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint {path} does not exist (a run folder or a .pt file)")
     if path.is_dir():
         last = latest_epoch(path)
         if last is None:
@@ -33,7 +35,10 @@ def checkpoint_path(path: str | Path) -> Path:
 
 
 def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
-    """The trained actor of a run folder or checkpoint file, in eval mode."""
+    """The trained actor of a run folder or checkpoint file, in eval mode.
+
+    The file is read as data (checksum, then a weights-only load): a corrupt, foreign or
+    pickled file raises :class:`CheckpointError` naming it, and nothing in it is run."""
     file = checkpoint_path(path)
     payload = load_checkpoint(file)
     config = TrainConfig.from_json(payload["config"])
