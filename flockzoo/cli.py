@@ -672,8 +672,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as error:
         if traceback or not _is_input_error(error):
             raise
-        print(f"flockzoo: error: {error}", file=sys.stderr)
-        print("(run with --traceback for the full traceback)", file=sys.stderr)
+        message = " ".join(str(error).split()) or type(error).__name__
+        print(f"flockzoo: error: {message} (--traceback shows where)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         if traceback:

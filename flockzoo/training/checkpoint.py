@@ -80,6 +80,7 @@ def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a run folder is shared as usual
         with os.fdopen(fd, "wb") as handle:
             write(handle)
             handle.flush()
@@ -89,6 +90,12 @@ def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def write_record(path: Path, kind: str, payload: Any) -> None:

@@ -12,8 +12,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flockzoo.training.checkpoint import atomic_write
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 COLUMNS = (
     "epoch",
@@ -88,11 +92,23 @@ def plot_curves(
     reward_cap: float | None,
     q_scale: QScale | None = None,
 ) -> list[Path]:
-    """Write ``reward.png`` and ``q_value.png``; returns their paths.
+    """Write ``reward.png`` and ``q_value.png`` (:func:`curve_figures`); returns their paths."""
+    written = []
+    for name, fig in curve_figures(rows, reward_cap, q_scale).items():
+        path = Path(out) / name
+        atomic_write(path, lambda handle, fig=fig: fig.savefig(handle, format="png"))
+        written.append(path)
+    return written
+
+
+def curve_figures(
+    rows: Sequence[dict[str, float]], reward_cap: float | None, q_scale: QScale | None = None
+) -> dict[str, Figure]:
+    """The reward and Q-value curves per epoch, as figures keyed by file name.
 
     Whole-number epoch ticks, y axes fitted to the data; the reward cap (and the Q of a reward
     held at the cap, with ``q_scale``) is drawn when it is near the data, else named in the
-    legend as off scale. Draws on a bare Agg figure: pyplot's backend is left alone.
+    legend as off scale. Bare Agg figures: pyplot's backend is left alone.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -100,7 +116,7 @@ def plot_curves(
 
     epochs = [int(r["epoch"]) for r in rows]
     q_cap = q_scale.steady(reward_cap) if q_scale is not None and reward_cap is not None else None
-    written = []
+    figures = {}
     for key, label, name, reference, ref_label in (
         ("reward", "mean team reward per step", "reward.png", reward_cap, "reward cap"),
         (
@@ -136,10 +152,8 @@ def plot_curves(
         ax.set_xlabel("epoch")
         ax.set_ylabel(label, fontsize="small" if "\n" in label else "medium")
         ax.grid(alpha=0.3)
-        path = Path(out) / name
-        atomic_write(path, lambda handle, fig=fig: fig.savefig(handle, format="png"))
-        written.append(path)
-    return written
+        figures[name] = fig
+    return figures
 
 
 def _fitted(values: Sequence[float], reference: float | None) -> tuple[float, float]:
@@ -147,7 +161,8 @@ def _fitted(values: Sequence[float], reference: float | None) -> tuple[float, fl
     the data's span (or within 10% of its magnitude) of them."""
     low, high = min(values), max(values)
     span = high - low or max(abs(high) * 0.1, 1e-3)
-    if reference is not None and low - 0.25 * span <= reference <= high + 0.25 * span:
+    reach = max(0.25 * span, 0.1 * max(abs(low), abs(high)))
+    if reference is not None and low - reach <= reference <= high + reach:
         low, high = min(low, reference), max(high, reference)
         span = high - low or span
     pad = 0.08 * span

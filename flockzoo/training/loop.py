@@ -221,19 +221,14 @@ def _prepare_run(
     saved = load_run_config(run)
     last = latest_epoch(run)
     if last is None:  # stopped before its first epoch ended: start it again from its config
-        config = dataclasses.replace(saved, **overrides)
-        write_run_config(run, config)
-        return config, None
+        return dataclasses.replace(saved, **overrides), None
     payload = load_checkpoint(epoch_file(run / "checkpoints", last), saved)
     if epochs is not None and epochs < last + 1:
         raise ValueError(
             f"epochs={epochs}: {run} has already trained {last + 1} epochs; a run can be "
             "extended, not shortened"
         )
-    config = dataclasses.replace(saved, **overrides)
-    if config.epochs != saved.epochs:
-        write_run_config(run, dataclasses.replace(saved, epochs=config.epochs))
-    return config, payload
+    return dataclasses.replace(saved, **overrides), payload
 
 
 def train(
@@ -266,7 +261,12 @@ def train(
                 stacklevel=2,
             )
             return RunResult(run, list(payload["state"]["rows"]))
-        return _Trainer(config, run, payload, on_epoch).run()
+        trainer = _Trainer(config, run, payload, on_epoch)  # checks every file it reads
+        if resume is not None:
+            saved = load_run_config(run)
+            if saved.epochs != config.epochs:  # extended: the run's budget is the new one
+                write_run_config(run, dataclasses.replace(saved, epochs=config.epochs))
+        return trainer.run()
 
 
 class _Trainer:
@@ -302,7 +302,6 @@ class _Trainer:
         ]
         self.rows: list[dict[str, float]] = []
         self.start_epoch, self.updates, self.total_frames, self.wall_before = 0, 0, 0, 0.0
-        self.saved_epoch: int | None = None
         if payload is not None:
             self._restore(payload)
 
@@ -329,8 +328,7 @@ class _Trainer:
             population = self.populations[epoch % len(self.populations)]
             population.buffer.extend(chunk.to(self.config.device))
         self.rows = rows
-        self.start_epoch = self.saved_epoch = payload["epoch"]
-        self.start_epoch += 1
+        self.start_epoch = payload["epoch"] + 1
         self.updates, self.total_frames, self.wall_before = updates, frames, wall
         try:
             _set_rng_state(rng, self.populations)
@@ -374,7 +372,7 @@ class _Trainer:
                     self.on_epoch(row)
         except KeyboardInterrupt:
             interrupted = True
-            raise TrainingInterrupted(self.run_dir, self.saved_epoch) from None
+            raise TrainingInterrupted(self.run_dir, latest_epoch(self.run_dir)) from None
         finally:
             if bar is not None:
                 bar.close()
@@ -456,7 +454,6 @@ class _Trainer:
             "rows": self.rows,
         }
         save_checkpoint(self.run_dir, epoch, self.config, state)
-        self.saved_epoch = epoch
         write_rows(self.run_dir / "metrics.csv", self.rows)
         config = self.config
         plot_curves(

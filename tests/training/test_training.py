@@ -214,9 +214,10 @@ def test_cli_train_evaluate_render(tmp_path, capsys):
     assert cli.main(["evaluate", "--policy", "path", "--episodes", "2", "--max-cycles", "15"]) == 0
 
 
-def test_cli_resume_of_a_missing_run_is_a_clear_error(tmp_path):
-    with pytest.raises(CheckpointError, match="not a flockzoo run folder"):
-        cli.main(["train", "--resume", str(tmp_path / "nothing")])
+def test_cli_resume_of_a_missing_run_is_a_clear_error(tmp_path, capsys):
+    assert cli.main(["train", "--resume", str(tmp_path / "nothing")]) == 2
+    assert "not a flockzoo run folder" in capsys.readouterr().err
+    assert not (tmp_path / "nothing").exists()
 
 
 def test_two_collector_worker_processes(tmp_path):

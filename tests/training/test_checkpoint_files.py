@@ -1,0 +1,475 @@
+"""Checkpoints and replay chunks are data: no file runs code, a damaged file is refused with a
+CheckpointError naming it, a run folder has one writer, and the CLI says so in one line."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import pathlib
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from flockzoo import cli
+from flockzoo.training import CheckpointError, TrainConfig, train
+from flockzoo.training.checkpoint import (
+    atomic_write,
+    epoch_file,
+    load_checkpoint,
+    load_chunk,
+    read_record,
+    run_lock,
+    upgrade_legacy_run,
+    write_record,
+)
+from flockzoo.training.logs import QScale, curve_figures
+from flockzoo.training.loop import TrainingInterrupted
+from flockzoo.training.policy import load_actor
+from tests.training.interrupt import comparable
+
+TINY = dict(
+    agents=9,
+    epochs=2,
+    steps_per_epoch=40,
+    update_every=20,
+    warmup_steps=20,
+    max_cycles=30,
+    progress=False,
+)
+TINY_FLAGS = ["--agents", "9", "--steps-per-epoch", "40", "--update-every", "20",
+              "--warmup-steps", "20", "--max-cycles", "30", "--no-progress"]  # fmt: skip
+
+
+def tiny(tmp_path: Path, name: str, **overrides) -> TrainConfig:
+    return TrainConfig(**{**TINY, **overrides, "out": str(tmp_path / name)})
+
+
+def digest(folder: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    return train(tiny(tmp_path_factory.mktemp("runs"), "done")).run
+
+
+@pytest.fixture
+def copy(tmp_path, finished) -> Path:
+    run = tmp_path / "copy"
+    shutil.copytree(finished, run)
+    return run
+
+
+class Evil:
+    """Unpickling this creates ``marker``: what a hostile checkpoint would do."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (pathlib.Path(self.marker),))
+
+
+def plant(path: Path, marker: Path, wrapped: bool) -> None:
+    """Replace ``path`` with a hostile pickle: a bare ``torch.save`` (what older flockzoo
+    versions wrote) or one inside a valid flockzoo header and checksum."""
+    payload = {"epoch": 0, "config": "{}", "state": {"actor": Evil(marker)}}
+    if wrapped:
+        write_record(path, "checkpoint" if "checkpoints" in str(path) else "replay-chunk", payload)
+    else:
+        torch.save(payload, path)
+
+
+def test_the_planted_files_are_hostile(tmp_path):
+    """A plain unpickling of the planted file runs its code (so the tests below mean it)."""
+    marker, path = tmp_path / "pwned", tmp_path / "evil.pt"
+    plant(path, marker, wrapped=False)
+    torch.load(path, weights_only=False)
+    assert marker.exists()
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = cli.main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+PATHS = {
+    "evaluate_file": (
+        "checkpoints/epoch_0001.pt",
+        lambda run: ["evaluate", "--checkpoint", str(epoch_file(run / "checkpoints", 1)),
+                     "--episodes", "1", "--max-cycles", "5"],
+    ),
+    "evaluate_run": (
+        "checkpoints/epoch_0001.pt",
+        lambda run: ["evaluate", "--checkpoint", str(run), "--episodes", "1", "--max-cycles", "5"],
+    ),
+    "render": (
+        "checkpoints/epoch_0001.pt",
+        lambda run: ["render", "--checkpoint", str(run), "--max-cycles", "5",
+                     "--out", str(run.parent / "x.gif")],
+    ),
+    "resume_checkpoint": ("checkpoints/epoch_0001.pt", lambda run: ["train", "--resume", str(run),
+                                                                   "--epochs", "3"]),
+    "resume_chunk_of_a_finished_run": (
+        "buffer/epoch_0000.pt", lambda run: ["train", "--resume", str(run), "--epochs", "3"]
+    ),
+    "init_actor": (
+        "checkpoints/epoch_0001.pt",
+        lambda run: ["train", *TINY_FLAGS, "--epochs", "1", "--init-actor", str(run),
+                     "--out", str(run.parent / "seeded")],
+    ),
+    "sweep": (
+        "checkpoints/epoch_0001.pt",
+        lambda run: ["sweep", "--policies", "zero", "--checkpoint", f"ddpg={run}", "--seeds", "0",
+                     "--episodes", "1", "--max-cycles", "5", "--no-plots", "--no-media",
+                     "--out", str(run.parent / "sweep")],
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("wrapped", [False, True], ids=["bare_pickle", "inside_a_valid_header"])
+@pytest.mark.parametrize("name", list(PATHS))
+def test_a_hostile_file_runs_nothing_on_any_cli_path(copy, tmp_path, capsys, name, wrapped):
+    relative, argv = PATHS[name]
+    marker = tmp_path / "pwned"
+    plant(copy / relative, marker, wrapped)
+    code, _, err = run_cli(argv(copy), capsys)
+    assert not marker.exists()
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("flockzoo: error: "), err
+    assert str(copy / relative) in lines[0]
+    if wrapped:
+        assert "objects other than tensors and plain data" in lines[0]
+    else:
+        assert "older flockzoo" in lines[0] and "--trust-pickle" in lines[0]
+
+
+@pytest.mark.parametrize("wrapped", [False, True], ids=["bare_pickle", "inside_a_valid_header"])
+def test_a_hostile_file_runs_nothing_through_the_library(copy, tmp_path, wrapped):
+    marker = tmp_path / "pwned"
+    checkpoint = epoch_file(copy / "checkpoints", 1)
+    plant(checkpoint, marker, wrapped)
+    for call in (lambda: load_actor(copy), lambda: load_actor(checkpoint),
+                 lambda: train(TrainConfig(), resume=copy, epochs=3)):  # fmt: skip
+        with pytest.raises(CheckpointError, match=str(checkpoint)):
+            call()
+    plant(epoch_file(copy / "buffer", 1), marker, wrapped)
+    with pytest.raises(CheckpointError, match="replay chunk"):
+        load_chunk(epoch_file(copy / "buffer", 1), 1)
+    assert not marker.exists()
+
+
+def flip_bits(path: Path, count: int, seed: int = 0) -> None:
+    data = bytearray(path.read_bytes())
+    rng = random.Random(seed)
+    for bit in rng.sample(range(len(data) * 8), count):
+        data[bit // 8] ^= 1 << (bit % 8)
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda p: p.write_bytes(b""),
+        lambda p: p.write_bytes(b"\0" * p.stat().st_size),
+        lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
+        lambda p: flip_bits(p, 200),
+        lambda p: flip_bits(p, 1, seed=3),
+        lambda p: p.write_bytes(b'{"format": "flockzoo-checkpoint/2", "kind": "checkpoint"}\n'),
+    ],
+    ids=["empty", "zeroed", "truncated", "200_bits_flipped", "one_bit_flipped", "bare_header"],
+)
+@pytest.mark.parametrize("folder", ["checkpoints", "buffer"])
+def test_damaged_files_are_refused_on_resume_and_change_nothing(copy, damage, folder):
+    path = epoch_file(copy / folder, 1)
+    damage(path)
+    before = digest(copy)
+    with pytest.raises(CheckpointError, match=str(path)):
+        train(TrainConfig(), resume=copy, epochs=3)
+    assert digest(copy) == before
+    if folder == "checkpoints":
+        with pytest.raises(CheckpointError, match=str(path)):
+            load_actor(copy)
+
+
+def test_header_announces_format_length_and_checksum(finished):
+    path = epoch_file(finished / "checkpoints", 1)
+    raw = path.read_bytes()
+    header = json.loads(raw[: raw.index(b"\n")])
+    body = raw[raw.index(b"\n") + 1 :]
+    assert header["format"] == "flockzoo-checkpoint/2" and header["kind"] == "checkpoint"
+    assert header["bytes"] == len(body)
+    assert header["sha256"] == hashlib.sha256(body).hexdigest()
+
+
+def test_generator_states_are_plain_data(finished):
+    state = load_checkpoint(epoch_file(finished / "checkpoints", 1))["state"]
+    env = state["rng"]["envs"][0]
+    assert env["numpy"]["bit_generator"] == "PCG64" and isinstance(env["torch"], torch.Tensor)
+    assert isinstance(state["rng"]["torch"], torch.Tensor)
+    version, internal, _ = state["rng"]["python"]
+    assert version == 3 and len(internal) == 625
+
+
+def make_legacy(run: Path) -> None:
+    """Rewrite a run as flockzoo wrote it before this format: bare torch.save pickles."""
+    for path in sorted((run / "checkpoints").glob("epoch_*.pt")):
+        payload = read_record(path, "checkpoint")
+        for row in payload["state"]["rows"]:
+            row["success_rate"] = row.pop("train_success")
+        torch.save({"format": "flockzoo-ddpg-checkpoint/1", **payload}, path)
+    for epoch, path in enumerate(sorted((run / "buffer").glob("epoch_*.pt"))):
+        torch.save(load_chunk(path, epoch), path)
+
+
+def test_an_old_run_is_refused_then_converted_on_request(copy, finished, capsys):
+    make_legacy(copy)
+    code, _, err = run_cli(["evaluate", "--checkpoint", str(copy), "--episodes", "1"], capsys)
+    assert code == 2 and "written by an older flockzoo" in err and "not loaded" in err
+    with pytest.raises(CheckpointError, match="older flockzoo"):
+        train(TrainConfig(), resume=copy)
+
+    assert len(upgrade_legacy_run(copy)) == 4
+    _, actor = load_actor(copy)
+    _, reference = load_actor(finished)
+    for key, value in reference.state_dict().items():
+        assert torch.equal(actor.state_dict()[key], value)
+    extended = train(TrainConfig(), resume=copy, epochs=3)
+    assert [r["epoch"] for r in extended.rows] == [0, 1, 2]
+
+
+def test_a_second_writer_is_refused_with_the_lock_and_pid(copy, capsys):
+    with run_lock(copy) as lock:
+        with pytest.raises(CheckpointError, match=rf"pid {os.getpid()}; lock file {lock}"):
+            train(TrainConfig(), resume=copy, epochs=3)
+        config = dataclasses.replace(TrainConfig.load(copy / "config.json"), out=str(copy))
+        with pytest.raises(CheckpointError, match="being written by another flockzoo train"):
+            train(config)
+    assert (copy / ".lock").read_text() == ""  # released, pid cleared
+
+
+HOLD_LOCK = """
+import sys, time
+from pathlib import Path
+from flockzoo.training.checkpoint import run_lock
+with run_lock(Path(sys.argv[1])):
+    print("locked", flush=True)
+    time.sleep(600)
+"""
+
+
+def test_the_lock_of_another_process_holds_and_dies_with_it(tmp_path, capsys):
+    out = tmp_path / "shared"
+    out.mkdir()
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    holder = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(HOLD_LOCK), str(out)],
+        stdout=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        code, _, err = run_cli(["train", *TINY_FLAGS, "--epochs", "1", "--out", str(out)], capsys)
+        assert code == 2
+        assert f"pid {holder.pid}; lock file {out / '.lock'}" in err
+        assert not (out / "config.json").exists()  # the refused run wrote nothing
+    finally:
+        holder.kill()  # SIGKILL: no cleanup code runs, the kernel drops the lock
+        holder.wait(timeout=30)
+    code, _, _ = run_cli(["train", *TINY_FLAGS, "--epochs", "1", "--out", str(out)], capsys)
+    assert code == 0 and epoch_file(out / "checkpoints", 0).is_file()
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    path = tmp_path / "file.pt"
+    write_record(path, "checkpoint", {"x": torch.ones(3)})
+    before = path.read_bytes()
+
+    def fail(handle):
+        handle.write(b"half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write(path, fail)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.pt"]
+
+
+def test_cli_errors_are_one_line_unless_traceback_is_asked(tmp_path, capsys):
+    missing = tmp_path / "nothing"
+    code, _, err = run_cli(["train", "--resume", str(missing)], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith(f"flockzoo: error: {missing} is not a flockzoo run folder")
+    code, _, err = run_cli(["train", "--epochs", "0", "--out", str(tmp_path / "x")], capsys)
+    assert code == 2 and "TrainConfig.epochs must be an int >= 1" in err and err.count("\n") == 1
+    with pytest.raises(CheckpointError, match="not a flockzoo run folder"):
+        cli.main(["--traceback", "train", "--resume", str(missing)])
+    with pytest.raises(CheckpointError):
+        cli.main(["train", "--resume", str(missing), "--traceback"])
+
+
+def test_resume_refuses_flags_it_would_ignore(copy, capsys):
+    code, _, err = run_cli(["train", "--resume", str(copy), "--agents", "4", "--seed", "3"], capsys)
+    assert code == 2 and "--agents, --seed cannot be changed" in err
+
+
+def test_resuming_a_finished_run_says_how_to_extend_it(copy, capsys):
+    before = digest(copy)
+    code, out, _ = run_cli(["train", "--resume", str(copy)], capsys)
+    assert code == 0
+    assert f"{copy} is complete: 2 of 2 epochs" in out
+    assert f"flockzoo train --resume {copy} --epochs N (N > 2)" in out
+    assert digest(copy) == before
+    code, _, err = run_cli(["train", "--resume", str(copy), "--epochs", "2"], capsys)
+    assert code == 2 and "already trained 2 epochs" in err
+
+
+def test_epochs_extends_a_finished_run(copy, finished, capsys):
+    code, out, _ = run_cli(["train", "--resume", str(copy), "--epochs", "3"], capsys)
+    assert code == 0
+    assert TrainConfig.load(copy / "config.json").epochs == 3
+    rows = (copy / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 4
+    assert rows[1:3] == (finished / "metrics.csv").read_text().splitlines()[1:3]
+    assert epoch_file(copy / "checkpoints", 2).is_file()
+    assert [line.split()[0] for line in out.splitlines() if line[:5].strip().isdigit()] == ["2"]
+    code, out, _ = run_cli(["train", "--resume", str(copy)], capsys)  # complete again, at 3
+    assert "complete: 3 of 3 epochs" in out
+
+
+def test_each_epoch_is_reported_as_it_ends(tmp_path, capsys):
+    out = tmp_path / "live"
+    seen = []
+
+    def report(row):
+        seen.append((int(row["epoch"]), epoch_file(out / "checkpoints", int(row["epoch"]))))
+        assert seen[-1][1].is_file()  # its checkpoint is already written
+        assert not epoch_file(out / "checkpoints", int(row["epoch"]) + 1).exists()
+
+    train(tiny(tmp_path, "live"), on_epoch=report)
+    assert [e for e, _ in seen] == [0, 1]
+    code, text, _ = run_cli(["train", *TINY_FLAGS, "--epochs", "2", "--out", str(tmp_path / "c")],
+                            capsys)  # fmt: skip
+    assert code == 0
+    lines = text.splitlines()
+    header = [i for i, line in enumerate(lines) if line.split()[:1] == ["epoch"]]
+    assert len(header) == 1 and "train_success" in lines[header[0]]
+    assert any("train_success: training episodes (with exploration noise)" in " ".join(lines)
+               for _ in [0])  # fmt: skip
+    body = lines[header[0] + 1 : header[0] + 3]
+    assert [line.split()[0] for line in body] == ["0", "1"]
+    assert body[0].split()[-3:-1] == ["0.00", "(0/1)"]  # one 30-step episode per epoch, no goal
+
+
+def test_metrics_name_the_training_success_honestly(finished):
+    header = (finished / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert "train_success" in header and "success_rate" not in header and "episodes" in header
+
+
+def test_ctrl_c_in_the_cli_prints_the_resume_command_and_resume_finishes(tmp_path, monkeypatch,
+                                                                          capsys):  # fmt: skip
+    from flockzoo.training import loop
+
+    out = tmp_path / "stopped"
+    original = loop.save_checkpoint
+
+    def save_then_stop(run, epoch, cfg, state):
+        path = original(run, epoch, cfg, state)
+        if epoch == 0:
+            raise KeyboardInterrupt
+        return path
+
+    monkeypatch.setattr(loop, "save_checkpoint", save_then_stop)
+    code, _, err = run_cli(["train", *TINY_FLAGS, "--epochs", "2", "--out", str(out)], capsys)
+    monkeypatch.undo()
+    assert code == 130
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert lines == [
+        f"flockzoo: interrupted; epochs 0-0 are saved in {out}. Continue with: "
+        f"flockzoo train --resume {out}"
+    ]
+    code, _, _ = run_cli(["train", "--resume", str(out)], capsys)
+    assert code == 0
+    reference = train(tiny(tmp_path, "reference"))
+    resumed = train(TrainConfig(), resume=out)  # complete: returns the saved rows
+    assert comparable(resumed.rows) == comparable(reference.rows)
+
+
+def test_interrupted_library_run_names_its_last_saved_epoch(tmp_path):
+    config = tiny(tmp_path, "lib", epochs=3)
+
+    def stop(row):
+        if row["epoch"] == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(TrainingInterrupted) as caught:
+        train(config, on_epoch=stop)
+    assert caught.value.epoch == 1
+    assert caught.value.resume_command == f"flockzoo train --resume {config.out}"
+    assert not (Path(config.out) / ".lock").read_text()  # the lock went with the run
+
+
+def test_resume_of_a_run_stopped_before_its_first_epoch_starts_it(tmp_path):
+    config = tiny(tmp_path, "early", epochs=1)
+    train(config)
+    shutil.rmtree(Path(config.out) / "checkpoints")  # as if stopped during epoch 0
+    result = train(TrainConfig(), resume=config.out)
+    assert [r["epoch"] for r in result.rows] == [0]
+
+
+@pytest.mark.slow
+def test_a_real_sigint_prints_one_line_and_leaves_the_run_resumable(tmp_path):
+    run = tmp_path / "sig"
+    argv = [sys.executable, "-m", "flockzoo.cli", "train", *TINY_FLAGS, "--epochs", "200",
+            "--out", str(run)]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": os.getcwd(), "NUMBA_NUM_THREADS": "1"}
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=env)  # fmt: skip
+    deadline = time.monotonic() + 240
+    while not epoch_file(run / "checkpoints", 1).exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].endswith(f"Continue with: flockzoo train --resume {run}")
+    last = int(lines[0].split("epochs 0-")[1].split()[0])
+    payload = load_checkpoint(epoch_file(run / "checkpoints", last))
+    assert payload["epoch"] == last
+    for epoch in range(last + 1):
+        load_chunk(epoch_file(run / "buffer", epoch), epoch)
+
+
+def test_training_plots_have_whole_epochs_fitted_axes_and_the_q_scale():
+    rows = [{"epoch": e, "reward": 100.0 + e, "q_value": 5.0 + 0.5 * e} for e in range(3)]
+    scale = QScale(gamma=0.9, reward_scale=0.01)
+    figures = curve_figures(rows, reward_cap=200.0, q_scale=scale)
+    reward_ax = figures["reward.png"].axes[0]
+    ticks = [t for t in reward_ax.get_xticks() if -0.5 <= t <= 2.5]
+    assert ticks == [0, 1, 2]
+    low, high = reward_ax.get_ylim()
+    assert 95 < low < 100 and 102 < high < 110  # fitted to the data, not stretched to 200
+    legend = [t.get_text() for t in reward_ax.get_legend().get_texts()]
+    assert legend == ["reward cap: 200 (off scale, above)"]
+    q_ax = figures["q_value.png"].axes[0]
+    label = q_ax.get_ylabel()
+    assert "x 0.01" in label and "gamma 0.9" in label and "Q = 0.1 per unit" in label
+    assert scale.steady(200.0) == pytest.approx(20.0)
+    near = [{"epoch": e, "reward": 190.0 + e, "q_value": 19.0} for e in range(2)]
+    ax = curve_figures(near, 200.0, scale)["reward.png"].axes[0]
+    assert ax.get_ylim()[1] > 200.0  # a cap close to the data is drawn within the axes
