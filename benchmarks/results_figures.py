@@ -79,7 +79,7 @@ def main() -> None:
         last = rows[-1]
         wall = last["wall_time"]
         tail = rows[-10:]
-        success = sum(r["success_rate"] for r in tail) / len(tail)
+        success = sum(r.get("train_success", r.get("success_rate", 0.0)) for r in tail) / len(tail)
         print(
             f"| {run.name} | {config['agents']} | {len(rows)} | {wall / 60:.1f} min | "
             f"{last['frames'] / wall:.0f} | {last['updates'] / wall:.0f} | "

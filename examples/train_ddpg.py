@@ -32,7 +32,7 @@ from flockzoo.evaluation import evaluate
 from flockzoo.training import CheckpointError, TrainConfig, train
 from flockzoo.training.policy import as_policy, load_actor
 
-SHOWN = ("epoch", "reward", "q_value", "critic_loss", "alignment", "success_rate", "wall_time")
+SHOWN = ("epoch", "reward", "q_value", "critic_loss", "alignment", "train_success", "wall_time")
 """Columns of metrics.csv printed per epoch (the CSV has more: docs/training.md)."""
 
 

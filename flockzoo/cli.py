@@ -8,6 +8,7 @@
   x seeds -> table.csv / table.md with 95% CIs, bar charts, trajectories, one GIF per policy.
 * ``flockzoo tune``      random search over the boids weights per (scenario, n), then default /
   best-overall / per-case tuned boids (and checkpoints) on fresh seeds -> best.md, table.md.
+* ``flockzoo upgrade-run`` converts a run folder of an older flockzoo (pickles) to data files.
 * ``flockzoo render``    one episode of a checkpoint or scripted policy -> GIF (or MP4),
   per-step metrics CSV and a summary on stdout. ``flockzoo rollout`` is the same command.
 """
@@ -223,6 +224,15 @@ class EpochPrinter:
             f"{row['collisions']:>8.4f} {success:>14} {row['wall_time']:>7.1f}"
         )
         self.lines += 1
+
+
+def _upgrade_run(args: argparse.Namespace) -> int:
+    from flockzoo.training.checkpoint import run_lock, upgrade_legacy_run
+
+    with run_lock(Path(args.run)):
+        files = upgrade_legacy_run(Path(args.run))
+    print(f"converted {len(files)} files in {args.run}")
+    return 0
 
 
 def _policy(args: argparse.Namespace, layout):
@@ -650,6 +660,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_tune_flags(tune)
     tune.set_defaults(func=_tune)
+
+    upgrade = sub.add_parser(
+        "upgrade-run",
+        help="convert a run folder of an older flockzoo (pickled checkpoints) to data files",
+        description="Rewrite the pickled checkpoints and replay chunks of a run folder written "
+        "by an older flockzoo in the current data-only format. This unpickles them, which can "
+        "run code: only for runs you trust.",
+    )
+    upgrade.add_argument("run", metavar="RUN_DIR", help="run folder")
+    upgrade.add_argument(
+        "--trust-pickle", action="store_true", required=True, help="I trust these files"
+    )
+    upgrade.set_defaults(func=_upgrade_run)
 
     for name in ("render", "rollout"):
         render = sub.add_parser(name, help="record one episode as GIF/MP4 and print its metrics")

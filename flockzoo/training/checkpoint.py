@@ -24,7 +24,7 @@ CVE-2025-32434).
 
 Files from flockzoo versions before this format are pickles (``torch.save`` of arbitrary
 objects); they are refused with a message, never unpickled. A user who trusts such a run can
-convert it once with ``python -m flockzoo.training.checkpoint --trust-pickle RUN_DIR``.
+convert it once with ``flockzoo upgrade-run RUN_DIR --trust-pickle``.
 
 **One writer per run folder.** :func:`run_lock` holds an exclusive ``fcntl.flock`` on
 ``RUN/.lock`` (with the holder's pid in it) while a run trains; the kernel releases it when
@@ -59,7 +59,7 @@ RESUMABLE_FIELDS = ("epochs", "progress")
 """Config fields a resumed run may change: the epoch budget (to extend a run) and the bar."""
 _EPOCH_FILE = re.compile(r"epoch_(\d{4,})\.pt$")
 _MAX_HEADER = 4096
-_UPGRADE = "python -m flockzoo.training.checkpoint --trust-pickle RUN_DIR"
+_UPGRADE = "flockzoo upgrade-run RUN_DIR --trust-pickle"
 
 
 class CheckpointError(RuntimeError):
@@ -119,10 +119,12 @@ def write_record(path: Path, kind: str, payload: Any) -> None:
 
 
 def _legacy(path: Path, what: str) -> CheckpointError:
+    run = path.parent.parent
+    command = _UPGRADE.replace("RUN_DIR", str(run)) if (run / "config.json").is_file() else _UPGRADE
     return CheckpointError(
         f"{what} {path} was written by an older flockzoo: it is a pickle, and it is not loaded "
         f"because unpickling a file can run code. If you trust this run, convert it once with: "
-        f"{_UPGRADE}"
+        f"{command}"
     )
 
 
@@ -345,26 +347,3 @@ def upgrade_legacy_run(run: Path) -> list[Path]:
                 save_chunk(path, epoch, old)
             written.append(path)
     return written
-
-
-def _main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    parser = argparse.ArgumentParser(
-        prog="python -m flockzoo.training.checkpoint",
-        description="Convert a run folder written by an older flockzoo (pickled checkpoints) "
-        "to the data-only format. Unpickling runs code: only for runs you trust.",
-    )
-    parser.add_argument("run", help="run folder")
-    parser.add_argument(
-        "--trust-pickle", action="store_true", required=True, help="I trust these files"
-    )
-    args = parser.parse_args(argv)
-    with run_lock(Path(args.run)):
-        files = upgrade_legacy_run(Path(args.run))
-    print(f"converted {len(files)} files in {args.run}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(_main())

@@ -157,7 +157,8 @@ def test_a_hostile_file_runs_nothing_on_any_cli_path(copy, tmp_path, capsys, nam
     if wrapped:
         assert "objects other than tensors and plain data" in lines[0]
     else:
-        assert "older flockzoo" in lines[0] and "--trust-pickle" in lines[0]
+        assert "older flockzoo" in lines[0]
+        assert f"flockzoo upgrade-run {copy} --trust-pickle" in lines[0]
 
 
 @pytest.mark.parametrize("wrapped", [False, True], ids=["bare_pickle", "inside_a_valid_header"])
@@ -245,7 +246,9 @@ def test_an_old_run_is_refused_then_converted_on_request(copy, finished, capsys)
     with pytest.raises(CheckpointError, match="older flockzoo"):
         train(TrainConfig(), resume=copy)
 
-    assert len(upgrade_legacy_run(copy)) == 4
+    code, out, _ = run_cli(["upgrade-run", str(copy), "--trust-pickle"], capsys)
+    assert code == 0 and "converted 4 files" in out
+    assert upgrade_legacy_run(copy) == []  # nothing left to convert
     _, actor = load_actor(copy)
     _, reference = load_actor(finished)
     for key, value in reference.state_dict().items():
