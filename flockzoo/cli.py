@@ -94,7 +94,7 @@ def _add_train_flags(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         default = getattr(defaults, f.name)
-        help_text = docs.get(f.name, "")
+        help_text = docs.get(f.name, "").replace("%", "%%")  # argparse formats help with %
         common = {"dest": f.name, "default": argparse.SUPPRESS}
         if f.name == "env_options":
             _add_env_option(parser, help_text)
