@@ -143,11 +143,17 @@ def test_torchrl_features_fail_with_the_install_command(tmp_path: Path) -> None:
             from flockzoo.training import train  # noqa: F401
         except ImportError as error:
             failures["flockzoo.training.train"] = str(error)
+        import contextlib
+        import io
+
         from flockzoo.cli import main
-        try:
-            main(["train", "--agents", "9", "--epochs", "1", "--out", "run"])
-        except ImportError as error:
-            failures["flockzoo train"] = str(error)
+        stderr = io.StringIO()
+        with contextlib.redirect_stderr(stderr):
+            code = main(["train", "--agents", "9", "--epochs", "1", "--out", "run"])
+        # the CLI prints flockzoo's own errors as one line and exits 2
+        lines = stderr.getvalue().strip().splitlines()
+        if code == 2 and len(lines) == 1:
+            failures["flockzoo train"] = lines[0]
         print("RESULT " + json.dumps(failures))
         """,
         cwd=tmp_path,
