@@ -35,7 +35,11 @@ def time_update(
     with torch.no_grad():
         batch = env.rollout(40, actor, break_when_any_done=False)
     batch = builders.team_transitions(
-        batch, config.reward_scale, config.reward_offset, config.critic
+        batch,
+        config.reward_scale,
+        config.reward_offset,
+        config.critic,
+        goal_value=config.derived.goal_value,
     )[:32]
 
     def update() -> None:

@@ -58,7 +58,8 @@ def task_step(
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
     (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm = (range_min,
     range_max, v_max, w_max, r0, alpha, beta, r_max, eps, per_agent, dt, max_cycles, goal_x,
-    goal_y, goal_radius, path_length, progress_weight, contact_weight). Outputs: obs (B, n,
+    goal_y, goal_radius, path_length, progress_weight, contact_weight, speed_weight,
+    goal_weight). Outputs: obs (B, n,
     beams + 4) float32, reward (B, n), info (B, 11), terminated / truncated (B,) bool.
     """
     (
@@ -80,7 +81,10 @@ def task_step(
         path_length,
         progress_weight,
         contact_weight,
+        speed_weight,
+        goal_weight,
     ) = prm
+    cap = r_max - speed_weight
     n_worlds, n = theta.shape
     beams = ranges.shape[2]
     angle = np.empty(n + 1, dtype=pos.dtype)
@@ -102,6 +106,7 @@ def task_step(
 
         align_sum = 0.0
         act_sum = 0.0
+        speed_sum = 0.0
         hx = 0.0
         hy = 0.0
         spread = 0.0
@@ -120,10 +125,13 @@ def task_step(
             obs[b, i, beams + 3] = math.cos(err)
             a_i = math.cos(err)
             m_i = math.sqrt(action[b, i, 0] ** 2 + action[b, i, 1] ** 2)
+            s_i = min(max(v[b, i] * a_i / v_max, -1.0), 1.0)
             align_sum += a_i
             act_sum += m_i
+            speed_sum += s_i
             if per_agent:
-                reward[b, i] = min(r_max, r0 + alpha / (1.0 - a_i + eps) + beta * m_i)
+                capped = min(cap, r0 + alpha / (1.0 - a_i + eps) + beta * m_i)
+                reward[b, i] = capped + speed_weight * s_i
             hx += math.cos(th)
             hy += math.sin(th)
             spread += math.sqrt((pos[b, i, 0] - cx) ** 2 + (pos[b, i, 1] - cy) ** 2)
@@ -135,7 +143,8 @@ def task_step(
             moved += travelled[b, i]
         alignment = align_sum / n
         if not per_agent:
-            team = min(r_max, r0 + alpha / (1.0 - alignment + eps) + beta * act_sum / n)
+            team = min(cap, r0 + alpha / (1.0 - alignment + eps) + beta * act_sum / n)
+            team += speed_weight * speed_sum / n
             for i in range(n):
                 reward[b, i] = team
         if progress_weight != 0.0:
@@ -158,6 +167,10 @@ def task_step(
         centroid_arc[b] = arc[n]
         at_goal = math.sqrt((cx - goal_x) ** 2 + (cy - goal_y) ** 2) <= goal_radius
         goal_reached[b] = goal_reached[b] or at_goal
+        if at_goal and goal_weight != 0.0:
+            bonus = goal_weight * r_max * max(max_cycles - steps[b], 0)
+            for i in range(n):
+                reward[b, i] += bonus
         terminated[b] = at_goal
         truncated[b] = steps[b] >= max_cycles and not at_goal
         info[b, ALIGNMENT] = alignment

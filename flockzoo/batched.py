@@ -151,6 +151,8 @@ class BatchedFlock:
             self.path.length,
             c.reward_progress,
             c.reward_contact,
+            c.reward_speed,
+            c.reward_goal,
         )
         self._default_seed = seed
         self._np_rng: np.random.Generator | None = None
@@ -276,7 +278,8 @@ class BatchedFlock:
             lidar, world.v, world.omega, task.heading_error(world.theta, path_angle), self.config
         )
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
-        rew = task.reward(aligned, action, self.config)
+        speed = task.speed_along_path(world.v, aligned, self.config.max_linear_speed)
+        rew = task.reward(aligned, action, speed, self.config)
         if self.config.reward_progress:
             gain = (arcs[:, -1] - self.centroid_arc) / (
                 self.config.max_linear_speed * self.config.dt
@@ -291,6 +294,8 @@ class BatchedFlock:
 
         at_goal = (centroid[:, 0] - self.path.goal).norm(dim=-1) <= self._goal_radius
         self.goal_reached |= at_goal
+        if self.config.reward_goal:
+            rew = rew + task.goal_bonus(at_goal, self.steps, self.config).to(rew).unsqueeze(-1)
         terminated = at_goal
         truncated = (self.steps >= self.config.max_cycles) & ~terminated
 

@@ -150,7 +150,7 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _policy(args: argparse.Namespace, layout):
+def _policy(args: argparse.Namespace, sensing):
     """(name, policy(obs, state)) from --checkpoint or --policy."""
     from flockzoo.baselines import make_policy
 
@@ -159,7 +159,7 @@ def _policy(args: argparse.Namespace, layout):
 
         _, actor = load_actor(args.checkpoint)
         return f"checkpoint {args.checkpoint}", as_policy(actor)
-    return args.policy, make_policy(args.policy, layout, seed=args.seed)
+    return args.policy, make_policy(args.policy, sensing, seed=args.seed)
 
 
 def _env_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -178,12 +178,13 @@ def _env_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    from flockzoo.config import FlockConfig
     from flockzoo.evaluation import evaluate, format_table
-    from flockzoo.task import ObservationLayout
 
     env_args = _env_args(args)
-    layout = ObservationLayout(env_args.get("lidar_beams", 36))
-    name, policy = _policy(args, layout)
+    known = FlockConfig.field_names()
+    config = FlockConfig.from_options({k: v for k, v in env_args.items() if k in known})
+    name, policy = _policy(args, config)
     result = evaluate(
         policy, episodes=args.episodes, seed=args.seed, max_cycles=args.max_cycles, **env_args
     )
@@ -208,7 +209,7 @@ def _render(args: argparse.Namespace) -> int:
 
     env_args = _env_args(args)
     core = BatchedFlock(num_envs=1, max_cycles=args.max_cycles, **env_args)
-    name, policy = _policy(args, core.layout)
+    name, policy = _policy(args, core.config)
     obs = core.reset(seed=args.seed)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -268,7 +269,7 @@ def _add_policy_flags(parser: argparse.ArgumentParser, default_out: str | None) 
         choices=list(SCRIPTED),
         default="path",
         help="scripted policy: path = follow the path tangent, zero = wild motion, boids, "
-        "vicsek, random (seeded by --seed)",
+        "vicsek, random (seeded by --seed), align = face the path tangent and stop",
     )
     parser.add_argument(
         "--agents", type=int, default=None, help="robots (default: the checkpoint's, else 9)"
@@ -283,7 +284,7 @@ def _add_policy_flags(parser: argparse.ArgumentParser, default_out: str | None) 
     parser.add_argument("--out", default=default_out, help="output file")
 
 
-SCRIPTED = ("path", "zero", "boids", "vicsek", "random")
+SCRIPTED = ("path", "zero", "boids", "vicsek", "random", "align")
 """Scripted policy names on the command line (:data:`flockzoo.baselines.NAMES`)."""
 
 

@@ -72,6 +72,17 @@ class FlockConfig:
     """Cap R_max: the reward never exceeds it."""
     reward_eps: float = 1e-3
     """eps in the alignment term; keeps it finite at perfect alignment."""
+    reward_speed: float = 20.0
+    """Weight w_v of the speed term added after the cap: w_v x the flock's velocity made good
+    along the path, mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1). The capped part is
+    capped at R_max - w_v, so a still flock facing the path earns at most R_max - w_v and
+    only one that also moves along it at v_max reaches R_max; 0 drops the term (and the
+    reward can then be won standing still)."""
+    reward_goal: float = 1.0
+    """Arrival bonus: on the step the flock reaches the goal, every robot's reward adds
+    reward_goal x R_max x (max_cycles - t), t the steps taken, so the episode's undiscounted
+    return is as if the flock earned R_max in every step it saved (reaching the goal sooner
+    scores higher, and terminating never forfeits reward); 0 disables it."""
     reward_progress: float = 0.0
     """Beyond the paper: weight of a progress term added after the cap, weight * (gain of the
     flock centroid's arc length along the path this step) / (v_max * dt), so about +weight
@@ -118,6 +129,8 @@ class FlockConfig:
             "reward_alpha",
             "reward_beta",
             "reward_contact",
+            "reward_speed",
+            "reward_goal",
         ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -159,6 +172,12 @@ class FlockConfig:
             raise ValueError(
                 f"FlockConfig.reward_max ({self.reward_max}) must exceed "
                 f"reward_r0 ({self.reward_r0})"
+            )
+        if self.reward_speed >= self.reward_max - self.reward_r0:
+            raise ValueError(
+                f"FlockConfig.reward_speed ({self.reward_speed}) must be below reward_max - "
+                f"reward_r0 ({self.reward_max - self.reward_r0}): the capped part is capped at "
+                "reward_max - reward_speed"
             )
 
     @classmethod

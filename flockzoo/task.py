@@ -17,14 +17,21 @@ index [start, end)  name                     meaning
 [beams+3, beams+4)  ``heading_error_cos``    cos(theta - phi); 1 when aligned with the path
 ==================  =======================  ==================================================
 
-Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text):
-``A = mean_i cos(theta_i - phi_i)``, ``e = A_r - A`` with ``A_r = 1``, and
+Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text, made so that it
+cannot be won standing still; docs/environment.md has the derivation and the audit):
+``A = mean_i cos(theta_i - phi_i)``, ``e = A_r - A`` with ``A_r = 1``, the flock's velocity
+made good along the path ``s = mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1)`` (v_i
+the linear speed driven this step), and
 
-    R = min(R_max, R0 + alpha / (e + eps) + beta * mean_i ||a_i||)
+    R = min(R_max - w_v, R0 + alpha / (e + eps) + beta * mean_i ||a_i||) + w_v * s
 
-The alignment term grows as the alignment error shrinks, the cap keeps R <= R_max (200).
-With ``per_agent_reward`` robot i gets the same formula with its own ``e_i = 1 - a_i`` and
-``||a_i||``.
+so R lies in [R0 - w_v, R_max]: the alignment term can reach only R_max - w_v (180 by
+default), and only a flock that also moves along the path at v_max earns R_max (200). On the
+step the flock reaches the goal every robot's reward adds the arrival bonus
+``reward_goal * R_max * (max_cycles - t)`` (t the steps taken): the episode's undiscounted
+return is as if the flock had earned R_max in every step it saved. ``reward_progress`` and
+``reward_contact`` (off by default) add their terms after the cap. With ``per_agent_reward``
+robot i gets the same formula with its own ``e_i = 1 - a_i``, ``||a_i||`` and ``s_i``.
 """
 
 from __future__ import annotations
@@ -118,19 +125,43 @@ def observe(
     return torch.cat((ranges, own), dim=-1).to(torch.float32)
 
 
-def reward(
-    alignment_per_robot: torch.Tensor, action: torch.Tensor, config: FlockConfig
+def speed_along_path(
+    v: torch.Tensor, alignment_per_robot: torch.Tensor, v_max: float
 ) -> torch.Tensor:
-    """(B, n) reward from per-robot alignment a_i (B, n) and actions (B, n, 2); module docstring."""
+    """Each robot's velocity made good along the path, clip(v_i cos(theta_i - phi_i) / v_max,
+    -1, 1), from its driven speed v (B, n) [m/s] and a_i = cos(theta_i - phi_i) (B, n)."""
+    return (v * alignment_per_robot / v_max).clamp(-1.0, 1.0)
+
+
+def reward(
+    alignment_per_robot: torch.Tensor,
+    action: torch.Tensor,
+    speed_along: torch.Tensor,
+    config: FlockConfig,
+) -> torch.Tensor:
+    """(B, n) reward before the arrival bonus from per-robot alignment a_i (B, n), actions
+    (B, n, 2) and velocity made good along the path s_i (B, n) (:func:`speed_along_path`);
+    module docstring."""
     magnitude = action.norm(dim=-1)  # (B, n)
     if config.per_agent_reward:
         error = 1.0 - alignment_per_robot
         act = magnitude
+        speed = speed_along
     else:
         error = (1.0 - alignment_per_robot.mean(-1, keepdim=True)).expand_as(alignment_per_robot)
         act = magnitude.mean(-1, keepdim=True).expand_as(magnitude)
+        speed = speed_along.mean(-1, keepdim=True).expand_as(speed_along)
     value = config.reward_r0 + config.reward_alpha / (error + config.reward_eps)
-    return (value + config.reward_beta * act).clamp(max=config.reward_max)
+    capped = (value + config.reward_beta * act).clamp(max=config.reward_max - config.reward_speed)
+    return capped + config.reward_speed * speed
+
+
+def goal_bonus(at_goal: torch.Tensor, steps: torch.Tensor, config: FlockConfig) -> torch.Tensor:
+    """(B,) arrival bonus: ``reward_goal * R_max * (max_cycles - t)`` where the flock reached
+    the goal this step (at_goal (B,) bool, t = steps (B,) taken), else 0."""
+    left = (config.max_cycles - steps).clamp(min=0).to(torch.float64)
+    bonus = config.reward_goal * config.reward_max * left
+    return torch.where(at_goal, bonus, torch.zeros_like(bonus))
 
 
 def grid_size(n_agents: int) -> int:

@@ -8,13 +8,14 @@ PettingZoo env (one robot at a time or stacked) and the batched core, with ident
 name        controller                                 parameters
 ==========  =========================================  =====================
 ``zero``    wild motion alone, action 0 (no learning)  none
+``align``   face the path tangent and stop             ``speed``
 ``path``    full speed along the path tangent          ``gain``
 ``random``  uniform random actions, seeded             ``scale``
 ``boids``   Reynolds boids from LiDAR + path term      :class:`BoidsParams`
 ``vicsek``  Vicsek heading rule with noise, seeded     :class:`VicsekParams`
 ==========  =========================================  =====================
 
-``zero``, ``path`` and ``random`` live in :mod:`.simple`.
+``zero``, ``align``, ``path`` and ``random`` live in :mod:`.simple`.
 
 What a robot can and cannot sense, and how neighbours are inferred from the scan, is in
 :mod:`flockzoo.baselines.perception`.
@@ -40,23 +41,25 @@ import torch
 from flockzoo.baselines._arrays import Array, Generator, torch_generator
 from flockzoo.baselines.boids import BoidsParams, boids
 from flockzoo.baselines.perception import Sensing, SensingLike, as_sensing
-from flockzoo.baselines.simple import path_follower, random_policy, zero_policy
+from flockzoo.baselines.simple import align_in_place, path_follower, random_policy, zero_policy
 from flockzoo.baselines.vicsek import VicsekParams, vicsek
 from flockzoo.config import FlockConfig
 
 POLICIES: dict[str, Callable[..., Array]] = {
     "zero": zero_policy,
+    "align": align_in_place,
     "path": path_follower,
     "boids": boids,
 }
 """Deterministic controllers as ``fn(obs, layout) -> action`` (defaults for every parameter)."""
 
-NAMES = ("boids", "vicsek", "zero", "random", "path")
+NAMES = ("boids", "vicsek", "zero", "random", "path", "align")
 """Every name :func:`make_policy` knows."""
 
 _PARAMS: dict[str, type] = {"boids": BoidsParams, "vicsek": VicsekParams}
 _PLAIN_PARAMS: dict[str, dict[str, float]] = {
     "zero": {},
+    "align": {"speed": 0.1},
     "path": {"gain": 1.0},
     "random": {"scale": 1.0},
 }
@@ -100,7 +103,8 @@ def make_policy(
             or an :class:`~flockzoo.task.ObservationLayout` (beam count only, default ranges).
         seed: seeds the controller's own torch generator (``random``, ``vicsek``).
         **params: fields of :class:`BoidsParams` / :class:`VicsekParams`, ``gain`` for
-            ``path``, ``scale`` for ``random``. An unknown name is a ``TypeError``.
+            ``path``, ``scale`` for ``random``, ``speed`` for ``align``. An unknown name is a
+            ``TypeError``.
     """
     if name not in NAMES:
         raise ValueError(f"unknown scripted policy {name!r}; known: {list(NAMES)}")
@@ -133,6 +137,11 @@ def make_policy(
     if name == "path":
         gain = float(values["gain"])
         return ScriptedPolicy(name, lambda obs: path_follower(obs, sense, gain), values)
+    if name == "align":
+        speed = float(values["speed"])
+        if not 0.0 <= speed <= 1.0:
+            raise ValueError(f"align policy speed must be in [0, 1], got {speed}")
+        return ScriptedPolicy(name, lambda obs: align_in_place(obs, sense, speed), values)
     return ScriptedPolicy(name, lambda obs: zero_policy(obs, sense), values)
 
 
@@ -159,6 +168,7 @@ __all__ = [
     "ScriptedPolicy",
     "Sensing",
     "VicsekParams",
+    "align_in_place",
     "as_sensing",
     "boids",
     "make_policy",

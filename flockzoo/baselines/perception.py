@@ -48,6 +48,10 @@ class Sensing:
     """Longest range [m]: a beam at this range hit nothing."""
     robot_radius: float = 0.105
     """Body radius of the other robots [m], the size of a neighbour's LiDAR blob."""
+    cruise_speed: float = 0.11
+    """The robot's own wild-motion cruise speed [m/s] (what a zero action drives at)."""
+    max_speed: float = 0.22
+    """The robot's own speed limit v_max [m/s]: actions are in units of it."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.beams, int) or self.beams < 3:
@@ -58,6 +62,11 @@ class Sensing:
             )
         if self.robot_radius <= 0:
             raise ValueError(f"robot_radius must be positive, got {self.robot_radius}")
+        if not 0 <= self.cruise_speed <= self.max_speed or self.max_speed <= 0:
+            raise ValueError(
+                f"need 0 <= cruise_speed <= max_speed and max_speed > 0, got "
+                f"{self.cruise_speed}, {self.max_speed}"
+            )
 
     @classmethod
     def from_config(cls, config: FlockConfig) -> Sensing:
@@ -66,6 +75,8 @@ class Sensing:
             range_min=config.lidar_range_min,
             range_max=config.lidar_range_max,
             robot_radius=config.robot_radius,
+            cruise_speed=config.cruise_speed,
+            max_speed=config.max_linear_speed,
         )
 
     @property

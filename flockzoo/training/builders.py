@@ -58,7 +58,11 @@ TRANSITION_KEYS["local"] = TRANSITION_KEYS["robot"]  # per-robot rewards and fla
 
 
 def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
-    """The batched TorchRL env of a run (``num_envs`` worlds)."""
+    """The batched TorchRL env of a run (``num_envs`` worlds).
+
+    Its arrival bonus is off (``reward_goal = 0``): the trainer values reaching the goal with
+    the discounted absorbing value instead (:func:`team_transitions`), so the collected and
+    logged rewards are the per-step rewards."""
     env = FlockingEnv(
         num_envs=config.num_envs,
         n_agents=config.agents,
@@ -66,7 +70,7 @@ def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
         max_cycles=config.max_cycles,
         device=config.device,
         seed=config.seed + seed_offset,
-        **config.env_options,
+        **{**config.env_options, "reward_goal": 0.0},
     )
     env.set_seed(config.seed + seed_offset)
     return env
@@ -181,17 +185,29 @@ def make_collector(
 
 
 def team_transitions(
-    batch: TensorDictBase, reward_scale: float, reward_offset: float = 0.0, critic: str = "team"
+    batch: TensorDictBase,
+    reward_scale: float,
+    reward_offset: float = 0.0,
+    critic: str = "team",
+    *,
+    goal_value: float = 0.0,
 ) -> TensorDictBase:
     """Flatten a collector batch to transitions with the learning reward.
 
     The team critic values the whole flock, so its reward (at the root) is the mean of the
     robots' rewards (identical to each robot's under the default team reward); the per-robot
     critic keeps each robot's reward in the group. Either is centred and scaled:
-    ``(r - reward_offset) * reward_scale``.
+    ``(r - reward_offset) * reward_scale``, and a transition that ends its episode at the goal
+    (``terminated``: no bootstrap in the TD target) adds ``goal_value``, the discounted value
+    of staying at the cap forever (:attr:`~flockzoo.training.config.Derived.goal_value`).
+    Without it every step's learning reward is >= 0, so ending the episode forfeits the
+    future ones and the best policy avoids the goal (docs/environment.md).
     """
     flat = batch.reshape(-1)
     robot_reward = (flat.get(("next", GROUP, "reward")) - reward_offset) * reward_scale
+    if goal_value:
+        arrived = flat.get(("next", GROUP, "terminated"))  # (N, n, 1), all robots at once
+        robot_reward = robot_reward + goal_value * arrived.to(robot_reward.dtype)
     if critic == "team":
         flat.set(("next", "reward"), robot_reward.mean(-2))  # (N, 1)
     else:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from flockzoo.config import FlockConfig
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -256,10 +258,17 @@ class Derived:
     """Env steps of the whole run."""
     noise_anneal_frames: int
     """Frames over which the exploration noise anneals."""
+    goal_value: float
+    """Learning reward added to a transition that reaches the goal (it terminates, so its TD
+    target has no bootstrap): gamma / (1 - gamma) x (R_max - reward_offset) x reward_scale, the
+    discounted value of staying at the reward cap forever. It replaces the env's arrival bonus,
+    which the trainer's env turns off: reaching the goal is then worth at least as much as
+    any way of staying out of it, instead of forfeiting every later (positive) reward."""
 
     @classmethod
     def of(cls, config: TrainConfig) -> Derived:
         collectors = config.workers if config.ray_address is None else config.ray_collectors
+        reward_max = FlockConfig.from_options(dict(config.env_options)).reward_max
         worlds = config.num_envs * collectors
         total_steps = config.epochs * config.steps_per_epoch
         return cls(
@@ -270,4 +279,8 @@ class Derived:
             buffer_size=config.buffer_size or total_steps * worlds,
             total_steps=total_steps,
             noise_anneal_frames=max(1, total_steps * worlds // 2),
+            goal_value=config.gamma
+            / (1.0 - config.gamma)
+            * (reward_max - config.reward_offset)
+            * config.reward_scale,
         )

@@ -285,7 +285,11 @@ def train(config: TrainConfig, resume: str | Path | None = None) -> RunResult:
                     each.noise.step(batch.numel())
                 stats.add_batch(batch)
                 transitions = builders.team_transitions(
-                    batch, config.reward_scale, config.reward_offset, config.critic
+                    batch,
+                    config.reward_scale,
+                    config.reward_offset,
+                    config.critic,
+                    goal_value=derived.goal_value,
                 )
                 buffer.extend(transitions)
                 chunks.append(transitions.cpu())

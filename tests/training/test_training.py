@@ -147,7 +147,11 @@ def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
     with torch.no_grad():
         batch = env.rollout(32, actor, break_when_any_done=False)
     batch = builders.team_transitions(
-        batch, config.reward_scale, config.reward_offset, config.critic
+        batch,
+        config.reward_scale,
+        config.reward_offset,
+        config.critic,
+        goal_value=config.derived.goal_value,
     )
     optim = torch.optim.Adam(loss.value_network_params.values(True, True), lr=1e-3)
     before = float(loss(batch)["loss_value"])
