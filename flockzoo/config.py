@@ -72,7 +72,7 @@ class FlockConfig:
     """Cap R_max: the reward never exceeds it."""
     reward_eps: float = 1e-3
     """eps in the alignment term; keeps it finite at perfect alignment."""
-    reward_speed: float = 20.0
+    reward_speed: float = 40.0
     """Weight w_v of the speed term added after the cap: w_v x the flock's velocity made good
     along the path, mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1). The capped part is
     capped at R_max - w_v, so a still flock facing the path earns at most R_max - w_v and

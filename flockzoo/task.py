@@ -25,7 +25,7 @@ the linear speed driven this step), and
 
     R = min(R_max - w_v, R0 + alpha / (e + eps) + beta * mean_i ||a_i||) + w_v * s
 
-so R lies in [R0 - w_v, R_max]: the alignment term can reach only R_max - w_v (180 by
+so R lies in [R0 - w_v, R_max]: the alignment term can reach only R_max - w_v (160 by
 default), and only a flock that also moves along the path at v_max earns R_max (200). On the
 step the flock reaches the goal every robot's reward adds the arrival bonus
 ``reward_goal * R_max * (max_cycles - t)`` (t the steps taken): the episode's undiscounted

@@ -12,7 +12,7 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from flockzoo import scenarios
+from flockzoo import scenarios, task
 from flockzoo.batched import INFO_KEYS, BatchedFlock
 
 N = 9
@@ -64,7 +64,7 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
     check_invariants(core, result.obs)
     assert set(INFO_KEYS) <= set(result.info)
     assert result.reward.shape == (core.num_envs, N)
-    assert (result.reward <= core.config.reward_max).all()
+    assert (result.reward <= core.config.reward_max).all()  # max_cycles 10**6: goal not reached
 
 
 @pytest.mark.parametrize("scenario", ["obstacles", "corridor"])
@@ -77,6 +77,8 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
         {"reward_progress": 2.0},
         {"reward_contact": 3.0},
         {"reward_contact": 3.0, "per_agent_reward": True},
+        {"reward_speed": 0.0, "per_agent_reward": True},
+        {"reward_speed": 45.0, "reward_goal": 0.0},
     ],
 )
 def test_compiled_step_matches_torch_step(scenario, options):
@@ -201,3 +203,99 @@ def test_contact_reward_charges_robots_in_contact(per_agent):
         torch.testing.assert_close(a.reward - b.reward, 2.0 * expected)
         touched += int(contact.sum())
     assert touched > 0  # the check above saw contacts, not only zeros
+
+
+def place_on_goal(core: BatchedFlock) -> None:
+    """Move every world's flock onto the goal: a legal, non-overlapping 3 x 3 block."""
+    offsets = torch.stack(torch.meshgrid(torch.arange(3.0), torch.arange(3.0), indexing="ij"), -1)
+    poses = torch.zeros((core.num_envs, N, 3), dtype=core.world.dtype)
+    poses[:, :, :2] = core.path.goal + (offsets.reshape(-1, 2) - 1.0) * 0.3
+    core.world.set_poses(poses)
+
+
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+@pytest.mark.parametrize("per_agent", [False, True])
+def test_arrival_bonus_pays_the_cap_for_every_step_saved(backend, per_agent):
+    """The step that reaches the goal adds reward_goal * R_max * (max_cycles - t), t = steps."""
+
+    def make(**options):
+        core = BatchedFlock(
+            num_envs=2,
+            n_agents=N,
+            max_cycles=50,
+            backend=backend,
+            dtype=torch.float64,
+            per_agent_reward=per_agent,
+            **options,
+        )
+        core.reset(seed=0)
+        return core
+
+    plain, paid, half = make(reward_goal=0.0), make(), make(reward_goal=0.5)
+    for _ in range(7):
+        for core in (plain, paid, half):
+            core.step(torch.zeros((2, N, 2), dtype=torch.float64))
+    for core in (plain, paid, half):
+        place_on_goal(core)
+    zero = torch.zeros((2, N, 2), dtype=torch.float64)
+    a, b, c = (core.step(zero) for core in (plain, paid, half))
+    assert b.terminated.all() and a.terminated.all()
+    cap = paid.config.reward_max
+    saved = cap * (50 - 8.0)  # R_max for each of the 42 steps the flock saved
+    torch.testing.assert_close(b.reward - a.reward, torch.full_like(b.reward, saved))
+    torch.testing.assert_close(c.reward - a.reward, torch.full_like(c.reward, 0.5 * saved))
+
+
+coordinate = st.floats(0.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    cells=st.lists(st.tuples(coordinate, coordinate), min_size=N, max_size=N),
+    headings=st.lists(st.floats(-4.0, 4.0), min_size=N, max_size=N),
+    actions=st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1)), min_size=N, max_size=N),
+    steps=st.integers(1, 6),
+    per_agent=st.booleans(),
+    goal=st.booleans(),
+)
+def test_reward_stays_in_its_range_for_any_state(cells, headings, actions, steps, per_agent, goal):
+    """R in [R0 - w_v, R_max] (+ the arrival bonus on arrival), finite, for both backends, from
+    any positions (overlapping too), headings, driven speeds and actions."""
+    results = []
+    for backend in ("numba", "torch"):
+        core = flock_for_range(backend, per_agent)
+        core.reset(seed=0)
+        minx, miny, maxx, maxy = core.scenario.bounds
+        r = core.config.robot_radius
+        xy = torch.tensor(cells, dtype=torch.float64)
+        poses = torch.zeros((1, N, 3), dtype=torch.float64)
+        poses[0, :, 0] = minx + r + xy[:, 0] * (maxx - minx - 2 * r)
+        poses[0, :, 1] = miny + r + xy[:, 1] * (maxy - miny - 2 * r)
+        poses[0, :, 2] = torch.tensor(headings, dtype=torch.float64)
+        core.world.set_poses(poses)
+        if goal:
+            place_on_goal(core)
+        action = torch.tensor([actions], dtype=torch.float64)
+        for _ in range(steps):
+            result = core.step(action)
+        results.append(result)
+        c = core.config
+        bonus = task.goal_bonus(result.terminated, core.steps, c).unsqueeze(-1)
+        base = result.reward - bonus
+        assert torch.isfinite(result.reward).all()
+        assert (base >= c.reward_r0 - c.reward_speed - 1e-9).all()
+        assert (base <= c.reward_max + 1e-9).all()
+    torch.testing.assert_close(results[0].reward, results[1].reward, atol=1e-6, rtol=1e-9)
+
+
+@functools.cache
+def flock_for_range(backend: str, per_agent: bool) -> BatchedFlock:
+    return BatchedFlock(
+        num_envs=1,
+        n_agents=N,
+        scenario="open",
+        backend=backend,
+        dtype=torch.float64,
+        max_cycles=5,
+        per_agent_reward=per_agent,
+    )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 import torch
@@ -10,28 +11,73 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flockzoo.config import FlockConfig
-from flockzoo.task import EMPTY_CELL, ObservationLayout, grid_size, reward, state_grid
+from flockzoo.task import (
+    EMPTY_CELL,
+    ObservationLayout,
+    goal_bonus,
+    grid_size,
+    reward,
+    speed_along_path,
+    state_grid,
+)
 
 CFG = FlockConfig()
+
+
+def still(shape):
+    """No speed along the path for a (B, n) population."""
+    return torch.zeros(shape)
 
 
 def test_reward_formula_team():
     aligned = torch.tensor([[1.0, 0.0, 0.5, 0.5]])  # A = 0.5, e = 0.5
     action = torch.tensor([[[0.6, 0.8]] * 4])  # |a| = 1
-    expected = CFG.reward_r0 + CFG.reward_alpha / (0.5 + CFG.reward_eps) + CFG.reward_beta * 1.0
-    torch.testing.assert_close(reward(aligned, action, CFG), torch.full((1, 4), expected))
+    speed = torch.tensor([[1.0, 0.0, 0.5, 0.5]])  # mean 0.5
+    expected = (
+        CFG.reward_r0
+        + CFG.reward_alpha / (0.5 + CFG.reward_eps)
+        + CFG.reward_beta * 1.0
+        + CFG.reward_speed * 0.5
+    )
+    torch.testing.assert_close(
+        reward(aligned, action, speed, CFG), torch.full((1, 4), expected)
+    )
 
 
-def test_reward_is_capped_when_aligned():
-    r = reward(torch.ones((2, 9)), torch.zeros((2, 9, 2)), CFG)
-    assert torch.all(r == CFG.reward_max)
+def test_aligned_still_flock_is_capped_below_a_moving_one():
+    """SPEC 5: facing the path earns at most R_max - w_v; only moving along it reaches R_max."""
+    aligned = torch.ones((2, 9))
+    r_still = reward(aligned, torch.zeros((2, 9, 2)), still((2, 9)), CFG)
+    r_moving = reward(aligned, torch.zeros((2, 9, 2)), torch.ones((2, 9)), CFG)
+    assert torch.all(r_still == CFG.reward_max - CFG.reward_speed)
+    assert torch.all(r_moving == CFG.reward_max)
+    assert CFG.reward_speed >= 0.1 * (CFG.reward_max - CFG.reward_r0)
+
+
+def test_speed_along_path_is_the_velocity_made_good():
+    v = torch.tensor([[0.22, 0.11, 0.22, 0.0]])
+    a = torch.tensor([[1.0, 1.0, -1.0, 1.0]])
+    torch.testing.assert_close(
+        speed_along_path(v, a, 0.22), torch.tensor([[1.0, 0.5, -1.0, 0.0]])
+    )
 
 
 def test_per_agent_reward_differs_per_robot():
     cfg = FlockConfig(per_agent_reward=True)
-    r = reward(torch.tensor([[0.9, -0.5]]), torch.zeros((1, 2, 2)), cfg)
+    speed = torch.tensor([[0.0, 0.5]])
+    r = reward(torch.tensor([[0.9, -0.5]]), torch.zeros((1, 2, 2)), speed, cfg)
     assert r[0, 0] > r[0, 1]
-    assert r[0, 1] == pytest.approx(cfg.reward_r0 + cfg.reward_alpha / (1.5 + cfg.reward_eps))
+    expected = cfg.reward_r0 + cfg.reward_alpha / (1.5 + cfg.reward_eps) + cfg.reward_speed * 0.5
+    assert r[0, 1] == pytest.approx(expected)
+
+
+def test_goal_bonus_pays_the_cap_for_every_step_saved():
+    at_goal = torch.tensor([True, False, True])
+    steps = torch.tensor([400, 400, CFG.max_cycles])
+    bonus = goal_bonus(at_goal, steps, CFG)
+    assert bonus.tolist() == [CFG.reward_max * (CFG.max_cycles - 400), 0.0, 0.0]
+    off = goal_bonus(at_goal, steps, FlockConfig(reward_goal=0.0))
+    assert off.tolist() == [0.0, 0.0, 0.0]
 
 
 @settings(max_examples=50, deadline=None)
@@ -40,8 +86,24 @@ def test_reward_grows_as_alignment_error_shrinks(values, shift):
     a = torch.tensor([values], dtype=torch.float64)
     better = (a + abs(shift) * (1 - a)).clamp(max=1.0)  # every robot at least as aligned
     act = torch.zeros((1, len(values), 2), dtype=torch.float64)
-    assert (reward(better, act, CFG) >= reward(a, act, CFG) - 1e-9).all()
-    assert (reward(a, act, CFG) <= CFG.reward_max).all()
+    s = torch.zeros((1, len(values)), dtype=torch.float64)
+    assert (reward(better, act, s, CFG) >= reward(a, act, s, CFG) - 1e-9).all()
+    assert (reward(a, act, s, CFG) <= CFG.reward_max - CFG.reward_speed).all()
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"reward_speed": -1.0}, "reward_speed must be a finite number >= 0"),
+        ({"reward_speed": math.inf}, "reward_speed must be a finite number >= 0"),
+        ({"reward_speed": 100.0}, "reward_speed (100.0) must be below reward_max - reward_r0"),
+        ({"reward_goal": -0.5}, "reward_goal must be a finite number >= 0"),
+        ({"reward_goal": math.nan}, "reward_goal must be a finite number >= 0"),
+    ],
+)
+def test_reward_fields_are_validated(options, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        FlockConfig(**options)
 
 
 @pytest.mark.parametrize(("n", "k"), [(1, 1), (4, 2), (9, 3), (10, 4), (100, 10)])
