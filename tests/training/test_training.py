@@ -286,3 +286,24 @@ def test_actor_warmup_trains_only_the_critic(tmp_path, finished_run):
     _, source = load_actor(finished_run)
     assert all(torch.equal(actor.state_dict()[k], v) for k, v in source.state_dict().items())
     assert np.isfinite(result.rows[0]["critic_loss"])  # the critic did learn meanwhile
+
+
+@pytest.mark.parametrize("critic", ["team", "robot"])
+def test_reaching_the_goal_is_worth_staying_at_the_cap_forever(critic):
+    """The trainer's env has no arrival bonus; a terminated (goal) transition's learning
+    reward adds gamma / (1 - gamma) * (R_max - offset) * scale instead, so ending the episode
+    at the goal never forfeits the (positive) rewards of later steps."""
+    options = {"per_agent_reward": True} if critic != "team" else {}
+    env_options = {**options, "reward_goal": 2.0}
+    config = TrainConfig(**{**TINY, "critic": critic, "env_options": env_options})
+    env = builders.make_env(config)
+    assert env.core.config.reward_goal == 0.0  # the trainer's env: per-step rewards only
+    assert config.derived.goal_value == pytest.approx(0.9 / 0.1 * 100.0 * 0.01)
+    batch = env.rollout(3, break_when_any_done=False)[0]  # (3,) steps of the one world
+    batch["next", "robot", "terminated"][1] = True  # the second step reaches the goal
+    plain = builders.team_transitions(batch.clone(), 0.01, 100.0, critic)
+    valued = builders.team_transitions(batch.clone(), 0.01, 100.0, critic, goal_value=9.0)
+    key = ("next", "reward") if critic == "team" else ("next", "robot", "reward")
+    added = valued[key] - plain[key]
+    torch.testing.assert_close(added[1], torch.full_like(added[1], 9.0))
+    torch.testing.assert_close(added[[0, 2]], torch.zeros_like(added[[0, 2]]))
