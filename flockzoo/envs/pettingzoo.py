@@ -16,14 +16,20 @@ Arguments:
 
 * Observation: ``Box(float32, (beams + 4,))``, index table in :mod:`flockzoo.task`.
 * Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max.
-* Reward: :func:`flockzoo.task.reward` (shared team reward by default).
+* Reward: :func:`flockzoo.task.reward` (shared team reward by default), in
+  [R0 - w_v, R_max] = [60, 200] per step: ``min(R_max - w_v, R0 + alpha / (e + eps) + beta
+  mean ||a||) + w_v s`` with s the flock's velocity made good along the path (so it cannot
+  be won standing still), plus on the step that reaches the goal the arrival bonus
+  ``reward_goal * R_max * (max_cycles - t)`` (:func:`flockzoo.task.goal_bonus`).
 * Episode end: every robot terminates when the flock centroid is in the goal region;
   truncation after ``max_cycles`` steps.
 * State: ``state()`` is the k x k x 3 grid of :func:`flockzoo.task.state_grid`.
 * Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`,
   from ``reset`` on.
 
-Version history: v0 — first release.
+Version history: v0 — first release; the reward then gained its speed term outside the cap
+and the arrival bonus (``reward_speed``, ``reward_goal``; the old reward could be won
+standing still, docs/environment.md).
 """
 
 from __future__ import annotations
