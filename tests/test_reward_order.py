@@ -62,3 +62,15 @@ def test_align_policy_takes_only_its_speed():
     torch.testing.assert_close(
         action, torch.tensor([[-CFG.cruise_speed / CFG.max_linear_speed, 0.0]] * 3)
     )
+
+
+def test_evaluation_reports_the_reward_before_the_bonus_and_the_return_with_it():
+    """A flock that arrives at step t has return = sum of per-step rewards + R_max (T - t)."""
+    kwargs = dict(n_agents=9, scenario="open", episodes=2, max_cycles=600)
+    paid = evaluate(make_policy("path", CFG), **kwargs).records
+    plain = evaluate(make_policy("path", CFG), reward_goal=0.0, **kwargs).records
+    for a, b in zip(paid, plain, strict=True):
+        assert a["success"] == 1.0 and a["steps"] == b["steps"] < 600
+        assert a["reward"] == pytest.approx(b["reward"])
+        saved = CFG.reward_max * (600 - a["steps"])
+        assert a["return"] == pytest.approx(b["reward"] * b["steps"] + saved, rel=1e-6)

@@ -6,9 +6,11 @@ paper's centralized actor ignores ``obs``. Evaluation is deterministic given the
 
 Per episode (one world from reset to its first done) the record holds: ``success`` (reached
 the goal), ``navigation_time`` [s] (time to the goal, NaN if it was not reached), and means
-over the episode's steps of ``reward``, ``alignment``, ``polarization``, ``cohesion``,
+over the episode's steps of ``reward`` (team reward per step, before the arrival bonus),
+``alignment``, ``polarization``, ``cohesion``,
 ``group_area``, plus ``min_distance`` (episode minimum, m), ``collisions_per_robot_minute``
-and ``distance_travelled`` (mean per robot, m).
+and ``distance_travelled`` (mean per robot, m); ``return`` is the episode's undiscounted team
+return with the arrival bonus (what the env's rewards sum to).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from flockzoo import task
 from flockzoo.batched import BatchedFlock
 from flockzoo.geometry import Scenario
 
@@ -32,6 +35,7 @@ RECORD_KEYS = (
     "navigation_time",
     "steps",
     "reward",
+    "return",
     "alignment",
     "polarization",
     "cohesion",
@@ -104,7 +108,15 @@ def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, 
     live = torch.ones(b, dtype=torch.bool)
     sums = {
         k: torch.zeros(b, dtype=torch.float64)
-        for k in ("reward", "alignment", "polarization", "cohesion", "group_area", "contacts")
+        for k in (
+            "reward",
+            "return",
+            "alignment",
+            "polarization",
+            "cohesion",
+            "group_area",
+            "contacts",
+        )
     }
     steps = torch.zeros(b, dtype=torch.float64)
     min_distance = torch.full((b,), math.inf, dtype=torch.float64)
@@ -118,7 +130,10 @@ def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, 
         info = {k: v.double().cpu() for k, v in result.info.items()}
         mask = live.double()
         steps += mask
-        sums["reward"] += result.reward.double().mean(-1).cpu() * mask
+        team = result.reward.double().mean(-1).cpu()
+        bonus = task.goal_bonus(result.terminated, core.steps, core.config).cpu()
+        sums["return"] += team * mask
+        sums["reward"] += (team - bonus) * mask
         for key in ("alignment", "polarization", "cohesion", "group_area"):
             sums[key] += info[key] * mask
         sums["contacts"] += (info["robot_collisions"] + info["wall_collisions"]) * mask
@@ -140,6 +155,7 @@ def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, 
                 "navigation_time": float(time_at_end[w]) if bool(success[w]) else math.nan,
                 "steps": count,
                 "reward": float(sums["reward"][w]) / count,
+                "return": float(sums["return"][w]),
                 "alignment": float(sums["alignment"][w]) / count,
                 "polarization": float(sums["polarization"][w]) / count,
                 "cohesion": float(sums["cohesion"][w]) / count,
