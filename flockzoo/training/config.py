@@ -85,7 +85,8 @@ class TrainConfig:
     learns the part that depends on the policy instead of a large constant; logs are raw."""
     reward_scale: float = 0.01
     """The centred team reward is multiplied by this before learning (default 1 / (R_max -
-    R0): learning rewards lie in [0, 1]); logged rewards are unscaled."""
+    R0): per-step learning rewards lie in [-w_v / (R_max - R0), 1] = [-0.4, 1], plus
+    ``derived.goal_value`` on reaching the goal); logged rewards are unscaled."""
     noise_sigma: float = 0.2
     """Std of the Gaussian exploration noise added to actions at the start of training."""
     noise_sigma_end: float = 0.05
