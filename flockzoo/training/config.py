@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from flockzoo.config import FlockConfig
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -83,7 +85,8 @@ class TrainConfig:
     learns the part that depends on the policy instead of a large constant; logs are raw."""
     reward_scale: float = 0.01
     """The centred team reward is multiplied by this before learning (default 1 / (R_max -
-    R0): learning rewards lie in [0, 1]); logged rewards are unscaled."""
+    R0): per-step learning rewards lie in [-w_v / (R_max - R0), 1] = [-0.4, 1], plus
+    ``derived.goal_value`` on reaching the goal); logged rewards are unscaled."""
     noise_sigma: float = 0.2
     """Std of the Gaussian exploration noise added to actions at the start of training."""
     noise_sigma_end: float = 0.05
@@ -256,10 +259,17 @@ class Derived:
     """Env steps of the whole run."""
     noise_anneal_frames: int
     """Frames over which the exploration noise anneals."""
+    goal_value: float
+    """Learning reward added to a transition that reaches the goal (it terminates, so its TD
+    target has no bootstrap): gamma / (1 - gamma) x (R_max - reward_offset) x reward_scale, the
+    discounted value of staying at the reward cap forever. It replaces the env's arrival bonus,
+    which the trainer's env turns off: reaching the goal is then worth at least as much as
+    any way of staying out of it, instead of forfeiting every later (positive) reward."""
 
     @classmethod
     def of(cls, config: TrainConfig) -> Derived:
         collectors = config.workers if config.ray_address is None else config.ray_collectors
+        reward_max = FlockConfig.from_options(dict(config.env_options)).reward_max
         worlds = config.num_envs * collectors
         total_steps = config.epochs * config.steps_per_epoch
         return cls(
@@ -270,4 +280,8 @@ class Derived:
             buffer_size=config.buffer_size or total_steps * worlds,
             total_steps=total_steps,
             noise_anneal_frames=max(1, total_steps * worlds // 2),
+            goal_value=config.gamma
+            / (1.0 - config.gamma)
+            * (reward_max - config.reward_offset)
+            * config.reward_scale,
         )

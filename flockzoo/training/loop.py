@@ -406,7 +406,11 @@ class _Trainer:
                 each.noise.step(batch.numel())
             stats.add_batch(batch)
             transitions = builders.team_transitions(
-                batch, config.reward_scale, config.reward_offset, config.critic
+                batch,
+                config.reward_scale,
+                config.reward_offset,
+                config.critic,
+                goal_value=derived.goal_value,
             )
             buffer.extend(transitions)
             chunks.append(transitions.cpu())
