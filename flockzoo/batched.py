@@ -272,12 +272,24 @@ class BatchedFlock:
         )
         world = self.world
         prev = world.pos
-        world.step(action, u)
+        world.step(self._body_frame(action), u)
         self.steps += 1
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
         if world.backend == "numba":
             return self._finish_compiled(prev, lidar, action)
         return self._finish_torch(prev, lidar, action)
+
+    def _body_frame(self, action: torch.Tensor) -> torch.Tensor:
+        """(B, n, 2) actions in the robots' body frames, as the controller takes them.
+
+        With ``action_frame="world"`` the world-frame vector a is turned by -theta:
+        (cos t a_x + sin t a_y, -sin t a_x + cos t a_y). Its components may then exceed 1 by
+        up to sqrt(2); the controller clips the speed it drives to v_max either way."""
+        if self.config.action_frame == "body":
+            return action
+        cos, sin = torch.cos(self.world.theta), torch.sin(self.world.theta)
+        ax, ay = action[..., 0], action[..., 1]
+        return torch.stack((cos * ax + sin * ay, cos * ay - sin * ax), dim=-1)
 
     def _finish_torch(
         self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor

@@ -97,6 +97,11 @@ class FlockConfig:
     """False: every robot gets the team reward. True: each robot's own alignment term."""
 
     # --- task ------------------------------------------------------------------------------
+    action_frame: str = "body"
+    """Frame of the action (vx, vy) / v_max: "body" (SPEC section 4: x along the robot's
+    heading, y to its left) or "world" (x and y of the arena, as the paper's centralized CNN
+    actor emits its velocity components). Either is turned into the same body-frame desired
+    velocity before the controller, so the dynamics and the reward do not depend on it."""
     max_cycles: int = 1000
     """Truncation horizon in steps (one paper 'epoch')."""
     state_occupancy: bool = False
@@ -161,8 +166,8 @@ class FlockConfig:
 class FieldSpec:
     """Type and allowed range of one setting: the one validation rule of every config field.
 
-    ``kind`` is ``bool``, ``int`` or ``float``. Booleans must be real ``bool`` (not ``"0"`` or
-    ``1``), ints real integers (not ``True``, not ``2.0``), floats real numbers (ints accepted,
+    ``kind`` is ``bool``, ``int``, ``float`` or ``str`` (one of ``choices``). Booleans must be
+    real ``bool`` (not ``"0"`` or ``1``), ints real integers (not ``True``, not ``2.0``), floats real numbers (ints accepted,
     not strings, not bools, never NaN or inf). ``low``/``high`` bound numbers; ``low_open`` /
     ``high_open`` make a bound exclusive. Every number has a finite upper bound so that no
     setting can overflow float32 arithmetic in the simulation, and every quantity the
@@ -175,11 +180,15 @@ class FieldSpec:
     high: float | None = None
     low_open: bool = False
     high_open: bool = False
+    choices: tuple[str, ...] = ()
+    """The allowed values of a ``str`` field."""
 
     def allowed(self) -> str:
         """The allowed values in words, e.g. ``'a float in (0, 10]'``."""
         if self.kind is bool:
             return "a bool (True or False)"
+        if self.kind is str:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
         left = "(" if self.low_open else "["
         right = ")" if self.high_open else "]"
         kind = "an int" if self.kind is int else "a float"
@@ -196,6 +205,12 @@ class FieldSpec:
             if _is_bool(value):
                 return bool(value)
             raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+        if self.kind is str:
+            if not isinstance(value, str):
+                raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+            if value not in self.choices:
+                raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
+            return str(value)
         if _is_bool(value) or isinstance(value, str | bytes):
             raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
         if self.kind is int:
@@ -259,6 +274,7 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "reward_speed": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "reward_goal": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "per_agent_reward": FieldSpec(bool),
+    "action_frame": FieldSpec(str, choices=("body", "world")),
     "max_cycles": FieldSpec(int, 1, 10**9),
     "state_occupancy": FieldSpec(bool),
     "render_beams": FieldSpec(bool),
