@@ -167,11 +167,12 @@ class FieldSpec:
     """Type and allowed range of one setting: the one validation rule of every config field.
 
     ``kind`` is ``bool``, ``int``, ``float`` or ``str`` (one of ``choices``). Booleans must be
-    real ``bool`` (not ``"0"`` or ``1``), ints real integers (not ``True``, not ``2.0``), floats
-    real numbers (ints accepted, not strings, not bools, never NaN or inf). ``low``/``high`` bound numbers; ``low_open`` /
-    ``high_open`` make a bound exclusive. Every number has a finite upper bound so that no
-    setting can overflow float32 arithmetic in the simulation, and every quantity the
-    simulation divides by (speeds, ranges, ``dt``, ``reward_eps``) a small positive lower bound
+    real ``bool`` (not ``"0"`` or ``1``), ints real integers (not ``True``, not ``2.0``),
+    floats real numbers (ints accepted, not strings, not bools, never NaN or inf).
+    ``low``/``high`` bound numbers; ``low_open`` / ``high_open`` make a bound exclusive. Every
+    number has a finite upper bound so that no setting can overflow float32 arithmetic in the
+    simulation, and every quantity the simulation divides by (speeds, ranges, ``dt``,
+    ``reward_eps``) a small positive lower bound
     instead of just ``> 0``, so that it cannot underflow to zero in float32.
     """
 
