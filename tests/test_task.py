@@ -94,11 +94,11 @@ def test_reward_grows_as_alignment_error_shrinks(values, shift):
 @pytest.mark.parametrize(
     ("options", "message"),
     [
-        ({"reward_speed": -1.0}, "reward_speed must be a finite number >= 0"),
-        ({"reward_speed": math.inf}, "reward_speed must be a finite number >= 0"),
+        ({"reward_speed": -1.0}, "reward_speed must be a float in [0, 1e+06], got -1.0"),
+        ({"reward_speed": math.inf}, "reward_speed must be a float in [0, 1e+06], got inf"),
         ({"reward_speed": 100.0}, "reward_speed (100.0) must be below reward_max - reward_r0"),
-        ({"reward_goal": -0.5}, "reward_goal must be a finite number >= 0"),
-        ({"reward_goal": math.nan}, "reward_goal must be a finite number >= 0"),
+        ({"reward_goal": -0.5}, "reward_goal must be a float in [0, 1e+06], got -0.5"),
+        ({"reward_goal": math.nan}, "reward_goal must be a float in [0, 1e+06], got nan"),
     ],
 )
 def test_reward_fields_are_validated(options, message):
