@@ -10,12 +10,14 @@ Typical use::
 :class:`~flockzoo.geometry.Scenario`, and always validates the result for the population.
 New scenarios are added with the ``register(name)`` decorator on a
 ``builder(n_agents, seed, robot_radius) -> Scenario``. Formats and sizes: ``docs/scenarios.md``.
+The ``procedural`` family (:mod:`flockzoo.scenarios.procedural`) draws a random map per seed.
 
 numpy + shapely only: no RL framework is imported here.
 """
 
 from flockzoo.geometry import Scenario
 from flockzoo.scenarios import builtin as _builtin  # noqa: F401  (registers the built-ins)
+from flockzoo.scenarios import procedural  # registers procedural, procedural_<kind>
 from flockzoo.scenarios.builtin import goal_radius, path_length, spawn_side
 from flockzoo.scenarios.loaders import (
     default_spawn_region,
@@ -35,6 +37,7 @@ __all__ = [
     "make",
     "names",
     "path_length",
+    "procedural",
     "register",
     "scenario_from_geojson",
     "spawn_capacity",
