@@ -243,7 +243,9 @@ def draw_corridor(
     least ``max(2, width)`` m; the path is the centreline.
     """
     sizes = _Sizes(n_agents, robot_radius, rng)
-    width = _width(rng, sizes)
+    # no wider than leaves room for one bend: first leg + one leg of max(2, width)
+    most = (sizes.length - 0.5 * sizes.s - 0.5) / 1.5
+    width = max(sizes.narrow, min(_width(rng, sizes), most))
     first = _first_leg(sizes, width)
     leg_min = max(2.0, width)
     bends = int(rng.integers(1, 4))
