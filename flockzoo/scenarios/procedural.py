@@ -150,6 +150,47 @@ def _split(rng: np.random.Generator, total: float, minima: list[float]) -> list[
     return [m + slack * float(p) for m, p in zip(minima, share, strict=True)]
 
 
+ARC_STEP = math.radians(15.0)
+"""Largest turn [rad] between two consecutive segments of a rounded path bend."""
+
+
+def _fillet(points: np.ndarray, radius: float) -> LineString:
+    """The polyline ``points`` with every bend rounded by an arc of at most ``radius`` [m].
+
+    Why: a robot's reference direction is the tangent at its nearest path point, and a point
+    whose nearest path point is a sharp vertex gets the tangent *before* the bend; on the
+    outside of a sharp bend that tangent points into the wall. Arcs of segments at most
+    ``ARC_STEP`` apart turn the reference gradually. An arc may use at most 45 % of an inner
+    leg (90 % of the first or last), so neighbouring arcs never overlap.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 3:
+        return LineString(pts)
+    seg = np.diff(pts, axis=0)  # (P - 1, 2)
+    lengths = np.linalg.norm(seg, axis=1)
+    dirs = seg / lengths[:, None]
+    out = [pts[0]]
+    for k in range(1, len(pts) - 1):
+        d0, d1 = dirs[k - 1], dirs[k]
+        turn = math.atan2(d0[0] * d1[1] - d0[1] * d1[0], float(d0 @ d1))  # signed, (-pi, pi]
+        if abs(turn) < 1e-6 or abs(turn) > math.pi - 1e-3:
+            out.append(pts[k])
+            continue
+        half = math.tan(0.5 * abs(turn))
+        share_prev = 0.9 if k == 1 else 0.45
+        share_next = 0.9 if k == len(pts) - 2 else 0.45
+        rho = min(radius, share_prev * lengths[k - 1] / half, share_next * lengths[k] / half)
+        begin = pts[k] - rho * half * d0
+        centre = begin + rho * math.copysign(1.0, turn) * np.array([-d0[1], d0[0]])
+        angle0 = math.atan2(begin[1] - centre[1], begin[0] - centre[0])
+        steps = max(2, math.ceil(abs(turn) / ARC_STEP))
+        for i in range(steps + 1):
+            angle = angle0 + turn * i / steps
+            out.append(centre + rho * np.array([math.cos(angle), math.sin(angle)]))
+    out.append(pts[-1])
+    return LineString(out)
+
+
 def _to_origin(
     arena: Polygon, obstacles: list[Polygon], path: LineString, spawn: Polygon
 ) -> tuple[Polygon, tuple[Polygon, ...], LineString, Polygon]:
@@ -185,12 +226,18 @@ def _corridor_map(name: str, vertices: np.ndarray, width: float, sizes: _Sizes) 
     """A corridor of ``width`` along ``vertices`` (start at the origin heading +x).
 
     A spawn room (the spawn square plus 0.5 m on every side) surrounds the start, the corridor
-    continues ``goal_radius + 0.5`` m past the goal, and bends are rounded. See
+    continues ``goal_radius + 0.5`` m past the goal, and bends are rounded (walls and path,
+    the path with radius ``width / 2``; the last leg grows by what the arcs save). See
     :func:`_check_legs` for the shapes that are redrawn.
     """
     s, g = sizes.s, sizes.g
     last = vertices[-1] - vertices[-2]
-    beyond = vertices[-1] + (g + 0.5) * last / np.linalg.norm(last)
+    last = last / np.linalg.norm(last)
+    # the arcs shorten the path: lengthen the last leg by as much
+    short = LineString(vertices).length - _fillet(vertices, 0.5 * width).length
+    vertices = np.vstack([vertices[:-1], vertices[-1] + short * last])
+    path = _fillet(vertices, 0.5 * width)
+    beyond = vertices[-1] + (g + 0.5) * last
     centreline = np.vstack([vertices, beyond])
     room = box(-0.5 * s - 0.5, -0.5 * s - 0.5, 0.5 * s + 0.5, 0.5 * s + 0.5)
     _check_legs(centreline, width, room)
@@ -202,7 +249,7 @@ def _corridor_map(name: str, vertices: np.ndarray, width: float, sizes: _Sizes) 
         raise _Redraw("the corridor crosses itself")
     arena = shapely.simplify(arena, 1e-6)
     spawn = box(-0.5 * s, -0.5 * s, 0.5 * s, 0.5 * s)
-    return _scenario(name, arena, [], LineString(vertices), spawn, g)
+    return _scenario(name, arena, [], path, spawn, g)
 
 
 def _check_legs(centreline: np.ndarray, width: float, room: Polygon) -> None:
@@ -321,7 +368,7 @@ def draw_doorways(
         walls.append(box(x0, y + 0.5 * door, x1, height))
         points += [np.array([x0 - 0.6, y]), np.array([x1 + 0.6, y])]
     points.append(goal)
-    path = LineString(points)
+    path = _fillet(np.array(points), 1.0)
     if path.length > sizes.length + 1.5:
         raise _Redraw(f"the doors make the path {path.length:.2f} m long")
     arena = box(0.0, 0.0, goal_x + g + 1.0, height)
@@ -367,7 +414,7 @@ def draw_field(
     xs = np.concatenate([np.sort(rng.uniform(0.15, 0.85, size=stops)), [1.0]])
     span = _fit_span(xs, ys, start[1], sizes.length)
     points = np.vstack([start, np.column_stack([start[0] + span * xs, ys])])
-    path = LineString(points)
+    path = _fillet(points, clear)
     goal = points[-1]
     arena = box(0.0, 0.0, goal[0] + g + 1.0, height)
     spawn = box(*(start - 0.5 * s), *(start + 0.5 * s))
@@ -491,7 +538,8 @@ def draw_aisles(
         points = points[1:]
     arena = box(0.0, 0.0, field_x1 + float(rng.uniform(1.0, 1.5)), height)
     spawn = box(*(start - 0.5 * s), *(start + 0.5 * s))
-    return _scenario(name, arena, racks, LineString(points), spawn, g)
+    path = _fillet(np.array(points), 0.5 * min(aisle, cross))
+    return _scenario(name, arena, racks, path, spawn, g)
 
 
 # ---------------------------------------------------------------------------- builders
