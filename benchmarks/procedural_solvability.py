@@ -102,12 +102,16 @@ def main() -> None:
     )
     parser.add_argument("--agents", type=int, nargs="+", default=[9])
     parser.add_argument("--seeds", type=int, default=20, help="held-out seeds per population")
+    parser.add_argument(
+        "--seed-list", type=int, nargs="+", default=None, help="these seeds instead of --seeds"
+    )
     parser.add_argument("--episodes", type=int, default=2, help="episodes per (seed, policy)")
     parser.add_argument("--csv", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args()
     rows = []
     for n in args.agents:
-        rows += run(n, procedural.eval_seeds(args.seeds), args.episodes)
+        seeds = args.seed_list or procedural.eval_seeds(args.seeds)
+        rows += run(n, seeds, args.episodes)
     print()
     print(table(rows))
     if args.csv is not None:
