@@ -99,15 +99,16 @@ def test_kind_has_its_shape(kind):
 
 @pytest.mark.parametrize("n", POPULATIONS)
 def test_sized_to_the_population(n):
-    """Spawn square as the built-ins, path 8-14 m (+2.5 m when an aisle map turns)."""
+    """Spawn square as the built-ins; path ``uniform(8, 10.5) + side / 2`` m, within 0.5 m
+    below and 2.5 m above (a doorway's diagonals, an aisle map's turn)."""
     side = spawn_side(n, RADIUS)
-    for seed in range(5):
+    for seed in range(10):
         sc = scenarios.make("procedural", n, seed)
         minx, miny, maxx, maxy = sc.spawn_region.bounds
         assert maxx - minx == pytest.approx(side) and maxy - miny == pytest.approx(side)
         assert sc.spawn_region.buffer(-1e-9).within(sc.free_space)
         length = sc.path.length
-        assert 8.0 + 0.5 * side - 1e-6 <= length <= 10.5 + 0.5 * side + 2.5 + 1e-6
+        assert 8.0 + 0.5 * side - 0.5 <= length <= 10.5 + 0.5 * side + 2.5 + 1e-6
         assert sc.max_agents >= n
         assert max(abs(v) for v in sc.bounds) < 100.0  # near the origin
 

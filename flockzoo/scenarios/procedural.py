@@ -369,7 +369,7 @@ def draw_doorways(
         points += [np.array([x0 - 0.6, y]), np.array([x1 + 0.6, y])]
     points.append(goal)
     path = _fillet(np.array(points), 1.0)
-    if path.length > sizes.length + 1.5:
+    if not sizes.length - 0.5 <= path.length <= sizes.length + 1.5:
         raise _Redraw(f"the doors make the path {path.length:.2f} m long")
     arena = box(0.0, 0.0, goal_x + g + 1.0, height)
     spawn = box(*(start - 0.5 * s), *(start + 0.5 * s))
@@ -412,9 +412,12 @@ def draw_field(
     ys[-1] = float(np.clip(ys[-1], g + 0.5, height - g - 0.5))
     # waypoints at increasing fractions of the x span, so no leg turns back
     xs = np.concatenate([np.sort(rng.uniform(0.15, 0.85, size=stops)), [1.0]])
-    span = _fit_span(xs, ys, start[1], sizes.length)
-    points = np.vstack([start, np.column_stack([start[0] + span * xs, ys])])
-    path = _fillet(points, clear)
+    target = sizes.length
+    for _ in range(3):  # the rounded bends shorten the path: aim longer by what they save
+        span = _fit_span(xs, ys, start[1], target)
+        points = np.vstack([start, np.column_stack([start[0] + span * xs, ys])])
+        path = _fillet(points, clear)
+        target += sizes.length - path.length
     goal = points[-1]
     arena = box(0.0, 0.0, goal[0] + g + 1.0, height)
     spawn = box(*(start - 0.5 * s), *(start + 0.5 * s))
@@ -518,14 +521,20 @@ def draw_aisles(
             j = other
             ahead = max(ahead, needed + dy)
     goal = np.array([entry[0] + ahead - abs(centres[j] - centres[i]), centres[j]])
-    field_x1 = goal[0] + g + float(rng.uniform(0.5, 2.0))
     points = [start, entry]
     fixed = []
     if j != i:
         turn = float(rng.uniform(turn_lo, goal[0] - 0.5 * cross - RACK_MIN))
         points += [np.array([turn, centres[i]]), np.array([turn, centres[j]])]
         fixed = [turn]
-    points.append(goal)
+    if np.allclose(points[0], points[1]):
+        points = points[1:]
+    radius = 0.5 * min(aisle, cross)
+    # the rounded bends shorten the path: move the goal east by what they save
+    corners = np.array([*points, goal])
+    goal = goal + np.array([LineString(corners).length - _fillet(corners, radius).length, 0.0])
+    path = _fillet(np.array([*points, goal]), radius)
+    field_x1 = goal[0] + g + float(rng.uniform(0.5, 2.0))
     gaps = _cross_aisles(rng, field_x0 + RACK_MIN, field_x1 - RACK_MIN, cross, fixed)
     edges = [field_x0, *[x for c in gaps for x in (c - 0.5 * cross, c + 0.5 * cross)], field_x1]
     racks = [
@@ -534,11 +543,8 @@ def draw_aisles(
         for a, b in zip(edges[::2], edges[1::2], strict=True)
         if b - a > 1e-6
     ]
-    if np.allclose(points[0], points[1]):
-        points = points[1:]
     arena = box(0.0, 0.0, field_x1 + float(rng.uniform(1.0, 1.5)), height)
     spawn = box(*(start - 0.5 * s), *(start + 0.5 * s))
-    path = _fillet(np.array(points), 0.5 * min(aisle, cross))
     return _scenario(name, arena, racks, path, spawn, g)
 
 
