@@ -161,19 +161,35 @@ class BatchedFlock:
         # the flock centroid's arc length along the path after the last step (progress reward)
         self.centroid_arc = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self._obs: torch.Tensor | None = None
-        if self.world.backend == "numba":
-            # numpy views of the persistent tensors (all updated in place) for the kernel
-            path = self.path
-            self._compiled_views = (
-                self.steps.numpy(),
-                self.travelled.numpy(),
-                self.goal_reached.numpy(),
-                self.centroid_arc.numpy(),
-                tuple(
-                    t.numpy()
-                    for t in (path.segments, path.tangent, path.seg_length, path.start_length)
-                ),
-            )
+        self._compiled_views = self._make_compiled_views()
+
+    def _make_compiled_views(self) -> tuple | None:
+        """numpy views of the persistent tensors (all updated in place) for the task kernel
+        (numba backend only; None otherwise)."""
+        if self.world.backend != "numba":
+            return None
+        path = self.path
+        return (
+            self.steps.numpy(),
+            self.travelled.numpy(),
+            self.goal_reached.numpy(),
+            self.centroid_arc.numpy(),
+            tuple(
+                t.numpy() for t in (path.segments, path.tangent, path.seg_length, path.start_length)
+            ),
+        )
+
+    # copies and pickles: a numpy view copied or unpickled beside its tensor becomes a separate
+    # array (the kernel would update the copy's views while torch reads its tensors: episodes
+    # that never truncate), so the views are dropped and rebuilt on the new tensors
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_compiled_views"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._compiled_views = self._make_compiled_views()
 
     # ------------------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:

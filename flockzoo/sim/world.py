@@ -79,6 +79,19 @@ class World:
         self.numpy_dtype = np.dtype(str(dtype).removeprefix("torch."))
         self._arrays: tuple[np.ndarray, ...] | None = None
 
+    # copies and pickles: numpy views copied beside their tensors would become separate arrays
+    # (the compiled kernels would read stale poses), so they are dropped and rebuilt
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_segments_np"] = None
+        state["_arrays"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self.device.type == "cpu":
+            self._segments_np = self.segments.numpy()
+
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
         """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
 
