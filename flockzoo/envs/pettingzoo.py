@@ -199,6 +199,13 @@ class FlockParallelEnv(ParallelEnv):
             self._viewer.close()
             self._viewer = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        # a copy or pickle opens its own window on its first human render (a matplotlib
+        # figure cannot be pickled, and two envs must not draw into one)
+        state = self.__dict__.copy()
+        state["_viewer"] = None
+        return state
+
     # --- flockzoo extras --------------------------------------------------------------------
     @property
     def poses(self) -> np.ndarray:

@@ -14,6 +14,7 @@ import types
 import numba as nb
 import numpy as np
 
+from flockzoo.sim._parallel import parallel_allowed
 from flockzoo.sim.dynamics import DynamicsParams, StepResult
 
 _TWO_PI = 2.0 * math.pi
@@ -240,9 +241,8 @@ def step_numba(
     robot_contact = np.empty((n_worlds, n), dtype=np.bool_)
     wall_contact = np.empty((n_worlds, n), dtype=np.bool_)
     prm = tuple(float(x) for x in params)
-    kernel = (
-        _step_parallel if n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS else _step_serial
-    )
+    parallel = n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS and parallel_allowed()
+    kernel = _step_parallel if parallel else _step_serial
     kernel(
         np.ascontiguousarray(pos),
         np.ascontiguousarray(theta),

@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from flockzoo.sim import _lidar_kernels as _k
+from flockzoo.sim._parallel import parallel_allowed
 
 __all__ = [
     "LIDAR_BACKENDS",
@@ -389,7 +390,9 @@ def lidar_numba(
             picks by problem size (see ``PARALLEL_MIN_WORK``). On a machine whose cores are
             already busy (several collectors, other jobs), a parallel call waits for its
             slowest thread and can take a scheduler time slice (~10 ms); pass False, or
-            ``numba.set_num_threads(1)`` per process, there.
+            ``numba.set_num_threads(1)`` per process, there. A process forked from one whose
+            numba threads are GNU OpenMP ones always runs the serial kernel, since OpenMP
+            would kill it (see ``flockzoo/sim/_parallel.py``).
 
     Returns:
         (B, n, n_beams) ranges [m] in [range_min, range_max], dtype of ``pos`` (``out`` if
@@ -440,7 +443,9 @@ def _lidar_numba(
             f"out must be a C-contiguous {dtype} array of shape {shape}, "
             f"got {out.dtype} {out.shape}"
         )
-    if parallel is None:
+    if not parallel_allowed():  # a fork child of a GNU OpenMP process (sim/_parallel.py)
+        parallel = False
+    elif parallel is None:
         parallel = (
             n_worlds * n * (n + segments.shape[0]) >= PARALLEL_MIN_WORK and nb.get_num_threads() > 1
         )
