@@ -26,6 +26,7 @@ import torch
 from flockzoo import _task_kernels, metrics, scenarios, task
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
+from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim.path import PathGeometry
 from flockzoo.sim.world import World
 
@@ -179,16 +180,17 @@ class BatchedFlock:
             ),
         )
 
-    # copies and pickles: a numpy view copied or unpickled beside its tensor becomes a separate
-    # array (the kernel would update the copy's views while torch reads its tensors: episodes
-    # that never truncate), so the views are dropped and rebuilt on the new tensors
+    # copies and pickles: tensors and the generator go by value (flockzoo/sim/_copies.py), and
+    # the numpy views are dropped and rebuilt on the new tensors: a view copied or unpickled
+    # beside its tensor becomes a separate array (the kernel would advance the copy's views
+    # while torch reads its tensors: episodes that never truncate)
     def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
+        state = pack(self.__dict__)
         state["_compiled_views"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+        self.__dict__.update(unpack(state))
         self._compiled_views = self._make_compiled_views()
 
     # ------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ import numba as nb
 import numpy as np
 import torch
 
+from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim.dynamics import segment_offsets
 
 
@@ -74,6 +75,13 @@ class PathGeometry:
         self.start_length = tensor(np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]))
         self.length = float(seg_len.sum())
         self.goal = tensor(vertices[-1])
+
+    # copies and pickles: tensors by value (sim/_copies.py)
+    def __getstate__(self) -> dict:
+        return pack(self.__dict__)
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(unpack(state))
 
     def project(
         self, points: torch.Tensor, backend: str = "auto"

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from flockzoo.config import FlockConfig
+from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
 from flockzoo.sim.lidar import _lidar_numba, cast_lidar
 
@@ -79,16 +80,17 @@ class World:
         self.numpy_dtype = np.dtype(str(dtype).removeprefix("torch."))
         self._arrays: tuple[np.ndarray, ...] | None = None
 
-    # copies and pickles: numpy views copied beside their tensors would become separate arrays
-    # (the compiled kernels would read stale poses), so they are dropped and rebuilt
+    # copies and pickles: tensors go by value (sim/_copies.py); the numpy views of them are
+    # dropped and rebuilt on the new tensors (a view copied beside its tensor would become a
+    # separate array, and the compiled kernels would read stale poses)
     def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
+        state = pack(self.__dict__)
         state["_segments_np"] = None
         state["_arrays"] = None
         return state
 
     def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
+        self.__dict__.update(unpack(state))
         if self.device.type == "cpu":
             self._segments_np = self.segments.numpy()
 
