@@ -11,6 +11,8 @@ on Linux before Python 3.14, SuperSuit's vector envs, Gymnasium's ``AsyncVectorE
 
 So a fork handler marks such children, and the kernels' dispatchers (``lidar.py``,
 ``_dynamics_kernels.py``) then run their serial builds there: the same numbers, on one core.
+The handler also sets torch to one thread in those children: torch's CPU ops share that
+libgomp and can deadlock on the parent's threads too.
 The parent keeps its OpenMP threads. Why not switch numba to its fork-safe ``workqueue``
 layer instead: the threading layer is a process-wide setting that belongs to the application
 (a library that changes it changes every other numba user in the process), and ``workqueue``
@@ -25,6 +27,7 @@ from __future__ import annotations
 import os
 
 import numba
+import torch
 
 _forked_from_gnu_openmp = False
 
@@ -48,6 +51,10 @@ def _after_fork_in_child() -> None:
     global _forked_from_gnu_openmp
     if _gnu_openmp_started():
         _forked_from_gnu_openmp = True
+        # torch's CPU ops use the same libgomp: one that enters a parallel region in the
+        # child deadlocks on the parent's OpenMP team (seen after a TorchRL collector ran in
+        # the parent), so the child's torch runs on one thread, as DataLoader workers do
+        torch.set_num_threads(1)
 
 
 os.register_at_fork(after_in_child=_after_fork_in_child)

@@ -8,6 +8,7 @@ original from that moment on, share no state with it, and end its episodes at ``
 from __future__ import annotations
 
 import copy
+import multiprocessing
 import pickle
 
 import numpy as np
@@ -183,3 +184,138 @@ def test_a_copy_behaves_exactly_like_the_original_and_shares_nothing(driver, met
     assert len(clone_records) == len(original_records)
     for got, want in zip(clone_records, original_records, strict=True):
         np.testing.assert_array_equal(got, want)
+
+
+# --- wrappers and worker processes that copy envs --------------------------------------------
+
+
+@pytest.mark.parametrize("num_cpus", [0, pytest.param(2, marks=pytest.mark.slow)])
+def test_supersuit_vector_env_episodes_end_at_max_cycles(num_cpus):
+    ss = pytest.importorskip("supersuit", reason='needs the dev extra: pip install ".[dev]"')
+    env = flockzoo.parallel_env(n_agents=N_AGENTS, max_cycles=20)
+    venv = ss.concat_vec_envs_v1(
+        ss.pettingzoo_env_to_vec_env_v1(env),
+        num_vec_envs=2,
+        num_cpus=num_cpus,
+        base_class="gymnasium",
+    )
+    try:
+        venv.reset(seed=0)
+        ended = []
+        for t in range(1, 46):
+            _, _, terminated, truncated, infos = venv.step(np.zeros((venv.num_envs, 2), np.float32))
+            assert not terminated.any()
+            if truncated.any():
+                assert truncated.all()  # 2 copies x 9 robots, all at once
+                ended.append(t)
+            else:
+                # the time of step t of the episode, counted from the last auto-reset
+                assert infos[0]["time"] == pytest.approx((t - 20 * len(ended)) * DT)
+        assert ended == [20, 40]
+    finally:
+        venv.close()
+
+
+def _run_until_truncation(payload: bytes) -> tuple[int, float]:
+    """Worker: unpickle an env mid-episode and step it to its episode's end."""
+    env = pickle.loads(payload)
+    for steps in range(1, 10 * MAX_CYCLES):
+        _, _, terminated, truncated, infos = env.step(
+            {a: np.zeros(2, np.float32) for a in env.agents}
+        )
+        if all(truncated.values()) or any(terminated.values()):
+            return steps, infos["robot_0"]["time"]
+    return -1, infos["robot_0"]["time"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start_method", ["spawn", "fork"])
+def test_a_pickled_env_runs_to_truncation_in_a_worker_process(start_method):
+    if start_method not in multiprocessing.get_all_start_methods():
+        pytest.skip(f"no {start_method} start method on this platform")
+    env = flockzoo.parallel_env(n_agents=N_AGENTS, max_cycles=MAX_CYCLES)
+    env.reset(seed=0)
+    env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    with multiprocessing.get_context(start_method).Pool(1) as pool:
+        steps, time = pool.apply_async(_run_until_truncation, (pickle.dumps(env),)).get(120)
+    assert steps == MAX_CYCLES - 1
+    assert time == pytest.approx(MAX_CYCLES * DT)
+
+
+def _step_received(env: BatchedFlock, queue) -> None:
+    """Worker: step an env received through torch.multiprocessing, report its info."""
+    result = None
+    for _ in range(3):
+        result = env.step(torch.zeros(NUM_ENVS, N_AGENTS, 2))
+    queue.put(result.info_table.clone())
+
+
+@pytest.mark.slow
+def test_an_env_sent_through_torch_multiprocessing_shares_nothing():
+    # torch.multiprocessing would move pickled tensors into shared memory: the receiver would
+    # step the sender's state and the sender's numpy views would dangle
+    torch_mp = pytest.importorskip("torch.multiprocessing")
+    sent, twin = (BatchedFlock(num_envs=NUM_ENVS, n_agents=N_AGENTS, seed=4) for _ in range(2))
+    sent.reset()
+    twin.reset()
+    ctx = torch_mp.get_context("spawn")
+    queue = ctx.Queue()
+    worker = ctx.Process(target=_step_received, args=(sent, queue))
+    worker.start()
+    received = queue.get(timeout=120)
+    worker.join(60)
+    assert worker.exitcode == 0
+    for _ in range(3):
+        want = twin.step(torch.zeros(NUM_ENVS, N_AGENTS, 2))
+    torch.testing.assert_close(received, want.info_table, rtol=0, atol=0)
+    # the sender is untouched by the worker's steps and keeps working
+    for _ in range(3):
+        got = sent.step(torch.zeros(NUM_ENVS, N_AGENTS, 2))
+    torch.testing.assert_close(got.info_table, want.info_table, rtol=0, atol=0)
+    assert torch.equal(sent.steps, torch.full((NUM_ENVS,), 3))
+
+
+@pytest.mark.slow
+def test_torchrl_collector_given_env_instances_truncates_at_max_cycles():
+    collectors = pytest.importorskip("torchrl.collectors")
+    envs = [FlockingEnv(n_agents=N_AGENTS, max_cycles=5, seed=i) for i in range(2)]
+    for env in envs:
+        env.rollout(3)  # instances mid-episode, as a user may hand them over
+    collector = collectors.MultiSyncCollector(
+        envs, policy=None, frames_per_batch=24, total_frames=24
+    )
+    try:
+        batch = next(iter(collector))
+    finally:
+        collector.shutdown()
+    truncated = batch["next", "truncated"].reshape(2, 12)
+    time = batch["next", "info", "time"].reshape(2, 12)
+    # each worker's collector resets its env, then episodes end every 5 steps
+    expected = torch.zeros(12, dtype=torch.bool)
+    expected[[4, 9]] = True
+    assert torch.equal(truncated, expected.expand(2, 12))
+    steps = torch.tensor([1, 2, 3, 4, 5, 1, 2, 3, 4, 5, 1, 2], dtype=time.dtype)
+    torch.testing.assert_close(time, (steps * DT).expand(2, 12))
+
+
+# --- fork after the multi-threaded kernels ran --------------------------------------------------
+
+
+def _step_large_flock(seed: int) -> np.ndarray:
+    """Worker: build and step an n = 100 env (parallel LiDAR size), return its last info."""
+    env = BatchedFlock(num_envs=1, n_agents=100, seed=seed)
+    env.reset()
+    for _ in range(3):
+        result = env.step(torch.full((1, 100, 2), 0.5))
+    return result.info_table.numpy()
+
+
+def test_fork_workers_run_after_the_parent_stepped_a_large_flock():
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork start method on this platform")
+    # the parent runs the multi-threaded kernels first (GNU OpenMP would kill fork children)
+    want = [_step_large_flock(seed) for seed in range(2)]
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        got = pool.map_async(_step_large_flock, range(2)).get(timeout=60)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)  # the children's serial kernels: same numbers
