@@ -254,7 +254,7 @@ def _step_received(env: BatchedFlock, queue) -> None:
 def test_an_env_sent_through_torch_multiprocessing_shares_nothing():
     # torch.multiprocessing would move pickled tensors into shared memory: the receiver would
     # step the sender's state and the sender's numpy views would dangle
-    torch_mp = pytest.importorskip("torch.multiprocessing")
+    import torch.multiprocessing as torch_mp
     sent, twin = (BatchedFlock(num_envs=NUM_ENVS, n_agents=N_AGENTS, seed=4) for _ in range(2))
     sent.reset()
     twin.reset()
