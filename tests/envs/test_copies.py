@@ -255,6 +255,7 @@ def test_an_env_sent_through_torch_multiprocessing_shares_nothing():
     # torch.multiprocessing would move pickled tensors into shared memory: the receiver would
     # step the sender's state and the sender's numpy views would dangle
     import torch.multiprocessing as torch_mp
+
     sent, twin = (BatchedFlock(num_envs=NUM_ENVS, n_agents=N_AGENTS, seed=4) for _ in range(2))
     sent.reset()
     twin.reset()
