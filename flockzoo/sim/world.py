@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from flockzoo.config import FlockConfig
+from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
 from flockzoo.sim.lidar import _lidar_numba, cast_lidar
 
@@ -78,6 +79,20 @@ class World:
         self.wall_contact = torch.zeros(shape, dtype=torch.bool, device=self.device)
         self.numpy_dtype = np.dtype(str(dtype).removeprefix("torch."))
         self._arrays: tuple[np.ndarray, ...] | None = None
+
+    # copies and pickles: tensors go by value (sim/_copies.py); the numpy views of them are
+    # dropped and rebuilt on the new tensors (a view copied beside its tensor would become a
+    # separate array, and the compiled kernels would read stale poses)
+    def __getstate__(self) -> dict:
+        state = pack(self.__dict__)
+        state["_segments_np"] = None
+        state["_arrays"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(unpack(state))
+        if self.device.type == "cpu":
+            self._segments_np = self.segments.numpy()
 
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
         """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
