@@ -22,6 +22,7 @@ import dataclasses
 import inspect
 import itertools
 import json
+import math
 import sys
 import textwrap
 import time
@@ -193,13 +194,16 @@ class EpochPrinter:
 
     HEADER = (
         f"{'epoch':>5} {'n':>4} {'reward':>8} {'q_value':>8} {'align':>6} {'polar':>6} "
-        f"{'contacts':>8} {'train_success':>14} {'wall_s':>7}"
+        f"{'contacts':>8} {'train_success':>14} {'eval_success':>12} {'eval_t':>6} "
+        f"{'eval_c':>6} {'wall_s':>7}"
     )
     LEGEND = (
         "reward: mean team reward per step; q_value: mean critic estimate (discounted return "
         "of the scaled reward, docs/training.md); contacts: robots in contact per robot-step; "
         "train_success: training episodes (with exploration noise) that reached the goal / "
-        "episodes that ended this epoch; `flockzoo evaluate` measures the policy without noise"
+        "episodes that ended this epoch; eval_success, eval_t (mean time to goal, s), eval_c "
+        "(contacts per robot-minute): the policy without noise on held-out episodes after the "
+        "epoch (as `flockzoo evaluate`), * marks a new best (checkpoints/best.pt)"
     )
 
     def __init__(self) -> None:
@@ -218,10 +222,19 @@ class EpochPrinter:
             if episodes
             else "- (0/0)"
         )
+        if math.isfinite(row.get("eval_success", math.nan)):
+            best = row.get("best_epoch") == row["epoch"]
+            eval_success = f"{row['eval_success']:.2f}{'*' if best else ' '}"
+            time_to_goal = row["eval_time_to_goal"]
+            eval_t = f"{time_to_goal:.1f}" if math.isfinite(time_to_goal) else "-"
+            eval_c = f"{row['eval_contacts']:.2f}"
+        else:
+            eval_success, eval_t, eval_c = "- ", "-", "-"
         tqdm.write(
             f"{int(row['epoch']):>5} {int(row['agents']):>4} {row['reward']:>8.2f} "
             f"{row['q_value']:>8.3f} {row['alignment']:>6.3f} {row['polarization']:>6.3f} "
-            f"{row['collisions']:>8.4f} {success:>14} {row['wall_time']:>7.1f}"
+            f"{row['collisions']:>8.4f} {success:>14} {eval_success:>12} {eval_t:>6} "
+            f"{eval_c:>6} {row['wall_time']:>7.1f}"
         )
         self.lines += 1
 

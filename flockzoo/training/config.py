@@ -121,6 +121,21 @@ class TrainConfig:
     progress: bool = True
     """Show a progress bar."""
 
+    # --- evaluation during training ---------------------------------------------------------
+    eval_every: int = 1
+    """Epochs between deterministic evaluations of the actor (no exploration noise), after
+    every eval_every-th epoch and after the last; 0 disables them (and the best checkpoint).
+    Each beats-the-best evaluation writes checkpoints/best.pt, which evaluate, render and
+    --init-actor load from a run folder by default (docs/training.md)."""
+    eval_episodes: int = 8
+    """Episodes per evaluation (parallel worlds, per population size), with the run's scenario,
+    max_cycles and env options."""
+    eval_seed: int = 1_000_000_000
+    """Seed of the held-out evaluation episodes, the same at every evaluation and for every
+    training seed (so seeds and epochs are compared on the same episodes). Training worlds are
+    seeded with seed + 1000 k (k = 0 for the learner, k >= 1 for collector workers); an
+    eval_seed among those is refused."""
+
     def __post_init__(self) -> None:
         positive = (
             "agents",
@@ -168,6 +183,7 @@ class TrainConfig:
             )
         self._check_ray()
         self._check_mix()
+        self._check_eval()
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
 
     def _check_mix(self) -> None:
@@ -186,6 +202,32 @@ class TrainConfig:
             )
         if self.ray_address is not None:
             raise ValueError("TrainConfig.agents_mix does not combine with ray_address yet")
+
+    def _check_eval(self) -> None:
+        for name in ("eval_every", "eval_episodes", "eval_seed"):
+            value = getattr(self, name)
+            low = 1 if name == "eval_episodes" else 0
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise ValueError(f"TrainConfig.{name} must be an int >= {low}, got {value!r}")
+        if self.eval_every and set(self.eval_seeds) & set(self.training_seeds):
+            raise ValueError(
+                f"TrainConfig.eval_seed {self.eval_seed} coincides with a training env seed "
+                f"{sorted(self.training_seeds)}: evaluation episodes must be held out"
+            )
+
+    @property
+    def training_seeds(self) -> tuple[int, ...]:
+        """Seeds of the training envs' generators: ``seed`` (the learner's env, one per
+        population size), ``seed + 1000 (k + 1)`` for collector worker or Ray collector k."""
+        collectors = self.workers if self.ray_address is None else self.ray_collectors
+        workers = collectors if collectors > 1 or self.ray_address is not None else 0
+        return (self.seed, *(self.seed + 1000 * (k + 1) for k in range(workers)))
+
+    @property
+    def eval_seeds(self) -> tuple[int, ...]:
+        """Reset seeds of the evaluation episodes: one round of ``eval_episodes`` parallel
+        worlds, reset with ``eval_seed`` (:func:`flockzoo.evaluation.evaluate`)."""
+        return (self.eval_seed,)
 
     @property
     def population_sizes(self) -> tuple[int, ...]:

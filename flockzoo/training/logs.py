@@ -1,7 +1,9 @@
 """Per-epoch training records: the CSV, the paper's two plots, optional TensorBoard.
 
 One row per epoch (:data:`COLUMNS`). The plots mirror the paper's Figure 4 (mean episode
-reward per epoch, with the reward cap drawn) and Figure 5 (mean Q-value per epoch).
+reward per epoch, with the reward cap drawn) and Figure 5 (mean Q-value per epoch);
+``success.png`` shows the deterministic evaluations (success and time to goal per epoch, the
+best epoch marked; :mod:`flockzoo.training.selection`).
 """
 
 from __future__ import annotations
@@ -34,6 +36,10 @@ COLUMNS = (
     "updates",
     "frames",
     "wall_time",
+    "eval_success",
+    "eval_time_to_goal",
+    "eval_contacts",
+    "eval_reward",
 )
 """``reward``: mean team reward per step (unscaled); ``q_value``: mean critic estimate over the
 epoch's updates, in the critic's units (:class:`QScale`); ``collisions``: robots in contact per
@@ -41,7 +47,10 @@ robot-step; ``train_success``: share of the epoch's finished *training* episodes
 noise on, the run's ``max_cycles``) that ended at the goal, out of ``episodes`` (episodes
 still running when the epoch ends are not counted; ``flockzoo evaluate`` measures the policy
 itself, without noise, on fresh seeds); ``wall_time``: seconds since the run began (including
-earlier sessions of a resumed run)."""
+earlier sessions of a resumed run); ``eval_success``, ``eval_time_to_goal`` [s],
+``eval_contacts`` (per robot-minute), ``eval_reward``: the deterministic evaluation after the
+epoch on held-out episodes (:data:`flockzoo.training.selection.EVAL_COLUMNS`), NaN in epochs
+without one."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +91,7 @@ def write_rows(path: Path, rows: Sequence[dict[str, float]]) -> None:
     writer = csv.DictWriter(text, fieldnames=list(COLUMNS))
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: row[k] for k in COLUMNS})
+        writer.writerow({k: row.get(k, math.nan) for k in COLUMNS})
     atomic_write(path, lambda handle: handle.write(text.getvalue().encode()))
 
 
@@ -92,9 +101,14 @@ def plot_curves(
     reward_cap: float | None,
     q_scale: QScale | None = None,
 ) -> list[Path]:
-    """Write ``reward.png`` and ``q_value.png`` (:func:`curve_figures`); returns their paths."""
+    """Write ``reward.png`` and ``q_value.png`` (:func:`curve_figures`), and ``success.png``
+    once an epoch was evaluated (:func:`success_figure`); returns their paths."""
     written = []
-    for name, fig in curve_figures(rows, reward_cap, q_scale).items():
+    figures = curve_figures(rows, reward_cap, q_scale)
+    success = success_figure(rows)
+    if success is not None:
+        figures["success.png"] = success
+    for name, fig in figures.items():
         path = Path(out) / name
         atomic_write(path, lambda handle, fig=fig: fig.savefig(handle, format="png"))
         written.append(path)
@@ -156,6 +170,52 @@ def curve_figures(
     return figures
 
 
+def success_figure(rows: Sequence[dict[str, float]]) -> Figure | None:
+    """Evaluation success (left axis) and mean time to goal (right axis) per evaluated epoch,
+    the best epoch marked; None when no epoch was evaluated."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    from flockzoo.training.selection import best_row, evaluated
+
+    done = [r for r in rows if evaluated(r)]
+    if not done:
+        return None
+    epochs = [int(r["epoch"]) for r in done]
+    fig = Figure(figsize=(6, 3.8), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot(epochs, [r["eval_success"] for r in done], marker="o", markersize=3,
+            color="tab:blue", label="success")  # fmt: skip
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_ylabel("evaluation success (no exploration noise)", fontsize="small")
+    ax.set_xlabel("epoch")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlim(min(epochs) - 0.5, max(epochs) + 0.5)
+    ax.grid(alpha=0.3)
+    times = [r.get("eval_time_to_goal", math.nan) for r in done]
+    right = ax.twinx()
+    right.plot(epochs, times, marker="s", markersize=3, linestyle="--", color="tab:orange",
+               label="time to goal")  # fmt: skip
+    right.set_ylabel("mean time to goal of successful episodes [s]", fontsize="small")
+    finite = [t for t in times if math.isfinite(t)]
+    if finite:
+        low, high = _fitted(finite, None)
+        right.set_ylim(max(0.0, low), high)
+    else:
+        right.set_yticks([])
+        right.text(0.5, 0.5, "no episode reached the goal yet", ha="center",
+                   transform=right.transAxes)  # fmt: skip
+    best = best_row(done)
+    handles = ax.get_lines() + right.get_lines()
+    if best is not None:
+        handles.append(ax.axvline(int(best["epoch"]), color="grey", linestyle=":", linewidth=1,
+                                  label=f"best (epoch {int(best['epoch'])})"))  # fmt: skip
+    ax.legend(handles=handles, loc="best", fontsize="small")
+    return fig
+
+
 def _fitted(values: Sequence[float], reference: float | None) -> tuple[float, float]:
     """y limits around ``values``, widened to ``reference`` when it lies within a quarter of
     the data's span (or within 10% of its magnitude) of them."""
@@ -184,7 +244,7 @@ class TensorBoardLog:
     def log(self, row: dict[str, float]) -> None:
         step = int(row["epoch"])
         for key in COLUMNS[1:]:
-            value = row[key]
+            value = row.get(key, math.nan)
             if not math.isnan(value):
                 self.writer.add_scalar(f"train/{key}", value, step)
         self.writer.flush()

@@ -2,8 +2,10 @@
 
 Each epoch starts fresh episodes (``collector.reset()``), runs ``steps_per_epoch`` env steps
 in batches of ``update_every`` steps and follows each batch with ``updates_per_step`` gradient
-updates per step (default one, the paper's Algorithm 1), then writes a CSV row, the two plots
-and a checkpoint.
+updates per step (default one, the paper's Algorithm 1), then evaluates the actor without
+noise on held-out episodes (every ``eval_every`` epochs, :mod:`flockzoo.training.selection`),
+writes a checkpoint, the best checkpoint when the evaluation beats every earlier one, a CSV
+row and the plots.
 Resuming loads the last checkpoint, rebuilds the replay buffer from the per-epoch chunks and
 restores every generator, so with one collector worker the resumed run equals the
 uninterrupted one; ``train(..., resume=RUN, epochs=N)`` extends a finished run to N epochs.
@@ -54,6 +56,15 @@ from flockzoo.training.checkpoint import (
 )
 from flockzoo.training.config import TrainConfig
 from flockzoo.training.logs import QScale, TensorBoardLog, plot_curves, write_rows
+from flockzoo.training.selection import (
+    EVAL_COLUMNS,
+    best_row,
+    due,
+    evaluate_actor,
+    no_evaluation,
+    sync_best,
+    write_best,
+)
 
 
 @dataclass
@@ -249,7 +260,9 @@ def train(
 
     ``epochs`` overrides the epoch budget; with ``resume`` it extends the run (to ``epochs``
     epochs in all; its config.json is updated). ``progress`` overrides the progress bar.
-    ``on_epoch(row)`` is called after each epoch's checkpoint is written. Another process
+    ``on_epoch(row)`` is called after each epoch's checkpoint (and best checkpoint) is
+    written, with the row plus ``best_epoch`` (the run's best evaluated epoch so far, NaN
+    before the first evaluation). Another process
     training into the same folder, a broken checkpoint or a config mismatch raise
     :class:`CheckpointError`; Ctrl-C raises :class:`TrainingInterrupted`.
     """
@@ -333,7 +346,11 @@ class _Trainer:
             chunk = load_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch)
             population = self.populations[epoch % len(self.populations)]
             population.buffer.extend(chunk.to(self.config.device))
+        for row in rows:  # runs from before evaluation during training have no eval columns
+            for key in EVAL_COLUMNS:
+                row.setdefault(key, math.nan)
         self.rows = rows
+        sync_best(self.run_dir, self.config, rows)  # the best file of the rows resumed from
         self.start_epoch = payload["epoch"] + 1
         self.updates, self.total_frames, self.wall_before = updates, frames, wall
         try:
@@ -366,16 +383,21 @@ class _Trainer:
             for epoch in range(self.start_epoch, config.epochs):
                 population = self.populations[epoch % len(self.populations)]
                 stats, chunks = self._collect_and_update(population, bar)
+                scores = (
+                    evaluate_actor(config, self.actor) if due(config, epoch) else no_evaluation()
+                )
                 wall = self.wall_before + time.perf_counter() - started
-                row = stats.row(epoch, self.updates, self.total_frames, wall)
+                row = {**stats.row(epoch, self.updates, self.total_frames, wall), **scores}
                 self.rows.append(row)
                 if bar is not None:
-                    bar.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}")
+                    bar.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}",
+                                    eval_success=f"{row['eval_success']:.2f}")  # fmt: skip
                 self._save(epoch, chunks, wall)
                 if tensorboard is not None:
                     tensorboard.log(row)
                 if self.on_epoch is not None:
-                    self.on_epoch(row)
+                    best = best_row(self.rows)
+                    self.on_epoch({**row, "best_epoch": best["epoch"] if best else math.nan})
         except KeyboardInterrupt:
             interrupted = True
             raise TrainingInterrupted(self.run_dir, latest_epoch(self.run_dir)) from None
@@ -460,6 +482,8 @@ class _Trainer:
             "rows": self.rows,
         }
         save_checkpoint(self.run_dir, epoch, self.config, state)
+        if best_row(self.rows) is self.rows[-1]:  # this epoch's evaluation beats every earlier
+            write_best(self.run_dir, self.config, self.rows[-1], state["actor"])
         write_rows(self.run_dir / "metrics.csv", self.rows)
         config = self.config
         plot_curves(

@@ -26,13 +26,51 @@ from flockzoo.training.checkpoint import (
 )
 from flockzoo.training.config import TrainConfig
 
+SELECTORS = ("best", "last")
+"""What ``RUN:WHICH`` may name besides an epoch number."""
+
 
 def checkpoint_path(path: str | Path) -> Path:
-    """A checkpoint file itself, or a run folder's latest checkpoint."""
+    """The checkpoint file that ``path`` names.
+
+    * a checkpoint file: that file;
+    * a run folder: its best checkpoint (``checkpoints/best.pt``, written by the deterministic
+      evaluations during training) when it has one, else its latest epoch's;
+    * ``RUN:best``, ``RUN:last`` (the latest epoch) or ``RUN:EPOCH`` (e.g. ``RUN:3``, epoch 3
+      of the run folder RUN).
+    """
+    from flockzoo.training.selection import best_file
+
+    text = str(path)
     path = Path(path)
+    run, colon, which = text.rpartition(":")
+    if not path.exists() and colon and run and (which in SELECTORS or which.isdigit()):
+        folder = Path(run)
+        if not folder.is_dir():
+            raise CheckpointError(f"checkpoint {text}: run folder {folder} does not exist")
+        if which == "best":
+            if not best_file(folder).is_file():
+                raise CheckpointError(
+                    f"checkpoint {text}: {folder} has no best checkpoint (it was trained "
+                    f"without evaluations, eval_every 0, or before flockzoo kept one); use "
+                    f"{folder}:last"
+                )
+            return best_file(folder)
+        epoch = latest_epoch(folder) if which == "last" else int(which)
+        if epoch is None:
+            raise CheckpointError(f"checkpoint {text}: {folder} holds no checkpoint")
+        file = epoch_file(folder / "checkpoints", epoch)
+        if not file.is_file():
+            raise CheckpointError(f"checkpoint {text}: {file} does not exist")
+        return file
     if not path.exists():
-        raise CheckpointError(f"checkpoint {path} does not exist (a run folder or a .pt file)")
+        raise CheckpointError(
+            f"checkpoint {path} does not exist (a run folder, a .pt file, or RUN:best, "
+            "RUN:last, RUN:EPOCH)"
+        )
     if path.is_dir():
+        if best_file(path).is_file():
+            return best_file(path)
         last = latest_epoch(path)
         if last is None:
             raise CheckpointError(f"{path} holds no checkpoint")
@@ -41,7 +79,8 @@ def checkpoint_path(path: str | Path) -> Path:
 
 
 def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
-    """The trained actor of a run folder or checkpoint file, in eval mode.
+    """The trained actor of a run folder (its best checkpoint, else its latest epoch) or of
+    the checkpoint file ``path`` names (:func:`checkpoint_path`), in eval mode.
 
     The file is read as data (checksum, then a weights-only load): a corrupt, foreign or
     pickled file raises :class:`CheckpointError` naming it, and nothing in it is run."""
