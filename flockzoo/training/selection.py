@@ -173,18 +173,26 @@ def write_best(run: Path, config: TrainConfig, row: dict[str, float], actor_stat
 
 
 def _saved_best(run: Path) -> tuple[int, dict] | None:
-    """The epoch and evaluation ``best.pt`` holds, or None when it is missing or unreadable."""
-    try:
-        payload = load_checkpoint(best_file(run))
-    except CheckpointError:
+    """The epoch and evaluation ``best.pt`` holds, or None when there is none; a damaged or
+    foreign one raises :class:`CheckpointError` (it is never silently replaced)."""
+    path = best_file(run)
+    if not path.exists():
         return None
+    try:
+        payload = load_checkpoint(path)
+    except CheckpointError as error:
+        raise CheckpointError(
+            f"{error}. The best checkpoint is rebuilt from the epoch checkpoints: delete {path} "
+            "(and best.json) and resume again"
+        ) from error
     return payload["epoch"], payload["state"].get("eval")
 
 
 def sync_best(run: Path, config: TrainConfig, rows: Sequence[dict[str, float]]) -> None:
     """Make ``best.pt`` / ``best.json`` hold the best of ``rows``, rebuilding them from that
     epoch's checkpoint when they are missing or stale (a run stopped between an epoch's
-    checkpoint and its best file); removes them when no row was evaluated."""
+    checkpoint and its best file); removes them when no row was evaluated. A damaged
+    ``best.pt`` raises :class:`CheckpointError` before anything is written."""
     best = best_row(rows)
     if best is None:
         best_file(run).unlink(missing_ok=True)

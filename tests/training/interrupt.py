@@ -26,5 +26,7 @@ def train_until_killed(config: TrainConfig, after_epoch: int, monkeypatch) -> No
 
 
 def comparable(rows: list[dict]) -> list[dict]:
-    """A run's rows without the wall time, which no two runs share."""
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+    """A run's rows without the wall time, which no two runs share, with NaN (an epoch without
+    an evaluation, a time to goal without a success) as a string so that equal rows compare
+    equal."""
+    return [{k: "nan" if v != v else v for k, v in r.items() if k != "wall_time"} for r in rows]

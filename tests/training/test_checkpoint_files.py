@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import pathlib
 import random
@@ -32,7 +33,7 @@ from flockzoo.training.checkpoint import (
     upgrade_legacy_run,
     write_record,
 )
-from flockzoo.training.logs import QScale, curve_figures
+from flockzoo.training.logs import QScale, curve_figures, read_rows
 from flockzoo.training.loop import TrainingInterrupted
 from flockzoo.training.policy import load_actor
 from tests.training.interrupt import comparable
@@ -115,11 +116,18 @@ PATHS = {
                      "--episodes", "1", "--max-cycles", "5"],
     ),
     "evaluate_run": (
-        "checkpoints/epoch_0001.pt",
+        "checkpoints/best.pt",
         lambda run: ["evaluate", "--checkpoint", str(run), "--episodes", "1", "--max-cycles", "5"],
     ),
-    "render": (
+    "evaluate_last": (
         "checkpoints/epoch_0001.pt",
+        lambda run: ["evaluate", "--checkpoint", f"{run}:last", "--episodes", "1",
+                     "--max-cycles", "5"],
+    ),
+    "resume_best": ("checkpoints/best.pt", lambda run: ["train", "--resume", str(run),
+                                                       "--epochs", "3"]),
+    "render": (
+        "checkpoints/best.pt",
         lambda run: ["render", "--checkpoint", str(run), "--max-cycles", "5",
                      "--out", str(run.parent / "x.gif")],
     ),
@@ -129,12 +137,12 @@ PATHS = {
         "buffer/epoch_0000.pt", lambda run: ["train", "--resume", str(run), "--epochs", "3"]
     ),
     "init_actor": (
-        "checkpoints/epoch_0001.pt",
+        "checkpoints/best.pt",
         lambda run: ["train", *TINY_FLAGS, "--epochs", "1", "--init-actor", str(run),
                      "--out", str(run.parent / "seeded")],
     ),
     "sweep": (
-        "checkpoints/epoch_0001.pt",
+        "checkpoints/best.pt",
         lambda run: ["sweep", "--policies", "zero", "--checkpoint", f"ddpg={run}", "--seeds", "0",
                      "--episodes", "1", "--max-cycles", "5", "--no-plots", "--no-media",
                      "--out", str(run.parent / "sweep")],
@@ -166,10 +174,14 @@ def test_a_hostile_file_runs_nothing_through_the_library(copy, tmp_path, wrapped
     marker = tmp_path / "pwned"
     checkpoint = epoch_file(copy / "checkpoints", 1)
     plant(checkpoint, marker, wrapped)
-    for call in (lambda: load_actor(copy), lambda: load_actor(checkpoint),
+    for call in (lambda: load_actor(f"{copy}:last"), lambda: load_actor(checkpoint),
                  lambda: train(TrainConfig(), resume=copy, epochs=3)):  # fmt: skip
         with pytest.raises(CheckpointError, match=str(checkpoint)):
             call()
+    best = copy / "checkpoints" / "best.pt"
+    plant(best, marker, wrapped)
+    with pytest.raises(CheckpointError, match=str(best)):
+        load_actor(copy)
     plant(epoch_file(copy / "buffer", 1), marker, wrapped)
     with pytest.raises(CheckpointError, match="replay chunk"):
         load_chunk(epoch_file(copy / "buffer", 1), 1)
@@ -206,7 +218,22 @@ def test_damaged_files_are_refused_on_resume_and_change_nothing(copy, damage, fo
     assert digest(copy) == before
     if folder == "checkpoints":
         with pytest.raises(CheckpointError, match=str(path)):
-            load_actor(copy)
+            load_actor(f"{copy}:last")
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [lambda p: p.write_bytes(b""), lambda p: flip_bits(p, 1, seed=3)],
+    ids=["empty", "one_bit_flipped"],
+)
+def test_a_damaged_best_checkpoint_is_refused_not_replaced(copy, damage):
+    path = copy / "checkpoints" / "best.pt"
+    damage(path)
+    before = digest(copy)
+    for call in (lambda: train(TrainConfig(), resume=copy, epochs=3), lambda: load_actor(copy)):
+        with pytest.raises(CheckpointError, match=str(path)):
+            call()
+    assert digest(copy) == before
 
 
 def test_header_announces_format_length_and_checksum(finished):
@@ -234,9 +261,13 @@ def make_legacy(run: Path) -> None:
         payload = read_record(path, "checkpoint")
         for row in payload["state"]["rows"]:
             row["success_rate"] = row.pop("train_success")
+            for key in ("eval_success", "eval_time_to_goal", "eval_contacts", "eval_reward"):
+                del row[key]  # nor evaluated during training
         torch.save({"format": "flockzoo-ddpg-checkpoint/1", **payload}, path)
     for epoch, path in enumerate(sorted((run / "buffer").glob("epoch_*.pt"))):
         torch.save(load_chunk(path, epoch), path)
+    (run / "checkpoints" / "best.pt").unlink()  # older versions kept no best checkpoint
+    (run / "best.json").unlink()
 
 
 def test_an_old_run_is_refused_then_converted_on_request(copy, finished, capsys):
@@ -249,12 +280,15 @@ def test_an_old_run_is_refused_then_converted_on_request(copy, finished, capsys)
     code, out, _ = run_cli(["upgrade-run", str(copy), "--trust-pickle"], capsys)
     assert code == 0 and "converted 4 files" in out
     assert upgrade_legacy_run(copy) == []  # nothing left to convert
-    _, actor = load_actor(copy)
-    _, reference = load_actor(finished)
+    _, actor = load_actor(copy)  # no best checkpoint: the latest epoch
+    _, reference = load_actor(f"{finished}:last")
     for key, value in reference.state_dict().items():
         assert torch.equal(actor.state_dict()[key], value)
     extended = train(TrainConfig(), resume=copy, epochs=3)
     assert [r["epoch"] for r in extended.rows] == [0, 1, 2]
+    # the old epochs have no evaluation; the new one is evaluated and is the best
+    assert [math.isnan(r["eval_success"]) for r in extended.rows] == [True, True, False]
+    assert json.loads((copy / "best.json").read_text())["epoch"] == 2
 
 
 def test_a_second_writer_is_refused_with_the_lock_and_pid(copy, capsys):
@@ -350,6 +384,8 @@ def test_epochs_extends_a_finished_run(copy, finished, capsys):
     assert len(rows) == 4
     assert rows[1:3] == (finished / "metrics.csv").read_text().splitlines()[1:3]
     assert epoch_file(copy / "checkpoints", 2).is_file()
+    extended = read_rows(copy / "metrics.csv")
+    assert not math.isnan(extended[2]["eval_success"])  # an extended run keeps evaluating
     assert [line.split()[0] for line in out.splitlines() if line[:5].strip().isdigit()] == ["2"]
     code, out, _ = run_cli(["train", "--resume", str(copy)], capsys)  # complete again, at 3
     assert "complete: 3 of 3 epochs" in out
@@ -376,7 +412,8 @@ def test_each_epoch_is_reported_as_it_ends(tmp_path, capsys):
                for _ in [0])  # fmt: skip
     body = lines[header[0] + 1 : header[0] + 3]
     assert [line.split()[0] for line in body] == ["0", "1"]
-    assert body[0].split()[-3:-1] == ["0.00", "(0/1)"]  # one 30-step episode per epoch, no goal
+    assert body[0].split()[7:9] == ["0.00", "(0/1)"]  # one 30-step episode per epoch, no goal
+    assert "eval_success" in lines[header[0]] and body[0].split()[9] in ("0.00*", "1.00*")
 
 
 def test_metrics_name_the_training_success_honestly(finished):
