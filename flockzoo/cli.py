@@ -184,7 +184,15 @@ def _train(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
-    print(f"run folder: {result.run} (metrics.csv, reward.png, q_value.png, checkpoints/)")
+    best = result.run / "best.json"
+    print(
+        f"run folder: {result.run} (metrics.csv, reward.png, q_value.png, success.png, "
+        "checkpoints/)"
+    )
+    if best.is_file():
+        epoch = json.loads(best.read_text())["epoch"]
+        print(f"best evaluated epoch: {epoch} (checkpoints/best.pt, loaded by --checkpoint "
+              f"{result.run}; {result.run}:last loads the latest epoch)")  # fmt: skip
     return 0
 
 
