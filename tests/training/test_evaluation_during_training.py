@@ -264,3 +264,39 @@ def test_mixed_populations_evaluate_every_size(tmp_path, monkeypatch):
                   env_options={"per_agent_reward": True})  # fmt: skip
     row = train(config).rows[0]
     assert sizes == [4, 9] and 0.0 <= row["eval_success"] <= 1.0
+
+
+def evaluation_row(epoch, success, time, contacts, reward):
+    return dict(zip(("epoch", *EVAL), (epoch, success, time, contacts, reward), strict=True))
+
+
+@pytest.mark.parametrize(
+    "rows, best",
+    [
+        ([(0.5, 30.0, 1.0, 190.0), (0.75, 60.0, 9.0, 110.0)], 1),  # success first
+        ([(1.0, 50.0, 1.0, 190.0), (1.0, 45.0, 9.0, 110.0)], 1),  # then the faster
+        ([(0.0, math.nan, 1.0, 100.0), (0.25, 90.0, 2.0, 100.0)], 1),  # no success is slowest
+        ([(1.0, 50.0, 3.0, 190.0), (1.0, 50.0, 2.0, 110.0)], 1),  # then fewer contacts
+        ([(1.0, 50.0, 2.0, 190.0), (1.0, 50.0, 2.0, 110.0)], 0),  # then the higher reward
+        ([(1.0, 50.0, 2.0, 150.0), (1.0, 50.0, 2.0, 150.0)], 0),  # a full tie keeps the first
+        ([(math.nan,) * 4, (0.0, math.nan, 5.0, 100.0)], 1),  # an epoch without evaluation
+    ],
+)
+def test_the_best_order(rows, best):
+    from flockzoo.training.selection import best_row
+
+    full = [evaluation_row(e, *values) for e, values in enumerate(rows)]
+    assert best_row(full)["epoch"] == best == expected_best(full)
+    assert best_row([evaluation_row(0, *(math.nan,) * 4)]) is None
+
+
+def test_success_plot_has_whole_epochs_and_marks_the_best():
+    from flockzoo.training.logs import success_figure
+
+    curve = [(0.0, math.nan), (0.5, 70.0), (1.0, 52.0), (1.0, 49.0)]
+    rows = [evaluation_row(e, s, t, 1.0, 150.0) for e, (s, t) in enumerate(curve)]
+    ax, right = success_figure(rows).axes
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+    assert [line.get_label() for line in ax.get_legend().get_lines()][-1] == "best (epoch 3)"
+    assert list(right.get_lines()[0].get_ydata()[1:]) == [70.0, 52.0, 49.0]
+    assert success_figure([evaluation_row(0, *(math.nan,) * 4)]) is None
