@@ -185,10 +185,8 @@ def _train(args: argparse.Namespace) -> int:
         )
         return 130
     best = result.run / "best.json"
-    print(
-        f"run folder: {result.run} (metrics.csv, reward.png, q_value.png, success.png, "
-        "checkpoints/)"
-    )
+    plots = "reward.png, q_value.png" + (", success.png" if best.is_file() else "")
+    print(f"run folder: {result.run} (metrics.csv, {plots}, checkpoints/)")
     if best.is_file():
         epoch = json.loads(best.read_text())["epoch"]
         print(f"best evaluated epoch: {epoch} (checkpoints/best.pt, loaded by --checkpoint "
