@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flockzoo.cli import parse_case
 from flockzoo.evaluation import SweepTable
+from flockzoo.specs import parse_case
 
 COLUMNS = (
     ("success_rate", "success", "{:.2f}"),

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flockzoo.cli import parse_case
 from flockzoo.evaluation import SweepTable, navigation_time_bound
+from flockzoo.specs import parse_case
 
 SCENARIOS = ("open", "corridor", "obstacles", "warehouse", "doorway")
 # the 12 cases of docs/runs/tuning: every scenario at n = 9 and 25, open and corridor at 100

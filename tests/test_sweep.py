@@ -14,6 +14,7 @@ from flockzoo import cli
 from flockzoo.baselines import policy_factory
 from flockzoo.evaluation import (
     METRICS,
+    SweepSpec,
     SweepTable,
     evaluate,
     mean_ci95,
@@ -26,7 +27,12 @@ from flockzoo.evaluation.table import columns
 
 torch.set_num_threads(1)
 
-TINY = {"seeds": (0, 1), "episodes_per_seed": 1, "max_cycles": 30, "progress": False}
+TINY = {"policies": (), "seeds": (0, 1), "episodes": 1, "max_cycles": 30, "progress": False}
+
+
+def tiny(**fields) -> SweepSpec:
+    """A seconds-long sweep spec; its policies are passed to sweep() beside it."""
+    return SweepSpec(**{**TINY, **fields})
 
 
 def same(a: dict, b: dict) -> bool:
@@ -47,10 +53,8 @@ def same(a: dict, b: dict) -> bool:
 def table() -> SweepTable:
     start = time.perf_counter()
     out = sweep(
+        tiny(scenarios=("open", "corridor"), agents=(9,)),
         {"zero": "zero", "random": "random", "boids": policy_factory("boids")},
-        ["open", "corridor"],
-        [9],
-        **TINY,
     )
     assert time.perf_counter() - start < 30, "a tiny sweep must take seconds"
     return out
@@ -83,9 +87,9 @@ def test_tiny_sweep_table_is_well_formed(table):
 
 
 def test_sweep_is_deterministic_and_one_seed_has_nan_ci(table):
-    again = sweep({"boids": "boids"}, ["open"], [9], **TINY)
+    again = sweep(tiny(policies=("boids",)))
     assert same(again.rows[0], table.cell("boids", "open", 9))
-    one = sweep({"zero": "zero"}, ["open"], [9], **{**TINY, "seeds": (3,)})
+    one = sweep(tiny(seeds=(3,)), {"zero": "zero"})
     row = one.rows[0]
     assert row["seeds"] == 1 and math.isfinite(row["alignment"])
     assert all(math.isnan(row[f"{m}_ci95"]) for m in METRICS)
@@ -130,11 +134,17 @@ def test_t_interval():
 
 def test_sweep_rejects_bad_arguments():
     with pytest.raises(ValueError, match="unknown scripted policy"):
-        sweep({"x": "nope"}, **TINY)
+        sweep(tiny(), {"x": "nope"})
     with pytest.raises(TypeError, match="unknown flockzoo option"):
-        sweep({"zero": "zero"}, **TINY, not_an_option=1)
-    with pytest.raises(ValueError, match="distinct"):
-        sweep({"zero": "zero"}, **{**TINY, "seeds": (1, 1)})
+        sweep(tiny(env_options={"not_an_option": 1}), {"zero": "zero"})
+    with pytest.raises(ValueError, match=r"SweepSpec\.seeds must be distinct"):
+        tiny(seeds=(1, 1))
+    with pytest.raises(ValueError, match="at least one policy"):
+        sweep(tiny())
+    with pytest.raises(ValueError, match=r"SweepSpec\.episodes must be an int >= 1"):
+        tiny(episodes=0)
+    with pytest.raises(ValueError, match="'vicsek' is not in policies"):
+        tiny(policies=("boids",), policy_options={"vicsek": {"cohesion_weight": 1}})
     assert scenario_label("examples/rooms.geojson") == "rooms"
 
 
@@ -144,17 +154,9 @@ def test_evaluate_api_still_works():
 
 
 def test_run_sweep_writes_tables_plots_trajectories_and_gifs(tmp_path):
-    report = run_sweep(
-        tmp_path / "sw",
-        {"path": "path", "vicsek": "vicsek"},
-        ["open"],
-        [9],
-        seeds=(0,),
-        episodes_per_seed=1,
-        max_cycles=12,
-        gif_every=6,
-        progress=False,
-    )
+    spec = tiny(out=str(tmp_path / "sw"), policies=("path", "vicsek"), seeds=(0,), max_cycles=12,
+                gif_every=6)  # fmt: skip
+    report = run_sweep(spec)
     root = report.out
     for name in ("table.csv", "table.md", "seeds.csv", "sweep.json"):
         assert (root / name).is_file(), name
@@ -177,6 +179,6 @@ def test_cli_sweep(tmp_path, capsys):
     back = SweepTable.read_csv(out / "table.csv")
     assert [r["policy"] for r in back.rows] == ["boids", "zero"]
     assert '"cohesion_weight": 0.8' in (out / "sweep.json").read_text()
-    with pytest.raises(SystemExit):
-        cli.main([*argv[:-1], "vicsek.cohesion_weight=1"])
+    assert cli.main([*argv[:-1], "vicsek.cohesion_weight=1"]) == 2
+    assert "'vicsek' is not in policies" in capsys.readouterr().err
     assert cli.main(["evaluate", "--policy", "boids", "--episodes", "1", "--max-cycles", "5"]) == 0

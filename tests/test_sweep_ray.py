@@ -1,18 +1,19 @@
-"""``sweep(..., ray_address=...)`` / ``flockzoo sweep --ray-address``: the cells run as Ray
+"""``sweep(SweepSpec(ray_address=...))`` / ``flockzoo sweep --ray-address``: the cells run as Ray
 tasks (one per scenario x n x seed) and the table equals the one-process sweep's."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import torch
 
 from flockzoo import cli
-from flockzoo.evaluation import sweep
+from flockzoo.evaluation import SweepSpec, sweep
 
 torch.set_num_threads(1)
 
-TINY = {"seeds": (0, 1), "episodes_per_seed": 2, "max_cycles": 20, "progress": False}
+TINY = {"seeds": (0, 1), "episodes": 2, "max_cycles": 20, "progress": False}
 
 
 def half_speed(config, seed):
@@ -21,11 +22,13 @@ def half_speed(config, seed):
 
 
 def test_ray_sweep_equals_the_local_sweep(local_ray, tmp_path):
-    policies = {"random": "random", "boids": "boids", "half": half_speed}
     custom = Path(__file__).parents[1] / "examples" / "scenarios" / "custom.geojson"
-    args = (policies, ["open", custom], [4])  # a file is read in the driver, not by workers
-    local = sweep(*args, **TINY)
-    remote = sweep(*args, **TINY, ray_address="auto")  # already connected: auto not consulted
+    # a file is read in the driver, not by workers
+    spec = SweepSpec(policies=("random", "boids"), scenarios=("open", str(custom)), agents=(4,),
+                     **TINY)  # fmt: skip
+    local = sweep(spec, {"half": half_speed})
+    # already connected: auto not consulted
+    remote = sweep(dataclasses.replace(spec, ray_address="auto"), {"half": half_speed})
     assert local_ray.is_initialized()
     assert (
         remote.to_csv(tmp_path / "r.csv").read_text()

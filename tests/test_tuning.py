@@ -115,5 +115,4 @@ def test_cli_tune_writes_its_folder(tmp_path):
     meta = json.loads((out / "tune.json").read_text())
     assert meta["cases"] == [["open", 9], ["corridor", 9]]
     assert meta["ranges"]["cohesion_weight"] == [0.0, 1.0]
-    with pytest.raises(SystemExit):
-        cli.main(["tune", "--range", "nonsense=0,1", "--out", str(out)])
+    assert cli.main(["tune", "--range", "nonsense=0,1", "--out", str(out)]) == 2

@@ -4,7 +4,8 @@ Layout of ``out/`` (what ``flockzoo sweep`` produces)::
 
     table.csv, table.md        one row per (policy, scenario, n): means and 95% CIs over seeds
     seeds.csv                  the per-seed values the table was reduced from
-    sweep.json                 the arguments, for reproducing the run
+    sweep.json                 the spec (flockzoo sweep --config sweep.json reruns it) and
+                               every policy's resolved parameters
     plots/<metric>.png         bar chart per metric (cells on x, a bar per policy)
     trajectories/<policy>_<scenario>_n<n>.png   one episode (first seed) with robot trails
     gifs/<policy>.gif          that episode animated, on the first scenario and population size
@@ -12,24 +13,23 @@ Layout of ``out/`` (what ``flockzoo sweep`` produces)::
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from flockzoo.batched import BatchedFlock
 from flockzoo.evaluation.sweep import (
     PolicyFactory,
-    ScenarioSpec,
-    resolve_factories,
     scenario_label,
+    spec_factories,
     split_options,
-    sweep,
+    sweep_factories,
+    sweep_jobs,
 )
 from flockzoo.evaluation.table import SweepTable
+from flockzoo.specs import SweepSpec, to_json_dict
 
 
 @dataclass
@@ -42,110 +42,71 @@ class SweepReport:
 
 
 def run_sweep(
-    out: str | os.PathLike[str],
-    policies: Mapping[str, PolicyFactory | str],
-    scenarios: Sequence[ScenarioSpec] = ("open",),
-    population_sizes: Sequence[int] = (9,),
-    seeds: Sequence[int] = (0, 1, 2),
-    episodes_per_seed: int = 4,
-    max_cycles: int = 1000,
-    *,
-    num_envs: int | None = None,
-    plots: bool = True,
-    media: bool = True,
-    gif_every: int = 5,
-    progress: bool = True,
-    ray_address: str | None = None,
-    **options: Any,
+    spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None
 ) -> SweepReport:
-    """:func:`~flockzoo.evaluation.sweep.sweep`, then write everything under ``out``.
+    """:func:`~flockzoo.evaluation.sweep.sweep`, then write everything under ``spec.out``.
 
-    ``plots`` writes the bar charts, ``media`` the trajectory images and GIFs (one extra
-    episode per policy x scenario x n at the first seed, in a single-world core).
-    ``ray_address`` runs the sweep's cells on Ray (:mod:`flockzoo.evaluation.distributed`);
-    figures and media are drawn here.
+    ``spec.plots`` writes the bar charts, ``spec.media`` the trajectory images and GIFs (one
+    extra episode per policy x scenario x n at the first seed, in a single-world core).
+    ``spec.ray_address`` runs the sweep's cells on Ray (:mod:`flockzoo.evaluation.distributed`);
+    figures and media are drawn here. ``policies`` adds label -> factory beside the spec's
+    (:func:`~flockzoo.evaluation.sweep.spec_factories`).
     """
-    factories = resolve_factories(policies)
-    table = sweep(
-        factories,
-        scenarios,
-        population_sizes,
-        seeds,
-        episodes_per_seed,
-        max_cycles,
-        num_envs=num_envs,
-        progress=progress,
-        ray_address=ray_address,
-        **options,
-    )
-    root = Path(out)
+    factories = spec_factories(spec, policies)
+    table = sweep_factories(spec, factories)
+    root = Path(spec.out)
     root.mkdir(parents=True, exist_ok=True)
     report = SweepReport(table, root)
-    labels = [scenario_label(s) for s in scenarios]
+    labels = [scenario_label(s) for s in spec.scenarios]
     title = (
         f"{', '.join(factories)} on {', '.join(labels)}; n = "
-        f"{', '.join(map(str, population_sizes))}; seeds {list(seeds)} x {episodes_per_seed} "
-        f"episodes; max_cycles {max_cycles}"
+        f"{', '.join(map(str, spec.agents))}; seeds {list(spec.seeds)} x {spec.episodes} "
+        f"episodes; max_cycles {spec.max_cycles}"
     )
     report.files += [
         table.to_csv(root / "table.csv"),
         table.seeds_to_csv(root / "seeds.csv"),
         table.write_markdown(root / "table.md", title=title),
-        _write_args(root / "sweep.json", factories, labels, population_sizes, seeds,
-                    episodes_per_seed, max_cycles, options),
-    ]  # fmt: skip
-    if plots:
+        _write_args(root / "sweep.json", spec, factories),
+    ]
+    if spec.plots:
         from flockzoo.evaluation.plots import bar_charts
 
         report.files += bar_charts(table, root / "plots")
-    if media:
-        report.files += _write_media(
-            root, factories, scenarios, labels, population_sizes, seeds[0], max_cycles,
-            gif_every, progress, options,
-        )  # fmt: skip
+    if spec.media:
+        report.files += _write_media(root, spec, factories)
     return report
 
 
-def _write_args(
-    path: Path,
-    factories: Mapping[str, PolicyFactory],
-    labels: Sequence[str],
-    population_sizes: Sequence[int],
-    seeds: Sequence[int],
-    episodes_per_seed: int,
-    max_cycles: int,
-    options: Mapping[str, Any],
-) -> Path:
-    config, _ = split_options(options, max_cycles)
+def _write_args(path: Path, spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> Path:
+    """sweep.json: the spec (``flockzoo sweep --config sweep.json`` runs it again) and every
+    policy's resolved parameters."""
+    config, _ = split_options(spec.env_options, spec.max_cycles)
     params = {}
     for name, factory in factories.items():
-        policy = factory(config, int(seeds[0]))
+        policy = factory(config, int(spec.seeds[0]))
         params[name] = getattr(policy, "params", None)
+    data = dict(to_json_dict(spec))
+    data["scenarios"] = [
+        s if isinstance(s, (str, os.PathLike)) else scenario_label(s) for s in spec.scenarios
+    ]
     args = {
+        "spec": data,
         "policies": params,
-        "scenarios": list(labels),
-        "population_sizes": [int(n) for n in population_sizes],
-        "seeds": [int(s) for s in seeds],
-        "episodes_per_seed": episodes_per_seed,
-        "max_cycles": max_cycles,
+        "scenarios": [scenario_label(s) for s in spec.scenarios],
+        "population_sizes": [int(n) for n in spec.agents],
+        "seeds": [int(s) for s in spec.seeds],
+        "episodes_per_seed": spec.episodes,
+        "max_cycles": spec.max_cycles,
         "options": {k: v if isinstance(v, (int, float, str, bool)) else repr(v)
-                    for k, v in options.items()},
+                    for k, v in spec.env_options.items()},
     }  # fmt: skip
-    path.write_text(json.dumps(args, indent=2) + "\n", encoding="utf-8")
+    path.write_text(json.dumps(args, indent=2, default=str) + "\n", encoding="utf-8")
     return path
 
 
 def _write_media(
-    root: Path,
-    factories: Mapping[str, PolicyFactory],
-    scenarios: Sequence[ScenarioSpec],
-    labels: Sequence[str],
-    population_sizes: Sequence[int],
-    seed: int,
-    max_cycles: int,
-    gif_every: int,
-    progress: bool,
-    options: Mapping[str, Any],
+    root: Path, spec: SweepSpec, factories: Mapping[str, PolicyFactory]
 ) -> list[Path]:
     """Trajectory PNG per (policy, scenario, n); GIF per policy on the first (scenario, n)."""
     from tqdm.auto import tqdm
@@ -153,23 +114,24 @@ def _write_media(
     from flockzoo.evaluation.plots import episode_frames, record_episode, save_png, trajectory_image
     from flockzoo.render import save_gif
 
-    config, core_options = split_options(options, max_cycles)
+    config, core_options = split_options(spec.env_options, spec.max_cycles)
+    seed = int(spec.seeds[0])
     files = []
-    cells = list(itertools.product(zip(scenarios, labels, strict=True), population_sizes))
-    total = len(cells) * len(factories)
-    with tqdm(total=total, desc="media", unit="episode", disable=not progress) as bar:
-        for index, ((scenario, label), n) in enumerate(cells):
+    jobs = sweep_jobs(spec)
+    total = len(jobs) * len(factories)
+    with tqdm(total=total, desc="media", unit="episode", disable=not spec.progress) as bar:
+        for index, (scenario, label, n) in enumerate(jobs):
             core = BatchedFlock(
                 num_envs=1, n_agents=int(n), scenario=scenario, config=config, **core_options
             )
             for name, factory in factories.items():
-                episode = record_episode(core, factory(core.config, int(seed)), int(seed))
+                episode = record_episode(core, factory(core.config, seed), seed)
                 stem = f"{_safe(name)}_{_safe(label)}_n{int(n)}"
                 files.append(
                     save_png(trajectory_image(core, episode), root / "trajectories" / f"{stem}.png")
                 )
                 if index == 0:
-                    frames = episode_frames(core, episode, every=gif_every)
+                    frames = episode_frames(core, episode, every=spec.gif_every)
                     files.append(save_gif(frames, root / "gifs" / f"{_safe(name)}.gif"))
                 bar.update(1)
     return files

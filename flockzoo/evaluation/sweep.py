@@ -30,6 +30,7 @@ from flockzoo.evaluation.episodes import Policy, evaluate_on
 from flockzoo.evaluation.stats import mean_ci95
 from flockzoo.evaluation.table import METRICS, SweepTable
 from flockzoo.geometry import Scenario
+from flockzoo.specs import SweepSpec
 
 PolicyFactory = Callable[[FlockConfig, int], Policy]
 """``factory(config, seed) -> policy(obs (B, n, D), state (B, k, k, C)) -> action (B, n, 2)``."""
@@ -64,87 +65,99 @@ def resolve_factories(policies: Mapping[str, PolicyFactory | str]) -> dict[str, 
     """Turn scripted names into factories (parameters checked now, not mid-sweep)."""
     from flockzoo.baselines import policy_factory
 
-    if not policies:
-        raise ValueError("sweep needs at least one policy")
     return {
         label: policy_factory(spec) if isinstance(spec, str) else spec
         for label, spec in policies.items()
     }
 
 
+def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
+    """A factory for a trained actor: loaded once, the same for every cell and seed."""
+    from flockzoo.training.policy import as_policy, load_actor
+
+    _, actor = load_actor(path)
+    policy = as_policy(actor)
+    return lambda config, seed: policy
+
+
+def spec_factories(
+    spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None
+) -> dict[str, PolicyFactory]:
+    """Label -> factory for the spec's scripted policies (with their ``policy_options``), its
+    checkpoints, then ``policies`` (a library caller's own, e.g. a trained actor in memory)."""
+    from flockzoo.baselines import policy_factory
+
+    factories: dict[str, PolicyFactory] = {
+        name: policy_factory(name, **spec.policy_options.get(name, {})) for name in spec.policies
+    }
+    for label, path in spec.checkpoints.items():
+        factories[label] = checkpoint_factory(path)
+    for label, factory in resolve_factories(policies or {}).items():
+        if label in factories:
+            raise ValueError(f"policy label {label!r} is given twice (spec and policies)")
+        factories[label] = factory
+    if not factories:
+        raise ValueError("sweep needs at least one policy")
+    return factories
+
+
+Job = tuple[ScenarioSpec, str, int]
+"""One (scenario, label, n) cell of a sweep, all policies and seeds."""
+
+
+def sweep_jobs(spec: SweepSpec) -> list[Job]:
+    """The spec's cells in table order: scenario, then n."""
+    labels = [scenario_label(s) for s in spec.scenarios]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"scenario labels must be distinct, got {labels}")
+    return [
+        (scenario, label, int(n))
+        for (scenario, label), n in itertools.product(
+            zip(spec.scenarios, labels, strict=True), spec.agents
+        )
+    ]
+
+
 @torch.no_grad()
 def sweep(
-    policies: Mapping[str, PolicyFactory | str],
-    scenarios: Sequence[ScenarioSpec] = ("open",),
-    population_sizes: Sequence[int] = (9,),
-    seeds: Sequence[int] = (0, 1, 2),
-    episodes_per_seed: int = 4,
-    max_cycles: int = 1000,
-    *,
-    num_envs: int | None = None,
-    progress: bool = True,
-    ray_address: str | None = None,
-    **options: Any,
+    spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None
 ) -> SweepTable:
-    """Evaluate every policy on every (scenario, n) for every seed (module docstring).
+    """Evaluate every policy on every (scenario, n) of ``spec`` for every seed (module
+    docstring).
 
     Args:
-        policies: label -> factory (or scripted controller name).
-        scenarios: registered names, GeoJSON/WKT files or :class:`Scenario` objects.
-        population_sizes: robot counts n.
-        seeds: one batch of episodes per seed; >= 2 seeds give a confidence interval.
-        episodes_per_seed: episodes per seed (parallel worlds unless ``num_envs`` is smaller).
-        max_cycles: episode length limit [steps].
-        num_envs: parallel worlds per core (default ``episodes_per_seed``).
-        progress: show a tqdm bar over cells.
-        ray_address: run the cells as Ray tasks, one per (scenario, n, seed), on the cluster
-            at this address ("auto", "HOST:PORT", "local"); the table is the same as
-            without it. Needs the distributed extra.
-        **options: :class:`FlockConfig` fields and ``scenario_seed`` / ``backend`` /
-            ``device`` / ``dtype``, the same for every cell.
+        spec: the policies, scenarios (registered names, GeoJSON/WKT files or
+            :class:`Scenario` objects), population sizes, seeds, episodes per seed, episode
+            length and env options; ``spec.ray_address`` runs the cells as Ray tasks, one per
+            (scenario, n, seed), with the same table (needs the distributed extra).
+        policies: more label -> factory (or scripted controller name), beside the spec's.
 
     Returns:
         A :class:`SweepTable` with rows ordered policy, then scenario, then n.
     """
-    if episodes_per_seed < 1:
-        raise ValueError(f"episodes_per_seed must be >= 1, got {episodes_per_seed}")
-    if not scenarios or not population_sizes or not seeds:
-        raise ValueError("sweep needs at least one scenario, population size and seed")
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds must be distinct, got {list(seeds)}")
-    factories = resolve_factories(policies)
-    config, core_options = split_options(options, max_cycles)
-    labels = [scenario_label(s) for s in scenarios]
-    if len(set(labels)) != len(labels):
-        raise ValueError(f"scenario labels must be distinct, got {labels}")
-    worlds = min(episodes_per_seed, num_envs or episodes_per_seed)
+    return sweep_factories(spec, spec_factories(spec, policies))
 
-    jobs = [
-        (scenario, label, int(n))
-        for (scenario, label), n in itertools.product(
-            zip(scenarios, labels, strict=True), population_sizes
-        )
-    ]
-    shared = {
-        "factories": factories,
-        "episodes_per_seed": episodes_per_seed,
-        "config": config,
-        "core_options": core_options,
-        "worlds": worlds,
-    }
-    if ray_address is None:
-        results = _local_cells(jobs, seeds, shared, progress)
+
+@torch.no_grad()
+def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> SweepTable:
+    """:func:`sweep` with the policies already resolved: exactly ``factories``, whatever
+    ``spec.policies`` and ``spec.checkpoints`` say."""
+    split_options(spec.env_options, spec.max_cycles)  # an unknown option fails before any cell
+    jobs = sweep_jobs(spec)
+    if spec.ray_address is None:
+        results = local_cells(spec, factories)
     else:
         from flockzoo.evaluation.distributed import ray_cells
 
-        results = ray_cells(ray_address, jobs, seeds, shared, progress)
+        results = ray_cells(spec, factories)
     rows: dict[tuple[str, str, int], dict[str, Any]] = {}
     seed_rows: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
     for (_, label, n), by_policy in zip(jobs, results, strict=True):
         for name, per_seed in by_policy.items():
             seed_rows[name, label, n] = per_seed
-            rows[name, label, n] = _reduce(name, label, n, per_seed, episodes_per_seed)
-    order = list(itertools.product(factories, labels, [int(n) for n in population_sizes]))
+            rows[name, label, n] = _reduce(name, label, n, per_seed, spec.episodes)
+    labels = [label for _, label, _ in jobs[:: len(spec.agents)]]
+    order = list(itertools.product(factories, labels, [int(n) for n in spec.agents]))
     return SweepTable([rows[k] for k in order], [r for k in order for r in seed_rows[k]], METRICS)
 
 
@@ -154,15 +167,10 @@ CellRows = dict[str, list[dict[str, Any]]]
 
 @torch.no_grad()
 def cell_rows(
-    scenario: ScenarioSpec,
-    label: str,
-    n: int,
-    seeds: Sequence[int],
+    spec: SweepSpec,
     factories: Mapping[str, PolicyFactory],
-    episodes_per_seed: int,
-    config: FlockConfig,
-    core_options: Mapping[str, Any],
-    worlds: int,
+    job: Job,
+    seeds: Sequence[int],
 ) -> CellRows:
     """The sweep's unit of work: every policy on one (scenario, n) for the given seeds.
 
@@ -172,6 +180,9 @@ def cell_rows(
     for all seeds here or split it into one task per seed on Ray
     (:mod:`flockzoo.evaluation.distributed`) and get the same table.
     """
+    scenario, label, n = job
+    config, core_options = split_options(spec.env_options, spec.max_cycles)
+    worlds = min(spec.episodes, spec.num_envs or spec.episodes)
     core = BatchedFlock(
         num_envs=worlds, n_agents=int(n), scenario=scenario, config=config, **core_options
     )
@@ -180,7 +191,7 @@ def cell_rows(
         out[name] = []
         for seed in seeds:
             summary = evaluate_on(
-                core, factory(core.config, int(seed)), episodes_per_seed, int(seed)
+                core, factory(core.config, int(seed)), spec.episodes, int(seed)
             ).summary()
             out[name].append(
                 {
@@ -188,26 +199,22 @@ def cell_rows(
                     "scenario": label,
                     "n_agents": int(n),
                     "seed": int(seed),
-                    "episodes": episodes_per_seed,
+                    "episodes": spec.episodes,
                     **{m: summary[m] for m in METRICS},
                 }
             )
     return out
 
 
-def _local_cells(
-    jobs: Sequence[tuple[ScenarioSpec, str, int]],
-    seeds: Sequence[int],
-    shared: Mapping[str, Any],
-    progress: bool,
-) -> Iterator[CellRows]:
-    """:func:`cell_rows` for each (scenario, label, n) in this process, all seeds at once."""
+def local_cells(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> Iterator[CellRows]:
+    """:func:`cell_rows` for each cell of the spec in this process, all seeds at once."""
     from tqdm.auto import tqdm
 
-    with tqdm(total=len(jobs), desc="sweep", unit="cell", disable=not progress) as bar:
-        for scenario, label, n in jobs:
-            bar.set_postfix_str(f"{label} n={n}")
-            yield cell_rows(scenario, label, n, seeds, **shared)
+    jobs = sweep_jobs(spec)
+    with tqdm(total=len(jobs), desc="sweep", unit="cell", disable=not spec.progress) as bar:
+        for job in jobs:
+            bar.set_postfix_str(f"{job[1]} n={job[2]}")
+            yield cell_rows(spec, factories, job, spec.seeds)
             bar.update(1)
 
 

@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import math
 import os
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,11 +41,16 @@ import numpy as np
 
 from flockzoo.baselines import BoidsParams, policy_factory
 from flockzoo.evaluation.stats import mean_ci95
-from flockzoo.evaluation.sweep import PolicyFactory, ScenarioSpec, scenario_label, sweep
+from flockzoo.evaluation.sweep import (
+    PolicyFactory,
+    ScenarioSpec,
+    checkpoint_factory,
+    resolve_factories,
+    scenario_label,
+    sweep_factories,
+)
 from flockzoo.evaluation.table import METRICS, SweepTable
-
-Case = tuple[str, int]
-"""(scenario label, population size n): one column of the cost matrix."""
+from flockzoo.specs import Case, SweepSpec, TuneSpec, to_json_dict
 
 DEFAULT_RANGES: dict[str, tuple[float, float]] = {
     "separation_weight": (0.0, 3.0),
@@ -290,6 +297,7 @@ def tune_boids(
     space: SearchSpace | None = None,
     objective: Objective | None = None,
     search_seed: int = 0,
+    num_envs: int | None = None,
     progress: bool = True,
     **options: Any,
 ) -> TuningResult:
@@ -305,6 +313,7 @@ def tune_boids(
         space: the ranges (default :data:`DEFAULT_RANGES`).
         objective: the cost (default :class:`Objective`).
         search_seed: seeds the random sample of settings.
+        num_envs: parallel worlds per core (default ``episodes_per_seed``).
         progress: a tqdm bar per case.
         **options: env options for every case, as in :func:`~flockzoo.evaluation.sweep`.
     """
@@ -323,8 +332,11 @@ def tune_boids(
         raise ValueError(f"cases must be distinct, got {keys}")
     rows, seed_rows = [], []
     for scenario, n in cases:
-        part = sweep(factories, [scenario], [int(n)], seeds, episodes_per_seed, max_cycles,
-                     progress=progress, **options)  # fmt: skip
+        part = sweep_factories(
+            _case_spec(scenario, n, seeds, episodes_per_seed, max_cycles, num_envs, progress,
+                       options),
+            factories,
+        )  # fmt: skip
         rows += part.rows
         seed_rows += part.seed_rows
     table = with_cost(SweepTable(rows, seed_rows, METRICS), objective)
@@ -334,6 +346,7 @@ def tune_boids(
         "episodes_per_seed": episodes_per_seed,
         "max_cycles": max_cycles,
         "search_seed": search_seed,
+        "num_envs": num_envs,
         "options": dict(options),
     }
     return TuningResult(params, keys, [s for s, _ in cases], table, costs, objective, space,
@@ -375,11 +388,32 @@ def compare(
             label: policy_factory("boids", **dataclasses.asdict(p)) for label, p in chosen.items()
         }
         factories.update(extra)
-        part = sweep(factories, [spec], [n], seeds, episodes_per_seed, max_cycles,
-                     progress=progress, **options)  # fmt: skip
+        part = sweep_factories(
+            _case_spec(spec, n, seeds, episodes_per_seed, max_cycles,
+                       result.settings.get("num_envs"), progress, options),
+            resolve_factories(factories),
+        )  # fmt: skip
         rows += part.rows
         seed_rows += part.seed_rows
     return with_cost(SweepTable(rows, seed_rows, METRICS), result.objective)
+
+
+def _case_spec(
+    scenario: ScenarioSpec,
+    n: int,
+    seeds: Sequence[int],
+    episodes: int,
+    max_cycles: int,
+    num_envs: int | None,
+    progress: bool,
+    options: Mapping[str, Any],
+) -> SweepSpec:
+    """The sweep of one case (its policies are passed to it separately)."""
+    return SweepSpec(
+        policies=(), scenarios=(scenario,), agents=(int(n),), seeds=tuple(int(s) for s in seeds),  # type: ignore[arg-type]
+        episodes=episodes, max_cycles=max_cycles, num_envs=num_envs, env_options=dict(options),
+        plots=False, media=False, progress=progress,
+    )  # fmt: skip
 
 
 def suite_summary(table: SweepTable) -> list[dict[str, Any]]:
@@ -474,6 +508,100 @@ def plot_best_params(result: TuningResult, path: str | os.PathLike[str]) -> Path
     return out
 
 
+@dataclass
+class TuneReport:
+    """What :func:`run_tuning` computed and the files it wrote."""
+
+    spec: TuneSpec
+    result: TuningResult
+    table: SweepTable | None
+    """The held-out comparison (None when ``spec.confirm_seeds`` is empty)."""
+    out: Path
+    files: list[Path] = field(default_factory=list)
+    wall_s: dict[str, float] = field(default_factory=dict)
+    """Seconds spent in the search and in the comparison."""
+
+    def summary(self) -> str:
+        """best.md, then suite.md (when there is a comparison) and the timings."""
+        parts = [self.result.best_markdown(self.spec.tolerance)]
+        if self.table is not None:
+            parts.append(suite_markdown(self.table))
+        parts.append(
+            f"search {self.wall_s['search']:.0f} s, compare {self.wall_s['compare']:.0f} s; "
+            f"wrote {len(self.files)} files under {self.out}"
+        )
+        return "\n".join(parts)
+
+
+def run_tuning(
+    spec: TuneSpec, policies: Mapping[str, PolicyFactory | str] | None = None
+) -> TuneReport:
+    """``flockzoo tune``: :func:`tune_boids` over ``spec.all_cases``, then (with confirm
+    seeds) :func:`compare` against the spec's checkpoints and ``policies`` on fresh seeds, and
+    the files under ``spec.out``.
+
+    Files: candidates.csv, search.csv, search_seeds.csv, best.csv, best.md (the search);
+    table.csv, seeds.csv, table.md, suite.md (the comparison); plots/ (bar charts and
+    best_params.png, with ``spec.plots``); tune.json (the spec under "spec", so
+    ``flockzoo tune --config tune.json`` runs it again, plus the settings and wall times).
+    """
+    space = SearchSpace({**DEFAULT_RANGES, **dict(spec.ranges)})
+    objective = Objective(spec.failure_time, spec.collision_weight)
+    extra: dict[str, PolicyFactory | str] = {
+        label: checkpoint_factory(path) for label, path in spec.checkpoints.items()
+    }
+    for label, factory in (policies or {}).items():
+        if label in extra:
+            raise ValueError(f"policy label {label!r} is given twice (spec and policies)")
+        extra[label] = factory
+    out = Path(spec.out)
+    start = time.perf_counter()
+    result = tune_boids(
+        spec.all_cases, spec.candidates, spec.seeds, spec.episodes, spec.max_cycles,
+        space=space, objective=objective, search_seed=spec.search_seed,
+        num_envs=spec.num_envs, progress=spec.progress, **dict(spec.env_options),
+    )  # fmt: skip
+    wall = {"search": time.perf_counter() - start, "compare": 0.0}
+    files = result.write(out, spec.tolerance)
+    table = None
+    if spec.confirm_seeds:
+        start = time.perf_counter()
+        table = compare(result, extra, spec.confirm_seeds, spec.episodes, progress=spec.progress)
+        wall["compare"] = time.perf_counter() - start
+        title = (f"held-out seeds {list(spec.confirm_seeds)} x {spec.episodes} episodes; "
+                 f"max_cycles {spec.max_cycles}")  # fmt: skip
+        files += [
+            table.to_csv(out / "table.csv"),
+            table.seeds_to_csv(out / "seeds.csv"),
+            table.write_markdown(out / "table.md", title=title),
+            _write_text(out / "suite.md", suite_markdown(table)),
+        ]
+        if spec.plots:
+            from flockzoo.evaluation.plots import bar_charts
+
+            metrics = ("cost", "navigation_time", "success_rate", "collisions_per_robot_minute")
+            files += bar_charts(table, out / "plots", metrics)
+    if spec.plots:
+        files.append(plot_best_params(result, out / "plots" / "best_params.png"))
+    meta = {
+        "spec": to_json_dict(spec),
+        "cases": [list(c) for c in result.cases],
+        "candidates": spec.candidates,
+        "search_seeds": list(spec.seeds),
+        "confirm_seeds": list(spec.confirm_seeds),
+        "episodes_per_seed": spec.episodes,
+        "max_cycles": spec.max_cycles,
+        "search_seed": spec.search_seed,
+        "ranges": {k: list(v) for k, v in space.ranges.items()},
+        "objective": dataclasses.asdict(objective),
+        "checkpoints": dict(spec.checkpoints),
+        "env_options": dict(spec.env_options),
+        "wall_s": {k: round(v, 1) for k, v in wall.items()},
+    }
+    files.append(_write_text(out / "tune.json", json.dumps(meta, indent=2) + "\n"))
+    return TuneReport(spec, result, table, out, files, wall)
+
+
 def _write_rows(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="", encoding="utf-8") as handle:
@@ -498,10 +626,12 @@ __all__ = [
     "Case",
     "Objective",
     "SearchSpace",
+    "TuneReport",
     "TuningResult",
     "candidate_label",
     "compare",
     "plot_best_params",
+    "run_tuning",
     "suite_markdown",
     "suite_summary",
     "tune_boids",

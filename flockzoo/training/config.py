@@ -1,4 +1,5 @@
-"""Every setting of a DDPG run in one typed dataclass; the CLI's ``--help`` is built from it.
+"""Every setting of a DDPG run in one typed dataclass; ``flockzoo train --help`` is generated
+from it (the field docstrings are the help text, so they are plain text).
 
 Defaults are the paper's: Adam with lr 3e-4 for both networks, batch 32, 50 epochs of 1,000
 steps, reward beta = 0.1 (a :class:`~flockzoo.config.FlockConfig` field), on the default
@@ -12,9 +13,9 @@ import dataclasses
 import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
 
 from flockzoo.config import FlockConfig
+from flockzoo.specs import EnvOptions
 
 
 @dataclass(frozen=True)
@@ -26,7 +27,7 @@ class TrainConfig:
     """Robots per world (the paper trains 100)."""
     agents_mix: tuple[int, ...] = ()
     """Beyond the paper: more population sizes the same actor and critic train on, one epoch
-    each in turn after ``agents`` (epoch e uses sizes[e % len(sizes)], sizes = (agents,
+    each in turn after agents (epoch e uses sizes[e % len(sizes)], sizes = (agents,
     *agents_mix)), each with its own env and replay buffer: a policy that only ever met one
     flock size fails at others (docs/results.md). Needs the size-free pieces: the shared actor
     and the per-robot critic."""
@@ -41,13 +42,13 @@ class TrainConfig:
     ray_address: str | None = None
     """Ray cluster to collect on: "auto" (the cluster `ray start` runs on this node),
     "HOST:PORT" (the head node), or "local" (a private one-machine instance). Collection then
-    runs in ``ray_collectors`` remote TorchRL collectors; None (default) never touches Ray.
+    runs in ray_collectors remote TorchRL collectors; None (default) never touches Ray.
     Needs the distributed extra (docs/distributed.md)."""
     ray_collectors: int = 1
-    """Remote collectors (Ray actors, one CPU each, ``num_envs`` worlds each) with
+    """Remote collectors (Ray actors, one CPU each, num_envs worlds each) with
     --ray-address; their batches are stacked, so a batch holds ray_collectors x num_envs
     worlds."""
-    env_options: dict[str, Any] = field(default_factory=dict)
+    env_options: EnvOptions = field(default_factory=dict)
     """Extra FlockConfig fields for the env, e.g. {"reward_beta": 0.2}."""
 
     # --- models -----------------------------------------------------------------------------
@@ -86,7 +87,7 @@ class TrainConfig:
     reward_scale: float = 0.01
     """The centred team reward is multiplied by this before learning (default 1 / (R_max -
     R0): per-step learning rewards lie in [-w_v / (R_max - R0), 1] = [-0.4, 1], plus
-    ``derived.goal_value`` on reaching the goal); logged rewards are unscaled."""
+    derived.goal_value on reaching the goal); logged rewards are unscaled."""
     noise_sigma: float = 0.2
     """Std of the Gaussian exploration noise added to actions at the start of training."""
     noise_sigma_end: float = 0.05
@@ -97,7 +98,7 @@ class TrainConfig:
     """Gradient updates that train only the critic before the actor starts learning: with a
     pre-trained actor (--init-actor) a fresh critic's early gradients would unlearn it."""
     update_every: int = 50
-    """Env steps per collector batch; ``updates_per_step`` gradient updates per step of it
+    """Env steps per collector batch; updates_per_step gradient updates per step of it
     follow each batch."""
     updates_per_step: float = 1.0
     """Gradient updates per env step (the update-to-data ratio; paper: 1, its Algorithm 1).

@@ -1,0 +1,171 @@
+"""One policy, one world setting: ``flockzoo evaluate`` (:func:`run_evaluation`) and
+``flockzoo render`` (:func:`run_render`), each taking its spec.
+
+The policy is a trained actor (``spec.checkpoint``: its run's population, scenario and env
+options are the defaults) or a scripted controller (``spec.policy``, default path).
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from flockzoo.evaluation.episodes import EvalResult, Policy, evaluate, format_table
+from flockzoo.specs import EvalSpec, RenderSpec
+
+
+def env_args(spec: EvalSpec | RenderSpec) -> dict[str, Any]:
+    """n_agents, scenario and env options: the checkpoint's unless the spec gives them."""
+    agents, scenario, options = spec.agents, spec.scenario, {}
+    if spec.checkpoint:
+        from flockzoo.training.checkpoint import load_checkpoint
+        from flockzoo.training.config import TrainConfig
+        from flockzoo.training.policy import checkpoint_path
+
+        saved = TrainConfig.from_json(load_checkpoint(checkpoint_path(spec.checkpoint))["config"])
+        agents = agents or saved.agents
+        scenario = scenario or saved.scenario
+        options = dict(saved.env_options)
+    return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
+
+
+def spec_policy(spec: EvalSpec | RenderSpec, sensing: Any) -> tuple[str, Policy]:
+    """(name, policy(obs, state)) of the spec's checkpoint or scripted policy."""
+    from flockzoo.baselines import make_policy
+
+    if spec.checkpoint:
+        from flockzoo.training.policy import as_policy, load_actor
+
+        _, actor = load_actor(spec.checkpoint)
+        return f"checkpoint {spec.checkpoint}", as_policy(actor)
+    name = spec.policy or "path"
+    return name, make_policy(name, sensing, seed=spec.seed)
+
+
+@dataclass
+class EvalReport:
+    """What :func:`run_evaluation` measured."""
+
+    name: str
+    env: dict[str, Any]
+    result: EvalResult
+    files: list[Path] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """The metrics table (markdown) and the files written."""
+        title = f"{self.name} on {self.env['scenario']}, n={self.env['n_agents']}"
+        lines = [format_table(self.result.summary(), title)]
+        lines += [f"wrote {path}" for path in self.files]
+        return "\n".join(lines)
+
+
+def run_evaluation(spec: EvalSpec) -> EvalReport:
+    """``spec.episodes`` parallel episodes; the per-episode records go to ``spec.out`` (CSV)
+    when it is given."""
+    from flockzoo.config import FlockConfig
+
+    args = env_args(spec)
+    known = FlockConfig.field_names()
+    config = FlockConfig.from_options({k: v for k, v in args.items() if k in known})
+    name, policy = spec_policy(spec, config)
+    result = evaluate(
+        policy, episodes=spec.episodes, seed=spec.seed, max_cycles=spec.max_cycles, **args
+    )
+    report = EvalReport(name, args, result)
+    if spec.out:
+        out = Path(spec.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with open(out, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=list(result.records[0]))
+            writer.writeheader()
+            writer.writerows(result.records)
+        report.files.append(out)
+    return report
+
+
+@dataclass
+class RenderReport:
+    """What :func:`run_render` recorded."""
+
+    spec: RenderSpec
+    name: str
+    env: dict[str, Any]
+    rows: list[dict[str, float]]
+    """One row per step: step, mean reward and every info metric of the world."""
+    wall_s: float
+    files: list[Path] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """Policy, steps and speed, final and mean value of each metric, the files."""
+        from flockzoo.batched import INFO_KEYS
+
+        rows, last = self.rows, self.rows[-1]
+        lines = [
+            f"policy={self.name} scenario={self.env['scenario']} "
+            f"agents={self.env['n_agents']} seed={self.spec.seed}",
+            f"steps={len(rows)} wall={self.wall_s:.2f}s ({len(rows) / self.wall_s:.0f} steps/s)",
+            f"{'metric':<20}{'final':>12}{'mean':>12}",
+        ]
+        for key in ("reward", *(k for k in INFO_KEYS if k not in ("goal_reached", "time"))):
+            mean = float(np.mean([r[key] for r in rows]))
+            lines.append(f"{key:<20}{last[key]:>12.3f}{mean:>12.3f}")
+        lines.append(f"goal_reached={bool(last['goal_reached'])} time={last['time']:.1f}s")
+        lines.append("wrote " + " and ".join(str(p) for p in self.files))
+        return "\n".join(lines)
+
+
+def run_render(spec: RenderSpec) -> RenderReport:
+    """One episode in a single-world core, a frame every ``spec.frame_every`` steps (and the
+    last) -> ``spec.out`` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv)."""
+    from tqdm import tqdm
+
+    from flockzoo.batched import BatchedFlock
+    from flockzoo.render import render_frame, save_gif, save_mp4
+
+    args = env_args(spec)
+    core = BatchedFlock(num_envs=1, max_cycles=spec.max_cycles, **args)
+    name, policy = spec_policy(spec, core.config)
+    obs = core.reset(seed=spec.seed)
+    out = Path(spec.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def frame() -> np.ndarray:
+        return render_frame(
+            core.scenario, core.world.poses[0].double().numpy(), core.config.robot_radius
+        )
+
+    frames, rows = [frame()], []
+    start = time.perf_counter()
+    with (
+        torch.no_grad(),
+        tqdm(total=spec.max_cycles, desc="render", unit="step", disable=not spec.progress) as bar,
+    ):
+        while True:
+            result = core.step(policy(obs, core.state()))
+            obs = result.obs
+            info = {k: float(v[0]) for k, v in result.info.items()}
+            rows.append({"step": len(rows) + 1, "reward": float(result.reward.mean()), **info})
+            done = bool(result.terminated[0] | result.truncated[0])
+            if len(rows) % spec.frame_every == 0 or done:
+                frames.append(frame())
+            bar.update(1)
+            if done:
+                break
+    elapsed = time.perf_counter() - start
+    video = (
+        save_mp4(frames, out, fps=spec.fps)
+        if out.suffix == ".mp4"
+        else save_gif(frames, out, fps=spec.fps)
+    )
+    metrics_path = out.with_suffix(".csv")
+    with open(metrics_path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return RenderReport(spec, name, args, rows, elapsed, [Path(video), metrics_path])

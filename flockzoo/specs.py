@@ -1,0 +1,442 @@
+"""One typed spec per job: what a command line, a library call and a Ray task all take.
+
+Each spec is a frozen dataclass whose field docstrings are the command line's help text
+(plain text: ``flockzoo sweep --help`` prints them as they are). The CLI (:mod:`flockzoo.cli`)
+is generated from them with tyro; the library runs them:
+
+* :class:`SweepSpec` -> :func:`flockzoo.evaluation.run_sweep` (``flockzoo sweep``);
+* :class:`TuneSpec` -> :func:`flockzoo.evaluation.run_tuning` (``flockzoo tune``);
+* :class:`EvalSpec` -> :func:`flockzoo.evaluation.run_evaluation` (``flockzoo evaluate``);
+* :class:`RenderSpec` -> :func:`flockzoo.evaluation.run_render` (``flockzoo render``);
+* :class:`flockzoo.training.TrainConfig` -> :func:`flockzoo.training.train` (``flockzoo train``).
+
+The option types below (:data:`EnvOptions`, :data:`Checkpoints`, ...) carry how a field is
+spelled on the command line (``--env-option KEY=VALUE``, repeatable); to Python they are plain
+dicts and tuples. :func:`spec_from_dict` builds a spec from a JSON or YAML mapping (what
+``--config FILE`` reads). This module imports nothing of flockzoo, so every layer can import it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal, TypeVar
+
+import tyro
+
+SCRIPTED = ("path", "zero", "boids", "vicsek", "random", "align")
+"""Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
+
+ScriptedName = Literal["path", "zero", "boids", "vicsek", "random", "align"]
+
+Case = tuple[str, int]
+"""(scenario, population size n): one case of a tuning run."""
+
+
+def parse_option(text: str, flag: str = "--env-option") -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, value), VALUE parsed as JSON where it is JSON, else a string."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise ValueError(f"{flag} expects KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def parse_checkpoint(text: str) -> tuple[str, str]:
+    """``LABEL=RUN_DIR`` -> (label, run folder)."""
+    label, sep, path = text.partition("=")
+    if not sep or not label or not path:
+        raise ValueError(f"--checkpoint expects LABEL=RUN_DIR, got {text!r}")
+    return label, path
+
+
+def parse_policy_option(text: str) -> tuple[str, str, Any]:
+    """``POLICY.FIELD=VALUE`` -> (policy, field, value)."""
+    name, value = parse_option(text, "--policy-option")
+    policy, dot, name_of_field = name.partition(".")
+    if not dot or not policy or not name_of_field:
+        raise ValueError(
+            f"--policy-option expects POLICY.FIELD=VALUE (e.g. boids.cohesion_weight=0.8), "
+            f"got {text!r}"
+        )
+    return policy, name_of_field, value
+
+
+def parse_range(text: str) -> tuple[str, tuple[float, float]]:
+    """``FIELD=LOW,HIGH`` -> (field, (low, high))."""
+    name, sep, bounds = text.partition("=")
+    low, comma, high = bounds.partition(",")
+    try:
+        if not sep or not comma or not name:
+            raise ValueError
+        return name, (float(low), float(high))
+    except ValueError:
+        raise ValueError(
+            f"--range expects FIELD=LOW,HIGH (e.g. cohesion_weight=0,2), got {text!r}"
+        ) from None
+
+
+def parse_case(text: str) -> Case:
+    """``SCENARIO:N`` (e.g. ``open:100``) -> (scenario, n); also an argparse ``type``."""
+    scenario, sep, n = text.rpartition(":")
+    if not sep or not scenario or not n.isdigit():
+        raise ValueError(f"expected SCENARIO:N (e.g. open:100), got {text!r}")
+    return scenario, int(n)
+
+
+def _repeated(
+    metavar: str, parse, to_text, merge, kind
+) -> tyro.constructors.PrimitiveConstructorSpec:
+    """A repeatable flag, one ``metavar`` token each. tyro merges the values of a dict field
+    (``merge`` builds a one-entry dict) and appends those of a tuple field (``merge`` is None:
+    the item itself)."""
+
+    def from_tokens(tokens: list[str]) -> Any:
+        item = parse(tokens[0])
+        return item if merge is None else merge([item])
+
+    return tyro.constructors.PrimitiveConstructorSpec(
+        nargs=1,
+        metavar=metavar,
+        instance_from_str=from_tokens,
+        is_instance=lambda value: isinstance(value, kind),
+        str_from_instance=to_text,
+        _action="append",
+    )
+
+
+def _nested(pairs: list[tuple[str, str, Any]]) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for policy, name, value in pairs:
+        out.setdefault(policy, {})[name] = value
+    return out
+
+
+EnvOptions = Annotated[
+    dict[str, Any],
+    _repeated("KEY=VALUE", parse_option, lambda d: [f"{k}={json.dumps(v)}" for k, v in d.items()],
+              dict, dict),
+    tyro.conf.arg(name="env-option"),
+]  # fmt: skip
+"""FlockConfig fields (and scenario_seed, backend, device, dtype): ``--env-option KEY=VALUE``,
+repeatable, VALUE read as JSON."""
+
+Checkpoints = Annotated[
+    dict[str, str],
+    _repeated("LABEL=RUN_DIR", parse_checkpoint, lambda d: [f"{k}={v}" for k, v in d.items()],
+              dict, dict),
+    tyro.conf.arg(name="checkpoint"),
+]  # fmt: skip
+"""Trained actors by label: ``--checkpoint LABEL=RUN_DIR``, repeatable."""
+
+PolicyOptions = Annotated[
+    dict[str, dict[str, Any]],
+    _repeated("POLICY.FIELD=VALUE", parse_policy_option,
+              lambda d: [f"{p}.{k}={json.dumps(v)}" for p, kv in d.items() for k, v in kv.items()],
+              _nested, dict),
+    tyro.conf.arg(name="policy-option"),
+]  # fmt: skip
+"""Controller parameters by policy: ``--policy-option boids.cohesion_weight=0.8``."""
+
+Ranges = Annotated[
+    dict[str, tuple[float, float]],
+    _repeated("FIELD=LOW,HIGH", parse_range,
+              lambda d: [f"{k}={lo},{hi}" for k, (lo, hi) in d.items()], dict, dict),
+    tyro.conf.arg(name="range"),
+]  # fmt: skip
+"""Search ranges by BoidsParams field: ``--range cohesion_weight=0,2``."""
+
+Cases = Annotated[
+    tuple[Case, ...],
+    _repeated("SCENARIO:N", parse_case, lambda cases: [f"{s}:{n}" for s, n in cases],
+              None, tuple),
+    tyro.conf.arg(name="case"),
+]  # fmt: skip
+"""Extra (scenario, n) cases: ``--case open:100``, repeatable."""
+
+
+def _positive(spec: object, *names: str) -> None:
+    for name in names:
+        value = getattr(spec, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{type(spec).__name__}.{name} must be an int >= 1, got {value!r}")
+
+
+def _distinct(spec: object, name: str) -> None:
+    values = list(getattr(spec, name))
+    if len(set(values)) != len(values):
+        raise ValueError(f"{type(spec).__name__}.{name} must be distinct, got {values}")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """Scripted policies (and trained actors) x scenarios x population sizes x seeds: one
+    table with means and 95 percent confidence intervals over seeds, bar charts, trajectory
+    images and one GIF per policy."""
+
+    policies: tuple[ScriptedName, ...] = SCRIPTED
+    """Scripted policies to compare (default: all). path follows the path tangent, zero is
+    wild motion, random is seeded by the seed, align faces the path tangent and stops."""
+    checkpoints: Checkpoints = field(default_factory=dict)
+    """Also evaluate a trained actor (run folder or checkpoint file) under LABEL."""
+    policy_options: PolicyOptions = field(default_factory=dict)
+    """A controller parameter, e.g. boids.cohesion_weight=0.8 (VALUE read as JSON)."""
+    scenarios: tuple[str, ...] = ("open",)
+    """Registered scenario names or GeoJSON files."""
+    agents: tuple[int, ...] = (9,)
+    """Population sizes."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Seeds; the confidence interval is over them (two or more)."""
+    episodes: int = 4
+    """Episodes per seed (parallel worlds)."""
+    max_cycles: int = 1000
+    """Episode length limit, in steps."""
+    num_envs: int | None = None
+    """Parallel worlds per core (default: episodes)."""
+    env_options: EnvOptions = field(default_factory=dict)
+    """A FlockConfig field for every cell (VALUE read as JSON)."""
+    out: str = "runs/sweep"
+    """Output folder."""
+    plots: bool = True
+    """Bar charts per metric."""
+    media: bool = True
+    """Trajectory images and one GIF per policy."""
+    gif_every: int = 5
+    """GIF frame every k steps."""
+    progress: bool = True
+    """Show progress bars."""
+    ray_address: str | None = None
+    """Run the cells as Ray tasks (one per scenario x n x seed) on this cluster: auto,
+    HOST:PORT or local; the same table (needs the distributed extra, docs/distributed.md)."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "episodes", "max_cycles", "gif_every")
+        if self.num_envs is not None:
+            _positive(self, "num_envs")
+        if not self.scenarios or not self.agents or not self.seeds:
+            raise ValueError("SweepSpec needs at least one scenario, population size and seed")
+        _distinct(self, "seeds")
+        for policy in self.policy_options:
+            if policy not in self.policies:
+                raise ValueError(
+                    f"SweepSpec.policy_options: {policy!r} is not in policies "
+                    f"{list(self.policies)}"
+                )
+        clash = sorted(set(self.checkpoints) & set(self.policies))
+        if clash:
+            raise ValueError(f"SweepSpec.checkpoints: label(s) {clash} clash with policy names")
+        _freeze(self)
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """Random search over the boids weights per (scenario, n), then default, best-overall and
+    per-case tuned boids (and trained actors) on fresh seeds."""
+
+    scenarios: tuple[str, ...] = ("open",)
+    """Registered scenario names or GeoJSON files (crossed with agents)."""
+    agents: tuple[int, ...] = (9,)
+    """Population sizes (crossed with scenarios)."""
+    cases: Cases = ()
+    """An extra case beyond scenarios x agents, e.g. open:100."""
+    candidates: int = 32
+    """Boids settings to try, the defaults included."""
+    seeds: tuple[int, ...] = (0, 1)
+    """Search seeds (the same for every candidate and case)."""
+    confirm_seeds: tuple[int, ...] = (100, 101, 102)
+    """Fresh seeds for the default / best-overall / tuned comparison (none: skip it)."""
+    episodes: int = 4
+    """Episodes per seed (parallel worlds)."""
+    max_cycles: int = 1000
+    """Episode length limit, in steps."""
+    num_envs: int | None = None
+    """Parallel worlds per core (default: episodes)."""
+    search_seed: int = 0
+    """Seeds the random sample of settings."""
+    ranges: Ranges = field(default_factory=dict)
+    """Override or add a BoidsParams search range."""
+    failure_time: float = 200.0
+    """Cost in seconds of an episode that fails."""
+    collision_weight: float = 1.0
+    """Cost in seconds per contact per robot-minute."""
+    tolerance: float = 1.0
+    """Cost gap in seconds counted as a near-tie."""
+    checkpoints: Checkpoints = field(default_factory=dict)
+    """Also compare a trained actor (run folder or checkpoint file) under LABEL."""
+    env_options: EnvOptions = field(default_factory=dict)
+    """A FlockConfig field for every case (VALUE read as JSON)."""
+    out: str = "runs/tune"
+    """Output folder."""
+    plots: bool = True
+    """PNG figures."""
+    progress: bool = True
+    """Show progress bars."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "candidates", "episodes", "max_cycles")
+        if self.num_envs is not None:
+            _positive(self, "num_envs")
+        _distinct(self, "seeds")
+        _distinct(self, "confirm_seeds")
+        if not self.all_cases:
+            raise ValueError("TuneSpec needs at least one case (scenarios x agents, or cases)")
+        _freeze(self)
+
+    @property
+    def all_cases(self) -> list[Case]:
+        """scenarios x agents, then the extra cases."""
+        return [(s, int(n)) for s in self.scenarios for n in self.agents] + [
+            (s, int(n)) for s, n in self.cases
+        ]
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """Metrics of a checkpoint or a scripted policy over parallel episodes."""
+
+    checkpoint: str | None = None
+    """Run folder or checkpoint file of a trained actor (instead of policy)."""
+    policy: ScriptedName | None = None
+    """Scripted policy (default path): path follows the path tangent, zero is wild motion,
+    boids, vicsek, random (seeded by seed), align faces the path tangent and stops."""
+    agents: int | None = None
+    """Robots (default: the checkpoint's, else 9)."""
+    scenario: str | None = None
+    """Scenario name or GeoJSON file (default: the checkpoint's, else open)."""
+    max_cycles: int = 1000
+    """Episode length limit, in steps."""
+    seed: int = 0
+    """Seed of the spawn layouts (and of the random policy)."""
+    episodes: int = 8
+    """Episodes (parallel worlds)."""
+    out: str | None = None
+    """CSV file for the per-episode records (default: none)."""
+
+    def __post_init__(self) -> None:
+        _check_source(self)
+        _positive(self, "max_cycles", "episodes")
+
+
+@dataclass(frozen=True)
+class RenderSpec:
+    """One episode of a checkpoint or a scripted policy as a GIF (or MP4), with a per-step
+    metrics CSV beside it."""
+
+    checkpoint: str | None = None
+    """Run folder or checkpoint file of a trained actor (instead of policy)."""
+    policy: ScriptedName | None = None
+    """Scripted policy (default path): path follows the path tangent, zero is wild motion,
+    boids, vicsek, random (seeded by seed), align faces the path tangent and stops."""
+    agents: int | None = None
+    """Robots (default: the checkpoint's, else 9)."""
+    scenario: str | None = None
+    """Scenario name or GeoJSON file (default: the checkpoint's, else open)."""
+    max_cycles: int = 1000
+    """Episode length limit, in steps."""
+    seed: int = 0
+    """Seed of the spawn layout (and of the random policy)."""
+    out: str = "runs/render/episode.gif"
+    """Video file: .gif, or .mp4 (needs the render extra); the metrics CSV goes beside it."""
+    frame_every: int = 4
+    """Record every k-th step."""
+    fps: int = 10
+    """Frames per second of the video."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        _check_source(self)
+        _positive(self, "max_cycles", "frame_every", "fps")
+
+
+def _check_source(spec: EvalSpec | RenderSpec) -> None:
+    if spec.checkpoint is not None and spec.policy is not None:
+        raise ValueError(
+            f"{type(spec).__name__}: give a checkpoint or a policy, not both "
+            f"(checkpoint={spec.checkpoint!r}, policy={spec.policy!r})"
+        )
+    if spec.policy is not None and spec.policy not in SCRIPTED:
+        raise ValueError(
+            f"{type(spec).__name__}.policy must be one of {list(SCRIPTED)}, got {spec.policy!r}"
+        )
+    if spec.agents is not None:
+        _positive(spec, "agents")
+
+
+def _freeze(spec: object) -> None:
+    """Lists given by a library call become tuples, so a spec compares and prints the same
+    however it was built."""
+    for f in dataclasses.fields(spec):  # type: ignore[arg-type]
+        value = getattr(spec, f.name)
+        if isinstance(value, list):
+            object.__setattr__(spec, f.name, tuple(value))
+
+
+Spec = TypeVar("Spec")
+
+
+def spec_from_dict(cls: type[Spec], data: Mapping[str, Any], source: str = "config") -> Spec:
+    """A spec from a JSON/YAML mapping: lists become tuples where the field is a tuple, an
+    unknown key is a ValueError naming ``source``. A mapping with a "spec" entry (the
+    sweep.json / tune.json a run writes) is read from that entry."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{source}: expected a mapping of {cls.__name__} fields, got "
+                         f"{type(data).__name__}")  # fmt: skip
+    if "spec" in data and isinstance(data["spec"], Mapping):
+        data = data["spec"]
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{source}: unknown {cls.__name__} field(s) {unknown}")
+    return cls(**{k: _coerce(hints[k], v) for k, v in data.items()})
+
+
+def _coerce(hint: Any, value: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is tuple and isinstance(value, (list, tuple)):
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v) for v in value)
+        if len(args) == len(value):
+            return tuple(_coerce(a, v) for a, v in zip(args, value, strict=True))
+        return tuple(value)
+    if origin is dict and isinstance(value, Mapping) and len(args) == 2:
+        return {k: _coerce(args[1], v) for k, v in value.items()}
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        for arg in args:
+            if typing.get_origin(arg) in (tuple, dict):
+                return _coerce(arg, value)
+    return value
+
+
+def load_spec(cls: type[Spec], path: str) -> Spec:
+    """:func:`spec_from_dict` of a JSON or YAML file (.yaml / .yml read with PyYAML)."""
+    from pathlib import Path
+
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as error:
+        raise OSError(f"--config {path}: cannot read it ({error.strerror or error})") from None
+    try:
+        if file.suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            data = json.loads(text)
+    except Exception as error:  # a syntax error of either format
+        kind = file.suffix[1:] or "JSON"
+        raise ValueError(f"--config {path}: not valid {kind}: {error}") from None
+    return spec_from_dict(cls, data if data is not None else {}, f"--config {path}")
+
+
+def to_json_dict(spec: object) -> dict[str, Any]:
+    """The spec's fields as JSON-ready data (tuples as lists); what a run folder stores."""
+    return json.loads(json.dumps(dataclasses.asdict(spec), default=str))  # type: ignore[call-overload]

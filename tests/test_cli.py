@@ -1,0 +1,106 @@
+"""The command line generated from the specs: every --help is plain text and exits 0; a
+config file (YAML, JSON, a run's own sweep.json / config.json) sets a command's defaults."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from flockzoo import cli
+from flockzoo.specs import SweepSpec, TuneSpec, load_spec, parse_case
+from flockzoo.training.config import TrainConfig
+
+COMMANDS = ["train", "evaluate", "render", "sweep", "tune", "upgrade-run"]
+
+
+@pytest.mark.parametrize("command", [[], *([c] for c in COMMANDS)], ids=["flockzoo", *COMMANDS])
+def test_every_help_exits_0_in_plain_text(command, capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main([*command, "--help"])
+    assert stop.value.code == 0
+    out, err = capsys.readouterr()
+    text = out + err
+    assert "usage: flockzoo" in text and "Traceback" not in text
+    for markup in (":class:", ":func:", ":mod:", ":data:", "``"):
+        assert markup not in text, (command, markup)
+
+
+def test_train_help_lists_every_config_field(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--help"])
+    out = capsys.readouterr().out
+    for name in ("--agents-mix", "--env-option", "--lr-actor", "--resume", "--config"):
+        assert name in out, name
+
+
+def test_rollout_is_gone(capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["rollout", "--policy", "zero"])
+    assert stop.value.code == 2
+
+
+def test_repeated_and_list_flags_reach_the_spec(tmp_path, capsys):
+    out = tmp_path / "sw"
+    argv = ["sweep", "--policies", "zero", "--agents", "4", "5", "--seeds", "0",
+            "--episodes", "1", "--max-cycles", "5", "--env-option", "reward_beta=0.2",
+            "--env-option", "scenario_seed=3", "--no-plots", "--no-media",
+            "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 0
+    spec = load_spec(SweepSpec, str(out / "sweep.json"))
+    assert spec.agents == (4, 5) and spec.policies == ("zero",)
+    assert spec.env_options == {"reward_beta": 0.2, "scenario_seed": 3}
+    assert spec.plots is False and spec.out == str(out)
+
+
+def test_a_sweep_replays_from_its_own_sweep_json(tmp_path, capsys):
+    first = tmp_path / "a"
+    argv = ["sweep", "--policies", "zero", "--agents", "4", "--seeds", "0", "--episodes", "1",
+            "--max-cycles", "5", "--no-plots", "--no-media", "--out", str(first)]  # fmt: skip
+    assert cli.main(argv) == 0
+    again = tmp_path / "b"
+    assert cli.main(["sweep", "--config", str(first / "sweep.json"), "--out", str(again)]) == 0
+    assert (again / "table.csv").read_text() == (first / "table.csv").read_text()
+
+
+def test_yaml_config_and_flags_beside_it(tmp_path):
+    path = tmp_path / "tune.yaml"
+    path.write_text("agents: [9, 16]\ncases: [[corridor, 9]]\nranges:\n  cohesion_weight: [0, 1]\n")
+    spec = load_spec(TuneSpec, str(path))
+    assert spec.agents == (9, 16) and spec.cases == (("corridor", 9),)
+    assert spec.ranges == {"cohesion_weight": (0, 1)}
+    assert spec.all_cases == [("open", 9), ("open", 16), ("corridor", 9)]
+
+
+def test_a_run_config_json_is_a_train_config_file(tmp_path):
+    config = TrainConfig(agents=9, agents_mix=(16,), actor_hidden=(8,), critic="robot",
+                         env_options={"reward_beta": 0.2})  # fmt: skip
+    path = tmp_path / "config.json"
+    path.write_text(config.to_json())
+    assert load_spec(TrainConfig, str(path)) == config
+
+
+def test_config_errors_name_the_file_and_the_field(tmp_path, capsys):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"agents": [9], "nonsense": 1}))
+    assert cli.main(["sweep", "--config", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"--config {path}" in err and "nonsense" in err and err.count("\n") == 1
+    assert cli.main(["evaluate", "--config", str(tmp_path / "missing.yaml")]) == 2
+    assert "missing.yaml" in capsys.readouterr().err
+
+
+def test_bad_flag_values_are_one_line_errors(capsys):
+    assert cli.main(["evaluate", "--checkpoint", "x", "--policy", "boids"]) == 2
+    assert "a checkpoint or a policy, not both" in capsys.readouterr().err
+    assert cli.main(["upgrade-run", "somewhere"]) == 2
+    assert "--trust-pickle" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # a malformed KEY=VALUE is a parse error (usage + exit 2)
+        cli.main(["sweep", "--env-option", "novalue"])
+
+
+def test_parse_case():
+    assert parse_case("open:100") == ("open", 100)
+    assert parse_case("maps/a:b.geojson:9") == ("maps/a:b.geojson", 9)
+    with pytest.raises(ValueError, match="SCENARIO:N"):
+        parse_case("open")
