@@ -42,6 +42,10 @@ def _step_world(
     (radius, max_speed, max_turn, dt, cruise, gain, nb_range, nb_spacing, nb_gain, spread) = prm
     n = theta.shape[0]
     n_seg = segments.shape[0]
+    # Squared-distance pre-test, slightly wider than nb_range so that rounding of the square
+    # never drops a neighbour the exact test below would keep; it spares the square root of
+    # every pair out of range (most of a large flock).
+    nb_range2 = nb_range * nb_range * (1.0 + 1e-9)
     for i in range(n):
         xi = pos[i, 0]
         yi = pos[i, 1]
@@ -49,11 +53,12 @@ def _step_world(
         gy = 0.0
         count = 0
         for j in range(n):
-            if j == i:
-                continue
             dx = pos[j, 0] - xi
             dy = pos[j, 1] - yi
-            d = math.sqrt(dx * dx + dy * dy)
+            d2 = dx * dx + dy * dy
+            if j == i or not (d2 < nb_range2):
+                continue
+            d = math.sqrt(d2)
             if d > 0.0 and d < nb_range:
                 k = (d - nb_spacing) / d
                 gx += k * dx

@@ -265,8 +265,12 @@ def _scan_range(
 ):
     """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays."""
     n = pos.shape[1]
-    dir_x = np.empty(out.shape[2], dtype=np.float64)
-    dir_y = np.empty(out.shape[2], dtype=np.float64)
+    n_beams = out.shape[2]
+    dir_x = np.empty(n_beams, dtype=np.float64)
+    dir_y = np.empty(n_beams, dtype=np.float64)
+    # The robot's readings are built in float64 and copied out once: with a float32 ``out``
+    # every read-compare-write of a reading would convert (measured ~15 % slower).
+    row = np.empty(n_beams, dtype=np.float64)
     for idx in range(first, last):
         b = idx // n
         i = idx - b * n
@@ -281,10 +285,13 @@ def _scan_range(
             sin_tab,
             b,
             i,
-            out[b, i],
+            row,
             dir_x,
             dir_y,
         )
+        dest = out[b, i]
+        for k in range(n_beams):
+            dest[k] = row[k]
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
