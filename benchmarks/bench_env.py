@@ -9,9 +9,11 @@ Usage::
 Cases (n robots per world, B worlds):
 
 - flockzoo through the PettingZoo ParallelEnv API, scenario ``open``, n in {9, 100}, B = 1;
-- flockzoo's batched core ``flockzoo.batched.BatchedFlock``, n = 100, B in {64, 256};
-- MPE2 ``simple_spread_v3`` through the ParallelEnv API, N in {9, 100};
-- VMAS ``flocking`` on CPU, (n, B) in {(9, 1), (100, 64)}.
+- flockzoo's batched core ``flockzoo.batched.BatchedFlock``, (n, B) in {(100, 64), (100, 256),
+  (9, 1024)};
+- MPE2 ``simple_spread`` through the ParallelEnv API, N in {9, 100} (``simple_spread_v4`` on
+  mpe2 >= 1.2, ``simple_spread_v3`` before; the report names the one that ran);
+- VMAS ``flocking`` on CPU, (n, B) in {(9, 1), (100, 64), (9, 1024)}.
 
 Every case is built first (construction, first reset and action sampling untimed: actions
 are drawn into a pool the steps cycle through), warmed up for a few steps and calibrated to
@@ -24,7 +26,8 @@ torch runs with a fixed intra-op thread count (``--threads``, default 2) for all
 
 The ratios compare robot-steps/s (steps/s x B x n) of a flockzoo case with the peer case of
 the same n and B, measured in the same run: targets are >= 10x MPE2 at n = 9, >= 100x MPE2 at
-n = 100 and >= 30x VMAS at n = 100, B = 64.
+n = 100 and >= 100x VMAS at n = 100, B = 64 (issue 13; it was 30x before). The batched
+n = 9, B = 1024 case is compared with VMAS at the same n and B, without a target.
 
 flockzoo or a peer that fails to import is reported and skipped, so either half runs alone.
 """
@@ -55,7 +58,14 @@ from _timing import (
     measure_interleaved,
     set_threads,
 )
-from peers import ACTION_POOL, WARMUP, MPE2SimpleSpread, ParallelEnvCase, VMASFlocking
+from peers import (
+    ACTION_POOL,
+    WARMUP,
+    MPE2SimpleSpread,
+    ParallelEnvCase,
+    VMASFlocking,
+    peer_versions,
+)
 from tqdm import tqdm
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "performance.md"
@@ -149,10 +159,12 @@ def cases() -> list[Case]:
         Case(FZ_PZ, 100, 1, lambda: FlockzooParallel(100), "flockzoo"),
         Case(FZ_BATCHED, 100, 64, lambda: FlockzooBatched(100, 64), "flockzoo"),
         Case(FZ_BATCHED, 100, 256, lambda: FlockzooBatched(100, 256), "flockzoo"),
+        Case(FZ_BATCHED, 9, 1024, lambda: FlockzooBatched(9, 1024), "flockzoo"),
         Case(MPE2, 9, 1, lambda: MPE2SimpleSpread(9), "peers"),
         Case(MPE2, 100, 1, lambda: MPE2SimpleSpread(100), "peers"),
         Case(VMAS, 9, 1, lambda: VMASFlocking(9, 1), "peers"),
         Case(VMAS, 100, 64, lambda: VMASFlocking(100, 64), "peers"),
+        Case(VMAS, 9, 1024, lambda: VMASFlocking(9, 1024), "peers"),
     ]
 
 
@@ -168,8 +180,11 @@ class Target:
 TARGETS = (
     Target(case_key(FZ_PZ, 9, 1), case_key(MPE2, 9, 1), 10.0),
     Target(case_key(FZ_PZ, 100, 1), case_key(MPE2, 100, 1), 100.0),
-    Target(case_key(FZ_BATCHED, 100, 64), case_key(VMAS, 100, 64), 30.0),
+    Target(case_key(FZ_BATCHED, 100, 64), case_key(VMAS, 100, 64), 100.0),
 )
+
+RATIOS_ONLY = {case_key(FZ_BATCHED, 9, 1024): case_key(VMAS, 9, 1024)}
+"""Pairs of the same run whose ratio the results table shows, without a target."""
 
 
 def format_targets(results: Sequence[Result]) -> str:
@@ -236,10 +251,10 @@ def report(
     results: Sequence[Result],
     skipped: Sequence[str],
     info: dict[str, str],
-    run: dict[str, str],
+    run: dict,
 ) -> str:
     """The markdown block: provenance, the results table, the targets table, skips."""
-    baselines = {t.case: t.baseline for t in TARGETS}
+    baselines = {t.case: t.baseline for t in TARGETS} | RATIOS_ONLY
     measured = {r.name for r in results}
     has_fz, has_peers = bool(measured & {FZ_PZ, FZ_BATCHED}), bool(measured & {MPE2, VMAS})
     scope = (
@@ -260,6 +275,8 @@ def report(
         f"- machine: {info['cpu']}, {info['cores']} cores; python {info['python']}, "
         f"torch {info['torch']} with {info['torch threads']} threads; "
         f"thread env vars: {info['thread env']}",
+        f"- peers: mpe2 {run['peers']['mpe2']} (`{run['peers']['mpe2 spread env']}`), "
+        f"vmas {run['peers']['vmas']}",
         f"- load average (1/5/15 min) at start {run['load_start']}, at end {run['load_end']}",
         "",
         format_table(results, baselines),
@@ -346,6 +363,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "quick": "yes" if args.quick else "",
         "load_start": load_start,
         "load_end": load_average(),
+        "peers": peer_versions(),
     }
     run["command"] = run["command"].strip()
     block = report(results, skipped, info, run)

@@ -1,11 +1,15 @@
-"""Peer simulators timed the same way as flockzoo: MPE2 ``simple_spread_v3`` and VMAS ``flocking``.
+"""Peer simulators timed the same way as flockzoo: MPE2 ``simple_spread`` and VMAS ``flocking``.
 
-Both are optional dependencies. Install them pinning the torch already there, or pip may swap
-the CPU build for a multi-GB CUDA one::
+Both are optional dependencies (the ``bench`` extra pins the versions the tables in
+docs/performance.md were measured with). Install them pinning the torch already there, or pip
+may swap the CPU build for a multi-GB CUDA one::
 
     pip install mpe2 vmas torch==2.13.0
 
-A missing one raises ``ImportError`` with that hint.
+A missing one raises ``ImportError`` with that hint. MPE2 renamed its spread environment
+between releases (``simple_spread_v3`` up to mpe2 1.1.x, ``simple_spread_v4`` from 1.2.0); the
+newest one present is used, and :func:`peer_versions` records which, so a table always says
+what it was measured against.
 
 What one timed step is, and what is left out:
 
@@ -25,6 +29,8 @@ through. Construction and the first reset are never timed.
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
 import itertools
 
 import numpy as np
@@ -48,6 +54,53 @@ def require(module: str) -> None:
         ) from e
 
 
+SPREAD_MODULES = ("simple_spread_v4", "simple_spread_v3")
+"""MPE2's spread environment under its successive names, newest first."""
+
+
+def spread_module() -> tuple[str, object]:
+    """(name, module) of the newest MPE2 spread environment installed.
+
+    Raises ``ImportError`` with the install hint when mpe2 is missing, or naming the versions
+    tried when this mpe2 has none of them.
+    """
+    require("mpe2")
+    for name in SPREAD_MODULES:
+        try:
+            return name, importlib.import_module(f"mpe2.{name}")
+        except ModuleNotFoundError:
+            continue
+    raise ImportError(
+        f"mpe2 {_version('mpe2')} has none of {', '.join(SPREAD_MODULES)}; "
+        "install a tested version: pip install 'flockzoo[bench]'"
+    )
+
+
+def _version(dist: str) -> str | None:
+    """Installed version of distribution ``dist``, or None."""
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def peer_versions() -> dict[str, str]:
+    """What the peer cases run on: mpe2 and vmas versions and the spread module, or
+    "not installed" (written next to every benchmark table)."""
+    mpe2, vmas = _version("mpe2"), _version("vmas")
+    spread = "n/a"
+    if mpe2 is not None:
+        try:
+            spread = spread_module()[0]
+        except ImportError as e:
+            spread = f"none ({e})"
+    return {
+        "mpe2": mpe2 or "not installed",
+        "mpe2 spread env": spread,
+        "vmas": vmas or "not installed",
+    }
+
+
 class ParallelEnvCase:
     """A PettingZoo ParallelEnv stepped through a pre-drawn pool of action dicts.
 
@@ -69,18 +122,15 @@ class ParallelEnvCase:
 
 
 class MPE2SimpleSpread(ParallelEnvCase):
-    """MPE2 ``simple_spread_v3`` (N agents, N landmarks) through the ParallelEnv API."""
+    """MPE2 ``simple_spread`` (N agents, N landmarks) through the ParallelEnv API: the
+    newest of ``simple_spread_v4`` / ``_v3`` installed (``self.module`` says which)."""
 
     name = "MPE2 simple_spread (PZ)"
 
     def __init__(self, n_agents: int, seed: int = 0) -> None:
-        require("mpe2")
-        from mpe2 import simple_spread_v3
-
+        self.module, spread = spread_module()
         self.n_agents, self.num_envs, self.resets = n_agents, 1, 0
-        self.env = simple_spread_v3.parallel_env(
-            N=n_agents, max_cycles=10**9, continuous_actions=True
-        )
+        self.env = spread.parallel_env(N=n_agents, max_cycles=10**9, continuous_actions=True)
         self.env.reset(seed=seed)
         rng = np.random.default_rng(seed)
         pool = []
@@ -133,7 +183,8 @@ class VMASFlocking:
 
 
 def mpe2_simple_spread(n_agents: int, n_steps: int, repeats: int, seed: int = 0) -> Result:
-    """Throughput of MPE2 ``simple_spread_v3`` with N = ``n_agents`` (B = 1)."""
+    """Throughput of MPE2 ``simple_spread`` (v4 or v3, whichever is installed) with
+    N = ``n_agents`` (B = 1)."""
     return measure(MPE2SimpleSpread(n_agents, seed), n_steps, repeats, WARMUP)
 
 
