@@ -7,14 +7,20 @@ B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot this k
    whose disc starts beyond ``range_max``;
 2. tests a surviving object only on the beams inside the angular interval it subtends (the
    arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
-3. skips the exact test of a beam whose current reading is already nearer than the object's
+3. skips the exact test of a beam whose current reading is already nearer than a segment's
    nearest point (occlusion). A disc narrower than half a beam spacing (a far neighbour)
    can only be hit by the beam nearest its centre direction: that single beam is tested
-   branch-free.
+   branch-free; a wider disc is tested, branch-free too, on each beam of its interval.
 
-Visiting neighbours nearest first (a counting sort into distance buckets) was tried and
-measured slower: the saved ray tests cost less than the sort. What dominates is the
-per-neighbour angle (hence a polynomial atan2, no integer division, few branches).
+Tried and measured slower (CPU time, n = 100, B = 64, 36 beams): visiting neighbours nearest
+first (a counting sort into distance buckets: the saved ray tests cost less than the sort);
+occlusion tests on the beams of a disc (they mispredict); splitting the neighbour loop into a
+SIMD pass (angle and nearest beam of every neighbour, branch-free) and a scalar pass (the
+beam-direction lookup is a gather, which LLVM does not vectorize on this CPU): the extra pass
+over memory cost more than the SIMD angle saved. Spatial culling (cell lists) cannot help a
+dense flock: at n = 100 a robot has ~97 of its 99 neighbours within ``range_max + r``. What
+dominates is the per-neighbour angle and nearest-beam test (hence a polynomial atan2, float
+index arithmetic, no integer division, few branches).
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
@@ -204,6 +210,7 @@ def scan_robot(
     # beam spacing: r / sqrt(cc) * scale + margin < 0.5. (Never, with ~100k+ beams, where the
     # margin itself nears half a spacing.)
     cc_narrow = (radius * scale / (0.5 - margin)) ** 2 if margin < 0.25 else math.inf
+    nf = float(n_beams)
     for j in range(n):
         if j == i:
             continue
@@ -221,38 +228,33 @@ def scan_robot(
         u = (fast_atan2(qy, qx) - th_red) * scale
         if cc > cc_narrow:
             # Narrow disc (most of a flock): only the beam nearest to its centre direction
-            # can hit it. Tested without branches, which mispredict here more than they save.
-            kc_f = math.floor(u + 0.5)
-            k = int(kc_f - n_beams * math.floor(kc_f * inv_n))
-            if k >= n_beams:
-                k -= n_beams
-            elif k < 0:
-                k += n_beams
+            # can hit it. Tested without branches, which mispredict here more than they save;
+            # the beam index is reduced in floating point (np.floor stays a float; numba's
+            # math.floor returns an int, and every int/float round trip costs).
+            kc = np.floor(u + 0.5)
+            kc -= nf * np.floor(kc * inv_n)
+            kc = kc - nf if kc >= nf else kc
+            kc = kc + nf if kc < 0.0 else kc
+            k = int(kc)
             bb = qx * dir_x[k] + qy * dir_y[k]
             disc = bb * bb - cc
-            t = cc / (bb + math.sqrt(max(disc, 0.0)))
+            # bb - sqrt(disc) without the division of the cancellation-free form: its absolute
+            # error is a few ulp of bb (<= range_max), far inside the tolerance of the tests,
+            # and a narrow disc is never so close that its relative error would matter.
+            t = bb - math.sqrt(max(disc, 0.0))
             row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
             continue
-        near = math.sqrt(d2) - radius
         # tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d): a wider, cheaper half-angle.
         w = radius / math.sqrt(cc) * scale + margin
         k, count = _beam_range(u - w, u + w, n_beams, inv_n)
-        k -= 1
+        # Every beam of the interval, branch-free (an occlusion test per beam was measured
+        # slower: it mispredicts, and the interval holds only a few beams).
         for _ in range(count):
-            k += 1
-            if k == n_beams:
-                k = 0
-            if row[k] <= near:  # occluded
-                continue
             bb = qx * dir_x[k] + qy * dir_y[k]
-            if bb <= 0.0:
-                continue
             disc = bb * bb - cc
-            if disc < 0.0:
-                continue
-            t = cc / (bb + math.sqrt(disc))  # smaller root, written without cancellation
-            if t < row[k]:
-                row[k] = t
+            t = cc / (bb + math.sqrt(max(disc, 0.0)))  # smaller root, without cancellation
+            row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
+            k = k + 1 if k + 1 < n_beams else 0
 
     for k in range(n_beams):
         if row[k] < range_min:

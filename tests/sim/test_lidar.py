@@ -256,6 +256,75 @@ def test_backends_agree_on_a_dense_flock():
     assert (res["reference"] < RMAX).mean() > 0.5  # most beams hit something
 
 
+def _narrow_boundary_distance(radius, n_beams):
+    """Centre distance [m] at which a disc switches between the kernel's one-beam (narrow)
+    and its interval (wide) test."""
+    scale = n_beams / (2 * math.pi)
+    margin = _lidar_kernels.ATAN_TOL * scale + _lidar_kernels.BEAM_EPS
+    return math.sqrt((radius * scale / (0.5 - margin)) ** 2 + radius**2)
+
+
+@pytest.mark.parametrize("n_beams", [1, 7, 36, 360])
+def test_discs_at_the_narrow_wide_boundary_and_at_range(n_beams):
+    """Neighbours on a ring at the distance where the kernel switches from its one-beam test
+    to its interval test (just inside, on, just outside), at every angle between two beams,
+    and neighbours exactly at and just inside range_max + r."""
+    d_sw = _narrow_boundary_distance(R, n_beams)
+    rings = [d_sw * (1 - 1e-9), d_sw, d_sw * (1 + 1e-9), RMAX + R, (RMAX + R) * (1 - 1e-12)]
+    spacing = 2 * math.pi / n_beams
+    for d in rings:
+        if d > RMAX + R:
+            continue
+        angles = [k * spacing + f * spacing for k in range(min(n_beams, 4)) for f in (0, 0.25, 0.5)]
+        pos = [[0.0, 0.0]] + [[d * math.cos(a), d * math.sin(a)] for a in angles]
+        pos = np.array(pos)[None]
+        res = all_backends(pos, np.zeros((1, len(pos[0]))), np.zeros((0, 4)), n_beams=n_beams)
+        assert_all_equal(res)
+
+
+def test_touching_and_stacked_discs_and_robots_against_walls():
+    """Discs touching (centre distance 2r and a hair more), a crowd packed around one robot
+    (every neighbour wide, most beams hit several discs), robots touching the walls."""
+    side = 2.0
+    ring = [
+        [1.0 + 2 * R * math.cos(a), 1.0 + 2 * R * math.sin(a)] for a in np.arange(6) * math.pi / 3
+    ]
+    ring2 = [
+        [1.0 + (4 * R + 1e-9) * math.cos(a), 1.0 + (4 * R + 1e-9) * math.sin(a)]
+        for a in np.arange(12) * math.pi / 6
+    ]
+    walls = [[R, 1.0], [side - R, 0.5], [1.5, side - R], [R + 1e-12, R + 1e-12]]
+    pos = np.array([[[1.0, 1.0], *ring, *ring2, *walls]])
+    theta = np.linspace(-3, 3, pos.shape[1])[None]
+    res = all_backends(pos, theta, box(0, 0, side, side))
+    assert_all_equal(res)
+    assert (res["reference"][0, 0] < 2 * R).all()  # the packed robot sees its ring everywhere
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_one_and_two_robots_in_a_box(n):
+    rng = np.random.default_rng(n)
+    pos, theta, seg = random_world(rng, 3, n, R, 2.5, 2)
+    assert_all_equal(all_backends(pos, theta, seg, n_beams=36))
+
+
+def test_backends_agree_on_a_dense_flock_of_200():
+    """n = 200 on a jittered 0.3 m grid: nearly every neighbour in range, many wide discs."""
+    rng = np.random.default_rng(200)
+    grid = np.stack(np.meshgrid(np.arange(20), np.arange(10), indexing="ij"), -1).reshape(-1, 2)
+    pos = 0.5 + 0.3 * grid + rng.uniform(-0.04, 0.04, size=(1, 200, 2))
+    theta = rng.uniform(-math.pi, math.pi, size=(1, 200))
+    seg = box(0, 0, 6.5, 3.5)
+    args = (R, 36, RMIN, RMAX)
+    ref = lidar_reference(pos, theta, seg, *args)
+    for parallel in (False, True):
+        np.testing.assert_allclose(
+            lidar_numba(pos, theta, seg, *args, parallel=parallel), ref, atol=ATOL, rtol=0
+        )
+    p32, t32, s32 = (x.astype(np.float32) for x in (pos, theta, seg))
+    np.testing.assert_allclose(lidar_numba(p32, t32, s32, *args), ref, atol=1e-4)
+
+
 def test_float32_matches_reference():
     rng = np.random.default_rng(3)
     pos, theta, seg = random_world(rng, 2, 8, R, 3.0, 2)
