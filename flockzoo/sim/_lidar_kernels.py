@@ -50,6 +50,9 @@ BEAM_EPS = 1e-6
 """Margin [beam spacings] added on both sides of every culling interval."""
 ATAN_TOL = 1e-5
 """Margin [rad] covering the error of :func:`fast_atan2` (max error 1.7e-6 rad, tested)."""
+GRID_MAX_SIDE = 64
+"""Most grid cells along either axis of :func:`build_grid`."""
+SQRT_HALF = math.sqrt(0.5)
 ON_SEGMENT_EPS = 1e-12
 """Distance [m] from a ray origin to a segment below which every beam is tested against it
 (the angular interval degenerates when the origin lies on the segment)."""
@@ -104,17 +107,129 @@ def _beam_range(u_lo, u_hi, n_beams, inv_n):
     return k, int(count)
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _cell_hidden(qx, qy, half_diag, row, radius, range_max, th_red, scale, inv_n, margin):
+    """True when no disc centred in the grid cell of centre (qx, qy) (relative to the ray
+    origin) and half-diagonal ``half_diag`` can lower any reading of ``row``: either the
+    cell lies beyond range, or every beam that can reach it already reads no more than the
+    nearest possible hit, (distance to the cell) - half_diag - radius."""
+    n_beams = row.shape[0]
+    dc2 = qx * qx + qy * qy
+    dc = math.sqrt(dc2)
+    lim = dc - half_diag - radius
+    if lim >= range_max:
+        return True
+    rc = half_diag + radius  # every disc of the cell lies within rc of its centre
+    if not (dc > rc):
+        return False
+    # Angular half-width of the disc of radius rc, widened as in _disc.
+    w = rc / math.sqrt(max(dc2 - rc * rc, 1e-300)) * scale + margin
+    u = (fast_atan2(qy, qx) - th_red) * scale
+    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
+    for _ in range(count):
+        if row[k] > lim:
+            return False
+        k = k + 1 if k + 1 < n_beams else 0
+    return True
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i):
+    """Bin the finite robots of world b into a uniform grid (a counting sort).
+
+    The grid spans the robots' bounding box with square cells of side h, sized for about
+    ``occupancy`` robots per cell and at most ``GRID_MAX_SIDE`` cells a side. Writes
+    cell_start (cells + 1,) offsets into items (n,) robot indices, cell by cell, row-major;
+    grid_f = (x0, y0, h, slack) [m], grid_i = (nx, ny). ``slack`` bounds the rounding of the
+    cell bounds. No finite robot: one empty cell. cursor (>= cells,) is scratch.
+    """
+    n = pos.shape[1]
+    x_lo = math.inf
+    y_lo = math.inf
+    x_hi = -math.inf
+    y_hi = -math.inf
+    m = 0
+    for j in range(n):
+        x = float(pos[b, j, 0])
+        y = float(pos[b, j, 1])
+        if math.isfinite(x) and math.isfinite(y):
+            x_lo = min(x_lo, x)
+            x_hi = max(x_hi, x)
+            y_lo = min(y_lo, y)
+            y_hi = max(y_hi, y)
+            m += 1
+    if m == 0:  # one empty cell
+        cell_start[0] = 0
+        cell_start[1] = 0
+        grid_f[2] = math.inf
+        grid_i[0] = 1
+        grid_i[1] = 1
+        return
+    sx = x_hi - x_lo
+    sy = y_hi - y_lo
+    area = sx * sy
+    h = math.sqrt(area * occupancy / m) if area > 0.0 else max(sx, sy) * occupancy / m
+    side = GRID_MAX_SIDE - 1.0
+    h = max(h, sx / side, sy / side) * (1.0 + 1e-9)
+    if not (h > 0.0):  # every robot at one point
+        h = 1.0
+    nx = int(sx / h) + 1
+    ny = int(sy / h) + 1
+    n_cells = nx * ny
+    for c in range(n_cells + 1):
+        cell_start[c] = 0
+    for j in range(n):
+        x = float(pos[b, j, 0])
+        y = float(pos[b, j, 1])
+        if math.isfinite(x) and math.isfinite(y):
+            c = min(int((x - x_lo) / h), nx - 1) + nx * min(int((y - y_lo) / h), ny - 1)
+            cell_start[c + 1] += 1
+    for c in range(n_cells):
+        cell_start[c + 1] += cell_start[c]
+        cursor[c] = cell_start[c]
+    for j in range(n):
+        x = float(pos[b, j, 0])
+        y = float(pos[b, j, 1])
+        if math.isfinite(x) and math.isfinite(y):
+            c = min(int((x - x_lo) / h), nx - 1) + nx * min(int((y - y_lo) / h), ny - 1)
+            items[cursor[c]] = j
+            cursor[c] += 1
+    grid_f[0] = x_lo
+    grid_f[1] = y_lo
+    grid_f[2] = h
+    grid_f[3] = 1e-9 * (h + abs(x_lo) + abs(y_lo) + sx + sy)
+    grid_i[0] = nx
+    grid_i[1] = ny
+
+
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def scan_robot(
-    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, b, i, row, dir_x, dir_y
+    pos,
+    theta,
+    segments,
+    radius,
+    range_min,
+    range_max,
+    cos_tab,
+    sin_tab,
+    b,
+    i,
+    row,
+    dir_x,
+    dir_y,
+    cell_start,
+    items,
+    grid_f,
+    grid_i,
 ):
     """Readings of robot i of world b, written into ``row`` (n_beams,).
 
     pos (B, n, 2) [m], theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab
     (n_beams,) the cosines / sines of the beam offsets 2*pi*k/n_beams; dir_x, dir_y
-    (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors.
+    (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors;
+    cell_start, items, grid_f, grid_i: world b's grid from :func:`build_grid` (a single
+    cell holding every robot tests them all).
     """
-    n = pos.shape[1]
     n_beams = row.shape[0]
     n_seg = segments.shape[0]
     px = float(pos[b, i, 0])
@@ -211,50 +326,96 @@ def scan_robot(
     # margin itself nears half a spacing.)
     cc_narrow = (radius * scale / (0.5 - margin)) ** 2 if margin < 0.25 else math.inf
     nf = float(n_beams)
-    for j in range(n):
-        if j == i:
-            continue
-        qx = float(pos[b, j, 0]) - px
-        qy = float(pos[b, j, 1]) - py
-        d2 = qx * qx + qy * qy
-        if not (d2 < reach2):  # also skips NaN neighbours
-            continue
-        cc = d2 - r2
-        if cc <= 0.0:
-            # Origin inside (or on) disc j: every ray hits at distance 0.
-            for k in range(n_beams):
-                row[k] = range_min
-            return
-        u = (fast_atan2(qy, qx) - th_red) * scale
-        if cc > cc_narrow:
-            # Narrow disc (most of a flock): only the beam nearest to its centre direction
-            # can hit it. Tested without branches, which mispredict here more than they save;
-            # the beam index is reduced in floating point (np.floor stays a float; numba's
-            # math.floor returns an int, and every int/float round trip costs).
-            kc = np.floor(u + 0.5)
-            kc -= nf * np.floor(kc * inv_n)
-            kc = kc - nf if kc >= nf else kc
-            kc = kc + nf if kc < 0.0 else kc
-            k = int(kc)
-            bb = qx * dir_x[k] + qy * dir_y[k]
-            disc = bb * bb - cc
-            # bb - sqrt(disc) without the division of the cancellation-free form: its absolute
-            # error is a few ulp of bb (<= range_max), far inside the tolerance of the tests,
-            # and a narrow disc is never so close that its relative error would matter.
-            t = bb - math.sqrt(max(disc, 0.0))
-            row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
-            continue
-        # tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d): a wider, cheaper half-angle.
-        w = radius / math.sqrt(cc) * scale + margin
-        k, count = _beam_range(u - w, u + w, n_beams, inv_n)
-        # Every beam of the interval, branch-free (an occlusion test per beam was measured
-        # slower: it mispredicts, and the interval holds only a few beams).
-        for _ in range(count):
-            bb = qx * dir_x[k] + qy * dir_y[k]
-            disc = bb * bb - cc
-            t = cc / (bb + math.sqrt(max(disc, 0.0)))  # smaller root, without cancellation
-            row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
-            k = k + 1 if k + 1 < n_beams else 0
+    # The grid's cells in rings of growing Chebyshev distance m around the robot's cell, so
+    # that near discs lower the readings first; from ring 2 on, a cell every disc of which
+    # lies behind what its beams already read (or beyond range) is skipped whole. Without a
+    # grid, one cell holds every robot.
+    nx = grid_i[0]
+    ny = grid_i[1]
+    x0 = grid_f[0]
+    y0 = grid_f[1]
+    h = grid_f[2]
+    slack = grid_f[3]
+    half_diag = h * SQRT_HALF + slack
+    cx = min(max(int((px - x0) / h), 0), nx - 1) if nx > 1 else 0
+    cy = min(max(int((py - y0) / h), 0), ny - 1) if ny > 1 else 0
+    m_max = max(cx, nx - 1 - cx, cy, ny - 1 - cy)
+    for m in range(m_max + 1):
+        if m >= 2 and (m - 1) * h - slack >= reach:  # ring m is at least (m - 1) h away
+            break
+        for gy in range(max(cy - m, 0), min(cy + m, ny - 1) + 1):
+            # the whole row of the ring at its top and bottom, its two ends in between
+            step = 1 if (gy == cy - m) | (gy == cy + m) else 2 * m
+            gx = cx - m - step
+            while gx + step <= cx + m:  # (a while loop: a stepped range divides)
+                gx += step
+                if gx < 0 or gx >= nx:
+                    continue
+                c = gy * nx + gx
+                first = cell_start[c]
+                last = cell_start[c + 1]
+                if first == last:
+                    continue
+                if m >= 2 and _cell_hidden(
+                    x0 + (gx + 0.5) * h - px,
+                    y0 + (gy + 0.5) * h - py,
+                    half_diag,
+                    row,
+                    radius,
+                    range_max,
+                    th_red,
+                    scale,
+                    inv_n,
+                    margin,
+                ):
+                    continue
+                for q in range(first, last):
+                    j = items[q]
+                    if j == i:
+                        continue
+                    qx = float(pos[b, j, 0]) - px
+                    qy = float(pos[b, j, 1]) - py
+                    d2 = qx * qx + qy * qy
+                    if not (d2 < reach2):  # also skips NaN neighbours
+                        continue
+                    cc = d2 - r2
+                    if cc <= 0.0:
+                        # Origin inside (or on) disc j: every ray hits at distance 0.
+                        for k in range(n_beams):
+                            row[k] = range_min
+                        return
+                    u = (fast_atan2(qy, qx) - th_red) * scale
+                    if cc > cc_narrow:
+                        # Narrow disc (most of a flock): only the beam nearest to its centre
+                        # direction can hit it. Tested without branches, which mispredict
+                        # here more than they save; the beam index is reduced in floating
+                        # point (np.floor stays a float; numba's math.floor returns an int,
+                        # and every int/float round trip costs).
+                        kc = np.floor(u + 0.5)
+                        kc -= nf * np.floor(kc * inv_n)
+                        kc = kc - nf if kc >= nf else kc
+                        kc = kc + nf if kc < 0.0 else kc
+                        k = int(kc)
+                        bb = qx * dir_x[k] + qy * dir_y[k]
+                        disc = bb * bb - cc
+                        # bb - sqrt(disc), without the division of the cancellation-free
+                        # form: its absolute error is a few ulp of bb (<= range_max), far
+                        # inside the tests' tolerance.
+                        t = bb - math.sqrt(max(disc, 0.0))
+                        row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
+                        continue
+                    # tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d): a wider, cheaper
+                    # half-angle.
+                    w = radius / math.sqrt(cc) * scale + margin
+                    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
+                    # Every beam of the interval, branch-free (an occlusion test per beam
+                    # was measured slower: it mispredicts, and the interval is a few beams).
+                    for _ in range(count):
+                        bb = qx * dir_x[k] + qy * dir_y[k]
+                        disc = bb * bb - cc
+                        t = cc / (bb + math.sqrt(max(disc, 0.0)))  # without cancellation
+                        row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
+                        k = k + 1 if k + 1 < n_beams else 0
 
     for k in range(n_beams):
         if row[k] < range_min:
@@ -263,10 +424,38 @@ def scan_robot(
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _scan_range(
-    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out, first, last
+    pos,
+    theta,
+    segments,
+    radius,
+    range_min,
+    range_max,
+    cos_tab,
+    sin_tab,
+    out,
+    first,
+    last,
+    grid_min,
+    occupancy,
 ):
-    """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays."""
+    """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays;
+    worlds of at least ``grid_min`` robots are binned into a grid (``build_grid``) once per
+    world the range touches."""
     n = pos.shape[1]
+    use_grid = n >= grid_min
+    n_cells = GRID_MAX_SIDE * GRID_MAX_SIDE if use_grid else 1
+    cell_start = np.empty(n_cells + 1, dtype=np.int64)
+    cursor = np.empty(n_cells, dtype=np.int64)
+    items = np.empty(n, dtype=np.int64)
+    grid_f = np.zeros(4, dtype=np.float64)
+    grid_i = np.ones(2, dtype=np.int64)
+    if not use_grid:  # one cell of every robot, in index order
+        for j in range(n):
+            items[j] = j
+        cell_start[0] = 0
+        cell_start[1] = n
+        grid_f[2] = math.inf
+    world = -1
     n_beams = out.shape[2]
     dir_x = np.empty(n_beams, dtype=np.float64)
     dir_y = np.empty(n_beams, dtype=np.float64)
@@ -276,6 +465,9 @@ def _scan_range(
     for idx in range(first, last):
         b = idx // n
         i = idx - b * n
+        if use_grid and b != world:
+            build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
+            world = b
         scan_robot(
             pos,
             theta,
@@ -290,6 +482,10 @@ def _scan_range(
             row,
             dir_x,
             dir_y,
+            cell_start,
+            items,
+            grid_f,
+            grid_i,
         )
         dest = out[b, i]
         for k in range(n_beams):
@@ -297,9 +493,12 @@ def _scan_range(
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out):
+def lidar_serial(
+    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out, grid_min, occupancy
+):
     """All robots of all worlds on one thread: pos (B, n, 2), theta (B, n), segments (S, 4),
-    cos_tab / sin_tab (K,), out (B, n, K) written in place."""
+    cos_tab / sin_tab (K,), out (B, n, K) written in place; worlds of at least ``grid_min``
+    robots use the grid of about ``occupancy`` robots per cell."""
     _scan_range(
         pos,
         theta,
@@ -312,12 +511,25 @@ def lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, si
         out,
         0,
         pos.shape[0] * pos.shape[1],
+        grid_min,
+        occupancy,
     )
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", parallel=True)
 def lidar_parallel(
-    pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out, n_chunks
+    pos,
+    theta,
+    segments,
+    radius,
+    range_min,
+    range_max,
+    cos_tab,
+    sin_tab,
+    out,
+    n_chunks,
+    grid_min,
+    occupancy,
 ):
     """Same as :func:`lidar_serial`, the flattened B * n robots split into ``n_chunks``
     contiguous chunks spread over numba's threads (so a single big world still uses every
@@ -337,4 +549,6 @@ def lidar_parallel(
             out,
             c * total // n_chunks,
             (c + 1) * total // n_chunks,
+            grid_min,
+            occupancy,
         )

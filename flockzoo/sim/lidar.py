@@ -67,6 +67,16 @@ thread, each allocating its small scratch once. A scheduler that balances work (
 even out robots of unequal cost (a flock's edge sees more open space than its interior);
 numba's OpenMP and workqueue layers split the chunks statically."""
 
+GRID_MIN_ROBOTS = 64
+"""``lidar_numba`` bins the robots of a world into a uniform grid (cell lists) when it has at
+least this many, visits the cells nearest first around each robot and skips a cell whose every
+disc lies behind what its beams already read, or beyond range. In a dense flock of 100 only
+~13 of a robot's ~97 neighbours in range determine a reading, so most of the far ones are
+skipped; for small worlds the grid costs more than it saves."""
+
+GRID_OCCUPANCY = 10.0
+"""Robots per grid cell the grid is sized for (on the robots' bounding box)."""
+
 TORCH_CHUNK_ELEMENTS = 1 << 23
 """Upper bound on the elements of one (worlds, n, n_beams, objects) temporary in
 ``lidar_torch`` (8M: a few such temporaries, about 0.3 GB in float64, are alive at once);
@@ -457,9 +467,23 @@ def _lidar_numba(
             sin_tab,
             out,
             CHUNKS_PER_THREAD * nb.get_num_threads(),
+            GRID_MIN_ROBOTS,
+            GRID_OCCUPANCY,
         )
     else:
-        _k.lidar_serial(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out)
+        _k.lidar_serial(
+            pos,
+            theta,
+            segments,
+            radius,
+            range_min,
+            range_max,
+            cos_tab,
+            sin_tab,
+            out,
+            GRID_MIN_ROBOTS,
+            GRID_OCCUPANCY,
+        )
     return out
 
 

@@ -325,6 +325,87 @@ def test_backends_agree_on_a_dense_flock_of_200():
     np.testing.assert_allclose(lidar_numba(p32, t32, s32, *args), ref, atol=1e-4)
 
 
+def _grid_worlds():
+    """Worlds where cell culling could go wrong: dense, sparse, a line (zero-area bounding
+    box), a crowd in one cell, far from the origin, robots on cell borders."""
+    rng = np.random.default_rng(13)
+    grid = np.stack(np.meshgrid(np.arange(8), np.arange(6), indexing="ij"), -1).reshape(-1, 2)
+    dense = 1.0 + 0.3 * grid + rng.uniform(-0.04, 0.04, size=(2, 48, 2))
+    yield "dense", dense, box(0, 0, 4, 3.5)
+    sparse = rng.uniform(0.2, 11.8, size=(1, 40, 2))
+    yield "sparse", sparse, box(0, 0, 12, 12)
+    line = np.stack([np.linspace(0.5, 9.5, 30), np.full(30, 1.0)], -1)[None]
+    yield "line", line, box(0, 0, 10, 2)
+    ring = [[2 + 2 * R * math.cos(a), 2 + 2 * R * math.sin(a)] for a in np.arange(6) * math.pi / 3]
+    far_ring = [[2 + 2.5 * math.cos(a), 2 + 2.5 * math.sin(a)] for a in np.arange(20) * 0.3]
+    crowd = np.array([[[2.0, 2.0], *ring, *far_ring]])
+    yield "crowd", crowd, box(-1, -1, 5, 5)
+    yield "far from origin", dense[:1] + 1.0e4, box(1e4, 1e4, 1e4 + 4, 1e4 + 3.5)
+    lattice = (0.5 + 0.5 * grid[None]).astype(float)  # robots exactly on cell borders
+    yield "lattice", lattice, box(0, 0, 5, 4)
+
+
+@pytest.mark.parametrize("occupancy", [0.3, 2.0, 10.0])
+def test_grid_culling_agrees_with_reference(monkeypatch, occupancy):
+    """The numba kernel's cell culling (forced on for these small worlds, at several cell
+    sizes) gives the reference readings, serial and parallel, float64 and float32."""
+    from flockzoo.sim import lidar
+
+    monkeypatch.setattr(lidar, "GRID_MIN_ROBOTS", 1)
+    monkeypatch.setattr(lidar, "GRID_OCCUPANCY", occupancy)
+    rng = np.random.default_rng(int(occupancy * 10))
+    for name, pos, seg in _grid_worlds():
+        theta = rng.uniform(-math.pi, math.pi, size=pos.shape[:2])
+        for n_beams in (7, 36):
+            args = (R, n_beams, RMIN, RMAX)
+            ref = lidar_reference(pos, theta, seg, *args)
+            for parallel in (False, True):
+                got = lidar_numba(pos, theta, seg, *args, parallel=parallel)
+                np.testing.assert_allclose(got, ref, atol=ATOL, rtol=0, err_msg=name)
+            if name != "far from origin":  # float32 cannot hold 1e4 + small offsets
+                p32, t32, s32 = (x.astype(np.float32) for x in (pos, theta, seg))
+                ref32 = lidar_reference(p32, t32, s32, *args)
+                got32 = lidar_numba(p32, t32, s32, *args)
+                np.testing.assert_allclose(got32, ref32, atol=1e-4, err_msg=name)
+
+
+@pytest.mark.parametrize("occupancy", [0.5, 3.0])
+def test_grid_culling_agrees_with_dense_torch_on_many_flocks(monkeypatch, occupancy):
+    """Many jittered flocks, judged by the dense torch backend (every beam against every
+    disc, itself checked against the reference above): a cell skipped while one of its discs
+    was still the nearest hit of some beam would show here."""
+    from flockzoo.sim import lidar
+
+    monkeypatch.setattr(lidar, "GRID_MIN_ROBOTS", 1)
+    monkeypatch.setattr(lidar, "GRID_OCCUPANCY", occupancy)
+    rng = np.random.default_rng(99)
+    grid = np.stack(np.meshgrid(np.arange(9), np.arange(7), indexing="ij"), -1).reshape(-1, 2)
+    for _ in range(4):
+        pitch = rng.uniform(2.2 * R, 0.6)
+        pos = 0.5 + pitch * grid + rng.uniform(-0.1, 0.1, size=(16, 63, 2)) * (pitch - 2 * R)
+        theta = rng.uniform(-math.pi, math.pi, size=(16, 63))
+        seg = box(0, 0, 0.5 + 9 * pitch, 0.5 + 7 * pitch)
+        dense = lidar_torch(*(torch.from_numpy(x) for x in (pos, theta, seg)), R, 36, RMIN, RMAX)
+        got = lidar_numba(pos, theta, seg, R, 36, RMIN, RMAX)
+        np.testing.assert_allclose(got, dense.numpy(), atol=ATOL, rtol=0)
+
+
+def test_grid_culling_with_a_robot_not_finite(monkeypatch):
+    """A NaN robot stays out of the grid: it reads NaN, the others read as if it were absent."""
+    from flockzoo.sim import lidar
+
+    monkeypatch.setattr(lidar, "GRID_MIN_ROBOTS", 1)
+    rng = np.random.default_rng(4)
+    pos, theta, seg = random_world(rng, 1, 12, R, 4.0, 0)
+    with_nan = pos.copy()
+    with_nan[0, 5] = np.nan
+    out = lidar_numba(with_nan, theta, seg, R, 36, RMIN, RMAX)
+    assert np.isnan(out[0, 5]).all()
+    keep = np.delete(np.arange(12), 5)
+    ref = lidar_reference(pos[:, keep], theta[:, keep], seg, R, 36, RMIN, RMAX)
+    np.testing.assert_allclose(out[:, keep], ref, atol=ATOL)
+
+
 def test_float32_matches_reference():
     rng = np.random.default_rng(3)
     pos, theta, seg = random_world(rng, 2, 8, R, 3.0, 2)
