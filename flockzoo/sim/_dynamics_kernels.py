@@ -17,6 +17,9 @@ import numpy as np
 from flockzoo.sim.dynamics import DynamicsParams, StepResult
 
 _TWO_PI = 2.0 * math.pi
+CONTACT_CANDIDATES = 32
+"""Contact candidates listed per robot (non-overlapping discs allow at most about 20 within
+the candidate distance); beyond, that robot's contact test goes over every robot."""
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True)
@@ -37,8 +40,12 @@ def _step_world(
     normal,
     stopped,
     tested_once,
+    cand,
+    cand_count,
 ):
-    """One world: pos (n, 2), theta (n,), action (n, 2), u (n,), outputs written in place."""
+    """One world: pos (n, 2), theta (n,), action (n, 2), u (n,), outputs written in place;
+    proposed, normal (n, 2), stopped, tested_once (n,) bool, cand (n, CONTACT_CANDIDATES)
+    and cand_count (n,) int64 are scratch."""
     (radius, max_speed, max_turn, dt, cruise, gain, nb_range, nb_spacing, nb_gain, spread) = prm
     n = theta.shape[0]
     n_seg = segments.shape[0]
@@ -46,17 +53,32 @@ def _step_world(
     # never drops a neighbour the exact test below would keep; it spares the square root of
     # every pair out of range (most of a large flock).
     nb_range2 = nb_range * nb_range * (1.0 + 1e-9)
+    # Contact candidates: a robot moves at most max_speed * dt per step, so two robots can
+    # touch after it (proposed pose against the other's new or old pose, < 2r) only if their
+    # centres are now nearer than 2r + 2 max_speed dt (with slack for rounding, float32
+    # included). Listed in index order during the neighbour loop, they spare the contact loop
+    # its n^2 pairs; a robot with more than CONTACT_CANDIDATES of them (overlapping robots)
+    # is tested against every robot, as before.
+    cand_r = (2.0 * radius + 2.0 * max_speed * dt) * (1.0 + 1e-5) + 1e-6
+    cand2 = cand_r * cand_r
     for i in range(n):
         xi = pos[i, 0]
         yi = pos[i, 1]
         gx = 0.0
         gy = 0.0
         count = 0
+        n_cand = 0
         for j in range(n):
             dx = pos[j, 0] - xi
             dy = pos[j, 1] - yi
             d2 = dx * dx + dy * dy
-            if j == i or not (d2 < nb_range2):
+            if j == i:
+                continue
+            if d2 < cand2:
+                if n_cand < CONTACT_CANDIDATES:
+                    cand[i, n_cand] = j
+                n_cand += 1
+            if not (d2 < nb_range2):
                 continue
             d = math.sqrt(d2)
             if d > 0.0 and d < nb_range:
@@ -67,6 +89,7 @@ def _step_world(
         if count > 0:
             gx = nb_gain * gx / count
             gy = nb_gain * gy / count
+        cand_count[i] = n_cand
         th = theta[i]
         c = math.cos(th)
         s = math.sin(th)
@@ -128,7 +151,10 @@ def _step_world(
             px = proposed[i, 0]
             py = proposed[i, 1]
             hit = False
-            for j in range(n):
+            n_cand = cand_count[i]
+            listed = n_cand <= CONTACT_CANDIDATES
+            for q in range(n_cand if listed else n):
+                j = cand[i, q] if listed else q
                 if j == i:
                     continue
                 dx = px - out_pos[j, 0]
@@ -188,6 +214,8 @@ def _step_batch(
         normal = np.empty((n, 2), dtype=pos.dtype)
         stopped = np.empty(n, dtype=np.bool_)
         tested = np.empty(n, dtype=np.bool_)
+        cand = np.empty((n, CONTACT_CANDIDATES), dtype=np.int64)
+        cand_count = np.empty(n, dtype=np.int64)
         _step_world(
             pos[b],
             theta[b],
@@ -205,6 +233,8 @@ def _step_batch(
             normal,
             stopped,
             tested,
+            cand,
+            cand_count,
         )
 
 

@@ -64,6 +64,37 @@ def test_numba_and_torch_agree_with_reference(seed, worlds, n, pitch, extreme):
         np.testing.assert_allclose(np.asarray(c, float), a, atol=1e-9, err_msg=f"torch {name}")
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_contact_candidates_touching_and_overlapping_crowds(dtype):
+    """Robots exactly at, and a hair beyond, the distance where a contact can still happen
+    (2r + 2 v_max dt), touching pairs, and an overlapping crowd of 40 (more contact candidates
+    than the kernel lists per robot, so it falls back to testing every robot): the compiled
+    step matches the reference."""
+    reach = 2 * R + 2 * PARAMS.max_speed * PARAMS.dt
+    # float32 arithmetic decides knife-edge contacts (exactly at reach) differently from the
+    # float64 reference, with or without candidate lists: keep its cases off the edge.
+    eps = 1e-7 if dtype == np.float64 else 1e-4
+    edge = [reach, 2 * R] if dtype == np.float64 else []
+    pairs = []
+    for k, d in enumerate([*edge, reach * (1 + eps), reach * (1 - eps), 2 * R * (1 + eps)]):
+        pairs += [[1.0 + 1.5 * k, 1.0], [1.0 + 1.5 * k + d, 1.0]]
+    rng = np.random.default_rng(5)
+    crowd = 5.0 + rng.uniform(-0.15, 0.15, size=(40, 2))
+    pos = np.array([pairs + crowd.tolist()])
+    n = pos.shape[1]
+    theta = np.where(np.arange(n) % 2 == 0, 0.0, math.pi)[None]  # pairs drive head on
+    action = np.tile([1.0, 0.0], (1, n, 1))
+    u = rng.uniform(0, 1, (1, n))
+    segments = box_segments(10.0)
+    args = [x.astype(dtype) for x in (pos, theta, action, u, segments)]
+    ref = step_reference(*args, PARAMS)
+    fast = step_numba(*args, PARAMS)
+    atol = 1e-9 if dtype == np.float64 else 1e-4
+    for name, a, b in zip(ref._fields, ref, fast, strict=True):
+        np.testing.assert_allclose(np.asarray(b, float), a, atol=atol, err_msg=name)
+    assert ref.robot_contact[0, n - 40 :].all()  # the crowd is in contact everywhere
+
+
 def pairwise_min(pos: np.ndarray) -> float:
     d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
     n = pos.shape[1]
