@@ -17,16 +17,23 @@ first (a counting sort into distance buckets: the saved ray tests cost less than
 occlusion tests on the beams of a disc (they mispredict); splitting the neighbour loop into a
 SIMD pass (angle and nearest beam of every neighbour, branch-free) and a scalar pass (the
 beam-direction lookup is a gather, which LLVM does not vectorize on this CPU): the extra pass
-over memory cost more than the SIMD angle saved. Spatial culling (cell lists) cannot help a
-dense flock: at n = 100 a robot has ~97 of its 99 neighbours within ``range_max + r``. What
-dominates is the per-neighbour angle and nearest-beam test (hence a polynomial atan2, float
-index arithmetic, no integer division, few branches).
+over memory cost more than the SIMD angle saved.
+
+In worlds of many robots (``grid_min``, set by ``flockzoo.sim.lidar.GRID_MIN_ROBOTS``) the
+robots are also binned into a uniform grid (:func:`build_grid`): each robot visits the cells in
+rings nearest first and skips, from the second ring on, a cell that lies beyond range or whose
+every disc is hidden behind what the beams able to reach it already read (``_cell_hidden``).
+Exact, and a large gain where the flock is wider than the range; a small one in a dense flock
+of 100, where ~97 of a robot's 99 neighbours are in range. What dominates then is the
+per-neighbour angle and nearest-beam test (hence a polynomial atan2, float index arithmetic,
+no integer division, few branches).
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
 rejects, never the reverse. Numbers are computed in float64 whatever the input dtype and
 written into ``out`` (float32 or float64). Nothing is allocated per robot: scratch arrays are
-allocated once per chunk of robots, and readings go straight into the robot's row of ``out``.
+allocated once per chunk of robots; a robot's readings are built in a float64 row and copied
+into ``out`` once.
 
 The geometric tolerances (``PARALLEL_EPS``, ``SEGMENT_EPS``) are shared with the torch and
 reference implementations so that all three agree on degenerate rays.
