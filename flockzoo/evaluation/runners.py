@@ -31,7 +31,7 @@ def env_args(spec: EvalSpec | RenderSpec) -> dict[str, Any]:
         saved = TrainConfig.from_json(load_checkpoint(checkpoint_path(spec.checkpoint))["config"])
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
-        options = dict(saved.env_options)
+        options = saved.flock_options()
     return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
 
 

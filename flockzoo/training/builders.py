@@ -76,7 +76,7 @@ def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
         max_cycles=config.max_cycles,
         device=config.device,
         seed=config.seed + seed_offset,
-        **{**config.env_options, "reward_goal": 0.0},
+        **{**config.flock_options(), "reward_goal": 0.0},
     )
     env.set_seed(config.seed + seed_offset)
     return env

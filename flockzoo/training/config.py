@@ -61,12 +61,15 @@ class TrainConfig:
     """Run folder or checkpoint whose trained actor initialises this run's actor (same actor
     type and widths). The shared actor runs at any n, so a policy learned with 9 robots can
     seed a run with 100 (curriculum over population size)."""
-    critic: str = "team"
-    """"team": the paper's centralized CNN critic, one Q for the flock from the team reward;
-    "robot": a centralized, fully convolutional critic with one Q per robot, learned from
-    each robot's own reward (beyond the paper: use with --env-option per_agent_reward=true);
-    "local": a decentralized critic Q(own observation, own action) per robot, shared
-    parameters (independent DDPG; beyond the paper, with per_agent_reward=true)."""
+    critic: str = "local"
+    """"local" (default): a decentralized critic Q(own observation, own action) per robot,
+    shared parameters (independent DDPG, beyond the paper), learned from each robot's own
+    reward; "robot": a centralized, fully convolutional critic with one Q per robot, also
+    from each robot's own reward; "team": the paper's centralized CNN critic, one Q for the
+    flock from the team reward. The per-robot critics run with per_agent_reward=true unless
+    env_options says otherwise (see flock_options). Why local is the default: on the same
+    budget it reached the goal on every seed of the n = 9 study in docs/results.md, where
+    the team critic left the flock circling short of the goal."""
 
     # --- DDPG -------------------------------------------------------------------------------
     lr_actor: float = 3e-4
@@ -139,6 +142,13 @@ class TrainConfig:
     training seed (so seeds and epochs are compared on the same episodes). Training worlds are
     seeded with seed + 1000 k (k = 0 for the learner, k >= 1 for collector workers); an
     eval_seed among those is refused."""
+
+    def flock_options(self) -> dict[str, Any]:
+        """The FlockConfig options of every env this run builds (training, evaluation, the
+        checkpoint's own evaluate/render): env_options, plus per_agent_reward = (critic !=
+        "team") unless env_options sets it, since the per-robot critics learn from each
+        robot's own reward and the team critic from the team's."""
+        return {"per_agent_reward": self.critic != "team", **self.env_options}
 
     def __post_init__(self) -> None:
         positive = (
@@ -312,7 +322,7 @@ class Derived:
     @classmethod
     def of(cls, config: TrainConfig) -> Derived:
         collectors = config.workers if config.ray_address is None else config.ray_collectors
-        reward_max = FlockConfig.from_options(dict(config.env_options)).reward_max
+        reward_max = FlockConfig.from_options(config.flock_options()).reward_max
         worlds = config.num_envs * collectors
         total_steps = config.epochs * config.steps_per_epoch
         return cls(
