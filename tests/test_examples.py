@@ -22,6 +22,9 @@ from pathlib import Path
 
 import pytest
 
+# slow: each example is a subprocess run: -m "not slow" deselects them, .ci/run runs them
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLES_DIR = REPO / "examples"
 EXAMPLES = sorted(p.name for p in EXAMPLES_DIR.glob("*.py"))

@@ -6,10 +6,14 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import pytest
 import torch
 
 from flockzoo import cli
 from flockzoo.evaluation import SweepSpec, sweep
+
+# slow: a local Ray runtime: -m "not slow" deselects them, .ci/run runs them
+pytestmark = pytest.mark.slow
 
 torch.set_num_threads(1)
 

@@ -13,6 +13,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 from flockzoo.config import FlockConfig
 from flockzoo.specs import EnvOptions

@@ -23,6 +23,9 @@ from torchrl.envs.utils import check_env_specs
 import flockzoo.integrations.benchmarl as bm
 from flockzoo.evaluation import evaluate
 
+# slow: BenchMARL experiments: -m "not slow" deselects them, .ci/run runs them
+pytestmark = pytest.mark.slow
+
 N = 9  # the brief's population: 9 robots, a 3 x 3 x 3 state grid
 
 

@@ -16,6 +16,9 @@ import torch
 from flockzoo.training import TrainConfig, builders, train
 from tests.training.interrupt import train_until_killed
 
+# slow: Ray clusters and remote collectors: -m "not slow" deselects them, .ci/run runs them
+pytestmark = pytest.mark.slow
+
 TINY = dict(
     agents=4,
     epochs=2,

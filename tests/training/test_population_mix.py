@@ -40,6 +40,7 @@ def test_epochs_take_the_sizes_in_turn(tmp_path, critic):
     assert rows[-1]["updates"] > rows[0]["updates"] > 0
 
 
+@pytest.mark.slow
 def test_resume_of_a_mixed_run_equals_the_uninterrupted_one(tmp_path, monkeypatch):
     config = mixed(tmp_path, "interrupted")
     train_until_killed(config, 1, monkeypatch)  # both sizes have collected by then

@@ -224,6 +224,7 @@ def test_cli_resume_of_a_missing_run_is_a_clear_error(tmp_path, capsys):
     assert not (tmp_path / "nothing").exists()
 
 
+@pytest.mark.slow
 def test_two_collector_worker_processes(tmp_path):
     result = train(tiny(tmp_path, "workers", workers=2, epochs=1))
     row = result.rows[0]
