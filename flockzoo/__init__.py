@@ -1,7 +1,8 @@
 """flockzoo: multi-robot flocking environments (PettingZoo, TorchRL) and a DDPG pipeline.
 
-``flockzoo.parallel_env(...)`` returns the PettingZoo ``ParallelEnv``; ``flockzoo.env(...)`` the
-AEC version with the same arguments; :class:`flockzoo.batched.BatchedFlock` steps many worlds
+:mod:`flockzoo.flock_v0` is the PettingZoo module (``env``, ``parallel_env``, ``raw_env``; its
+docstring is the env card); ``flockzoo.parallel_env(...)`` and ``flockzoo.env(...)`` are its
+``parallel_env`` and ``env``; :class:`flockzoo.batched.BatchedFlock` steps many worlds
 as tensors. ``flockzoo.scenarios``, ``flockzoo.geometry`` and the other core submodules are
 attributes of the package (imported on first use).
 """
@@ -15,6 +16,7 @@ __version__ = "0.1.0"
 __all__ = ["FlockConfig", "__version__", "env", "parallel_env"]
 
 from flockzoo.config import FlockConfig
+from flockzoo.flock_v0 import env, parallel_env
 
 _SUBMODULES = frozenset(
     {"baselines", "batched", "geometry", "metrics", "render", "scenarios", "task"}
@@ -33,39 +35,3 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted({*globals(), *_SUBMODULES})
-
-
-def parallel_env(
-    n_agents: int = 9,
-    scenario: Any = "open",
-    max_cycles: int = 1000,
-    render_mode: str | None = None,
-    **options: Any,
-):
-    """The flocking ``ParallelEnv`` (see :mod:`flockzoo.envs.pettingzoo` for the env card)."""
-    from flockzoo.envs.pettingzoo import FlockParallelEnv
-
-    return FlockParallelEnv(
-        n_agents=n_agents,
-        scenario=scenario,
-        max_cycles=max_cycles,
-        render_mode=render_mode,
-        **options,
-    )
-
-
-def env(
-    n_agents: int = 9,
-    scenario: Any = "open",
-    max_cycles: int = 1000,
-    render_mode: str | None = None,
-    **options: Any,
-):
-    """The AEC version of :func:`parallel_env`, same arguments.
-
-    Each agent's action is checked at its own ``step`` (a bad one raises ``ValueError``
-    naming that agent and leaves the env usable).
-    """
-    from flockzoo.envs.pettingzoo import aec_env
-
-    return aec_env(parallel_env(n_agents, scenario, max_cycles, render_mode=render_mode, **options))

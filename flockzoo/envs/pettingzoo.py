@@ -1,44 +1,9 @@
 """PettingZoo adapter: a B = 1 view of :class:`flockzoo.batched.BatchedFlock`.
 
-flockzoo_v0 — multi-robot flocking along a navigation path
-===========================================================
-
-Each robot ``robot_0`` ... ``robot_{n-1}`` is an agent. All of them act at once
-(``ParallelEnv``); ``flockzoo.env(...)`` gives the AEC version.
-
-Arguments:
-    n_agents (int, 9): robots in the world.
-    scenario (str | path | Scenario, "open"): registered name, GeoJSON file or Scenario.
-    max_cycles (int, 1000): steps before truncation.
-    render_mode (None | "rgb_array" | "human", None): what ``render()`` returns or shows.
-    **options (Any): any :class:`flockzoo.config.FlockConfig` field, plus ``scenario_seed``,
-        ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``; every
-        field is checked for type and range at construction (``FlockConfig.FIELD_SPECS``).
-
-* Reset: ``reset(seed=None, options=None)``. ``seed`` is None or an int >= 0 (else
-  ``TypeError``/``ValueError`` naming ``seed``). There are no reset options
-  (:data:`RESET_OPTIONS` is empty): unknown keys warn that they are ignored (PettingZoo's
-  conformance test passes one, so they cannot raise).
-* Actions: a dict with one action per live agent, each real numbers of shape (2,) (numpy
-  array, list, tuple or tensor), finite; strings, bools, complex or object data and tensors
-  that require grad raise ``ValueError`` naming the agent, before anything changes. The AEC
-  env checks each action at that agent's own ``step``.
-* Observation: ``Box(float32, (beams + 4,))``, index table in :mod:`flockzoo.task`.
-* Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max.
-* Reward: :func:`flockzoo.task.reward` (shared team reward by default), in
-  [R0 - w_v, R_max] = [60, 200] per step: ``min(R_max - w_v, R0 + alpha / (e + eps) + beta
-  mean ||a||) + w_v s`` with s the flock's velocity made good along the path (so it cannot
-  be won standing still), plus on the step that reaches the goal the arrival bonus
-  ``reward_goal * R_max * (max_cycles - t)`` (:func:`flockzoo.task.goal_bonus`).
-* Episode end: every robot terminates when the flock centroid is in the goal region;
-  truncation after ``max_cycles`` steps.
-* State: ``state()`` is the k x k x 3 grid of :func:`flockzoo.task.state_grid`.
-* Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`,
-  from ``reset`` on.
-
-Version history: v0 — first release; the reward then gained its speed term outside the cap
-and the arrival bonus (``reward_speed``, ``reward_goal``; the old reward could be won
-standing still, docs/environment.md).
+The env card (arguments, observation, action, reward, episode end, state, infos,
+version history) is the docstring of :mod:`flockzoo.flock_v0`, the versioned module users
+import (``flock_v0.parallel_env``, ``flock_v0.env``, ``flock_v0.raw_env``); this module holds
+the classes behind it.
 """
 
 from __future__ import annotations
@@ -52,7 +17,6 @@ import torch
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
-from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.config import FlockConfig
@@ -68,7 +32,7 @@ class FlockParallelEnv(ParallelEnv):
     """Flocking robots as a PettingZoo ``ParallelEnv`` (module docstring is the env card)."""
 
     metadata: ClassVar[dict[str, Any]] = {
-        "name": "flockzoo_v0",
+        "name": "flock_v0",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 10,
         "is_parallelizable": True,
@@ -272,7 +236,7 @@ def check_reset_options(options: Any) -> None:
     unknown = sorted(map(repr, set(options) - set(RESET_OPTIONS)))
     if unknown:
         warnings.warn(
-            f"reset option(s) {', '.join(unknown)} ignored: flockzoo_v0 has no reset options; "
+            f"reset option(s) {', '.join(unknown)} ignored: flock_v0 has no reset options; "
             "pass settings (scenario, FlockConfig fields) when creating the env",
             UserWarning,
             stacklevel=3,
@@ -319,7 +283,8 @@ def check_action(name: AgentID, value: Any) -> np.ndarray:
 
 
 class FlockAECEnv(parallel_to_aec_wrapper):
-    """The AEC view of :class:`FlockParallelEnv` (what ``flockzoo.env(...)`` wraps).
+    """The AEC view of :class:`FlockParallelEnv` (what :func:`flockzoo.flock_v0.raw_env`
+    returns; ``flock_v0.env`` wraps it).
 
     PettingZoo's converter buffers each agent's action and hands the batch to the parallel env
     after the last agent, so a bad action would only fail there, blamed on a later agent, and
@@ -334,7 +299,3 @@ class FlockAECEnv(parallel_to_aec_wrapper):
             action = check_action(agent, action)
         super().step(action)
 
-
-def aec_env(parallel: FlockParallelEnv) -> OrderEnforcingWrapper:
-    """``parallel`` as an AEC env that checks each action at its own agent's step."""
-    return OrderEnforcingWrapper(FlockAECEnv(parallel))

@@ -1,15 +1,14 @@
-"""PettingZoo conformance of every registered scenario, plus bad-input handling."""
+"""PettingZoo conformance of every registered scenario, plus bad-input handling (the versioned
+module itself, ``max_cycles_test`` included: tests/envs/test_flock_v0.py)."""
 
 from __future__ import annotations
 
 import functools
-import types
 
 import numpy as np
 import pytest
 from pettingzoo.test import (
     api_test,
-    max_cycles_test,
     parallel_api_test,
     parallel_seed_test,
     render_test,
@@ -37,15 +36,6 @@ def test_parallel_seed(scenario):
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_aec_api(scenario):
     api_test(flockzoo.env(N, scenario, max_cycles=40), num_cycles=40)
-
-
-@pytest.mark.parametrize("scenario", SCENARIOS)
-def test_max_cycles(scenario):
-    module = types.SimpleNamespace(
-        parallel_env=functools.partial(flockzoo.parallel_env, N, scenario),
-        env=functools.partial(flockzoo.env, N, scenario),
-    )
-    max_cycles_test(module)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
