@@ -298,4 +298,3 @@ class FlockAECEnv(parallel_to_aec_wrapper):
         if action is not None or not (self.terminations[agent] or self.truncations[agent]):
             action = check_action(agent, action)
         super().step(action)
-
