@@ -7,24 +7,33 @@ TorchRL wrapper, exploration noise or optimizer state; :func:`load_exported` run
 torch alone (this module imports neither flockzoo's models nor its training code, nor
 TorchRL).
 
-Formats (both need nothing beyond torch):
+Formats (:data:`FORMATS`):
 
-* ``"torchscript"`` (default): ``torch.jit`` archive, loadable by ``torch.jit.load`` in any
-  Python torch, or LibTorch from C++ (e.g. a ROS node). torch >= 2.11 marks ``torch.jit`` as
-  deprecated; it still works, and this module silences only that warning.
-* ``"torch.export"``: a ``torch.export`` ``.pt2`` archive (``torch.export.load``), the format
-  torch recommends going forward. Its graph is traced for a batch (N, obs_dim) with dynamic
-  N; the callable from :func:`load_exported` also accepts a single (obs_dim,) observation.
+* ``"torch.export"`` (default): a ``torch.export`` ``.pt2`` archive
+  (``torch.export.load(path).module()``), the format torch recommends going forward; needs
+  nothing beyond torch. Its graph is traced for a batch (N, obs_dim) with dynamic N; the
+  callable from :func:`load_exported` also accepts a single (obs_dim,) observation.
+* ``"torchscript"``: ``torch.jit`` archive (``.pt``), loadable by ``torch.jit.load`` in any
+  Python torch, or LibTorch from C++ (e.g. a ROS node). Kept while torch ships ``torch.jit``:
+  torch >= 2.11 marks it deprecated; it still works, and this module silences only that
+  warning.
+* ``"onnx"``: an ONNX model (``.onnx``, the suffix is required), written by ``torch.onnx``'s
+  ``torch.export``-based exporter, for ONNX Runtime, TensorRT and the like. Optional: export
+  needs the ``onnx`` and ``onnxscript`` packages, :func:`load_exported` needs
+  ``onnxruntime`` (``pip install "flockzoo[onnx]"``); without them an ``ImportError`` says so.
+  The batch dimension is dynamic, as for ``"torch.export"``.
 
-Both files carry ``extra/flockzoo_actor.json`` (format, obs_dim, action_dim, hidden widths,
-flockzoo version), which :func:`load_exported` checks, so a wrong or damaged file fails with
-:class:`ExportError` rather than with a torch stack trace.
+Every file carries the metadata ``flockzoo_actor.json`` (format, obs_dim, action_dim, hidden
+widths, flockzoo version; ``extra/flockzoo_actor.json`` in the torch archives, a
+``metadata_props`` entry in ONNX), which :func:`load_exported` checks, so a wrong or damaged
+file fails with :class:`ExportError` rather than with a torch stack trace.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import importlib.util
 import json
 import os
 import tempfile
@@ -42,9 +51,13 @@ if TYPE_CHECKING:
 
     from flockzoo.models import SharedActorNet
 
-FORMATS = ("torchscript", "torch.export")
+FORMATS = ("torch.export", "torchscript", "onnx")
+DEFAULT_FORMAT = "torch.export"
+ONNX_INSTALL_HINT = 'pip install "flockzoo[onnx]" (or: pip install onnx onnxscript onnxruntime)'
 METADATA_FILE = "flockzoo_actor.json"
 EXPORT_VERSION = 1
+_BATCH = {"obs": {0: torch.export.Dim("batch")}}
+"""Dynamic batch dimension of the exported graph (SharedActorNet.forward's argument ``obs``)."""
 
 
 class ExportError(ValueError):
@@ -57,6 +70,20 @@ def _quiet_jit() -> Iterator[None]:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`torch\.jit\.", category=DeprecationWarning)
         yield
+
+
+def _require(modules: tuple[str, ...], purpose: str) -> None:
+    """``ImportError`` with the install command when one of ``modules`` is not installed."""
+    missing = []
+    for name in modules:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError):  # a None entry in sys.modules, a broken package
+            found = False
+        if not found:
+            missing.append(name)
+    if missing:
+        raise ImportError(f"{purpose} needs {', '.join(missing)}: {ONNX_INSTALL_HINT}")
 
 
 def _find_shared_net(actor: nn.Module) -> SharedActorNet:
@@ -81,7 +108,7 @@ def export_actor(
     actor_net: SharedActorNet | TensorDictModule,
     path: str | os.PathLike[str],
     obs_dim: int,
-    format: str = "torchscript",
+    format: str = DEFAULT_FORMAT,
 ) -> Path:
     """Write the shared actor to ``path``; return the path written.
 
@@ -94,14 +121,27 @@ def export_actor(
         actor_net: the :class:`~flockzoo.models.SharedActorNet`, or the TensorDictModule from
             :func:`~flockzoo.models.make_shared_actor` (possibly inside a sequence with an
             exploration module, which is left out).
-        path: destination file (suggested suffix ``.pt`` for TorchScript, ``.pt2`` for
-            torch.export).
+        path: destination file (suggested suffix ``.pt2`` for torch.export, ``.pt`` for
+            TorchScript; ``.onnx`` is required for ONNX).
         obs_dim: observation length the robot will feed; must match the network's, so the
             caller states what the deployment expects.
-        format: ``"torchscript"`` or ``"torch.export"``.
+        format: ``"torch.export"`` (default), ``"torchscript"`` or ``"onnx"``.
+
+    Raises:
+        ValueError: unknown ``format``, ``obs_dim`` not the network's, an ONNX ``path``
+            without the ``.onnx`` suffix.
+        ImportError: ``format="onnx"`` without the ``onnx``/``onnxscript`` packages.
     """
     if format not in FORMATS:
         raise ValueError(f"unknown export format {format!r}; choose one of {FORMATS}")
+    path = Path(path)
+    if format == "onnx":
+        if path.suffix.lower() != ".onnx":
+            raise ValueError(
+                f"export path {path}: an ONNX export must end in .onnx (load_exported "
+                "tells ONNX files from torch archives by it)"
+            )
+        _require(("onnx", "onnxscript"), "ONNX export (format='onnx')")
     shared = _find_shared_net(actor_net)
     if obs_dim != shared.obs_dim:
         raise ValueError(f"obs_dim={obs_dim} but the actor was built for obs_dim={shared.obs_dim}")
@@ -121,7 +161,6 @@ def export_actor(
             "flockzoo_version": __version__,
         }
     )
-    path = Path(path)
     if path.is_dir():
         raise IsADirectoryError(f"export path {path} is a directory; give a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -132,14 +171,21 @@ def export_actor(
             with _quiet_jit():
                 scripted = torch.jit.script(net)
                 torch.jit.save(scripted, tmp_name, _extra_files={METADATA_FILE: meta})
-        else:
-            example = torch.zeros(2, net.obs_dim)
+        elif format == "torch.export":
             program = torch.export.export(
-                net,
-                (example,),
-                dynamic_shapes={"obs": {0: torch.export.Dim("batch")}},
+                net, (torch.zeros(2, net.obs_dim),), dynamic_shapes=_BATCH
             )
             torch.export.save(program, tmp_name, extra_files={METADATA_FILE: meta})
+        else:
+            onnx_program = torch.onnx.export(
+                net,
+                (torch.zeros(2, net.obs_dim),),
+                dynamo=True,
+                dynamic_shapes=_BATCH,
+                verbose=False,
+            )
+            onnx_program.model.metadata_props[METADATA_FILE] = meta
+            onnx_program.save(tmp_name)
         os.replace(tmp_name, path)
     finally:
         if os.path.exists(tmp_name):
@@ -147,12 +193,25 @@ def export_actor(
     return path
 
 
+class _OnnxModule:
+    """An ONNX Runtime session as a tensor -> tensor callable (CPU)."""
+
+    def __init__(self, session: Any) -> None:
+        self.session = session
+        self.input_name: str = session.get_inputs()[0].name
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        (out,) = self.session.run(None, {self.input_name: x.contiguous().numpy()})
+        return torch.from_numpy(out)
+
+
 class ExportedActor:
     """A loaded actor: ``actor(obs)`` with obs (obs_dim,) or (..., obs_dim) -> (..., 2).
 
     Accepts tensors or array-likes (e.g. a numpy LiDAR scan), runs in inference mode on CPU
-    and returns a float32 tensor. ``module`` is the raw TorchScript module or torch.export
-    graph module, ``metadata`` the JSON written at export.
+    and returns a float32 tensor. ``module`` is the raw torch.export graph module,
+    TorchScript module or (ONNX) a wrapper of the ONNX Runtime session, ``metadata`` the
+    JSON written at export.
     """
 
     def __init__(self, module: Any, metadata: dict[str, Any]) -> None:
@@ -195,6 +254,11 @@ def _read_metadata(path: Path) -> dict[str, Any]:
         ) from err
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ExportError(f"{path}: damaged {METADATA_FILE}: {err}") from err
+    return _check_metadata(path, meta)
+
+
+def _check_metadata(path: Path, meta: Any) -> dict[str, Any]:
+    """``meta`` if it describes an export this flockzoo can load, else :class:`ExportError`."""
     if not isinstance(meta, dict) or meta.get("format") not in FORMATS:
         raise ExportError(f"{path}: {METADATA_FILE} names no known format: {meta!r}")
     if meta.get("flockzoo_export", 0) > EXPORT_VERSION:
@@ -205,18 +269,52 @@ def _read_metadata(path: Path) -> dict[str, Any]:
     return meta
 
 
+def _load_onnx(path: Path) -> ExportedActor:
+    """An ``.onnx`` export run by ONNX Runtime."""
+    _require(("onnxruntime",), f"loading the ONNX actor {path}")
+    import onnxruntime
+
+    try:
+        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own Fail/InvalidProtobuf classes
+        raise ExportError(
+            f"{path} is not an exported flockzoo actor (not a readable ONNX model: corrupt, "
+            f"truncated or another kind of file): {err}"
+        ) from err
+    raw = session.get_modelmeta().custom_metadata_map.get(METADATA_FILE)
+    if raw is None:
+        raise ExportError(
+            f"{path} is an ONNX model but not a flockzoo actor export (no {METADATA_FILE}); "
+            "write it with flockzoo.export.export_actor"
+        )
+    try:
+        meta = json.loads(raw)
+    except json.JSONDecodeError as err:
+        raise ExportError(f"{path}: damaged {METADATA_FILE}: {err}") from err
+    meta = _check_metadata(path, meta)
+    if meta["format"] != "onnx":
+        raise ExportError(f"{path}: ONNX file whose {METADATA_FILE} says format {meta['format']!r}")
+    return ExportedActor(_OnnxModule(session), meta)
+
+
 def load_exported(path: str | os.PathLike[str]) -> ExportedActor:
     """Load a file written by :func:`export_actor` and return a callable actor.
 
-    Needs only torch. Raises ``FileNotFoundError`` for a missing file and
-    :class:`ExportError` for a file that is not a (complete) flockzoo actor export.
+    torch.export and TorchScript files need only torch; an ``.onnx`` file needs
+    ``onnxruntime`` (``ImportError`` with the install command otherwise). Raises
+    ``FileNotFoundError`` for a missing file and :class:`ExportError` for a file that is not
+    a (complete) flockzoo actor export.
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no exported actor at {path}")
     if path.is_dir():
         raise IsADirectoryError(f"{path} is a directory, not an exported actor file")
+    if path.suffix.lower() == ".onnx":
+        return _load_onnx(path)
     meta = _read_metadata(path)
+    if meta["format"] == "onnx":
+        raise ExportError(f"{path}: {METADATA_FILE} says ONNX, but the file is a torch archive")
     try:
         if meta["format"] == "torchscript":
             with _quiet_jit():

@@ -3,6 +3,7 @@ and clear errors for bad files."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -17,7 +18,8 @@ from flockzoo.export import FORMATS, ExportError, export_actor, load_exported
 from flockzoo.models import ACTION_KEY, PaperActor, SharedActorNet, make_shared_actor
 
 D = 40
-SUFFIX = {"torchscript": ".pt", "torch.export": ".pt2"}
+SUFFIX = {"torchscript": ".pt", "torch.export": ".pt2", "onnx": ".onnx"}
+ONNX_DEPS = ("onnx", "onnxscript", "onnxruntime")
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +31,9 @@ def actor() -> TensorDictModule:
 @pytest.fixture(scope="module", params=FORMATS)
 def exported(request, actor, tmp_path_factory):
     fmt = request.param
+    if fmt == "onnx":  # optional format: its round trip runs where the [onnx] extra is installed
+        for module in ONNX_DEPS:
+            pytest.importorskip(module)
     path = tmp_path_factory.mktemp(fmt.replace(".", "_")) / f"nested/actor{SUFFIX[fmt]}"
     return fmt, export_actor(actor, path, obs_dim=D, format=fmt)
 
@@ -51,9 +56,18 @@ def test_round_trip_matches_pytorch(actor, exported):
         loaded(torch.zeros(3, D - 1))
 
 
+def test_default_format_is_torch_export_loadable_by_torch_alone(actor, tmp_path):
+    """The default file is a torch.export archive: torch.export.load and nothing else."""
+    path = export_actor(actor, tmp_path / "actor.pt2", obs_dim=D)
+    assert load_exported(path).format == "torch.export"
+    module = torch.export.load(str(path)).module()
+    obs = torch.randn(5, D)
+    torch.testing.assert_close(module(obs), actor.module(obs).detach(), rtol=0, atol=1e-6)
+
+
 def test_torchscript_file_is_plain_torch(actor, tmp_path):
     """A robot can load the TorchScript file with torch.jit.load and nothing else."""
-    path = export_actor(actor, tmp_path / "actor.pt", obs_dim=D)
+    path = export_actor(actor, tmp_path / "actor.pt", obs_dim=D, format="torchscript")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         module = torch.jit.load(str(path))
@@ -100,8 +114,10 @@ def test_export_leaves_the_trained_actor_alone(tmp_path):
 def test_export_rejects_wrong_inputs(actor, tmp_path):
     with pytest.raises(ValueError, match="obs_dim=39 but the actor was built for obs_dim=40"):
         export_actor(actor, tmp_path / "a.pt", obs_dim=39)
-    with pytest.raises(ValueError, match="unknown export format 'onnx'"):
-        export_actor(actor, tmp_path / "a.onnx", obs_dim=D, format="onnx")
+    with pytest.raises(ValueError, match="unknown export format 'tflite'"):
+        export_actor(actor, tmp_path / "a.tflite", obs_dim=D, format="tflite")
+    with pytest.raises(ValueError, match=r"a\.pt: an ONNX export must end in \.onnx"):
+        export_actor(actor, tmp_path / "a.pt", obs_dim=D, format="onnx")
     with pytest.raises(TypeError, match="centralized"):
         export_actor(PaperActor(9), tmp_path / "a.pt", obs_dim=D)
     with pytest.raises(TypeError, match="found 0"):
@@ -122,7 +138,7 @@ def test_bad_files_raise_clear_errors(exported, tmp_path):
     with pytest.raises(ExportError, match="not an exported flockzoo actor"):
         load_exported(garbage)
 
-    truncated = tmp_path / "truncated.pt"
+    truncated = tmp_path / f"truncated{good.suffix}"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(ExportError, match="corrupt, truncated"):
         load_exported(truncated)
@@ -134,3 +150,35 @@ def test_bad_files_raise_clear_errors(exported, tmp_path):
     with pytest.raises(ExportError, match="not a flockzoo actor export"):
         load_exported(foreign)
     assert issubclass(ExportError, ValueError)
+
+
+@pytest.mark.parametrize("missing", ["onnx", "onnxscript"])
+def test_onnx_export_without_its_packages_says_how_to_install(
+    actor, tmp_path, monkeypatch, missing
+):
+    monkeypatch.setitem(sys.modules, missing, None)  # what an uninstalled package looks like
+    with pytest.raises(ImportError, match=rf"needs (\w+, )?{missing}\b.*flockzoo\[onnx\]"):
+        export_actor(actor, tmp_path / "a.onnx", obs_dim=D, format="onnx")
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_onnx_load_without_onnxruntime_says_how_to_install(tmp_path, monkeypatch):
+    path = tmp_path / "a.onnx"
+    path.write_bytes(b"not read: the runtime check comes first")
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)
+    with pytest.raises(ImportError, match=r"needs onnxruntime.*flockzoo\[onnx\]"):
+        load_exported(path)
+
+
+def test_onnx_file_runs_in_onnxruntime_with_its_metadata(actor, tmp_path):
+    for module in ONNX_DEPS:
+        pytest.importorskip(module)
+    import onnxruntime
+
+    path = export_actor(actor, tmp_path / "actor.onnx", obs_dim=D, format="onnx")
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    meta = json.loads(session.get_modelmeta().custom_metadata_map["flockzoo_actor.json"])
+    assert meta["format"] == "onnx" and meta["obs_dim"] == D
+    obs = torch.randn(11, D)
+    (out,) = session.run(None, {session.get_inputs()[0].name: obs.numpy()})
+    torch.testing.assert_close(torch.from_numpy(out), actor.module(obs).detach(), atol=1e-5, rtol=0)
