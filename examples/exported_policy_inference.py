@@ -1,18 +1,19 @@
 """Run an exported flockzoo policy with torch alone, as a robot would.
 
 What it shows: a trained shared actor, exported by ``flockzoo.export.export_actor``, is a
-self-contained TorchScript file: one robot's observation (obs_dim,) -> its action (2,), or a
-stack (N, obs_dim) -> (N, 2). Running it needs ``torch.jit.load`` and nothing else: no
-flockzoo training code, no TorchRL, no tensordict. Here flockzoo's PettingZoo env only stands
-in for the robots' sensors (it produces the observations) and the inference part is plain
-torch. The file's metadata (``flockzoo_actor.json``, written at export) is read with the same
-``torch.jit.load`` call and checked against the observations before the first step.
+self-contained ``torch.export`` archive (export_actor's default format): a stack of
+observations (N, obs_dim) -> actions (N, 2), N = 1 for one robot. Running it needs
+``torch.export.load`` and nothing else: no flockzoo training code, no TorchRL, no tensordict.
+Here flockzoo's PettingZoo env (``flockzoo.flock_v0``) only stands in for the robots' sensors
+(it produces the observations) and the inference part is plain torch. The file's metadata
+(``flockzoo_actor.json``, written at export) is read with the same ``torch.export.load`` call
+and checked against the observations before the first step.
 
 Two steps, kept apart on purpose:
 
 1. export (only when ``--policy`` is not given): the actor of a run folder or checkpoint
    (``--checkpoint``, default the committed ``docs/runs/paper_n9``, trained with 9 robots on
-   ``open``) is written to ``--out``/actor.pt; this step imports ``flockzoo.training``;
+   ``open``) is written to ``--out``/actor.pt2; this step imports ``flockzoo.training``;
 2. inference: an episode where every robot acts from its own observation through the loaded
    file. It never imports ``flockzoo.training``; the last printed line says whether anything
    did (``training_imported=0`` when ``--policy`` is given).
@@ -20,7 +21,7 @@ Two steps, kept apart on purpose:
 Run it::
 
     python examples/exported_policy_inference.py --out runs/examples     # export + 1,000 steps
-    python examples/exported_policy_inference.py --policy runs/examples/actor.pt --agents 25
+    python examples/exported_policy_inference.py --policy runs/examples/actor.pt2 --agents 25
     python examples/exported_policy_inference.py --tiny --out /tmp/ex      # 100 steps: seconds
 
 ``flockzoo.export.load_exported`` does the same loading with friendlier errors for a wrong
@@ -39,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import flockzoo
+from flockzoo import flock_v0
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CHECKPOINT = REPO / "docs" / "runs" / "paper_n9"
@@ -48,7 +49,7 @@ METADATA_FILE = "flockzoo_actor.json"
 
 
 def export_checkpoint(checkpoint: Path, path: Path) -> Path:
-    """Export the trained actor of ``checkpoint`` to TorchScript at ``path``.
+    """Export the trained actor of ``checkpoint`` to a torch.export archive at ``path``.
 
     The only place this example touches flockzoo's training code, imported here rather than
     at the top so the inference part demonstrably runs without it.
@@ -59,19 +60,22 @@ def export_checkpoint(checkpoint: Path, path: Path) -> Path:
 
     config, actor = load_actor(checkpoint)
     obs_dim = ObservationLayout(config.env_options.get("lidar_beams", 36)).size
-    return export_actor(actor, path, obs_dim=obs_dim, format="torchscript")
+    return export_actor(actor, path, obs_dim=obs_dim, format="torch.export")
 
 
-def load_policy(path: Path) -> tuple[torch.jit.ScriptModule, dict]:
-    """``torch.jit.load`` the file and return (module, the metadata written at export)."""
+def load_policy(path: Path) -> tuple[torch.nn.Module, dict]:
+    """``torch.export.load`` the file and return (module, the metadata written at export).
+
+    The module takes a batch (N, obs_dim) -> (N, 2) (the batch size is dynamic).
+    """
     extra = {METADATA_FILE: ""}
-    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    program = torch.export.load(str(path), extra_files=extra)
     if not extra[METADATA_FILE]:
-        raise ValueError(f"{path} is TorchScript but not a flockzoo actor export")
-    return module.eval(), json.loads(extra[METADATA_FILE])
+        raise ValueError(f"{path} is a torch.export archive but not a flockzoo actor export")
+    return program.module(), json.loads(extra[METADATA_FILE])
 
 
-def run_episode(module: torch.jit.ScriptModule, env, seed: int) -> dict[str, float]:
+def run_episode(module: torch.nn.Module, env, seed: int) -> dict[str, float]:
     """One episode; each step stacks the robots' observations and acts for all in one call."""
     observations, _ = env.reset(seed=seed)
     alignment, seconds = [], 0.0
@@ -97,7 +101,7 @@ def run_episode(module: torch.jit.ScriptModule, env, seed: int) -> dict[str, flo
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--policy", type=Path, default=None, help="exported TorchScript file")
+    parser.add_argument("--policy", type=Path, default=None, help="exported actor (.pt2)")
     parser.add_argument(
         "--checkpoint",
         type=Path,
@@ -110,7 +114,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--seed", type=int, default=0, help="reset seed")
     parser.add_argument("--tiny", action="store_true", help="100 steps: seconds")
     parser.add_argument(
-        "--out", type=Path, default=Path("runs/examples"), help="folder for the exported actor.pt"
+        "--out", type=Path, default=Path("runs/examples"), help="folder for the exported actor.pt2"
     )
     args = parser.parse_args(argv)
     args.max_cycles = args.max_cycles or (100 if args.tiny else 1000)
@@ -122,12 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     path = args.policy
     if path is None:
-        path = export_checkpoint(args.checkpoint, args.out / "actor.pt")
+        path = export_checkpoint(args.checkpoint, args.out / "actor.pt2")
         print(f"exported {args.checkpoint} -> {path} ({path.stat().st_size / 1024:.0f} KiB)")
 
     # --- inference: torch only from here on ----------------------------------------------
     module, meta = load_policy(path)
-    env = flockzoo.parallel_env(
+    env = flock_v0.parallel_env(
         n_agents=args.agents, scenario=args.scenario, max_cycles=args.max_cycles
     )
     obs_dim = env.observation_space(env.possible_agents[0]).shape[0]
@@ -140,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     observations, _ = env.reset(seed=args.seed)
     stacked = torch.as_tensor(np.stack([observations[a] for a in env.possible_agents]))
     with torch.inference_mode():
-        gap = (module(stacked[0]) - module(stacked)[0]).abs().max().item()
+        gap = (module(stacked[:1])[0] - module(stacked)[0]).abs().max().item()
     print(f"one robot vs stacked call, max |difference| = {gap:.2e}")
 
     summary = run_episode(module, env, args.seed)

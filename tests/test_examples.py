@@ -76,7 +76,7 @@ EXPECT = {
         metrics=("episode_return", "success_rate", "alignment", "collisions_per_robot_minute"),
     ),
     "exported_policy_inference.py": Expect(
-        files=("actor.pt",), metrics=("mean_alignment", "us_per_step")
+        files=("actor.pt2",), metrics=("mean_alignment", "us_per_step")
     ),
 }
 
@@ -149,10 +149,10 @@ def test_example_runs_tiny(name: str, runs) -> None:
 
 def test_exported_policy_runs_without_training_code(runs, tmp_path: Path) -> None:
     """With --policy, the inference part loads the file with torch alone."""
-    exported = runs("exported_policy_inference.py").out / "actor.pt"
+    exported = runs("exported_policy_inference.py").out / "actor.pt2"
     run = run_example("exported_policy_inference.py", tmp_path, "--policy", str(exported))
     assert printed(run.stdout, "training_imported") == [0.0]
-    assert not (tmp_path / "actor.pt").exists(), "nothing is exported when --policy is given"
+    assert not (tmp_path / "actor.pt2").exists(), "nothing is exported when --policy is given"
 
 
 @pytest.mark.parametrize("name", EXAMPLES)
