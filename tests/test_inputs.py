@@ -61,6 +61,8 @@ def _wrong_types(kind: type) -> list:
         return ["0", 1, 0.0, None]
     if kind is int:
         return [True, 2.5, "8", None]
+    if kind is str:
+        return [1, True, None, b"body"]
     return ["1", True, None, [1.0]]
 
 
