@@ -183,7 +183,8 @@ class SweepSpec:
     """Scripted policies to compare (default: all). path follows the path tangent, zero is
     wild motion, random is seeded by the seed, align faces the path tangent and stops."""
     checkpoints: Checkpoints = field(default_factory=dict)
-    """Also evaluate a trained actor (run folder or checkpoint file) under LABEL."""
+    """Also evaluate a trained actor (run folder, checkpoint file or pretrained:NAME) under
+    LABEL."""
     policy_options: PolicyOptions = field(default_factory=dict)
     """A controller parameter, e.g. boids.cohesion_weight=0.8 (VALUE read as JSON)."""
     scenarios: tuple[str, ...] = ("open",)
@@ -267,7 +268,8 @@ class TuneSpec:
     tolerance: float = 1.0
     """Cost gap in seconds counted as a near-tie."""
     checkpoints: Checkpoints = field(default_factory=dict)
-    """Also compare a trained actor (run folder or checkpoint file) under LABEL."""
+    """Also compare a trained actor (run folder, checkpoint file or pretrained:NAME) under
+    LABEL."""
     env_options: EnvOptions = field(default_factory=dict)
     """A FlockConfig field for every case (VALUE read as JSON)."""
     out: str = "runs/tune"
@@ -300,7 +302,8 @@ class EvalSpec:
     """Metrics of a checkpoint or a scripted policy over parallel episodes."""
 
     checkpoint: str | None = None
-    """Run folder or checkpoint file of a trained actor (instead of policy)."""
+    """Run folder or checkpoint file of a trained actor, or pretrained:NAME (a shipped
+    policy, flockzoo.pretrained.names()), instead of policy."""
     policy: ScriptedName | None = None
     """Scripted policy (default path): path follows the path tangent, zero is wild motion,
     boids, vicsek, random (seeded by seed), align faces the path tangent and stops."""
@@ -328,7 +331,8 @@ class RenderSpec:
     metrics CSV beside it."""
 
     checkpoint: str | None = None
-    """Run folder or checkpoint file of a trained actor (instead of policy)."""
+    """Run folder or checkpoint file of a trained actor, or pretrained:NAME (a shipped
+    policy, flockzoo.pretrained.names()), instead of policy."""
     policy: ScriptedName | None = None
     """Scripted policy (default path): path follows the path tangent, zero is wild motion,
     boids, vicsek, random (seeded by seed), align faces the path tangent and stops."""

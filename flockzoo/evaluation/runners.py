@@ -24,11 +24,9 @@ def env_args(spec: EvalSpec | RenderSpec) -> dict[str, Any]:
     """n_agents, scenario and env options: the checkpoint's unless the spec gives them."""
     agents, scenario, options = spec.agents, spec.scenario, {}
     if spec.checkpoint:
-        from flockzoo.training.checkpoint import load_checkpoint
-        from flockzoo.training.config import TrainConfig
-        from flockzoo.training.policy import checkpoint_path
+        from flockzoo.training.sources import source_config
 
-        saved = TrainConfig.from_json(load_checkpoint(checkpoint_path(spec.checkpoint))["config"])
+        saved = source_config(spec.checkpoint)
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
         options = dict(saved.env_options)
@@ -40,10 +38,9 @@ def spec_policy(spec: EvalSpec | RenderSpec, sensing: Any) -> tuple[str, Policy]
     from flockzoo.baselines import make_policy
 
     if spec.checkpoint:
-        from flockzoo.training.policy import as_policy, load_actor
+        from flockzoo.training.sources import source_policy
 
-        _, actor = load_actor(spec.checkpoint)
-        return f"checkpoint {spec.checkpoint}", as_policy(actor)
+        return f"checkpoint {spec.checkpoint}", source_policy(spec.checkpoint)
     name = spec.policy or "path"
     return name, make_policy(name, sensing, seed=spec.seed)
 

@@ -72,11 +72,11 @@ def resolve_factories(policies: Mapping[str, PolicyFactory | str]) -> dict[str, 
 
 
 def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
-    """A factory for a trained actor: loaded once, the same for every cell and seed."""
-    from flockzoo.training.policy import as_policy, load_actor
+    """A factory for a trained actor (a checkpoint source, ``pretrained:NAME`` included):
+    loaded once, the same for every cell and seed."""
+    from flockzoo.training.sources import source_policy
 
-    _, actor = load_actor(path)
-    policy = as_policy(actor)
+    policy = source_policy(path)
     return lambda config, seed: policy
 
 

@@ -58,9 +58,10 @@ class TrainConfig:
     actor_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the shared actor."""
     init_actor: str | None = None
-    """Run folder or checkpoint whose trained actor initialises this run's actor (same actor
-    type and widths). The shared actor runs at any n, so a policy learned with 9 robots can
-    seed a run with 100 (curriculum over population size)."""
+    """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
+    initialises this run's actor (same actor type and widths). The shared actor runs at any
+    n, so a policy learned with 9 robots can seed a run with 100 (curriculum over population
+    size)."""
     critic: str = "team"
     """"team": the paper's centralized CNN critic, one Q for the flock from the team reward;
     "robot": a centralized, fully convolutional critic with one Q per robot, learned from

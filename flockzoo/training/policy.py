@@ -38,7 +38,17 @@ def checkpoint_path(path: str | Path) -> Path:
       evaluations during training) when it has one, else its latest epoch's;
     * ``RUN:best``, ``RUN:last`` (the latest epoch) or ``RUN:EPOCH`` (e.g. ``RUN:3``, epoch 3
       of the run folder RUN).
+
+    A shipped policy (``pretrained:NAME``) has no checkpoint file: load it with
+    :func:`load_actor` or :mod:`flockzoo.training.sources`.
     """
+    from flockzoo import pretrained
+
+    if pretrained.parse(path) is not None:
+        raise CheckpointError(
+            f"{path} is a shipped policy (weights and card in flockzoo.pretrained), not a "
+            "checkpoint file; load it with load_actor or flockzoo.pretrained.load"
+        )
     from flockzoo.training.selection import best_file
 
     text = str(path)
@@ -65,8 +75,8 @@ def checkpoint_path(path: str | Path) -> Path:
         return file
     if not path.exists():
         raise CheckpointError(
-            f"checkpoint {path} does not exist (a run folder, a .pt file, or RUN:best, "
-            "RUN:last, RUN:EPOCH)"
+            f"checkpoint {path} does not exist (a run folder, a .pt file, RUN:best, "
+            "RUN:last, RUN:EPOCH, or pretrained:NAME)"
         )
     if path.is_dir():
         if best_file(path).is_file():
@@ -82,8 +92,17 @@ def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, Tens
     """The trained actor of a run folder (its best checkpoint, else its latest epoch) or of
     the checkpoint file ``path`` names (:func:`checkpoint_path`), in eval mode.
 
+    ``pretrained:NAME`` gives a policy shipped in :mod:`flockzoo.pretrained` (its card's run
+    config, its weights).
+
     The file is read as data (checksum, then a weights-only load): a corrupt, foreign or
     pickled file raises :class:`CheckpointError` naming it, and nothing in it is run."""
+    from flockzoo import pretrained
+    from flockzoo.training.sources import pretrained_actor
+
+    name = pretrained.parse(path)
+    if name is not None:
+        return pretrained_actor(name, device)
     file = checkpoint_path(path)
     payload = load_checkpoint(file)
     config = TrainConfig.from_json(payload["config"])

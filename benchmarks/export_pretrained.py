@@ -1,0 +1,280 @@
+"""Turn a run folder's trained actor into a shipped policy: weights (.npz) + card (.json).
+
+Usage::
+
+    python benchmarks/export_pretrained.py RUN_DIR NAME                  # into flockzoo/pretrained
+    python benchmarks/export_pretrained.py /work/exp/local_s7 flock_n9 \\
+        --summary "..." --measure 9:16 25:8 100:2
+    python benchmarks/export_pretrained.py RUN_DIR:3 NAME --out /tmp/zoo  # epoch 3, elsewhere
+
+``RUN_DIR`` is any checkpoint source :func:`flockzoo.training.policy.load_actor` accepts (a run
+folder gives its best checkpoint, ``checkpoints/best.pt``, else its latest epoch). Needs the
+``train`` extra (it rebuilds the TorchRL actor to read the checkpoint).
+
+What is written (format: :mod:`flockzoo.pretrained`):
+
+* ``NAME.npz``: the shared actor's ``state_dict`` as little-endian float32 arrays;
+* ``NAME.json``: the card: the actor's architecture (type, hidden widths, obs_dim, action_dim,
+  action frame, every env option of the run), the training command (rebuilt from the run's
+  config.json: every field that differs from ``flockzoo train``'s defaults; ``--command``
+  overrides it), the full run config, which checkpoint was exported and why (its epoch,
+  ``best.json`` when the run has one), the SHA-256 of the weights, and ``metrics``.
+
+Metrics: for each ``--measure N:EPISODES`` the exported policy (loaded back from the files
+just written, through :func:`flockzoo.pretrained.load`) runs ``EPISODES`` deterministic
+episodes of ``--max-cycles`` steps at population N on ``--scenario`` (default: the run's),
+seeded with ``--seed`` (default 2,000,000,000: never a training seed, and not the
+in-training evaluation seed 1,000,000,000 that chose the best epoch), with the run's env
+options: exactly what ``flockzoo evaluate --checkpoint pretrained:NAME --agents N ...`` runs.
+Each row stores that command, the mean and 95 % CI half-width of success, navigation time
+(over successful episodes), contacts per robot-minute, reward, alignment and polarization.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import io
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE_DIR = REPO / "flockzoo" / "pretrained"
+HELD_OUT_SEED = 2_000_000_000
+METRICS = {
+    "success_rate": "share of episodes whose flock centroid reached the goal region",
+    "navigation_time": "seconds to the goal, mean over the successful episodes",
+    "collisions_per_robot_minute": "robot-robot and robot-wall contacts per robot-minute",
+    "reward": "mean team reward per step",
+    "alignment": "mean alignment over the episode",
+    "polarization": "mean polarization over the episode",
+}
+SKIP_FIELDS = ("out", "progress", "tensorboard")
+"""Run config fields that do not change what is learned, left out of the training command."""
+
+
+def train_command(config: Any) -> str:
+    """``flockzoo train`` with every field of ``config`` that differs from the defaults."""
+    from flockzoo.training.config import TrainConfig
+
+    default = TrainConfig()
+    parts = ["flockzoo", "train"]
+    for field in dataclasses.fields(config):
+        value, base = getattr(config, field.name), getattr(default, field.name)
+        if field.name in SKIP_FIELDS or value == base:
+            continue
+        if field.name == "env_options":
+            for key, option in sorted(value.items()):
+                text = json.dumps(option) if not isinstance(option, str) else option
+                parts += ["--env-option", f"{key}={text}"]
+            continue
+        flag = "--" + field.name.replace("_", "-")
+        if isinstance(value, bool):
+            parts.append(flag if value else "--no-" + field.name.replace("_", "-"))
+        elif isinstance(value, tuple):
+            parts += [flag, *map(str, value)]
+        else:
+            parts += [flag, str(value)]
+    return " ".join(parts)
+
+
+def _float(value: float) -> float | None:
+    return None if not np.isfinite(value) else round(float(value), 4)
+
+
+def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> dict[str, Any]:
+    """One card metrics row: the exported policy at population ``n``."""
+    from flockzoo import pretrained
+    from flockzoo.evaluation import evaluate
+    from flockzoo.evaluation.stats import mean_ci95
+
+    scenario = args.scenario or env["scenario"]
+    policy = pretrained.load(name, folder)
+    start = time.perf_counter()
+    result = evaluate(
+        policy,
+        n_agents=n,
+        scenario=scenario,
+        episodes=episodes,
+        seed=args.seed,
+        max_cycles=args.max_cycles,
+        **env["env_options"],
+    )
+    command = (
+        f"flockzoo evaluate --checkpoint pretrained:{name} --agents {n} --scenario {scenario} "
+        f"--episodes {episodes} --seed {args.seed} --max-cycles {args.max_cycles}"
+    )
+    row: dict[str, Any] = {
+        "command": command,
+        "agents": n,
+        "scenario": scenario,
+        "episodes": episodes,
+        "seed": args.seed,
+        "max_cycles": args.max_cycles,
+        "deterministic": True,
+    }
+    success = [r["success"] for r in result.records]
+    for key in METRICS:
+        values = [r["success" if key == "success_rate" else key] for r in result.records]
+        mean, half, m = mean_ci95(values)
+        row[key] = {"mean": _float(mean), "ci95": _float(half), "episodes": m}
+    row["wall_s"] = round(time.perf_counter() - start, 1)
+    print(
+        f"n={n:>4} {scenario}: success {np.mean(success):.2f}, time "
+        f"{row['navigation_time']['mean']} s, contacts {row['collisions_per_robot_minute']['mean']}"
+        f" /robot-min, reward {row['reward']['mean']} ({row['wall_s']} s)",
+        flush=True,
+    )
+    return row
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run", help="run folder or checkpoint source (RUN:best, RUN:3, a .pt)")
+    parser.add_argument("name", help="policy name (letters, digits, _ and -)")
+    parser.add_argument("--out", type=Path, default=PACKAGE_DIR, help="folder (default: package)")
+    parser.add_argument("--summary", default="", help="one line: what the policy is for")
+    parser.add_argument("--command", help="the training command (default: from config.json)")
+    parser.add_argument(
+        "--measure",
+        nargs="*",
+        default=["9:8", "25:8", "100:2"],
+        metavar="N:EPISODES",
+        help="populations and episodes of the card metrics (default 9:8 25:8 100:2)",
+    )
+    parser.add_argument("--scenario", help="scenario of the metrics (default: the run's)")
+    parser.add_argument("--seed", type=int, default=HELD_OUT_SEED, help="evaluation seed")
+    parser.add_argument("--max-cycles", type=int, default=None, help="default: the run's")
+    parser.add_argument("--force", action="store_true", help="replace an existing policy")
+    args = parser.parse_args(argv)
+
+    import flockzoo
+    from flockzoo import pretrained
+    from flockzoo.training.checkpoint import load_checkpoint
+    from flockzoo.training.policy import checkpoint_path, load_actor
+    from flockzoo.training.selection import best_file
+
+    if not args.name.replace("_", "").replace("-", "").isalnum():
+        parser.error(f"name {args.name!r}: use letters, digits, _ and -")
+    out: Path = args.out
+    weights_path, card_path = out / f"{args.name}.npz", out / f"{args.name}.json"
+    if not args.force and (weights_path.exists() or card_path.exists()):
+        parser.error(f"{card_path} exists; pass --force to replace it")
+    measured = []
+    for item in args.measure:
+        n, _, episodes = item.partition(":")
+        if not (n.isdigit() and episodes.isdigit()):
+            parser.error(f"--measure expects N:EPISODES, got {item!r}")
+        measured.append((int(n), int(episodes)))
+
+    file = checkpoint_path(args.run)
+    payload = load_checkpoint(file)
+    config, actor = load_actor(args.run)
+    if config.actor not in pretrained.ACTOR_TYPES:
+        parser.error(
+            f"{file}: actor {config.actor!r} cannot be shipped (only {pretrained.ACTOR_TYPES})"
+        )
+    args.max_cycles = args.max_cycles or config.max_cycles
+    net = actor.module
+    arrays = {k: v.detach().cpu().numpy().astype("<f4") for k, v in net.state_dict().items()}
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    data = buffer.getvalue()
+
+    run = file.parent.parent
+    saved_fields = (
+        set(json.loads((run / "config.json").read_text()))
+        if (run / "config.json").is_file()
+        else set()
+    )
+    defaulted = sorted(f.name for f in dataclasses.fields(config) if f.name not in saved_fields)
+    best_json = run / "best.json"
+    best = (
+        json.loads(best_json.read_text())
+        if file == best_file(run) and best_json.is_file()
+        else None
+    )
+    selected = (
+        "the run's best checkpoint (checkpoints/best.pt: best in-training deterministic "
+        "evaluation, see best)"
+        if best is not None
+        else f"the checkpoint {file.name} (epoch {payload['epoch']}); "
+        + (
+            "the run has no best checkpoint (trained without in-training evaluations), so "
+            "the latest epoch"
+            if file.name.startswith("epoch_")
+            else "as named"
+        )
+    )
+    options = dict(config.env_options)
+    env = {
+        "agents": config.agents,
+        "agents_mix": list(config.agents_mix),
+        "scenario": config.scenario,
+        "max_cycles": config.max_cycles,
+        "env_options": options,
+    }
+    card = {
+        "name": args.name,
+        "format": pretrained.CARD_FORMAT,
+        "summary": args.summary,
+        "weights": {
+            "file": weights_path.name,
+            "sha256": hashlib.sha256(data).hexdigest(),
+            "bytes": len(data),
+            "encoding": "numpy .npz (np.savez), little-endian float32, keys of "
+            "SharedActorNet.state_dict(); load with numpy.load(allow_pickle=False)",
+        },
+        "actor": {
+            "type": config.actor,
+            "hidden": list(net.hidden),
+            "obs_dim": net.obs_dim,
+            "action_dim": net.action_dim,
+            "activation": "relu",
+            "output": "tanh",
+            "lidar_beams": options.get("lidar_beams", flockzoo.FlockConfig().lidar_beams),
+            "action_frame": options.get("action_frame", flockzoo.FlockConfig().action_frame),
+            "parameters": int(sum(a.size for a in arrays.values())),
+        },
+        "env": env,
+        "training": {
+            "command": args.command or train_command(config),
+            "config": json.loads(config.to_json()),
+            "config_fields_defaulted": defaulted,
+            "exported_from": str(file),
+            "epoch": payload["epoch"],
+            "selected": selected,
+            "best": best,
+            "flockzoo_version": flockzoo.__version__,
+        },
+        "metrics_note": (
+            "each row: the exported policy, deterministic (no exploration noise), "
+            f"EPISODES parallel episodes seeded with seed (held out: training drew from seed "
+            f"{config.seed}'s generators, in-training evaluations and best-epoch selection use "
+            f"seed {config.eval_seed}), "
+            "the run's env options; measured by the row's command. Means with 95 % CI "
+            "half-widths (Student t over episodes; null with fewer than 2 finite values). "
+            + "; ".join(f"{k}: {v}" for k, v in METRICS.items())
+        ),
+        "metrics": [],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    weights_path.write_bytes(data)
+    card_path.write_text(json.dumps(card, indent=2) + "\n")
+    print(f"wrote {weights_path} ({len(data)} bytes) and {card_path}", flush=True)
+    for n, episodes in measured:
+        card["metrics"].append(measure(args.name, out, n, episodes, args, env))
+        card_path.write_text(json.dumps(card, indent=2) + "\n")
+    pretrained.load(args.name, out)  # the files load back (checksum, architecture)
+    print(f"card metrics: {len(card['metrics'])} rows in {card_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

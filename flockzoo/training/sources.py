@@ -1,0 +1,69 @@
+"""Where every command resolves a trained actor it is given (``--checkpoint``, ``--init-actor``).
+
+A source is one of
+
+* ``pretrained:NAME``: a policy shipped in :mod:`flockzoo.pretrained` (torch alone);
+* a run folder (its best checkpoint, else its latest epoch), a checkpoint file, or
+  ``RUN:best`` / ``RUN:last`` / ``RUN:EPOCH`` (:func:`flockzoo.training.policy.checkpoint_path`;
+  needs the ``train`` extra to rebuild the TorchRL actor).
+
+``flockzoo evaluate`` / ``render`` take the source's config (:func:`source_config`) and policy
+(:func:`source_policy`); sweeps and tuning take its policy; ``flockzoo train --init-actor``
+takes the TorchRL actor of :func:`flockzoo.training.policy.load_actor`, which goes through
+:func:`pretrained_actor` for a pretrained source.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+from flockzoo import pretrained
+from flockzoo.training.config import TrainConfig
+
+
+def _card_config(card: dict[str, Any]) -> TrainConfig:
+    """The run config a card records (``training.config``, a TrainConfig as a JSON object)."""
+    try:
+        return TrainConfig.from_json(json.dumps(card["training"]["config"]))
+    except (KeyError, TypeError, ValueError) as error:
+        raise pretrained.PretrainedError(
+            f"the card of pretrained policy {card.get('name')!r} holds no valid run config "
+            f"(training.config): {error}"
+        ) from error
+
+
+def source_config(source: str | Path) -> TrainConfig:
+    """The run config the source's actor was trained with (population, scenario, options)."""
+    name = pretrained.parse(source)
+    if name is not None:
+        return _card_config(pretrained.card(name))
+    from flockzoo.training.checkpoint import load_checkpoint
+    from flockzoo.training.policy import checkpoint_path
+
+    return TrainConfig.from_json(load_checkpoint(checkpoint_path(source))["config"])
+
+
+def source_policy(source: str | Path) -> Any:
+    """``policy(obs, state) -> actions`` of the source's actor, deterministic."""
+    name = pretrained.parse(source)
+    if name is not None:
+        return pretrained.load(name)
+    from flockzoo.training.policy import as_policy, load_actor
+
+    return as_policy(load_actor(source)[1])
+
+
+def pretrained_actor(name: str, device: str = "cpu"):
+    """(config, TorchRL actor) of the shipped policy ``name``, as ``load_actor`` returns them
+    for a checkpoint (so it can seed ``flockzoo train --init-actor``)."""
+    from flockzoo.training import builders
+
+    info = pretrained.card(name)
+    config = _card_config(info)
+    built = dataclasses.replace(config, device="cpu")  # the weights are CPU float32
+    actor = builders.make_actor(built, int(info["actor"]["obs_dim"]))
+    actor.module.load_state_dict(pretrained.state_dict(name))
+    return config, actor.to(device).eval()

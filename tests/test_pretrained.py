@@ -1,0 +1,286 @@
+"""Pretrained policies: shipped files, cards, the torch-only loader, ``pretrained:NAME`` sources."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import pickle
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import flockzoo
+from flockzoo import cli, pretrained
+from flockzoo.pretrained import CARD_FIELDS, PretrainedError
+
+NAME = "flock_n9"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def copy_policy(tmp_path: Path, name: str = NAME) -> Path:
+    """The shipped policy's two files in a folder of their own (to damage them safely)."""
+    folder = tmp_path / "zoo"
+    folder.mkdir()
+    for suffix in (".npz", ".json"):
+        shutil.copy(Path(str(pretrained._folder(None))) / f"{name}{suffix}", folder)
+    return folder
+
+
+def test_names_lists_the_shipped_policies():
+    assert NAME in pretrained.names()
+    assert pretrained.names() == sorted(pretrained.names())
+
+
+@pytest.mark.parametrize("name", pretrained.names())
+def test_every_card_says_what_it_is_how_it_was_trained_and_what_it_scored(name):
+    info = pretrained.card(name)
+    assert set(CARD_FIELDS) <= info.keys() and info["name"] == name
+    actor = info["actor"]
+    assert actor["type"] == "shared" and actor["output"] == "tanh"
+    assert {"hidden", "obs_dim", "action_dim", "action_frame", "lidar_beams"} <= actor.keys()
+    assert actor["obs_dim"] == actor["lidar_beams"] + 4
+    assert info["training"]["command"].startswith("flockzoo train ")
+    assert {"agents", "scenario", "env_options"} <= info["env"].keys()
+    assert info["training"]["config"]["env_options"] == info["env"]["env_options"]
+    file = Path(str(pretrained._folder(None))) / info["weights"]["file"]
+    assert hashlib.sha256(file.read_bytes()).hexdigest() == info["weights"]["sha256"]
+    assert info["metrics"], "a shipped policy reports what it scored"
+    for row in info["metrics"]:
+        assert row["command"].startswith(f"flockzoo evaluate --checkpoint pretrained:{name} ")
+        assert f"--agents {row['agents']} " in row["command"]
+        assert f"--seed {row['seed']} " in row["command"]
+        for key in ("success_rate", "navigation_time", "collisions_per_robot_minute", "reward"):
+            assert {"mean", "ci95", "episodes"} <= row[key].keys(), key
+
+
+def test_flock_n9_card_records_its_run():
+    info = pretrained.card(NAME)
+    command = info["training"]["command"]
+    for flag in ("--agents 9", "--critic local", "--env-option per_agent_reward=true",
+                 "--epochs 6", "--seed 7"):  # fmt: skip
+        assert flag in command
+    assert info["env"]["env_options"] == {"per_agent_reward": True}
+    assert info["actor"]["hidden"] == [256, 256]
+    assert {row["agents"] for row in info["metrics"]} >= {9, 25, 100}
+
+
+def test_weights_are_plain_float32_arrays_read_without_pickle(monkeypatch):
+    info = pretrained.card(NAME)
+    file = Path(str(pretrained._folder(None))) / info["weights"]["file"]
+    with np.load(file, allow_pickle=False) as archive:
+        assert all(archive[k].dtype == np.dtype("<f4") for k in archive.files)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("pretrained loading unpickled something")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "Unpickler", refuse)
+    policy = pretrained.load(NAME)
+    assert policy(np.zeros((9, info["actor"]["obs_dim"]), np.float32)).shape == (9, 2)
+
+
+def test_an_object_array_is_refused_even_with_a_matching_checksum(tmp_path):
+    folder = copy_policy(tmp_path)
+    weights = folder / f"{NAME}.npz"
+    arrays = dict(np.load(weights, allow_pickle=False))
+    arrays["mlp.0.weight"] = np.array([object()], dtype=object)
+    np.savez(weights, **arrays)
+    card = json.loads((folder / f"{NAME}.json").read_text())
+    card["weights"]["sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest()
+    (folder / f"{NAME}.json").write_text(json.dumps(card))
+    with pytest.raises(PretrainedError, match=str(weights)):
+        pretrained.load(NAME, folder)
+
+
+def test_a_corrupted_weights_file_fails_naming_it(tmp_path):
+    folder = copy_policy(tmp_path)
+    weights = folder / f"{NAME}.npz"
+    raw = bytearray(weights.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    weights.write_bytes(bytes(raw))
+    with pytest.raises(PretrainedError, match="SHA-256") as caught:
+        pretrained.load(NAME, folder)
+    assert str(weights) in str(caught.value)
+
+
+def test_weights_that_do_not_fit_the_card_fail_naming_the_policy(tmp_path):
+    folder = copy_policy(tmp_path)
+    card_path = folder / f"{NAME}.json"
+    card = json.loads(card_path.read_text())
+    card["actor"]["hidden"] = [64]
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(PretrainedError, match="do not fit"):
+        pretrained.load(NAME, folder)
+
+
+def test_unknown_name_lists_the_shipped_ones():
+    with pytest.raises(PretrainedError, match=NAME) as caught:
+        pretrained.load("no_such_policy")
+    assert "no_such_policy" in str(caught.value)
+
+
+def test_policy_follows_the_evaluation_convention():
+    policy = pretrained.load(NAME)
+    dim = policy.card["actor"]["obs_dim"]
+    obs = torch.rand(3, 9, dim) * 2 - 1
+    actions = policy(obs, None)
+    assert actions.shape == (3, 9, 2) and actions.dtype == torch.float32
+    assert actions.abs().max() <= 1
+    assert np.allclose(policy(obs.numpy())[1], actions[1].numpy())
+    assert torch.equal(policy(obs[:, :4]), actions[:, :4])  # decentralized: robot by robot
+
+
+def test_a_loaded_policy_steps_the_env_it_was_trained_in():
+    policy = pretrained.load(NAME)
+    env = flockzoo.parallel_env(**{**policy.env_kwargs, "n_agents": 9}, max_cycles=20)
+    observations, _ = env.reset(seed=3)
+    while env.agents:
+        stacked = np.stack([observations[a] for a in env.agents])
+        observations, rewards, _, _, _ = env.step(dict(zip(env.agents, policy(stacked))))
+    assert np.isfinite(list(rewards.values())).all()
+
+
+# --- against the TorchRL actor (the train extra) ------------------------------------------
+
+
+def test_actions_equal_the_torchrl_actors_from_the_same_weights():
+    pytest.importorskip("torchrl")
+    from flockzoo.training.policy import as_policy, load_actor
+
+    config, actor = load_actor(f"pretrained:{NAME}")
+    assert config.agents == 9 and config.critic == "local"
+    dim = pretrained.card(NAME)["actor"]["obs_dim"]
+    obs = torch.rand(4, 9, dim) * 2 - 1
+    expected = as_policy(actor)(obs, torch.zeros(4, 3, 3, 3))
+    assert torch.equal(pretrained.load(NAME)(obs, None), expected)
+
+
+def test_the_plain_twin_matches_shared_actor_net_for_any_weights():
+    pytest.importorskip("torchrl")
+    from flockzoo.models import SharedActorNet
+
+    torch.manual_seed(0)
+    for hidden in ((256, 256), (32,), (16, 8, 4)):
+        net = SharedActorNet(20, hidden)
+        twin = pretrained.SharedMLP(20, hidden)
+        twin.load_state_dict(net.state_dict())  # same keys, same shapes
+        obs = torch.randn(5, 7, 20) * 3
+        assert torch.equal(twin(obs), net(obs)), hidden
+
+
+def test_init_actor_accepts_a_pretrained_policy(tmp_path):
+    pytest.importorskip("torchrl")
+    from flockzoo.training import TrainConfig, train
+    from flockzoo.training.policy import load_actor
+
+    config = TrainConfig(agents=16, epochs=1, steps_per_epoch=20, update_every=20,
+                         warmup_steps=10**6, max_cycles=20, progress=False, eval_every=0,
+                         init_actor=f"pretrained:{NAME}", critic="local",
+                         out=str(tmp_path / "seeded"))  # fmt: skip
+    _, seeded = load_actor(train(config).run)  # no update: the actor stays as initialised
+    for key, value in pretrained.state_dict(NAME).items():
+        assert torch.equal(seeded.module.state_dict()[key], value), key
+
+
+def test_checkpoint_path_explains_a_pretrained_source():
+    pytest.importorskip("torchrl")
+    from flockzoo.training import CheckpointError
+    from flockzoo.training.policy import checkpoint_path
+
+    with pytest.raises(CheckpointError, match="shipped policy"):
+        checkpoint_path(f"pretrained:{NAME}")
+
+
+# --- the commands ---------------------------------------------------------------------------
+
+
+def test_evaluate_takes_a_pretrained_checkpoint(capsys, tmp_path):
+    out = tmp_path / "episodes.csv"
+    argv = ["evaluate", "--checkpoint", f"pretrained:{NAME}", "--episodes", "1",
+            "--max-cycles", "50", "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 0
+    text = capsys.readouterr().out
+    assert f"pretrained:{NAME} on open, n=9" in text  # the card's population and scenario
+    assert out.is_file()
+
+
+def test_evaluate_with_an_unknown_pretrained_name_is_a_one_line_error(capsys):
+    assert cli.main(["evaluate", "--checkpoint", "pretrained:nope", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and NAME in err and "Traceback" not in err
+
+
+def test_render_takes_a_pretrained_checkpoint(tmp_path, capsys):
+    out = tmp_path / "flock.gif"
+    argv = ["render", "--checkpoint", f"pretrained:{NAME}", "--max-cycles", "10",
+            "--frame-every", "5", "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 0
+    assert out.is_file() and out.with_suffix(".csv").is_file()
+
+
+def test_sweep_compares_a_pretrained_label(tmp_path, capsys):
+    argv = ["sweep", "--policies", "boids", "--checkpoint", f"learned=pretrained:{NAME}",
+            "--scenarios", "open", "--agents", "9", "--seeds", "1", "--episodes", "1",
+            "--max-cycles", "20", "--out", str(tmp_path / "sweep")]  # fmt: skip
+    assert cli.main(argv) == 0
+    rows = (tmp_path / "sweep" / "table.csv").read_text()
+    assert "learned" in rows and "boids" in rows
+
+
+def test_pretrained_evaluation_needs_no_torchrl(tmp_path):
+    script = f"""
+import sys
+sys.modules["torchrl"] = None  # importing either now fails, as in the base install
+sys.modules["tensordict"] = None
+from flockzoo.evaluation import run_evaluation
+from flockzoo.specs import EvalSpec
+report = run_evaluation(EvalSpec(checkpoint="pretrained:{NAME}", episodes=1, max_cycles=20))
+assert report.env["n_agents"] == 9, report.env
+print("ok")
+"""
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path,
+        env={"PYTHONPATH": str(REPO), "PATH": ""}, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0 and "ok" in result.stdout, result.stderr
+
+
+# --- adding a policy: the export script -----------------------------------------------------
+
+
+@pytest.mark.slow
+def test_export_script_turns_a_run_into_a_loadable_policy(tmp_path):
+    pytest.importorskip("torchrl")
+    from flockzoo.training import TrainConfig, train
+    from flockzoo.training.policy import as_policy, load_actor
+
+    run = train(TrainConfig(agents=9, epochs=1, steps_per_epoch=40, update_every=20,
+                            warmup_steps=20, max_cycles=30, progress=False, eval_episodes=1,
+                            actor_hidden=(32, 16), env_options={"lidar_beams": 12},
+                            out=str(tmp_path / "run"))).run  # fmt: skip
+    spec = importlib.util.spec_from_file_location(
+        "export_pretrained", REPO / "benchmarks" / "export_pretrained.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    zoo = tmp_path / "zoo"
+    argv = [str(run), "tiny", "--out", str(zoo), "--measure", "9:2", "4:1", "--max-cycles", "20"]
+    assert module.main(argv) == 0
+    info = pretrained.card("tiny", zoo)
+    assert info["actor"]["hidden"] == [32, 16] and info["actor"]["obs_dim"] == 16
+    assert info["env"]["env_options"] == {"lidar_beams": 12}
+    assert info["training"]["best"] is not None  # a best.pt run: its best.json is recorded
+    assert "--actor-hidden 32 16" in info["training"]["command"]
+    assert [row["agents"] for row in info["metrics"]] == [9, 4]
+    _, actor = load_actor(run)
+    obs = torch.rand(2, 9, 16)
+    assert torch.equal(pretrained.load("tiny", zoo)(obs), as_policy(actor)(obs, None))
+    with pytest.raises(SystemExit):  # an existing policy is not overwritten without --force
+        module.main(argv)
