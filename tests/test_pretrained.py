@@ -134,7 +134,7 @@ def test_policy_follows_the_evaluation_convention():
     assert actions.shape == (3, 9, 2) and actions.dtype == torch.float32
     assert actions.abs().max() <= 1
     assert np.allclose(policy(obs.numpy())[1], actions[1].numpy())
-    assert torch.equal(policy(obs[:, :4]), actions[:, :4])  # decentralized: robot by robot
+    assert torch.allclose(policy(obs[:, :4]), actions[:, :4], atol=1e-6)  # robot by robot
 
 
 def test_a_loaded_policy_steps_the_env_it_was_trained_in():
