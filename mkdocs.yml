@@ -90,6 +90,7 @@ nav:
   - Environment card: environment.md
   - Scenarios: scenarios.md
   - Training guide: training.md
+  - Pretrained policies: pretrained.md
   - Results: results.md
   - Baselines and evaluation: baselines.md
   - Performance: performance.md
@@ -105,5 +106,5 @@ nav:
       - Training: api/training.md
       - Baselines: api/baselines.md
       - Evaluation: api/evaluation.md
-      - Export and rendering: api/export-render.md
+      - Export, rendering, pretrained: api/export-render.md
       - Integrations (BenchMARL): api/integrations.md
