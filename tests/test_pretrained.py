@@ -143,7 +143,8 @@ def test_a_loaded_policy_steps_the_env_it_was_trained_in():
     observations, _ = env.reset(seed=3)
     while env.agents:
         stacked = np.stack([observations[a] for a in env.agents])
-        observations, rewards, _, _, _ = env.step(dict(zip(env.agents, policy(stacked), strict=True)))
+        actions = dict(zip(env.agents, policy(stacked), strict=True))
+        observations, rewards, _, _, _ = env.step(actions)
     assert np.isfinite(list(rewards.values())).all()
 
 
