@@ -57,6 +57,8 @@ def near_default(name: str) -> st.SearchStrategy:
         return st.booleans()
     if spec.kind is int:
         return st.integers(-2, 2 * default + 2)
+    if spec.kind is str:
+        return st.one_of(st.sampled_from(spec.choices), st.text(max_size=6))
     scale = abs(default) or 1.0
     return st.one_of(st.just(default), st.floats(-0.2 * scale, 2.0 * scale, allow_nan=False))
 
