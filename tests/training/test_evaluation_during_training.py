@@ -115,7 +115,7 @@ def test_the_evaluation_is_flockzoo_evaluate_on_held_out_seeds(run):
 
     config, actor = load_actor(f"{run}:last")
     summary = evaluate(as_policy(actor), n_agents=9, episodes=2, seed=config.eval_seed,
-                       max_cycles=30).summary()  # fmt: skip
+                       max_cycles=30, **config.flock_options()).summary()  # fmt: skip
     row = read_rows(run / "metrics.csv")[-1]
     assert row["eval_success"] == summary["success_rate"]
     assert row["eval_contacts"] == pytest.approx(summary["collisions_per_robot_minute"])
