@@ -2,6 +2,7 @@
 
     python benchmarks/seed_study.py --seeds 0 1 2 3 4 --out runs/seed_study [--epochs 5]
     python benchmarks/seed_study.py --table --out runs/seed_study     # markdown of all seeds
+    python benchmarks/seed_study.py --rescore --seeds 9 --out runs/seed_study  # after --resume
 
 Each seed runs ``flockzoo train --agents 9 --epochs E --seed S`` (the default recipe: shared
 actor, per-robot local critic, evaluation after every epoch, best checkpoint kept), then scores
@@ -14,9 +15,9 @@ selection saw (``--test-seed``, default 2,000,000,000; training selects ``best``
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
-import time
 from pathlib import Path
 
 from flockzoo.evaluation import evaluate
@@ -46,18 +47,23 @@ def score(run: Path, which: str, episodes: int, seed: int) -> dict[str, float]:
 
 def run_seed(seed: int, out: Path, epochs: int, episodes: int, test_seed: int) -> dict:
     run = out / f"seed_{seed}"
-    started = time.perf_counter()
-    result = train(TrainConfig(agents=9, epochs=epochs, seed=seed, out=str(run)))
-    wall = time.perf_counter() - started
+    train(TrainConfig(agents=9, epochs=epochs, seed=seed, out=str(run)))
+    return rescore(run, episodes, test_seed)
+
+
+def rescore(run: Path, episodes: int, test_seed: int) -> dict:
+    """Score a finished (or extended: ``flockzoo train --resume RUN --epochs N``) run again."""
+    config = TrainConfig.from_json((run / "config.json").read_text())
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
     best = json.loads((run / "best.json").read_text())
     record = {
-        "seed": seed,
-        "epochs": epochs,
-        "wall_s": wall,
+        "seed": config.seed,
+        "epochs": len(rows),
+        "wall_s": float(rows[-1]["wall_time"]),
         "best_epoch": best["epoch"],
         "best": score(run, "best", episodes, test_seed),
         "last": score(run, "last", episodes, test_seed),
-        "train_reward_last": result.rows[-1]["reward"],
+        "train_reward_last": float(rows[-1]["reward"]),
     }
     (run / "result.json").write_text(json.dumps(record, indent=2))
     return record
@@ -73,14 +79,15 @@ def table(out: Path) -> str:
         return "–" if not math.isfinite(x) else f"{x:.{digits}f}"
 
     lines = [
-        "| seed | last: success | best epoch | best: success | best: time to goal [s] | "
+        "| seed | epochs | last: success | best epoch | best: success | best: time to goal [s] | "
         "best: contacts / robot-min | best: reward / step | wall [s] |",
-        "|--:|--:|--:|--:|--:|--:|--:|--:|",
+        "|--:|--:|--:|--:|--:|--:|--:|--:|--:|",
     ]
     for r in rows:
         b, last = r["best"], r["last"]
         lines.append(
-            f"| {r['seed']} | {fmt(last['success'])} | {r['best_epoch']} | {fmt(b['success'])} | "
+            f"| {r['seed']} | {r['epochs']} | {fmt(last['success'])} | {r['best_epoch']} | "
+            f"{fmt(b['success'])} | "
             f"{fmt(b['time_to_goal'], 1)} | {fmt(b['contacts'])} | {fmt(b['reward'], 1)} | "
             f"{r['wall_s']:.0f} |"
         )
@@ -97,13 +104,19 @@ def main() -> None:
     parser.add_argument("--test-seed", type=int, default=2_000_000_000)
     parser.add_argument("--out", default="runs/seed_study")
     parser.add_argument("--table", action="store_true", help="print the table and stop")
+    parser.add_argument(
+        "--rescore", action="store_true", help="score the seeds' existing runs again, no training"
+    )
     args = parser.parse_args()
     out = Path(args.out)
     if args.table:
         print(table(out))
         return
     for seed in args.seeds:
-        record = run_seed(seed, out, args.epochs, args.episodes, args.test_seed)
+        if args.rescore:
+            record = rescore(out / f"seed_{seed}", args.episodes, args.test_seed)
+        else:
+            record = run_seed(seed, out, args.epochs, args.episodes, args.test_seed)
         print(json.dumps(record))
 
 
