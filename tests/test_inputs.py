@@ -10,11 +10,9 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import warnings
-from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
 
@@ -29,24 +27,10 @@ from flockzoo.batched import BatchedFlock
 from flockzoo.config import FIELD_SPECS, FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.scenarios.loaders import MAX_FILE_BYTES, MAX_NESTING
+from tests.helpers import deadline
 
 N = 9
 
-
-@contextmanager
-def deadline(seconds: int = 20):
-    """Fail instead of hanging (a FIFO or an endless device must never block a load)."""
-
-    def expire(*_):
-        raise TimeoutError(f"did not finish within {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 # --- FlockConfig -------------------------------------------------------------------------------

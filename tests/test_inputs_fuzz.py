@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -21,23 +19,11 @@ from hypothesis import strategies as st
 from flockzoo import scenarios
 from flockzoo.batched import BatchedFlock
 from flockzoo.config import FIELD_SPECS, FlockConfig
+from tests.helpers import deadline
 
 N = 4
 STEPS = 3
 
-
-@contextmanager
-def deadline(seconds: int = 20):
-    def expire(*_):
-        raise TimeoutError(f"did not finish within {seconds} s")
-
-    previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(seconds)
-    try:
-        yield
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, previous)
 
 
 ANY_VALUE = st.one_of(

@@ -37,41 +37,19 @@ from flockzoo.training.logs import QScale, curve_figures, read_rows
 from flockzoo.training.loop import TrainingInterrupted
 from flockzoo.training.policy import load_actor
 from tests.training.interrupt import comparable
+from tests.training.tiny import folder_digest, tiny
 
-TINY = dict(
-    agents=9,
-    epochs=2,
-    steps_per_epoch=40,
-    update_every=20,
-    warmup_steps=20,
-    max_cycles=30,
-    progress=False,
-)
 TINY_FLAGS = ["--agents", "9", "--steps-per-epoch", "40", "--update-every", "20",
               "--warmup-steps", "20", "--max-cycles", "30", "--no-progress"]  # fmt: skip
 
 
-def tiny(tmp_path: Path, name: str, **overrides) -> TrainConfig:
-    return TrainConfig(**{**TINY, **overrides, "out": str(tmp_path / name)})
 
-
-def digest(folder: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory) -> Path:
-    return train(tiny(tmp_path_factory.mktemp("runs"), "done")).run
 
 
 @pytest.fixture
-def copy(tmp_path, finished) -> Path:
+def copy(tmp_path, finished_run) -> Path:
     run = tmp_path / "copy"
-    shutil.copytree(finished, run)
+    shutil.copytree(finished_run, run)
     return run
 
 
@@ -212,10 +190,10 @@ def flip_bits(path: Path, count: int, seed: int = 0) -> None:
 def test_damaged_files_are_refused_on_resume_and_change_nothing(copy, damage, folder):
     path = epoch_file(copy / folder, 1)
     damage(path)
-    before = digest(copy)
+    before = folder_digest(copy)
     with pytest.raises(CheckpointError, match=str(path)):
         train(TrainConfig(), resume=copy, epochs=3)
-    assert digest(copy) == before
+    assert folder_digest(copy) == before
     if folder == "checkpoints":
         with pytest.raises(CheckpointError, match=str(path)):
             load_actor(f"{copy}:last")
@@ -229,15 +207,15 @@ def test_damaged_files_are_refused_on_resume_and_change_nothing(copy, damage, fo
 def test_a_damaged_best_checkpoint_is_refused_not_replaced(copy, damage):
     path = copy / "checkpoints" / "best.pt"
     damage(path)
-    before = digest(copy)
+    before = folder_digest(copy)
     for call in (lambda: train(TrainConfig(), resume=copy, epochs=3), lambda: load_actor(copy)):
         with pytest.raises(CheckpointError, match=str(path)):
             call()
-    assert digest(copy) == before
+    assert folder_digest(copy) == before
 
 
-def test_header_announces_format_length_and_checksum(finished):
-    path = epoch_file(finished / "checkpoints", 1)
+def test_header_announces_format_length_and_checksum(finished_run):
+    path = epoch_file(finished_run / "checkpoints", 1)
     raw = path.read_bytes()
     header = json.loads(raw[: raw.index(b"\n")])
     body = raw[raw.index(b"\n") + 1 :]
@@ -246,8 +224,8 @@ def test_header_announces_format_length_and_checksum(finished):
     assert header["sha256"] == hashlib.sha256(body).hexdigest()
 
 
-def test_generator_states_are_plain_data(finished):
-    state = load_checkpoint(epoch_file(finished / "checkpoints", 1))["state"]
+def test_generator_states_are_plain_data(finished_run):
+    state = load_checkpoint(epoch_file(finished_run / "checkpoints", 1))["state"]
     env = state["rng"]["envs"][0]
     assert env["numpy"]["bit_generator"] == "PCG64" and isinstance(env["torch"], torch.Tensor)
     assert isinstance(state["rng"]["torch"], torch.Tensor)
@@ -270,7 +248,7 @@ def make_legacy(run: Path) -> None:
     (run / "best.json").unlink()
 
 
-def test_an_old_run_is_refused_then_converted_on_request(copy, finished, capsys):
+def test_an_old_run_is_refused_then_converted_on_request(copy, finished_run, capsys):
     make_legacy(copy)
     code, _, err = run_cli(["evaluate", "--checkpoint", str(copy), "--episodes", "1"], capsys)
     assert code == 2 and "written by an older flockzoo" in err and "not loaded" in err
@@ -281,7 +259,7 @@ def test_an_old_run_is_refused_then_converted_on_request(copy, finished, capsys)
     assert code == 0 and "converted 4 files" in out
     assert upgrade_legacy_run(copy) == []  # nothing left to convert
     _, actor = load_actor(copy)  # no best checkpoint: the latest epoch
-    _, reference = load_actor(f"{finished}:last")
+    _, reference = load_actor(f"{finished_run}:last")
     for key, value in reference.state_dict().items():
         assert torch.equal(actor.state_dict()[key], value)
     extended = train(TrainConfig(), resume=copy, epochs=3)
@@ -366,23 +344,23 @@ def test_resume_refuses_flags_it_would_ignore(copy, capsys):
 
 
 def test_resuming_a_finished_run_says_how_to_extend_it(copy, capsys):
-    before = digest(copy)
+    before = folder_digest(copy)
     code, out, _ = run_cli(["train", "--resume", str(copy)], capsys)
     assert code == 0
     assert f"{copy} is complete: 2 of 2 epochs" in out
     assert f"flockzoo train --resume {copy} --epochs N (N > 2)" in out
-    assert digest(copy) == before
+    assert folder_digest(copy) == before
     code, _, err = run_cli(["train", "--resume", str(copy), "--epochs", "2"], capsys)
     assert code == 2 and "already trained 2 epochs" in err
 
 
-def test_epochs_extends_a_finished_run(copy, finished, capsys):
+def test_epochs_extends_a_finished_run(copy, finished_run, capsys):
     code, out, _ = run_cli(["train", "--resume", str(copy), "--epochs", "3"], capsys)
     assert code == 0
     assert TrainConfig.load(copy / "config.json").epochs == 3
     rows = (copy / "metrics.csv").read_text().splitlines()
     assert len(rows) == 4
-    assert rows[1:3] == (finished / "metrics.csv").read_text().splitlines()[1:3]
+    assert rows[1:3] == (finished_run / "metrics.csv").read_text().splitlines()[1:3]
     assert epoch_file(copy / "checkpoints", 2).is_file()
     extended = read_rows(copy / "metrics.csv")
     assert not math.isnan(extended[2]["eval_success"])  # an extended run keeps evaluating
@@ -416,8 +394,8 @@ def test_each_epoch_is_reported_as_it_ends(tmp_path, capsys):
     assert "eval_success" in lines[header[0]] and body[0].split()[9] in ("0.00*", "1.00*")
 
 
-def test_metrics_name_the_training_success_honestly(finished):
-    header = (finished / "metrics.csv").read_text().splitlines()[0].split(",")
+def test_metrics_name_the_training_success_honestly(finished_run):
+    header = (finished_run / "metrics.csv").read_text().splitlines()[0].split(",")
     assert "train_success" in header and "success_rate" not in header and "episodes" in header
 
 

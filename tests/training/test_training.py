@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -15,33 +14,7 @@ from flockzoo.training import CheckpointError, TrainConfig, builders, train
 from flockzoo.training.checkpoint import epoch_file, load_checkpoint
 from flockzoo.training.policy import as_policy, load_actor
 from tests.training.interrupt import comparable, train_until_killed
-
-TINY = dict(
-    agents=9,
-    epochs=2,
-    steps_per_epoch=40,
-    update_every=20,
-    warmup_steps=20,
-    max_cycles=30,
-    progress=False,
-)
-
-
-def tiny(tmp_path: Path, name: str, **overrides) -> TrainConfig:
-    return TrainConfig(**{**TINY, **overrides, "out": str(tmp_path / name)})
-
-
-def folder_digest(folder: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(folder.rglob("*"))
-        if p.is_file()
-    }
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory) -> Path:
-    return train(tiny(tmp_path_factory.mktemp("runs"), "done")).run
+from tests.training.tiny import TINY, folder_digest, tiny
 
 
 def test_config_defaults_are_the_papers():
