@@ -34,6 +34,16 @@ class TrainConfig:
     and the per-robot critic."""
     scenario: str = "open"
     """Registered scenario name or GeoJSON file."""
+    scenario_mix: tuple[str, ...] = ()
+    """Beyond the paper: more scenarios (names or GeoJSON files) the same actor and critic
+    train on after scenario, like agents_mix: every (scenario, size) pair is a population
+    with its own env and replay buffer, epoch e uses populations[e % len(populations)],
+    scenarios varying fastest (so consecutive epochs change map), and every population is
+    evaluated. A procedural scenario keeps its env's scenario_seed (env_options, default 0:
+    one training map per run); held-out procedural maps are seeds >= 1_000_000
+    (flockzoo.scenarios.procedural.EVAL_SEED_START), for flockzoo evaluate. Needs pieces that
+    do not depend on the map (every actor and critic: observations and the state grid are
+    map-free), and no ray_address."""
     max_cycles: int = 1000
     """Episode length before truncation, in steps."""
     num_envs: int = 1
@@ -199,6 +209,7 @@ class TrainConfig:
             )
         self._check_ray()
         self._check_mix()
+        self._check_scenario_mix()
         self._check_eval()
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
 
@@ -218,6 +229,22 @@ class TrainConfig:
             )
         if self.ray_address is not None:
             raise ValueError("TrainConfig.agents_mix does not combine with ray_address yet")
+
+    def _check_scenario_mix(self) -> None:
+        raw = self.scenario_mix
+        if isinstance(raw, str):  # a bare string would be taken as its characters
+            raise ValueError(
+                f"TrainConfig.scenario_mix must be a tuple of scenario names, got the string "
+                f"{raw!r} (write ({raw!r},))"
+            )
+        mix = tuple(raw)
+        if any(not isinstance(s, str) or not s.strip() for s in mix):
+            raise ValueError(
+                f"TrainConfig.scenario_mix must hold non-empty scenario names, got {mix!r}"
+            )
+        object.__setattr__(self, "scenario_mix", mix)
+        if mix and self.ray_address is not None:
+            raise ValueError("TrainConfig.scenario_mix does not combine with ray_address yet")
 
     def _check_eval(self) -> None:
         for name in ("eval_every", "eval_episodes", "eval_seed"):
@@ -250,9 +277,23 @@ class TrainConfig:
         """Robots per world of each population the run trains on, in epoch order."""
         return (self.agents, *self.agents_mix)
 
-    def for_population(self, agents: int) -> TrainConfig:
-        """This config with one population size: what the per-size builders read."""
-        return dataclasses.replace(self, agents=agents, agents_mix=())
+    @property
+    def scenarios(self) -> tuple[str, ...]:
+        """Every scenario the run trains on: ``(scenario, *scenario_mix)``."""
+        return (self.scenario, *self.scenario_mix)
+
+    @property
+    def populations(self) -> tuple[tuple[str, int], ...]:
+        """(scenario, robots per world) of each population the run trains on, in epoch
+        order: every scenario at every size, the scenarios varying fastest. One scenario
+        gives :attr:`population_sizes` in order, so agents_mix runs are unchanged."""
+        return tuple((s, n) for n in self.population_sizes for s in self.scenarios)
+
+    def for_population(self, agents: int, scenario: str | None = None) -> TrainConfig:
+        """This config with one population (size, and scenario when given): what the
+        per-population builders read."""
+        single = {} if scenario is None else {"scenario": scenario, "scenario_mix": ()}
+        return dataclasses.replace(self, agents=agents, agents_mix=(), **single)
 
     def _check_ray(self) -> None:
         if self.ray_address is None:
@@ -285,7 +326,7 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown TrainConfig field(s) {unknown} in saved config")
-        for name in ("actor_hidden", "agents_mix"):
+        for name in ("actor_hidden", "agents_mix", "scenario_mix"):
             if name in data:
                 data[name] = tuple(data[name])
         return cls(**data)

@@ -135,14 +135,16 @@ class RunResult:
 
 @dataclass
 class Population:
-    """What a run keeps per population size: env, exploration noise, collector and replay.
+    """What a run keeps per population, a (scenario, size) pair: env, exploration noise,
+    collector and replay.
 
     The actor, critic, loss and optimizers are shared by every population (the shared actor
-    and the per-robot and local critics do not depend on n); a run with one size has one
-    population.
+    and the per-robot and local critics do not depend on n, and no actor or critic depends
+    on the map); a run with one size and one scenario has one population.
     """
 
     agents: int
+    scenario: str
     env: FlockingEnv
     noise: AdditiveGaussianModule
     collector: Any
@@ -154,11 +156,13 @@ class Population:
 
     @classmethod
     def build(cls, config: TrainConfig, env: FlockingEnv, actor) -> Population:
-        """The per-size pieces for ``config`` (a single-size config, ``for_population``)."""
+        """The per-population pieces for ``config`` (a one-population config,
+        ``for_population``)."""
         noise = builders.make_exploration(config, env)
         policy = builders.exploration_policy(actor, noise)
         return cls(
             agents=config.agents,
+            scenario=config.scenario,
             env=env,
             noise=noise,
             collector=builders.make_collector(config, env, policy),
@@ -206,6 +210,23 @@ def _set_rng_state(state: dict, populations: list[Population]) -> None:
     for population, env_state in zip(populations, state["envs"], strict=False):
         if population.local_env is not None and env_state is not None:
             population.local_env.core.set_rng_state(env_state)
+
+
+def _check_same_shapes(config: TrainConfig, envs: list[FlockingEnv]) -> None:
+    """Every population's observations and state grid must fit the one actor and critic: the
+    size-free pieces take any n, and no map changes a shape (observations are local, the
+    state grid normalises positions by the scenario's bounds); checked, not assumed, for
+    scenario files."""
+    first = envs[0].core
+    for (scenario, n), env in zip(config.populations, envs, strict=True):
+        core = env.core
+        if core.obs_dim != first.obs_dim or core.state_shape[-1] != first.state_shape[-1]:
+            raise ValueError(
+                f"TrainConfig.scenario_mix: scenario {scenario!r} (n = {n}) gives observations "
+                f"of {core.obs_dim} values and {core.state_shape[-1]} state channels, the "
+                f"first population ({config.scenario!r}) {first.obs_dim} and "
+                f"{first.state_shape[-1]}: one actor and critic cannot serve both"
+            )
 
 
 def _init_actor_from(actor, source: str) -> None:
@@ -298,9 +319,10 @@ class _Trainer:
         torch.manual_seed(config.seed)
         random.seed(config.seed)
 
-        sizes = config.population_sizes
-        envs = [builders.make_env(config.for_population(n)) for n in sizes]
+        pieces = [config.for_population(n, scenario) for scenario, n in config.populations]
+        envs = [builders.make_env(piece) for piece in pieces]
         self.env = envs[0]
+        _check_same_shapes(config, envs)
         self.actor = builders.make_actor(config, self.env.core.obs_dim)
         if config.init_actor is not None and payload is None:
             _init_actor_from(self.actor, config.init_actor)
@@ -316,8 +338,7 @@ class _Trainer:
             self.loss.value_network_params.values(True, True), lr=config.lr_critic
         )
         self.populations = [
-            Population.build(config.for_population(n), e, self.actor)
-            for n, e in zip(sizes, envs, strict=True)
+            Population.build(piece, e, self.actor) for piece, e in zip(pieces, envs, strict=True)
         ]
         self.rows: list[dict[str, float]] = []
         self.start_epoch, self.updates, self.total_frames, self.wall_before = 0, 0, 0, 0.0

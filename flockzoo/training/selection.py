@@ -3,8 +3,11 @@
 After every ``eval_every``-th epoch (and the last) the trainer runs the actor alone, without
 its exploration noise, through :func:`flockzoo.evaluation.evaluate` (the rollout behind
 ``flockzoo evaluate``) on ``eval_episodes`` held-out episodes seeded with ``eval_seed``, on
-the run's scenario, ``max_cycles`` and env options, once per population size. The pooled
-episodes give the epoch's :data:`EVAL_COLUMNS`.
+the run's ``max_cycles`` and env options, once per population (every scenario of
+``scenario`` and ``scenario_mix`` at every population size). The pooled episodes give the
+epoch's :data:`EVAL_COLUMNS`. A procedural scenario is evaluated on the map of the run's own
+``scenario_seed`` (the training map); held-out maps are seeds from
+:data:`flockzoo.scenarios.procedural.EVAL_SEED_START` on, for ``flockzoo evaluate``.
 
 The best epoch is the argmax of :func:`rank` over the evaluated rows: higher ``eval_success``,
 then lower ``eval_time_to_goal`` (no success counts as the slowest), then fewer
@@ -82,7 +85,7 @@ def _global_generators_kept(device: str) -> Iterator[None]:
 
 def evaluate_actor(config: TrainConfig, actor) -> dict[str, float]:
     """The :data:`EVAL_COLUMNS` of ``actor`` (noise-free, no gradients) on the run's task:
-    ``eval_episodes`` episodes per population size, pooled."""
+    ``eval_episodes`` episodes per population (scenario and size), pooled."""
     from flockzoo.evaluation.episodes import EvalResult, evaluate
     from flockzoo.training.policy import as_policy
 
@@ -92,11 +95,11 @@ def evaluate_actor(config: TrainConfig, actor) -> dict[str, float]:
     actor.eval()
     try:
         with _global_generators_kept(config.device), torch.no_grad():
-            for agents in config.population_sizes:
+            for scenario, agents in config.populations:
                 result = evaluate(
                     policy,
                     n_agents=agents,
-                    scenario=config.scenario,
+                    scenario=scenario,
                     episodes=config.eval_episodes,
                     seed=config.eval_seed,
                     max_cycles=config.max_cycles,
@@ -165,6 +168,7 @@ def write_best(run: Path, config: TrainConfig, row: dict[str, float], actor_stat
         "eval_seed": config.eval_seed,
         "population_sizes": list(config.population_sizes),
         "scenario": config.scenario,
+        "scenarios": list(config.scenarios),
         "max_cycles": config.max_cycles,
         "order": ORDER,
     }
