@@ -18,6 +18,10 @@ from typing import Any
 from flockzoo.config import FlockConfig
 from flockzoo.specs import EnvOptions
 
+CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
+"""env_options keys that go to the simulator core, not to :class:`FlockConfig` (the env
+takes both kinds)."""
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -60,7 +64,8 @@ class TrainConfig:
     --ray-address; their batches are stacked, so a batch holds ray_collectors x num_envs
     worlds."""
     env_options: EnvOptions = field(default_factory=dict)
-    """Extra FlockConfig fields for the env, e.g. {"reward_beta": 0.2}."""
+    """Extra FlockConfig fields for the env, e.g. {"reward_beta": 0.2}, and the core's
+    scenario_seed (the map of a procedural scenario, default 0), backend and dtype."""
 
     # --- models -----------------------------------------------------------------------------
     actor: str = "shared"
@@ -365,7 +370,8 @@ class Derived:
     @classmethod
     def of(cls, config: TrainConfig) -> Derived:
         collectors = config.workers if config.ray_address is None else config.ray_collectors
-        reward_max = FlockConfig.from_options(config.flock_options()).reward_max
+        fields = {k: v for k, v in config.flock_options().items() if k not in CORE_OPTIONS}
+        reward_max = FlockConfig.from_options(fields).reward_max
         worlds = config.num_envs * collectors
         total_steps = config.epochs * config.steps_per_epoch
         return cls(

@@ -31,6 +31,7 @@ def watched(monkeypatch):
 
     def spy(policy, n_agents, scenario, **kwargs):
         seen["evaluated"].append((scenario, n_agents))
+        seen.setdefault("scenario_seeds", []).append(kwargs.get("scenario_seed"))
         return evaluate(policy, n_agents=n_agents, scenario=scenario, **kwargs)
 
     def keep(self, *args, **kwargs):
@@ -43,8 +44,10 @@ def watched(monkeypatch):
     return seen
 
 
+@pytest.mark.slow
 def test_epochs_take_the_scenarios_in_turn_and_every_buffer_fills(tmp_path, watched):
-    config = tiny(tmp_path, "maps", epochs=4, scenario_mix=("corridor", "procedural"), **LOCAL)
+    config = tiny(tmp_path, "maps", epochs=4, scenario_mix=("corridor", "procedural"),
+                  eval_every=2, **LOCAL)  # fmt: skip
     rows = train(config).rows
     per_epoch = config.derived.batches_per_epoch
     epochs = watched["batches"][::per_epoch]
@@ -55,22 +58,25 @@ def test_epochs_take_the_scenarios_in_turn_and_every_buffer_fills(tmp_path, watc
     worlds_steps = config.steps_per_epoch * config.derived.worlds
     assert lengths == {"open": 2 * worlds_steps, "corridor": worlds_steps,
                        "procedural": worlds_steps}  # fmt: skip
-    # every epoch's evaluation row covers all three maps
-    assert watched["evaluated"] == [("open", 9), ("corridor", 9), ("procedural", 9)] * 4
-    for row in rows:
-        assert 0.0 <= row["eval_success"] <= 1.0 and math.isfinite(row["q_value"])
+    # every evaluation row (epochs 1 and 3) covers all three maps
+    assert watched["evaluated"] == [("open", 9), ("corridor", 9), ("procedural", 9)] * 2
+    assert [0.0 <= r["eval_success"] <= 1.0 for r in rows] == [False, True, False, True]
+    assert all(math.isfinite(r["q_value"]) for r in rows)
     assert rows[-1]["updates"] > rows[0]["updates"] > 0
 
 
 def test_scenarios_cross_the_population_sizes(tmp_path, watched):
-    config = tiny(tmp_path, "cross", epochs=1, agents=4, agents_mix=(9,),
-                  scenario_mix=("corridor",), **LOCAL)  # fmt: skip
-    assert config.populations == (("open", 4), ("corridor", 4), ("open", 9), ("corridor", 9))
+    # the env's scenario_seed (one procedural map per run) reaches the evaluation too
+    config = tiny(tmp_path, "cross", epochs=1, agents=4, agents_mix=(9,), critic="local",
+                  scenario_mix=("procedural",),
+                  env_options={"per_agent_reward": True, "scenario_seed": 7})  # fmt: skip
+    pairs = (("open", 4), ("procedural", 4), ("open", 9), ("procedural", 9))
+    assert config.populations == pairs
     train(config)
-    assert watched["evaluated"] == list(config.populations)
+    assert watched["evaluated"] == list(pairs) and watched["scenario_seeds"] == [7] * 4
     assert set(watched["batches"]) == {("open", 4)}  # one epoch: the first population only
     best = (tmp_path / "cross" / "best.json").read_text()
-    assert '"corridor"' in best and '"population_sizes"' in best
+    assert '"procedural"' in best and '"population_sizes"' in best
 
 
 def test_the_paper_system_trains_across_maps(tmp_path):
