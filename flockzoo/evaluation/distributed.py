@@ -1,6 +1,6 @@
 """A sweep's cells as Ray tasks: ``flockzoo sweep --ray-address ADDRESS``.
 
-The unit of work is :func:`flockzoo.evaluation.sweep.cell_rows` on one (scenario, n) and one
+The unit of work is :func:`flockzoo.evaluation.cells.cell_rows` on one (scenario, n) and one
 seed, given the :class:`~flockzoo.specs.SweepSpec` itself, so a sweep of S scenarios x N sizes
 x K seeds is S N K independent tasks of one CPU each, spread over the cluster as cores free up.
 Each task builds its own core; a seed's row depends only on (scenario, n, config, seed), so the
@@ -19,7 +19,7 @@ from typing import Any
 
 from flockzoo._ray import ray_session
 from flockzoo.config import FlockConfig
-from flockzoo.evaluation.sweep import (
+from flockzoo.evaluation.cells import (
     CellRows,
     PolicyFactory,
     ScenarioSpec,
@@ -46,7 +46,7 @@ def ray_cells(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> list[C
 
     Returns:
         One :data:`CellRows` per cell, in the order of
-        :func:`~flockzoo.evaluation.sweep.sweep_jobs`, seeds in the order given.
+        :func:`~flockzoo.evaluation.cells.sweep_jobs`, seeds in the order given.
     """
     from tqdm.auto import tqdm
 

@@ -18,53 +18,46 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from pathlib import Path
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import torch
 
-from flockzoo.batched import BatchedFlock
-from flockzoo.config import FlockConfig
-from flockzoo.evaluation.episodes import Policy, evaluate_on
+from flockzoo.baselines import policy_factory
+from flockzoo.evaluation.cells import (
+    CellRows,
+    Job,
+    PolicyFactory,
+    ScenarioSpec,
+    cell_rows,
+    scenario_label,
+    split_options,
+    sweep_jobs,
+)
 from flockzoo.evaluation.stats import mean_ci95
 from flockzoo.evaluation.table import METRICS, SweepTable
-from flockzoo.geometry import Scenario
 from flockzoo.specs import SweepSpec
 
-PolicyFactory = Callable[[FlockConfig, int], Policy]
-"""``factory(config, seed) -> policy(obs (B, n, D), state (B, k, k, C)) -> action (B, n, 2)``."""
-
-ScenarioSpec = str | os.PathLike[str] | Scenario
-
-_CORE_OPTIONS = ("scenario_seed", "backend", "device", "dtype")
-"""Options that go to :class:`BatchedFlock` itself; the rest are :class:`FlockConfig` fields."""
-
-
-def scenario_label(scenario: ScenarioSpec) -> str:
-    """The name a scenario gets in tables and file names: registered name, file stem, or
-    ``Scenario.name``."""
-    if isinstance(scenario, Scenario):
-        return scenario.name
-    text = os.fspath(scenario)
-    return Path(text).stem if Path(text).suffix else text
-
-
-def split_options(
-    options: Mapping[str, Any], max_cycles: int | None = None
-) -> tuple[FlockConfig, dict[str, Any]]:
-    """(config, core keyword arguments) from env options; an unknown name is a ``TypeError``."""
-    fields = {k: v for k, v in options.items() if k not in _CORE_OPTIONS}
-    if max_cycles is not None:
-        fields["max_cycles"] = max_cycles
-    core = {k: v for k, v in options.items() if k in _CORE_OPTIONS}
-    return FlockConfig.from_options(fields), core
+__all__ = [
+    "CellRows",
+    "Job",
+    "PolicyFactory",
+    "ScenarioSpec",
+    "cell_rows",
+    "checkpoint_factory",
+    "local_cells",
+    "resolve_factories",
+    "scenario_label",
+    "spec_factories",
+    "split_options",
+    "sweep",
+    "sweep_factories",
+    "sweep_jobs",
+]
 
 
 def resolve_factories(policies: Mapping[str, PolicyFactory | str]) -> dict[str, PolicyFactory]:
     """Turn scripted names into factories (parameters checked now, not mid-sweep)."""
-    from flockzoo.baselines import policy_factory
-
     return {
         label: policy_factory(spec) if isinstance(spec, str) else spec
         for label, spec in policies.items()
@@ -74,7 +67,7 @@ def resolve_factories(policies: Mapping[str, PolicyFactory | str]) -> dict[str, 
 def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
     """A factory for a trained actor (a checkpoint source, ``pretrained:NAME`` included):
     loaded once, the same for every cell and seed."""
-    from flockzoo.training.sources import source_policy
+    from flockzoo.training.sources import source_policy  # the training package on demand only
 
     policy = source_policy(path)
     return lambda config, seed: policy
@@ -85,8 +78,6 @@ def spec_factories(
 ) -> dict[str, PolicyFactory]:
     """Label -> factory for the spec's scripted policies (with their ``policy_options``), its
     checkpoints, then ``policies`` (a library caller's own, e.g. a trained actor in memory)."""
-    from flockzoo.baselines import policy_factory
-
     factories: dict[str, PolicyFactory] = {
         name: policy_factory(name, **spec.policy_options.get(name, {})) for name in spec.policies
     }
@@ -101,27 +92,8 @@ def spec_factories(
     return factories
 
 
-Job = tuple[ScenarioSpec, str, int]
-"""One (scenario, label, n) cell of a sweep, all policies and seeds."""
-
-
-def sweep_jobs(spec: SweepSpec) -> list[Job]:
-    """The spec's cells in table order: scenario, then n."""
-    labels = [scenario_label(s) for s in spec.scenarios]
-    if len(set(labels)) != len(labels):
-        raise ValueError(f"scenario labels must be distinct, got {labels}")
-    return [
-        (scenario, label, int(n))
-        for (scenario, label), n in itertools.product(
-            zip(spec.scenarios, labels, strict=True), spec.agents
-        )
-    ]
-
-
 @torch.no_grad()
-def sweep(
-    spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None
-) -> SweepTable:
+def sweep(spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None) -> SweepTable:
     """Evaluate every policy on every (scenario, n) of ``spec`` for every seed (module
     docstring).
 
@@ -147,6 +119,8 @@ def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> 
     if spec.ray_address is None:
         results = local_cells(spec, factories)
     else:
+        # lazy, not a cycle (distributed imports only .cells): importing flockzoo.evaluation
+        # (as training does) never loads the Ray side
         from flockzoo.evaluation.distributed import ray_cells
 
         results = ray_cells(spec, factories)
@@ -159,51 +133,6 @@ def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> 
     labels = [label for _, label, _ in jobs[:: len(spec.agents)]]
     order = list(itertools.product(factories, labels, [int(n) for n in spec.agents]))
     return SweepTable([rows[k] for k in order], [r for k in order for r in seed_rows[k]], METRICS)
-
-
-CellRows = dict[str, list[dict[str, Any]]]
-"""Policy label -> one row per seed (in the order of the seeds given)."""
-
-
-@torch.no_grad()
-def cell_rows(
-    spec: SweepSpec,
-    factories: Mapping[str, PolicyFactory],
-    job: Job,
-    seeds: Sequence[int],
-) -> CellRows:
-    """The sweep's unit of work: every policy on one (scenario, n) for the given seeds.
-
-    One core is built and reused across policies and seeds; a seed's row depends only on
-    (scenario, n, config, seed), not on what the core ran before
-    (:func:`~flockzoo.evaluation.episodes.evaluate_on`). That is what lets a sweep run a cell
-    for all seeds here or split it into one task per seed on Ray
-    (:mod:`flockzoo.evaluation.distributed`) and get the same table.
-    """
-    scenario, label, n = job
-    config, core_options = split_options(spec.env_options, spec.max_cycles)
-    worlds = min(spec.episodes, spec.num_envs or spec.episodes)
-    core = BatchedFlock(
-        num_envs=worlds, n_agents=int(n), scenario=scenario, config=config, **core_options
-    )
-    out: CellRows = {}
-    for name, factory in factories.items():
-        out[name] = []
-        for seed in seeds:
-            summary = evaluate_on(
-                core, factory(core.config, int(seed)), spec.episodes, int(seed)
-            ).summary()
-            out[name].append(
-                {
-                    "policy": name,
-                    "scenario": label,
-                    "n_agents": int(n),
-                    "seed": int(seed),
-                    "episodes": spec.episodes,
-                    **{m: summary[m] for m in METRICS},
-                }
-            )
-    return out
 
 
 def local_cells(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> Iterator[CellRows]:

@@ -1,8 +1,8 @@
 """Builders of the DDPG pieces, each on its own so recipes can swap one (TorchRL style).
 
-``make_env`` -> ``make_actor`` / ``make_critic`` -> ``make_exploration`` -> ``make_loss`` ->
-``make_buffer`` -> ``make_collector``. The trainer in :mod:`flockzoo.training.loop` only wires
-them together.
+``make_env`` (from :mod:`flockzoo.training.envs`) -> ``make_actor`` / ``make_critic`` ->
+``make_exploration`` -> ``make_loss`` -> ``make_buffer`` -> ``make_collector``. The trainer in
+:mod:`flockzoo.training.loop` only wires them together.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ from flockzoo.models import (
     make_per_robot_critic,
     make_shared_actor,
 )
-from flockzoo.training.config import TrainConfig
+from flockzoo.training.config import TrainConfig, worker_seed_offset
+from flockzoo.training.envs import make_env
 
 if TYPE_CHECKING:
     from flockzoo.training.distributed import RayCollection
@@ -63,25 +64,6 @@ TRANSITION_KEYS = {
 TRANSITION_KEYS["local"] = TRANSITION_KEYS["robot"]  # per-robot rewards and flags too
 
 
-def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
-    """The batched TorchRL env of a run (``num_envs`` worlds).
-
-    Its arrival bonus is off (``reward_goal = 0``): the trainer values reaching the goal with
-    the discounted absorbing value instead (:func:`team_transitions`), so the collected and
-    logged rewards are the per-step rewards."""
-    env = FlockingEnv(
-        num_envs=config.num_envs,
-        n_agents=config.agents,
-        scenario=config.scenario,
-        max_cycles=config.max_cycles,
-        device=config.device,
-        seed=config.seed + seed_offset,
-        **{**config.flock_options(), "reward_goal": 0.0},
-    )
-    env.set_seed(config.seed + seed_offset)
-    return env
-
-
 def uses_remote_collectors(config: TrainConfig) -> bool:
     """Whether collection runs outside the learner's process (worker processes or Ray), so
     the policy's weights must be sent to the collectors after updates."""
@@ -92,7 +74,7 @@ def env_factory(config: TrainConfig, worker: int) -> Callable[[], FlockingEnv]:
     """A picklable-enough closure that builds worker ``worker``'s env (own seed)."""
 
     def build() -> FlockingEnv:
-        return make_env(config, seed_offset=1000 * (worker + 1))
+        return make_env(config, seed_offset=worker_seed_offset(worker))
 
     return build
 
@@ -167,6 +149,8 @@ def make_collector(
     ``ray_collectors`` remote collectors on the Ray cluster at ``ray_address``."""
     derived = config.derived
     if config.ray_address is not None:
+        # lazy, not a cycle (distributed does not import this module): a run without an
+        # address never loads the Ray side (tests/training/test_distributed.py)
         from flockzoo.training.distributed import RayCollection
 
         return RayCollection(config, policy)

@@ -18,6 +18,15 @@ from typing import Any
 from flockzoo.config import FlockConfig
 from flockzoo.specs import EnvOptions
 
+WORKER_SEED_STRIDE = 1000
+"""Collector worker k's env (and, on Ray, noise) seed is ``seed + worker_seed_offset(k)``,
+``WORKER_SEED_STRIDE * (k + 1)``; the learner's env has offset 0."""
+
+
+def worker_seed_offset(worker: int) -> int:
+    """The seed offset of collector worker (or Ray collector) ``worker`` (0-based)."""
+    return WORKER_SEED_STRIDE * (worker + 1)
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -142,8 +151,8 @@ class TrainConfig:
     eval_seed: int = 1_000_000_000
     """Seed of the held-out evaluation episodes, the same at every evaluation and for every
     training seed (so seeds and epochs are compared on the same episodes). Training worlds are
-    seeded with seed + 1000 k (k = 0 for the learner, k >= 1 for collector workers); an
-    eval_seed among those is refused."""
+    seeded with :attr:`training_seeds` (seed, then seed + :func:`worker_seed_offset` of each
+    collector worker); an eval_seed among those is refused."""
 
     def flock_options(self) -> dict[str, Any]:
         """The FlockConfig options of every env this run builds (training, evaluation, the
@@ -234,10 +243,11 @@ class TrainConfig:
     @property
     def training_seeds(self) -> tuple[int, ...]:
         """Seeds of the training envs' generators: ``seed`` (the learner's env, one per
-        population size), ``seed + 1000 (k + 1)`` for collector worker or Ray collector k."""
+        population size), ``seed + worker_seed_offset(k)`` for collector worker or Ray
+        collector k."""
         collectors = self.workers if self.ray_address is None else self.ray_collectors
         workers = collectors if collectors > 1 or self.ray_address is not None else 0
-        return (self.seed, *(self.seed + 1000 * (k + 1) for k in range(workers)))
+        return (self.seed, *(self.seed + worker_seed_offset(k) for k in range(workers)))
 
     @property
     def eval_seeds(self) -> tuple[int, ...]:

@@ -9,7 +9,7 @@ collector order, so a batch has the same layout as ``MultiSyncCollector``'s and 
 does not know where the frames came from.
 
 What each remote collector gets: its own env seed (the ``--workers`` offsets,
-``seed + 1000 (c + 1)``), its own torch seed for the exploration noise (a fresh Ray worker
+``seed + worker_seed_offset(c)``), its own torch seed for the exploration noise (a fresh Ray worker
 would otherwise start every collector from torch's default seed, i.e. the same noise), the
 run's thread count, and the policy's weights after every round of updates (the noise scale
 is a buffer of the policy, so its annealing travels with the weights).
@@ -40,11 +40,8 @@ except ImportError as error:  # the 'train' extra
 
 from flockzoo._ray import ray_session
 from flockzoo.envs.torchrl import FlockingEnv
-from flockzoo.training.config import TrainConfig
-
-WORKER_SEED_STRIDE = 1000
-"""Collector c's env and noise seeds are ``seed + WORKER_SEED_STRIDE * (c + 1)`` (the same
-offsets as local ``--workers``)."""
+from flockzoo.training.config import TrainConfig, worker_seed_offset
+from flockzoo.training.envs import make_env
 
 
 class RemoteEnvFactory:
@@ -59,9 +56,7 @@ class RemoteEnvFactory:
         self.worker = worker
 
     def __call__(self) -> FlockingEnv:
-        from flockzoo.training.builders import make_env
-
-        offset = WORKER_SEED_STRIDE * (self.worker + 1)
+        offset = worker_seed_offset(self.worker)
         torch.set_num_threads(self.config.threads)
         torch.manual_seed(self.config.seed + offset)  # the exploration noise of this actor
         return make_env(self.config, seed_offset=offset)
