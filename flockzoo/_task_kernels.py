@@ -14,16 +14,80 @@ minimum distance columns are left to :mod:`flockzoo.metrics`' own kernels.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba as nb
 import numpy as np
 
 from flockzoo.sim.path import _project_kernel
 
+if TYPE_CHECKING:
+    from flockzoo.config import FlockConfig
+
 # columns of ``info`` (must match flockzoo.batched.INFO_KEYS)
 ALIGNMENT, POLARIZATION, COHESION, GROUP_AREA, MIN_DISTANCE = 0, 1, 2, 3, 4
 ROBOT_COLLISIONS, WALL_COLLISIONS, PROGRESS, TRAVELLED, GOAL_REACHED, TIME = 5, 6, 7, 8, 9, 10
 N_INFO = 11
+
+
+class TaskParams(NamedTuple):
+    """The scalars :func:`task_step` reads, by name (a numba-typed named tuple: a field added
+    or reordered here cannot shift the others). Built by :meth:`from_config` only."""
+
+    range_min: float
+    range_max: float
+    v_max: float
+    w_max: float
+    r0: float
+    alpha: float
+    beta: float
+    r_max: float
+    eps: float
+    per_agent: bool
+    dt: float
+    max_cycles: int
+    goal_x: float
+    goal_y: float
+    goal_radius: float
+    path_length: float
+    progress_weight: float
+    contact_weight: float
+    speed_weight: float
+    goal_weight: float
+
+    @classmethod
+    def from_config(
+        cls,
+        config: FlockConfig,
+        goal: tuple[float, float],
+        goal_radius: float,
+        path_length: float,
+    ) -> TaskParams:
+        """The parameters of a core with ``config`` on a scenario with this goal point, goal
+        radius [m] and reference path length [m] (types fixed, so one compiled signature)."""
+        c = config
+        return cls(
+            range_min=float(c.lidar_range_min),
+            range_max=float(c.lidar_range_max),
+            v_max=float(c.max_linear_speed),
+            w_max=float(c.max_angular_speed),
+            r0=float(c.reward_r0),
+            alpha=float(c.reward_alpha),
+            beta=float(c.reward_beta),
+            r_max=float(c.reward_max),
+            eps=float(c.reward_eps),
+            per_agent=bool(c.per_agent_reward),
+            dt=float(c.dt),
+            max_cycles=int(c.max_cycles),
+            goal_x=float(goal[0]),
+            goal_y=float(goal[1]),
+            goal_radius=float(goal_radius),
+            path_length=float(path_length),
+            progress_weight=float(c.reward_progress),
+            contact_weight=float(c.reward_contact),
+            speed_weight=float(c.reward_speed),
+            goal_weight=float(c.reward_goal),
+        )
 
 
 @nb.njit(cache=True, nogil=True)
@@ -56,34 +120,30 @@ def task_step(
 
     pos, prev_pos (B, n, 2); theta, v, omega (B, n); ranges (B, n, beams) [m]; action
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
-    (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm = (range_min,
-    range_max, v_max, w_max, r0, alpha, beta, r_max, eps, per_agent, dt, max_cycles, goal_x,
-    goal_y, goal_radius, path_length, progress_weight, contact_weight, speed_weight,
-    goal_weight). Outputs: obs (B, n,
-    beams + 4) float32, reward (B, n), info (B, 11), terminated / truncated (B,) bool.
+    (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm: the
+    :class:`TaskParams` of the core (fields read by name). Outputs: obs (B, n, beams + 4)
+    float32, reward (B, n), info (B, 11), terminated / truncated (B,) bool.
     """
-    (
-        range_min,
-        range_max,
-        v_max,
-        w_max,
-        r0,
-        alpha,
-        beta,
-        r_max,
-        eps,
-        per_agent,
-        dt,
-        max_cycles,
-        goal_x,
-        goal_y,
-        goal_radius,
-        path_length,
-        progress_weight,
-        contact_weight,
-        speed_weight,
-        goal_weight,
-    ) = prm
+    range_min = prm.range_min
+    range_max = prm.range_max
+    v_max = prm.v_max
+    w_max = prm.w_max
+    r0 = prm.r0
+    alpha = prm.alpha
+    beta = prm.beta
+    r_max = prm.r_max
+    eps = prm.eps
+    per_agent = prm.per_agent
+    dt = prm.dt
+    max_cycles = prm.max_cycles
+    goal_x = prm.goal_x
+    goal_y = prm.goal_y
+    goal_radius = prm.goal_radius
+    path_length = prm.path_length
+    progress_weight = prm.progress_weight
+    contact_weight = prm.contact_weight
+    speed_weight = prm.speed_weight
+    goal_weight = prm.goal_weight
     cap = r_max - speed_weight
     n_worlds, n = theta.shape
     beams = ranges.shape[2]

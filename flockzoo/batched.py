@@ -134,29 +134,8 @@ class BatchedFlock:
         self.state_shape = (k, k, 4 if self.config.state_occupancy else 3)
         self._goal_radius = float(self.scenario.goal_radius)
         self._bounds = tuple(float(b) for b in self.scenario.bounds)
-        c = self.config
-        goal = self.path.goal.double().cpu().tolist()
-        self._kernel_params = (
-            c.lidar_range_min,
-            c.lidar_range_max,
-            c.max_linear_speed,
-            c.max_angular_speed,
-            c.reward_r0,
-            c.reward_alpha,
-            c.reward_beta,
-            c.reward_max,
-            c.reward_eps,
-            c.per_agent_reward,
-            c.dt,
-            c.max_cycles,
-            goal[0],
-            goal[1],
-            self._goal_radius,
-            self.path.length,
-            c.reward_progress,
-            c.reward_contact,
-            c.reward_speed,
-            c.reward_goal,
+        self._kernel_params = _task_kernels.TaskParams.from_config(
+            self.config, self.path.goal.double().cpu().tolist(), self._goal_radius, self.path.length
         )
         self._default_seed = check_seed(seed)
         self._np_rng: np.random.Generator | None = None
