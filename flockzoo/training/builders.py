@@ -10,8 +10,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-import torch
-
 from flockzoo._extras import missing_train_extra
 
 try:
@@ -209,7 +207,3 @@ def exploration_policy(
     actor: TensorDictModule, noise: AdditiveGaussianModule
 ) -> TensorDictSequential:
     return TensorDictSequential(actor, noise)
-
-
-def set_global_seed(seed: int) -> None:
-    torch.manual_seed(seed)
