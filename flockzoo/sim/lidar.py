@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numba as nb
 import numpy as np
@@ -44,8 +44,12 @@ import torch
 from flockzoo.sim import _lidar_kernels as _k
 from flockzoo.sim._parallel import parallel_allowed
 
+if TYPE_CHECKING:
+    from flockzoo.config import FlockConfig
+
 __all__ = [
     "LIDAR_BACKENDS",
+    "LidarSpec",
     "cast_lidar",
     "lidar_numba",
     "lidar_reference",
@@ -54,6 +58,30 @@ __all__ = [
 
 LIDAR_BACKENDS: tuple[str, ...] = ("auto", "numba", "torch", "reference")
 """Valid values of ``cast_lidar(backend=...)``."""
+
+
+class LidarSpec(NamedTuple):
+    """The sensor every backend scans with: body radius [m], beams per robot, reading limits
+    [m]. The field names are the public functions' argument names, so
+    ``cast_lidar(pos, theta, segments, **spec._asdict())`` passes them by name."""
+
+    radius: float
+    n_beams: int
+    range_min: float
+    range_max: float
+
+    @classmethod
+    def from_config(cls, config: FlockConfig) -> LidarSpec:
+        """The LiDAR of a :class:`~flockzoo.config.FlockConfig` (types fixed)."""
+        return cls.of(
+            config.robot_radius, config.lidar_beams, config.lidar_range_min, config.lidar_range_max
+        )
+
+    @classmethod
+    def of(cls, radius: float, n_beams: int, range_min: float, range_max: float) -> LidarSpec:
+        """A spec from already-checked values, cast to float / int."""
+        return cls(float(radius), int(n_beams), float(range_min), float(range_max))
+
 
 PARALLEL_MIN_WORK = 3000
 """``lidar_numba`` runs its multi-threaded kernel when B * n * (n + S) reaches this many
@@ -237,15 +265,15 @@ def lidar_reference(
 
 
 def _torch_chunk(
-    pos: torch.Tensor,
-    theta: torch.Tensor,
-    segments: torch.Tensor,
-    radius: float,
-    n_beams: int,
-    range_min: float,
-    range_max: float,
+    pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, spec: LidarSpec
 ) -> torch.Tensor:
     """Dense ranges for a chunk of worlds: pos (b, n, 2), theta (b, n) -> (b, n, n_beams)."""
+    radius, n_beams, range_min, range_max = (
+        spec.radius,
+        spec.n_beams,
+        spec.range_min,
+        spec.range_max,
+    )
     n = pos.shape[1]
     offsets = torch.arange(n_beams, dtype=pos.dtype, device=pos.device) * (2.0 * math.pi / n_beams)
     angle = theta[..., None] + offsets  # (b, n, K)
@@ -320,41 +348,25 @@ def lidar_torch(
     """
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
     _check_dtype(pos.dtype, _FLOAT_TORCH, "pos")
-    return _lidar_torch(
-        pos, theta, segments, float(radius), int(n_beams), float(range_min), float(range_max)
-    )
+    return _lidar_torch(pos, theta, segments, LidarSpec.of(radius, n_beams, range_min, range_max))
 
 
 def _lidar_torch(
-    pos: torch.Tensor,
-    theta: torch.Tensor,
-    segments: torch.Tensor,
-    radius: float,
-    n_beams: int,
-    range_min: float,
-    range_max: float,
+    pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, spec: LidarSpec
 ) -> torch.Tensor:
     """:func:`lidar_torch` without validation (inputs already checked)."""
     theta = theta.to(dtype=pos.dtype, device=pos.device)
     segments = segments.to(dtype=pos.dtype, device=pos.device)
     n_worlds, n, _ = pos.shape
     if n_worlds == 0 or n == 0:
-        return pos.new_empty((n_worlds, n, n_beams))
-    per_world = n * n_beams * max(n, segments.shape[0], 1)
+        return pos.new_empty((n_worlds, n, spec.n_beams))
+    per_world = n * spec.n_beams * max(n, segments.shape[0], 1)
     chunk = max(1, TORCH_CHUNK_ELEMENTS // per_world)
     with torch.no_grad():
         if chunk >= n_worlds:
-            return _torch_chunk(pos, theta, segments, radius, n_beams, range_min, range_max)
+            return _torch_chunk(pos, theta, segments, spec)
         parts = [
-            _torch_chunk(
-                pos[s : s + chunk],
-                theta[s : s + chunk],
-                segments,
-                radius,
-                n_beams,
-                range_min,
-                range_max,
-            )
+            _torch_chunk(pos[s : s + chunk], theta[s : s + chunk], segments, spec)
             for s in range(0, n_worlds, chunk)
         ]
         return torch.cat(parts, dim=0)
@@ -416,15 +428,7 @@ def lidar_numba(
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
     _check_dtype(pos.dtype, _FLOAT_NP, "pos")
     return _lidar_numba(
-        pos,
-        theta,
-        segments,
-        float(radius),
-        int(n_beams),
-        float(range_min),
-        float(range_max),
-        out,
-        parallel,
+        pos, theta, segments, LidarSpec.of(radius, n_beams, range_min, range_max), out, parallel
     )
 
 
@@ -432,14 +436,17 @@ def _lidar_numba(
     pos: np.ndarray,
     theta: Any,
     segments: Any,
-    radius: float,
-    n_beams: int,
-    range_min: float,
-    range_max: float,
-    out: np.ndarray | None,
-    parallel: bool | None,
+    spec: LidarSpec,
+    out: np.ndarray | None = None,
+    parallel: bool | None = None,
 ) -> np.ndarray:
     """:func:`lidar_numba` without validation of shapes and scalars (already checked)."""
+    radius, n_beams, range_min, range_max = (
+        spec.radius,
+        spec.n_beams,
+        spec.range_min,
+        spec.range_max,
+    )
     dtype = pos.dtype
     pos = np.ascontiguousarray(pos)
     theta = np.ascontiguousarray(theta, dtype=dtype)
@@ -530,12 +537,11 @@ def cast_lidar(
         raise ValueError(f"unknown LiDAR backend {backend!r}; valid: {', '.join(LIDAR_BACKENDS)}")
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
     _check_dtype(pos.dtype, _FLOAT_TORCH, "pos")
-    radius, n_beams = float(radius), int(n_beams)
-    range_min, range_max = float(range_min), float(range_max)
+    spec = LidarSpec.of(radius, n_beams, range_min, range_max)
     if backend == "auto":
         backend = "numba" if pos.device.type == "cpu" else "torch"
     if backend == "torch":
-        return _lidar_torch(pos, theta, segments, radius, n_beams, range_min, range_max)
+        return _lidar_torch(pos, theta, segments, spec)
 
     on_cpu = pos.is_cpu
     pos_np = _to_numpy(pos)
@@ -545,9 +551,9 @@ def cast_lidar(
         _to_numpy(segments).astype(pos_np.dtype, copy=False),
     )
     if backend == "numba":
-        result = _lidar_numba(*args, radius, n_beams, range_min, range_max, None, None)
+        result = _lidar_numba(*args, spec)
     else:
-        result = lidar_reference(*args, radius, n_beams, range_min, range_max)
+        result = lidar_reference(*args, **spec._asdict())
     out = torch.from_numpy(result)
     return out if on_cpu else out.to(pos.device)
 

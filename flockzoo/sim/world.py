@@ -26,7 +26,7 @@ import torch
 from flockzoo.config import FlockConfig
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
-from flockzoo.sim.lidar import _lidar_numba, cast_lidar
+from flockzoo.sim.lidar import LidarSpec, _lidar_numba, cast_lidar
 
 BACKENDS = ("auto", "numba", "torch", "reference")
 
@@ -66,6 +66,7 @@ class World:
         self.backend = resolve_backend(backend, self.device)
         self.config = config
         self.params = DynamicsParams.from_config(config)
+        self.lidar_spec = LidarSpec.from_config(config)
         self.num_worlds = num_worlds
         self.n_agents = n_agents
         self.segments = torch.as_tensor(segments, dtype=dtype, device=self.device)
@@ -167,29 +168,11 @@ class World:
 
     def lidar(self) -> torch.Tensor:
         """(B, n, beams) ranges [m] in [range_min, range_max] from the current poses."""
-        c = self.config
+        spec = self.lidar_spec
         if self.backend == "numba":
             # the world's arrays are already valid and contiguous: skip the public checks
             pos, theta = self.arrays()[:2]
-            ranges = _lidar_numba(
-                pos,
-                theta,
-                self._segments_np,
-                c.robot_radius,
-                c.lidar_beams,
-                c.lidar_range_min,
-                c.lidar_range_max,
-                None,
-                None,
-            )
-            return torch.from_numpy(ranges)
+            return torch.from_numpy(_lidar_numba(pos, theta, self._segments_np, spec))
         return cast_lidar(
-            self.pos,
-            self.theta,
-            self.segments,
-            c.robot_radius,
-            c.lidar_beams,
-            c.lidar_range_min,
-            c.lidar_range_max,
-            backend=self.backend,
+            self.pos, self.theta, self.segments, **spec._asdict(), backend=self.backend
         )

@@ -15,9 +15,11 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from flockzoo.config import FlockConfig
 from flockzoo.sim import _lidar_kernels
 from flockzoo.sim.lidar import (
     LIDAR_BACKENDS,
+    LidarSpec,
     cast_lidar,
     lidar_numba,
     lidar_reference,
@@ -536,3 +538,21 @@ def test_bad_dtype_and_backend_raise_value_error():
         lidar_torch(t[0].long(), t[1], t[2], R, 8, RMIN, RMAX)
     with pytest.raises(ValueError, match=r"unknown LiDAR backend 'cuda'.*auto, numba, torch"):
         cast_lidar(*t, R, 8, RMIN, RMAX, backend="cuda")
+
+
+def test_lidar_spec_passes_the_sensor_by_name():
+    """A LidarSpec from a config is that config's sensor, and its fields are the public
+    functions' argument names: ``**spec._asdict()`` gives the same scan as positional values."""
+    config = FlockConfig(lidar_beams=24, lidar_range_min=0.2, lidar_range_max=2.5)
+    spec = LidarSpec.from_config(config)
+    assert spec == (config.robot_radius, 24, 0.2, 2.5)
+    assert isinstance(spec.n_beams, int) and isinstance(spec.range_max, float)
+    rng = np.random.default_rng(4)
+    pos = torch.from_numpy(rng.uniform(-1.5, 1.5, (2, 9, 2)))
+    theta = torch.from_numpy(rng.uniform(-math.pi, math.pi, (2, 9)))
+    seg = torch.tensor([[-2.0, -2.0, 2.0, -2.0], [2.0, -2.0, 2.0, 2.0]], dtype=torch.float64)
+    for backend in ("numba", "torch", "reference"):
+        by_name = cast_lidar(pos, theta, seg, **spec._asdict(), backend=backend)
+        positional = cast_lidar(pos, theta, seg, config.robot_radius, 24, 0.2, 2.5, backend)
+        torch.testing.assert_close(by_name, positional, atol=0, rtol=0)
+        assert by_name.shape == (2, 9, 24)
