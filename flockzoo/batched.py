@@ -168,6 +168,7 @@ class BatchedFlock:
         self.centroid_arc = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self._obs: torch.Tensor | None = None
         self._compiled_views = self._make_compiled_views()
+        self._fast_buffers: tuple | None = None  # _step_arrays' outputs, made on first use
 
     def _make_compiled_views(self) -> tuple | None:
         """numpy views of the persistent tensors (all updated in place) for the task kernel
@@ -192,11 +193,13 @@ class BatchedFlock:
     def __getstate__(self) -> dict[str, Any]:
         state = pack(self.__dict__)
         state["_compiled_views"] = None
+        state["_fast_buffers"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(unpack(state))
         self._compiled_views = self._make_compiled_views()
+        self._fast_buffers = None
 
     # ------------------------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
@@ -376,18 +379,75 @@ class BatchedFlock:
         table = self._info_table(angles[:, :-1], arcs[:, -1])
         return dict(zip(INFO_KEYS, table.unbind(1), strict=True))
 
+    def _step_arrays(self, action: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`step` for callers that checked ``action`` already: a C-contiguous
+        (B, n, 2) array of the world dtype, finite, after :meth:`reset` (numba backend only).
+
+        The PettingZoo env's fast path: no tensor round trips on the way in or out. Returns
+        numpy (obs, reward, info_table, terminated, truncated); obs is new on every step (the
+        caller keeps it), the other four are buffers this env overwrites on its next
+        ``_step_arrays`` call. Same arithmetic and random draws as :meth:`step`, bit for bit.
+        """
+        buffers = self._fast_buffers
+        if buffers is None:
+            b, n = self.num_envs, self.n_agents
+            dtype = self.world.numpy_dtype
+            clamped = torch.empty((b, n, 2), dtype=self.world.dtype)
+            u = torch.empty((b, n), dtype=self.world.dtype)
+            outputs = (
+                np.empty((b, n), dtype=dtype),
+                np.empty((b, len(INFO_KEYS)), dtype=dtype),
+                np.empty(b, dtype=np.bool_),
+                np.empty(b, dtype=np.bool_),
+            )
+            buffers = self._fast_buffers = (clamped, clamped.numpy(), u, outputs)
+        clamped, clamped_np, u, outputs = buffers
+        np.clip(action, -1.0, 1.0, out=clamped_np)
+        torch.rand(u.shape, generator=self._generator, dtype=u.dtype, out=u)
+        world = self.world
+        prev = world.pos
+        world.step(self._body_frame(clamped), u)
+        self.steps += 1
+        lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
+        obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
+        self._task_compiled(prev, lidar, clamped_np, obs, *outputs)
+        self._obs = torch.from_numpy(obs)
+        return (obs, *outputs)
+
     def _finish_compiled(
         self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor
     ) -> FlockStep:
         """The same task step as :meth:`_finish_torch` in one compiled call (CPU)."""
-        world = self.world
         b, n = self.num_envs, self.n_agents
-        dtype = world.numpy_dtype
+        dtype = self.world.numpy_dtype
         obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
         rew = np.empty((b, n), dtype=dtype)
         table = np.empty((b, len(INFO_KEYS)), dtype=dtype)
         terminated = np.empty(b, dtype=np.bool_)
         truncated = np.empty(b, dtype=np.bool_)
+        self._task_compiled(prev, lidar, action.numpy(), obs, rew, table, terminated, truncated)
+        self._obs = torch.from_numpy(obs)
+        return FlockStep(
+            self._obs,
+            torch.from_numpy(rew),
+            torch.from_numpy(terminated),
+            torch.from_numpy(truncated),
+            torch.from_numpy(table),
+        )
+
+    def _task_compiled(
+        self,
+        prev: torch.Tensor,
+        lidar: torch.Tensor,
+        action: np.ndarray,
+        obs: np.ndarray,
+        rew: np.ndarray,
+        table: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+    ) -> None:
+        """The compiled task step, written into the given output arrays."""
+        world = self.world
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
         steps, travelled, goal_reached, centroid_arc, path_arrays = self._compiled_views
         _task_kernels.task_step(
@@ -397,7 +457,7 @@ class BatchedFlock:
             v,
             omega,
             lidar.numpy(),
-            action.numpy(),
+            action,
             robot_contact,
             wall_contact,
             steps,
@@ -415,14 +475,6 @@ class BatchedFlock:
         pos64 = pos.astype(np.float64)
         table[:, _task_kernels.GROUP_AREA] = metrics._hull_areas(pos64)
         table[:, _task_kernels.MIN_DISTANCE] = metrics._min_distances(pos64)
-        self._obs = torch.from_numpy(obs)
-        return FlockStep(
-            self._obs,
-            torch.from_numpy(rew),
-            torch.from_numpy(terminated),
-            torch.from_numpy(truncated),
-            torch.from_numpy(table),
-        )
 
     def state(self) -> torch.Tensor:
         """(B, k, k, C) global state grid for centralized critics."""

@@ -104,19 +104,30 @@ class FlockParallelEnv(ParallelEnv):
     ]:
         if not self.agents:
             raise RuntimeError("step() called with no live agents: the episode ended; call reset()")
-        action = self._action_array(actions)
-        result = self.core.step(torch.from_numpy(action).unsqueeze(0))
-        obs = result.obs[0].numpy()
-        reward = result.reward[0].tolist()
-        terminated = bool(result.terminated[0])
-        truncated = bool(result.truncated[0])
-        info = dict(zip(INFO_KEYS, result.info_table[0].tolist(), strict=True))
+        action = self._action_array(actions)  # every check happens here
+        core = self.core
+        if core.world.backend == "numba":
+            # fast path: numpy in and out, output buffers reused (BatchedFlock._step_arrays)
+            obs_b, reward_b, table_b, terminated_b, truncated_b = core._step_arrays(action[None])
+            obs = obs_b[0]
+            reward = reward_b[0].tolist()
+            table = table_b[0].tolist()
+            terminated = bool(terminated_b[0])
+            truncated = bool(truncated_b[0])
+        else:
+            result = core.step(torch.from_numpy(action).unsqueeze(0))
+            obs = result.obs[0].numpy()
+            reward = result.reward[0].tolist()
+            table = result.info_table[0].tolist()
+            terminated = bool(result.terminated[0])
+            truncated = bool(result.truncated[0])
         agents = self.agents  # every robot is live until the episode ends for all
         observations = dict(zip(agents, obs, strict=True))
         rewards = dict(zip(agents, reward, strict=True))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        infos = {a: dict(info) for a in agents}
+        # one dict per agent (callers may mutate theirs), made from the key tuple directly
+        infos = {a: dict(zip(INFO_KEYS, table)) for a in agents}
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":

@@ -7,6 +7,7 @@ import functools
 
 import numpy as np
 import pytest
+import torch
 from pettingzoo.test import (
     api_test,
     parallel_api_test,
@@ -15,6 +16,7 @@ from pettingzoo.test import (
 )
 
 import flockzoo
+import flockzoo.batched
 from flockzoo import scenarios
 
 N = 9
@@ -170,3 +172,54 @@ def test_infos_carry_flock_metrics():
     ):
         assert key in info and np.isfinite(info[key]), key
     assert -1 <= info["alignment"] <= 1 and 0 <= info["polarization"] <= 1
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},
+        {"lidar_noise_std": 0.02, "lidar_dropout": 0.1, "action_frame": "world"},
+        {"backend": "torch"},
+    ],
+    ids=["default", "noise-world-frame", "torch"],
+)
+def test_parallel_env_matches_batched_core_bit_for_bit(options):
+    """300 steps (two truncations, re-seeded resets) of the ParallelEnv and of BatchedFlock at
+    B = 1 with the same seed and actions: every output identical, bit for bit."""
+    env = flockzoo.parallel_env(N, "obstacles", max_cycles=120, **options)
+    core = flockzoo.batched.BatchedFlock(1, N, "obstacles", max_cycles=120, **options)
+    agents = env.possible_agents
+    rng = np.random.default_rng(3)
+    seed = 11
+    obs, infos = env.reset(seed=seed)
+    core_obs = core.reset(seed=seed)[0].numpy()
+    for i, a in enumerate(agents):
+        np.testing.assert_array_equal(obs[a], core_obs[i])
+    kept = []
+    for step in range(300):
+        # out-of-range values (clipped), and every few steps lists: the checked input path
+        action = rng.uniform(-1.5, 1.5, (N, 2)).astype(np.float32)
+        if step % 7 == 0:
+            actions = {a: action[i].tolist() for i, a in enumerate(agents)}
+        else:
+            actions = {a: action[i] for i, a in enumerate(agents)}
+        obs, rew, term, trunc, infos = env.step(actions)
+        result = core.step(torch.from_numpy(action).unsqueeze(0))
+        table = result.info_table[0].tolist()
+        for i, a in enumerate(agents):
+            np.testing.assert_array_equal(obs[a], result.obs[0, i].numpy())
+            assert rew[a] == result.reward[0, i].item()
+            assert term[a] is bool(result.terminated[0])
+            assert trunc[a] is bool(result.truncated[0])
+            assert infos[a] == dict(zip(flockzoo.batched.INFO_KEYS, table, strict=True))
+        kept.append((obs["robot_0"], obs["robot_0"].copy(), rew["robot_0"]))
+        if not env.agents:
+            seed += 1
+            env.reset(seed=seed)
+            core.reset(seed=seed)
+    # what a step returned is the caller's: later steps neither overwrite it nor share dicts
+    for returned, copy, _ in kept:
+        np.testing.assert_array_equal(returned, copy)
+    infos["robot_0"]["alignment"] = 99.0
+    assert infos["robot_1"]["alignment"] != 99.0
+    assert len({r for *_, r in kept}) > 1
