@@ -402,12 +402,13 @@ class BatchedFlock:
             )
             buffers = self._fast_buffers = (clamped, clamped.numpy(), u, outputs)
         clamped, clamped_np, u, outputs = buffers
-        np.clip(action, -1.0, 1.0, out=clamped_np)
+        np.minimum(np.maximum(action, -1.0, out=clamped_np), 1.0, out=clamped_np)  # clamp
         torch.rand(u.shape, generator=self._generator, dtype=u.dtype, out=u)
         world = self.world
         prev = world.pos
         world.step(self._body_frame(clamped), u)
-        self.steps += 1
+        steps = self._compiled_views[0]  # self.steps, through its numpy view
+        steps += 1
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
         obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         self._task_compiled(prev, lidar, clamped_np, obs, *outputs)

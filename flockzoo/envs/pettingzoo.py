@@ -126,8 +126,8 @@ class FlockParallelEnv(ParallelEnv):
         rewards = dict(zip(agents, reward, strict=True))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        # one dict per agent (callers may mutate theirs), made from the key tuple directly
-        infos = {a: dict(zip(INFO_KEYS, table)) for a in agents}
+        info = dict(zip(INFO_KEYS, table, strict=True))
+        infos = {a: info.copy() for a in agents}  # one dict per agent: callers may mutate theirs
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":

@@ -134,9 +134,20 @@ class World:
             if self.backend == "numba":
                 from flockzoo.sim._dynamics_kernels import step_numba
 
-                result = step_numba(*args)
-            else:
-                result = step_reference(*args)
+                # new arrays of the world's dtype: wrap them as they are and keep them as the
+                # arrays() views (the same memory), skipping conversions and checks
+                arrays = step_numba(*args)
+                (
+                    self.pos,
+                    self.theta,
+                    self.v,
+                    self.omega,
+                    self.robot_contact,
+                    self.wall_contact,
+                ) = map(torch.from_numpy, arrays)
+                self._arrays = tuple(arrays)
+                return
+            result = step_reference(*args)
             result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
         dtype = self.dtype
         self.pos, self.theta, self.v, self.omega = (
