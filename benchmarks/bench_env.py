@@ -25,7 +25,7 @@ with a horizon of 10**9 steps, so normally there are none; the ``resets`` column
 torch runs with a fixed intra-op thread count (``--threads``, default 2) for all cases.
 
 The ratios compare robot-steps/s (steps/s x B x n) of a flockzoo case with the peer case of
-the same n and B, measured in the same run: targets are >= 10x MPE2 at n = 9, >= 100x MPE2 at
+the same n and B, measured in the same run: targets are >= 25x MPE2 at n = 9, >= 100x MPE2 at
 n = 100 and >= 100x VMAS at n = 100, B = 64 (issue 13; it was 30x before). The batched
 n = 9, B = 1024 case is compared with VMAS at the same n and B, without a target.
 
@@ -178,7 +178,7 @@ class Target:
 
 
 TARGETS = (
-    Target(case_key(FZ_PZ, 9, 1), case_key(MPE2, 9, 1), 10.0),
+    Target(case_key(FZ_PZ, 9, 1), case_key(MPE2, 9, 1), 25.0),
     Target(case_key(FZ_PZ, 100, 1), case_key(MPE2, 100, 1), 100.0),
     Target(case_key(FZ_BATCHED, 100, 64), case_key(VMAS, 100, 64), 100.0),
 )
