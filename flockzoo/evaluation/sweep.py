@@ -100,8 +100,9 @@ def sweep(spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = 
     Args:
         spec: the policies, scenarios (registered names, GeoJSON/WKT files or
             :class:`~flockzoo.geometry.Scenario` objects), population sizes, seeds, episodes
-            per seed, episode length and env options; ``spec.ray_address`` runs the cells as Ray tasks, one per
-            (scenario, n, seed), with the same table (needs the distributed extra).
+            per seed, episode length and env options; ``spec.ray_address`` runs the cells as
+            Ray tasks, one per (scenario, n, seed), with the same table (needs the
+            distributed extra).
         policies: more label -> factory (or scripted controller name), beside the spec's.
 
     Returns:
