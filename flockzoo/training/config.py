@@ -166,8 +166,8 @@ class TrainConfig:
     eval_seed: int = 1_000_000_000
     """Seed of the held-out evaluation episodes, the same at every evaluation and for every
     training seed (so seeds and epochs are compared on the same episodes). Training worlds are
-    seeded with :attr:`training_seeds` (seed, then seed + :func:`worker_seed_offset` of each
-    collector worker); an eval_seed among those is refused."""
+    seeded with seed, then seed + 1000 (k + 1) for collector worker k (the training_seeds
+    property); an eval_seed among those is refused."""
 
     def flock_options(self) -> dict[str, Any]:
         """The FlockConfig options of every env this run builds (training, evaluation, the
