@@ -313,8 +313,10 @@ class EvalSpec:
     """Scenario name or GeoJSON file (default: the checkpoint's, else open)."""
     max_cycles: int = 1000
     """Episode length limit, in steps."""
-    seed: int = 0
-    """Seed of the spawn layouts (and of the random policy)."""
+    seed: int = 2_000_000_000
+    """Seed of the spawn layouts (and of the random policy). The default is far from every
+    training seed (seed + 1000 k) and from the in-training evaluation's eval_seed (10 to the
+    9), so a trained policy is scored on episodes it never saw."""
     episodes: int = 8
     """Episodes (parallel worlds)."""
     out: str | None = None
