@@ -163,17 +163,15 @@ def test_actions_equal_the_torchrl_actors_from_the_same_weights():
     assert torch.equal(pretrained.load(NAME)(obs, None), expected)
 
 
-def test_the_plain_twin_matches_shared_actor_net_for_any_weights():
+def test_the_loaded_network_is_the_trained_actors_own_module():
+    """One network definition: the pretrained loader builds the class the TorchRL actor wraps,
+    from a module that imports no TensorDict (so it runs on the base install)."""
     pytest.importorskip("torchrl")
     from flockzoo.models import SharedActorNet
 
-    torch.manual_seed(0)
-    for hidden in ((256, 256), (32,), (16, 8, 4)):
-        net = SharedActorNet(20, hidden)
-        twin = pretrained.SharedMLP(20, hidden)
-        twin.load_state_dict(net.state_dict())  # same keys, same shapes
-        obs = torch.randn(5, 7, 20) * 3
-        assert torch.equal(twin(obs), net(obs)), hidden
+    net = pretrained.load_net(NAME)
+    assert type(net) is SharedActorNet
+    assert SharedActorNet.__module__ == "flockzoo.actor_net"
 
 
 def test_init_actor_accepts_a_pretrained_policy(tmp_path):

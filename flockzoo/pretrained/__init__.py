@@ -19,12 +19,13 @@ Every policy NAME is two files in this folder:
   was exported from) and what it scored (``metrics``: each row names the exact
   ``flockzoo evaluate`` command that measured it).
 
-Loading needs torch alone (not TorchRL): :class:`SharedMLP` rebuilds the network, layer for
-layer the :class:`~flockzoo.models.SharedActorNet` the policy was trained as (a test proves
-both give identical actions from the same weights). ``pretrained:NAME`` is accepted wherever a
-checkpoint is (``flockzoo evaluate/render --checkpoint``, ``sweep``/``tune --checkpoint
-LABEL=pretrained:NAME``, ``flockzoo train --init-actor``); :mod:`flockzoo.training.sources`
-resolves it. ``benchmarks/export_pretrained.py RUN_DIR NAME`` adds a policy from a run folder.
+Loading needs torch alone (not TorchRL): the network is
+:class:`flockzoo.actor_net.SharedActorNet`, the very module the TorchRL actor wraps, and it
+imports no TorchRL (a test proves the loaded policy gives the trained actor's actions).
+``pretrained:NAME`` is accepted wherever a checkpoint is (``flockzoo evaluate/render
+--checkpoint``, ``sweep``/``tune --checkpoint LABEL=pretrained:NAME``, ``flockzoo train
+--init-actor``); :mod:`flockzoo.training.sources` resolves it.
+``benchmarks/export_pretrained.py RUN_DIR NAME`` adds a policy from a run folder.
 """
 
 from __future__ import annotations
@@ -32,14 +33,14 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-from collections.abc import Sequence
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
+
+from flockzoo.actor_net import SharedActorNet
 
 PREFIX = "pretrained:"
 """How a checkpoint argument names a shipped policy: ``pretrained:NAME``."""
@@ -55,7 +56,6 @@ __all__ = [
     "PREFIX",
     "PretrainedError",
     "PretrainedPolicy",
-    "SharedMLP",
     "card",
     "load",
     "load_net",
@@ -158,42 +158,11 @@ def state_dict(name: str, directory: str | Path | None = None) -> dict[str, torc
     return {k: torch.from_numpy(v.copy()) for k, v in read_weights(path, info["sha256"]).items()}
 
 
-class SharedMLP(nn.Module):
-    """The shared actor in plain torch: (..., obs_dim) -> (..., action_dim) in [-1, 1].
-
-    Linear + ReLU per hidden width, a linear output and tanh: the same layers, in the same
-    ``mlp`` sequence (so the same ``state_dict`` keys), as
-    :class:`~flockzoo.models.SharedActorNet`, which imports TensorDict with its module.
-    """
-
-    def __init__(self, obs_dim: int, hidden: Sequence[int], action_dim: int = 2) -> None:
-        super().__init__()
-        if obs_dim < 1 or action_dim < 1 or any(int(h) < 1 for h in hidden):
-            raise ValueError(
-                f"obs_dim, action_dim and hidden widths must be >= 1, got {obs_dim}, "
-                f"{action_dim}, {tuple(hidden)}"
-            )
-        layers: list[nn.Module] = []
-        width = obs_dim
-        for h in hidden:
-            layers += [nn.Linear(width, int(h)), nn.ReLU()]
-            width = int(h)
-        self.mlp = nn.Sequential(*layers, nn.Linear(width, action_dim), nn.Tanh())
-        self.obs_dim, self.action_dim, self.hidden = obs_dim, action_dim, tuple(map(int, hidden))
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        if obs.shape[-1] != self.obs_dim:
-            raise ValueError(
-                f"observation must end in obs_dim={self.obs_dim}, got shape {tuple(obs.shape)}"
-            )
-        return self.mlp(obs)
-
-
-def load_net(name: str, directory: str | Path | None = None) -> SharedMLP:
+def load_net(name: str, directory: str | Path | None = None) -> SharedActorNet:
     """The policy's network in eval mode (CPU, float32, no gradients)."""
     info = card(name, directory)
     actor = info["actor"]
-    net = SharedMLP(int(actor["obs_dim"]), actor["hidden"], int(actor["action_dim"]))
+    net = SharedActorNet(int(actor["obs_dim"]), actor["hidden"], int(actor["action_dim"]))
     weights = state_dict(name, directory)
     try:
         net.load_state_dict(weights)
@@ -217,7 +186,7 @@ class PretrainedPolicy:
     env it was trained in; change ``n_agents`` and ``scenario`` freely, keep the options.
     """
 
-    def __init__(self, name: str, card: dict[str, Any], net: SharedMLP) -> None:
+    def __init__(self, name: str, card: dict[str, Any], net: SharedActorNet) -> None:
         self.name, self.card, self.net = name, card, net
 
     @property
