@@ -33,6 +33,7 @@ from pathlib import Path
 import torch
 
 from flockzoo.evaluation import evaluate
+from flockzoo.evaluation.stats import mean_ci95
 
 N_AGENTS = 9
 SCENARIO = "open"
@@ -91,14 +92,15 @@ def train_benchmarl(
     """Train one BenchMARL algorithm; its deterministic policy."""
     from flockzoo.integrations import benchmarl as bm
 
+    overrides = benchmarl_overrides(frames, max_cycles, tiny)
     task = bm.FlockzooTask.FLOCKING.get_task(
-        {"n_agents": N_AGENTS, "scenario": SCENARIO, "max_cycles": max_cycles}
-    )
+        # arrival paid as in flockzoo train: the value of the cap for the learners' gamma
+        {"n_agents": N_AGENTS, "scenario": SCENARIO, "max_cycles": max_cycles,
+         "gamma": overrides["gamma"]}
+    )  # fmt: skip
     folder = out / "benchmarl"
     folder.mkdir(parents=True, exist_ok=True)
-    config = bm.experiment_config(
-        **benchmarl_overrides(frames, max_cycles, tiny), save_folder=str(folder)
-    )
+    config = bm.experiment_config(**overrides, save_folder=str(folder))
     experiment = bm.make_experiment(algorithm, task, seed=seed, config=config)
     experiment.run()
     if experiment.total_frames != frames:
@@ -131,6 +133,10 @@ def train_ddpg(seed: int, frames: int, max_cycles: int, out: Path, tiny: bool) -
         str(seed),
         "--out",
         str(run),
+        # the final policy, as for every BenchMARL learner: no evaluation during training
+        # and no best-epoch selection (both would spend frames the others do not see)
+        "--eval-every",
+        "0",
     ]
     if main(argv) != 0:
         raise RuntimeError(f"flockzoo {' '.join(argv)} failed")
@@ -157,25 +163,32 @@ def score(policy: Policy, seed: int, episodes: int, max_cycles: int) -> dict[str
 
 
 def table(rows: list[dict[str, str]]) -> str:
-    """Markdown table: mean over seeds per learner, in LEARNERS order."""
+    """Markdown table per learner, in LEARNERS order: mean over seeds +- the 95 % half-width
+    (Student t over the per-seed means; time to goal over the seeds with a success)."""
     lines = [
-        "| learner | seeds | frames | train wall [s] | reward / step | alignment | success rate "
-        "| time to goal [s] | contacts / robot-min |",
+        "| learner | seeds | frames | train wall [s] | success rate | time to goal [s] "
+        "| contacts / robot-min | reward / step | alignment |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+
+    def cell(values: list[float], digits: int) -> str:
+        mean, half, m = mean_ci95(values)
+        if m == 0:
+            return "-"
+        text = f"{mean:.{digits}f}"
+        return text if math.isnan(half) else f"{text} ± {half:.{digits}f}"
+
     for learner in LEARNERS:
         mine = [r for r in rows if r["learner"] == learner]
         if not mine:
             continue
-
-        def mean(key: str, rows_: list[dict[str, str]] = mine) -> float:
-            values = [float(r[key]) for r in rows_ if math.isfinite(float(r[key]))]
-            return sum(values) / len(values) if values else math.nan
-
+        column = {key: [float(r[key]) for r in mine] for key in COLUMNS[3:-1]}
         lines.append(
-            f"| {learner} | {len(mine)} | {mine[0]['frames']} | {mean('train_s'):.0f} "
-            f"| {mean('reward'):.1f} | {mean('alignment'):.3f} | {mean('success_rate'):.2f} "
-            f"| {mean('navigation_time'):.1f} | {mean('collisions_per_robot_minute'):.2f} |"
+            f"| {learner} | {len(mine)} | {mine[0]['frames']} "
+            f"| {mean_ci95(column['train_s'])[0]:.0f} | {cell(column['success_rate'], 2)} "
+            f"| {cell(column['navigation_time'], 1)} "
+            f"| {cell(column['collisions_per_robot_minute'], 2)} | {cell(column['reward'], 1)} "
+            f"| {cell(column['alignment'], 3)} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -188,6 +201,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=8, help="evaluation episodes per run")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_benchmarl"))
     parser.add_argument("--tiny", action="store_true", help="seconds-long smoke run")
+    parser.add_argument(
+        "--table", action="store_true", help="only rebuild table.md from results.csv"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
@@ -196,8 +212,10 @@ def main(argv: list[str] | None = None) -> None:
     results = args.out / "results.csv"
     rows = list(csv.DictReader(results.open())) if results.exists() else []
     done = {(r["learner"], r["seed"]) for r in rows}
+    if args.table:
+        args.seeds = sorted({int(r["seed"]) for r in rows})
 
-    for seed in args.seeds:
+    for seed in [] if args.table else args.seeds:
         for learner in args.learners:
             if (learner, str(seed)) in done:
                 continue  # resume a partly finished table

@@ -70,6 +70,7 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.integrations.benchmarl", error) from error
 
+from flockzoo.config import FlockConfig
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 
 INSTALL_HINT = (
@@ -112,6 +113,7 @@ except ImportError as err:  # pragma: no cover - exercised only without benchmar
     raise ImportError(f"{INSTALL_HINT} ({err})") from err
 
 STATE_MODES = ("flat", "grid", "none")
+ARRIVAL_MODES = ("value", "raw")
 
 ALGORITHMS: dict[str, type[AlgorithmConfig]] = {
     "maddpg": MaddpgConfig,
@@ -146,6 +148,15 @@ class FlockzooTaskConfig:
     reward_scale: float = 0.01
     """Multiplies the centred reward (default 1 / (R_max - R0): rewards in about [0, 1], as in
     ``flockzoo train``). BenchMARL's logged returns are of this learning reward."""
+    arrival: str = "value"
+    """How reaching the goal is paid in the learning reward. "value" (default, as `flockzoo
+    train`): the env's raw arrival bonus is off (reward_goal = 0) and the step that reaches the
+    goal, which ends the episode and so is not bootstrapped, adds gamma / (1 - gamma) x (R_max -
+    reward_offset) x reward_scale, the discounted value of staying at the reward cap forever.
+    "raw": the env's own arrival bonus (R_max per step saved), which after the scaling is one
+    reward of up to several hundred, a spike critics fit badly."""
+    gamma: float = 0.9
+    """Discount the arrival value is computed for: set it to the algorithm's gamma."""
     env_options: dict[str, Any] = field(default_factory=dict)
     """Other :class:`flockzoo.config.FlockConfig` fields, e.g. ``{"reward_beta": 0.2}``."""
 
@@ -160,11 +171,36 @@ class FlockzooTaskConfig:
             raise ValueError(f"reward_scale must be a finite number > 0, got {self.reward_scale}")
         if not math.isfinite(self.reward_offset):
             raise ValueError(f"reward_offset must be finite, got {self.reward_offset}")
+        if self.arrival not in ARRIVAL_MODES:
+            raise ValueError(f"arrival must be one of {ARRIVAL_MODES}, got {self.arrival!r}")
+        if not (isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma < 1.0):
+            raise ValueError(f"gamma must be a number in [0, 1), got {self.gamma!r}")
         if self.env_options is None:  # an empty "env_options:" line in YAML
             self.env_options = {}
         if not isinstance(self.env_options, Mapping):
             raise TypeError(f"env_options must be a mapping, got {type(self.env_options)}")
         self.env_options = dict(self.env_options)
+        if self.arrival == "value" and self.env_options.get("reward_goal", 0.0):
+            raise ValueError(
+                "env_options['reward_goal'] is the env's raw arrival bonus, which "
+                "arrival='value' replaces; set arrival='raw' to learn from it"
+            )
+
+    @property
+    def goal_value(self) -> float:
+        """Learning reward added on the step that reaches the goal (0 with arrival "raw")."""
+        if self.arrival == "raw":
+            return 0.0
+        reward_max = FlockConfig.from_options(self.env_options).reward_max
+        return (
+            self.gamma / (1.0 - self.gamma) * (reward_max - self.reward_offset) * self.reward_scale
+        )
+
+    def flock_options(self) -> dict[str, Any]:
+        """FlockConfig options of the env (the raw arrival bonus off with arrival "value")."""
+        if self.arrival == "raw":
+            return dict(self.env_options)
+        return {**self.env_options, "reward_goal": 0.0}
 
     @classmethod
     def from_dict(cls, config: Mapping[str, Any] | None) -> FlockzooTaskConfig:
@@ -194,6 +230,26 @@ class FlockzooTaskConfig:
     def to_dict(self) -> dict[str, Any]:
         """A plain dict (what BenchMARL stores as ``task.config``)."""
         return copy.deepcopy(dataclasses.asdict(self))
+
+
+class ArrivalValue(Transform):
+    """Adds `value` to each robot's learning reward on the step its flock reaches the goal.
+
+    That step terminates the episode, so a TD target has no bootstrap after it; without a
+    value there, arriving would forfeit every later (positive) reward and a critic would learn
+    that staying out of the goal pays more. `flockzoo train` adds the same value to its
+    replay transitions (`Derived.goal_value`); this transform does it inside BenchMARL's env.
+    """
+
+    def __init__(self, value: float) -> None:
+        super().__init__(in_keys=[(GROUP, "reward")], out_keys=[(GROUP, "reward")])
+        self.value = float(value)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        reward = next_tensordict.get((GROUP, "reward"))
+        arrived = next_tensordict.get((GROUP, "terminated")).to(reward.dtype)
+        next_tensordict.set((GROUP, "reward"), reward + self.value * arrived)
+        return next_tensordict
 
 
 class FlockzooClass(TaskClass):
@@ -233,7 +289,7 @@ class FlockzooClass(TaskClass):
             device=device,
             seed=seed,
             scenario_seed=options.scenario_seed,
-            **options.env_options,
+            **options.flock_options(),
         )
 
     def supports_continuous_actions(self) -> bool:
@@ -263,6 +319,8 @@ class FlockzooClass(TaskClass):
                 in_keys=[(GROUP, "reward")],
             )
         ]
+        if options.goal_value:
+            transforms.append(ArrivalValue(options.goal_value))
         if options.state == "flat":
             transforms.append(FlattenObservation(-3, -1, in_keys=["state"]))
         return transforms

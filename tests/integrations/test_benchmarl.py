@@ -82,6 +82,9 @@ def test_task_survives_the_pickle_benchmarl_writes_to_config_pkl():
         ({"state": "image"}, ValueError),
         ({"reward_scale": 0.0}, ValueError),
         ({"n_agents": 0}, ValueError),
+        ({"arrival": "bonus"}, ValueError),
+        ({"gamma": 1.0}, ValueError),
+        ({"env_options": {"reward_goal": 1.0}}, ValueError),  # arrival "value" replaces it
     ],
 )
 def test_bad_task_config_raises(config, error):
@@ -146,6 +149,24 @@ def test_learning_reward_is_the_centred_and_scaled_env_reward():
     r_raw = raw.step(raw.reset().update(zero))["next", "robot", "reward"]
     r_learned = learned.step(learned.reset().update(zero))["next", "robot", "reward"]
     torch.testing.assert_close(r_learned, (r_raw - 100.0) * 0.01)
+
+
+def test_arrival_is_paid_as_the_value_of_the_cap_not_the_raw_bonus():
+    value_task, raw_task = _task(gamma=0.9), _task(arrival="raw")
+    assert value_task.options.goal_value == pytest.approx(0.9 / 0.1 * 100.0 * 0.01)
+    assert raw_task.options.goal_value == 0.0
+    assert value_task.get_env_fun(1, True, 0, "cpu")().config.reward_goal == 0.0
+    assert raw_task.get_env_fun(1, True, 0, "cpu")().config.reward_goal > 0.0
+    env = raw_task.get_env_fun(1, True, 0, "cpu")()
+    (arrival,) = [t for t in value_task.get_env_transforms(env) if isinstance(t, bm.ArrivalValue)]
+    assert not any(isinstance(t, bm.ArrivalValue) for t in raw_task.get_env_transforms(env))
+    reward = torch.full((2, N, 1), 0.5)
+    terminated = torch.zeros(2, N, 1, dtype=torch.bool)
+    terminated[1] = True  # world 1 reached the goal on this step, world 0 did not
+    step = TensorDict({("robot", "reward"): reward, ("robot", "terminated"): terminated}, [2])
+    out = arrival._step(TensorDict({}, [2]), step.clone())
+    torch.testing.assert_close(out["robot", "reward"][0], reward[0])
+    torch.testing.assert_close(out["robot", "reward"][1], reward[1] + 9.0)
 
 
 def test_log_info_reports_the_success_rate_of_finished_episodes():
