@@ -162,6 +162,15 @@ class FlockConfig:
         return dataclasses.replace(base or cls(), **options)
 
 
+POLICY_INTERFACE = ("action_frame", "lidar_beams", "lidar_range_min", "lidar_range_max",
+                    "state_occupancy")  # fmt: skip
+"""FlockConfig fields that change what a trained policy reads (the observation layout and its
+scaling, the state channels) or what its action means (the frame). A checkpoint only runs
+correctly in an env with the values it was trained with, so evaluating it elsewhere (a sweep,
+a tuning comparison) applies these from the checkpoint; every other field (reward, dynamics,
+sensing noise) is the task's and stays as the evaluation sets it."""
+
+
 @dataclass(frozen=True)
 class FieldSpec:
     """Type and allowed range of one setting: the one validation rule of every config field.

@@ -69,6 +69,34 @@ def sweep_jobs(spec: SweepSpec) -> list[Job]:
     ]
 
 
+def policy_options(options: Mapping[str, Any], factory: PolicyFactory) -> dict[str, Any]:
+    """The env options `factory`'s policy runs with: `options` (the sweep's), with the
+    factory's own `env_options` on top (a checkpoint's policy-interface fields, see
+    [`CheckpointFactory`][flockzoo.evaluation.sweep.CheckpointFactory]); scripted policies
+    have none."""
+    return {**options, **getattr(factory, "env_options", {})}
+
+
+def cell_core(
+    spec: SweepSpec,
+    job: Job,
+    worlds: int,
+    factory: PolicyFactory,
+    cores: dict[str, BatchedFlock],
+) -> BatchedFlock:
+    """The core of `job` (a cell) that `factory`'s policy runs in, built once per distinct
+    set of options and kept in `cores`: policies with the sweep's options share one core."""
+    scenario, _, n = job
+    options = policy_options(spec.env_options, factory)
+    key = repr(sorted(options.items()))
+    if key not in cores:
+        config, core_options = split_options(options, spec.max_cycles)
+        cores[key] = BatchedFlock(
+            num_envs=worlds, n_agents=int(n), scenario=scenario, config=config, **core_options
+        )
+    return cores[key]
+
+
 CellRows = dict[str, list[dict[str, Any]]]
 """Policy label -> one row per seed (in the order of the seeds given)."""
 
@@ -82,21 +110,21 @@ def cell_rows(
 ) -> CellRows:
     """The sweep's unit of work: every policy on one (scenario, n) for the given seeds.
 
-    One core is built and reused across policies and seeds; a seed's row depends only on
+    One core is built and reused across policies and seeds (one per distinct set of
+    policy-interface options: [`cell_core`][flockzoo.evaluation.cells.cell_core]); a seed's
+    row depends only on
     (scenario, n, config, seed), not on what the core ran before
     (:func:`~flockzoo.evaluation.episodes.evaluate_on`). That is what lets a sweep run a cell
     for all seeds here or split it into one task per seed on Ray
     (:mod:`flockzoo.evaluation.distributed`) and get the same table.
     """
-    scenario, label, n = job
-    config, core_options = split_options(spec.env_options, spec.max_cycles)
+    _, label, n = job
     worlds = min(spec.episodes, spec.num_envs or spec.episodes)
-    core = BatchedFlock(
-        num_envs=worlds, n_agents=int(n), scenario=scenario, config=config, **core_options
-    )
+    cores: dict[str, BatchedFlock] = {}
     out: CellRows = {}
     for name, factory in factories.items():
         out[name] = []
+        core = cell_core(spec, job, worlds, factory, cores)
         for seed in seeds:
             summary = evaluate_on(
                 core, factory(core.config, int(seed)), spec.episodes, int(seed)

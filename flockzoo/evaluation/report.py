@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flockzoo.batched import BatchedFlock
+from flockzoo.evaluation.cells import cell_core
 from flockzoo.evaluation.sweep import (
     PolicyFactory,
     scenario_label,
@@ -114,17 +115,16 @@ def _write_media(
     from flockzoo.evaluation.plots import episode_frames, record_episode, save_png, trajectory_image
     from flockzoo.render import save_gif
 
-    config, core_options = split_options(spec.env_options, spec.max_cycles)
     seed = int(spec.seeds[0])
     files = []
     jobs = sweep_jobs(spec)
     total = len(jobs) * len(factories)
     with tqdm(total=total, desc="media", unit="episode", disable=not spec.progress) as bar:
-        for index, (scenario, label, n) in enumerate(jobs):
-            core = BatchedFlock(
-                num_envs=1, n_agents=int(n), scenario=scenario, config=config, **core_options
-            )
+        for index, job in enumerate(jobs):
+            _, label, n = job
+            cores: dict[str, BatchedFlock] = {}
             for name, factory in factories.items():
+                core = cell_core(spec, job, 1, factory, cores)
                 episode = record_episode(core, factory(core.config, seed), seed)
                 stem = f"{_safe(name)}_{_safe(label)}_n{int(n)}"
                 files.append(

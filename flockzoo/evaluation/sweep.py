@@ -24,9 +24,11 @@ from typing import Any
 import torch
 
 from flockzoo.baselines import policy_factory
+from flockzoo.config import POLICY_INTERFACE, FlockConfig
 from flockzoo.evaluation.cells import (
     CellRows,
     Job,
+    Policy,
     PolicyFactory,
     ScenarioSpec,
     cell_rows,
@@ -64,13 +66,33 @@ def resolve_factories(policies: Mapping[str, PolicyFactory | str]) -> dict[str, 
     }
 
 
-def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
-    """A factory for a trained actor (a checkpoint source, ``pretrained:NAME`` included):
-    loaded once, the same for every cell and seed."""
-    from flockzoo.training.sources import source_policy  # the training package on demand only
+class CheckpointFactory:
+    """The factory of a trained actor (a checkpoint source, `pretrained:NAME` included):
+    loaded once, the same policy for every cell and seed.
 
-    policy = source_policy(path)
-    return lambda config, seed: policy
+    `env_options` are the checkpoint's values of the policy-interface fields
+    (`flockzoo.config.POLICY_INTERFACE`: action frame, LiDAR layout, state channels): a sweep
+    runs this policy in worlds with those values, whatever the sweep's own options say, since
+    an actor trained on world-frame actions would otherwise steer in the body frame.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        # the training package on demand only
+        from flockzoo.training.sources import source_config, source_policy
+
+        self.path = os.fspath(path)
+        self.policy = source_policy(path)
+        options = source_config(path).flock_options()
+        defaults = FlockConfig()  # what the run trained with where it set nothing
+        self.env_options = {k: options.get(k, getattr(defaults, k)) for k in POLICY_INTERFACE}
+
+    def __call__(self, config: FlockConfig, seed: int) -> Policy:
+        return self.policy
+
+
+def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
+    """A [`CheckpointFactory`][flockzoo.evaluation.sweep.CheckpointFactory] for `path`."""
+    return CheckpointFactory(path)
 
 
 def spec_factories(
