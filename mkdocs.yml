@@ -9,7 +9,6 @@ docs_dir: docs
 # content. Their CSV, JSON, Markdown and PNG files stay, so pages can link to them.
 exclude_docs: |
   *.pt
-  *.py
   runs/**/buffer/
   runs/**/tensorboard/
 # The run folders' tables (runs/**/table.md, best.md, ...) are pages of their own, reached
@@ -67,9 +66,6 @@ plugins:
         python:
           paths: [.]
           options:
-            # Sphinx roles, RST tables and "::" blocks of the package's docstrings as Markdown.
-            extensions:
-              - docs/api/rst_docstrings.py:RstDocstrings
             docstring_style: google
             show_source: false
             show_root_heading: true

@@ -1,9 +1,9 @@
 """flockzoo: multi-robot flocking environments (PettingZoo, TorchRL) and a DDPG pipeline.
 
-:mod:`flockzoo.flock_v0` is the PettingZoo module (``env``, ``parallel_env``, ``raw_env``; its
-docstring is the env card); ``flockzoo.parallel_env(...)`` and ``flockzoo.env(...)`` are its
-``parallel_env`` and ``env``; :class:`flockzoo.batched.BatchedFlock` steps many worlds
-as tensors. ``flockzoo.scenarios``, ``flockzoo.geometry`` and the other core submodules are
+[`flockzoo.flock_v0`][flockzoo.flock_v0] is the PettingZoo module (`env`, `parallel_env`, `raw_env`;
+its docstring is the env card); `flockzoo.parallel_env(...)` and `flockzoo.env(...)` are its
+`parallel_env` and `env`; [`flockzoo.batched.BatchedFlock`][flockzoo.batched.BatchedFlock] steps
+many worlds as tensors. `flockzoo.scenarios`, `flockzoo.geometry` and the other core submodules are
 attributes of the package (imported on first use).
 """
 
@@ -21,8 +21,8 @@ from flockzoo.flock_v0 import env, parallel_env
 _SUBMODULES = frozenset(
     {"baselines", "batched", "geometry", "metrics", "render", "scenarios", "task"}
 )
-"""Submodules reachable as attributes after ``import flockzoo`` (``flockzoo.scenarios.names()``),
-imported on first access so that ``import flockzoo`` itself stays light."""
+"""Submodules reachable as attributes after `import flockzoo` (`flockzoo.scenarios.names()`),
+imported on first access so that `import flockzoo` itself stays light."""
 
 
 def __getattr__(name: str) -> Any:

@@ -1,11 +1,11 @@
 """Optional dependencies: what the base install leaves out and the error that says so.
 
-``pip install flockzoo`` gives the environments (PettingZoo and
-:class:`~flockzoo.batched.BatchedFlock`), the scripted baselines, evaluation, sweeps, tuning
+`pip install flockzoo` gives the environments (PettingZoo and
+[`BatchedFlock`][flockzoo.batched.BatchedFlock]), the scripted baselines, evaluation, sweeps, tuning
 and rendering: none of them imports TorchRL or tensordict. The TorchRL env
-(:mod:`flockzoo.envs.torchrl`), the models, the DDPG pipeline (:mod:`flockzoo.training`) and
-``flockzoo train`` need the ``train`` extra; each of those modules imports TorchRL inside
-``try`` and turns a failure into :func:`missing_train_extra`.
+([`flockzoo.envs.torchrl`][flockzoo.envs.torchrl]), the models, the DDPG pipeline
+([`flockzoo.training`][flockzoo.training]) and `flockzoo train` need the `train` extra; each of
+those modules imports TorchRL inside `try` and turns a failure into `missing_train_extra`.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ TRAIN_INSTALL = 'pip install "flockzoo[train]"'
 
 
 def missing_train_extra(module: str, error: ImportError) -> ImportError:
-    """The ``ImportError`` a TorchRL-needing ``module`` raises when TorchRL cannot be imported.
+    """The `ImportError` a TorchRL-needing `module` raises when TorchRL cannot be imported.
 
-    It names the module, the package that failed (``error.name``) and the install command,
+    It names the module, the package that failed (`error.name`) and the install command,
     and keeps the original error's text, so a broken install (a TorchRL that does not match
     the installed torch) still shows its cause.
     """

@@ -1,10 +1,11 @@
 """The one door to Ray: import it on demand and attach to a cluster for the length of a job.
 
-Ray is an optional dependency (``pip install "flockzoo[distributed]"``) used by
-``flockzoo train --ray-address`` (:mod:`flockzoo.training.distributed`) and ``flockzoo sweep
---ray-address`` (:mod:`flockzoo.evaluation.distributed`). Nothing here imports Ray at module
-level, so flockzoo without an address never starts or joins a Ray runtime. (TorchRL itself
-imports the ``ray`` package when it is installed; that loads code, it starts nothing.)
+Ray is an optional dependency (`pip install "flockzoo[distributed]"`) used by
+`flockzoo train --ray-address` ([`flockzoo.training.distributed`][flockzoo.training.distributed])
+and `flockzoo sweep --ray-address`
+([`flockzoo.evaluation.distributed`][flockzoo.evaluation.distributed]). Nothing here imports Ray at
+module level, so flockzoo without an address never starts or joins a Ray runtime. (TorchRL itself
+imports the `ray` package when it is installed; that loads code, it starts nothing.)
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ INSTALL_HINT = 'pip install "flockzoo[distributed]"'
 
 
 def require_ray() -> ModuleType:
-    """The ``ray`` module, or an ImportError that says how to install it."""
+    """The `ray` module, or an ImportError that says how to install it."""
     try:
         import ray
     except ImportError as error:
@@ -29,14 +30,14 @@ def require_ray() -> ModuleType:
 
 @contextmanager
 def ray_session(address: str) -> Iterator[ModuleType]:
-    """Attach this process to Ray at ``address`` while the block runs, then detach.
+    """Attach this process to Ray at `address` while the block runs, then detach.
 
-    ``address`` is what ``ray.init`` takes: ``"auto"`` (the cluster that ``ray start`` runs on
-    this node), ``"HOST:PORT"`` (a head node's GCS address), ``"ray://HOST:10001"`` (Ray
-    Client) or ``"local"`` (start a private single-machine instance, no dashboard). A process
-    that is already connected (``ray.init`` was called, e.g. by a test or a notebook) keeps
+    `address` is what `ray.init` takes: `"auto"` (the cluster that `ray start` runs on
+    this node), `"HOST:PORT"` (a head node's GCS address), `"ray://HOST:10001"` (Ray
+    Client) or `"local"` (start a private single-machine instance, no dashboard). A process
+    that is already connected (`ray.init` was called, e.g. by a test or a notebook) keeps
     its connection: the address is not consulted and the block does not disconnect it.
-    Detaching never stops a cluster that was started with ``ray start``.
+    Detaching never stops a cluster that was started with `ray start`.
     """
     ray = require_ray()
     if ray.is_initialized():

@@ -3,12 +3,13 @@
 Why: after the physics, a step of the task is some forty small tensor operations (path
 projection, observation assembly, reward, metrics). On the CPU each torch operation costs
 microseconds of overhead, which for one world of nine robots is most of the step. This kernel
-does the same arithmetic in one compiled loop. The torch code in :mod:`flockzoo.task`,
-:mod:`flockzoo.metrics` and :mod:`flockzoo.sim.path` stays the definition (and the CUDA
+does the same arithmetic in one compiled loop. The torch code in [`flockzoo.task`][flockzoo.task],
+[`flockzoo.metrics`][flockzoo.metrics] and `flockzoo.sim.path` stays the definition (and the CUDA
 path); the tests check that both give the same numbers.
 
-Output ``info`` columns follow :data:`flockzoo.batched.INFO_KEYS`; the hull area and the
-minimum distance columns are left to :mod:`flockzoo.metrics`' own kernels.
+Output `info` columns follow [`flockzoo.batched.INFO_KEYS`][flockzoo.batched.INFO_KEYS]; the hull
+area and the minimum distance columns are left to [`flockzoo.metrics`][flockzoo.metrics]' own
+kernels.
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ N_INFO = 11
 
 
 class TaskParams(NamedTuple):
-    """The scalars :func:`task_step` reads, by name (a numba-typed named tuple: a field added
-    or reordered here cannot shift the others). Built by :meth:`from_config` only."""
+    """The scalars `task_step` reads, by name (a numba-typed named tuple: a field added
+    or reordered here cannot shift the others). Built by `from_config` only."""
 
     range_min: float
     range_max: float
@@ -63,7 +64,7 @@ class TaskParams(NamedTuple):
         goal_radius: float,
         path_length: float,
     ) -> TaskParams:
-        """The parameters of a core with ``config`` on a scenario with this goal point, goal
+        """The parameters of a core with `config` on a scenario with this goal point, goal
         radius [m] and reference path length [m] (types fixed, so one compiled signature)."""
         c = config
         return cls(
@@ -121,7 +122,7 @@ def task_step(
     pos, prev_pos (B, n, 2); theta, v, omega (B, n); ranges (B, n, beams) [m]; action
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
     (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm: the
-    :class:`TaskParams` of the core (fields read by name). Outputs: obs (B, n, beams + 4)
+    `TaskParams` of the core (fields read by name). Outputs: obs (B, n, beams + 4)
     float32, reward (B, n), info (B, 11), terminated / truncated (B,) bool.
     """
     range_min = prm.range_min

@@ -1,9 +1,9 @@
 """The shared actor's network in plain torch: one robot's observation -> its action.
 
-Why a module of its own: :mod:`flockzoo.models` builds TorchRL modules and so imports
-TensorDict, but a trained or shipped actor (:mod:`flockzoo.pretrained`, exported files) must
-run on the base install. This network is the one both use; :func:`flockzoo.models.make_shared_actor`
-wraps it for TorchRL.
+Why a module of its own: [`flockzoo.models`][flockzoo.models] builds TorchRL modules and so imports
+TensorDict, but a trained or shipped actor ([`flockzoo.pretrained`][flockzoo.pretrained], exported
+files) must run on the base install. This network is the one both use;
+[`flockzoo.models.make_shared_actor`][flockzoo.models.make_shared_actor] wraps it for TorchRL.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ class SharedActorNet(nn.Module):
     robot the same parameters and robot i's action depends on robot i's observation alone.
 
     Args:
-        obs_dim: length D of one robot's observation (``lidar_beams + 4`` by default).
+        obs_dim: length D of one robot's observation (`lidar_beams + 4` by default).
         hidden: widths of the hidden layers.
         action_dim: outputs per robot (2: desired forward and lateral velocity).
     """

@@ -3,15 +3,16 @@
 This is the one implementation of the flocking task. The PettingZoo env is a B = 1 view of it
 and the TorchRL env wraps it as is, so both see the same physics, observation and reward.
 
-Shapes (B = ``num_envs``, n = ``n_agents``, D = ``obs_dim``, k = state grid side):
+Shapes (B = `num_envs`, n = `n_agents`, D = `obs_dim`, k = state grid side):
 
-* ``reset()`` -> observations (B, n, D) float32
-* ``step(action (B, n, 2))`` -> :class:`FlockStep` with obs (B, n, D), reward (B, n),
-  terminated (B,) bool, truncated (B,) bool and ``info``: a dict of (B,) float tensors
-  (:data:`INFO_KEYS`)
-* ``state()`` -> (B, k, k, 3 or 4) float32 (see :func:`flockzoo.task.state_grid`)
+* `reset()` -> observations (B, n, D) float32
+* `step(action (B, n, 2))` -> [`FlockStep`][flockzoo.batched.FlockStep] with obs (B, n, D), reward
+  (B, n), terminated (B,) bool, truncated (B,) bool and `info`: a dict of (B,) float tensors
+  ([`INFO_KEYS`][flockzoo.batched.INFO_KEYS])
+* `state()` -> (B, k, k, 3 or 4) float32 (see
+  [`flockzoo.task.state_grid`][flockzoo.task.state_grid])
 
-Worlds are not reset automatically: call ``reset(mask=done)`` for the finished ones (that is
+Worlds are not reset automatically: call `reset(mask=done)` for the finished ones (that is
 what TorchRL's partial resets do).
 """
 
@@ -43,17 +44,17 @@ INFO_KEYS = (
     "goal_reached",
     "time",
 )
-"""Per-world metrics of every step (SPEC section 6). ``robot_collisions`` / ``wall_collisions``
-count robots in contact in that step; ``progress`` is the flock centroid's arc length along the
-path over the path length; ``distance_travelled`` the mean distance per robot since reset [m];
-``time`` the simulated time since reset [s]; ``goal_reached`` 1.0 once the centroid is in the
+"""Per-world metrics of every step (SPEC section 6). `robot_collisions` / `wall_collisions`
+count robots in contact in that step; `progress` is the flock centroid's arc length along the
+path over the path length; `distance_travelled` the mean distance per robot since reset [m];
+`time` the simulated time since reset [s]; `goal_reached` 1.0 once the centroid is in the
 goal region."""
 
 
 class FlockStep(NamedTuple):
     """What one batched step returns (module docstring for shapes).
 
-    ``info_table`` (B, len(INFO_KEYS)) holds the metrics as columns; ``info`` is the same as
+    `info_table` (B, len(INFO_KEYS)) holds the metrics as columns; `info` is the same as
     a dict of (B,) views, one per key.
     """
 
@@ -69,22 +70,23 @@ class FlockStep(NamedTuple):
 
 
 class BatchedFlock:
-    """``num_envs`` flocking worlds of ``n_agents`` TurtleBot3-like robots on one scenario.
+    """`num_envs` flocking worlds of `n_agents` TurtleBot3-like robots on one scenario.
 
     Args:
         num_envs: number of worlds B stepped together.
         n_agents: robots per world n.
-        scenario: a registered name (``flockzoo.scenarios.names()``), a GeoJSON file path or a
-            :class:`~flockzoo.geometry.Scenario`.
-        max_cycles: steps before truncation (overrides ``config.max_cycles``).
-        seed: seed of the first reset when ``reset`` is called without one.
-        scenario_seed: seed of the scenario's own randomness (the ``obstacles`` layout); the
+        scenario: a registered name (`flockzoo.scenarios.names()`), a GeoJSON file path or a
+            [`Scenario`][flockzoo.geometry.Scenario].
+        max_cycles: steps before truncation (overrides `config.max_cycles`).
+        seed: seed of the first reset when `reset` is called without one.
+        scenario_seed: seed of the scenario's own randomness (the `obstacles` layout); the
             geometry is fixed for the life of the env, so every world shares it.
         device: where the state lives.
         dtype: the precision of the state.
-        backend: ``"auto"``, ``"numba"``, ``"torch"`` or ``"reference"`` (see
-            :mod:`flockzoo.sim.world`).
-        config: a :class:`FlockConfig`; ``**options`` override its fields by name.
+        backend: `"auto"`, `"numba"`, `"torch"` or `"reference"` (see
+            `flockzoo.sim.world`).
+        config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
+            name.
     """
 
     def __init__(
@@ -185,7 +187,7 @@ class BatchedFlock:
         """Re-seed the spawn and dynamics generators (None: fresh OS entropy).
 
         Raises:
-            TypeError, ValueError: ``seed`` is not None or an int >= 0.
+            TypeError, ValueError: `seed` is not None or an int >= 0.
         """
         sequence = np.random.SeedSequence(check_seed(seed))
         spawn_seq, torch_seq = sequence.spawn(2)
@@ -199,17 +201,17 @@ class BatchedFlock:
         return {"numpy": self._np_rng.bit_generator.state, "torch": self._generator.get_state()}
 
     def set_rng_state(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`rng_state` returned."""
+        """Restore what [`rng_state`][flockzoo.batched.BatchedFlock.rng_state] returned."""
         if self._np_rng is None:
             self.seed(self._default_seed)
         self._np_rng.bit_generator.state = state["numpy"]
         self._generator.set_state(state["torch"])
 
     def reset(self, seed: int | None = None, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """Re-spawn all worlds (or those where ``mask`` (B,) is True); return (B, n, D) obs.
+        """Re-spawn all worlds (or those where `mask` (B,) is True); return (B, n, D) obs.
 
         Raises:
-            TypeError, ValueError: ``seed`` is not None or an int >= 0; ``mask`` has the wrong
+            TypeError, ValueError: `seed` is not None or an int >= 0; `mask` has the wrong
                 shape or is not boolean.
         """
         seed = check_seed(seed)
@@ -282,7 +284,7 @@ class BatchedFlock:
     def _body_frame(self, action: torch.Tensor) -> torch.Tensor:
         """(B, n, 2) actions in the robots' body frames, as the controller takes them.
 
-        With ``action_frame="world"`` the world-frame vector a is turned by -theta:
+        With `action_frame="world"` the world-frame vector a is turned by -theta:
         (cos t a_x + sin t a_y, -sin t a_x + cos t a_y). Its components may then exceed 1 by
         up to sqrt(2); the controller clips the speed it drives to v_max either way."""
         if self.config.action_frame == "body":
@@ -348,24 +350,27 @@ class BatchedFlock:
         return torch.stack([info[k] for k in INFO_KEYS], dim=1)
 
     def info_now(self) -> dict[str, torch.Tensor]:
-        """The :data:`INFO_KEYS` metrics of the worlds as they are now, (B,) each.
+        """The [`INFO_KEYS`][flockzoo.batched.INFO_KEYS] metrics of the worlds as they are now, (B,)
+        each.
 
         A step's info describes the state after that step; this is the same for the state a
         reset left, so adapters can report metrics from the first observation on (TorchRL's
-        ``PettingZooWrapper`` builds its info specs from the reset infos)."""
+        `PettingZooWrapper` builds its info specs from the reset infos)."""
         centroid = self.world.pos.mean(1, keepdim=True)
         angles, arcs = self.path.project(torch.cat((self.world.pos, centroid), dim=1))
         table = self._info_table(angles[:, :-1], arcs[:, -1])
         return dict(zip(INFO_KEYS, table.unbind(1), strict=True))
 
     def _step_arrays(self, action: np.ndarray) -> tuple[np.ndarray, ...]:
-        """:meth:`step` for callers that checked ``action`` already: a C-contiguous
-        (B, n, 2) array of the world dtype, finite, after :meth:`reset` (numba backend only).
+        """[`step`][flockzoo.batched.BatchedFlock.step] for callers that checked `action` already: a
+        C-contiguous (B, n, 2) array of the world dtype, finite, after
+        [`reset`][flockzoo.batched.BatchedFlock.reset] (numba backend only).
 
         The PettingZoo env's fast path: no tensor round trips on the way in or out. Returns
         numpy (obs, reward, info_table, terminated, truncated); obs is new on every step (the
         caller keeps it), the other four are buffers this env overwrites on its next
-        ``_step_arrays`` call. Same arithmetic and random draws as :meth:`step`, bit for bit.
+        `_step_arrays` call. Same arithmetic and random draws as
+        [`step`][flockzoo.batched.BatchedFlock.step], bit for bit.
         """
         buffers = self._fast_buffers
         if buffers is None:
@@ -397,7 +402,7 @@ class BatchedFlock:
     def _finish_compiled(
         self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor
     ) -> FlockStep:
-        """The same task step as :meth:`_finish_torch` in one compiled call (CPU)."""
+        """The same task step as `_finish_torch` in one compiled call (CPU)."""
         b, n = self.num_envs, self.n_agents
         dtype = self.world.numpy_dtype
         obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
@@ -464,10 +469,10 @@ class BatchedFlock:
 
 
 def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:
-    """``action`` as a tensor on ``device``, refusing anything that is not real numbers.
+    """`action` as a tensor on `device`, refusing anything that is not real numbers.
 
     Tensors that track gradients are detached (actions come from policies; physics never
-    differentiates). Bool, complex, string and object data raise ``TypeError``.
+    differentiates). Bool, complex, string and object data raise `TypeError`.
     """
     if isinstance(action, torch.Tensor):
         if action.dtype == torch.bool or action.is_complex():

@@ -1,7 +1,7 @@
-"""The ``flockzoo`` command line: argv -> a spec (:mod:`flockzoo.specs`, ``TrainConfig``) ->
-the library function that runs it. The flags are generated from the specs with tyro; this
-module holds only the wiring: ``--config FILE``, ``--resume RUN_DIR``, the epoch printer of
-``train``, one-line errors (``--traceback`` shows the full one) and Ctrl-C."""
+"""The `flockzoo` command line: argv -> a spec ([`flockzoo.specs`][flockzoo.specs], `TrainConfig`)
+-> the library function that runs it. The flags are generated from the specs with tyro; this
+module holds only the wiring: `--config FILE`, `--resume RUN_DIR`, the epoch printer of
+`train`, one-line errors (`--traceback` shows the full one) and Ctrl-C."""
 
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ class Command:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run a command. Errors flockzoo raises about its input print one line
-    (``flockzoo: error: ...``) and return 2; ``--traceback`` (anywhere) shows the full one."""
+    (`flockzoo: error: ...`) and return 2; `--traceback` (anywhere) shows the full one."""
     argv = list(sys.argv[1:] if argv is None else argv)
     traceback = "--traceback" in argv
     argv = [a for a in argv if a != "--traceback"]
@@ -167,7 +167,7 @@ def field_docs(cls: type) -> dict[str, str]:
 def _with_help(cls: type) -> type:
     """A subclass of the spec whose fields carry their docstrings as tyro help, each joined
     into one paragraph (tyro would keep the docstring's line breaks). What tyro builds is
-    turned back into ``cls`` by :func:`_dispatch`."""
+    turned back into `cls` by `_dispatch`."""
     import typing
     from dataclasses import MISSING, field, make_dataclass
 
@@ -202,7 +202,7 @@ def _doc(cls: type) -> str:
 
 
 def _pop_flag(argv: list[str], flag: str) -> str | None:
-    """Remove ``flag VALUE`` / ``flag=VALUE`` from argv and return VALUE (the last one)."""
+    """Remove `flag VALUE` / `flag=VALUE` from argv and return VALUE (the last one)."""
     value = None
     i = 0
     while i < len(argv):
@@ -218,7 +218,7 @@ def _pop_flag(argv: list[str], flag: str) -> str | None:
 
 
 def _given_fields(argv: list[str]) -> set[str]:
-    """Field names of the flags on the command line (``--no-progress`` -> progress)."""
+    """Field names of the flags on the command line (`--no-progress` -> progress)."""
     names = set()
     for token in argv:
         if token.startswith("--") and len(token) > 2:

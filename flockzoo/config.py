@@ -2,12 +2,12 @@
 
 Why one object: the PettingZoo env, the batched TorchRL env, the baselines and the trainer
 must agree on robot size, LiDAR layout and reward constants. Passing a single immutable
-``FlockConfig`` around (and exposing it as ``env.config``) makes that agreement checkable,
-and ``FlockConfig.from_options`` turns user keyword arguments into one, rejecting unknown
+`FlockConfig` around (and exposing it as `env.config`) makes that agreement checkable,
+and `FlockConfig.from_options` turns user keyword arguments into one, rejecting unknown
 names instead of silently ignoring a typo.
 
 Defaults are the TurtleBot3 Burger (body radius, speed limits) with its LDS-01 LiDAR, and the
-paper's reward constants (``beta = 0.1``, reward cap 200). Units are SI: metres, seconds,
+paper's reward constants (`beta = 0.1`, reward cap 200). Units are SI: metres, seconds,
 radians.
 """
 
@@ -147,12 +147,12 @@ class FlockConfig:
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        """Names accepted by :meth:`from_options`."""
+        """Names accepted by [`from_options`][flockzoo.config.FlockConfig.from_options]."""
         return tuple(f.name for f in fields(cls))
 
     @classmethod
     def from_options(cls, options: dict[str, Any], base: FlockConfig | None = None) -> FlockConfig:
-        """Build a config from keyword options, raising ``TypeError`` on an unknown name."""
+        """Build a config from keyword options, raising `TypeError` on an unknown name."""
         known = set(cls.field_names())
         unknown = sorted(set(options) - known)
         if unknown:
@@ -166,14 +166,14 @@ class FlockConfig:
 class FieldSpec:
     """Type and allowed range of one setting: the one validation rule of every config field.
 
-    ``kind`` is ``bool``, ``int``, ``float`` or ``str`` (one of ``choices``). Booleans must be
-    real ``bool`` (not ``"0"`` or ``1``), ints real integers (not ``True``, not ``2.0``),
+    `kind` is `bool`, `int`, `float` or `str` (one of `choices`). Booleans must be
+    real `bool` (not `"0"` or `1`), ints real integers (not `True`, not `2.0`),
     floats real numbers (ints accepted, not strings, not bools, never NaN or inf).
-    ``low``/``high`` bound numbers; ``low_open`` / ``high_open`` make a bound exclusive. Every
+    `low`/`high` bound numbers; `low_open` / `high_open` make a bound exclusive. Every
     number has a finite upper bound so that no setting can overflow float32 arithmetic in the
-    simulation, and every quantity the simulation divides by (speeds, ranges, ``dt``,
-    ``reward_eps``) a small positive lower bound
-    instead of just ``> 0``, so that it cannot underflow to zero in float32.
+    simulation, and every quantity the simulation divides by (speeds, ranges, `dt`,
+    `reward_eps`) a small positive lower bound
+    instead of just `> 0`, so that it cannot underflow to zero in float32.
     """
 
     kind: type
@@ -182,10 +182,10 @@ class FieldSpec:
     low_open: bool = False
     high_open: bool = False
     choices: tuple[str, ...] = ()
-    """The allowed values of a ``str`` field."""
+    """The allowed values of a `str` field."""
 
     def allowed(self) -> str:
-        """The allowed values in words, e.g. ``'a float in (0, 10]'``."""
+        """The allowed values in words, e.g. `'a float in (0, 10]'`."""
         if self.kind is bool:
             return "a bool (True or False)"
         if self.kind is str:
@@ -196,7 +196,7 @@ class FieldSpec:
         return f"{kind} in {left}{self.low:g}, {self.high:g}{right}"
 
     def check(self, name: str, value: Any) -> Any:
-        """``value`` as a plain ``bool``/``int``/``float``, or an error naming ``name``.
+        """`value` as a plain `bool`/`int`/`float`, or an error naming `name`.
 
         Raises:
             TypeError: the value has the wrong type.
@@ -243,7 +243,7 @@ def _is_bool(value: Any) -> bool:
 
 _MAX_LENGTH = 1e4
 """Upper bound [m] of every length and range: 10 km, far beyond any arena flockzoo simulates in
-float32 (see ``docs/scenarios.md``, coordinates far from the origin), and far below overflow."""
+float32 (see `docs/scenarios.md`, coordinates far from the origin), and far below overflow."""
 _MAX_SPEED = 100.0
 """Upper bound [m/s] of the linear speeds (and [rad/s] / 10 of the turn rate)."""
 _MAX_WEIGHT = 1e6
@@ -280,15 +280,16 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "state_occupancy": FieldSpec(bool),
     "render_beams": FieldSpec(bool),
 }
-"""Type and range of every :class:`FlockConfig` field (one row per field; a test checks that
-the table and the dataclass name the same fields). ``docs/environment.md`` lists them."""
+"""Type and range of every [`FlockConfig`][flockzoo.config.FlockConfig] field (one row per field; a
+test checks that the table and the dataclass name the same fields). `docs/environment.md` lists
+them."""
 
 
 def check_seed(seed: Any, name: str = "seed") -> int | None:
-    """``seed`` as a plain int, or None; an error naming ``name`` for anything else.
+    """`seed` as a plain int, or None; an error naming `name` for anything else.
 
     A seed is None (fresh OS entropy) or an integer >= 0 (numpy integers accepted, bools not:
-    ``True`` is almost always a mistake for ``1``).
+    `True` is almost always a mistake for `1`).
 
     Raises:
         TypeError: not None and not an integer.

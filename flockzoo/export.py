@@ -1,32 +1,34 @@
 """Export the trained shared actor to a self-contained file one robot can run.
 
 A real robot (the paper's TurtleBot 3) sees only its own LiDAR and odometry, so what it needs
-is the decentralized :class:`~flockzoo.models.SharedActorNet`: observation (obs_dim,) float32
--> action (2,) in [-1, 1]. :func:`export_actor` writes exactly that network, without the
-TorchRL wrapper, exploration noise or optimizer state; :func:`load_exported` runs it with
-torch alone (this module imports neither flockzoo's models nor its training code, nor
-TorchRL).
+is the decentralized [`SharedActorNet`][flockzoo.models.SharedActorNet]: observation (obs_dim,)
+float32 -> action (2,) in [-1, 1]. [`export_actor`][flockzoo.export.export_actor] writes exactly
+that network, without the TorchRL wrapper, exploration noise or optimizer state;
+[`load_exported`][flockzoo.export.load_exported] runs it with torch alone (this module imports
+neither flockzoo's models nor its training code, nor TorchRL).
 
-Formats (:data:`FORMATS`):
+Formats (`FORMATS`):
 
-* ``"torch.export"`` (default): a ``torch.export`` ``.pt2`` archive
-  (``torch.export.load(path).module()``), the format torch recommends going forward; needs
+* `"torch.export"` (default): a `torch.export` `.pt2` archive
+  (`torch.export.load(path).module()`), the format torch recommends going forward; needs
   nothing beyond torch. Its graph is traced for a batch (N, obs_dim) with dynamic N; the
-  callable from :func:`load_exported` also accepts a single (obs_dim,) observation.
-* ``"torchscript"``: ``torch.jit`` archive (``.pt``), loadable by ``torch.jit.load`` in any
-  Python torch, or LibTorch from C++ (e.g. a ROS node). Kept while torch ships ``torch.jit``:
+  callable from [`load_exported`][flockzoo.export.load_exported] also accepts a single (obs_dim,)
+  observation.
+* `"torchscript"`: `torch.jit` archive (`.pt`), loadable by `torch.jit.load` in any
+  Python torch, or LibTorch from C++ (e.g. a ROS node). Kept while torch ships `torch.jit`:
   torch >= 2.11 marks it deprecated; it still works, and this module silences only that
   warning.
-* ``"onnx"``: an ONNX model (``.onnx``, the suffix is required), written by ``torch.onnx``'s
-  ``torch.export``-based exporter, for ONNX Runtime, TensorRT and the like. Optional: export
-  needs the ``onnx`` and ``onnxscript`` packages, :func:`load_exported` needs
-  ``onnxruntime`` (``pip install "flockzoo[onnx]"``); without them an ``ImportError`` says so.
-  The batch dimension is dynamic, as for ``"torch.export"``.
+* `"onnx"`: an ONNX model (`.onnx`, the suffix is required), written by `torch.onnx`'s
+  `torch.export`-based exporter, for ONNX Runtime, TensorRT and the like. Optional: export
+  needs the `onnx` and `onnxscript` packages, [`load_exported`][flockzoo.export.load_exported] needs
+  `onnxruntime` (`pip install "flockzoo[onnx]"`); without them an `ImportError` says so.
+  The batch dimension is dynamic, as for `"torch.export"`.
 
-Every file carries the metadata ``flockzoo_actor.json`` (format, obs_dim, action_dim, hidden
-widths, flockzoo version; ``extra/flockzoo_actor.json`` in the torch archives, a
-``metadata_props`` entry in ONNX), which :func:`load_exported` checks, so a wrong or damaged
-file fails with :class:`ExportError` rather than with a torch stack trace.
+Every file carries the metadata `flockzoo_actor.json` (format, obs_dim, action_dim, hidden
+widths, flockzoo version; `extra/flockzoo_actor.json` in the torch archives, a
+`metadata_props` entry in ONNX), which [`load_exported`][flockzoo.export.load_exported] checks, so a
+wrong or damaged file fails with [`ExportError`][flockzoo.export.ExportError] rather than with a
+torch stack trace.
 """
 
 from __future__ import annotations
@@ -57,23 +59,24 @@ ONNX_INSTALL_HINT = 'pip install "flockzoo[onnx]" (or: pip install onnx onnxscri
 METADATA_FILE = "flockzoo_actor.json"
 EXPORT_VERSION = 1
 _BATCH = {"obs": {0: torch.export.Dim("batch")}}
-"""Dynamic batch dimension of the exported graph (SharedActorNet.forward's argument ``obs``)."""
+"""Dynamic batch dimension of the exported graph (SharedActorNet.forward's argument `obs`)."""
 
 
 class ExportError(ValueError):
-    """The file is not an actor written by :func:`export_actor` (wrong kind, corrupt, truncated)."""
+    """The file is not an actor written by [`export_actor`][flockzoo.export.export_actor] (wrong
+    kind, corrupt, truncated)."""
 
 
 @contextlib.contextmanager
 def _quiet_jit() -> Iterator[None]:
-    """Silence torch's ``torch.jit ... is deprecated`` warnings, and only those."""
+    """Silence torch's `torch.jit ... is deprecated` warnings, and only those."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"`torch\.jit\.", category=DeprecationWarning)
         yield
 
 
 def _require(modules: tuple[str, ...], purpose: str) -> None:
-    """``ImportError`` with the install command when one of ``modules`` is not installed."""
+    """`ImportError` with the install command when one of `modules` is not installed."""
     missing = []
     for name in modules:
         try:
@@ -87,7 +90,8 @@ def _require(modules: tuple[str, ...], purpose: str) -> None:
 
 
 def _find_shared_net(actor: nn.Module) -> SharedActorNet:
-    """The one :class:`SharedActorNet` inside ``actor`` (itself, a TensorDictModule, a sequence)."""
+    """The one [`SharedActorNet`][flockzoo.models.SharedActorNet] inside `actor` (itself, a
+    TensorDictModule, a sequence)."""
     from flockzoo.models import PaperActor, SharedActorNet
 
     nets = [m for m in actor.modules() if isinstance(m, SharedActorNet)]
@@ -110,7 +114,7 @@ def export_actor(
     obs_dim: int,
     format: str = DEFAULT_FORMAT,
 ) -> Path:
-    """Write the shared actor to ``path``; return the path written.
+    """Write the shared actor to `path`; return the path written.
 
     The exported network maps one robot's observation (obs_dim,) float32 -> (2,), and a batch
     (N, obs_dim) -> (N, 2). The trained module is not modified (a CPU float32 copy in eval
@@ -118,19 +122,19 @@ def export_actor(
     temporary name first and renamed, so an interrupted export never leaves a half file.
 
     Args:
-        actor_net: the :class:`~flockzoo.models.SharedActorNet`, or the TensorDictModule from
-            :func:`~flockzoo.models.make_shared_actor` (possibly inside a sequence with an
-            exploration module, which is left out).
-        path: destination file (suggested suffix ``.pt2`` for torch.export, ``.pt`` for
-            TorchScript; ``.onnx`` is required for ONNX).
+        actor_net: the [`SharedActorNet`][flockzoo.models.SharedActorNet], or the TensorDictModule
+            from [`make_shared_actor`][flockzoo.models.make_shared_actor] (possibly inside a
+            sequence with an exploration module, which is left out).
+        path: destination file (suggested suffix `.pt2` for torch.export, `.pt` for
+            TorchScript; `.onnx` is required for ONNX).
         obs_dim: observation length the robot will feed; must match the network's, so the
             caller states what the deployment expects.
-        format: ``"torch.export"`` (default), ``"torchscript"`` or ``"onnx"``.
+        format: `"torch.export"` (default), `"torchscript"` or `"onnx"`.
 
     Raises:
-        ValueError: unknown ``format``, ``obs_dim`` not the network's, an ONNX ``path``
-            without the ``.onnx`` suffix.
-        ImportError: ``format="onnx"`` without the ``onnx``/``onnxscript`` packages.
+        ValueError: unknown `format`, `obs_dim` not the network's, an ONNX `path`
+            without the `.onnx` suffix.
+        ImportError: `format="onnx"` without the `onnx`/`onnxscript` packages.
     """
     if format not in FORMATS:
         raise ValueError(f"unknown export format {format!r}; choose one of {FORMATS}")
@@ -206,11 +210,11 @@ class _OnnxModule:
 
 
 class ExportedActor:
-    """A loaded actor: ``actor(obs)`` with obs (obs_dim,) or (..., obs_dim) -> (..., 2).
+    """A loaded actor: `actor(obs)` with obs (obs_dim,) or (..., obs_dim) -> (..., 2).
 
     Accepts tensors or array-likes (e.g. a numpy LiDAR scan), runs in inference mode on CPU
-    and returns a float32 tensor. ``module`` is the raw torch.export graph module,
-    TorchScript module or (ONNX) a wrapper of the ONNX Runtime session, ``metadata`` the
+    and returns a float32 tensor. `module` is the raw torch.export graph module,
+    TorchScript module or (ONNX) a wrapper of the ONNX Runtime session, `metadata` the
     JSON written at export.
     """
 
@@ -237,7 +241,8 @@ class ExportedActor:
 
 
 def _read_metadata(path: Path) -> dict[str, Any]:
-    """The JSON :func:`export_actor` stored in the archive; :class:`ExportError` if absent."""
+    """The JSON [`export_actor`][flockzoo.export.export_actor] stored in the archive;
+    [`ExportError`][flockzoo.export.ExportError] if absent."""
     try:
         with zipfile.ZipFile(path) as archive:
             names = [n for n in archive.namelist() if n.endswith(f"extra/{METADATA_FILE}")]
@@ -258,7 +263,8 @@ def _read_metadata(path: Path) -> dict[str, Any]:
 
 
 def _check_metadata(path: Path, meta: Any) -> dict[str, Any]:
-    """``meta`` if it describes an export this flockzoo can load, else :class:`ExportError`."""
+    """`meta` if it describes an export this flockzoo can load, else
+    [`ExportError`][flockzoo.export.ExportError]."""
     if not isinstance(meta, dict) or meta.get("format") not in FORMATS:
         raise ExportError(f"{path}: {METADATA_FILE} names no known format: {meta!r}")
     if meta.get("flockzoo_export", 0) > EXPORT_VERSION:
@@ -270,7 +276,7 @@ def _check_metadata(path: Path, meta: Any) -> dict[str, Any]:
 
 
 def _load_onnx(path: Path) -> ExportedActor:
-    """An ``.onnx`` export run by ONNX Runtime."""
+    """An `.onnx` export run by ONNX Runtime."""
     _require(("onnxruntime",), f"loading the ONNX actor {path}")
     import onnxruntime
 
@@ -298,12 +304,13 @@ def _load_onnx(path: Path) -> ExportedActor:
 
 
 def load_exported(path: str | os.PathLike[str]) -> ExportedActor:
-    """Load a file written by :func:`export_actor` and return a callable actor.
+    """Load a file written by [`export_actor`][flockzoo.export.export_actor] and return a callable
+    actor.
 
-    torch.export and TorchScript files need only torch; an ``.onnx`` file needs
-    ``onnxruntime`` (``ImportError`` with the install command otherwise). Raises
-    ``FileNotFoundError`` for a missing file and :class:`ExportError` for a file that is not
-    a (complete) flockzoo actor export.
+    torch.export and TorchScript files need only torch; an `.onnx` file needs
+    `onnxruntime` (`ImportError` with the install command otherwise). Raises
+    `FileNotFoundError` for a missing file and [`ExportError`][flockzoo.export.ExportError] for a
+    file that is not a (complete) flockzoo actor export.
     """
     path = Path(path)
     if not path.exists():

@@ -10,26 +10,26 @@ raw = flock_v0.raw_env(n_agents=9)  # AEC, unwrapped
 ```
 
 The PettingZoo module of flockzoo, laid out like PettingZoo's own environments
-(``pettingzoo.sisl.multiwalker_v10``): ``env``, ``parallel_env`` and ``raw_env`` take the same
-arguments. ``flockzoo.parallel_env`` and ``flockzoo.env`` are the same functions. Each robot
-``robot_0`` ... ``robot_{n-1}`` is an agent; all of them act at once (``ParallelEnv``).
+(`pettingzoo.sisl.multiwalker_v10`): `env`, `parallel_env` and `raw_env` take the same
+arguments. `flockzoo.parallel_env` and `flockzoo.env` are the same functions. Each robot
+`robot_0` ... `robot_{n-1}` is an agent; all of them act at once (`ParallelEnv`).
 docs/environment.md is the long version of this card.
 
 Arguments:
     n_agents (int, 9): robots in the world.
     scenario (str | path | Scenario, "open"): registered name, GeoJSON file or Scenario.
     max_cycles (int, 1000): steps before truncation.
-    render_mode (None | "rgb_array" | "human", None): what ``render()`` returns or shows.
-    **options (Any): any :class:`flockzoo.config.FlockConfig` field, plus ``scenario_seed``,
-        ``backend``, ``device``, ``dtype``. An unknown name raises ``TypeError``; every
-        field is checked for type and range at construction (``FlockConfig.FIELD_SPECS``).
+    render_mode (None | "rgb_array" | "human", None): what `render()` returns or shows.
+    **options (Any): any [`flockzoo.config.FlockConfig`][flockzoo.config.FlockConfig] field, plus
+        `scenario_seed`, `backend`, `device`, `dtype`. An unknown name raises `TypeError`; every
+        field is checked for type and range at construction (`FlockConfig.FIELD_SPECS`).
 
-* Reset: ``reset(seed=None, options=None)``. ``seed`` is None or an int >= 0 (else
-  ``TypeError``/``ValueError`` naming ``seed``). There are no reset options
-  (``flockzoo.envs.pettingzoo.RESET_OPTIONS`` is empty): unknown keys warn that they are
+* Reset: `reset(seed=None, options=None)`. `seed` is None or an int >= 0 (else
+  `TypeError`/`ValueError` naming `seed`). There are no reset options
+  (`flockzoo.envs.pettingzoo.RESET_OPTIONS` is empty): unknown keys warn that they are
   ignored (PettingZoo's conformance test passes one, so they cannot raise).
-* Observation: ``Box(float32, (B + 4,))`` with B = ``lidar_beams`` (40 values by default),
-  local only, named slices in :class:`flockzoo.task.ObservationLayout`:
+* Observation: `Box(float32, (B + 4,))` with B = `lidar_beams` (40 values by default),
+  local only, named slices in [`flockzoo.task.ObservationLayout`][flockzoo.task.ObservationLayout]:
 
 | index [start, end) | name | meaning |
 |---|---|---|
@@ -39,26 +39,26 @@ Arguments:
 | [B+2, B+3) | `heading_error_sin` | sin(θ − φ), φ = path tangent at the nearest path point |
 | [B+3, B+4) | `heading_error_cos` | cos(θ − φ); 1 when aligned with the path |
 
-* Action: ``Box(-1, 1, (2,), float32)``: desired body-frame velocity (vx, vy) / v_max. A
+* Action: `Box(-1, 1, (2,), float32)`: desired body-frame velocity (vx, vy) / v_max. A
   dict with one action per live agent, each real numbers of shape (2,) (numpy array, list,
   tuple or tensor), finite; strings, bools, complex or object data and tensors that require
-  grad raise ``ValueError`` naming the agent, before anything changes. The AEC env checks
-  each action at that agent's own ``step``.
-* Reward: :func:`flockzoo.task.reward` (shared team reward by default), in
-  [R0 - w_v, R_max] = [60, 200] per step: ``min(R_max - w_v, R0 + alpha / (e + eps) + beta
-  mean ||a||) + w_v s`` with s the flock's velocity made good along the path (so it cannot
+  grad raise `ValueError` naming the agent, before anything changes. The AEC env checks
+  each action at that agent's own `step`.
+* Reward: [`flockzoo.task.reward`][flockzoo.task.reward] (shared team reward by default), in
+  [R0 - w_v, R_max] = [60, 200] per step: `min(R_max - w_v, R0 + alpha / (e + eps) + beta
+  mean ||a||) + w_v s` with s the flock's velocity made good along the path (so it cannot
   be won standing still), plus on the step that reaches the goal the arrival bonus
-  ``reward_goal * R_max * (max_cycles - t)`` (:func:`flockzoo.task.goal_bonus`).
+  `reward_goal * R_max * (max_cycles - t)` ([`flockzoo.task.goal_bonus`][flockzoo.task.goal_bonus]).
 * Episode end: every robot terminates when the flock centroid is in the goal region (the
-  goal absorbs the episode); truncation after ``max_cycles`` steps.
-* State: ``state()`` is the k x k x 3 grid of :func:`flockzoo.task.state_grid`.
-* Infos: each agent's info holds the flock metrics of :data:`flockzoo.batched.INFO_KEYS`,
-  from ``reset`` on.
+  goal absorbs the episode); truncation after `max_cycles` steps.
+* State: `state()` is the k x k x 3 grid of [`flockzoo.task.state_grid`][flockzoo.task.state_grid].
+* Infos: each agent's info holds the flock metrics of
+  [`flockzoo.batched.INFO_KEYS`][flockzoo.batched.INFO_KEYS], from `reset` on.
 
 Version history:
 
 * v0: first release. Before it was released the reward gained its speed term outside the
-  cap and the arrival bonus at the goal (``reward_speed``, ``reward_goal``; the earlier reward
+  cap and the arrival bonus at the goal (`reward_speed`, `reward_goal`; the earlier reward
   could be won standing still, docs/environment.md); being unreleased, that stayed v0.
 """
 
@@ -82,7 +82,7 @@ def parallel_env(
     render_mode: str | None = None,
     **options: Any,
 ) -> FlockParallelEnv:
-    """The flocking ``ParallelEnv`` (the module docstring is the env card)."""
+    """The flocking `ParallelEnv` (the module docstring is the env card)."""
     from flockzoo.envs.pettingzoo import FlockParallelEnv
 
     return FlockParallelEnv(
@@ -101,9 +101,10 @@ def raw_env(
     render_mode: str | None = None,
     **options: Any,
 ) -> FlockAECEnv:
-    """The AEC env without PettingZoo's wrappers; same arguments as :func:`parallel_env`.
+    """The AEC env without PettingZoo's wrappers; same arguments as
+    [`parallel_env`][flockzoo.flock_v0.parallel_env].
 
-    Each agent's action is checked at its own ``step`` (a bad one raises ``ValueError``
+    Each agent's action is checked at its own `step` (a bad one raises `ValueError`
     naming that agent and leaves the env usable).
     """
     from flockzoo.envs.pettingzoo import FlockAECEnv
@@ -120,9 +121,10 @@ def env(
     render_mode: str | None = None,
     **options: Any,
 ) -> OrderEnforcingWrapper:
-    """The AEC env (:func:`raw_env` in PettingZoo's ``OrderEnforcingWrapper``); same arguments.
+    """The AEC env ([`raw_env`][flockzoo.flock_v0.raw_env] in PettingZoo's `OrderEnforcingWrapper`);
+    same arguments.
 
-    Each agent's action is checked at its own ``step`` (a bad one raises ``ValueError``
+    Each agent's action is checked at its own `step` (a bad one raises `ValueError`
     naming that agent and leaves the env usable).
     """
     from pettingzoo.utils.wrappers import OrderEnforcingWrapper

@@ -1,32 +1,34 @@
 """Flocking metrics of SPEC section 6, as pure batched functions.
 
-One module serves the env ``infos``, evaluation and the benchmarks, so every number that
+One module serves the env `infos`, evaluation and the benchmarks, so every number that
 flockzoo reports about a flock is computed in exactly one place. Conventions:
 
-* Inputs are torch tensors, batch (world) dimension first: positions ``pos`` are ``(B, n, 2)``
-  in metres, headings ``theta`` and path tangent directions ``path_angle`` are ``(B, n)`` in
-  radians. Every function checks the shapes it documents and raises ``ValueError`` otherwise.
-* Outputs are per world, ``(B,)`` (or ``(B, n)`` for per-robot values), on the input's device
+* Inputs are torch tensors, batch (world) dimension first: positions `pos` are `(B, n, 2)`
+  in metres, headings `theta` and path tangent directions `path_angle` are `(B, n)` in
+  radians. Every function checks the shapes it documents and raises `ValueError` otherwise.
+* Outputs are per world, `(B,)` (or `(B, n)` for per-robot values), on the input's device
   and with the input's floating dtype. Nothing loops over robots in Python.
 * A flock of one robot is valid: its cohesion is 0, its group area 0 and its minimum
-  inter-robot distance ``+inf`` (there is no other robot).
+  inter-robot distance `+inf` (there is no other robot).
 
 Which SPEC section 6 metric lives where:
 
-============================  ============================================================
-alignment A                   :func:`alignment`, :func:`alignment_per_robot`
-polarization P                :func:`polarization`
-group area (convex hull)      :func:`group_area`
-cohesion                      :func:`cohesion` (with :func:`centroid`)
-min inter-robot distance      :func:`min_pairwise_distance`
-distance travelled            sum of :func:`step_length` over an episode
-collisions per step           counted by the simulation core (contacts are physics events)
-progress along the path       computed by the task from the path geometry
-navigation time to the goal   counted by evaluation from the episode end
-============================  ============================================================
+| metric | where |
+|---|---|
+| alignment A | [`alignment`][flockzoo.metrics.alignment] |
+| alignment per robot | [`alignment_per_robot`][flockzoo.metrics.alignment_per_robot] |
+| polarization P | [`polarization`][flockzoo.metrics.polarization] |
+| group area (convex hull) | [`group_area`][flockzoo.metrics.group_area] |
+| cohesion | [`cohesion`][flockzoo.metrics.cohesion] (and [`centroid`][flockzoo.metrics.centroid]) |
+| min inter-robot distance | [`min_pairwise_distance`][flockzoo.metrics.min_pairwise_distance] |
+| distance travelled | sum of [`step_length`][flockzoo.metrics.step_length] over an episode |
+| collisions per step | counted by the simulation core (contacts are physics events) |
+| progress along the path | computed by the task from the path geometry |
+| navigation time to the goal | counted by evaluation from the episode end |
 
-:func:`flock_metrics` bundles the five per-step flock-shape numbers into one
-:class:`FlockMetrics` dict so the env fills its ``infos`` with a single call.
+[`flock_metrics`][flockzoo.metrics.flock_metrics] bundles the five per-step flock-shape numbers into
+one [`FlockMetrics`][flockzoo.metrics.FlockMetrics] dict so the env fills its `infos` with a single
+call.
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ __all__ = [
 
 
 def _check_angles(name: str, x: Tensor) -> None:
-    """Require a floating ``(B, n)`` tensor with ``n >= 1``."""
+    """Require a floating `(B, n)` tensor with `n >= 1`."""
     if not isinstance(x, Tensor):
         raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
     if x.ndim != 2 or x.shape[1] < 1:
@@ -68,7 +70,7 @@ def _check_angles(name: str, x: Tensor) -> None:
 
 
 def _check_pos(name: str, x: Tensor) -> None:
-    """Require a floating ``(B, n, 2)`` tensor with ``n >= 1``."""
+    """Require a floating `(B, n, 2)` tensor with `n >= 1`."""
     if not isinstance(x, Tensor):
         raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
     if x.ndim != 3 or x.shape[2] != 2 or x.shape[1] < 1:
@@ -86,12 +88,12 @@ def _check_same(name_a: str, a: Tensor, name_b: str, b: Tensor) -> None:
 
 
 def _to_host(pos: Tensor) -> np.ndarray:
-    """``(B, n, 2)`` tensor -> contiguous float64 numpy copy for the compiled kernels."""
+    """`(B, n, 2)` tensor -> contiguous float64 numpy copy for the compiled kernels."""
     return np.ascontiguousarray(pos.detach().to(device="cpu", dtype=torch.float64).numpy())
 
 
 def _from_host(values: np.ndarray, like: Tensor) -> Tensor:
-    """Kernel result ``(B,)`` -> tensor on ``like``'s device with its dtype."""
+    """Kernel result `(B,)` -> tensor on `like`'s device with its dtype."""
     return torch.from_numpy(values).to(device=like.device, dtype=like.dtype)
 
 
@@ -101,18 +103,18 @@ def _from_host(values: np.ndarray, like: Tensor) -> Tensor:
 
 
 def alignment_per_robot(theta: Tensor, path_angle: Tensor) -> Tensor:
-    """Per-robot alignment ``a_i = cos(theta_i - path_angle_i)`` (SPEC sections 5 and 6).
+    """Per-robot alignment `a_i = cos(theta_i - path_angle_i)` (SPEC sections 5 and 6).
 
     It measures how well each robot heads along the navigation path: 1 when it moves along
     the path tangent at its nearest path point, 0 across it, -1 backwards. The reward's
-    ``(beta / n) * sum_i a_i`` term and the per-agent reward option use it.
+    `(beta / n) * sum_i a_i` term and the per-agent reward option use it.
 
     Args:
-        theta: ``(B, n)`` robot headings [rad].
-        path_angle: ``(B, n)`` path tangent direction at each robot's nearest path point [rad].
+        theta: `(B, n)` robot headings [rad].
+        path_angle: `(B, n)` path tangent direction at each robot's nearest path point [rad].
 
     Returns:
-        ``(B, n)`` values in ``[-1, 1]``.
+        `(B, n)` values in `[-1, 1]`.
     """
     _check_angles("theta", theta)
     _check_angles("path_angle", path_angle)
@@ -121,24 +123,24 @@ def alignment_per_robot(theta: Tensor, path_angle: Tensor) -> Tensor:
 
 
 def alignment(theta: Tensor, path_angle: Tensor) -> Tensor:
-    """Flock alignment ``A = (1/n) sum_i cos(theta_i - path_angle_i)`` (SPEC section 6).
+    """Flock alignment `A = (1/n) sum_i cos(theta_i - path_angle_i)` (SPEC section 6).
 
-    The paper's alignment with the path, reference value ``A_r = 1``: the reward's alignment
-    term grows as ``A_r - A`` shrinks. Unlike :func:`polarization`, a flock that is perfectly
-    ordered but heads the wrong way scores -1.
+    The paper's alignment with the path, reference value `A_r = 1`: the reward's alignment
+    term grows as `A_r - A` shrinks. Unlike [`polarization`][flockzoo.metrics.polarization], a flock
+    that is perfectly ordered but heads the wrong way scores -1.
 
     Args:
-        theta: ``(B, n)`` robot headings [rad].
-        path_angle: ``(B, n)`` path tangent directions [rad].
+        theta: `(B, n)` robot headings [rad].
+        path_angle: `(B, n)` path tangent directions [rad].
 
     Returns:
-        ``(B,)`` values in ``[-1, 1]``.
+        `(B,)` values in `[-1, 1]`.
     """
     return alignment_per_robot(theta, path_angle).mean(dim=1)  # (B,)
 
 
 def polarization(theta: Tensor) -> Tensor:
-    """Polarization ``P = || (1/n) sum_i (cos theta_i, sin theta_i) ||`` (SPEC section 6).
+    """Polarization `P = || (1/n) sum_i (cos theta_i, sin theta_i) ||` (SPEC section 6).
 
     The classical order parameter of collective motion (Vicsek): 1 when all robots share
     one heading, whichever it is, and close to 0 for random or opposed headings. It measures
@@ -146,10 +148,10 @@ def polarization(theta: Tensor) -> Tensor:
     (boids, Vicsek) on equal terms.
 
     Args:
-        theta: ``(B, n)`` robot headings [rad].
+        theta: `(B, n)` robot headings [rad].
 
     Returns:
-        ``(B,)`` values in ``[0, 1]``.
+        `(B,)` values in `[0, 1]`.
     """
     _check_angles("theta", theta)
     return torch.hypot(torch.cos(theta).mean(dim=1), torch.sin(theta).mean(dim=1))  # (B,)
@@ -164,10 +166,10 @@ def centroid(pos: Tensor) -> Tensor:
     """Flock centroid, the mean robot position; the episode ends when it reaches the goal.
 
     Args:
-        pos: ``(B, n, 2)`` robot positions [m].
+        pos: `(B, n, 2)` robot positions [m].
 
     Returns:
-        ``(B, 2)`` centroid [m].
+        `(B, 2)` centroid [m].
     """
     _check_pos("pos", pos)
     return pos.mean(dim=1)  # (B, 2)
@@ -180,10 +182,10 @@ def cohesion(pos: Tensor) -> Tensor:
     grows it. 0 for a single robot.
 
     Args:
-        pos: ``(B, n, 2)`` robot positions [m].
+        pos: `(B, n, 2)` robot positions [m].
 
     Returns:
-        ``(B,)`` mean distance [m].
+        `(B,)` mean distance [m].
     """
     c = centroid(pos)  # (B, 2)
     return torch.linalg.vector_norm(pos - c[:, None, :], dim=2).mean(dim=1)  # (B,)
@@ -192,19 +194,19 @@ def cohesion(pos: Tensor) -> Tensor:
 def min_pairwise_distance(pos: Tensor) -> Tensor:
     """Minimum inter-robot distance, centre to centre (SPEC section 6).
 
-    The safety margin of the flock: robots of radius ``r`` touch at ``2 r``. ``+inf`` for a
+    The safety margin of the flock: robots of radius `r` touch at `2 r`. `+inf` for a
     single robot, which has no neighbour.
 
-    CPU tensors go through a compiled float64 pair loop (about 0.5 ms at ``n = 100, B = 64``,
-    several times faster than materialising the ``(B, n, n)`` distance matrix on CPU); other
+    CPU tensors go through a compiled float64 pair loop (about 0.5 ms at `n = 100, B = 64`,
+    several times faster than materialising the `(B, n, n)` distance matrix on CPU); other
     devices use the broadcast distance matrix in torch. Both give the exact pair distance.
     It is not differentiable on CPU.
 
     Args:
-        pos: ``(B, n, 2)`` robot positions [m].
+        pos: `(B, n, 2)` robot positions [m].
 
     Returns:
-        ``(B,)`` distance [m].
+        `(B,)` distance [m].
     """
     _check_pos("pos", pos)
     if pos.device.type != "cpu":
@@ -213,7 +215,8 @@ def min_pairwise_distance(pos: Tensor) -> Tensor:
 
 
 def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
-    """Device-agnostic :func:`min_pairwise_distance`: ``(B, n, 2)`` -> ``(B,)``."""
+    """Device-agnostic [`min_pairwise_distance`][flockzoo.metrics.min_pairwise_distance]:
+    `(B, n, 2)` -> `(B,)`."""
     dx = pos[:, :, None, 0] - pos[:, None, :, 0]  # (B, n, n)
     dy = pos[:, :, None, 1] - pos[:, None, :, 1]  # (B, n, n)
     d2 = torch.addcmul(dx * dx, dy, dy)  # (B, n, n)
@@ -223,7 +226,7 @@ def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
 
 @numba.njit(cache=True, nogil=True)
 def _min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """Closest centre distance per world. ``pts``: float64 ``(B, n, 2)`` -> ``(B,)``."""
+    """Closest centre distance per world. `pts`: float64 `(B, n, 2)` -> `(B,)`."""
     n_worlds, n = pts.shape[0], pts.shape[1]
     out = np.empty(n_worlds)
     for b in range(n_worlds):
@@ -246,11 +249,11 @@ def step_length(prev_pos: Tensor, pos: Tensor) -> Tensor:
     "distance travelled".
 
     Args:
-        prev_pos: ``(B, n, 2)`` positions before the step [m].
-        pos: ``(B, n, 2)`` positions after the step [m].
+        prev_pos: `(B, n, 2)` positions before the step [m].
+        pos: `(B, n, 2)` positions after the step [m].
 
     Returns:
-        ``(B, n)`` step lengths [m].
+        `(B, n)` step lengths [m].
     """
     _check_pos("prev_pos", prev_pos)
     _check_pos("pos", pos)
@@ -265,7 +268,7 @@ def step_length(prev_pos: Tensor, pos: Tensor) -> Tensor:
 
 @numba.njit(cache=True, nogil=True)
 def _hull_areas(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """Convex hull area of each world. ``pts``: float64 ``(B, n, 2)`` -> ``(B,)``.
+    """Convex hull area of each world. `pts`: float64 `(B, n, 2)` -> `(B,)`.
 
     Andrew's monotone chain: sort by (x, y), build the lower and upper chains keeping only
     left turns, then the shoelace formula over the hull. Collinear or fewer than 3 points
@@ -320,14 +323,14 @@ def group_area(pos: Tensor) -> Tensor:
     coincident) have area 0. Robot bodies are not included (centres only).
 
     The hull is a compiled monotone-chain kernel over float64 numpy, so a CUDA input is
-    copied to the host (one ``B x n x 2`` transfer) and the result copied back. It is not
+    copied to the host (one `B x n x 2` transfer) and the result copied back. It is not
     differentiable.
 
     Args:
-        pos: ``(B, n, 2)`` robot positions [m].
+        pos: `(B, n, 2)` robot positions [m].
 
     Returns:
-        ``(B,)`` area [m^2].
+        `(B,)` area [m^2].
     """
     _check_pos("pos", pos)
     return _from_host(_hull_areas(_to_host(pos)), pos)  # (B,)
@@ -339,7 +342,7 @@ def group_area(pos: Tensor) -> Tensor:
 
 
 class FlockMetrics(TypedDict):
-    """Per-world flock metrics of one step, each a ``(B,)`` tensor (SPEC section 6)."""
+    """Per-world flock metrics of one step, each a `(B,)` tensor (SPEC section 6)."""
 
     alignment: Tensor
     """Alignment A with the path, in [-1, 1]."""
@@ -354,15 +357,15 @@ class FlockMetrics(TypedDict):
 
 
 def flock_metrics(pos: Tensor, theta: Tensor, path_angle: Tensor) -> FlockMetrics:
-    """All per-step flock-shape metrics of SPEC section 6 in one call, for env ``infos``.
+    """All per-step flock-shape metrics of SPEC section 6 in one call, for env `infos`.
 
     Args:
-        pos: ``(B, n, 2)`` robot positions [m].
-        theta: ``(B, n)`` robot headings [rad].
-        path_angle: ``(B, n)`` path tangent direction at each robot's nearest path point [rad].
+        pos: `(B, n, 2)` robot positions [m].
+        theta: `(B, n)` robot headings [rad].
+        path_angle: `(B, n)` path tangent direction at each robot's nearest path point [rad].
 
     Returns:
-        A :class:`FlockMetrics` dict of ``(B,)`` tensors.
+        A [`FlockMetrics`][flockzoo.metrics.FlockMetrics] dict of `(B,)` tensors.
     """
     _check_pos("pos", pos)
     _check_angles("theta", theta)

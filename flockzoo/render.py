@@ -1,9 +1,10 @@
 """Frames, windows and videos of one flockzoo world.
 
-``render_frame`` draws a scenario and its robots into an RGB ``uint8`` array with PIL's
-``ImageDraw`` (about a millisecond per frame at n = 100, fast enough to record every step);
-it backs ``render_mode="rgb_array"``. :class:`HumanViewer` shows such frames in a matplotlib
-window for ``render_mode="human"``. :func:`save_gif` and :func:`save_mp4` write episodes.
+`render_frame` draws a scenario and its robots into an RGB `uint8` array with PIL's
+`ImageDraw` (about a millisecond per frame at n = 100, fast enough to record every step);
+it backs `render_mode="rgb_array"`. [`HumanViewer`][flockzoo.render.HumanViewer] shows such frames
+in a matplotlib window for `render_mode="human"`. [`save_gif`][flockzoo.render.save_gif] and
+[`save_mp4`][flockzoo.render.save_mp4] write episodes.
 
 What a frame shows (world y axis up, as in the world):
 
@@ -14,12 +15,12 @@ What a frame shows (world y axis up, as in the world):
   pi = cyan, 3 pi/2 = violet), so an aligned flock is one colour, with a dark heading tick
   from the centre to the rim; optional LiDAR beams as thin red lines and optional trails.
 
-Pillow and matplotlib are optional (``pip install "flockzoo[render]"``) and imported only
-inside the functions that need them, so ``import flockzoo.render`` works headless.
+Pillow and matplotlib are optional (`pip install "flockzoo[render]"`) and imported only
+inside the functions that need them, so `import flockzoo.render` works headless.
 
-The scenario is used by duck typing: any object with ``arena`` (shapely Polygon),
-``obstacles`` (sequence of Polygons), ``path`` (LineString), ``spawn_region`` (Polygon),
-``goal_radius`` (float), ``goal`` (array ``(2,)``) and ``bounds`` (minx, miny, maxx, maxy).
+The scenario is used by duck typing: any object with `arena` (shapely Polygon),
+`obstacles` (sequence of Polygons), `path` (LineString), `spawn_region` (Polygon),
+`goal_radius` (float), `goal` (array `(2,)`) and `bounds` (minx, miny, maxx, maxy).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ __all__ = [
 _INSTALL_HINT = 'pip install "flockzoo[render]"'
 
 _NON_INTERACTIVE_BACKENDS = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
-"""matplotlib's built-in backends that draw no window (``agg`` is its fallback without a
+"""matplotlib's built-in backends that draw no window (`agg` is its fallback without a
 display)."""
 
 MARGIN = 0.03
@@ -67,7 +68,8 @@ _MIN_ROBOT_PX = 2.0
 
 
 class RenderableScenario(Protocol):
-    """What :func:`render_frame` reads from a scenario (``flockzoo.geometry.Scenario`` fits)."""
+    """What [`render_frame`][flockzoo.render.render_frame] reads from a scenario
+    (`flockzoo.geometry.Scenario` fits)."""
 
     @property
     def arena(self) -> Any: ...  # shapely Polygon
@@ -86,7 +88,7 @@ class RenderableScenario(Protocol):
 
 
 def _require_pil() -> tuple[Any, Any]:
-    """Import Pillow's ``Image`` and ``ImageDraw`` or fail with the install hint."""
+    """Import Pillow's `Image` and `ImageDraw` or fail with the install hint."""
     try:
         from PIL import Image, ImageDraw
     except ImportError as err:  # pragma: no cover - depends on the environment
@@ -110,7 +112,7 @@ class _Viewport:
         self.height = max(1, round((maxy - miny + 2 * pad) * self.scale))
 
     def to_pixel(self, xy: np.ndarray) -> np.ndarray:
-        """``(..., 2)`` world points -> ``(..., 2)`` float pixel coordinates (column, row)."""
+        """`(..., 2)` world points -> `(..., 2)` float pixel coordinates (column, row)."""
         xy = np.asarray(xy, dtype=np.float64)
         col = (xy[..., 0] - self.x0) * self.scale
         row = (self.y1 - xy[..., 1]) * self.scale
@@ -121,10 +123,10 @@ def heading_colors(theta: np.ndarray) -> np.ndarray:
     """Robot colours by heading: hue = theta / (2 pi) on the HSV circle.
 
     Args:
-        theta: ``(n,)`` headings [rad].
+        theta: `(n,)` headings [rad].
 
     Returns:
-        ``(n, 3)`` ``uint8`` RGB colours.
+        `(n, 3)` `uint8` RGB colours.
     """
     h = np.mod(np.asarray(theta, dtype=np.float64), 2 * np.pi) / (2 * np.pi) * 6.0  # (n,)
     s, v = 0.85, 0.92
@@ -149,7 +151,7 @@ def heading_colors(theta: np.ndarray) -> np.ndarray:
 
 
 def _rings(geom: Any) -> Iterable[tuple[np.ndarray, list[np.ndarray]]]:
-    """(exterior, holes) coordinate arrays of each polygon in ``geom`` (Polygon or Multi)."""
+    """(exterior, holes) coordinate arrays of each polygon in `geom` (Polygon or Multi)."""
     if geom is None or geom.is_empty:
         return
     for poly in getattr(geom, "geoms", (geom,)):
@@ -160,7 +162,7 @@ def _rings(geom: Any) -> Iterable[tuple[np.ndarray, list[np.ndarray]]]:
 
 
 def _lines(geom: Any) -> Iterable[np.ndarray]:
-    """Coordinate arrays of each line in ``geom`` (LineString or MultiLineString)."""
+    """Coordinate arrays of each line in `geom` (LineString or MultiLineString)."""
     if geom is None or geom.is_empty:
         return
     for line in getattr(geom, "geoms", (geom,)):
@@ -168,7 +170,7 @@ def _lines(geom: Any) -> Iterable[np.ndarray]:
 
 
 def _flat(px: np.ndarray) -> list[float]:
-    """``(k, 2)`` pixel coordinates -> the flat ``[x0, y0, x1, y1, ...]`` list PIL wants."""
+    """`(k, 2)` pixel coordinates -> the flat `[x0, y0, x1, y1, ...]` list PIL wants."""
     return px.reshape(-1).tolist()
 
 
@@ -207,17 +209,18 @@ def render_frame(
     """Draw one world: arena, obstacles, path, spawn and goal regions, robots.
 
     Args:
-        scenario: the world's geometry (see :class:`RenderableScenario`).
-        poses: ``(n, 3)`` robot poses ``[x, y, theta]`` [m, m, rad].
+        scenario: the world's geometry (see
+            [`RenderableScenario`][flockzoo.render.RenderableScenario]).
+        poses: `(n, 3)` robot poses `[x, y, theta]` [m, m, rad].
         robot_radius: body radius [m]; robots are drawn at least 2 px in radius.
-        lidar: optional ``(n, beams)`` ranges [m]; beam ``k`` points at
-            ``theta + 2 pi k / beams`` (beam 0 along the heading, counter-clockwise).
+        lidar: optional `(n, beams)` ranges [m]; beam `k` points at
+            `theta + 2 pi k / beams` (beam 0 along the heading, counter-clockwise).
         size: length in pixels of the image's longest side; the other side follows the
-            aspect ratio of ``scenario.bounds`` (plus a :data:`MARGIN` border).
-        trail: optional ``(T, n, 2)`` past positions [m], drawn as one line per robot.
+            aspect ratio of `scenario.bounds` (plus a [`MARGIN`][flockzoo.render.MARGIN] border).
+        trail: optional `(T, n, 2)` past positions [m], drawn as one line per robot.
 
     Returns:
-        ``(H, W, 3)`` ``uint8`` RGB image with ``max(H, W) == size``; image up is world +y.
+        `(H, W, 3)` `uint8` RGB image with `max(H, W) == size`; image up is world +y.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3:
@@ -279,15 +282,16 @@ def render_frame(
 
 
 class HumanViewer:
-    """A matplotlib window showing frames as they come (``render_mode="human"``).
+    """A matplotlib window showing frames as they come (`render_mode="human"`).
 
-    The first :meth:`show` opens the window (interactive mode) and creates one image artist;
-    later calls only swap its pixels, so showing a frame costs a redraw, not a new plot.
-    Closing the window by hand is fine: the next :meth:`show` opens a new one.
+    The first [`show`][flockzoo.render.HumanViewer.show] opens the window (interactive mode) and
+    creates one image artist; later calls only swap its pixels, so showing a frame costs a redraw,
+    not a new plot. Closing the window by hand is fine: the next
+    [`show`][flockzoo.render.HumanViewer.show] opens a new one.
 
-    Without a display matplotlib falls back to a non-interactive backend (``agg``) and no
-    window can appear; the first :meth:`show` then warns once (``UserWarning``) and points to
-    ``render_mode="rgb_array"``, which returns the frames instead.
+    Without a display matplotlib falls back to a non-interactive backend (`agg`) and no
+    window can appear; the first [`show`][flockzoo.render.HumanViewer.show] then warns once
+    (`UserWarning`) and points to `render_mode="rgb_array"`, which returns the frames instead.
     """
 
     def __init__(self, title: str = "flockzoo", pause: float = 1e-3) -> None:
@@ -337,7 +341,7 @@ class HumanViewer:
         return self._fig is not None and self._plt.fignum_exists(self._fig.number)
 
     def show(self, frame: np.ndarray) -> None:
-        """Display an ``(H, W, 3)`` ``uint8`` frame, reusing the window and image artist."""
+        """Display an `(H, W, 3)` `uint8` frame, reusing the window and image artist."""
         frame = np.asarray(frame)
         if frame.ndim != 3 or frame.shape[2] != 3:
             raise ValueError(f"frame must have shape (H, W, 3), got {frame.shape}")
@@ -371,7 +375,7 @@ class HumanViewer:
 
 
 def _check_frames(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
-    """Validate a non-empty sequence of equal-shape ``(H, W, 3)`` ``uint8`` frames."""
+    """Validate a non-empty sequence of equal-shape `(H, W, 3)` `uint8` frames."""
     out = [np.asarray(f) for f in frames]
     if not out:
         raise ValueError("no frames to save")
@@ -391,8 +395,8 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> P
     fewer frames than given while playing for the same total time.
 
     Args:
-        frames: ``(H, W, 3)`` ``uint8`` frames, all the same shape (e.g. from
-            :func:`render_frame`).
+        frames: `(H, W, 3)` `uint8` frames, all the same shape (e.g. from
+            [`render_frame`][flockzoo.render.render_frame]).
         path: output file; parent folders are created.
         fps: frames per second (GIF delays are whole hundredths of a second).
 
@@ -425,7 +429,7 @@ def save_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> P
     needs even sizes).
 
     Args:
-        frames: ``(H, W, 3)`` ``uint8`` frames, all the same shape.
+        frames: `(H, W, 3)` `uint8` frames, all the same shape.
         path: output file; parent folders are created.
         fps: frames per second.
 

@@ -1,19 +1,25 @@
 """One typed spec per job: what a command line, a library call and a Ray task all take.
 
 Each spec is a frozen dataclass whose field docstrings are the command line's help text
-(plain text: ``flockzoo sweep --help`` prints them as they are). The CLI (:mod:`flockzoo.cli`)
+(plain text: `flockzoo sweep --help` prints them as they are). The CLI (`flockzoo.cli`)
 is generated from them with tyro; the library runs them:
 
-* :class:`SweepSpec` -> :func:`flockzoo.evaluation.run_sweep` (``flockzoo sweep``);
-* :class:`TuneSpec` -> :func:`flockzoo.evaluation.run_tuning` (``flockzoo tune``);
-* :class:`EvalSpec` -> :func:`flockzoo.evaluation.run_evaluation` (``flockzoo evaluate``);
-* :class:`RenderSpec` -> :func:`flockzoo.evaluation.run_render` (``flockzoo render``);
-* :class:`flockzoo.training.TrainConfig` -> :func:`flockzoo.training.train` (``flockzoo train``).
+* [`SweepSpec`][flockzoo.specs.SweepSpec] ->
+  [`flockzoo.evaluation.run_sweep`][flockzoo.evaluation.run_sweep] (`flockzoo sweep`);
+* [`TuneSpec`][flockzoo.specs.TuneSpec] ->
+  [`flockzoo.evaluation.run_tuning`][flockzoo.evaluation.run_tuning] (`flockzoo tune`);
+* [`EvalSpec`][flockzoo.specs.EvalSpec] ->
+  [`flockzoo.evaluation.run_evaluation`][flockzoo.evaluation.run_evaluation] (`flockzoo evaluate`);
+* [`RenderSpec`][flockzoo.specs.RenderSpec] ->
+  [`flockzoo.evaluation.run_render`][flockzoo.evaluation.run_render] (`flockzoo render`);
+* [`flockzoo.training.TrainConfig`][flockzoo.training.TrainConfig] ->
+  [`flockzoo.training.train`][flockzoo.training.train] (`flockzoo train`).
 
-The option types below (:data:`EnvOptions`, :data:`Checkpoints`, ...) carry how a field is
-spelled on the command line (``--env-option KEY=VALUE``, repeatable); to Python they are plain
-dicts and tuples. :func:`spec_from_dict` builds a spec from a JSON or YAML mapping (what
-``--config FILE`` reads). This module imports nothing of flockzoo, so every layer can import it.
+The option types below ([`EnvOptions`][flockzoo.specs.EnvOptions],
+[`Checkpoints`][flockzoo.specs.Checkpoints], ...) carry how a field is spelled on the command line
+(`--env-option KEY=VALUE`, repeatable); to Python they are plain dicts and tuples.
+[`spec_from_dict`][flockzoo.specs.spec_from_dict] builds a spec from a JSON or YAML mapping (what
+`--config FILE` reads). This module imports nothing of flockzoo, so every layer can import it.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ Case = tuple[str, int]
 
 
 def parse_option(text: str, flag: str = "--env-option") -> tuple[str, Any]:
-    """``KEY=VALUE`` -> (key, value), VALUE parsed as JSON where it is JSON, else a string."""
+    """`KEY=VALUE` -> (key, value), VALUE parsed as JSON where it is JSON, else a string."""
     key, sep, value = text.partition("=")
     if not sep or not key:
         raise ValueError(f"{flag} expects KEY=VALUE, got {text!r}")
@@ -48,7 +54,7 @@ def parse_option(text: str, flag: str = "--env-option") -> tuple[str, Any]:
 
 
 def parse_checkpoint(text: str) -> tuple[str, str]:
-    """``LABEL=RUN_DIR`` -> (label, run folder)."""
+    """`LABEL=RUN_DIR` -> (label, run folder)."""
     label, sep, path = text.partition("=")
     if not sep or not label or not path:
         raise ValueError(f"--checkpoint expects LABEL=RUN_DIR, got {text!r}")
@@ -56,7 +62,7 @@ def parse_checkpoint(text: str) -> tuple[str, str]:
 
 
 def parse_policy_option(text: str) -> tuple[str, str, Any]:
-    """``POLICY.FIELD=VALUE`` -> (policy, field, value)."""
+    """`POLICY.FIELD=VALUE` -> (policy, field, value)."""
     name, value = parse_option(text, "--policy-option")
     policy, dot, name_of_field = name.partition(".")
     if not dot or not policy or not name_of_field:
@@ -68,7 +74,7 @@ def parse_policy_option(text: str) -> tuple[str, str, Any]:
 
 
 def parse_range(text: str) -> tuple[str, tuple[float, float]]:
-    """``FIELD=LOW,HIGH`` -> (field, (low, high))."""
+    """`FIELD=LOW,HIGH` -> (field, (low, high))."""
     name, sep, bounds = text.partition("=")
     low, comma, high = bounds.partition(",")
     try:
@@ -82,7 +88,7 @@ def parse_range(text: str) -> tuple[str, tuple[float, float]]:
 
 
 def parse_case(text: str) -> Case:
-    """``SCENARIO:N`` (e.g. ``open:100``) -> (scenario, n); also an argparse ``type``."""
+    """`SCENARIO:N` (e.g. `open:100`) -> (scenario, n); also an argparse `type`."""
     scenario, sep, n = text.rpartition(":")
     if not sep or not scenario or not n.isdigit():
         raise ValueError(f"expected SCENARIO:N (e.g. open:100), got {text!r}")
@@ -92,8 +98,8 @@ def parse_case(text: str) -> Case:
 def _repeated(
     metavar: str, parse, to_text, merge, kind
 ) -> tyro.constructors.PrimitiveConstructorSpec:
-    """A repeatable flag, one ``metavar`` token each. tyro merges the values of a dict field
-    (``merge`` builds a one-entry dict) and appends those of a tuple field (``merge`` is None:
+    """A repeatable flag, one `metavar` token each. tyro merges the values of a dict field
+    (`merge` builds a one-entry dict) and appends those of a tuple field (`merge` is None:
     the item itself)."""
 
     def from_tokens(tokens: list[str]) -> Any:
@@ -123,7 +129,7 @@ EnvOptions = Annotated[
               dict, dict),
     tyro.conf.arg(name="env-option"),
 ]  # fmt: skip
-"""FlockConfig fields (and scenario_seed, backend, device, dtype): ``--env-option KEY=VALUE``,
+"""FlockConfig fields (and scenario_seed, backend, device, dtype): `--env-option KEY=VALUE`,
 repeatable, VALUE read as JSON."""
 
 Checkpoints = Annotated[
@@ -132,7 +138,7 @@ Checkpoints = Annotated[
               dict, dict),
     tyro.conf.arg(name="checkpoint"),
 ]  # fmt: skip
-"""Trained actors by label: ``--checkpoint LABEL=RUN_DIR``, repeatable."""
+"""Trained actors by label: `--checkpoint LABEL=RUN_DIR`, repeatable."""
 
 PolicyOptions = Annotated[
     dict[str, dict[str, Any]],
@@ -141,7 +147,7 @@ PolicyOptions = Annotated[
               _nested, dict),
     tyro.conf.arg(name="policy-option"),
 ]  # fmt: skip
-"""Controller parameters by policy: ``--policy-option boids.cohesion_weight=0.8``."""
+"""Controller parameters by policy: `--policy-option boids.cohesion_weight=0.8`."""
 
 Ranges = Annotated[
     dict[str, tuple[float, float]],
@@ -149,7 +155,7 @@ Ranges = Annotated[
               lambda d: [f"{k}={lo},{hi}" for k, (lo, hi) in d.items()], dict, dict),
     tyro.conf.arg(name="range"),
 ]  # fmt: skip
-"""Search ranges by BoidsParams field: ``--range cohesion_weight=0,2``."""
+"""Search ranges by BoidsParams field: `--range cohesion_weight=0,2`."""
 
 Cases = Annotated[
     tuple[Case, ...],
@@ -157,7 +163,7 @@ Cases = Annotated[
               None, tuple),
     tyro.conf.arg(name="case"),
 ]  # fmt: skip
-"""Extra (scenario, n) cases: ``--case open:100``, repeatable."""
+"""Extra (scenario, n) cases: `--case open:100`, repeatable."""
 
 
 def _positive(spec: object, *names: str) -> None:
@@ -388,7 +394,7 @@ Spec = TypeVar("Spec")
 
 def spec_from_dict(cls: type[Spec], data: Mapping[str, Any], source: str = "config") -> Spec:
     """A spec from a JSON/YAML mapping: lists become tuples where the field is a tuple, an
-    unknown key is a ValueError naming ``source``. A mapping with a "spec" entry (the
+    unknown key is a ValueError naming `source`. A mapping with a "spec" entry (the
     sweep.json / tune.json a run writes) is read from that entry."""
     if not isinstance(data, Mapping):
         raise ValueError(f"{source}: expected a mapping of {cls.__name__} fields, got "
@@ -422,7 +428,8 @@ def _coerce(hint: Any, value: Any) -> Any:
 
 
 def load_spec(cls: type[Spec], path: str) -> Spec:
-    """:func:`spec_from_dict` of a JSON or YAML file (.yaml / .yml read with PyYAML)."""
+    """[`spec_from_dict`][flockzoo.specs.spec_from_dict] of a JSON or YAML file (.yaml / .yml read
+    with PyYAML)."""
     from pathlib import Path
 
     file = Path(path)

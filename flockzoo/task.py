@@ -1,26 +1,26 @@
 """The flocking task on top of the physics: observation, reward, goal test, state grid.
 
 Everything here is batched (B worlds first) torch and device-agnostic. Nothing here knows of
-PettingZoo or TorchRL; the adapters in :mod:`flockzoo.envs` only reshape what it returns.
+PettingZoo or TorchRL; the adapters in `flockzoo.envs` only reshape what it returns.
 
-Observation of one robot (float32, ``obs_dim = beams + 4``), see :class:`ObservationLayout`:
+Observation of one robot (float32, `obs_dim = beams + 4`), see
+[`ObservationLayout`][flockzoo.task.ObservationLayout]:
 
-==================  =======================  ==================================================
-index [start, end)  name                     meaning
-==================  =======================  ==================================================
-[0, beams)          ``lidar``                ranges / range_max, in [range_min/range_max, 1];
-                                             beam 0 along the heading, counter-clockwise
-[beams, beams+1)    ``speed``                linear speed / v_max, in [0, 1]
-[beams+1, beams+2)  ``turn_rate``            angular speed / w_max, in [-1, 1]
-[beams+2, beams+3)  ``heading_error_sin``    sin(theta - phi), phi = path tangent direction
-                                             at the robot's nearest path point
-[beams+3, beams+4)  ``heading_error_cos``    cos(theta - phi); 1 when aligned with the path
-==================  =======================  ==================================================
+| index [start, end) | name | meaning |
+|---|---|---|
+| [0, beams) | `lidar` | ranges / range_max, in [range_min/range_max, 1] |
+| [beams, beams+1) | `speed` | linear speed / v_max, in [0, 1] |
+| [beams+1, beams+2) | `turn_rate` | angular speed / w_max, in [-1, 1] |
+| [beams+2, beams+3) | `heading_error_sin` | sin(theta - phi) |
+| [beams+3, beams+4) | `heading_error_cos` | cos(theta - phi); 1 when aligned with the path |
+
+LiDAR beam 0 points along the heading, the others follow counter-clockwise; phi is the
+direction of the path tangent at the robot's nearest path point.
 
 Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text, made so that it
 cannot be won standing still; docs/environment.md has the derivation and the audit):
-``A = mean_i cos(theta_i - phi_i)``, ``e = A_r - A`` with ``A_r = 1``, the flock's velocity
-made good along the path ``s = mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1)`` (v_i
+`A = mean_i cos(theta_i - phi_i)`, `e = A_r - A` with `A_r = 1`, the flock's velocity
+made good along the path `s = mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1)` (v_i
 the linear speed driven this step), and
 
     R = min(R_max - w_v, R0 + alpha / (e + eps) + beta * mean_i ||a_i||) + w_v * s
@@ -28,10 +28,10 @@ the linear speed driven this step), and
 so R lies in [R0 - w_v, R_max]: the alignment term can reach only R_max - w_v (160 by
 default), and only a flock that also moves along the path at v_max earns R_max (200). On the
 step the flock reaches the goal every robot's reward adds the arrival bonus
-``reward_goal * R_max * (max_cycles - t)`` (t the steps taken): the episode's undiscounted
-return is as if the flock had earned R_max in every step it saved. ``reward_progress`` and
-``reward_contact`` (off by default) add their terms after the cap. With ``per_agent_reward``
-robot i gets the same formula with its own ``e_i = 1 - a_i``, ``||a_i||`` and ``s_i``.
+`reward_goal * R_max * (max_cycles - t)` (t the steps taken): the episode's undiscounted
+return is as if the flock had earned R_max in every step it saved. `reward_progress` and
+`reward_contact` (off by default) add their terms after the cap. With `per_agent_reward`
+robot i gets the same formula with its own `e_i = 1 - a_i`, `||a_i||` and `s_i`.
 """
 
 from __future__ import annotations
@@ -110,7 +110,8 @@ def observe(
 ) -> torch.Tensor:
     """Assemble (B, n, obs_dim) float32 observations (module docstring has the layout).
 
-    lidar (B, n, beams) [m] (after :func:`sensor_noise`); v, omega, heading_error (B, n).
+    lidar (B, n, beams) [m] (after [`sensor_noise`][flockzoo.task.sensor_noise]); v, omega,
+    heading_error (B, n).
     """
     ranges = lidar.clamp(config.lidar_range_min, config.lidar_range_max) / config.lidar_range_max
     own = torch.stack(
@@ -140,8 +141,8 @@ def reward(
     config: FlockConfig,
 ) -> torch.Tensor:
     """(B, n) reward before the arrival bonus from per-robot alignment a_i (B, n), actions
-    (B, n, 2) and velocity made good along the path s_i (B, n) (:func:`speed_along_path`);
-    module docstring."""
+    (B, n, 2) and velocity made good along the path s_i (B, n)
+    ([`speed_along_path`][flockzoo.task.speed_along_path]); module docstring."""
     magnitude = action.norm(dim=-1)  # (B, n)
     if config.per_agent_reward:
         error = 1.0 - alignment_per_robot
@@ -157,7 +158,7 @@ def reward(
 
 
 def goal_bonus(at_goal: torch.Tensor, steps: torch.Tensor, config: FlockConfig) -> torch.Tensor:
-    """(B,) arrival bonus: ``reward_goal * R_max * (max_cycles - t)`` where the flock reached
+    """(B,) arrival bonus: `reward_goal * R_max * (max_cycles - t)` where the flock reached
     the goal this step (at_goal (B,) bool, t = steps (B,) taken), else 0."""
     left = (config.max_cycles - steps).clamp(min=0).to(torch.float64)
     bonus = config.reward_goal * config.reward_max * left
@@ -183,7 +184,7 @@ def state_grid(
 
     Channel 0 = (x - minx) / (maxx - minx), channel 1 = (y - miny) / (maxy - miny), both in
     [0, 1]; channel 2 = theta / pi in [-1, 1); robot i sits at row i // k, column i % k.
-    Cells without a robot hold ``EMPTY_CELL`` (-1) in every channel; the optional channel 3 is
+    Cells without a robot hold `EMPTY_CELL` (-1) in every channel; the optional channel 3 is
     1 where a robot sits and 0 elsewhere.
     """
     n_worlds, n = theta.shape

@@ -22,7 +22,7 @@ def test_every_help_exits_0_in_plain_text(command, capsys):
     out, err = capsys.readouterr()
     text = out + err
     assert "usage: flockzoo" in text and "Traceback" not in text
-    for markup in (":class:", ":func:", ":mod:", ":data:", "``"):
+    for markup in (":class:", ":func:", ":mod:", ":data:", "``", "`]["):
         assert markup not in text, (command, markup)
 
 

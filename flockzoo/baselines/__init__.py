@@ -4,30 +4,29 @@ Each controller maps observations (..., obs_dim) to actions (..., 2) in [-1, 1],
 torch, one robot (D,) or stacked (n, D) or batched (B, n, D), so the same function drives the
 PettingZoo env (one robot at a time or stacked) and the batched core, with identical actions.
 
-==========  =========================================  =====================
-name        controller                                 parameters
-==========  =========================================  =====================
-``zero``    wild motion alone, action 0 (no learning)  none
-``align``   face the path tangent and stop             ``speed``
-``path``    full speed along the path tangent          ``gain``
-``random``  uniform random actions, seeded             ``scale``
-``boids``   Reynolds boids from LiDAR + path term      :class:`BoidsParams`
-``vicsek``  Vicsek heading rule with noise, seeded     :class:`VicsekParams`
-==========  =========================================  =====================
+| name | controller | parameters |
+|---|---|---|
+| `zero` | wild motion alone, action 0 (no learning) | none |
+| `align` | face the path tangent and stop | `speed` |
+| `path` | full speed along the path tangent | `gain` |
+| `random` | uniform random actions, seeded | `scale` |
+| `boids` | Reynolds boids (LiDAR) + path term | [`BoidsParams`][flockzoo.baselines.BoidsParams] |
+| `vicsek` | Vicsek headings + seeded noise | [`VicsekParams`][flockzoo.baselines.VicsekParams] |
 
-``zero``, ``align``, ``path`` and ``random`` live in :mod:`.simple`.
+`zero`, `align`, `path` and `random` live in `flockzoo.baselines.simple`.
 
 What a robot can and cannot sense, and how neighbours are inferred from the scan, is in
-:mod:`flockzoo.baselines.perception`.
+[`flockzoo.baselines.perception`][flockzoo.baselines.perception].
 
 Two ways in:
 
-* the plain functions, ``boids(obs, sensing, params)`` etc.; :data:`POLICIES` holds the
-  deterministic ones under the ``fn(obs, layout)`` signature;
-* :func:`make_policy` ``(name, sensing, seed, **params)`` -> a :class:`ScriptedPolicy`
-  ``policy(obs, state=None) -> action`` for :func:`flockzoo.evaluation.evaluate`, with its
-  own seeded generator; :func:`policy_factory` wraps that as the ``factory(config, seed)``
-  that :func:`flockzoo.evaluation.sweep` builds once per seed.
+* the plain functions, `boids(obs, sensing, params)` etc.; [`POLICIES`][flockzoo.baselines.POLICIES]
+  holds the deterministic ones under the `fn(obs, layout)` signature;
+* [`make_policy`][flockzoo.baselines.make_policy] `(name, sensing, seed, **params)` -> a
+  [`ScriptedPolicy`][flockzoo.baselines.ScriptedPolicy] `policy(obs, state=None) -> action` for
+  [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate], with its own seeded generator;
+  [`policy_factory`][flockzoo.baselines.policy_factory] wraps that as the `factory(config, seed)`
+  that [`flockzoo.evaluation.sweep`][flockzoo.evaluation.sweep] builds once per seed.
 """
 
 from __future__ import annotations
@@ -51,10 +50,10 @@ POLICIES: dict[str, Callable[..., Array]] = {
     "path": path_follower,
     "boids": boids,
 }
-"""Deterministic controllers as ``fn(obs, layout) -> action`` (defaults for every parameter)."""
+"""Deterministic controllers as `fn(obs, layout) -> action` (defaults for every parameter)."""
 
 NAMES = ("boids", "vicsek", "zero", "random", "path", "align")
-"""Every name :func:`make_policy` knows."""
+"""Every name [`make_policy`][flockzoo.baselines.make_policy] knows."""
 
 _PARAMS: dict[str, type] = {"boids": BoidsParams, "vicsek": VicsekParams}
 _PLAIN_PARAMS: dict[str, dict[str, float]] = {
@@ -68,7 +67,7 @@ _PLAIN_PARAMS: dict[str, dict[str, float]] = {
 class ScriptedPolicy:
     """A controller bound to its sensor facts, parameters and generator.
 
-    ``policy(obs, state=None) -> action``: the evaluation signature; ``state`` is ignored
+    `policy(obs, state=None) -> action`: the evaluation signature; `state` is ignored
     because a scripted robot acts on its own observation only.
     """
 
@@ -95,16 +94,18 @@ class ScriptedPolicy:
 def make_policy(
     name: str, sensing: SensingLike = None, seed: int = 0, **params: Any
 ) -> ScriptedPolicy:
-    """Build the scripted controller ``name`` (one of :data:`NAMES`).
+    """Build the scripted controller `name` (one of [`NAMES`][flockzoo.baselines.NAMES]).
 
     Args:
         name: controller name.
-        sensing: the env's :class:`~flockzoo.config.FlockConfig` (best), a :class:`Sensing`,
-            or an :class:`~flockzoo.task.ObservationLayout` (beam count only, default ranges).
-        seed: seeds the controller's own torch generator (``random``, ``vicsek``).
-        **params: fields of :class:`BoidsParams` / :class:`VicsekParams`, ``gain`` for
-            ``path``, ``scale`` for ``random``, ``speed`` for ``align``. An unknown name is a
-            ``TypeError``.
+        sensing: the env's [`FlockConfig`][flockzoo.config.FlockConfig] (best), a
+            [`Sensing`][flockzoo.baselines.Sensing], or an
+            [`ObservationLayout`][flockzoo.task.ObservationLayout] (beam count only, default
+            ranges).
+        seed: seeds the controller's own torch generator (`random`, `vicsek`).
+        **params: fields of [`BoidsParams`][flockzoo.baselines.BoidsParams] /
+            [`VicsekParams`][flockzoo.baselines.VicsekParams], `gain` for `path`, `scale` for
+            `random`, `speed` for `align`. An unknown name is a `TypeError`.
     """
     if name not in NAMES:
         raise ValueError(f"unknown scripted policy {name!r}; known: {list(NAMES)}")
@@ -146,12 +147,14 @@ def make_policy(
 
 
 PolicyFactory = Callable[[FlockConfig, int], Callable[..., Any]]
-"""``factory(config, seed) -> policy(obs, state)``: what :func:`flockzoo.evaluation.sweep`
-calls once per (scenario, population size, seed) cell so stochastic policies restart."""
+"""`factory(config, seed) -> policy(obs, state)`: what
+[`flockzoo.evaluation.sweep`][flockzoo.evaluation.sweep] calls once per (scenario, population size,
+seed) cell so stochastic policies restart."""
 
 
 def policy_factory(name: str, **params: Any) -> PolicyFactory:
-    """A :data:`PolicyFactory` for a scripted controller; parameters are checked now."""
+    """A [`PolicyFactory`][flockzoo.baselines.PolicyFactory] for a scripted controller; parameters
+    are checked now."""
     make_policy(name, None, 0, **params)  # fail at construction, not in the middle of a sweep
 
     def factory(config: FlockConfig, seed: int) -> ScriptedPolicy:

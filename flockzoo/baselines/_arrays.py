@@ -20,9 +20,9 @@ Generator = torch.Generator | np.random.Generator
 
 
 def as_rows(obs: Array, dim: int) -> tuple[torch.Tensor, Callable[[torch.Tensor], Array]]:
-    """``obs (..., dim)`` -> ``(rows (N, dim) tensor, back)``; ``back(out (N, 2))`` is (..., 2).
+    """`obs (..., dim)` -> `(rows (N, dim) tensor, back)`; `back(out (N, 2))` is (..., 2).
 
-    ``back`` restores the caller's kind: a numpy array of the input dtype for numpy input, a
+    `back` restores the caller's kind: a numpy array of the input dtype for numpy input, a
     tensor on the input's device and dtype for torch input. Integer input becomes float32.
     """
     if isinstance(obs, torch.Tensor):
@@ -51,7 +51,7 @@ def as_rows(obs: Array, dim: int) -> tuple[torch.Tensor, Callable[[torch.Tensor]
 
 
 def uniform(count: int, generator: Generator | None, like: torch.Tensor) -> torch.Tensor:
-    """``count`` uniform samples in [0, 1) from ``generator``, as ``like``'s dtype and device.
+    """`count` uniform samples in [0, 1) from `generator`, as `like`'s dtype and device.
 
     Drawn in float64 on the generator's own device, so the same seed gives the same numbers
     whatever the observation's dtype or device.
@@ -71,7 +71,7 @@ def uniform(count: int, generator: Generator | None, like: torch.Tensor) -> torc
 def torch_generator(seed: int) -> torch.Generator:
     """A CPU torch generator for a controller, decorrelated from the env's own seeding.
 
-    The env derives its generators from ``SeedSequence(seed)``; mixing in a fixed tag keeps a
+    The env derives its generators from `SeedSequence(seed)`; mixing in a fixed tag keeps a
     policy seeded with the same integer from replaying the env's random stream.
     """
     state = np.random.SeedSequence((int(seed), 0x5EED_F10C)).generate_state(1, dtype=np.uint64)

@@ -1,23 +1,25 @@
 """Reynolds boids from a robot's own LiDAR scan: separation, cohesion, alignment, path.
 
-The action is a desired body-frame velocity in units of v_max (``docs/environment.md``: it is
+The action is a desired body-frame velocity in units of v_max (`docs/environment.md`: it is
 added to the wild-motion cruise velocity, then a differential-drive controller tracks it). It
-is the weighted sum of four steering vectors, scaled down to norm ``max_action``:
+is the weighted sum of four steering vectors, scaled down to norm `max_action`:
 
-* **separation** ``sum_k (1 - d_k / R_sep)_+ * (-u_k)`` over every beam k closer than
-  ``separation_radius`` (robots, walls and obstacles alike: the LiDAR does not tell them apart,
+* **separation** `sum_k (1 - d_k / R_sep)_+ * (-u_k)` over every beam k closer than
+  `separation_radius` (robots, walls and obstacles alike: the LiDAR does not tell them apart,
   and a robot should keep off all of them);
-* **cohesion** ``c / R_coh``: the centroid c of the neighbour returns within
-  ``cohesion_radius`` (:mod:`flockzoo.baselines.perception`), so its size is at most about 1;
+* **cohesion** `c / R_coh`: the centroid c of the neighbour returns within
+  `cohesion_radius` ([`flockzoo.baselines.perception`][flockzoo.baselines.perception]), so its size
+  is at most about 1;
 * **alignment**: classical boids match the neighbours' mean velocity, which a robot here
   cannot observe (wild motion exchanges no headings and one LiDAR scan shows no motion).
   The stand-in is the one heading all robots can agree on without communication, the local
-  path tangent t, weighted by the share of the group in view, ``m / (m + 1)`` for m
+  path tangent t, weighted by the share of the group in view, `m / (m + 1)` for m
   neighbours: a robot in a group turns to the common heading, a lone robot feels nothing.
   Read it as "consensus where there is a group", not as true velocity matching;
-* **path** ``t``: always on, so the flock makes progress toward the goal.
+* **path** `t`: always on, so the flock makes progress toward the goal.
 
-With every weight but ``path_weight`` at 0 this is :func:`~flockzoo.baselines.path_follower`.
+With every weight but `path_weight` at 0 this is
+[`path_follower`][flockzoo.baselines.path_follower].
 """
 
 from __future__ import annotations
@@ -38,14 +40,15 @@ from flockzoo.baselines.perception import (
 
 @dataclass(frozen=True)
 class BoidsParams:
-    """Every weight and radius of :func:`boids` (the hand-tuning surface of the baseline)."""
+    """Every weight and radius of [`boids`][flockzoo.baselines.boids.boids] (the hand-tuning surface
+    of the baseline)."""
 
     separation_weight: float = 1.0
     """Gain of the push away from close returns (units of v_max per unit of summed threat)."""
     separation_radius: float = 0.3
     """Returns closer than this [m, surface distance] push the robot away."""
     cohesion_weight: float = 0.5
-    """Gain of the pull toward the neighbours' centroid (units of v_max at ``cohesion_radius``)."""
+    """Gain of the pull toward the neighbours' centroid (units of v_max at `cohesion_radius`)."""
     cohesion_radius: float = 1.5
     """Neighbours whose estimated centre is within this [m] count for cohesion and alignment."""
     alignment_weight: float = 0.5

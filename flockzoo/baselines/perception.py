@@ -1,23 +1,23 @@
 """What a scripted robot can tell from its own observation: beam geometry and neighbours.
 
 A robot senses 360 degrees of LiDAR ranges, its own speed and turn rate, and its heading error
-to the path tangent (:mod:`flockzoo.task`). It does **not** sense other robots' headings or
-velocities, and the LiDAR does not label what a beam hit. So every controller here infers its
+to the path tangent ([`flockzoo.task`][flockzoo.task]). It does **not** sense other robots' headings
+or velocities, and the LiDAR does not label what a beam hit. So every controller here infers its
 neighbours from the shape of the scan:
 
 * a *neighbour return* is the nearest beam of a short, robot-sized foreground blob: a local
-  minimum of the scan whose range jumps up by more than ``jump`` within the angular half-width
+  minimum of the scan whose range jumps up by more than `jump` within the angular half-width
   a robot disc would cover at that range, on **both** sides. A wall or a large obstacle face
   gives a smooth run of ranges without such jumps and is not counted; a robot standing against
   a wall, one hidden behind another, or one too far to be hit by any beam (a 0.21 m disc
   spans less than the 10 degree beam spacing beyond about 1.2 m with 36 beams) is missed; a
   narrow obstacle corner pointing at the robot can pass for one;
-* the neighbour's centre is estimated at ``range + robot_radius`` along that beam, in the
+* the neighbour's centre is estimated at `range + robot_radius` along that beam, in the
   body frame (x forward, y left);
-* the path tangent in the body frame is ``(cos e, -sin e)`` with ``e = theta - phi`` the
+* the path tangent in the body frame is `(cos e, -sin e)` with `e = theta - phi` the
   observed heading error; it is the one heading every robot can agree on without talking.
 
-Every function works on rows ``(N, ...)`` of torch tensors; :mod:`flockzoo.baselines._arrays`
+Every function works on rows `(N, ...)` of torch tensors; `flockzoo.baselines._arrays`
 maps numpy and batched inputs onto them.
 """
 
@@ -37,13 +37,13 @@ class Sensing:
     """The sensor facts a controller needs to turn normalized observations into metres.
 
     These are properties of the robot, not tuning knobs: build them from the env's config with
-    :meth:`from_config` so a controller reads the scan the env produced.
+    `from_config` so a controller reads the scan the env produced.
     """
 
     beams: int = 36
     """LiDAR beams, evenly spaced over 360 degrees; beam 0 along the heading, counter-clockwise."""
     range_min: float = 0.12
-    """Shortest range [m]; observations are ranges / ``range_max``."""
+    """Shortest range [m]; observations are ranges / `range_max`."""
     range_max: float = 3.5
     """Longest range [m]: a beam at this range hit nothing."""
     robot_radius: float = 0.105
@@ -85,13 +85,15 @@ class Sensing:
 
 
 SensingLike = Sensing | FlockConfig | ObservationLayout | None
-"""Anything a controller accepts for its sensor facts. An :class:`ObservationLayout` (the
-signature of :data:`flockzoo.baselines.POLICIES`) gives only the beam count: the other facts
-take the TurtleBot3 / LDS-01 defaults. ``None`` is the default sensor."""
+"""Anything a controller accepts for its sensor facts. An
+[`ObservationLayout`][flockzoo.task.ObservationLayout] (the signature of
+[`flockzoo.baselines.POLICIES`][flockzoo.baselines.POLICIES]) gives only the beam count: the other
+facts take the TurtleBot3 / LDS-01 defaults. `None` is the default sensor."""
 
 
 def as_sensing(spec: SensingLike) -> Sensing:
-    """Normalize a :data:`SensingLike` to :class:`Sensing`."""
+    """Normalize a [`SensingLike`][flockzoo.baselines.perception.SensingLike] to
+    [`Sensing`][flockzoo.baselines.Sensing]."""
     if spec is None:
         return Sensing()
     if isinstance(spec, Sensing):
@@ -106,7 +108,7 @@ def as_sensing(spec: SensingLike) -> Sensing:
 
 
 def beam_directions(beams: int, like: torch.Tensor) -> torch.Tensor:
-    """(beams, 2) unit vectors of the beams in the body frame, ``like``'s dtype and device."""
+    """(beams, 2) unit vectors of the beams in the body frame, `like`'s dtype and device."""
     angle = torch.arange(beams, dtype=torch.float64) * (2.0 * math.pi / beams)
     return torch.stack((angle.cos(), angle.sin()), dim=-1).to(like)
 
@@ -117,7 +119,7 @@ def ranges(rows: torch.Tensor, sensing: Sensing) -> torch.Tensor:
 
 
 def path_tangent(rows: torch.Tensor, sensing: Sensing) -> torch.Tensor:
-    """(N, 2) unit path direction in the body frame: ``(cos e, -sin e)``, e = heading error."""
+    """(N, 2) unit path direction in the body frame: `(cos e, -sin e)`, e = heading error."""
     layout = sensing.layout
     return torch.cat((rows[:, layout.heading_error_cos], -rows[:, layout.heading_error_sin]), -1)
 
@@ -134,8 +136,8 @@ def neighbour_mask(r: torch.Tensor, sensing: Sensing, jump: float) -> torch.Tens
     """(N, beams) bool: the beams taken as neighbour returns (module docstring), r (N, beams) [m].
 
     A beam at offset j from the blob's nearest beam lies off a disc of centre distance c once
-    ``j * delta - delta / 2 >= asin(rho / c)``; so the blob must end, with a rise of more than
-    ``jump`` metres, within ``w = ceil(asin(rho / c) / delta + 1/2)`` beams on each side.
+    `j * delta - delta / 2 >= asin(rho / c)`; so the blob must end, with a rise of more than
+    `jump` metres, within `w = ceil(asin(rho / c) / delta + 1/2)` beams on each side.
     """
     rho = sensing.robot_radius
     delta = 2.0 * math.pi / sensing.beams
@@ -159,7 +161,7 @@ def neighbour_points(r: torch.Tensor, sensing: Sensing) -> torch.Tensor:
 def neighbour_centroid(
     r: torch.Tensor, sensing: Sensing, radius: float, jump: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Centroid (N, 2) [m, body frame] and count (N,) of neighbours within ``radius`` [m].
+    """Centroid (N, 2) [m, body frame] and count (N,) of neighbours within `radius` [m].
 
     The centroid is 0 where no neighbour is seen.
     """
@@ -172,9 +174,9 @@ def neighbour_centroid(
 
 
 def repulsion(r: torch.Tensor, sensing: Sensing, radius: float) -> torch.Tensor:
-    """(N, 2) push away from every return closer than ``radius`` [m] (robots, walls, obstacles).
+    """(N, 2) push away from every return closer than `radius` [m] (robots, walls, obstacles).
 
-    Each beam with range d < radius adds ``(1 - d / radius)`` times the unit vector pointing
+    Each beam with range d < radius adds `(1 - d / radius)` times the unit vector pointing
     back from it; the sum grows with how close and how wide the threat is.
     """
     weight = (1.0 - r / radius).clamp(min=0.0)  # (N, beams)
@@ -182,7 +184,7 @@ def repulsion(r: torch.Tensor, sensing: Sensing, radius: float) -> torch.Tensor:
 
 
 def clip_norm(v: torch.Tensor, max_norm: float) -> torch.Tensor:
-    """Scale each row of v (N, 2) down to norm <= ``max_norm``, then clip to the action box."""
+    """Scale each row of v (N, 2) down to norm <= `max_norm`, then clip to the action box."""
     norm = v.norm(dim=-1, keepdim=True)
     scale = (max_norm / norm.clamp(min=1e-12)).clamp(max=1.0)
     return (v * scale).clamp(-1.0, 1.0)

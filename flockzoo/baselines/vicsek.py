@@ -7,11 +7,11 @@ neighbour term is built from what the LiDAR gives, and the direction is
     psi = angle(w_path * t + w_nb * c_hat + w_self * (1, 0)) + eta * (U - 1/2)
 
 in the body frame, with t the path tangent (the shared heading, as in
-:mod:`flockzoo.baselines.boids`), ``c_hat`` the unit vector to the centroid of the neighbour
-returns within ``neighbour_radius`` (0 when none is seen: this term keeps the group together,
-it is cohesion by bearing, not heading averaging), ``(1, 0)`` the robot's own heading
-(inertia), and U ~ Uniform[0, 1) from a seeded generator. The action is ``speed * (cos psi,
-sin psi)``. There is no separation term: contacts are left to wild motion and the env's
+[`flockzoo.baselines.boids`][flockzoo.baselines.boids]), `c_hat` the unit vector to the centroid of
+the neighbour returns within `neighbour_radius` (0 when none is seen: this term keeps the group
+together, it is cohesion by bearing, not heading averaging), `(1, 0)` the robot's own heading
+(inertia), and U ~ Uniform[0, 1) from a seeded generator. The action is `speed * (cos psi,
+sin psi)`. There is no separation term: contacts are left to wild motion and the env's
 neighbour law, as in the original model.
 """
 
@@ -33,7 +33,7 @@ from flockzoo.baselines.perception import (
 
 @dataclass(frozen=True)
 class VicsekParams:
-    """Every constant of :func:`vicsek`."""
+    """Every constant of [`vicsek`][flockzoo.baselines.vicsek.vicsek]."""
 
     speed: float = 1.0
     """Action magnitude (units of v_max), constant as in the Vicsek model."""
@@ -73,8 +73,8 @@ def vicsek(
 ) -> Array:
     """Vicsek action (..., 2) from observations (..., D), numpy or torch (module docstring).
 
-    ``generator`` (torch or numpy) draws one noise sample per robot per call; it may be None
-    only when ``params.noise == 0``.
+    `generator` (torch or numpy) draws one noise sample per robot per call; it may be None
+    only when `params.noise == 0`.
     """
     p = params or VicsekParams()
     sense = as_sensing(sensing)

@@ -1,8 +1,9 @@
-"""PettingZoo adapter: a B = 1 view of :class:`flockzoo.batched.BatchedFlock`.
+"""PettingZoo adapter: a B = 1 view of
+[`flockzoo.batched.BatchedFlock`][flockzoo.batched.BatchedFlock].
 
 The env card (arguments, observation, action, reward, episode end, state, infos,
-version history) is the docstring of :mod:`flockzoo.flock_v0`, the versioned module users
-import (``flock_v0.parallel_env``, ``flock_v0.env``, ``flock_v0.raw_env``); this module holds
+version history) is the docstring of [`flockzoo.flock_v0`][flockzoo.flock_v0], the versioned module
+users import (`flock_v0.parallel_env`, `flock_v0.env`, `flock_v0.raw_env`); this module holds
 the classes behind it.
 """
 
@@ -29,7 +30,7 @@ _REAL_KINDS = frozenset("fiu")
 
 
 class FlockParallelEnv(ParallelEnv):
-    """Flocking robots as a PettingZoo ``ParallelEnv`` (module docstring is the env card)."""
+    """Flocking robots as a PettingZoo `ParallelEnv` (module docstring is the env card)."""
 
     metadata: ClassVar[dict[str, Any]] = {
         "name": "flock_v0",
@@ -78,11 +79,12 @@ class FlockParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict]]:
-        """Start an episode; ``seed`` None or an int >= 0; ``options``: none are defined
-        (unknown keys warn, see :func:`check_reset_options`).
+        """Start an episode; `seed` None or an int >= 0; `options`: none are defined
+        (unknown keys warn, see
+        [`check_reset_options`][flockzoo.envs.pettingzoo.check_reset_options]).
 
         Raises:
-            TypeError, ValueError: ``seed`` is not None or an int >= 0; ``options`` is not a
+            TypeError, ValueError: `seed` is not None or an int >= 0; `options` is not a
                 dict.
         """
         check_reset_options(options)
@@ -226,19 +228,19 @@ class FlockParallelEnv(ParallelEnv):
 
 
 RESET_OPTIONS: tuple[str, ...] = ()
-"""Keys ``reset(options=...)`` understands: none. Everything about an episode is fixed at
+"""Keys `reset(options=...)` understands: none. Everything about an episode is fixed at
 construction (scenario, population, config); only the seed varies per reset."""
 
 
 def check_reset_options(options: Any) -> None:
-    """Check ``reset(options=...)``: None or a dict; keys it does not know are reported.
+    """Check `reset(options=...)`: None or a dict; keys it does not know are reported.
 
     Unknown keys warn rather than raise because PettingZoo's own conformance tests
-    (``api_test``, ``parallel_api_test``) call ``reset(options={"options": 1})`` and require
+    (`api_test`, `parallel_api_test`) call `reset(options={"options": 1})` and require
     an env to accept it; a warning still tells a user that the option does nothing.
 
     Raises:
-        TypeError: ``options`` is neither None nor a dict.
+        TypeError: `options` is neither None nor a dict.
     """
     if options is None:
         return
@@ -255,11 +257,11 @@ def check_reset_options(options: Any) -> None:
 
 
 def check_action(name: AgentID, value: Any) -> np.ndarray:
-    """One agent's action as a (2,) float32 array, or a ``ValueError`` naming the agent.
+    """One agent's action as a (2,) float32 array, or a `ValueError` naming the agent.
 
     Accepted: real numbers (ints or floats) as a numpy array, list, tuple or tensor of shape
     (2,), finite. Refused: strings, bools, complex or object data, tensors that track
-    gradients (call ``.detach()``; an env step is not differentiable), NaN and inf.
+    gradients (call `.detach()`; an env step is not differentiable), NaN and inf.
     """
     if isinstance(value, torch.Tensor):
         if value.requires_grad:
@@ -294,14 +296,14 @@ def check_action(name: AgentID, value: Any) -> np.ndarray:
 
 
 class FlockAECEnv(parallel_to_aec_wrapper):
-    """The AEC view of :class:`FlockParallelEnv` (what :func:`flockzoo.flock_v0.raw_env`
-    returns; ``flock_v0.env`` wraps it).
+    """The AEC view of [`FlockParallelEnv`][flockzoo.envs.pettingzoo.FlockParallelEnv] (what
+    [`flockzoo.flock_v0.raw_env`][flockzoo.flock_v0.raw_env] returns; `flock_v0.env` wraps it).
 
     PettingZoo's converter buffers each agent's action and hands the batch to the parallel env
     after the last agent, so a bad action would only fail there, blamed on a later agent, and
     stay buffered. This subclass checks every action at its own agent's step, with the same
-    rule as the parallel env (:func:`check_action`), before buffering it; a refused action
-    leaves the env as it was, and the same agent can step again.
+    rule as the parallel env ([`check_action`][flockzoo.envs.pettingzoo.check_action]), before
+    buffering it; a refused action leaves the env as it was, and the same agent can step again.
     """
 
     def step(self, action: Any) -> None:

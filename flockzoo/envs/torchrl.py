@@ -1,24 +1,22 @@
-"""Native batched TorchRL env over :class:`flockzoo.batched.BatchedFlock`.
+"""Native batched TorchRL env over [`flockzoo.batched.BatchedFlock`][flockzoo.batched.BatchedFlock].
 
 B worlds step in one call, on CPU (compiled kernels) or CUDA (vectorized torch). Keys, with
 batch size (B,) and n robots per world:
 
-===================================  ================  ======================================
-key                                  shape             meaning
-===================================  ================  ======================================
-``("robot", "observation")``         (B, n, D)         local observations (flockzoo.task)
-``("robot", "action")``              (B, n, 2)         body-frame desired velocity in [-1, 1]
-``("robot", "reward")``              (B, n, 1)         per-robot reward (team reward default)
-``("robot", "done" | "terminated"``  (B, n, 1) bool    the world's flags, copied to each robot
-``| "truncated")``
-``"done" | "terminated" |``          (B, 1) bool       per-world episode flags
-``"truncated"``
-``"state"``                          (B, k, k, C)      global state grid for critics
-``("info", <metric>)``               (B,)              flock metrics of the step
-===================================  ================  ======================================
+| key | shape | meaning |
+|---|---|---|
+| `("robot", "observation")` | (B, n, D) | local observations (flockzoo.task) |
+| `("robot", "action")` | (B, n, 2) | body-frame desired velocity in [-1, 1] |
+| `("robot", "reward")` | (B, n, 1) | per-robot reward (team reward default) |
+| `("robot", flag)` | (B, n, 1) bool | the world's flags, copied to each robot |
+| `flag` | (B, 1) bool | per-world episode flags |
+| `"state"` | (B, k, k, C) | global state grid for critics |
+| `("info", <metric>)` | (B,) | flock metrics of the step |
 
-Finished worlds are reset individually through TorchRL's ``"_reset"`` masks (root or
-``("robot", "_reset")``), so collectors keep the other worlds running.
+`flag` is each of `"done"`, `"terminated"` and `"truncated"`.
+
+Finished worlds are reset individually through TorchRL's `"_reset"` masks (root or
+`("robot", "_reset")`), so collectors keep the other worlds running.
 """
 
 from __future__ import annotations
@@ -49,12 +47,12 @@ class FlockingEnv(EnvBase):
     Args:
         num_envs: worlds B stepped together (the env's batch size).
         n_agents: robots per world.
-        scenario: registered name, GeoJSON path or :class:`~flockzoo.geometry.Scenario`.
+        scenario: registered name, GeoJSON path or [`Scenario`][flockzoo.geometry.Scenario].
         max_cycles: steps before truncation.
         device: where tensors live; CUDA uses the vectorized torch backend.
         seed: seed of the first reset.
-        **options: :class:`flockzoo.config.FlockConfig` fields and ``scenario_seed``,
-            ``backend``, ``dtype`` (unknown names raise ``TypeError``).
+        **options: [`flockzoo.config.FlockConfig`][flockzoo.config.FlockConfig] fields and
+            `scenario_seed`, `backend`, `dtype` (unknown names raise `TypeError`).
     """
 
     def __init__(
@@ -82,7 +80,7 @@ class FlockingEnv(EnvBase):
 
     @property
     def config(self):
-        """The frozen :class:`flockzoo.config.FlockConfig` of the worlds."""
+        """The frozen [`flockzoo.config.FlockConfig`][flockzoo.config.FlockConfig] of the worlds."""
         return self.core.config
 
     def _make_specs(self) -> None:

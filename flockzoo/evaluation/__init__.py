@@ -1,22 +1,32 @@
 """Evaluation: single-policy episodes, multi-policy sweeps, tables, figures.
 
-* :func:`evaluate` (:mod:`.episodes`): one policy, one scenario and population size ->
-  per-episode records (:class:`EvalResult`), on the batched core.
-* :func:`sweep` (:mod:`.sweep`): policies x scenarios x population sizes x seeds -> one tidy
-  :class:`SweepTable` (:mod:`.table`) with means and 95% t-intervals over seeds
-  (:mod:`.stats`), written as CSV and markdown.
-* :func:`run_sweep` (:mod:`.report`): a sweep plus bar charts, trajectory images and GIFs in a
-  folder (:mod:`.plots`); what ``flockzoo sweep`` runs.
-* ``SweepSpec(ray_address=...)`` (:mod:`.distributed`): the same sweep with its cells as Ray
-  tasks, one per (scenario, n, seed), on a cluster; the same table.
-* :func:`run_tuning` (:mod:`.tuning`): the boids search per case and the held-out comparison,
-  what ``flockzoo tune`` runs; :func:`run_evaluation` and :func:`run_render` (:mod:`.runners`):
-  ``flockzoo evaluate`` and ``flockzoo render``.
+* [`evaluate`][flockzoo.evaluation.evaluate] (`flockzoo.evaluation.episodes`): one policy, one
+  scenario and population size -> per-episode records
+  ([`EvalResult`][flockzoo.evaluation.EvalResult]), on the batched core.
+* [`sweep`][flockzoo.evaluation.sweep] ([`flockzoo.evaluation.sweep`][flockzoo.evaluation.sweep]):
+  policies x scenarios x population sizes x seeds -> one tidy
+  [`SweepTable`][flockzoo.evaluation.SweepTable] (`flockzoo.evaluation.table`) with means and 95%
+  t-intervals over seeds (`flockzoo.evaluation.stats`), written as CSV and markdown.
+* [`run_sweep`][flockzoo.evaluation.run_sweep] (`flockzoo.evaluation.report`): a sweep plus bar
+  charts, trajectory images and GIFs in a folder (`flockzoo.evaluation.plots`); what
+  `flockzoo sweep` runs.
+* `SweepSpec(ray_address=...)`
+  ([`flockzoo.evaluation.distributed`][flockzoo.evaluation.distributed]): the same sweep with its
+  cells as Ray tasks, one per (scenario, n, seed), on a cluster; the same table.
+* [`run_tuning`][flockzoo.evaluation.tuning.run_tuning]
+  ([`flockzoo.evaluation.tuning`][flockzoo.evaluation.tuning]): the boids search per case and the
+  held-out comparison, what `flockzoo tune` runs;
+  [`run_evaluation`][flockzoo.evaluation.runners.run_evaluation] and
+  [`run_render`][flockzoo.evaluation.runners.run_render]
+  ([`flockzoo.evaluation.runners`][flockzoo.evaluation.runners]): `flockzoo evaluate` and
+  `flockzoo render`.
 
-Every ``run_*`` function takes its spec (:mod:`flockzoo.specs`: :class:`SweepSpec`,
-:class:`TuneSpec`, :class:`EvalSpec`, :class:`RenderSpec`), the same object the command line
-builds.
-* :func:`navigation_time_bound` (:mod:`.bounds`): the time no policy can beat on a scenario.
+Every `run_*` function takes its spec ([`flockzoo.specs`][flockzoo.specs]:
+[`SweepSpec`][flockzoo.specs.SweepSpec], [`TuneSpec`][flockzoo.specs.TuneSpec],
+[`EvalSpec`][flockzoo.specs.EvalSpec], [`RenderSpec`][flockzoo.specs.RenderSpec]), the same object
+the command line builds.
+* [`navigation_time_bound`][flockzoo.evaluation.navigation_time_bound]
+  (`flockzoo.evaluation.bounds`): the time no policy can beat on a scenario.
 """
 
 from __future__ import annotations

@@ -22,12 +22,12 @@ def navigation_time_bound(
     n_agents: int,
     config: FlockConfig | None = None,
 ) -> float:
-    """Seconds below which no flock of ``n_agents`` reaches the goal of ``scenario``.
+    """Seconds below which no flock of `n_agents` reaches the goal of `scenario`.
 
     The straight-line distance from the centroid of the spawn region (where the reset
     centroid sits, up to the spawn jitter) to the goal disc, over the maximum linear speed.
     Straight lines ignore walls, so the bound is tight on open paths and loose where the
-    path bends (the ``corridor``).
+    path bends (the `corridor`).
     """
     config = config or FlockConfig()
     world = make(scenario, n_agents=n_agents, robot_radius=config.robot_radius)

@@ -1,9 +1,10 @@
 """A sweep's cells and its unit of work, shared by the local sweep and its Ray tasks.
 
-:func:`cell_rows` evaluates every policy on one (scenario, n) for some seeds;
-:mod:`flockzoo.evaluation.sweep` runs it per cell in this process and
-:mod:`flockzoo.evaluation.distributed` runs it per (cell, seed) as Ray tasks. A leaf of the
-evaluation package (it imports neither of those two), so both import it at module level.
+[`cell_rows`][flockzoo.evaluation.sweep.cell_rows] evaluates every policy on one (scenario, n) for
+some seeds; [`flockzoo.evaluation.sweep`][flockzoo.evaluation.sweep] runs it per cell in this
+process and [`flockzoo.evaluation.distributed`][flockzoo.evaluation.distributed] runs it per (cell,
+seed) as Ray tasks. A leaf of the evaluation package (it imports neither of those two), so both
+import it at module level.
 """
 
 from __future__ import annotations
@@ -24,17 +25,18 @@ from flockzoo.geometry import Scenario
 from flockzoo.specs import SweepSpec
 
 PolicyFactory = Callable[[FlockConfig, int], Policy]
-"""``factory(config, seed) -> policy(obs (B, n, D), state (B, k, k, C)) -> action (B, n, 2)``."""
+"""`factory(config, seed) -> policy(obs (B, n, D), state (B, k, k, C)) -> action (B, n, 2)`."""
 
 ScenarioSpec = str | os.PathLike[str] | Scenario
 
 _CORE_OPTIONS = ("scenario_seed", "backend", "device", "dtype")
-"""Options that go to :class:`BatchedFlock` itself; the rest are :class:`FlockConfig` fields."""
+"""Options that go to [`BatchedFlock`][flockzoo.batched.BatchedFlock] itself; the rest are
+[`FlockConfig`][flockzoo.config.FlockConfig] fields."""
 
 
 def scenario_label(scenario: ScenarioSpec) -> str:
     """The name a scenario gets in tables and file names: registered name, file stem, or
-    ``Scenario.name``."""
+    `Scenario.name`."""
     if isinstance(scenario, Scenario):
         return scenario.name
     text = os.fspath(scenario)
@@ -44,7 +46,7 @@ def scenario_label(scenario: ScenarioSpec) -> str:
 def split_options(
     options: Mapping[str, Any], max_cycles: int | None = None
 ) -> tuple[FlockConfig, dict[str, Any]]:
-    """(config, core keyword arguments) from env options; an unknown name is a ``TypeError``."""
+    """(config, core keyword arguments) from env options; an unknown name is a `TypeError`."""
     fields = {k: v for k, v in options.items() if k not in _CORE_OPTIONS}
     if max_cycles is not None:
         fields["max_cycles"] = max_cycles
@@ -84,9 +86,9 @@ def cell_rows(
 
     One core is built and reused across policies and seeds; a seed's row depends only on
     (scenario, n, config, seed), not on what the core ran before
-    (:func:`~flockzoo.evaluation.episodes.evaluate_on`). That is what lets a sweep run a cell
+    ([`evaluate_on`][flockzoo.evaluation.evaluate_on]). That is what lets a sweep run a cell
     for all seeds here or split it into one task per seed on Ray
-    (:mod:`flockzoo.evaluation.distributed`) and get the same table.
+    ([`flockzoo.evaluation.distributed`][flockzoo.evaluation.distributed]) and get the same table.
     """
     scenario, label, n = job
     config, core_options = split_options(spec.env_options, spec.max_cycles)

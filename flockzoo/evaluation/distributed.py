@@ -1,15 +1,15 @@
-"""A sweep's cells as Ray tasks: ``flockzoo sweep --ray-address ADDRESS``.
+"""A sweep's cells as Ray tasks: `flockzoo sweep --ray-address ADDRESS`.
 
-The unit of work is :func:`flockzoo.evaluation.cells.cell_rows` on one (scenario, n) and one
-seed, given the :class:`~flockzoo.specs.SweepSpec` itself, so a sweep of S scenarios x N sizes
-x K seeds is S N K independent tasks of one CPU each, spread over the cluster as cores free up.
-Each task builds its own core; a seed's row depends only on (scenario, n, config, seed), so the
-table equals the one-process sweep row for row (``tests/test_sweep_ray.py``). The policies
-(scripted factories or a trained actor) are put in Ray's object store once and shared by every
-task, and scenario files are read in the driver, so remote nodes need neither checkpoints nor
-GeoJSON files, only flockzoo installed, as for training (docs/distributed.md).
+The unit of work is [`flockzoo.evaluation.cells.cell_rows`][flockzoo.evaluation.sweep.cell_rows] on
+one (scenario, n) and one seed, given the [`SweepSpec`][flockzoo.specs.SweepSpec] itself, so a sweep
+of S scenarios x N sizes x K seeds is S N K independent tasks of one CPU each, spread over the
+cluster as cores free up. Each task builds its own core; a seed's row depends only on (scenario, n,
+config, seed), so the table equals the one-process sweep row for row (`tests/test_sweep_ray.py`).
+The policies (scripted factories or a trained actor) are put in Ray's object store once and shared
+by every task, and scenario files are read in the driver, so remote nodes need neither checkpoints
+nor GeoJSON files, only flockzoo installed, as for training (docs/distributed.md).
 
-Ray is imported only inside :func:`ray_cells`.
+Ray is imported only inside [`ray_cells`][flockzoo.evaluation.distributed.ray_cells].
 """
 
 from __future__ import annotations
@@ -40,13 +40,12 @@ def _portable(scenario: ScenarioSpec, n: int, config: FlockConfig) -> ScenarioSp
 
 
 def ray_cells(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> list[CellRows]:
-    """:func:`cell_rows` for every cell of ``spec``, one Ray task per (cell, seed), on the
-    cluster at ``spec.ray_address`` ("auto", "HOST:PORT", "local"; see
-    :func:`flockzoo._ray.ray_session`); ``spec.progress`` shows a tqdm bar over finished tasks.
+    """[`cell_rows`][flockzoo.evaluation.sweep.cell_rows] for every cell of `spec`, one Ray task per
+    (cell, seed), on the cluster at `spec.ray_address` ("auto", "HOST:PORT", "local"; see
+    `flockzoo._ray.ray_session`); `spec.progress` shows a tqdm bar over finished tasks.
 
     Returns:
-        One :data:`CellRows` per cell, in the order of
-        :func:`~flockzoo.evaluation.cells.sweep_jobs`, seeds in the order given.
+        One `CellRows` per cell, in the order of `sweep_jobs`, seeds in the order given.
     """
     from tqdm.auto import tqdm
 

@@ -1,15 +1,15 @@
 """Evaluate a policy on the batched core: episodes in parallel worlds -> per-episode records.
 
-A policy is any callable ``policy(obs, state) -> action`` on batched tensors: obs (B, n, D),
-state (B, k, k, C), action (B, n, 2) in [-1, 1]. Scripted baselines ignore ``state``; the
-paper's centralized actor ignores ``obs``. Evaluation is deterministic given the seed.
+A policy is any callable `policy(obs, state) -> action` on batched tensors: obs (B, n, D),
+state (B, k, k, C), action (B, n, 2) in [-1, 1]. Scripted baselines ignore `state`; the
+paper's centralized actor ignores `obs`. Evaluation is deterministic given the seed.
 
-Per episode (one world from reset to its first done) the record holds: ``success`` (reached
-the goal), ``navigation_time`` [s] (time to the goal, NaN if it was not reached), and means
-over the episode's steps of ``reward`` (team reward per step, before the arrival bonus),
-``alignment``, ``polarization``, ``cohesion``,
-``group_area``, plus ``min_distance`` (episode minimum, m), ``collisions_per_robot_minute``
-and ``distance_travelled`` (mean per robot, m); ``return`` is the episode's undiscounted team
+Per episode (one world from reset to its first done) the record holds: `success` (reached
+the goal), `navigation_time` [s] (time to the goal, NaN if it was not reached), and means
+over the episode's steps of `reward` (team reward per step, before the arrival bonus),
+`alignment`, `polarization`, `cohesion`,
+`group_area`, plus `min_distance` (episode minimum, m), `collisions_per_robot_minute`
+and `distance_travelled` (mean per robot, m); `return` is the episode's undiscounted team
 return with the arrival bonus (what the env's rewards sum to).
 """
 
@@ -74,7 +74,7 @@ def evaluate(
     max_cycles: int = 1000,
     **options: Any,
 ) -> EvalResult:
-    """Run ``episodes`` episodes (``num_envs`` at a time, default all at once)."""
+    """Run `episodes` episodes (`num_envs` at a time, default all at once)."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     num_envs = min(episodes, num_envs or episodes)
@@ -86,10 +86,11 @@ def evaluate(
 
 @torch.no_grad()
 def evaluate_on(core: BatchedFlock, policy: Policy, episodes: int, seed: int = 0) -> EvalResult:
-    """:func:`evaluate` on an existing core (reused across policies and seeds by a sweep).
+    """[`evaluate`][flockzoo.evaluation.evaluate] on an existing core (reused across policies and
+    seeds by a sweep).
 
-    Rounds of ``core.num_envs`` parallel episodes run until ``episodes`` are done; round j
-    resets with seed ``seed + 7919 j``, so the result depends only on (core setup, seed).
+    Rounds of `core.num_envs` parallel episodes run until `episodes` are done; round j
+    resets with seed `seed + 7919 j`, so the result depends only on (core setup, seed).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -102,7 +103,7 @@ def evaluate_on(core: BatchedFlock, policy: Policy, episodes: int, seed: int = 0
 
 
 def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, float]]:
-    """Every world of ``core`` runs one episode; worlds that finish early stop counting."""
+    """Every world of `core` runs one episode; worlds that finish early stop counting."""
     b, n = core.num_envs, core.n_agents
     obs = core.reset(seed=seed)
     live = torch.ones(b, dtype=torch.bool)

@@ -1,7 +1,7 @@
 """Figures of a sweep: bar charts per metric, trajectory images, one GIF per policy.
 
 matplotlib and Pillow are imported only when a figure is drawn, and bar charts draw on a bare
-``matplotlib.figure.Figure`` with the Agg canvas, so nothing here touches pyplot's global
+`matplotlib.figure.Figure` with the Agg canvas, so nothing here touches pyplot's global
 backend (a sweep can run headless, or inside a session that has a GUI window open).
 """
 
@@ -96,7 +96,7 @@ class Episode:
 
 @torch.no_grad()
 def record_episode(core: BatchedFlock, policy: Policy, seed: int) -> Episode:
-    """Run world 0 of ``core`` (num_envs 1) from ``reset(seed)`` to its end, keeping poses."""
+    """Run world 0 of `core` (num_envs 1) from `reset(seed)` to its end, keeping poses."""
     if core.num_envs != 1:
         raise ValueError(f"record_episode needs a core with num_envs=1, got {core.num_envs}")
     obs = core.reset(seed=seed)
@@ -125,7 +125,7 @@ def trajectory_image(core: BatchedFlock, episode: Episode, size: int = 600) -> n
 def episode_frames(
     core: BatchedFlock, episode: Episode, every: int = 5, size: int = 400, trail: int = 50
 ) -> list[np.ndarray]:
-    """Frames every ``every`` steps (and the last), each with the last ``trail`` positions."""
+    """Frames every `every` steps (and the last), each with the last `trail` positions."""
     from flockzoo.render import render_frame
 
     if every < 1:

@@ -1,15 +1,16 @@
 """A sweep written to a folder: tables, bar charts, trajectory images and GIFs.
 
-Layout of ``out/`` (what ``flockzoo sweep`` produces)::
+Layout of `out/` (what `flockzoo sweep` produces):
 
-    table.csv, table.md        one row per (policy, scenario, n): means and 95% CIs over seeds
-    seeds.csv                  the per-seed values the table was reduced from
-    sweep.json                 the spec (flockzoo sweep --config sweep.json reruns it) and
-                               every policy's resolved parameters
-    plots/<metric>.png         bar chart per metric (cells on x, a bar per policy)
-    trajectories/<policy>_<scenario>_n<n>.png   one episode (first seed) with robot trails
-    gifs/<policy>.gif          that episode animated, on the first scenario and population size
-"""
+```text
+table.csv, table.md        one row per (policy, scenario, n): means and 95% CIs over seeds
+seeds.csv                  the per-seed values the table was reduced from
+sweep.json                 the spec (flockzoo sweep --config sweep.json reruns it) and
+                           every policy's resolved parameters
+plots/<metric>.png         bar chart per metric (cells on x, a bar per policy)
+trajectories/<policy>_<scenario>_n<n>.png   one episode (first seed) with robot trails
+gifs/<policy>.gif          that episode animated, on the first scenario and population size
+```"""
 
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from flockzoo.specs import SweepSpec, to_json_dict
 
 @dataclass
 class SweepReport:
-    """What :func:`run_sweep` computed and the files it wrote."""
+    """What [`run_sweep`][flockzoo.evaluation.run_sweep] computed and the files it wrote."""
 
     table: SweepTable
     out: Path
@@ -44,13 +45,14 @@ class SweepReport:
 def run_sweep(
     spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None
 ) -> SweepReport:
-    """:func:`~flockzoo.evaluation.sweep.sweep`, then write everything under ``spec.out``.
+    """[`sweep`][flockzoo.evaluation.sweep.sweep], then write everything under `spec.out`.
 
-    ``spec.plots`` writes the bar charts, ``spec.media`` the trajectory images and GIFs (one
+    `spec.plots` writes the bar charts, `spec.media` the trajectory images and GIFs (one
     extra episode per policy x scenario x n at the first seed, in a single-world core).
-    ``spec.ray_address`` runs the sweep's cells on Ray (:mod:`flockzoo.evaluation.distributed`);
-    figures and media are drawn here. ``policies`` adds label -> factory beside the spec's
-    (:func:`~flockzoo.evaluation.sweep.spec_factories`).
+    `spec.ray_address` runs the sweep's cells on Ray
+    ([`flockzoo.evaluation.distributed`][flockzoo.evaluation.distributed]); figures and media are
+    drawn here. `policies` adds label -> factory beside the spec's
+    ([`spec_factories`][flockzoo.evaluation.sweep.spec_factories]).
     """
     factories = spec_factories(spec, policies)
     table = sweep_factories(spec, factories)
@@ -79,7 +81,7 @@ def run_sweep(
 
 
 def _write_args(path: Path, spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> Path:
-    """sweep.json: the spec (``flockzoo sweep --config sweep.json`` runs it again) and every
+    """sweep.json: the spec (`flockzoo sweep --config sweep.json` runs it again) and every
     policy's resolved parameters."""
     config, _ = split_options(spec.env_options, spec.max_cycles)
     params = {}

@@ -1,8 +1,9 @@
-"""One policy, one world setting: ``flockzoo evaluate`` (:func:`run_evaluation`) and
-``flockzoo render`` (:func:`run_render`), each taking its spec.
+"""One policy, one world setting: `flockzoo evaluate`
+([`run_evaluation`][flockzoo.evaluation.runners.run_evaluation]) and `flockzoo render`
+([`run_render`][flockzoo.evaluation.runners.run_render]), each taking its spec.
 
-The policy is a trained actor (``spec.checkpoint``: its run's population, scenario and env
-options are the defaults) or a scripted controller (``spec.policy``, default path).
+The policy is a trained actor (`spec.checkpoint`: its run's population, scenario and env
+options are the defaults) or a scripted controller (`spec.policy`, default path).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def spec_policy(spec: EvalSpec | RenderSpec, sensing: Any) -> tuple[str, Policy]
 
 @dataclass
 class EvalReport:
-    """What :func:`run_evaluation` measured."""
+    """What [`run_evaluation`][flockzoo.evaluation.runners.run_evaluation] measured."""
 
     name: str
     env: dict[str, Any]
@@ -63,7 +64,7 @@ class EvalReport:
 
 
 def run_evaluation(spec: EvalSpec) -> EvalReport:
-    """``spec.episodes`` parallel episodes; the per-episode records go to ``spec.out`` (CSV)
+    """`spec.episodes` parallel episodes; the per-episode records go to `spec.out` (CSV)
     when it is given."""
     from flockzoo.config import FlockConfig
 
@@ -88,7 +89,7 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
 
 @dataclass
 class RenderReport:
-    """What :func:`run_render` recorded."""
+    """What [`run_render`][flockzoo.evaluation.runners.run_render] recorded."""
 
     spec: RenderSpec
     name: str
@@ -118,8 +119,8 @@ class RenderReport:
 
 
 def run_render(spec: RenderSpec) -> RenderReport:
-    """One episode in a single-world core, a frame every ``spec.frame_every`` steps (and the
-    last) -> ``spec.out`` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv)."""
+    """One episode in a single-world core, a frame every `spec.frame_every` steps (and the
+    last) -> `spec.out` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv)."""
     from tqdm import tqdm
 
     from flockzoo.batched import BatchedFlock

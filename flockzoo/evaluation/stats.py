@@ -2,7 +2,7 @@
 
 A sweep cell runs a few seeds; each seed's value is the mean over its episodes, and the seeds
 are treated as independent draws. The 95% interval of their mean is the Student t-interval
-``mean +- t_{0.975, m-1} * s / sqrt(m)`` (s the sample standard deviation of the m seed
+`mean +- t_{0.975, m-1} * s / sqrt(m)` (s the sample standard deviation of the m seed
 values). With one seed there is no spread to estimate, so the half-width is NaN, never 0.
 """
 

@@ -1,17 +1,18 @@
-"""Policies x scenarios x population sizes x seeds -> one :class:`SweepTable`.
+"""Policies x scenarios x population sizes x seeds -> one
+[`SweepTable`][flockzoo.evaluation.SweepTable].
 
 Why this shape: the paper's claim is about manual tuning across cases, so every comparison
 needs the same cells for every policy, with an honest error bar. A cell (policy, scenario, n)
-runs ``episodes_per_seed`` episodes in parallel worlds of the batched core for each seed;
+runs `episodes_per_seed` episodes in parallel worlds of the batched core for each seed;
 each seed's value is the mean over its episodes (navigation time over its successful ones),
 and the cell reports the mean over seeds with a 95% t-interval
-(:mod:`flockzoo.evaluation.stats`). One core per (scenario, n) is built and reused across
+(`flockzoo.evaluation.stats`). One core per (scenario, n) is built and reused across
 policies and seeds: with the same seed every policy faces the same spawn layouts.
 
-Policies come as factories ``factory(config, seed) -> policy(obs, state)``, called once per
+Policies come as factories `factory(config, seed) -> policy(obs, state)`, called once per
 (cell, seed), so a stochastic policy's own generator restarts from the seed
-(:func:`flockzoo.baselines.policy_factory`; a trained actor ignores both arguments). A plain
-string is taken as a scripted controller's name.
+([`flockzoo.baselines.policy_factory`][flockzoo.baselines.policy_factory]; a trained actor ignores
+both arguments). A plain string is taken as a scripted controller's name.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ def resolve_factories(policies: Mapping[str, PolicyFactory | str]) -> dict[str, 
 
 
 def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
-    """A factory for a trained actor (a checkpoint source, ``pretrained:NAME`` included):
+    """A factory for a trained actor (a checkpoint source, `pretrained:NAME` included):
     loaded once, the same for every cell and seed."""
     from flockzoo.training.sources import source_policy  # the training package on demand only
 
@@ -76,8 +77,8 @@ def checkpoint_factory(path: str | os.PathLike[str]) -> PolicyFactory:
 def spec_factories(
     spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None
 ) -> dict[str, PolicyFactory]:
-    """Label -> factory for the spec's scripted policies (with their ``policy_options``), its
-    checkpoints, then ``policies`` (a library caller's own, e.g. a trained actor in memory)."""
+    """Label -> factory for the spec's scripted policies (with their `policy_options`), its
+    checkpoints, then `policies` (a library caller's own, e.g. a trained actor in memory)."""
     factories: dict[str, PolicyFactory] = {
         name: policy_factory(name, **spec.policy_options.get(name, {})) for name in spec.policies
     }
@@ -94,27 +95,28 @@ def spec_factories(
 
 @torch.no_grad()
 def sweep(spec: SweepSpec, policies: Mapping[str, PolicyFactory | str] | None = None) -> SweepTable:
-    """Evaluate every policy on every (scenario, n) of ``spec`` for every seed (module
+    """Evaluate every policy on every (scenario, n) of `spec` for every seed (module
     docstring).
 
     Args:
         spec: the policies, scenarios (registered names, GeoJSON/WKT files or
-            :class:`~flockzoo.geometry.Scenario` objects), population sizes, seeds, episodes
-            per seed, episode length and env options; ``spec.ray_address`` runs the cells as
+            [`Scenario`][flockzoo.geometry.Scenario] objects), population sizes, seeds, episodes
+            per seed, episode length and env options; `spec.ray_address` runs the cells as
             Ray tasks, one per (scenario, n, seed), with the same table (needs the
             distributed extra).
         policies: more label -> factory (or scripted controller name), beside the spec's.
 
     Returns:
-        A :class:`SweepTable` with rows ordered policy, then scenario, then n.
+        A [`SweepTable`][flockzoo.evaluation.SweepTable] with rows ordered policy, then
+            scenario, then n.
     """
     return sweep_factories(spec, spec_factories(spec, policies))
 
 
 @torch.no_grad()
 def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> SweepTable:
-    """:func:`sweep` with the policies already resolved: exactly ``factories``, whatever
-    ``spec.policies`` and ``spec.checkpoints`` say."""
+    """[`sweep`][flockzoo.evaluation.sweep.sweep] with the policies already resolved: exactly
+    `factories`, whatever `spec.policies` and `spec.checkpoints` say."""
     split_options(spec.env_options, spec.max_cycles)  # an unknown option fails before any cell
     jobs = sweep_jobs(spec)
     if spec.ray_address is None:
@@ -137,7 +139,8 @@ def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> 
 
 
 def local_cells(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> Iterator[CellRows]:
-    """:func:`cell_rows` for each cell of the spec in this process, all seeds at once."""
+    """[`cell_rows`][flockzoo.evaluation.sweep.cell_rows] for each cell of the spec in this process,
+    all seeds at once."""
     from tqdm.auto import tqdm
 
     jobs = sweep_jobs(spec)

@@ -1,9 +1,9 @@
 """The tidy sweep table: one row per (policy, scenario, population size), CSV and markdown.
 
-Columns, in order: ``policy``, ``scenario``, ``n_agents``, ``seeds`` (how many), ``episodes``
-(in all), then for every metric of :data:`METRICS` its mean over seeds ``<metric>`` and the
-half-width of its 95% t-interval ``<metric>_ci95`` (:mod:`flockzoo.evaluation.stats`; NaN with
-one seed). No pandas: rows are plain dicts, ``pandas.DataFrame(table.rows)`` works if wanted.
+Columns, in order: `policy`, `scenario`, `n_agents`, `seeds` (how many), `episodes`
+(in all), then for every metric of [`METRICS`][flockzoo.evaluation.METRICS] its mean over seeds
+`<metric>` and the half-width of its 95% t-interval `<metric>_ci95` (`flockzoo.evaluation.stats`;
+NaN with one seed). No pandas: rows are plain dicts, `pandas.DataFrame(table.rows)` works if wanted.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ METRICS = (
     "distance_travelled",
 )
 """The metrics of a sweep cell (SPEC section 6, per episode as in
-:mod:`flockzoo.evaluation.episodes`)."""
+`flockzoo.evaluation.episodes`)."""
 
 UNITS = {
     "success_rate": "fraction of episodes whose flock centroid reached the goal",
@@ -85,9 +85,9 @@ def _fmt(x: float) -> str:
 
 @dataclass
 class SweepTable:
-    """Rows (dicts keyed by :func:`columns`) plus the per-seed rows they were reduced from.
+    """Rows (dicts keyed by `columns`) plus the per-seed rows they were reduced from.
 
-    ``seed_rows`` hold one dict per (policy, scenario, n_agents, seed) with ``episodes`` and
+    `seed_rows` hold one dict per (policy, scenario, n_agents, seed) with `episodes` and
     every metric: the raw material for other statistics (tuning, generalization studies).
     """
 
@@ -103,7 +103,7 @@ class SweepTable:
         return len(self.rows)
 
     def cell(self, policy: str, scenario: str, n_agents: int) -> dict[str, Any]:
-        """The row of one cell; ``KeyError`` if the sweep did not run it."""
+        """The row of one cell; `KeyError` if the sweep did not run it."""
         for row in self.rows:
             if (row["policy"], row["scenario"], row["n_agents"]) == (policy, scenario, n_agents):
                 return row
@@ -111,11 +111,11 @@ class SweepTable:
 
     # --- CSV ---------------------------------------------------------------------------------
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``rows`` as CSV (floats with ``repr`` precision, so reading back is exact)."""
+        """Write `rows` as CSV (floats with `repr` precision, so reading back is exact)."""
         return _write_csv(path, self.columns, self.rows)
 
     def seeds_to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``seed_rows`` as CSV."""
+        """Write `seed_rows` as CSV."""
         cols = [*KEYS, "seed", "episodes", *self.metrics]
         return _write_csv(path, cols, self.seed_rows)
 
@@ -123,7 +123,8 @@ class SweepTable:
     def read_csv(
         cls, path: str | os.PathLike[str], seeds_path: str | os.PathLike[str] | None = None
     ) -> SweepTable:
-        """Read what :meth:`to_csv` (and optionally :meth:`seeds_to_csv`) wrote."""
+        """Read what [`to_csv`][flockzoo.evaluation.SweepTable.to_csv] (and optionally
+        [`seeds_to_csv`][flockzoo.evaluation.SweepTable.seeds_to_csv]) wrote."""
         rows = _read_csv(path)
         metrics = tuple(c for c in (rows[0] if rows else {}) if f"{c}_ci95" in rows[0])
         seed_rows = _read_csv(seeds_path) if seeds_path is not None else []
@@ -131,7 +132,7 @@ class SweepTable:
 
     # --- markdown ----------------------------------------------------------------------------
     def to_markdown(self, title: str | None = None, legend: bool = True) -> str:
-        """A markdown table, each metric as ``mean ± ci95`` (4 significant digits)."""
+        """A markdown table, each metric as `mean ± ci95` (4 significant digits)."""
         head = [*KEYS, "seeds", "episodes", *self.metrics]
         lines = [f"## {title}", ""] if title else []
         lines.append("| " + " | ".join(head) + " |")
@@ -158,7 +159,8 @@ class SweepTable:
 
     @classmethod
     def from_markdown(cls, text: str) -> SweepTable:
-        """Parse the table of :meth:`to_markdown` back (values to its 4 significant digits)."""
+        """Parse the table of [`to_markdown`][flockzoo.evaluation.SweepTable.to_markdown] back
+        (values to its 4 significant digits)."""
         lines = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("|")]
         if len(lines) < 2:
             raise ValueError("no markdown table found")

@@ -2,25 +2,29 @@
 
 Why this exists: the paper's case for learning is that classical flocking must be re-tuned by
 hand for every environment and flock size. This module measures that claim instead of
-asserting it. One shared random sample of :class:`~flockzoo.baselines.BoidsParams` (the
+asserting it. One shared random sample of [`BoidsParams`][flockzoo.baselines.BoidsParams] (the
 defaults are always candidate 0) is evaluated on every case (scenario, n) with the same seeds,
 so every candidate faces the same spawn layouts (common random numbers: differences between
 candidates are differences between settings, not between draws). From the cost matrix
 (candidates x cases):
 
-* :meth:`TuningResult.best_per_case`: the setting a hand-tuner would pick for each case (how
-  far the optimum moves between cases is the manual-tuning problem);
-* :meth:`TuningResult.best_overall`: the one setting with the lowest mean cost over all cases,
-  the best a single hand-tuned boids can do on the whole suite;
-* :func:`compare`: default vs best overall vs per-case tuned boids, plus any other policies
-  (a trained actor), on *fresh* seeds: the search seeds pick the winners, so their own costs
-  are optimistically biased (winner's curse) and are not what a comparison should report.
+* [`TuningResult.best_per_case`][flockzoo.evaluation.tuning.TuningResult.best_per_case]: the setting
+  a hand-tuner would pick for each case (how far the optimum moves between cases is the
+  manual-tuning problem);
+* [`TuningResult.best_overall`][flockzoo.evaluation.tuning.TuningResult.best_overall]: the one
+  setting with the lowest mean cost over all cases, the best a single hand-tuned boids can do on the
+  whole suite;
+* [`compare`][flockzoo.evaluation.tuning.compare]: default vs best overall vs per-case tuned boids,
+  plus any other policies (a trained actor), on *fresh* seeds: the search seeds pick the winners, so
+  their own costs are optimistically biased (winner's curse) and are not what a comparison should
+  report.
 
-Cost (lower is better, in seconds; :class:`Objective`): per episode ``T`` is the time to the
-goal if the flock reached it, else ``failure_time`` (200 s by default, twice the default
+Cost (lower is better, in seconds; [`Objective`][flockzoo.evaluation.tuning.Objective]): per episode
+    `T` is the time to the
+goal if the flock reached it, else `failure_time` (200 s by default, twice the default
 episode length, so any success ranks ahead of any failure); the cost of a seed is
-``mean(T) + collision_weight * contacts per robot-minute``. Success comes first, then
-navigation time, and each contact per robot-minute costs ``collision_weight`` seconds (1 s by
+`mean(T) + collision_weight * contacts per robot-minute`. Success comes first, then
+navigation time, and each contact per robot-minute costs `collision_weight` seconds (1 s by
 default: a flock that bumps 10 times per robot-minute must be 10 s faster to tie).
 """
 
@@ -60,8 +64,8 @@ DEFAULT_RANGES: dict[str, tuple[float, float]] = {
     "alignment_weight": (0.0, 1.5),
     "path_weight": (0.25, 2.0),
 }
-"""Search ranges (uniform) of the flocking weights and radii. ``neighbour_jump`` (a perception
-threshold, not a flocking weight) and ``max_action`` (the speed cap) keep their defaults."""
+"""Search ranges (uniform) of the flocking weights and radii. `neighbour_jump` (a perception
+threshold, not a flocking weight) and `max_action` (the speed cap) keep their defaults."""
 
 COST = "cost"
 """Name of the cost column added to tables by this module."""
@@ -69,7 +73,7 @@ COST = "cost"
 DEFAULT_LABEL = "boids-default"
 OVERALL_LABEL = "boids-best-overall"
 TUNED_LABEL = "boids-tuned"
-"""Policy labels of :func:`compare`'s table."""
+"""Policy labels of [`compare`][flockzoo.evaluation.tuning.compare]'s table."""
 
 
 @dataclass(frozen=True)
@@ -91,8 +95,8 @@ class Objective:
             )
 
     def cost(self, row: Mapping[str, Any]) -> float:
-        """Cost of one seed's summary (``success_rate``, ``navigation_time`` over successful
-        episodes, ``collisions_per_robot_minute``): ``E[T] + w * contacts``."""
+        """Cost of one seed's summary (`success_rate`, `navigation_time` over successful
+        episodes, `collisions_per_robot_minute`): `E[T] + w * contacts`."""
         success = float(row["success_rate"])
         time = float(row["navigation_time"]) if success > 0 else 0.0
         expected = success * time + (1.0 - success) * self.failure_time
@@ -101,8 +105,9 @@ class Objective:
 
 @dataclass(frozen=True)
 class SearchSpace:
-    """Uniform ranges ``name -> (low, high)`` over :class:`BoidsParams` fields; the fields not
-    named keep their defaults. An unknown name or an empty/inverted range is an error."""
+    """Uniform ranges `name -> (low, high)` over [`BoidsParams`][flockzoo.baselines.BoidsParams]
+    fields; the fields not named keep their defaults. An unknown name or an empty/inverted range is
+    an error."""
 
     ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: dict(DEFAULT_RANGES))
 
@@ -122,7 +127,7 @@ class SearchSpace:
             BoidsParams(**{name: high})
 
     def sample(self, count: int, seed: int = 0) -> list[BoidsParams]:
-        """``count`` settings: the defaults first, then uniform draws from ``seed``'s stream."""
+        """`count` settings: the defaults first, then uniform draws from `seed`'s stream."""
         if count < 1:
             raise ValueError(f"count must be >= 1, got {count}")
         rng = np.random.default_rng(seed)
@@ -149,7 +154,7 @@ class TuningResult:
     specs: list[ScenarioSpec]
     """The scenario of each case as given (name, file or object), for re-running it."""
     table: SweepTable
-    """One row per (candidate label, scenario, n) with a ``cost`` column; per-seed rows too."""
+    """One row per (candidate label, scenario, n) with a `cost` column; per-seed rows too."""
     costs: np.ndarray
     """(candidates, cases) mean cost over the search seeds."""
     objective: Objective
@@ -159,7 +164,7 @@ class TuningResult:
 
     @property
     def labels(self) -> list[str]:
-        """Candidate labels in the table: ``c000`` (the defaults), ``c001``, ..."""
+        """Candidate labels in the table: `c000` (the defaults), `c001`, ..."""
         return [candidate_label(i) for i in range(len(self.candidates))]
 
     def best_per_case(self) -> list[int]:
@@ -171,11 +176,11 @@ class TuningResult:
         return int(np.argmin(self.costs.mean(axis=1)))
 
     def regret(self, index: int) -> np.ndarray:
-        """(cases,) cost of candidate ``index`` minus the best cost of each case (>= 0)."""
+        """(cases,) cost of candidate `index` minus the best cost of each case (>= 0)."""
         return self.costs[index] - self.costs.min(axis=0)
 
     def near_best(self, tolerance: float = 1.0) -> list[int]:
-        """Per case, how many candidates are within ``tolerance`` seconds of its best: a flat
+        """Per case, how many candidates are within `tolerance` seconds of its best: a flat
         optimum (many near-ties) means the search seeds, not the setting, pick the winner."""
         return [int(c) for c in (self.regret_matrix() <= tolerance).sum(axis=0)]
 
@@ -207,7 +212,8 @@ class TuningResult:
         return rows
 
     def best_markdown(self, tolerance: float = 1.0) -> str:
-        """:meth:`best_table` as markdown, plus the defaults and the best-overall setting."""
+        """[`best_table`][flockzoo.evaluation.tuning.TuningResult.best_table] as markdown, plus the
+        defaults and the best-overall setting."""
         names = list(self.space.ranges)
         short = [_SHORT.get(n, n) for n in names]
         head = ["scenario", "n", "best", "cost [s]", *short, "default +s", "overall +s",
@@ -241,8 +247,8 @@ class TuningResult:
         return "\n".join(lines) + "\n" + legend
 
     def write(self, out: str | os.PathLike[str], tolerance: float = 1.0) -> list[Path]:
-        """``candidates.csv`` (label + every parameter), ``search.csv`` (candidate x case
-        table with cost and CIs), ``search_seeds.csv``, ``best.csv`` and ``best.md``."""
+        """`candidates.csv` (label + every parameter), `search.csv` (candidate x case
+        table with cost and CIs), `search_seeds.csv`, `best.csv` and `best.md`."""
         root = Path(out)
         root.mkdir(parents=True, exist_ok=True)
         params = [{"candidate": label, **dataclasses.asdict(p)}
@@ -269,13 +275,14 @@ _SHORT = {
 
 
 def candidate_label(index: int) -> str:
-    """The table label of candidate ``index`` (``c000`` is the defaults)."""
+    """The table label of candidate `index` (`c000` is the defaults)."""
     return f"c{index:03d}"
 
 
 def with_cost(table: SweepTable, objective: Objective) -> SweepTable:
-    """A copy of a sweep table with a ``cost`` metric: per seed from :class:`Objective`, per
-    cell the mean and 95% t-interval over seeds, like every other metric."""
+    """A copy of a sweep table with a `cost` metric: per seed from
+    [`Objective`][flockzoo.evaluation.tuning.Objective], per cell the mean and 95% t-interval over
+    seeds, like every other metric."""
     seed_rows = [{**r, COST: objective.cost(r)} for r in table.seed_rows]
     rows = []
     for row in table.rows:
@@ -301,21 +308,21 @@ def tune_boids(
     progress: bool = True,
     **options: Any,
 ) -> TuningResult:
-    """Evaluate ``candidates`` boids settings on every case (module docstring).
+    """Evaluate `candidates` boids settings on every case (module docstring).
 
     Args:
         cases: (scenario, n) pairs; scenario is a registered name, a GeoJSON/WKT file or a
-            :class:`~flockzoo.geometry.Scenario`.
-        candidates: settings to try, the defaults included (``space.sample``).
+            [`Scenario`][flockzoo.geometry.Scenario].
+        candidates: settings to try, the defaults included (`space.sample`).
         seeds: search seeds (the same for every candidate and case).
         episodes_per_seed: parallel episodes per seed.
         max_cycles: episode length limit [steps].
-        space: the ranges (default :data:`DEFAULT_RANGES`).
-        objective: the cost (default :class:`Objective`).
+        space: the ranges (default [`DEFAULT_RANGES`][flockzoo.evaluation.tuning.DEFAULT_RANGES]).
+        objective: the cost (default [`Objective`][flockzoo.evaluation.tuning.Objective]).
         search_seed: seeds the random sample of settings.
-        num_envs: parallel worlds per core (default ``episodes_per_seed``).
+        num_envs: parallel worlds per core (default `episodes_per_seed`).
         progress: a tqdm bar per case.
-        **options: env options for every case, as in :func:`~flockzoo.evaluation.sweep`.
+        **options: env options for every case, as in [`sweep`][flockzoo.evaluation.sweep].
     """
     if not cases:
         raise ValueError("tune_boids needs at least one (scenario, n) case")
@@ -361,12 +368,12 @@ def compare(
     *,
     progress: bool = True,
 ) -> SweepTable:
-    """Default, best-overall and per-case tuned boids, plus ``policies``, on every case of the
-    search, with fresh ``seeds`` (module docstring: the search seeds are biased).
+    """Default, best-overall and per-case tuned boids, plus `policies`, on every case of the
+    search, with fresh `seeds` (module docstring: the search seeds are biased).
 
-    The env options and ``max_cycles`` are the search's. Rows are ordered case by case, then
-    :data:`DEFAULT_LABEL`, :data:`OVERALL_LABEL`, :data:`TUNED_LABEL`, then ``policies``; the
-    table has a ``cost`` column (:func:`with_cost`).
+    The env options and `max_cycles` are the search's. Rows are ordered case by case, then
+    `DEFAULT_LABEL`, `OVERALL_LABEL`, [`TUNED_LABEL`][flockzoo.evaluation.tuning.TUNED_LABEL], then
+    `policies`; the table has a `cost` column ([`with_cost`][flockzoo.evaluation.tuning.with_cost]).
     """
     extra = dict(policies or {})
     clash = {DEFAULT_LABEL, OVERALL_LABEL, TUNED_LABEL} & set(extra)
@@ -417,8 +424,9 @@ def _case_spec(
 
 
 def suite_summary(table: SweepTable) -> list[dict[str, Any]]:
-    """Per policy of a :func:`compare` table, means over all its cases: the suite-level numbers
-    the issue's goal is about (mean navigation time over cases where it is defined, mean
+    """Per policy of a [`compare`][flockzoo.evaluation.tuning.compare] table, means over all its
+    cases: the suite-level numbers the issue's goal is about (mean navigation time over cases where
+        it is defined, mean
     contacts, mean success, mean cost, and in how many cases the policy never succeeded)."""
     out = []
     for policy in dict.fromkeys(r["policy"] for r in table.rows):
@@ -441,7 +449,7 @@ def suite_summary(table: SweepTable) -> list[dict[str, Any]]:
 
 
 def suite_markdown(table: SweepTable) -> str:
-    """:func:`suite_summary` as a markdown table."""
+    """[`suite_summary`][flockzoo.evaluation.tuning.suite_summary] as a markdown table."""
     lines = [
         "| policy | cases | mean success | mean time to goal [s] | cases with no success "
         "| mean contacts / robot / min | mean cost [s] |",
@@ -510,12 +518,13 @@ def plot_best_params(result: TuningResult, path: str | os.PathLike[str]) -> Path
 
 @dataclass
 class TuneReport:
-    """What :func:`run_tuning` computed and the files it wrote."""
+    """What [`run_tuning`][flockzoo.evaluation.tuning.run_tuning] computed and the files it
+    wrote."""
 
     spec: TuneSpec
     result: TuningResult
     table: SweepTable | None
-    """The held-out comparison (None when ``spec.confirm_seeds`` is empty)."""
+    """The held-out comparison (None when `spec.confirm_seeds` is empty)."""
     out: Path
     files: list[Path] = field(default_factory=list)
     wall_s: dict[str, float] = field(default_factory=dict)
@@ -536,14 +545,14 @@ class TuneReport:
 def run_tuning(
     spec: TuneSpec, policies: Mapping[str, PolicyFactory | str] | None = None
 ) -> TuneReport:
-    """``flockzoo tune``: :func:`tune_boids` over ``spec.all_cases``, then (with confirm
-    seeds) :func:`compare` against the spec's checkpoints and ``policies`` on fresh seeds, and
-    the files under ``spec.out``.
+    """`flockzoo tune`: [`tune_boids`][flockzoo.evaluation.tuning.tune_boids] over `spec.all_cases`,
+    then (with confirm seeds) [`compare`][flockzoo.evaluation.tuning.compare] against the spec's
+    checkpoints and `policies` on fresh seeds, and the files under `spec.out`.
 
     Files: candidates.csv, search.csv, search_seeds.csv, best.csv, best.md (the search);
     table.csv, seeds.csv, table.md, suite.md (the comparison); plots/ (bar charts and
-    best_params.png, with ``spec.plots``); tune.json (the spec under "spec", so
-    ``flockzoo tune --config tune.json`` runs it again, plus the settings and wall times).
+    best_params.png, with `spec.plots`); tune.json (the spec under "spec", so
+    `flockzoo tune --config tune.json` runs it again, plus the settings and wall times).
     """
     space = SearchSpace({**DEFAULT_RANGES, **dict(spec.ranges)})
     objective = Objective(spec.failure_time, spec.collision_weight)

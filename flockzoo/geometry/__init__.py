@@ -1,8 +1,8 @@
 """Scenario geometry: shapely arena, obstacles and path; validation; segment arrays.
 
 This is the bottom layer of flockzoo (numpy + shapely only, no RL imports). Shapely is used
-to build and validate a :class:`Scenario` once; the simulation then works on the plain arrays
-it exposes (``wall_segments()``, ``path_points()``, spawn-grid cells).
+to build and validate a [`Scenario`][flockzoo.geometry.Scenario] once; the simulation then works on
+the plain arrays it exposes (`wall_segments()`, `path_points()`, spawn-grid cells).
 """
 
 from flockzoo.geometry.packing import (

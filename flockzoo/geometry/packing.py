@@ -2,21 +2,23 @@
 
 Why a jittered grid and not rejection sampling: rejection sampling of discs slows down sharply
 as the region fills and can fail at random for a population the region can in fact hold, so
-``reset()`` would become slow or flaky at n = 100. A grid gives an exact, seed-independent
-capacity (``len(grid_cells(...))``) that validation can quote, and choosing cells at random
+`reset()` would become slow or flaky at n = 100. A grid gives an exact, seed-independent
+capacity (`len(grid_cells(...))`) that validation can quote, and choosing cells at random
 and jittering each robot inside its own cell keeps resets varied while overlap is impossible
 by construction.
 
-Geometry of one cell (pitch p, robot radius r, clearance c, jitter j)::
+Geometry of one cell (pitch p, robot radius r, clearance c, jitter j):
 
-    p = 2 (r + c + j)
+```text
+p = 2 (r + c + j)
+```
 
 Each robot is placed at its cell centre plus an offset drawn uniformly from the disc of
-radius j. Two robots in neighbouring cells are then at least ``p - 2 j = 2 (r + c)`` apart,
+radius j. Two robots in neighbouring cells are then at least `p - 2 j = 2 (r + c)` apart,
 so their bodies are separated by at least 2c. A cell is kept only if every point of its
-jitter disc is at least ``r + c`` from the region's boundary, i.e. its centre is at least
-``r + c + j`` inside, which is checked exactly with a point-to-boundary distance (a negative
-``buffer`` would approximate the rounded corners by chords and could admit a centre a fraction
+jitter disc is at least `r + c` from the region's boundary, i.e. its centre is at least
+`r + c + j` inside, which is checked exactly with a point-to-boundary distance (a negative
+`buffer` would approximate the rounded corners by chords and could admit a centre a fraction
 of a millimetre too close).
 
 Only numpy and shapely: this module is part of the geometry layer.
@@ -41,7 +43,7 @@ DEFAULT_JITTER = 0.05
 def spawn_pitch(
     robot_radius: float, clearance: float = DEFAULT_CLEARANCE, jitter: float = DEFAULT_JITTER
 ) -> float:
-    """Distance [m] between neighbouring spawn-grid cell centres: ``2 (r + clearance + jitter)``.
+    """Distance [m] between neighbouring spawn-grid cell centres: `2 (r + clearance + jitter)`.
 
     With the defaults and the TurtleBot3 radius 0.105 m this is 0.41 m.
     """
@@ -55,11 +57,12 @@ def grid_cells(
     clearance: float = DEFAULT_CLEARANCE,
     jitter: float = DEFAULT_JITTER,
 ) -> np.ndarray:
-    """Centres of the spawn-grid cells that fit entirely inside ``region``.
+    """Centres of the spawn-grid cells that fit entirely inside `region`.
 
-    The square grid has pitch :func:`spawn_pitch` and is centred on the region's bounding box
-    (so a rectangle wastes the same margin on both sides). A cell is kept when its centre lies
-    in ``region`` at distance >= ``robot_radius + clearance + jitter`` from the boundary.
+    The square grid has pitch [`spawn_pitch`][flockzoo.geometry.spawn_pitch] and is centred on the
+    region's bounding box (so a rectangle wastes the same margin on both sides). A cell is kept when
+    its centre lies in `region` at distance >= `robot_radius + clearance + jitter` from the
+    boundary.
 
     Returns:
         float64 array of shape (C, 2), row-major order (y, then x ascending); C may be 0.

@@ -1,20 +1,20 @@
-"""The ``Scenario``: arena W, obstacles O, navigation path, spawn and goal regions.
+"""The `Scenario`: arena W, obstacles O, navigation path, spawn and goal regions.
 
 Why validate here, once, when the scenario is built: a path that clips an obstacle or a spawn
 region that cannot hold the population would otherwise surface hundreds of steps into an
 episode as robots stuck at reset, a goal nobody can reach or a silent overlap. Every check
-raises ``ValueError`` with the scenario's name, what is wrong and, where possible, where.
+raises `ValueError` with the scenario's name, what is wrong and, where possible, where.
 
 Two levels of checks:
 
-* construction (``__post_init__``) checks what does not depend on the robots: valid, non-empty
+* construction (`__post_init__`) checks what does not depend on the robots: valid, non-empty
   arena; every obstacle valid and inside the arena; the path has >= 2 points and lies in free
   space; the spawn region lies in free space; the goal region meets free space.
-* :meth:`Scenario.validate` adds what depends on the population and the robot size: the path
-  keeps ``robot_radius`` away from every wall and obstacle, and the spawn grid
-  (:mod:`flockzoo.geometry.packing`) holds ``n_agents`` robots.
+* [`Scenario.validate`][flockzoo.geometry.Scenario.validate] adds what depends on the population and
+  the robot size: the path keeps `robot_radius` away from every wall and obstacle, and the spawn
+  grid (`flockzoo.geometry.packing`) holds `n_agents` robots.
 
-Derived arrays (``wall_segments``, ``path_points``, spawn-grid cells) are computed once and
+Derived arrays (`wall_segments`, `path_points`, spawn-grid cells) are computed once and
 cached on the instance as read-only arrays, so the simulation can call them freely.
 """
 
@@ -35,24 +35,25 @@ from flockzoo.geometry.packing import DEFAULT_CLEARANCE, DEFAULT_JITTER, grid_ce
 from flockzoo.geometry.segments import polygon_segments
 
 DEFAULT_ROBOT_RADIUS = 0.105
-"""TurtleBot3 Burger body radius [m]; equals ``FlockConfig().robot_radius``. Used only to
-compute ``Scenario.max_agents`` when it is not given."""
+"""TurtleBot3 Burger body radius [m]; equals `FlockConfig().robot_radius`. Used only to
+compute `Scenario.max_agents` when it is not given."""
 
 _AREA_TOL = 1e-9
 """Relative area [m^2 per m^2] below which a difference of polygons counts as round-off."""
 
 RESOLUTION_FRACTION = 0.01
-"""Coarsest allowed position resolution, as a fraction of one step (``max_linear_speed * dt``):
+"""Coarsest allowed position resolution, as a fraction of one step (`max_linear_speed * dt`):
 the simulation's float spacing at the scenario's farthest coordinate from the origin must be at
-most this (see :meth:`Scenario.check_resolution`). In float32 and with the TurtleBot3 defaults
-(a 0.022 m step) that allows coordinates below 2048 m in magnitude."""
+most this (see [`Scenario.check_resolution`][flockzoo.geometry.Scenario.check_resolution]). In
+float32 and with the TurtleBot3 defaults (a 0.022 m step) that allows coordinates below 2048 m in
+magnitude."""
 
 
 def check_geometry(geometry: Any, what: str, validity: bool = True) -> None:
-    """Refuse non-finite coordinates and invalid polygons, naming ``what`` and the problem.
+    """Refuse non-finite coordinates and invalid polygons, naming `what` and the problem.
 
     Run before any shapely set operation: GEOS raises its own, unhelpful exceptions (or
-    silently gives nonsense) on NaN coordinates and self-intersecting rings. ``validity=False``
+    silently gives nonsense) on NaN coordinates and self-intersecting rings. `validity=False`
     checks the coordinates only.
 
     Raises:
@@ -92,7 +93,8 @@ class Scenario:
     """A validated 2-D world: arena, obstacles, navigation path, spawn and goal regions.
 
     Units are metres. Build one directly from shapely objects, with
-    :func:`flockzoo.scenarios.make` from a registered name, or from a GeoJSON/WKT file.
+    [`flockzoo.scenarios.make`][flockzoo.scenarios.make] from a registered name, or from a
+    GeoJSON/WKT file.
 
     Attributes:
         name: identifier used in error messages, logs and renders.
@@ -102,9 +104,10 @@ class Scenario:
             reference direction of the alignment reward; its end is the goal.
         spawn_region: where robots are placed at reset; must lie in free space.
         goal_radius: the goal region is the disc of this radius around the path's end.
-        max_agents: the largest population the spawn region holds. When ``None`` it is
-            computed for robots of radius ``DEFAULT_ROBOT_RADIUS`` with the default spawn
-            clearance; when given, it is also an upper limit that :meth:`validate` enforces.
+        max_agents: the largest population the spawn region holds. When `None` it is
+            computed for robots of radius `DEFAULT_ROBOT_RADIUS` with the default spawn
+            clearance; when given, it is also an upper limit that
+            [`validate`][flockzoo.geometry.Scenario.validate] enforces.
     """
 
     name: str
@@ -287,14 +290,15 @@ class Scenario:
 
     @property
     def goal_region(self) -> Polygon:
-        """Disc of radius ``goal_radius`` around :attr:`goal`; the flock centroid ends here."""
+        """Disc of radius `goal_radius` around [`goal`][flockzoo.geometry.Scenario.goal]; the flock
+        centroid ends here."""
         if "goal_region" not in self._cache:
             self._cache["goal_region"] = Point(self.goal).buffer(self.goal_radius)
         return self._cache["goal_region"]
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
-        """Arena bounding box ``(minx, miny, maxx, maxy)``."""
+        """Arena bounding box `(minx, miny, maxx, maxy)`."""
         return tuple(float(v) for v in self.arena.bounds)  # type: ignore[return-value]
 
     def wall_segments(self) -> np.ndarray:
@@ -303,7 +307,7 @@ class Scenario:
         Computed once and cached. Read-only; copy it before modifying.
 
         Returns:
-            float64 array of shape (S, 4), rows ``[x0, y0, x1, y1]``: arena exterior first,
+            float64 array of shape (S, 4), rows `[x0, y0, x1, y1]`: arena exterior first,
             then arena holes, then each obstacle's exterior and holes in order.
         """
         if "wall_segments" not in self._cache:
@@ -319,7 +323,7 @@ class Scenario:
         return self._cache["path_points"]
 
     def spawn_area(self) -> Polygon | MultiPolygon:
-        """``spawn_region`` intersected with free space: where spawned bodies must lie."""
+        """`spawn_region` intersected with free space: where spawned bodies must lie."""
         if "spawn_area" not in self._cache:
             self._cache["spawn_area"] = self.spawn_region.intersection(self.free_space)
         return self._cache["spawn_area"]
@@ -332,7 +336,7 @@ class Scenario:
     ) -> np.ndarray:
         """Spawn-grid cell centres for this robot size, cached per (radius, clearance, jitter).
 
-        See :mod:`flockzoo.geometry.packing`. Their count is the spawn capacity.
+        See `flockzoo.geometry.packing`. Their count is the spawn capacity.
 
         Returns:
             read-only float64 array of shape (C, 2).
@@ -353,12 +357,13 @@ class Scenario:
         Positions are simulated in the file's own frame, in float32 by default. Far from the
         origin float spacing grows (0.06 m at 1e6 m): robots stop moving or every step
         looks like a contact. This refuses the scenario when the spacing at its farthest
-        coordinate (``eps * 2**floor(log2(max|coordinate|))``) exceeds
-        :data:`RESOLUTION_FRACTION` of ``step_length`` (``max_linear_speed * dt``).
+        coordinate (`eps * 2**floor(log2(max|coordinate|))`) exceeds
+        [`RESOLUTION_FRACTION`][flockzoo.geometry.RESOLUTION_FRACTION] of `step_length`
+        (`max_linear_speed * dt`).
 
         Args:
             step_length: the longest distance [m] a robot moves in one step.
-            eps: machine epsilon of the simulation's dtype (``torch.finfo(dtype).eps``).
+            eps: machine epsilon of the simulation's dtype (`torch.finfo(dtype).eps`).
 
         Raises:
             ValueError: the coordinates are too far from the origin; the message says how far
@@ -382,13 +387,13 @@ class Scenario:
     def validate(
         self, n_agents: int, robot_radius: float, clearance: float = DEFAULT_CLEARANCE
     ) -> None:
-        """Check that ``n_agents`` robots of radius ``robot_radius`` can run this scenario.
+        """Check that `n_agents` robots of radius `robot_radius` can run this scenario.
 
         Raises:
-            ValueError: ``n_agents`` < 1 or not an int; ``robot_radius`` not > 0; the path
-                passes closer than ``robot_radius`` to a wall or obstacle (a robot following
-                it would collide); the spawn region holds fewer than ``n_agents`` robots;
-                ``n_agents`` exceeds a declared ``max_agents``.
+            ValueError: `n_agents` < 1 or not an int; `robot_radius` not > 0; the path
+                passes closer than `robot_radius` to a wall or obstacle (a robot following
+                it would collide); the spawn region holds fewer than `n_agents` robots;
+                `n_agents` exceeds a declared `max_agents`.
         """
         if not _is_count(n_agents):
             raise ValueError(

@@ -1,50 +1,51 @@
-"""flockzoo as a BenchMARL task: ``FlockzooTask.FLOCKING``.
+"""flockzoo as a BenchMARL task: `FlockzooTask.FLOCKING`.
 
 BenchMARL (https://github.com/facebookresearch/BenchMARL) runs its algorithms on a task through
-two objects: a :class:`benchmarl.environments.Task` enum member that names it and a
-:class:`benchmarl.environments.TaskClass` that builds the env and tells the algorithms its specs.
+two objects: a `benchmarl.environments.Task` enum member that names it and a
+`benchmarl.environments.TaskClass` that builds the env and tells the algorithms its specs.
 This module provides both for flockzoo's native batched TorchRL env
-(:class:`flockzoo.envs.torchrl.FlockingEnv`), so every continuous-action BenchMARL algorithm
-(MADDPG, IDDPG, MAPPO, IPPO, MASAC, ISAC) runs on flockzoo with BenchMARL's own runner::
+([`flockzoo.envs.torchrl.FlockingEnv`][flockzoo.envs.torchrl.FlockingEnv]), so every
+continuous-action BenchMARL algorithm (MADDPG, IDDPG, MAPPO, IPPO, MASAC, ISAC) runs on flockzoo
+with BenchMARL's own runner:
 
-    from flockzoo.integrations.benchmarl import FlockzooTask   # first: before any benchmarl
-    from benchmarl.algorithms import MappoConfig
-    from benchmarl.experiment import Experiment, ExperimentConfig
-    from benchmarl.models import MlpConfig
+```python
+from flockzoo.integrations.benchmarl import FlockzooTask   # first: before any benchmarl
+from benchmarl.algorithms import MappoConfig
+from benchmarl.experiment import Experiment, ExperimentConfig
+from benchmarl.models import MlpConfig
 
-    task = FlockzooTask.FLOCKING.get_task({"n_agents": 9, "scenario": "open"})
-    Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
-               model_config=MlpConfig.get_from_yaml(), seed=0,
-               config=ExperimentConfig.get_from_yaml()).run()
+task = FlockzooTask.FLOCKING.get_task({"n_agents": 9, "scenario": "open"})
+Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
+           model_config=MlpConfig.get_from_yaml(), seed=0,
+           config=ExperimentConfig.get_from_yaml()).run()
+```
 
-What BenchMARL sees (group ``"robot"``, agents ``robot_0 ... robot_{n-1}``):
+What BenchMARL sees (group `"robot"`, agents `robot_0 ... robot_{n-1}`):
 
-==================  ===================================  ===================================
-BenchMARL asks for  flockzoo gives                       why
-==================  ===================================  ===================================
-observation spec    ``("robot", "observation")`` (n, D)  the robots' local observations
-action spec         ``("robot", "action")`` (n, 2)       in [-1, 1], continuous only
-state spec          ``"state"`` (k * k * C,)             for centralized critics; flat for
-                                                         BenchMARL's MLP critics (``state``)
-reward              ``("robot", "reward")`` (n, 1)       (r - reward_offset) * reward_scale
-done flags          root and ``("robot", ...)``          the losses read the group's flags
-max steps           ``max_cycles``                       the evaluation rollout length
-==================  ===================================  ===================================
+| BenchMARL asks for | flockzoo gives | why |
+|---|---|---|
+| observation spec | `("robot", "observation")` (n, D) | the robots' local observations |
+| action spec | `("robot", "action")` (n, 2) | in [-1, 1], continuous only |
+| state spec | `"state"` (k * k * C,) | centralized critics; flat for the MLP critics (`state`) |
+| reward | `("robot", "reward")` (n, 1) | (r - reward_offset) * reward_scale |
+| done flags | root and `("robot", ...)` | the losses read the group's flags |
+| max steps | `max_cycles` | the evaluation rollout length |
 
-The flock metrics (``("info", <metric>)`` at the root) are not part of any spec; BenchMARL logs
-them as ``collection/info/<metric>``, and :meth:`FlockzooClass.log_info` adds
-``collection/success_rate`` (finished episodes that reached the goal).
+The flock metrics (`("info", <metric>)` at the root) are not part of any spec; BenchMARL logs
+them as `collection/info/<metric>`, and
+[`FlockzooClass.log_info`][flockzoo.integrations.benchmarl.FlockzooClass.log_info] adds
+`collection/success_rate` (finished episodes that reached the goal).
 
-Task configuration: :class:`FlockzooTaskConfig` (a dataclass; its defaults are the config of
-``FlockzooTask.FLOCKING``, so loading the default config never yields ``None`` or a partial
-dict, and an unknown key raises ``TypeError``).
+Task configuration: [`FlockzooTaskConfig`][flockzoo.integrations.benchmarl.FlockzooTaskConfig] (a
+dataclass; its defaults are the config of `FlockzooTask.FLOCKING`, so loading the default config
+never yields `None` or a partial dict, and an unknown key raises `TypeError`).
 
-Compatibility: BenchMARL 1.5.2, the newest release, pins ``torchrl<0.12`` and imports
-``torchrl.collectors.SyncDataCollector``, which torchrl 0.14 renamed to ``Collector``. flockzoo
-needs torchrl >= 0.14, so BenchMARL is installed with ``pip install --no-deps benchmarl==1.5.2``
+Compatibility: BenchMARL 1.5.2, the newest release, pins `torchrl<0.12` and imports
+`torchrl.collectors.SyncDataCollector`, which torchrl 0.14 renamed to `Collector`. flockzoo
+needs torchrl >= 0.14, so BenchMARL is installed with `pip install --no-deps benchmarl==1.5.2`
 and this module, before importing BenchMARL, adds the old name as an alias of the new class
-when torchrl lacks it (:func:`_install_torchrl_compat`; docs/benchmarl.md says why and what was
-checked). Import this module before ``benchmarl`` for that reason.
+when torchrl lacks it (`_install_torchrl_compat`; docs/benchmarl.md says why and what was
+checked). Import this module before `benchmarl` for that reason.
 """
 
 from __future__ import annotations
@@ -82,8 +83,8 @@ INSTALL_HINT = (
 def _install_torchrl_compat() -> None:
     """Give torchrl >= 0.14 the collector name BenchMARL 1.5.2 imports, if it lacks it.
 
-    BenchMARL's experiment module does ``from torchrl.collectors import SyncDataCollector``;
-    torchrl 0.14 renamed that class ``Collector`` (same constructor for the arguments BenchMARL
+    BenchMARL's experiment module does `from torchrl.collectors import SyncDataCollector`;
+    torchrl 0.14 renamed that class `Collector` (same constructor for the arguments BenchMARL
     passes: env factory, policy, device, storing_device, frames_per_batch, total_frames,
     init_random_frames). The alias is only added when the old name is missing, so with a
     torchrl that still has it nothing changes.
@@ -126,12 +127,12 @@ ALGORITHMS: dict[str, type[AlgorithmConfig]] = {
 
 @dataclass
 class FlockzooTaskConfig:
-    """The configuration of a flockzoo BenchMARL task; the defaults are ``FLOCKING``'s."""
+    """The configuration of a flockzoo BenchMARL task; the defaults are `FLOCKING`'s."""
 
     n_agents: int = 9
-    """Robots per world (the BenchMARL group ``"robot"`` has this many agents)."""
+    """Robots per world (the BenchMARL group `"robot"` has this many agents)."""
     scenario: str = "open"
-    """Registered scenario name (``flockzoo.scenarios.names()``) or a GeoJSON file."""
+    """Registered scenario name (`flockzoo.scenarios.names()`) or a GeoJSON file."""
     max_cycles: int = 1000
     """Episode length before truncation; also BenchMARL's evaluation rollout length."""
     scenario_seed: int = 0
@@ -141,13 +142,14 @@ class FlockzooTaskConfig:
     BenchMARL's MLP critics take), "grid" (the grid as is, for a CNN critic) or "none" (no
     state: centralized critics see all robots' observations instead)."""
     reward_offset: float = 100.0
-    """Subtracted from the reward before learning; default: the env's R0, as in ``flockzoo
-    train``, so that critics learn the part of the reward the policy changes."""
+    """Subtracted from the reward before learning; default: the env's R0, as in `flockzoo
+    train`, so that critics learn the part of the reward the policy changes."""
     reward_scale: float = 0.01
     """Multiplies the centred reward (default 1 / (R_max - R0): rewards in about [0, 1], as in
-    ``flockzoo train``). BenchMARL's logged returns are of this learning reward."""
+    `flockzoo train`). BenchMARL's logged returns are of this learning reward."""
     env_options: dict[str, Any] = field(default_factory=dict)
-    """Other :class:`flockzoo.config.FlockConfig` fields, e.g. ``{"reward_beta": 0.2}``."""
+    """Other [`flockzoo.config.FlockConfig`][flockzoo.config.FlockConfig] fields, e.g.
+    `{"reward_beta": 0.2}`."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_agents, int) or self.n_agents < 1:
@@ -168,7 +170,7 @@ class FlockzooTaskConfig:
 
     @classmethod
     def from_dict(cls, config: Mapping[str, Any] | None) -> FlockzooTaskConfig:
-        """Defaults updated by ``config`` (``None`` or ``{}``: the defaults); unknown keys raise."""
+        """Defaults updated by `config` (`None` or `{}`: the defaults); unknown keys raise."""
         config = dict(config or {})
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(config) - known)
@@ -192,16 +194,18 @@ class FlockzooTaskConfig:
         return cls.from_dict(loaded)
 
     def to_dict(self) -> dict[str, Any]:
-        """A plain dict (what BenchMARL stores as ``task.config``)."""
+        """A plain dict (what BenchMARL stores as `task.config`)."""
         return copy.deepcopy(dataclasses.asdict(self))
 
 
 class FlockzooClass(TaskClass):
-    """Builds :class:`~flockzoo.envs.torchrl.FlockingEnv` for BenchMARL and describes its specs.
+    """Builds [`FlockingEnv`][flockzoo.envs.torchrl.FlockingEnv] for BenchMARL and describes its
+    specs.
 
-    ``config`` is completed with :class:`FlockzooTaskConfig`'s defaults and validated here, so
-    ``task.config`` is always the full dict (never ``None``, whichever way BenchMARL builds the
-    task: ``get_task()``, ``get_task({...})``, ``get_from_yaml(path)`` or a reload from a
+    `config` is completed with
+    [`FlockzooTaskConfig`][flockzoo.integrations.benchmarl.FlockzooTaskConfig]'s defaults and
+    validated here, so `task.config` is always the full dict (never `None`, whichever way BenchMARL
+    builds the task: `get_task()`, `get_task({...})`, `get_from_yaml(path)` or a reload from a
     checkpoint's pickle).
     """
 
@@ -210,7 +214,7 @@ class FlockzooClass(TaskClass):
 
     @property
     def options(self) -> FlockzooTaskConfig:
-        """``self.config`` as a validated dataclass (BenchMARL may edit the dict in place)."""
+        """`self.config` as a validated dataclass (BenchMARL may edit the dict in place)."""
         return FlockzooTaskConfig.from_dict(self.config)
 
     def get_env_fun(
@@ -317,11 +321,11 @@ class FlockzooTask(Task):
         return FlockzooClass
 
     def get_from_yaml(self, path: str | None = None) -> FlockzooClass:
-        """The task from a YAML file, or with the defaults when ``path`` is None.
+        """The task from a YAML file, or with the defaults when `path` is None.
 
-        BenchMARL's own version reads ``benchmarl/conf/task/<env>/<task>.yaml`` inside the
+        BenchMARL's own version reads `benchmarl/conf/task/<env>/<task>.yaml` inside the
         installed BenchMARL package, where flockzoo has no file: the defaults live in
-        :class:`FlockzooTaskConfig` instead.
+        [`FlockzooTaskConfig`][flockzoo.integrations.benchmarl.FlockzooTaskConfig] instead.
         """
         config = FlockzooTaskConfig() if path is None else FlockzooTaskConfig.from_yaml(path)
         return self.get_task(config=config.to_dict())
@@ -331,10 +335,10 @@ class FlockzooTask(Task):
 # Running experiments and evaluating their policies
 # ------------------------------------------------------------------------------------------
 def experiment_config(**overrides: Any) -> ExperimentConfig:
-    """BenchMARL's default :class:`ExperimentConfig` with ``overrides`` set (names checked).
+    """BenchMARL's default `ExperimentConfig` with `overrides` set (names checked).
 
-    Defaults differ from BenchMARL's in two ways: ``loggers=["csv"]`` (no wandb account
-    needed) and ``render=False`` (FlockingEnv has no renderer).
+    Defaults differ from BenchMARL's in two ways: `loggers=["csv"]` (no wandb account
+    needed) and `render=False` (FlockingEnv has no renderer).
     """
     config = ExperimentConfig.get_from_yaml()
     settings: dict[str, Any] = {"loggers": ["csv"], "render": False, **overrides}
@@ -352,10 +356,11 @@ def make_experiment(
     config: ExperimentConfig,
     algorithm_options: Mapping[str, Any] | None = None,
 ) -> Experiment:
-    """A BenchMARL :class:`Experiment` of ``algorithm`` (a key of :data:`ALGORITHMS`) on ``task``.
+    """A BenchMARL `Experiment` of `algorithm` (a key of
+    [`ALGORITHMS`][flockzoo.integrations.benchmarl.ALGORITHMS]) on `task`.
 
-    Actor and critic are BenchMARL's default MLP (``MlpConfig.get_from_yaml()``); algorithm
-    settings are BenchMARL's defaults updated by ``algorithm_options``.
+    Actor and critic are BenchMARL's default MLP (`MlpConfig.get_from_yaml()`); algorithm
+    settings are BenchMARL's defaults updated by `algorithm_options`.
     """
     try:
         algorithm_class = ALGORITHMS[algorithm.lower()]
@@ -377,11 +382,11 @@ def make_experiment(
 
 
 def as_policy(experiment: Experiment) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-    """The experiment's trained policy as a :data:`flockzoo.evaluation.Policy`.
+    """The experiment's trained policy as a `flockzoo.evaluation.Policy`.
 
     Deterministic (the mean action of stochastic policies, no exploration noise), so that
-    BenchMARL's policies are scored exactly as ``flockzoo evaluate`` scores flockzoo's DDPG
-    actor: ``flockzoo.evaluation.evaluate(as_policy(experiment), n_agents=9, ...)``.
+    BenchMARL's policies are scored exactly as `flockzoo evaluate` scores flockzoo's DDPG
+    actor: `flockzoo.evaluation.evaluate(as_policy(experiment), n_agents=9, ...)`.
     """
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -401,8 +406,8 @@ def as_policy(experiment: Experiment) -> Callable[[torch.Tensor, torch.Tensor], 
 
 
 def csv_scalars(experiment: Experiment, name: str) -> list[tuple[int, float]]:
-    """(iteration, value) rows of one scalar of the experiment's CSV log (``loggers=["csv"]``),
-    e.g. ``"eval/reward/episode_reward_mean"``; empty when it was not logged."""
+    """(iteration, value) rows of one scalar of the experiment's CSV log (`loggers=["csv"]`),
+    e.g. `"eval/reward/episode_reward_mean"`; empty when it was not logged."""
     # torchrl's CSV logger writes <save_folder>/<name>/<name>/scalars/<key with / as _>.csv
     path = Path(experiment.folder_name) / experiment.name / "scalars"
     path = path / f"{name.replace('/', '_')}.csv"

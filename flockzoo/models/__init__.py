@@ -1,16 +1,18 @@
 """Actors and critics for DDPG on the flocking env (SPEC section 7).
 
-- :func:`make_shared_actor`: ``("robot", "observation")`` -> ``("robot", "action")``
-- :func:`make_paper_actor`: ``"state"`` -> ``("robot", "action")``
-- :func:`make_critic`: ``"state"``, ``("robot", "action")`` -> ``"state_action_value"``
-- :func:`make_per_robot_critic`: ``"state"``, ``("robot", "action")`` ->
-  ``("robot", "state_action_value")``
-- :func:`make_local_critic`: ``("robot", "observation")``, ``("robot", "action")`` ->
-  ``("robot", "state_action_value")`` (decentralized)
+- [`make_shared_actor`][flockzoo.models.make_shared_actor]: `("robot", "observation")` ->
+  `("robot", "action")`
+- [`make_paper_actor`][flockzoo.models.make_paper_actor]: `"state"` -> `("robot", "action")`
+- [`make_critic`][flockzoo.models.make_critic]: `"state"`, `("robot", "action")` ->
+  `"state_action_value"`
+- [`make_per_robot_critic`][flockzoo.models.make_per_robot_critic]: `"state"`, `("robot", "action")`
+  -> `("robot", "state_action_value")`
+- [`make_local_critic`][flockzoo.models.make_local_critic]: `("robot", "observation")`,
+  `("robot", "action")` -> `("robot", "state_action_value")` (decentralized)
 
 Every model accepts any leading batch dims: (..., n, D) observations, (..., k, k, C) state
 grids, (..., n, 2) actions. The shared actor is the default (decentralized, any n, exportable
-to one robot with :mod:`flockzoo.export`); the CNN actor is the paper-faithful option.
+to one robot with [`flockzoo.export`][flockzoo.export]); the CNN actor is the paper-faithful option.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ __all__ = [
 
 
 def count_parameters(module: nn.Module, trainable_only: bool = False) -> int:
-    """Number of scalar parameters of ``module`` (a tensor shared by two layers counts once).
+    """Number of scalar parameters of `module` (a tensor shared by two layers counts once).
 
     The paper sizes its networks by this number (227,270 for the actor at n = 100), so the
     tests pin it.

@@ -1,16 +1,18 @@
 """Actors: the decentralized shared-parameter MLP (default) and the paper's centralized CNN.
 
-Both write ``("robot", "action")`` (..., n, 2) in [-1, 1], the body-frame desired velocity
+Both write `("robot", "action")` (..., n, 2) in [-1, 1], the body-frame desired velocity
 the env expects (SPEC section 7).
 
-* :class:`SharedActorNet` / :func:`make_shared_actor`: one MLP applied to every robot's
-  local observation. It is what a real robot runs (it needs only its own LiDAR and
-  odometry), it works for any n, and :func:`flockzoo.export.export_actor` writes it to a
-  file. A plain per-robot MLP rather than ``torchrl.modules.MultiAgentMLP`` because the
-  trained weights must be a module that maps ONE robot's observation to its action.
-* :class:`PaperActor` / :func:`make_paper_actor`: the paper's LeNet-like CNN over the
-  global k x k x 3 state grid, producing all 2n actions at once (section 3). Faithful to the
-  paper but centralized, so it needs n = k^2 and cannot run on a single robot.
+* [`SharedActorNet`][flockzoo.models.SharedActorNet] /
+  [`make_shared_actor`][flockzoo.models.make_shared_actor]: one MLP applied to every robot's local
+  observation. It is what a real robot runs (it needs only its own LiDAR and odometry), it works for
+  any n, and [`flockzoo.export.export_actor`][flockzoo.export.export_actor] writes it to a file. A
+  plain per-robot MLP rather than `torchrl.modules.MultiAgentMLP` because the trained weights must
+  be a module that maps ONE robot's observation to its action.
+* [`PaperActor`][flockzoo.models.PaperActor] /
+  [`make_paper_actor`][flockzoo.models.make_paper_actor]: the paper's LeNet-like CNN over the global
+  k x k x 3 state grid, producing all 2n actions at once (section 3). Faithful to the paper but
+  centralized, so it needs n = k^2 and cannot run on a single robot.
 """
 
 from __future__ import annotations
@@ -51,12 +53,13 @@ def make_shared_actor(
     hidden: tuple[int, ...] = (256, 256),
     device: DeviceLike = None,
 ) -> TensorDictModule:
-    """The decentralized actor: ``("robot", "observation")`` -> ``("robot", "action")``.
+    """The decentralized actor: `("robot", "observation")` -> `("robot", "action")`.
 
-    ``actor.module`` is the :class:`SharedActorNet`, so a trained actor's weights are that
-    net's weights (what :func:`flockzoo.export.export_actor` writes). ``n_agents`` does not
-    change the parameters (they are shared); it is checked so a builder passing the env's
-    sizes fails early on nonsense.
+    `actor.module` is the [`SharedActorNet`][flockzoo.models.SharedActorNet], so a trained actor's
+    weights are that net's weights (what
+    [`flockzoo.export.export_actor`][flockzoo.export.export_actor] writes). `n_agents` does not
+    change the parameters (they are shared); it is checked so a builder passing the env's sizes
+    fails early on nonsense.
     """
     if n_agents < 1:
         raise ValueError(f"n_agents must be >= 1, got {n_agents}")
@@ -67,7 +70,7 @@ def make_shared_actor(
 
 
 def square_side(n_agents: int) -> int:
-    """k with k * k == n_agents; ``ValueError`` for a non-square population."""
+    """k with k * k == n_agents; `ValueError` for a non-square population."""
     if n_agents < 1:
         raise ValueError(f"n_agents must be >= 1, got {n_agents}")
     k = math.isqrt(n_agents)
@@ -89,7 +92,7 @@ class PaperActor(nn.Module):
 
     Parameters at n = 100 (C = 3): 1,520 + 25,050 + 100,500 + 100,200 = 227,270, the
     paper's count. Grids with k < 4 are padded with the env's empty-cell value (-1) up to
-    4 x 4 (see :mod:`flockzoo.models.lenet`), so n = 1, 4, 9 work too.
+    4 x 4 (see `flockzoo.models.lenet`), so n = 1, 4, 9 work too.
 
     Args:
         n_agents: population n; must be a perfect square (the paper's encoding).
@@ -121,7 +124,7 @@ class PaperActor(nn.Module):
 def make_paper_actor(
     n_agents: int, in_channels: int = 3, device: DeviceLike = None
 ) -> TensorDictModule:
-    """The paper's CNN actor as a TensorDictModule: ``"state"`` -> ``("robot", "action")``."""
+    """The paper's CNN actor as a TensorDictModule: `"state"` -> `("robot", "action")`."""
     net = PaperActor(n_agents, in_channels)
     if device is not None:
         net = net.to(device)

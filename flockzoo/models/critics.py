@@ -35,15 +35,15 @@ VALUE_KEY = "state_action_value"
 
 PAPER_CRITIC_PARAMETERS = 125_571
 """The critic size the paper reports; not reproducible from its description (see
-:class:`CentralCritic`)."""
+[`CentralCritic`][flockzoo.models.CentralCritic])."""
 
 
 def scatter_actions(action: torch.Tensor, k: int) -> torch.Tensor:
     """Joint action (..., n, 2) -> action grid (..., k, k, 2).
 
     Robot i's (vx, vy) goes to row i // k, column i % k, the cell that holds its pose in the
-    state grid (:func:`flockzoo.task.state_grid`); cells without a robot hold 0 ("no
-    action"), which is also the centre of the action range.
+    state grid ([`flockzoo.task.state_grid`][flockzoo.task.state_grid]); cells without a robot hold
+    0 ("no action"), which is also the centre of the action range.
     """
     n = action.shape[-2]
     if n > k * k:
@@ -76,10 +76,10 @@ class CentralCritic(nn.Module):
 
     Input image, 5 channels for the default C = 3 (channels-last in the env, channels-first
     inside): 0 = x, 1 = y, 2 = theta (the env's state grid, empty cells -1), 3 = vx,
-    4 = vy of the robot in that cell (:func:`scatter_actions`, empty cells 0). Then the
-    actor's LeNet trunk (conv 5x5 'same' -> 20, ReLU, max-pool 2, conv 5x5 'same' -> 50,
-    ReLU, max-pool 2; 10 x 10 -> 2 x 2 x 50), dense 500 + ReLU, dense 1. The output is linear:
-    Q is a discounted sum of rewards (each up to R_max = 200), and a sigmoid as on the actor
+    4 = vy of the robot in that cell ([`scatter_actions`][flockzoo.models.scatter_actions], empty
+    cells 0). Then the actor's LeNet trunk (conv 5x5 'same' -> 20, ReLU, max-pool 2, conv 5x5 'same'
+    -> 50, ReLU, max-pool 2; 10 x 10 -> 2 x 2 x 50), dense 500 + ReLU, dense 1. The output is
+    linear: Q is a discounted sum of rewards (each up to R_max = 200), and a sigmoid as on the actor
     would cap it at 1, below even the paper's reported Q of 2.0. Works for any n
     (k = ceil(sqrt(n)), unused cells empty); k < 4 is padded to 4 x 4 like the actor.
 
@@ -127,7 +127,7 @@ def make_critic(
 ) -> TensorDictModule:
     """The critic as a TensorDictModule.
 
-    ``"state"``, ``("robot", "action")`` -> ``"state_action_value"`` (..., 1), the key
+    `"state"`, `("robot", "action")` -> `"state_action_value"` (..., 1), the key
     TorchRL's DDPG loss reads.
     """
     net = CentralCritic(n_agents, state_channels)
@@ -144,11 +144,11 @@ class PerRobotCritic(nn.Module):
 
     Beyond the paper. A single team Q over n robots gives each robot's action 1/n of the
     signal (credit assignment); this critic is still centralized, it sees every pose and
-    action on the same 5-channel grid as :class:`CentralCritic`, but it is fully
-    convolutional: two 5x5 'same' convolutions (20, 50 channels, no pooling) keep one feature
+    action on the same 5-channel grid as [`CentralCritic`][flockzoo.models.CentralCritic], but it is
+    fully convolutional: two 5x5 'same' convolutions (20, 50 channels, no pooling) keep one feature
     vector per cell, the mean over the grid is appended to every cell (the flock context),
     and a per-cell head (1x1 convolutions 100 -> 64 -> 1) gives robot i's Q in its cell.
-    Trained on per-robot rewards (``per_agent_reward=True``) it is MADDPG's per-agent
+    Trained on per-robot rewards (`per_agent_reward=True`) it is MADDPG's per-agent
     centralized critic with parameters shared over robots; any n works.
     """
 
@@ -175,7 +175,7 @@ class PerRobotCritic(nn.Module):
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """(..., k, k, C), (..., n, 2) -> (..., n, 1); leading dims broadcast.
 
-        n is read from the action, not fixed at construction (``n_agents`` is only the
+        n is read from the action, not fixed at construction (`n_agents` is only the
         default population), so one critic serves flocks of several sizes in a run."""
         n = action.shape[-2] if action.dim() >= 2 else self.n_agents
         k = grid_size(n)
@@ -190,7 +190,8 @@ class PerRobotCritic(nn.Module):
 def make_per_robot_critic(
     n_agents: int, state_channels: int = 3, device: DeviceLike = None
 ) -> TensorDictModule:
-    """:class:`PerRobotCritic` as a TensorDictModule: -> ``("robot", "state_action_value")``."""
+    """[`PerRobotCritic`][flockzoo.models.PerRobotCritic] as a TensorDictModule: ->
+    `("robot", "state_action_value")`."""
     net = PerRobotCritic(n_agents, state_channels)
     if device is not None:
         net = net.to(device)

@@ -7,7 +7,7 @@ exactly that (2, 2, 50) array, and it is the only reading under which the actor 
 paper's 227,270 parameters.
 
 Small grids: for k < 4 the second pool would leave a 0-wide map (3 -> 1 -> 0), so grids are
-padded on the bottom/right up to :data:`MIN_GRID` x :data:`MIN_GRID` before the convolutions
+padded on the bottom/right up to `MIN_GRID` x `MIN_GRID` before the convolutions
 (the padding value is chosen by the caller: the state's empty-cell value, 0 for actions). The
 padded cells then look like empty grid cells, which the networks already see whenever n is
 not a perfect square. Kept in its own module because the actor and critic share it.
@@ -29,12 +29,12 @@ DENSE = 500
 
 
 def padded_side(k: int) -> int:
-    """Side of the grid the trunk actually convolves: ``max(k, MIN_GRID)``."""
+    """Side of the grid the trunk actually convolves: `max(k, MIN_GRID)`."""
     return max(k, MIN_GRID)
 
 
 def pad_grid(grid: torch.Tensor, side: int, value: float) -> torch.Tensor:
-    """Pad (N, C, k, k) on the bottom and right to (N, C, side, side) with ``value``.
+    """Pad (N, C, k, k) on the bottom and right to (N, C, side, side) with `value`.
 
     Bottom/right keeps robot i at row i // k, column i % k of the padded grid, so the
     padding reads as extra empty cells after the last robot.
@@ -50,7 +50,7 @@ class LeNetTrunk(nn.Module):
 
     Args:
         in_channels: channels C of the (N, C, side, side) input.
-        side: grid side after padding (>= :data:`MIN_GRID`); fixes :attr:`out_features`,
+        side: grid side after padding (>= `MIN_GRID`); fixes `out_features`,
             which is computed from a dummy forward so it is right for every k.
     """
 
@@ -85,7 +85,7 @@ def flatten_grid(
     """Channels-last (..., k, k, C) -> channels-first (N, C, k, k) and the leading shape.
 
     The env stores the grid channels-last like an image file; convolutions want them first.
-    Raises ``ValueError`` naming ``name`` when the trailing shape is not (k, k, C).
+    Raises `ValueError` naming `name` when the trailing shape is not (k, k, C).
     """
     if grid.dim() < 3 or tuple(grid.shape[-3:]) != (k, k, channels):
         raise ValueError(

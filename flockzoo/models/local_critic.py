@@ -1,7 +1,7 @@
 """A decentralized critic: Q_i(o_i, a_i) from one robot's own observation and action.
 
 Beyond the paper (whose critic is centralized). With per-robot rewards
-(``per_agent_reward=True``) robot i's reward is a function of its own heading error, which
+(`per_agent_reward=True`) robot i's reward is a function of its own heading error, which
 its observation holds, so its own (observation, action) already carries what the reward
 depends on; the other robots enter only through what its LiDAR sees. This is independent
 DDPG (IDDPG) with parameters shared over robots. It never looks at the state grid, so it is
@@ -57,7 +57,8 @@ class LocalCritic(nn.Module):
 def make_local_critic(
     obs_dim: int, hidden: Sequence[int] = (256, 256), device: DeviceLike = None
 ) -> TensorDictModule:
-    """:class:`LocalCritic` as a TensorDictModule: -> ``("robot", "state_action_value")``."""
+    """[`LocalCritic`][flockzoo.models.LocalCritic] as a TensorDictModule: ->
+    `("robot", "state_action_value")`."""
     net = LocalCritic(obs_dim, hidden)
     if device is not None:
         net = net.to(device)

@@ -9,23 +9,23 @@
 
 Every policy NAME is two files in this folder:
 
-* ``NAME.npz``: the shared actor's ``state_dict`` (the keys of
-  :class:`~flockzoo.models.SharedActorNet`, ``mlp.0.weight`` ...) as little-endian float32
-  arrays in a NumPy archive, read with ``numpy.load(allow_pickle=False)``: nothing in it is
+* `NAME.npz`: the shared actor's `state_dict` (the keys of
+  [`SharedActorNet`][flockzoo.models.SharedActorNet], `mlp.0.weight` ...) as little-endian float32
+  arrays in a NumPy archive, read with `numpy.load(allow_pickle=False)`: nothing in it is
   unpickled or run. Its SHA-256 is in the card and checked before the file is parsed.
-* ``NAME.json``: the card (:data:`CARD_FORMAT`): what the actor is (type, hidden widths,
-  observation and action sizes, the env options it was trained with, action frame included),
-  how it was trained (the ``flockzoo train`` command, the full run config, the checkpoint it
-  was exported from) and what it scored (``metrics``: each row names the exact
-  ``flockzoo evaluate`` command that measured it).
+* `NAME.json`: the card ([`CARD_FORMAT`][flockzoo.pretrained.CARD_FORMAT]): what the actor is (type,
+  hidden widths, observation and action sizes, the env options it was trained with, action frame
+  included), how it was trained (the `flockzoo train` command, the full run config, the checkpoint
+  it was exported from) and what it scored (`metrics`: each row names the exact
+  `flockzoo evaluate` command that measured it).
 
 Loading needs torch alone (not TorchRL): the network is
-:class:`flockzoo.actor_net.SharedActorNet`, the very module the TorchRL actor wraps, and it
-imports no TorchRL (a test proves the loaded policy gives the trained actor's actions).
-``pretrained:NAME`` is accepted wherever a checkpoint is (``flockzoo evaluate/render
---checkpoint``, ``sweep``/``tune --checkpoint LABEL=pretrained:NAME``, ``flockzoo train
---init-actor``); :mod:`flockzoo.training.sources` resolves it.
-``benchmarks/export_pretrained.py RUN_DIR NAME`` adds a policy from a run folder.
+[`flockzoo.actor_net.SharedActorNet`][flockzoo.models.SharedActorNet], the very module the TorchRL
+actor wraps, and it imports no TorchRL (a test proves the loaded policy gives the trained actor's
+actions). `pretrained:NAME` is accepted wherever a checkpoint is (`flockzoo evaluate/render
+--checkpoint`, `sweep`/`tune --checkpoint LABEL=pretrained:NAME`, `flockzoo train
+--init-actor`); [`flockzoo.training.sources`][flockzoo.training.sources] resolves it.
+`benchmarks/export_pretrained.py RUN_DIR NAME` adds a policy from a run folder.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ import torch
 from flockzoo.actor_net import SharedActorNet
 
 PREFIX = "pretrained:"
-"""How a checkpoint argument names a shipped policy: ``pretrained:NAME``."""
+"""How a checkpoint argument names a shipped policy: `pretrained:NAME`."""
 CARD_FORMAT = "flockzoo-pretrained/1"
 """Format tag of every card; a card with another tag is refused."""
 CARD_FIELDS = ("name", "format", "summary", "weights", "actor", "env", "training", "metrics")
@@ -89,7 +89,7 @@ def _card_file(name: str, directory: str | Path | None) -> Path:
 
 
 def card(name: str, directory: str | Path | None = None) -> dict[str, Any]:
-    """The card of policy ``name`` (a fresh dict: training, architecture, metrics)."""
+    """The card of policy `name` (a fresh dict: training, architecture, metrics)."""
     path = _card_file(name, directory)
     try:
         data = json.loads(path.read_text())
@@ -111,8 +111,9 @@ def card(name: str, directory: str | Path | None = None) -> dict[str, Any]:
 
 
 def parse(source: str | Path | None) -> str | None:
-    """The policy name when ``source`` is ``pretrained:NAME`` (checked: an unknown name is a
-    :class:`PretrainedError` listing :func:`names`); None for any other checkpoint source."""
+    """The policy name when `source` is `pretrained:NAME` (checked: an unknown name is a
+    [`PretrainedError`][flockzoo.pretrained.PretrainedError] listing
+    [`names`][flockzoo.pretrained.names]); None for any other checkpoint source."""
     if source is None:
         return None
     text = str(source)
@@ -124,7 +125,7 @@ def parse(source: str | Path | None) -> str | None:
 
 
 def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
-    """The float32 arrays of an ``.npz`` weights file whose SHA-256 must be ``sha256``."""
+    """The float32 arrays of an `.npz` weights file whose SHA-256 must be `sha256`."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -152,7 +153,7 @@ def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
 
 
 def state_dict(name: str, directory: str | Path | None = None) -> dict[str, torch.Tensor]:
-    """The actor's weights (``SharedActorNet.state_dict()`` keys), checked against the card."""
+    """The actor's weights (`SharedActorNet.state_dict()` keys), checked against the card."""
     info = card(name, directory)["weights"]
     path = _folder(directory) / info["file"]
     return {k: torch.from_numpy(v.copy()) for k, v in read_weights(path, info["sha256"]).items()}
@@ -177,13 +178,14 @@ def load_net(name: str, directory: str | Path | None = None) -> SharedActorNet:
 
 
 class PretrainedPolicy:
-    """``policy(obs, state=None) -> actions``, the evaluation convention of flockzoo.
+    """`policy(obs, state=None) -> actions`, the evaluation convention of flockzoo.
 
-    ``obs`` is (..., n, obs_dim), a torch tensor (actions come back as a tensor on its
-    device) or a NumPy array (actions come back as float32 NumPy); ``state`` is ignored (the
-    actor is decentralized: each robot acts on its own observation). ``env_kwargs`` are the
-    arguments of :func:`flockzoo.parallel_env` / :func:`flockzoo.evaluation.evaluate` for the
-    env it was trained in; change ``n_agents`` and ``scenario`` freely, keep the options.
+    `obs` is (..., n, obs_dim), a torch tensor (actions come back as a tensor on its
+    device) or a NumPy array (actions come back as float32 NumPy); `state` is ignored (the
+    actor is decentralized: each robot acts on its own observation). `env_kwargs` are the
+    arguments of [`flockzoo.parallel_env`][flockzoo.parallel_env] /
+    [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate] for the env it was trained in;
+    change `n_agents` and `scenario` freely, keep the options.
     """
 
     def __init__(self, name: str, card: dict[str, Any], net: SharedActorNet) -> None:
@@ -211,5 +213,5 @@ class PretrainedPolicy:
 
 
 def load(name: str, directory: str | Path | None = None) -> PretrainedPolicy:
-    """The shipped policy ``name`` as a callable (torch alone; TorchRL is not needed)."""
+    """The shipped policy `name` as a callable (torch alone; TorchRL is not needed)."""
     return PretrainedPolicy(name, card(name, directory), load_net(name, directory))

@@ -1,16 +1,19 @@
 """Named, registered scenarios; loading from GeoJSON/WKT files; spawn placement.
 
-Typical use::
+Typical use:
 
-    from flockzoo import scenarios
-    scenario = scenarios.make("corridor", n_agents=25, seed=0)
-    poses = scenarios.spawn_poses(scenario, 25, 0.105, np.random.default_rng(0))  # (25, 3)
+```python
+from flockzoo import scenarios
+scenario = scenarios.make("corridor", n_agents=25, seed=0)
+poses = scenarios.spawn_poses(scenario, 25, 0.105, np.random.default_rng(0))  # (25, 3)
+```
 
-``make`` accepts a registered name (``names()``), a ``.geojson``/``.json``/``.wkt`` path or a
-:class:`~flockzoo.geometry.Scenario`, and always validates the result for the population.
-New scenarios are added with the ``register(name)`` decorator on a
-``builder(n_agents, seed, robot_radius) -> Scenario``. Formats and sizes: ``docs/scenarios.md``.
-The ``procedural`` family (:mod:`flockzoo.scenarios.procedural`) draws a random map per seed.
+`make` accepts a registered name (`names()`), a `.geojson`/`.json`/`.wkt` path or a
+[`Scenario`][flockzoo.geometry.Scenario], and always validates the result for the population.
+New scenarios are added with the `register(name)` decorator on a
+`builder(n_agents, seed, robot_radius) -> Scenario`. Formats and sizes: `docs/scenarios.md`.
+The `procedural` family ([`flockzoo.scenarios.procedural`][flockzoo.scenarios.procedural]) draws a
+random map per seed.
 
 numpy + shapely only: no RL framework is imported here.
 """

@@ -1,13 +1,13 @@
-"""The built-in scenarios: ``open``, ``corridor``, ``obstacles``, ``warehouse``, ``doorway``.
+"""The built-in scenarios: `open`, `corridor`, `obstacles`, `warehouse`, `doorway`.
 
 Why they are sized this way (SPEC section 2): a TurtleBot3 moves at most 0.22 m/s, i.e.
 0.022 m per 0.1 s step, so a well-aligned flock at full speed covers about 11 m in 500 steps.
-Every built-in path is ``8 m + spawn_side / 2`` long from the spawn centre (about 9 m at
+Every built-in path is `8 m + spawn_side / 2` long from the spawn centre (about 9 m at
 n = 9, 10.5 m at n = 100), so the flock centroid can reach the goal region in roughly half of
-``max_cycles = 1000``. The spawn region is a square whose side grows with ``ceil(sqrt(n))``
-so that the spawn grid (pitch ``2 r + 0.2`` m) always holds ``ceil(sqrt(n))**2 >= n`` robots,
+`max_cycles = 1000`. The spawn region is a square whose side grows with `ceil(sqrt(n))`
+so that the spawn grid (pitch `2 r + 0.2` m) always holds `ceil(sqrt(n))**2 >= n` robots,
 the goal radius grows with it (a large flock's centroid is a coarse target), and each arena
-grows around them, so any n (100 included) fits every scenario. See ``docs/scenarios.md`` for
+grows around them, so any n (100 included) fits every scenario. See `docs/scenarios.md` for
 the resulting sizes.
 
 All coordinates are metres with the arena's lower-left bounding-box corner at the origin.
@@ -29,7 +29,7 @@ from flockzoo.scenarios.registry import register
 SPAWN_CELL_ROOM = 0.24
 """Spawn-square side [m] per robot per row beyond its diameter (cell 0.45 m for r = 0.105)."""
 SPAWN_MARGIN = 0.4
-"""Extra spawn-square side [m]; with ``SPAWN_CELL_ROOM`` it guarantees k x k grid cells."""
+"""Extra spawn-square side [m]; with `SPAWN_CELL_ROOM` it guarantees k x k grid cells."""
 PATH_BASE = 8.0
 """Path length [m] beyond half the spawn side: the distance the flock's front must cover."""
 MIN_GOAL_RADIUS = 1.0
@@ -37,23 +37,23 @@ MIN_GOAL_RADIUS = 1.0
 
 
 def spawn_side(n_agents: int, robot_radius: float) -> float:
-    """Side [m] of the square spawn region for ``n_agents`` robots.
+    """Side [m] of the square spawn region for `n_agents` robots.
 
-    ``ceil(sqrt(n)) * (2 r + 0.24) + 0.4``: 1.75 m at n = 9, 4.9 m at n = 100 (r = 0.105).
-    With the default spawn clearance and jitter (pitch ``2 r + 0.2``) a square of this side
-    holds at least ``ceil(sqrt(n))`` cells per row, whatever the radius.
+    `ceil(sqrt(n)) * (2 r + 0.24) + 0.4`: 1.75 m at n = 9, 4.9 m at n = 100 (r = 0.105).
+    With the default spawn clearance and jitter (pitch `2 r + 0.2`) a square of this side
+    holds at least `ceil(sqrt(n))` cells per row, whatever the radius.
     """
     k = math.ceil(math.sqrt(n_agents))
     return k * (2.0 * robot_radius + SPAWN_CELL_ROOM) + SPAWN_MARGIN
 
 
 def path_length(n_agents: int, robot_radius: float) -> float:
-    """Default path length [m] from spawn centre to goal: ``8 + spawn_side / 2``."""
+    """Default path length [m] from spawn centre to goal: `8 + spawn_side / 2`."""
     return PATH_BASE + 0.5 * spawn_side(n_agents, robot_radius)
 
 
 def goal_radius(n_agents: int, robot_radius: float) -> float:
-    """Default goal radius [m]: ``max(1, spawn_side / 2)``."""
+    """Default goal radius [m]: `max(1, spawn_side / 2)`."""
     return max(MIN_GOAL_RADIUS, 0.5 * spawn_side(n_agents, robot_radius))
 
 
@@ -68,7 +68,7 @@ def build_open(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """Rectangle arena, no obstacles, straight path along +x.
 
     The baseline task: flock and travel. 1 m of wall behind the spawn square, 1 m beyond the
-    goal disc, height ``max(6, spawn_side + 3)`` m.
+    goal disc, height `max(6, spawn_side + 3)` m.
     """
     s, length, g = (
         spawn_side(n_agents, robot_radius),
@@ -92,8 +92,8 @@ def build_open(n_agents: int, seed: int, robot_radius: float) -> Scenario:
 def build_corridor(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """L-shaped corridor with one 90 degree left bend; the path follows its centreline.
 
-    Width ``max(2.5, spawn_side + 1)`` m; the first leg (spawn centre to bend) is
-    ``4 + spawn_side / 2`` m, the second 4 m, so the path length matches the other scenarios.
+    Width `max(2.5, spawn_side + 1)` m; the first leg (spawn centre to bend) is
+    `4 + spawn_side / 2` m, the second 4 m, so the path length matches the other scenarios.
     The flock must turn together: the alignment reference (path tangent) turns 90 degrees at
     the bend.
     """
@@ -113,7 +113,7 @@ def build_corridor(n_agents: int, seed: int, robot_radius: float) -> Scenario:
 
 
 OBSTACLE_DENSITY = 1.0 / 9.0
-"""Target obstacles per m^2 of arena in the ``obstacles`` scenario."""
+"""Target obstacles per m^2 of arena in the `obstacles` scenario."""
 OBSTACLE_GAP = 0.6
 """Minimum gap [m] between two obstacles, and between an obstacle and a wall: about three
 robot diameters, so no pocket or passage is too narrow to leave."""
@@ -133,13 +133,13 @@ def _random_obstacle(rng: np.random.Generator, centre: tuple[float, float]) -> P
 def build_obstacles(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """Rectangle arena with seeded random obstacles and a seeded dog-leg path.
 
-    Everything random comes from ``np.random.default_rng(seed)``: same seed, same world;
+    Everything random comes from `np.random.default_rng(seed)`: same seed, same world;
     different seeds, different worlds. The path goes from the spawn centre to a waypoint
     halfway along, offset sideways by up to 1.5 m, then to the goal. Obstacles (about one per
-    9 m^2) are rejection-sampled so that they stay ``OBSTACLE_GAP`` from each other and from
-    the walls, 0.5 m from the spawn square and the goal disc, and ``max(1, spawn_side / 4)``
+    9 m^2) are rejection-sampled so that they stay `OBSTACLE_GAP` from each other and from
+    the walls, 0.5 m from the spawn square and the goal disc, and `max(1, spawn_side / 4)`
     m from the path on each side; the path is therefore always in free space. Arena height
-    ``max(8, spawn_side + 5)`` m.
+    `max(8, spawn_side + 5)` m.
     """
     rng = np.random.default_rng(seed)
     s, length, g = (
@@ -198,7 +198,7 @@ def build_warehouse(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """Rack aisles: a staging area, then a field of racks split by a main cross-aisle.
 
     Robots spawn in the open staging area at the west end; the path runs straight east down
-    the main cross-aisle (width ``max(2.5, 0.6 spawn_side + 1.5)`` m, narrower than a large
+    the main cross-aisle (width `max(2.5, 0.6 spawn_side + 1.5)` m, narrower than a large
     flock) to the goal near the east wall. On both sides of the cross-aisle stand columns of
     long thin racks (0.4 m x 3 m) with 1.0 m aisles between them, from 0.5 m past the spawn
     square to 1 m from the east wall, except racks that would come within 0.2 m of the goal
@@ -236,15 +236,15 @@ def build_warehouse(n_agents: int, seed: int, robot_radius: float) -> Scenario:
 
 
 WALL_THICKNESS = 0.2
-"""Thickness [m] of the dividing wall in the ``doorway`` scenario."""
+"""Thickness [m] of the dividing wall in the `doorway` scenario."""
 
 
 @register("doorway")
 def build_doorway(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """Two rooms joined by a door halfway along a straight path: a bottleneck.
 
-    Same arena as ``open``; a 0.2 m wall across it halfway along the path, with a door of
-    width ``max(1.5, spawn_side / 2)`` m centred on the path. The flock must narrow to pass.
+    Same arena as `open`; a 0.2 m wall across it halfway along the path, with a door of
+    width `max(1.5, spawn_side / 2)` m centred on the path. The flock must narrow to pass.
     """
     s, length, g = (
         spawn_side(n_agents, robot_radius),

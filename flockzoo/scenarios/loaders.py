@@ -1,28 +1,30 @@
 """Scenarios from files: GeoJSON (full format) and WKT (minimal format).
 
-Why GeoJSON: every GIS tool (QGIS, geojson.io, shapely's ``mapping``) writes it, and feature
-``properties`` let one file say which polygon is the arena, which are obstacles, which line is
-the path and where robots spawn. The format is documented in ``docs/scenarios.md``::
+Why GeoJSON: every GIS tool (QGIS, geojson.io, shapely's `mapping`) writes it, and feature
+`properties` let one file say which polygon is the arena, which are obstacles, which line is
+the path and where robots spawn. The format is documented in `docs/scenarios.md`:
 
-    {"type": "FeatureCollection",
-     "properties": {"name": "custom", "goal_radius": 1.0},          # optional
-     "features": [
-       {"type": "Feature", "properties": {"role": "arena"},    "geometry": <Polygon>},
-       {"type": "Feature", "properties": {"role": "obstacle"}, "geometry": <Polygon>},  # 0..n
-       {"type": "Feature", "properties": {"role": "path"},     "geometry": <LineString>},
-       {"type": "Feature", "properties": {"role": "spawn"},    "geometry": <Polygon>}]}  # opt.
+```text
+{"type": "FeatureCollection",
+ "properties": {"name": "custom", "goal_radius": 1.0},          # optional
+ "features": [
+   {"type": "Feature", "properties": {"role": "arena"},    "geometry": <Polygon>},
+   {"type": "Feature", "properties": {"role": "obstacle"}, "geometry": <Polygon>},  # 0..n
+   {"type": "Feature", "properties": {"role": "path"},     "geometry": <LineString>},
+   {"type": "Feature", "properties": {"role": "spawn"},    "geometry": <Polygon>}]}  # opt.
+```
 
-WKT is the minimal alternative: one ``GEOMETRYCOLLECTION`` whose first polygon is the arena,
+WKT is the minimal alternative: one `GEOMETRYCOLLECTION` whose first polygon is the arena,
 whose single line string is the path and whose other polygons are obstacles (no spawn region,
 default goal radius).
 
-Both produce a :class:`~flockzoo.geometry.Scenario`, which validates the geometry; the loaders
+Both produce a [`Scenario`][flockzoo.geometry.Scenario], which validates the geometry; the loaders
 add errors about the file's structure that name the offending feature index.
 
 Files are untrusted input. Only regular files are read (a FIFO or device, also behind a
-symlink, is refused before it is opened), at most :data:`MAX_FILE_BYTES`, nested at most
-:data:`MAX_NESTING` levels deep; undecodable text, bad JSON/WKT, non-finite coordinates and
-invalid polygons raise ``ValueError`` naming the file.
+symlink, is refused before it is opened), at most `MAX_FILE_BYTES`, nested at most
+`MAX_NESTING` levels deep; undecodable text, bad JSON/WKT, non-finite coordinates and
+invalid polygons raise `ValueError` naming the file.
 """
 
 from __future__ import annotations
@@ -67,7 +69,7 @@ def read_scenario_text(path: str | os.PathLike[str]) -> str:
 
     Raises:
         FileNotFoundError: the file does not exist.
-        ValueError: not a regular file; larger than :data:`MAX_FILE_BYTES`; not UTF-8 text.
+        ValueError: not a regular file; larger than `MAX_FILE_BYTES`; not UTF-8 text.
         OSError: the file cannot be opened (e.g. no permission); the message names it.
     """
     source = os.fspath(path)
@@ -141,9 +143,9 @@ def default_spawn_region(
     start: Point,
     half_size: float = DEFAULT_SPAWN_HALF_SIZE,
 ) -> Polygon:
-    """A square of half side ``half_size`` around ``start``, clipped to free space.
+    """A square of half side `half_size` around `start`, clipped to free space.
 
-    If clipping splits the square, the piece containing (or nearest to) ``start`` is kept, so
+    If clipping splits the square, the piece containing (or nearest to) `start` is kept, so
     robots never spawn on the far side of a thin wall.
     """
     free = arena.difference(unary_union(obstacles)) if obstacles else arena
@@ -165,14 +167,15 @@ def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scena
     """Load a scenario from a GeoJSON FeatureCollection (format in the module docstring).
 
     Args:
-        path: the ``.geojson`` / ``.json`` file.
-        name: scenario name; default: the collection's ``name`` (top level or in
-            ``properties``), else the file's stem.
+        path: the `.geojson` / `.json` file.
+        name: scenario name; default: the collection's `name` (top level or in
+            `properties`), else the file's stem.
 
     Raises:
-        ValueError: not a FeatureCollection; a feature without a known ``properties.role``;
+        ValueError: not a FeatureCollection; a feature without a known `properties.role`;
             a geometry of the wrong type for its role; a missing or duplicated arena, path or
-            spawn; a bad goal radius; or any geometry problem :class:`Scenario` reports.
+            spawn; a bad goal radius; or any geometry problem
+            [`Scenario`][flockzoo.geometry.Scenario] reports.
     """
     path = Path(path)
     data = _parse_json(read_scenario_text(path), str(path))
@@ -186,9 +189,10 @@ def scenario_from_geojson(
     source: str = "<geojson>",
     default_name: str = "geojson",
 ) -> Scenario:
-    """Build a scenario from an already parsed GeoJSON FeatureCollection (see :func:`load_geojson`).
+    """Build a scenario from an already parsed GeoJSON FeatureCollection (see
+    [`load_geojson`][flockzoo.scenarios.load_geojson]).
 
-    ``source`` prefixes error messages (usually the file name).
+    `source` prefixes error messages (usually the file name).
     """
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
         got = data.get("type") if isinstance(data, dict) else type(data).__name__
@@ -268,12 +272,13 @@ def scenario_from_geojson(
 def load_wkt(
     path: str | os.PathLike[str], name: str | None = None, goal_radius: float = DEFAULT_GOAL_RADIUS
 ) -> Scenario:
-    """Load a scenario from a WKT ``GEOMETRYCOLLECTION`` (arena polygon first, one path line
+    """Load a scenario from a WKT `GEOMETRYCOLLECTION` (arena polygon first, one path line
     string, any further polygons are obstacles; spawn is the default box around the start).
 
     Raises:
         ValueError: not WKT, not a GEOMETRYCOLLECTION, no polygon, not exactly one line
-            string, another geometry type, or a geometry problem :class:`Scenario` reports.
+            string, another geometry type, or a geometry problem
+            [`Scenario`][flockzoo.geometry.Scenario] reports.
     """
     path = Path(path)
     source = str(path)

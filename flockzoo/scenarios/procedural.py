@@ -1,40 +1,41 @@
-"""The ``procedural`` scenario family: seeded random maps for training and held-out evaluation.
+"""The `procedural` scenario family: seeded random maps for training and held-out evaluation.
 
-One registered name, ``procedural``, stands for an unbounded set of maps: its seed (the env's
-``scenario_seed``) picks a *kind* and then draws that kind's sizes, widths, angles and path.
-Each kind is also registered alone as ``procedural_<kind>``; for every seed
-``make("procedural", n, seed)`` equals ``make(f"procedural_{kind_of(seed)}", n, seed)``.
+One registered name, `procedural`, stands for an unbounded set of maps: its seed (the env's
+`scenario_seed`) picks a *kind* and then draws that kind's sizes, widths, angles and path.
+Each kind is also registered alone as `procedural_<kind>`; for every seed
+`make("procedural", n, seed)` equals `make(f"procedural_{kind_of(seed)}", n, seed)`.
 
-Kinds (:data:`KINDS`):
+Kinds ([`KINDS`][flockzoo.scenarios.procedural.KINDS]):
 
-* ``corridor``: a corridor with 1 to 3 bends of random angle (35 to 120 degrees, left or right).
-* ``zigzag``: a straight entry leg, then 2 to 5 legs alternating +a / -a (a in 25-60 degrees).
-* ``doorways``: a hall crossed by 1 to 3 walls, each with a door at a random height; the path
+* `corridor`: a corridor with 1 to 3 bends of random angle (35 to 120 degrees, left or right).
+* `zigzag`: a straight entry leg, then 2 to 5 legs alternating +a / -a (a in 25-60 degrees).
+* `doorways`: a hall crossed by 1 to 3 walls, each with a door at a random height; the path
   passes every door straight on and runs diagonally between them.
-* ``field``: a hall with a random density of rotated boxes and discs around a path through
+* `field`: a hall with a random density of rotated boxes and discs around a path through
   1 to 3 random waypoints.
-* ``aisles``: rack rows parallel to the path with aisles between them and 1 or 2
+* `aisles`: rack rows parallel to the path with aisles between them and 1 or 2
   cross-aisles; the path runs down one aisle and usually turns through a cross-aisle into
   another.
 
-Sizing follows the built-ins (SPEC section 2, :mod:`flockzoo.scenarios.builtin`): the spawn
-square has side :func:`~flockzoo.scenarios.spawn_side` (it grows with ``ceil(sqrt(n))``), the
-goal radius is :func:`~flockzoo.scenarios.goal_radius`, and the path is
-``uniform(8, 10.5) + spawn_side / 2`` m long (an ``aisles`` turn may add up to 2.5 m), so a
-well-aligned flock at 0.22 m/s reaches the goal in about half of ``max_cycles = 1000``. The
+Sizing follows the built-ins (SPEC section 2, `flockzoo.scenarios.builtin`): the spawn
+square has side [`spawn_side`][flockzoo.scenarios.spawn_side] (it grows with `ceil(sqrt(n))`), the
+goal radius is [`goal_radius`][flockzoo.scenarios.goal_radius], and the path is
+`uniform(8, 10.5) + spawn_side / 2` m long (an `aisles` turn may add up to 2.5 m), so a
+well-aligned flock at 0.22 m/s reaches the goal in about half of `max_cycles = 1000`. The
 spawn square always sits in open space at least 0.5 m from every wall; corridors and aisles are
-at least ``max(2, spawn_side / 2 + 1.2)`` m wide, so the flock can pass but a large flock has
+at least `max(2, spawn_side / 2 + 1.2)` m wide, so the flock can pass but a large flock has
 to narrow.
 
-Randomness: only :class:`numpy.random.Generator` objects built from the seed, never the global
-state. Stream 0 of ``SeedSequence(seed)`` picks the kind; stream ``1 + attempt`` draws the
-geometry. A draw that fails a check (its own, or :meth:`Scenario.validate` for the population)
-is redrawn from the next stream, at most :data:`MAX_DRAWS` times, then a ``ValueError`` says
-so. Same (seed, n, robot radius), same map.
+Randomness: only `numpy.random.Generator` objects built from the seed, never the global
+state. Stream 0 of `SeedSequence(seed)` picks the kind; stream `1 + attempt` draws the
+geometry. A draw that fails a check (its own, or
+[`Scenario.validate`][flockzoo.geometry.Scenario.validate] for the population) is redrawn from the
+next stream, at most [`MAX_DRAWS`][flockzoo.scenarios.procedural.MAX_DRAWS] times, then a
+`ValueError` says so. Same (seed, n, robot radius), same map.
 
-Held-out seeds: training recipes draw ``scenario_seed`` below :data:`EVAL_SEED_START`;
-evaluation sets use seeds from it upwards (``eval_seeds(count)``), so an evaluated map is never
-a training map.
+Held-out seeds: training recipes draw `scenario_seed` below
+[`EVAL_SEED_START`][flockzoo.scenarios.procedural.EVAL_SEED_START]; evaluation sets use seeds from
+it upwards (`eval_seeds(count)`), so an evaluated map is never a training map.
 """
 
 from __future__ import annotations
@@ -57,16 +58,16 @@ KINDS = ("corridor", "zigzag", "doorways", "field", "aisles")
 """The map kinds, in the order stream 0 of the seed indexes them."""
 
 MAX_DRAWS = 24
-"""Geometry draws per (seed, n) before the builder gives up with a ``ValueError``."""
+"""Geometry draws per (seed, n) before the builder gives up with a `ValueError`."""
 
 EVAL_SEED_START = 1_000_000
-"""First seed reserved for evaluation; training recipes use ``scenario_seed`` below it."""
+"""First seed reserved for evaluation; training recipes use `scenario_seed` below it."""
 
 PATH_EXTRA = (0.0, 2.5)
-"""Path length [m] beyond ``PATH_BASE + spawn_side / 2``, drawn uniformly from this range."""
+"""Path length [m] beyond `PATH_BASE + spawn_side / 2`, drawn uniformly from this range."""
 
 WALL = 0.2
-"""Thickness [m] of the walls across a ``doorways`` hall."""
+"""Thickness [m] of the walls across a `doorways` hall."""
 
 MIN_SEPARATION = 0.4
 """Least wall thickness [m] left between two legs of a corridor that do not meet."""
@@ -81,16 +82,19 @@ def _rng(seed: int, stream: int) -> np.random.Generator:
 
 
 def kind_of(seed: int) -> str:
-    """The kind (one of :data:`KINDS`) that ``procedural`` draws for ``seed``."""
+    """The kind (one of [`KINDS`][flockzoo.scenarios.procedural.KINDS]) that `procedural` draws for
+    `seed`."""
     seed = _check_seed(seed)
     return KINDS[int(_rng(seed, 0).integers(len(KINDS)))]
 
 
 def eval_seeds(count: int, start: int = EVAL_SEED_START) -> list[int]:
-    """``count`` held-out seeds from ``start`` (default :data:`EVAL_SEED_START`) upwards.
+    """`count` held-out seeds from `start` (default
+    [`EVAL_SEED_START`][flockzoo.scenarios.procedural.EVAL_SEED_START]) upwards.
 
     Raises:
-        ValueError: ``count`` < 1 or ``start`` below :data:`EVAL_SEED_START`.
+        ValueError: `count` < 1 or `start` below
+            [`EVAL_SEED_START`][flockzoo.scenarios.procedural.EVAL_SEED_START].
     """
     if not isinstance(count, numbers.Integral) or isinstance(count, bool) or count < 1:
         raise ValueError(f"count must be an int >= 1, got {count!r}")
@@ -134,7 +138,7 @@ def _unit(angle: float) -> np.ndarray:
 
 
 def _polyline(headings: list[float], lengths: list[float]) -> np.ndarray:
-    """Vertices (k + 1, 2) from the origin along ``headings`` [rad] for ``lengths`` [m]."""
+    """Vertices (k + 1, 2) from the origin along `headings` [rad] for `lengths` [m]."""
     points = [np.zeros(2)]
     for heading, length in zip(headings, lengths, strict=True):
         points.append(points[-1] + length * _unit(heading))
@@ -142,7 +146,7 @@ def _polyline(headings: list[float], lengths: list[float]) -> np.ndarray:
 
 
 def _split(rng: np.random.Generator, total: float, minima: list[float]) -> list[float]:
-    """Lengths >= ``minima`` summing to ``total``; the slack is shared at random."""
+    """Lengths >= `minima` summing to `total`; the slack is shared at random."""
     slack = total - sum(minima)
     if slack < 0.0:
         raise _Redraw(f"legs need {sum(minima):.2f} m, the path has {total:.2f} m")
@@ -155,12 +159,12 @@ ARC_STEP = math.radians(15.0)
 
 
 def _fillet(points: np.ndarray, radius: float) -> LineString:
-    """The polyline ``points`` with every bend rounded by an arc of at most ``radius`` [m].
+    """The polyline `points` with every bend rounded by an arc of at most `radius` [m].
 
     Why: a robot's reference direction is the tangent at its nearest path point, and a point
     whose nearest path point is a sharp vertex gets the tangent *before* the bend; on the
     outside of a sharp bend that tangent points into the wall. Arcs of segments at most
-    ``ARC_STEP`` apart turn the reference gradually. An arc may use at most 45 % of an inner
+    `ARC_STEP` apart turn the reference gradually. An arc may use at most 45 % of an inner
     leg (90 % of the first or last), so neighbouring arcs never overlap.
     """
     pts = np.asarray(points, dtype=np.float64)
@@ -223,12 +227,12 @@ def _scenario(
 
 
 def _corridor_map(name: str, vertices: np.ndarray, width: float, sizes: _Sizes) -> Scenario:
-    """A corridor of ``width`` along ``vertices`` (start at the origin heading +x).
+    """A corridor of `width` along `vertices` (start at the origin heading +x).
 
     A spawn room (the spawn square plus 0.5 m on every side) surrounds the start, the corridor
-    continues ``goal_radius + 0.5`` m past the goal, and bends are rounded (walls and path,
-    the path with radius ``width / 2``; the last leg grows by what the arcs save). See
-    :func:`_check_legs` for the shapes that are redrawn.
+    continues `goal_radius + 0.5` m past the goal, and bends are rounded (walls and path,
+    the path with radius `width / 2`; the last leg grows by what the arcs save). See
+    `_check_legs` for the shapes that are redrawn.
     """
     s, g = sizes.s, sizes.g
     last = vertices[-1] - vertices[-2]
@@ -255,10 +259,10 @@ def _corridor_map(name: str, vertices: np.ndarray, width: float, sizes: _Sizes) 
 def _check_legs(centreline: np.ndarray, width: float, room: Polygon) -> None:
     """Redraw a corridor that comes back near itself.
 
-    Two legs that do not share a vertex must be ``width + MIN_SEPARATION`` apart, unless the
-    path between their closest points is at most ``width`` longer than the straight line (a
+    Two legs that do not share a vertex must be `width + MIN_SEPARATION` apart, unless the
+    path between their closest points is at most `width` longer than the straight line (a
     jog: the two legs are joined by a short one, not folded back). Legs after the second
-    keep ``width / 2 + MIN_SEPARATION`` from the spawn room.
+    keep `width / 2 + MIN_SEPARATION` from the spawn room.
     """
     legs = [LineString(centreline[k : k + 2]) for k in range(len(centreline) - 1)]
     line = LineString(centreline)
@@ -286,8 +290,8 @@ def draw_corridor(
 ) -> Scenario:
     """A corridor with 1 to 3 bends of random angle (35-120 degrees) and side.
 
-    Width ``uniform(max(2, spawn_side / 2 + 1.2), 1.25 max(2.5, spawn_side + 1))`` m, legs at
-    least ``max(2, width)`` m; the path is the centreline.
+    Width `uniform(max(2, spawn_side / 2 + 1.2), 1.25 max(2.5, spawn_side + 1))` m, legs at
+    least `max(2, width)` m; the path is the centreline.
     """
     sizes = _Sizes(n_agents, robot_radius, rng)
     # no wider than leaves room for one bend: first leg + one leg of max(2, width)
@@ -309,9 +313,9 @@ def draw_zigzag(
 ) -> Scenario:
     """An entry leg along +x, then 2 to 5 legs alternating +a and -a (a in 25-60 degrees).
 
-    Width ``uniform(max(2, spawn_side / 2 + 1.2), max(2.5, spawn_side + 1))`` m. Every inner
+    Width `uniform(max(2, spawn_side / 2 + 1.2), max(2.5, spawn_side + 1))` m. Every inner
     zig leg is long enough that the legs before and after it (parallel) keep a wall between
-    them, so the flock turns by ``2 a`` at every vertex; large flocks get fewer zigs.
+    them, so the flock turns by `2 a` at every vertex; large flocks get fewer zigs.
     """
     sizes = _Sizes(n_agents, robot_radius, rng)
     width = float(rng.uniform(sizes.narrow, max(sizes.narrow, sizes.wide)))
@@ -338,8 +342,8 @@ def draw_doorways(
 ) -> Scenario:
     """A hall crossed by 1 to 3 walls (0.2 m), each with a door at a random height.
 
-    Doors are ``max(1.5, spawn_side / 2) * uniform(1, 1.6)`` m wide; walls stand at least
-    ``max(2, spawn_side / 2 + 1)`` m apart. The path crosses each door straight on (0.6 m
+    Doors are `max(1.5, spawn_side / 2) * uniform(1, 1.6)` m wide; walls stand at least
+    `max(2, spawn_side / 2 + 1)` m apart. The path crosses each door straight on (0.6 m
     either side), runs diagonally between doors, and ends at a goal of random height.
     """
     sizes = _Sizes(n_agents, robot_radius, rng)
@@ -380,7 +384,7 @@ def draw_doorways(
 
 
 def _blob(rng: np.random.Generator, centre: np.ndarray, scale: float) -> Polygon:
-    """A rotated box (sides 0.4-1.4 m times ``scale``) or a disc (0.25-0.7 m times ``scale``)."""
+    """A rotated box (sides 0.4-1.4 m times `scale`) or a disc (0.25-0.7 m times `scale`)."""
     if rng.uniform() < 0.5:
         w, h = scale * rng.uniform(0.4, 1.4, size=2)
         rect = box(-0.5 * w, -0.5 * h, 0.5 * w, 0.5 * h)
@@ -394,9 +398,9 @@ def draw_field(
 ) -> Scenario:
     """A hall with random obstacles around a path through 1 to 3 random waypoints.
 
-    Density ``uniform(1/14, 1/6)`` obstacles per m^2, sizes scaled by ``uniform(0.7, 1.3)``;
+    Density `uniform(1/14, 1/6)` obstacles per m^2, sizes scaled by `uniform(0.7, 1.3)`;
     obstacles keep 0.6 m from each other and the walls, 0.5 m from the spawn square and the
-    goal disc, and ``max(1, spawn_side / 4) * uniform(0.9, 1.3)`` m from the path.
+    goal disc, and `max(1, spawn_side / 4) * uniform(0.9, 1.3)` m from the path.
     """
     sizes = _Sizes(n_agents, robot_radius, rng)
     s, g = sizes.s, sizes.g
@@ -444,7 +448,7 @@ def draw_field(
 
 
 def _fit_span(xs: np.ndarray, ys: np.ndarray, y0: float, length: float) -> float:
-    """x span [m] for which the polyline from (0, y0) through (span * xs, ys) is ``length``
+    """x span [m] for which the polyline from (0, y0) through (span * xs, ys) is `length`
     long."""
     dy = np.diff(np.concatenate([[y0], ys]))
     dx = np.diff(np.concatenate([[0.0], xs]))
@@ -466,8 +470,8 @@ def _fit_span(xs: np.ndarray, ys: np.ndarray, y0: float, length: float) -> float
 def _cross_aisles(
     rng: np.random.Generator, lo: float, hi: float, width: float, fixed: list[float]
 ) -> list[float]:
-    """Centres of cross-aisles of ``width`` within [lo, hi]: the ``fixed`` ones and up to two
-    more at random, each keeping a rack of at least ``RACK_MIN`` from its neighbours."""
+    """Centres of cross-aisles of `width` within [lo, hi]: the `fixed` ones and up to two
+    more at random, each keeping a rack of at least `RACK_MIN` from its neighbours."""
     centres = list(fixed)
     if hi - lo <= width:
         return centres
@@ -479,9 +483,9 @@ def _cross_aisles(
 
 
 RACK_MIN = 1.0
-"""Shortest rack [m] between two cross-aisles in an ``aisles`` map."""
+"""Shortest rack [m] between two cross-aisles in an `aisles` map."""
 TURN_EXTRA = 2.5
-"""Most path length [m] an ``aisles`` map may add to the target so that the path can turn."""
+"""Most path length [m] an `aisles` map may add to the target so that the path can turn."""
 
 
 def draw_aisles(
@@ -489,11 +493,11 @@ def draw_aisles(
 ) -> Scenario:
     """Rack rows parallel to the path, aisles between them, 1 to 3 cross-aisles.
 
-    2 or 3 aisles of width ``uniform(1, 1.4) * max(2, spawn_side / 2 + 1.2)`` m between rack
-    rows ``uniform(0.4, 1.0)`` m deep (rows also line the long walls), cut by cross-aisles
+    2 or 3 aisles of width `uniform(1, 1.4) * max(2, spawn_side / 2 + 1.2)` m between rack
+    rows `uniform(0.4, 1.0)` m deep (rows also line the long walls), cut by cross-aisles
     about one aisle wide. The flock spawns in a staging area west of the racks; the path
     enters one aisle and, in 3 of 4 maps, turns through a cross-aisle into another (when the
-    turn fits in at most ``TURN_EXTRA`` m more than the target length); the goal lies in the
+    turn fits in at most `TURN_EXTRA` m more than the target length); the goal lies in the
     last aisle, whose racks run on past it to a 1-1.5 m side aisle along the east wall.
     """
     sizes = _Sizes(n_agents, robot_radius, rng)
@@ -557,19 +561,21 @@ DRAWERS: dict[str, Callable[[int, float, np.random.Generator, str], Scenario]] =
     "field": draw_field,
     "aisles": draw_aisles,
 }
-"""``kind -> draw(n_agents, robot_radius, rng, name) -> Scenario``: one draw, not yet
+"""`kind -> draw(n_agents, robot_radius, rng, name) -> Scenario`: one draw, not yet
 validated for the population."""
 
 
 def build_kind(kind: str, n_agents: int, seed: int, robot_radius: float) -> Scenario:
-    """The map of ``kind`` for ``seed``, validated for ``n_agents`` robots of ``robot_radius``.
+    """The map of `kind` for `seed`, validated for `n_agents` robots of `robot_radius`.
 
-    Draws from stream ``1 + attempt`` of ``SeedSequence(seed)`` until a draw passes its own
-    checks and :meth:`Scenario.validate`, at most :data:`MAX_DRAWS` times.
+    Draws from stream `1 + attempt` of `SeedSequence(seed)` until a draw passes its own
+    checks and [`Scenario.validate`][flockzoo.geometry.Scenario.validate], at most
+    [`MAX_DRAWS`][flockzoo.scenarios.procedural.MAX_DRAWS] times.
 
     Raises:
-        ValueError: unknown ``kind``, bad ``seed``, or no valid draw in :data:`MAX_DRAWS`
-            attempts (the message gives the last reason).
+        ValueError: unknown `kind`, bad `seed`, or no valid draw in
+            [`MAX_DRAWS`][flockzoo.scenarios.procedural.MAX_DRAWS] attempts (the message gives the
+            last reason).
     """
     if kind not in DRAWERS:
         raise ValueError(f"unknown procedural kind {kind!r}; known: {list(KINDS)}")
@@ -593,7 +599,8 @@ def build_kind(kind: str, n_agents: int, seed: int, robot_radius: float) -> Scen
 
 @register("procedural")
 def build_procedural(n_agents: int, seed: int, robot_radius: float) -> Scenario:
-    """A random map of a random kind (:func:`kind_of`) drawn from ``seed``; see the module."""
+    """A random map of a random kind ([`kind_of`][flockzoo.scenarios.procedural.kind_of]) drawn from
+    `seed`; see the module."""
     return build_kind(kind_of(seed), n_agents, seed, robot_radius)
 
 
@@ -602,7 +609,7 @@ def _register_kind(kind: str) -> None:
         return build_kind(kind, n_agents, seed, robot_radius)
 
     builder.__name__ = f"build_procedural_{kind}"
-    builder.__doc__ = f"Only ``{kind}`` maps of the ``procedural`` family, drawn from ``seed``."
+    builder.__doc__ = f"Only `{kind}` maps of the `procedural` family, drawn from `seed`."
     register(f"procedural_{kind}")(builder)
 
 

@@ -1,9 +1,10 @@
-"""Name -> builder registry and :func:`make`, the one entry point for getting a scenario.
+"""Name -> builder registry and [`make`][flockzoo.scenarios.make], the one entry point for getting a
+scenario.
 
 Why builders and not fixed instances: a scenario is sized to its population (the spawn region,
 and with it the arena, grows with n) and some are seeded (random obstacles), so a registered
-name maps to ``builder(n_agents, seed, robot_radius) -> Scenario``. :func:`make` always
-validates the result for the requested population, so code downstream can trust it.
+name maps to `builder(n_agents, seed, robot_radius) -> Scenario`. [`make`][flockzoo.scenarios.make]
+always validates the result for the requested population, so code downstream can trust it.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 from flockzoo.geometry import DEFAULT_ROBOT_RADIUS, Scenario
 
 Builder = Callable[[int, int, float], Scenario]
-"""``builder(n_agents, seed, robot_radius) -> Scenario``."""
+"""`builder(n_agents, seed, robot_radius) -> Scenario`."""
 
 _BUILDERS: dict[str, Builder] = {}
 
@@ -25,10 +26,10 @@ _FILE_SUFFIXES = (".geojson", ".json", ".wkt")
 
 
 def register(name: str) -> Callable[[Builder], Builder]:
-    """Decorator registering ``builder(n_agents, seed, robot_radius) -> Scenario`` as ``name``.
+    """Decorator registering `builder(n_agents, seed, robot_radius) -> Scenario` as `name`.
 
     Raises:
-        ValueError: ``name`` is empty, looks like a file path, or is already registered.
+        ValueError: `name` is empty, looks like a file path, or is already registered.
     """
     if not isinstance(name, str) or not name or name != name.strip():
         raise ValueError(f"scenario name must be a non-empty string without padding, got {name!r}")
@@ -57,21 +58,22 @@ def make(
     seed: int = 0,
     robot_radius: float = DEFAULT_ROBOT_RADIUS,
 ) -> Scenario:
-    """Get a scenario validated for ``n_agents`` robots of radius ``robot_radius``.
+    """Get a scenario validated for `n_agents` robots of radius `robot_radius`.
 
     Args:
-        name_or_path: a registered name (see :func:`names`); a path to a ``.geojson``/``.json``
-            file (:func:`flockzoo.scenarios.load_geojson`) or a ``.wkt`` file
-            (:func:`flockzoo.scenarios.load_wkt`); or a :class:`Scenario`, which is validated
-            and returned unchanged.
+        name_or_path: a registered name (see [`names`][flockzoo.scenarios.names]); a path to a
+            `.geojson`/`.json` file
+            ([`flockzoo.scenarios.load_geojson`][flockzoo.scenarios.load_geojson]) or a `.wkt` file
+            ([`flockzoo.scenarios.load_wkt`][flockzoo.scenarios.load_wkt]); or a
+            [`Scenario`][flockzoo.geometry.Scenario], which is validated and returned unchanged.
         n_agents: population the scenario must hold (sizes the built-in scenarios).
         seed: seed of the built-in scenarios' own randomness (e.g. obstacle placement);
-            ignored for files and ``Scenario`` objects.
+            ignored for files and `Scenario` objects.
         robot_radius: body radius [m] (sizes the built-ins; used for validation).
 
     Raises:
-        ValueError: unknown name (the message lists :func:`names`), or the scenario is invalid
-            for this population and robot size.
+        ValueError: unknown name (the message lists [`names`][flockzoo.scenarios.names]), or the
+            scenario is invalid for this population and robot size.
         FileNotFoundError: a file path that does not exist.
     """
     if not isinstance(n_agents, numbers.Integral) or isinstance(n_agents, bool) or n_agents < 1:

@@ -1,12 +1,12 @@
 """Spawn placement: initial poses for n robots, non-overlapping, deterministic from an rng.
 
-Why this algorithm (details in :mod:`flockzoo.geometry.packing`): the spawn area
-(``spawn_region`` intersected with free space) is covered once by a square grid of cells of
-pitch ``2 (r + clearance + jitter)`` (0.41 m for the TurtleBot3 defaults), keeping only cells
-whose whole jitter disc keeps a body ``clearance`` inside the area. The cells are cached on the
+Why this algorithm (details in `flockzoo.geometry.packing`): the spawn area
+(`spawn_region` intersected with free space) is covered once by a square grid of cells of
+pitch `2 (r + clearance + jitter)` (0.41 m for the TurtleBot3 defaults), keeping only cells
+whose whole jitter disc keeps a body `clearance` inside the area. The cells are cached on the
 scenario per robot size, so a reset only draws: n distinct cells, an offset inside each cell's
 jitter disc and a heading. Overlap is impossible by construction (centres stay at least
-``2 (r + clearance)`` apart), the capacity is exact, and the cost is a few microseconds
+`2 (r + clearance)` apart), the capacity is exact, and the cost is a few microseconds
 at n = 100, independent of how full the region is.
 
 The rng is the only randomness (never the global numpy state), so equal generator states give
@@ -29,7 +29,8 @@ def spawn_capacity(
     *,
     jitter: float = DEFAULT_JITTER,
 ) -> int:
-    """How many robots of radius ``robot_radius`` :func:`spawn_poses` can place in ``scenario``."""
+    """How many robots of radius `robot_radius` [`spawn_poses`][flockzoo.scenarios.spawn_poses] can
+    place in `scenario`."""
     return len(scenario.spawn_cells(robot_radius, clearance, jitter))
 
 
@@ -42,22 +43,22 @@ def spawn_poses(
     *,
     jitter: float = DEFAULT_JITTER,
 ) -> np.ndarray:
-    """Draw initial poses for ``n_agents`` robots inside the scenario's spawn area.
+    """Draw initial poses for `n_agents` robots inside the scenario's spawn area.
 
     Args:
-        scenario: where to spawn (its ``spawn_region`` intersected with free space).
+        scenario: where to spawn (its `spawn_region` intersected with free space).
         n_agents: number of robots, >= 1.
         robot_radius: body radius r [m].
         rng: the only source of randomness; consumed in a fixed order.
         clearance: minimum gap [m] between a body and the spawn area's boundary; two bodies
-            are at least ``2 * clearance`` apart.
+            are at least `2 * clearance` apart.
         jitter: radius [m] of each robot's random offset around its cell centre.
 
     Returns:
-        float64 array of shape (n_agents, 3): ``[x, y, theta]``, theta uniform in [-pi, pi).
+        float64 array of shape (n_agents, 3): `[x, y, theta]`, theta uniform in [-pi, pi).
 
     Raises:
-        ValueError: ``n_agents`` < 1, or more robots than the spawn area holds (the message
+        ValueError: `n_agents` < 1, or more robots than the spawn area holds (the message
             states the capacity).
     """
     if not isinstance(n_agents, numbers.Integral) or isinstance(n_agents, bool) or n_agents < 1:

@@ -1,10 +1,10 @@
-"""Compiled (numba) CPU kernels of the LiDAR described in :mod:`flockzoo.sim.lidar`.
+"""Compiled (numba) CPU kernels of the LiDAR described in `flockzoo.sim.lidar`.
 
 Why a kernel: testing every beam against every robot and every segment costs
 B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot this kernel
 
-1. drops every segment farther than ``range_max`` (point-segment distance) and every robot
-   whose disc starts beyond ``range_max``;
+1. drops every segment farther than `range_max` (point-segment distance) and every robot
+   whose disc starts beyond `range_max`;
 2. tests a surviving object only on the beams inside the angular interval it subtends (the
    arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
 3. skips the exact test of a beam whose current reading is already nearer than a segment's
@@ -19,10 +19,10 @@ SIMD pass (angle and nearest beam of every neighbour, branch-free) and a scalar 
 beam-direction lookup is a gather, which LLVM does not vectorize on this CPU): the extra pass
 over memory cost more than the SIMD angle saved.
 
-In worlds of many robots (``grid_min``, set by ``flockzoo.sim.lidar.GRID_MIN_ROBOTS``) the
-robots are also binned into a uniform grid (:func:`build_grid`): each robot visits the cells in
+In worlds of many robots (`grid_min`, set by `flockzoo.sim.lidar.GRID_MIN_ROBOTS`) the
+robots are also binned into a uniform grid (`build_grid`): each robot visits the cells in
 rings nearest first and skips, from the second ring on, a cell that lies beyond range or whose
-every disc is hidden behind what the beams able to reach it already read (``_cell_hidden``).
+every disc is hidden behind what the beams able to reach it already read (`_cell_hidden`).
 Exact, and a large gain where the flock is wider than the range; a small one in a dense flock
 of 100, where ~97 of a robot's 99 neighbours are in range. What dominates then is the
 per-neighbour angle and nearest-beam test (hence a polynomial atan2, float index arithmetic,
@@ -31,11 +31,11 @@ no integer division, few branches).
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
 rejects, never the reverse. Numbers are computed in float64 whatever the input dtype and
-written into ``out`` (float32 or float64). Nothing is allocated per robot: scratch arrays are
+written into `out` (float32 or float64). Nothing is allocated per robot: scratch arrays are
 allocated once per chunk of robots; a robot's readings are built in a float64 row and copied
-into ``out`` once.
+into `out` once.
 
-The geometric tolerances (``PARALLEL_EPS``, ``SEGMENT_EPS``) are shared with the torch and
+The geometric tolerances (`PARALLEL_EPS`, `SEGMENT_EPS`) are shared with the torch and
 reference implementations so that all three agree on degenerate rays.
 """
 
@@ -56,9 +56,9 @@ between the two segments meeting there because of rounding."""
 BEAM_EPS = 1e-6
 """Margin [beam spacings] added on both sides of every culling interval."""
 ATAN_TOL = 1e-5
-"""Margin [rad] covering the error of :func:`fast_atan2` (max error 1.7e-6 rad, tested)."""
+"""Margin [rad] covering the error of `fast_atan2` (max error 1.7e-6 rad, tested)."""
 GRID_MAX_SIDE = 64
-"""Most grid cells along either axis of :func:`build_grid`."""
+"""Most grid cells along either axis of `build_grid`."""
 SQRT_HALF = math.sqrt(0.5)
 ON_SEGMENT_EPS = 1e-12
 """Distance [m] from a ray origin to a segment below which every beam is tested against it
@@ -70,7 +70,7 @@ def fast_atan2(y, x):
     """atan2(y, x) [rad] to within 1.7e-6 rad, several times cheaper than libm's.
 
     Octant reduction plus an odd degree-11 minimax polynomial of atan on [0, 1]. Used only
-    for culling intervals, which are widened by ``ATAN_TOL``; returns 0 for (0, 0).
+    for culling intervals, which are widened by `ATAN_TOL`; returns 0 for (0, 0).
     """
     ax = abs(x)
     ay = abs(y)
@@ -98,7 +98,7 @@ def _beam_range(u_lo, u_hi, n_beams, inv_n):
     """The beams whose angle, in beam units from the heading, lies in [u_lo, u_hi]: returns
     (first beam in [0, n_beams), count), to walk first, first + 1, ... modulo n_beams.
 
-    Floating-point reduction instead of integer ``%``: a 64-bit division per object costs
+    Floating-point reduction instead of integer `%`: a 64-bit division per object costs
     more than everything else it does. inv_n = 1 / n_beams.
     """
     base = math.floor(u_lo * inv_n) * n_beams
@@ -117,7 +117,7 @@ def _beam_range(u_lo, u_hi, n_beams, inv_n):
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _cell_hidden(qx, qy, half_diag, row, radius, range_max, th_red, scale, inv_n, margin):
     """True when no disc centred in the grid cell of centre (qx, qy) (relative to the ray
-    origin) and half-diagonal ``half_diag`` can lower any reading of ``row``: either the
+    origin) and half-diagonal `half_diag` can lower any reading of `row`: either the
     cell lies beyond range, or every beam that can reach it already reads no more than the
     nearest possible hit, (distance to the cell) - half_diag - radius."""
     n_beams = row.shape[0]
@@ -145,9 +145,9 @@ def build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i):
     """Bin the finite robots of world b into a uniform grid (a counting sort).
 
     The grid spans the robots' bounding box with square cells of side h, sized for about
-    ``occupancy`` robots per cell and at most ``GRID_MAX_SIDE`` cells a side. Writes
+    `occupancy` robots per cell and at most `GRID_MAX_SIDE` cells a side. Writes
     cell_start (cells + 1,) offsets into items (n,) robot indices, cell by cell, row-major;
-    grid_f = (x0, y0, h, slack) [m], grid_i = (nx, ny). ``slack`` bounds the rounding of the
+    grid_f = (x0, y0, h, slack) [m], grid_i = (nx, ny). `slack` bounds the rounding of the
     cell bounds. No finite robot: one empty cell. cursor (>= cells,) is scratch.
     """
     n = pos.shape[1]
@@ -229,12 +229,12 @@ def scan_robot(
     grid_f,
     grid_i,
 ):
-    """Readings of robot i of world b, written into ``row`` (n_beams,).
+    """Readings of robot i of world b, written into `row` (n_beams,).
 
     pos (B, n, 2) [m], theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab
     (n_beams,) the cosines / sines of the beam offsets 2*pi*k/n_beams; dir_x, dir_y
     (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors;
-    cell_start, items, grid_f, grid_i: world b's grid from :func:`build_grid` (a single
+    cell_start, items, grid_f, grid_i: world b's grid from `build_grid` (a single
     cell holding every robot tests them all).
     """
     n_beams = row.shape[0]
@@ -446,7 +446,7 @@ def _scan_range(
     occupancy,
 ):
     """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays;
-    worlds of at least ``grid_min`` robots are binned into a grid (``build_grid``) once per
+    worlds of at least `grid_min` robots are binned into a grid (`build_grid`) once per
     world the range touches."""
     n = pos.shape[1]
     use_grid = n >= grid_min
@@ -504,8 +504,8 @@ def lidar_serial(
     pos, theta, segments, radius, range_min, range_max, cos_tab, sin_tab, out, grid_min, occupancy
 ):
     """All robots of all worlds on one thread: pos (B, n, 2), theta (B, n), segments (S, 4),
-    cos_tab / sin_tab (K,), out (B, n, K) written in place; worlds of at least ``grid_min``
-    robots use the grid of about ``occupancy`` robots per cell."""
+    cos_tab / sin_tab (K,), out (B, n, K) written in place; worlds of at least `grid_min`
+    robots use the grid of about `occupancy` robots per cell."""
     _scan_range(
         pos,
         theta,
@@ -538,7 +538,7 @@ def lidar_parallel(
     grid_min,
     occupancy,
 ):
-    """Same as :func:`lidar_serial`, the flattened B * n robots split into ``n_chunks``
+    """Same as `lidar_serial`, the flattened B * n robots split into `n_chunks`
     contiguous chunks spread over numba's threads (so a single big world still uses every
     thread); each chunk allocates its scratch once."""
     total = pos.shape[0] * pos.shape[1]

@@ -1,24 +1,24 @@
 """When the multi-threaded numba kernels may run: never in a child forked from a process whose
 numba threads are GNU OpenMP ones.
 
-numba picks its threading layer once per process: TBB when the ``tbb`` package is installed,
-otherwise OpenMP, which on Linux is GNU's libgomp. libgomp does not survive ``fork``: a forked
-child that enters a parallel region is killed (``Terminating: fork() called from a process
-already using GNU OpenMP, this is unsafe.``), and a ``multiprocessing`` pool of such children
+numba picks its threading layer once per process: TBB when the `tbb` package is installed,
+otherwise OpenMP, which on Linux is GNU's libgomp. libgomp does not survive `fork`: a forked
+child that enters a parallel region is killed (`Terminating: fork() called from a process
+already using GNU OpenMP, this is unsafe.`), and a `multiprocessing` pool of such children
 waits forever for results that never come. A parent that stepped a large env (n = 100) has
-started those threads, so every fork-based worker (``multiprocessing``'s default start method
-on Linux before Python 3.14, SuperSuit's vector envs, Gymnasium's ``AsyncVectorEnv``) would die.
+started those threads, so every fork-based worker (`multiprocessing`'s default start method
+on Linux before Python 3.14, SuperSuit's vector envs, Gymnasium's `AsyncVectorEnv`) would die.
 
-So a fork handler marks such children, and the kernels' dispatchers (``lidar.py``,
-``_dynamics_kernels.py``) then run their serial builds there: the same numbers, on one core.
+So a fork handler marks such children, and the kernels' dispatchers (`lidar.py`,
+`_dynamics_kernels.py`) then run their serial builds there: the same numbers, on one core.
 The handler also sets torch to one thread in those children: torch's CPU ops share that
 libgomp and can deadlock on the parent's threads too.
-The parent keeps its OpenMP threads. Why not switch numba to its fork-safe ``workqueue``
+The parent keeps its OpenMP threads. Why not switch numba to its fork-safe `workqueue`
 layer instead: the threading layer is a process-wide setting that belongs to the application
-(a library that changes it changes every other numba user in the process), and ``workqueue``
+(a library that changes it changes every other numba user in the process), and `workqueue`
 aborts the process when two Python threads launch parallel kernels at once, which the OpenMP
 and TBB layers allow. An application that wants parallel kernels inside fork children can set
-``NUMBA_THREADING_LAYER=workqueue`` (or install ``tbb``) itself; with those layers this guard
+`NUMBA_THREADING_LAYER=workqueue` (or install `tbb`) itself; with those layers this guard
 never triggers.
 """
 

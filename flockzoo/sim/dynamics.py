@@ -2,26 +2,26 @@
 
 The same algorithm exists three times, on purpose (the tests compare them):
 
-* :func:`step_reference` — plain Python loops over numpy arrays; slow and obviously correct.
-* :func:`step_torch` — vectorized torch over the batch; any device (the CUDA path).
-* ``step_numba`` in :mod:`flockzoo.sim._dynamics_kernels` — compiled loops, the fast CPU path.
+* `step_reference` — plain Python loops over numpy arrays; slow and obviously correct.
+* `step_torch` — vectorized torch over the batch; any device (the CUDA path).
+* `step_numba` in `flockzoo.sim._dynamics_kernels` — compiled loops, the fast CPU path.
 
 Algorithm, per world and robot i (positions p [m], heading theta [rad], action a in [-1, 1]^2):
 
-1. Neighbour law: over the other robots j closer than ``neighbour_range``,
-   ``g_i = k * mean_j (d_ij - d0) * (p_j - p_i) / d_ij`` — too close pushes away, too far
+1. Neighbour law: over the other robots j closer than `neighbour_range`,
+   `g_i = k * mean_j (d_ij - d0) * (p_j - p_i) / d_ij` — too close pushes away, too far
    pulls closer, proportionally to the distance error (the paper's linear law).
-2. Desired body-frame velocity ``d = (s + v_max a_x, v_max a_y) + R(-theta_i) g_i`` where ``s``
+2. Desired body-frame velocity `d = (s + v_max a_x, v_max a_y) + R(-theta_i) g_i` where `s`
    is the wild-motion cruise speed. A zero action leaves pure wild motion + the neighbour law.
-3. Differential-drive controller: heading error ``e = atan2(d_y, d_x)``,
-   ``omega = clip(heading_gain * e, +-w_max)``, ``v = clip(|d| max(cos e, 0), 0, v_max)``:
+3. Differential-drive controller: heading error `e = atan2(d_y, d_x)`,
+   `omega = clip(heading_gain * e, +-w_max)`, `v = clip(|d| max(cos e, 0), 0, v_max)`:
    turn toward the desired direction and drive forward only as much as it points ahead.
-4. Proposed pose: ``theta' = theta + omega dt``, ``p' = p + v dt (cos, sin)(theta + omega dt / 2)``.
+4. Proposed pose: `theta' = theta + omega dt`, `p' = p + v dt (cos, sin)(theta + omega dt / 2)`.
 5. Wild-motion contacts: a robot whose proposed pose is closer than 2r to another robot's
    (proposed or kept) pose, or closer than r to a wall/obstacle segment, stops: it keeps its
    old position, its speed is zero for this step and its heading becomes the direction pointing
-   away from the contact (sum of unit normals) plus ``(u - 0.5) * contact_turn_spread`` with
-   ``u`` a uniform sample in [0, 1) supplied by the caller. Stopping a robot can create a new
+   away from the contact (sum of unit normals) plus `(u - 0.5) * contact_turn_spread` with
+   `u` a uniform sample in [0, 1) supplied by the caller. Stopping a robot can create a new
    contact with a robot that moved into the spot it failed to leave, so the test repeats,
    against the updated positions, until no robot is added. The set of stopped robots only
    grows, and old positions never overlap, so the loop ends and robots never end a step
@@ -43,7 +43,8 @@ from flockzoo.config import FlockConfig
 
 
 class DynamicsParams(NamedTuple):
-    """The scalars the step needs, unpacked once from a :class:`FlockConfig`."""
+    """The scalars the step needs, unpacked once from a
+    [`FlockConfig`][flockzoo.config.FlockConfig]."""
 
     radius: float
     max_speed: float

@@ -1,34 +1,36 @@
 """2-D LiDAR ray casting for B batched worlds of n disc robots among wall segments.
 
 This is part of the world's physics (it only reads poses and geometry), so it lives in
-``flockzoo.sim`` and imports nothing from the RL stack. The task layer normalizes and adds
+`flockzoo.sim` and imports nothing from the RL stack. The task layer normalizes and adds
 noise / dropout to the raw ranges returned here.
 
 Semantics (every backend implements exactly this):
 
-- Robot i of world b sits at ``pos[b, i]`` [m] with heading ``theta[b, i]`` [rad] and is a disc
-  of radius ``radius`` [m].
-- Beam k of a robot points at ``theta + 2*pi*k / n_beams``: beam 0 along the heading, then
+- Robot i of world b sits at `pos[b, i]` [m] with heading `theta[b, i]` [rad] and is a disc
+  of radius `radius` [m].
+- Beam k of a robot points at `theta + 2*pi*k / n_beams`: beam 0 along the heading, then
   counter-clockwise. Rays start at the robot's centre (the LDS-01 sits on the axis).
 - A reading is the distance from the centre to the first hit among every segment of
-  ``segments`` (shared by all worlds) and the disc of every *other* robot of the same world.
-  No hit within ``range_max`` reads ``range_max``; readings are clipped to
-  ``[range_min, range_max]``. A ray origin inside another robot's disc (which the dynamics
-  never allow) hits it at distance 0, i.e. reads ``range_min`` on every beam.
+  `segments` (shared by all worlds) and the disc of every *other* robot of the same world.
+  No hit within `range_max` reads `range_max`; readings are clipped to
+  `[range_min, range_max]`. A ray origin inside another robot's disc (which the dynamics
+  never allow) hits it at distance 0, i.e. reads `range_min` on every beam.
 - A robot whose own pose is not finite reads NaN in the numba backend; other backends do not
   guard against non-finite input. The simulation core validates state before it gets here.
 
 Backends:
 
-=================  ==========================================================================
-``lidar_reference`` plain Python loops, obviously correct; the judge used by the tests
-``lidar_torch``     fully vectorized torch, any device (the CUDA path); memory grows as
-                    B * n * n_beams * max(n, S), so it works in chunks of worlds
-``lidar_numba``     compiled CPU kernel with object and beam culling (the fast CPU path)
-``cast_lidar``      dispatcher on torch tensors: numba on CPU, torch on CUDA
-=================  ==========================================================================
+| backend | what |
+|---|---|
+| `lidar_reference` | plain Python loops, obviously correct; the judge used by the tests |
+| `lidar_torch` | fully vectorized torch, any device (the CUDA path), in chunks of worlds |
+| `lidar_numba` | compiled CPU kernel with object and beam culling (the fast CPU path) |
+| `cast_lidar` | dispatcher on torch tensors: numba on CPU, torch on CUDA |
 
-All outputs have shape (B, n, n_beams) and the dtype of ``pos`` (float32 or float64).
+`lidar_torch` works in chunks of worlds because its memory grows as
+B * n * n_beams * max(n, S).
+
+All outputs have shape (B, n, n_beams) and the dtype of `pos` (float32 or float64).
 """
 
 from __future__ import annotations
@@ -57,13 +59,13 @@ __all__ = [
 ]
 
 LIDAR_BACKENDS: tuple[str, ...] = ("auto", "numba", "torch", "reference")
-"""Valid values of ``cast_lidar(backend=...)``."""
+"""Valid values of `cast_lidar(backend=...)`."""
 
 
 class LidarSpec(NamedTuple):
     """The sensor every backend scans with: body radius [m], beams per robot, reading limits
     [m]. The field names are the public functions' argument names, so
-    ``cast_lidar(pos, theta, segments, **spec._asdict())`` passes them by name."""
+    `cast_lidar(pos, theta, segments, **spec._asdict())` passes them by name."""
 
     radius: float
     n_beams: int
@@ -72,7 +74,7 @@ class LidarSpec(NamedTuple):
 
     @classmethod
     def from_config(cls, config: FlockConfig) -> LidarSpec:
-        """The LiDAR of a :class:`~flockzoo.config.FlockConfig` (types fixed)."""
+        """The LiDAR of a [`FlockConfig`][flockzoo.config.FlockConfig] (types fixed)."""
         return cls.of(
             config.robot_radius, config.lidar_beams, config.lidar_range_min, config.lidar_range_max
         )
@@ -84,11 +86,11 @@ class LidarSpec(NamedTuple):
 
 
 PARALLEL_MIN_WORK = 3000
-"""``lidar_numba`` runs its multi-threaded kernel when B * n * (n + S) reaches this many
+"""`lidar_numba` runs its multi-threaded kernel when B * n * (n + S) reaches this many
 robot-object pairs (and numba has more than one thread). Below it, the 10-20 us cost of waking
 the thread pool exceeds the work: the measured break-even (36 beams, 2 threads) is near 1,500
 pairs, and 3,000 leaves margin for a busy machine, where a descheduled worker thread can stall
-the parallel kernel for a scheduler time slice. ``benchmarks/bench_lidar.py`` shows both."""
+the parallel kernel for a scheduler time slice. `benchmarks/bench_lidar.py` shows both."""
 
 CHUNKS_PER_THREAD = 4
 """The parallel kernel splits the B * n robots into this many contiguous chunks per numba
@@ -97,7 +99,7 @@ even out robots of unequal cost (a flock's edge sees more open space than its in
 numba's OpenMP and workqueue layers split the chunks statically."""
 
 GRID_MIN_ROBOTS = 64
-"""``lidar_numba`` bins the robots of a world into a uniform grid (cell lists) when it has at
+"""`lidar_numba` bins the robots of a world into a uniform grid (cell lists) when it has at
 least this many, visits the cells nearest first around each robot and skips a cell whose every
 disc lies behind what its beams already read, or beyond range. In a dense flock of 100 only
 ~13 of a robot's ~97 neighbours in range determine a reading, so most of the far ones are
@@ -108,7 +110,7 @@ GRID_OCCUPANCY = 10.0
 
 TORCH_CHUNK_ELEMENTS = 1 << 23
 """Upper bound on the elements of one (worlds, n, n_beams, objects) temporary in
-``lidar_torch`` (8M: a few such temporaries, about 0.3 GB in float64, are alive at once);
+`lidar_torch` (8M: a few such temporaries, about 0.3 GB in float64, are alive at once);
 worlds are processed in chunks that respect it, bounding peak memory on large batches."""
 
 _FLOAT_NP = (np.float32, np.float64)
@@ -130,7 +132,7 @@ def _check_inputs(
     range_max: float,
 ) -> None:
     """Raise ValueError unless pos is (B, n, 2), theta (B, n), segments (S, 4) and the scalars
-    are sane. Works on numpy arrays and torch tensors alike (only ``.shape`` is read)."""
+    are sane. Works on numpy arrays and torch tensors alike (only `.shape` is read)."""
     p_shape = tuple(pos.shape)
     if len(p_shape) != 3 or p_shape[2] != 2:
         raise ValueError(f"pos must have shape (B, n, 2) [m], got {p_shape}")
@@ -156,8 +158,8 @@ def _check_inputs(
 
 
 def _check_dtype(dtype: Any, allowed: tuple, what: str) -> None:
-    """Raise ValueError unless ``dtype`` (numpy or torch) is one of the two float types
-    ``allowed``: the kernels are compiled for, and the outputs promised in, those only."""
+    """Raise ValueError unless `dtype` (numpy or torch) is one of the two float types
+    `allowed`: the kernels are compiled for, and the outputs promised in, those only."""
     if dtype not in allowed:
         raise ValueError(f"{what} must be float32 or float64, got {dtype}")
 
@@ -227,7 +229,7 @@ def lidar_reference(
         range_min, range_max: reading limits [m].
 
     Returns:
-        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype of ``pos``.
+        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype of `pos`.
 
     Why: the slow, obviously-correct judge that the fast backends are tested against. Python
     floats (float64) throughout, whatever the input dtype.
@@ -340,10 +342,10 @@ def lidar_torch(
         range_min, range_max: reading limits [m].
 
     Returns:
-        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype and device of ``pos``.
+        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype and device of `pos`.
 
     Why: the GPU path. There are no Python loops over robots or beams; worlds are processed
-    in chunks so that no (worlds, n, n_beams, n) temporary exceeds ``TORCH_CHUNK_ELEMENTS``.
+    in chunks so that no (worlds, n, n_beams, n) temporary exceeds `TORCH_CHUNK_ELEMENTS`.
     Not differentiable in any useful sense (ranges are piecewise), and not meant to be.
     """
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
@@ -354,7 +356,7 @@ def lidar_torch(
 def _lidar_torch(
     pos: torch.Tensor, theta: torch.Tensor, segments: torch.Tensor, spec: LidarSpec
 ) -> torch.Tensor:
-    """:func:`lidar_torch` without validation (inputs already checked)."""
+    """`lidar_torch` without validation (inputs already checked)."""
     theta = theta.to(dtype=pos.dtype, device=pos.device)
     segments = segments.to(dtype=pos.dtype, device=pos.device)
     n_worlds, n, _ = pos.shape
@@ -409,20 +411,20 @@ def lidar_numba(
         out: optional C-contiguous (B, n, n_beams) array of pos's dtype to write into, so a
             simulation loop can reuse one buffer.
         parallel: force the multi-threaded (True) or single-threaded (False) kernel; None
-            picks by problem size (see ``PARALLEL_MIN_WORK``). On a machine whose cores are
+            picks by problem size (see `PARALLEL_MIN_WORK`). On a machine whose cores are
             already busy (several collectors, other jobs), a parallel call waits for its
             slowest thread and can take a scheduler time slice (~10 ms); pass False, or
-            ``numba.set_num_threads(1)`` per process, there. A process forked from one whose
+            `numba.set_num_threads(1)` per process, there. A process forked from one whose
             numba threads are GNU OpenMP ones always runs the serial kernel, since OpenMP
-            would kill it (see ``flockzoo/sim/_parallel.py``).
+            would kill it (see `flockzoo/sim/_parallel.py`).
 
     Returns:
-        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype of ``pos`` (``out`` if
+        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype of `pos` (`out` if
         given).
 
     Why: per robot the kernel drops segments and robots out of range, tests each remaining
     object only on the beams its angular extent covers, and skips beams already hit nearer;
-    that is far less work than the dense B * n * n_beams * (n + S) tests of ``lidar_torch``.
+    that is far less work than the dense B * n * n_beams * (n + S) tests of `lidar_torch`.
     """
     pos = np.asarray(pos)
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
@@ -440,7 +442,7 @@ def _lidar_numba(
     out: np.ndarray | None = None,
     parallel: bool | None = None,
 ) -> np.ndarray:
-    """:func:`lidar_numba` without validation of shapes and scalars (already checked)."""
+    """`lidar_numba` without validation of shapes and scalars (already checked)."""
     radius, n_beams, range_min, range_max = (
         spec.radius,
         spec.n_beams,
@@ -527,10 +529,10 @@ def cast_lidar(
             "reference". "numba" / "reference" on a non-CPU tensor round-trip through the CPU.
 
     Returns:
-        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype and device of ``pos``.
+        (B, n, n_beams) ranges [m] in [range_min, range_max], dtype and device of `pos`.
 
     Why: the simulation core holds torch tensors. On CPU the numba kernel is much faster and
-    shares memory with the tensors (``.numpy()`` / ``torch.from_numpy``, no copies for
+    shares memory with the tensors (`.numpy()` / `torch.from_numpy`, no copies for
     contiguous inputs); on CUDA the vectorized torch code keeps everything on the device.
     """
     if backend not in LIDAR_BACKENDS:
@@ -562,7 +564,7 @@ def _to_numpy(x: torch.Tensor) -> np.ndarray:
     """A numpy view of x, or a CPU copy when x lives on another device or requires grad.
 
     Why the try: a torch call costs about a microsecond, a real share of a 9-robot scan, and
-    ``.numpy()`` already refuses exactly the cases that need a copy.
+    `.numpy()` already refuses exactly the cases that need a copy.
     """
     try:
         return x.numpy()

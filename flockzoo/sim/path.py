@@ -49,8 +49,8 @@ def _project_kernel(points, segments, tangent, seg_length, start_length, out_ang
 
 
 class PathGeometry:
-    """A polyline path: ``segments`` (P, 4), ``tangent`` (P,) direction of each segment [rad],
-    ``seg_length`` / ``start_length`` (P,) [m], total ``length`` [m] and ``goal`` (2,).
+    """A polyline path: `segments` (P, 4), `tangent` (P,) direction of each segment [rad],
+    `seg_length` / `start_length` (P,) [m], total `length` [m] and `goal` (2,).
 
     A point whose nearest path point is a vertex shared by two segments takes the tangent of
     the earlier segment.

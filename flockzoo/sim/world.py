@@ -3,19 +3,17 @@
 The world is physics only (poses, speeds, contacts, LiDAR); it knows nothing of rewards or of
 any RL API. State lives in torch tensors, batch first, on one device:
 
-=================  ===========  =========================================================
-tensor             shape        meaning
-=================  ===========  =========================================================
-``pos``            (B, n, 2)    robot centres x, y [m]
-``theta``          (B, n)       headings [rad], wrapped to [-pi, pi)
-``v``              (B, n)       linear speed driven in the last step [m/s]
-``omega``          (B, n)       angular speed driven in the last step [rad/s]
-``robot_contact``  (B, n) bool  the robot touched another robot in the last step
-``wall_contact``   (B, n) bool  the robot touched a wall or obstacle in the last step
-=================  ===========  =========================================================
+| tensor | shape | meaning |
+|---|---|---|
+| `pos` | (B, n, 2) | robot centres x, y [m] |
+| `theta` | (B, n) | headings [rad], wrapped to [-pi, pi) |
+| `v` | (B, n) | linear speed driven in the last step [m/s] |
+| `omega` | (B, n) | angular speed driven in the last step [rad/s] |
+| `robot_contact` | (B, n) bool | the robot touched another robot in the last step |
+| `wall_contact` | (B, n) bool | the robot touched a wall or obstacle in the last step |
 
-Backends: ``"numba"`` (compiled CPU kernels, the default on CPU), ``"torch"`` (vectorized,
-any device, the default on CUDA) and ``"reference"`` (slow loops, for tests).
+Backends: `"numba"` (compiled CPU kernels, the default on CPU), `"torch"` (vectorized,
+any device, the default on CUDA) and `"reference"` (slow loops, for tests).
 """
 
 from __future__ import annotations
@@ -32,7 +30,7 @@ BACKENDS = ("auto", "numba", "torch", "reference")
 
 
 def resolve_backend(backend: str, device: torch.device) -> str:
-    """Map ``"auto"`` to the fastest backend for ``device``; reject unknown names."""
+    """Map `"auto"` to the fastest backend for `device`; reject unknown names."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown simulation backend {backend!r}; choose one of {BACKENDS}")
     if backend == "auto":
@@ -43,7 +41,7 @@ def resolve_backend(backend: str, device: torch.device) -> str:
 
 
 class World:
-    """Poses and physics of ``num_worlds`` worlds of ``n_agents`` robots (module docstring)."""
+    """Poses and physics of `num_worlds` worlds of `n_agents` robots (module docstring)."""
 
     def __init__(
         self,
@@ -96,9 +94,9 @@ class World:
             self._segments_np = self.segments.numpy()
 
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
-        """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
+        """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by `worlds`.
 
-        ``worlds`` is a (W,) index or bool mask tensor, or None for all worlds. Speeds and
+        `worlds` is a (W,) index or bool mask tensor, or None for all worlds. Speeds and
         contact flags of those worlds are cleared.
         """
         poses = torch.as_tensor(poses, dtype=self.dtype, device=self.device)
@@ -161,7 +159,7 @@ class World:
     def arrays(self) -> tuple[np.ndarray, ...]:
         """numpy views (CPU only) of pos, theta, v, omega, robot_contact, wall_contact.
 
-        Cached until the next step; in-place writes (``set_poses``) keep the views valid.
+        Cached until the next step; in-place writes (`set_poses`) keep the views valid.
         """
         if self._arrays is None:
             self._arrays = tuple(

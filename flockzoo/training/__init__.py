@@ -1,9 +1,10 @@
 """DDPG training on flockzoo with TorchRL: config, builders, loop, checkpoints, logs.
 
-:class:`TrainConfig`, :class:`Derived` and :class:`CheckpointError` import with flockzoo's base
-install (the CLI builds ``flockzoo train --help`` from the config); :func:`train`,
-:class:`RunResult` and the submodules that build or run a model need the ``train`` extra
-(``pip install "flockzoo[train]"``) and are imported on first use.
+[`TrainConfig`][flockzoo.training.TrainConfig], [`Derived`][flockzoo.training.Derived] and
+[`CheckpointError`][flockzoo.training.CheckpointError] import with flockzoo's base install (the CLI
+builds `flockzoo train --help` from the config); [`train`][flockzoo.training.train],
+[`RunResult`][flockzoo.training.RunResult] and the submodules that build or run a model need the
+`train` extra (`pip install "flockzoo[train]"`) and are imported on first use.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ _FROM_LOOP = ("RunResult", "train")
 
 
 def __getattr__(name: str) -> Any:
-    """``train`` and ``RunResult`` from :mod:`flockzoo.training.loop`, which needs TorchRL."""
+    """`train` and `RunResult` from `flockzoo.training.loop`, which needs TorchRL."""
     if name in _FROM_LOOP:
         from flockzoo.training import loop
 

@@ -1,8 +1,8 @@
 """Builders of the DDPG pieces, each on its own so recipes can swap one (TorchRL style).
 
-``make_env`` (from :mod:`flockzoo.training.envs`) -> ``make_actor`` / ``make_critic`` ->
-``make_exploration`` -> ``make_loss`` -> ``make_buffer`` -> ``make_collector``. The trainer in
-:mod:`flockzoo.training.loop` only wires them together.
+`make_env` (from `flockzoo.training.envs`) -> `make_actor` / `make_critic` ->
+`make_exploration` -> `make_loss` -> `make_buffer` -> `make_collector`. The trainer in
+`flockzoo.training.loop` only wires them together.
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def uses_remote_collectors(config: TrainConfig) -> bool:
 
 
 def env_factory(config: TrainConfig, worker: int) -> Callable[[], FlockingEnv]:
-    """A picklable-enough closure that builds worker ``worker``'s env (own seed)."""
+    """A picklable-enough closure that builds worker `worker`'s env (own seed)."""
 
     def build() -> FlockingEnv:
         return make_env(config, seed_offset=worker_seed_offset(worker))
@@ -88,7 +88,7 @@ def make_critic_module(
     config: TrainConfig, state_channels: int, obs_dim: int | None = None
 ) -> TensorDictModule:
     """Centralized CNN critic over the state grid and the joint action (team or per robot),
-    or the decentralized per-robot critic over each robot's observation (needs ``obs_dim``)."""
+    or the decentralized per-robot critic over each robot's observation (needs `obs_dim`)."""
     if config.critic == "local":
         if obs_dim is None:
             raise ValueError("the local critic needs obs_dim")
@@ -98,7 +98,7 @@ def make_critic_module(
 
 
 def make_exploration(config: TrainConfig, env: FlockingEnv) -> AdditiveGaussianModule:
-    """Gaussian action noise annealed from ``noise_sigma`` to ``noise_sigma_end``."""
+    """Gaussian action noise annealed from `noise_sigma` to `noise_sigma_end`."""
     return AdditiveGaussianModule(
         spec=env.full_action_spec_unbatched[ACTION].to(config.device),
         sigma_init=config.noise_sigma,
@@ -132,7 +132,7 @@ def make_loss(
 
 
 def make_buffer(config: TrainConfig) -> ReplayBuffer:
-    """Uniform replay over every transition kept in memory (``LazyTensorStorage``)."""
+    """Uniform replay over every transition kept in memory (`LazyTensorStorage`)."""
     return ReplayBuffer(
         storage=LazyTensorStorage(config.derived.buffer_size, device=config.device),
         sampler=RandomSampler(),
@@ -143,8 +143,8 @@ def make_buffer(config: TrainConfig) -> ReplayBuffer:
 def make_collector(
     config: TrainConfig, env: FlockingEnv, policy: TensorDictSequential
 ) -> Collector | MultiSyncCollector | RayCollection:
-    """One in-process collector over the batched env, ``workers`` synchronous processes, or
-    ``ray_collectors`` remote collectors on the Ray cluster at ``ray_address``."""
+    """One in-process collector over the batched env, `workers` synchronous processes, or
+    `ray_collectors` remote collectors on the Ray cluster at `ray_address`."""
     derived = config.derived
     if config.ray_address is not None:
         # lazy, not a cycle (distributed does not import this module): a run without an
@@ -185,9 +185,9 @@ def team_transitions(
     The team critic values the whole flock, so its reward (at the root) is the mean of the
     robots' rewards (identical to each robot's under the default team reward); the per-robot
     critic keeps each robot's reward in the group. Either is centred and scaled:
-    ``(r - reward_offset) * reward_scale``, and a transition that ends its episode at the goal
-    (``terminated``: no bootstrap in the TD target) adds ``goal_value``, the discounted value
-    of staying at the cap forever (:attr:`~flockzoo.training.config.Derived.goal_value`).
+    `(r - reward_offset) * reward_scale`, and a transition that ends its episode at the goal
+    (`terminated`: no bootstrap in the TD target) adds `goal_value`, the discounted value
+    of staying at the cap forever ([`goal_value`][flockzoo.training.Derived.goal_value]).
     Without it every step's learning reward is >= 0, so ending the episode forfeits the
     future ones and the best policy avoids the goal (docs/environment.md).
     """

@@ -1,35 +1,37 @@
 """Run folders and checkpoints: data files with a checksum, written atomically under a lock.
 
-A run folder holds ``config.json``, ``metrics.csv``, ``reward.png`` / ``q_value.png``,
-``checkpoints/epoch_XXXX.pt`` (networks, targets, optimizers, exploration noise, every random
-generator, the env's generators) and ``buffer/epoch_XXXX.pt`` (the transitions added in that
+A run folder holds `config.json`, `metrics.csv`, `reward.png` / `q_value.png`,
+`checkpoints/epoch_XXXX.pt` (networks, targets, optimizers, exploration noise, every random
+generator, the env's generators) and `buffer/epoch_XXXX.pt` (the transitions added in that
 epoch, so the replay buffer is rebuilt exactly on resume without rewriting it every epoch).
 
-**Files are data.** Each file is one JSON header line followed by a ``torch.save`` payload::
+**Files are data.** Each file is one JSON header line followed by a `torch.save` payload:
 
-    {"format": "flockzoo-checkpoint/2", "kind": "checkpoint", "bytes": N, "sha256": "..."}\\n
-    <N bytes: torch.save of tensors in plain dicts, lists, tuples, numbers and strings>
+```text
+{"format": "flockzoo-checkpoint/2", "kind": "checkpoint", "bytes": N, "sha256": "..."}\\n
+<N bytes: torch.save of tensors in plain dicts, lists, tuples, numbers and strings>
+```
 
 Loading reads the header, checks the payload's length and SHA-256 (a truncated, zeroed or
 bit-flipped file is refused before anything is parsed) and only then reads the payload with
-``torch.load(weights_only=True)``: torch's restricted unpickler, which rebuilds tensors and
+`torch.load(weights_only=True)`: torch's restricted unpickler, which rebuilds tensors and
 plain containers and refuses every other object, so a file cannot run code. Why this and not
 safetensors: the training state is nested (optimizer state dicts keyed by int, the Python
 generator's state tuple, the env's 128-bit PCG64 state), which the weights-only unpickler
 restores exactly as saved, while safetensors holds one flat dict of tensors and would need a
 JSON side channel with type tags for the rest. Replay chunks are stored as plain dicts (key
 paths, tensors, batch sizes) and rebuilt into TensorDicts here, never unpickled as objects.
-Needs torch >= 2.6 (earlier ``weights_only`` loaders had a code-execution bypass,
+Needs torch >= 2.6 (earlier `weights_only` loaders had a code-execution bypass,
 CVE-2025-32434).
 
-Files from flockzoo versions before this format are pickles (``torch.save`` of arbitrary
+Files from flockzoo versions before this format are pickles (`torch.save` of arbitrary
 objects); they are refused with a message, never unpickled. A user who trusts such a run can
-convert it once with ``flockzoo upgrade-run RUN_DIR --trust-pickle``.
+convert it once with `flockzoo upgrade-run RUN_DIR --trust-pickle`.
 
-**One writer per run folder.** :func:`run_lock` holds an exclusive ``fcntl.flock`` on
-``RUN/.lock`` (with the holder's pid in it) while a run trains; the kernel releases it when
-the process exits, however it exits. Temporary files are unique per process
-(``tempfile.mkstemp`` in the target's folder) and renamed into place with ``os.replace``.
+**One writer per run folder.** [`run_lock`][flockzoo.training.checkpoint.run_lock] holds an
+exclusive `fcntl.flock` on `RUN/.lock` (with the holder's pid in it) while a run trains; the kernel
+releases it when the process exits, however it exits. Temporary files are unique per process
+(`tempfile.mkstemp` in the target's folder) and renamed into place with `os.replace`.
 """
 
 from __future__ import annotations
@@ -74,8 +76,8 @@ def epoch_file(folder: Path, epoch: int) -> Path:
 
 
 def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
-    """Call ``write(handle)`` on a temporary file unique to this process, then rename it to
-    ``path``: a crash leaves either the old file or the new one, never half a file."""
+    """Call `write(handle)` on a temporary file unique to this process, then rename it to
+    `path`: a crash leaves either the old file or the new one, never half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -99,7 +101,7 @@ def _umask() -> int:
 
 
 def write_record(path: Path, kind: str, payload: Any) -> None:
-    """Write ``payload`` (tensors in plain containers) as a checksummed ``kind`` file."""
+    """Write `payload` (tensors in plain containers) as a checksummed `kind` file."""
     buffer = io.BytesIO()
     torch.save(payload, buffer)
     data = buffer.getvalue()
@@ -129,8 +131,10 @@ def _legacy(path: Path, what: str) -> CheckpointError:
 
 
 def read_record(path: Path, kind: str, what: str | None = None) -> Any:
-    """The payload of a ``kind`` file written by :func:`write_record`, after checking its
-    header, length and checksum; anything else raises :class:`CheckpointError` naming it."""
+    """The payload of a `kind` file written by
+    [`write_record`][flockzoo.training.checkpoint.write_record], after checking its header, length
+    and checksum; anything else raises [`CheckpointError`][flockzoo.training.CheckpointError] naming
+    it."""
     what = what or kind
     path = Path(path)
     if not path.is_file():
@@ -179,7 +183,7 @@ def read_record(path: Path, kind: str, what: str | None = None) -> Any:
 
 
 def save_checkpoint(run: Path, epoch: int, config: TrainConfig, state: dict[str, Any]) -> Path:
-    """Write ``checkpoints/epoch_XXXX.pt`` with the config it belongs to."""
+    """Write `checkpoints/epoch_XXXX.pt` with the config it belongs to."""
     payload = {"epoch": epoch, "config": config.to_json(), "state": state}
     path = epoch_file(run / "checkpoints", epoch)
     write_record(path, "checkpoint", payload)
@@ -196,9 +200,9 @@ def latest_epoch(run: Path) -> int | None:
 
 
 def load_checkpoint(path: Path, config: TrainConfig | None = None) -> dict[str, Any]:
-    """Load and validate a checkpoint; ``config`` must match the one it was saved with (up to
-    :data:`RESUMABLE_FIELDS`). The result has ``epoch``, ``config`` (its JSON) and
-    ``state``."""
+    """Load and validate a checkpoint; `config` must match the one it was saved with (up to
+    [`RESUMABLE_FIELDS`][flockzoo.training.checkpoint.RESUMABLE_FIELDS]). The result has `epoch`,
+    `config` (its JSON) and `state`."""
     path = Path(path)
     payload = read_record(path, "checkpoint")
     if not isinstance(payload, dict) or not {"epoch", "config", "state"} <= payload.keys():
@@ -259,7 +263,7 @@ def save_chunk(path: Path, epoch: int, transitions) -> None:
 
 
 def load_chunk(path: Path, epoch: int):
-    """The TensorDict :func:`save_chunk` wrote for ``epoch``."""
+    """The TensorDict [`save_chunk`][flockzoo.training.checkpoint.save_chunk] wrote for `epoch`."""
     from tensordict import TensorDict
 
     payload = read_record(path, "replay-chunk", "replay chunk")
@@ -282,7 +286,7 @@ def load_chunk(path: Path, epoch: int):
 
 @contextlib.contextmanager
 def run_lock(run: Path) -> Iterator[Path]:
-    """Hold ``RUN/.lock`` exclusively while the block runs; another holder -> CheckpointError
+    """Hold `RUN/.lock` exclusively while the block runs; another holder -> CheckpointError
     naming the lock file and the holder's pid. The lock dies with the process."""
     path = Path(run) / LOCK_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -322,7 +326,7 @@ def _lock(fd: int) -> None:
 def upgrade_legacy_run(run: Path) -> list[Path]:
     """Rewrite a run folder's pickled checkpoints and replay chunks in this format.
 
-    This UNPICKLES the old files (``torch.load(weights_only=False)``), which runs any code
+    This UNPICKLES the old files (`torch.load(weights_only=False)`), which runs any code
     they hold: call it only on runs you trust. Returns the files rewritten."""
     run = Path(run)
     load_run_config(run)

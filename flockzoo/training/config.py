@@ -1,10 +1,11 @@
-"""Every setting of a DDPG run in one typed dataclass; ``flockzoo train --help`` is generated
+"""Every setting of a DDPG run in one typed dataclass; `flockzoo train --help` is generated
 from it (the field docstrings are the help text, so they are plain text).
 
 Defaults are the paper's: Adam with lr 3e-4 for both networks, batch 32, 50 epochs of 1,000
-steps, reward beta = 0.1 (a :class:`~flockzoo.config.FlockConfig` field), on the default
+steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig] field), on the default
 scenario with the paper's 100 robots. Values derived from the settings (frames per epoch,
-updates per batch, buffer size) are computed in one place, :class:`Derived`, never stored twice.
+updates per batch, buffer size) are computed in one place, [`Derived`][flockzoo.training.Derived],
+never stored twice.
 """
 
 from __future__ import annotations
@@ -19,16 +20,16 @@ from flockzoo.config import FlockConfig
 from flockzoo.specs import EnvOptions
 
 CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
-"""env_options keys that go to the simulator core, not to :class:`FlockConfig` (the env
-takes both kinds)."""
+"""env_options keys that go to the simulator core, not to
+[`FlockConfig`][flockzoo.config.FlockConfig] (the env takes both kinds)."""
 
 WORKER_SEED_STRIDE = 1000
-"""Collector worker k's env (and, on Ray, noise) seed is ``seed + worker_seed_offset(k)``,
-``WORKER_SEED_STRIDE * (k + 1)``; the learner's env has offset 0."""
+"""Collector worker k's env (and, on Ray, noise) seed is `seed + worker_seed_offset(k)`,
+`WORKER_SEED_STRIDE * (k + 1)`; the learner's env has offset 0."""
 
 
 def worker_seed_offset(worker: int) -> int:
-    """The seed offset of collector worker (or Ray collector) ``worker`` (0-based)."""
+    """The seed offset of collector worker (or Ray collector) `worker` (0-based)."""
     return WORKER_SEED_STRIDE * (worker + 1)
 
 
@@ -274,8 +275,8 @@ class TrainConfig:
 
     @property
     def training_seeds(self) -> tuple[int, ...]:
-        """Seeds of the training envs' generators: ``seed`` (the learner's env, one per
-        population size), ``seed + worker_seed_offset(k)`` for collector worker or Ray
+        """Seeds of the training envs' generators: `seed` (the learner's env, one per
+        population size), `seed + worker_seed_offset(k)` for collector worker or Ray
         collector k."""
         collectors = self.workers if self.ray_address is None else self.ray_collectors
         workers = collectors if collectors > 1 or self.ray_address is not None else 0
@@ -283,8 +284,9 @@ class TrainConfig:
 
     @property
     def eval_seeds(self) -> tuple[int, ...]:
-        """Reset seeds of the evaluation episodes: one round of ``eval_episodes`` parallel
-        worlds, reset with ``eval_seed`` (:func:`flockzoo.evaluation.evaluate`)."""
+        """Reset seeds of the evaluation episodes: one round of `eval_episodes` parallel
+        worlds, reset with `eval_seed`
+        ([`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate])."""
         return (self.eval_seed,)
 
     @property
@@ -294,14 +296,15 @@ class TrainConfig:
 
     @property
     def scenarios(self) -> tuple[str, ...]:
-        """Every scenario the run trains on: ``(scenario, *scenario_mix)``."""
+        """Every scenario the run trains on: `(scenario, *scenario_mix)`."""
         return (self.scenario, *self.scenario_mix)
 
     @property
     def populations(self) -> tuple[tuple[str, int], ...]:
         """(scenario, robots per world) of each population the run trains on, in epoch
         order: every scenario at every size, the scenarios varying fastest. One scenario
-        gives :attr:`population_sizes` in order, so agents_mix runs are unchanged."""
+        gives [`population_sizes`][flockzoo.training.TrainConfig.population_sizes] in order, so
+        agents_mix runs are unchanged."""
         return tuple((s, n) for n in self.population_sizes for s in self.scenarios)
 
     def for_population(self, agents: int, scenario: str | None = None) -> TrainConfig:
@@ -353,7 +356,7 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class Derived:
-    """Quantities computed from a :class:`TrainConfig`, in one place."""
+    """Quantities computed from a [`TrainConfig`][flockzoo.training.TrainConfig], in one place."""
 
     worlds: int
     """Worlds stepped per env step over all workers (local processes or Ray collectors)."""
@@ -362,7 +365,7 @@ class Derived:
     batches_per_epoch: int
     """Collector batches per epoch."""
     updates_per_batch: int
-    """Gradient updates after each batch (``updates_per_step`` per env step; the paper's
+    """Gradient updates after each batch (`updates_per_step` per env step; the paper's
     Algorithm 1 does one)."""
     buffer_size: int
     """Replay capacity in transitions."""

@@ -1,15 +1,15 @@
 """Collection on a Ray cluster: TorchRL's Ray collector behind the interface the loop uses.
 
-``flockzoo train --ray-address ADDRESS --ray-collectors C`` runs the env in C remote TorchRL
+`flockzoo train --ray-address ADDRESS --ray-collectors C` runs the env in C remote TorchRL
 collectors (Ray actors, one CPU each, anywhere in the cluster) while the learner (replay
 buffer, updates, checkpoints) stays in the driver process. The collector is built with
-``torchrl.collectors.Collector(..., backend="ray", sync=True)``, the stable entry point in
+`torchrl.collectors.Collector(..., backend="ray", sync=True)`, the stable entry point in
 TorchRL 0.14 and 0.15: every batch holds one slice from each remote collector, stacked in
-collector order, so a batch has the same layout as ``MultiSyncCollector``'s and the loop
+collector order, so a batch has the same layout as `MultiSyncCollector`'s and the loop
 does not know where the frames came from.
 
-What each remote collector gets: its own env seed (the ``--workers`` offsets,
-``seed + worker_seed_offset(c)``), its own torch seed for the exploration noise (a fresh Ray worker
+What each remote collector gets: its own env seed (the `--workers` offsets,
+`seed + worker_seed_offset(c)`), its own torch seed for the exploration noise (a fresh Ray worker
 would otherwise start every collector from torch's default seed, i.e. the same noise), the
 run's thread count, and the policy's weights after every round of updates (the noise scale
 is a buffer of the policy, so its annealing travels with the weights).
@@ -20,7 +20,8 @@ generators, which restart from their seeds. A resumed Ray run therefore continue
 but is not bit-identical to an uninterrupted one; exact resume is promised for one local
 worker only (docs/distributed.md).
 
-Ray is imported here only, and only when :class:`RayCollection` is built.
+Ray is imported here only, and only when
+[`RayCollection`][flockzoo.training.distributed.RayCollection] is built.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from flockzoo.training.envs import make_env
 
 
 class RemoteEnvFactory:
-    """Builds collector ``worker``'s env inside its Ray actor, seeding that process first.
+    """Builds collector `worker`'s env inside its Ray actor, seeding that process first.
 
     A module-level class (not a closure) so Ray pickles it by reference: the remote node
     imports flockzoo, which must therefore be installed there.
@@ -65,10 +66,12 @@ class RemoteEnvFactory:
 class RayCollection:
     """C remote collectors on Ray, iterated, reset and updated like a local collector.
 
-    Attaches to ``config.ray_address`` on construction (unless the process is already
-    connected) and detaches on :meth:`shutdown`. Weights are pushed to every collector on
-    construction, so a policy loaded afterwards (resume) must be pushed again with
-    :meth:`update_policy_weights_` before collection.
+    Attaches to `config.ray_address` on construction (unless the process is already
+    connected) and detaches on [`shutdown`][flockzoo.training.distributed.RayCollection.shutdown].
+    Weights are pushed to every collector on construction, so a policy loaded afterwards (resume)
+    must be pushed again with
+    [`update_policy_weights_`][flockzoo.training.distributed.RayCollection.update_policy_weights_]
+    before collection.
     """
 
     def __init__(self, config: TrainConfig, policy: TensorDictSequential) -> None:

@@ -1,8 +1,8 @@
-"""The env of a training run: :func:`make_env`, shared by the builders and the Ray collectors.
+"""The env of a training run: `make_env`, shared by the builders and the Ray collectors.
 
-A leaf of the training package (it imports neither :mod:`flockzoo.training.builders` nor
-:mod:`flockzoo.training.distributed`), so both can import it at module level. Worker k's env
-uses ``seed_offset = worker_seed_offset(k)`` (:mod:`flockzoo.training.config`).
+A leaf of the training package (it imports neither `flockzoo.training.builders` nor
+[`flockzoo.training.distributed`][flockzoo.training.distributed]), so both can import it at module
+level. Worker k's env uses `seed_offset = worker_seed_offset(k)` (`flockzoo.training.config`).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from flockzoo.training.config import TrainConfig
 
 
 def make_env(config: TrainConfig, seed_offset: int = 0) -> FlockingEnv:
-    """The batched TorchRL env of a run (``num_envs`` worlds).
+    """The batched TorchRL env of a run (`num_envs` worlds).
 
-    Its arrival bonus is off (``reward_goal = 0``): the trainer values reaching the goal with
-    the discounted absorbing value instead (:func:`flockzoo.training.builders.team_transitions`),
+    Its arrival bonus is off (`reward_goal = 0`): the trainer values reaching the goal with
+    the discounted absorbing value instead (`flockzoo.training.builders.team_transitions`),
     so the collected and logged rewards are the per-step rewards."""
     env = FlockingEnv(
         num_envs=config.num_envs,

@@ -1,9 +1,9 @@
 """Per-epoch training records: the CSV, the paper's two plots, optional TensorBoard.
 
-One row per epoch (:data:`COLUMNS`). The plots mirror the paper's Figure 4 (mean episode
-reward per epoch, with the reward cap drawn) and Figure 5 (mean Q-value per epoch);
-``success.png`` shows the deterministic evaluations (success and time to goal per epoch, the
-best epoch marked; :mod:`flockzoo.training.selection`).
+One row per epoch ([`COLUMNS`][flockzoo.training.logs.COLUMNS]). The plots mirror the paper's Figure
+4 (mean episode reward per epoch, with the reward cap drawn) and Figure 5 (mean Q-value per epoch);
+`success.png` shows the deterministic evaluations (success and time to goal per epoch, the
+best epoch marked; [`flockzoo.training.selection`][flockzoo.training.selection]).
 """
 
 from __future__ import annotations
@@ -41,16 +41,17 @@ COLUMNS = (
     "eval_contacts",
     "eval_reward",
 )
-"""``reward``: mean team reward per step (unscaled); ``q_value``: mean critic estimate over the
-epoch's updates, in the critic's units (:class:`QScale`); ``collisions``: robots in contact per
-robot-step; ``train_success``: share of the epoch's finished *training* episodes (exploration
-noise on, the run's ``max_cycles``) that ended at the goal, out of ``episodes`` (episodes
-still running when the epoch ends are not counted; ``flockzoo evaluate`` measures the policy
-itself, without noise, on fresh seeds); ``wall_time``: seconds since the run began (including
-earlier sessions of a resumed run); ``eval_success``, ``eval_time_to_goal`` [s],
-``eval_contacts`` (per robot-minute), ``eval_reward``: the deterministic evaluation after the
-epoch on held-out episodes (:data:`flockzoo.training.selection.EVAL_COLUMNS`), NaN in epochs
-without one."""
+"""`reward`: mean team reward per step (unscaled); `q_value`: mean critic estimate over the
+epoch's updates, in the critic's units ([`QScale`][flockzoo.training.logs.QScale]); `collisions`:
+robots in contact per robot-step; `train_success`: share of the epoch's finished *training* episodes
+(exploration noise on, the run's `max_cycles`) that ended at the goal, out of `episodes` (episodes
+still running when the epoch ends are not counted; `flockzoo evaluate` measures the policy
+itself, without noise, on fresh seeds); `wall_time`: seconds since the run began (including
+earlier sessions of a resumed run); `eval_success`, `eval_time_to_goal` [s],
+`eval_contacts` (per robot-minute), `eval_reward`: the deterministic evaluation after the
+epoch on held-out episodes
+([`flockzoo.training.selection.EVAL_COLUMNS`][flockzoo.training.selection.EVAL_COLUMNS]), NaN in
+epochs without one."""
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,7 @@ class QScale:
     reward_offset: float = 0.0
 
     def steady(self, reward: float) -> float:
-        """Q of a reward ``reward`` (unscaled, per step) held forever."""
+        """Q of a reward `reward` (unscaled, per step) held forever."""
         return (reward - self.reward_offset) * self.reward_scale / (1.0 - self.gamma)
 
     @property
@@ -101,8 +102,9 @@ def plot_curves(
     reward_cap: float | None,
     q_scale: QScale | None = None,
 ) -> list[Path]:
-    """Write ``reward.png`` and ``q_value.png`` (:func:`curve_figures`), and ``success.png``
-    once an epoch was evaluated (:func:`success_figure`); returns their paths."""
+    """Write `reward.png` and `q_value.png`
+    ([`curve_figures`][flockzoo.training.logs.curve_figures]), and `success.png` once an epoch was
+    evaluated ([`success_figure`][flockzoo.training.logs.success_figure]); returns their paths."""
     written = []
     figures = curve_figures(rows, reward_cap, q_scale)
     success = success_figure(rows)
@@ -121,7 +123,7 @@ def curve_figures(
     """The reward and Q-value curves per epoch, as figures keyed by file name.
 
     Whole-number epoch ticks, y axes fitted to the data; the reward cap (and the Q of a reward
-    held at the cap, with ``q_scale``) is drawn when it is near the data, else named in the
+    held at the cap, with `q_scale`) is drawn when it is near the data, else named in the
     legend as off scale. Bare Agg figures: pyplot's backend is left alone.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -217,7 +219,7 @@ def success_figure(rows: Sequence[dict[str, float]]) -> Figure | None:
 
 
 def _fitted(values: Sequence[float], reference: float | None) -> tuple[float, float]:
-    """y limits around ``values``, widened to ``reference`` when it lies within a quarter of
+    """y limits around `values`, widened to `reference` when it lies within a quarter of
     the data's span (or within 10% of its magnitude) of them."""
     low, high = min(values), max(values)
     span = high - low or max(abs(high) * 0.1, 1e-3)

@@ -27,20 +27,21 @@ from flockzoo.training.checkpoint import (
 from flockzoo.training.config import TrainConfig
 
 SELECTORS = ("best", "last")
-"""What ``RUN:WHICH`` may name besides an epoch number."""
+"""What `RUN:WHICH` may name besides an epoch number."""
 
 
 def checkpoint_path(path: str | Path) -> Path:
-    """The checkpoint file that ``path`` names.
+    """The checkpoint file that `path` names.
 
     * a checkpoint file: that file;
-    * a run folder: its best checkpoint (``checkpoints/best.pt``, written by the deterministic
+    * a run folder: its best checkpoint (`checkpoints/best.pt`, written by the deterministic
       evaluations during training) when it has one, else its latest epoch's;
-    * ``RUN:best``, ``RUN:last`` (the latest epoch) or ``RUN:EPOCH`` (e.g. ``RUN:3``, epoch 3
+    * `RUN:best`, `RUN:last` (the latest epoch) or `RUN:EPOCH` (e.g. `RUN:3`, epoch 3
       of the run folder RUN).
 
-    A shipped policy (``pretrained:NAME``) has no checkpoint file: load it with
-    :func:`load_actor` or :mod:`flockzoo.training.sources`.
+    A shipped policy (`pretrained:NAME`) has no checkpoint file: load it with
+    [`load_actor`][flockzoo.training.policy.load_actor] or
+    [`flockzoo.training.sources`][flockzoo.training.sources].
     """
     from flockzoo import pretrained
 
@@ -90,13 +91,15 @@ def checkpoint_path(path: str | Path) -> Path:
 
 def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
     """The trained actor of a run folder (its best checkpoint, else its latest epoch) or of
-    the checkpoint file ``path`` names (:func:`checkpoint_path`), in eval mode.
+    the checkpoint file `path` names
+    ([`checkpoint_path`][flockzoo.training.policy.checkpoint_path]), in eval mode.
 
-    ``pretrained:NAME`` gives a policy shipped in :mod:`flockzoo.pretrained` (its card's run
-    config, its weights).
+    `pretrained:NAME` gives a policy shipped in [`flockzoo.pretrained`][flockzoo.pretrained] (its
+    card's run config, its weights).
 
     The file is read as data (checksum, then a weights-only load): a corrupt, foreign or
-    pickled file raises :class:`CheckpointError` naming it, and nothing in it is run."""
+    pickled file raises [`CheckpointError`][flockzoo.training.CheckpointError] naming it, and
+    nothing in it is run."""
     from flockzoo import pretrained
     from flockzoo.training.sources import pretrained_actor
 
@@ -120,7 +123,7 @@ def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, Tens
 
 
 def as_policy(actor: TensorDictModule):
-    """Wrap a TensorDict actor as ``policy(obs, state) -> action`` on batched tensors."""
+    """Wrap a TensorDict actor as `policy(obs, state) -> action` on batched tensors."""
 
     @torch.no_grad()
     def policy(obs: torch.Tensor, state: torch.Tensor) -> torch.Tensor:

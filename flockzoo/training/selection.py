@@ -1,23 +1,26 @@
 """Deterministic evaluation during training and the run's best checkpoint.
 
-After every ``eval_every``-th epoch (and the last) the trainer runs the actor alone, without
-its exploration noise, through :func:`flockzoo.evaluation.evaluate` (the rollout behind
-``flockzoo evaluate``) on ``eval_episodes`` held-out episodes seeded with ``eval_seed``, on
-the run's ``max_cycles`` and env options, once per population (every scenario of
-``scenario`` and ``scenario_mix`` at every population size). The pooled episodes give the
-epoch's :data:`EVAL_COLUMNS`. A procedural scenario is evaluated on the map of the run's own
-``scenario_seed`` (the training map); held-out maps are seeds from
-:data:`flockzoo.scenarios.procedural.EVAL_SEED_START` on, for ``flockzoo evaluate``.
+After every `eval_every`-th epoch (and the last) the trainer runs the actor alone, without
+its exploration noise, through [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate] (the
+rollout behind `flockzoo evaluate`) on `eval_episodes` held-out episodes seeded with `eval_seed`, on
+the run's `max_cycles` and env options, once per population (every scenario of
+`scenario` and `scenario_mix` at every population size). The pooled episodes give the
+epoch's [`EVAL_COLUMNS`][flockzoo.training.selection.EVAL_COLUMNS]. A procedural scenario is
+evaluated on the map of the run's own `scenario_seed` (the training map); held-out maps are seeds
+from
+[`flockzoo.scenarios.procedural.EVAL_SEED_START`][flockzoo.scenarios.procedural.EVAL_SEED_START] on,
+for `flockzoo evaluate`.
 
-The best epoch is the argmax of :func:`rank` over the evaluated rows: higher ``eval_success``,
-then lower ``eval_time_to_goal`` (no success counts as the slowest), then fewer
-``eval_contacts``, then higher ``eval_reward``; on a full tie the earlier epoch stays. Its actor
-is written to ``checkpoints/best.pt`` (the checkpoint format of
-:mod:`flockzoo.training.checkpoint`) with a ``best.json`` summary in the run folder. The best
-epoch is a function of the rows a checkpoint holds, so a resumed run finds it again, and
-``best.pt`` can always be rebuilt from that epoch's checkpoint (:func:`sync_best`).
+The best epoch is the argmax of [`rank`][flockzoo.training.selection.rank] over the evaluated rows:
+higher `eval_success`, then lower `eval_time_to_goal` (no success counts as the slowest), then fewer
+`eval_contacts`, then higher `eval_reward`; on a full tie the earlier epoch stays. Its actor
+is written to `checkpoints/best.pt` (the checkpoint format of
+[`flockzoo.training.checkpoint`][flockzoo.training.checkpoint]) with a `best.json` summary in the
+run folder. The best epoch is a function of the rows a checkpoint holds, so a resumed run finds it
+again, and `best.pt` can always be rebuilt from that epoch's checkpoint
+([`sync_best`][flockzoo.training.selection.sync_best]).
 
-Evaluation uses its own generators (a separate core, reset with ``eval_seed``) and restores
+Evaluation uses its own generators (a separate core, reset with `eval_seed`) and restores
 the global torch and Python generators afterwards, so it leaves training bit-identical
 to a run that never evaluated and resume stays exact.
 """
@@ -44,13 +47,13 @@ from flockzoo.training.checkpoint import (
 from flockzoo.training.config import TrainConfig
 
 EVAL_COLUMNS = ("eval_success", "eval_time_to_goal", "eval_contacts", "eval_reward")
-"""Per-epoch evaluation metrics (NaN in epochs without an evaluation): ``eval_success``, the
-share of evaluation episodes that reached the goal; ``eval_time_to_goal`` [s], mean over the
-successful ones (NaN if none); ``eval_contacts``, contacts per robot-minute; ``eval_reward``,
-mean team reward per step. The same definitions as ``flockzoo evaluate``'s ``success_rate``,
-``navigation_time``, ``collisions_per_robot_minute`` and ``reward``."""
+"""Per-epoch evaluation metrics (NaN in epochs without an evaluation): `eval_success`, the
+share of evaluation episodes that reached the goal; `eval_time_to_goal` [s], mean over the
+successful ones (NaN if none); `eval_contacts`, contacts per robot-minute; `eval_reward`,
+mean team reward per step. The same definitions as `flockzoo evaluate`'s `success_rate`,
+`navigation_time`, `collisions_per_robot_minute` and `reward`."""
 BEST_NAME = "best.pt"
-"""The best checkpoint's file name in ``RUN/checkpoints``."""
+"""The best checkpoint's file name in `RUN/checkpoints`."""
 ORDER = (
     "higher eval_success, then lower eval_time_to_goal, then fewer eval_contacts, then higher "
     "eval_reward; ties keep the earlier epoch"
@@ -62,7 +65,7 @@ def best_file(run: Path) -> Path:
 
 
 def due(config: TrainConfig, epoch: int) -> bool:
-    """Whether ``epoch`` ends with an evaluation: every ``eval_every``-th and the last."""
+    """Whether `epoch` ends with an evaluation: every `eval_every`-th and the last."""
     if not config.eval_every:
         return False
     return (epoch + 1) % config.eval_every == 0 or epoch == config.epochs - 1
@@ -84,8 +87,9 @@ def _global_generators_kept(device: str) -> Iterator[None]:
 
 
 def evaluate_actor(config: TrainConfig, actor) -> dict[str, float]:
-    """The :data:`EVAL_COLUMNS` of ``actor`` (noise-free, no gradients) on the run's task:
-    ``eval_episodes`` episodes per population (scenario and size), pooled."""
+    """The [`EVAL_COLUMNS`][flockzoo.training.selection.EVAL_COLUMNS] of `actor` (noise-free, no
+    gradients) on the run's task: `eval_episodes` episodes per population (scenario and size),
+    pooled."""
     from flockzoo.evaluation.episodes import EvalResult, evaluate
     from flockzoo.training.policy import as_policy
 
@@ -123,7 +127,7 @@ def no_evaluation() -> dict[str, float]:
 
 
 def rank(row: dict[str, float]) -> tuple[float, float, float, float]:
-    """Sort key of an evaluated row (larger is better), in the documented :data:`ORDER`."""
+    """Sort key of an evaluated row (larger is better), in the documented `ORDER`."""
 
     def finite(value: float, worst: float) -> float:
         return value if math.isfinite(value) else worst
@@ -150,8 +154,8 @@ def best_row(rows: Sequence[dict[str, float]]) -> dict[str, float] | None:
 
 
 def write_best(run: Path, config: TrainConfig, row: dict[str, float], actor_state: dict) -> None:
-    """``checkpoints/best.pt`` (actor weights, config, epoch, its evaluation) and
-    ``best.json``."""
+    """`checkpoints/best.pt` (actor weights, config, epoch, its evaluation) and
+    `best.json`."""
     epoch = int(row["epoch"])
     metrics = {k: float(row[k]) for k in EVAL_COLUMNS}
     payload = {
@@ -177,8 +181,9 @@ def write_best(run: Path, config: TrainConfig, row: dict[str, float], actor_stat
 
 
 def _saved_best(run: Path) -> tuple[int, dict] | None:
-    """The epoch and evaluation ``best.pt`` holds, or None when there is none; a damaged or
-    foreign one raises :class:`CheckpointError` (it is never silently replaced)."""
+    """The epoch and evaluation `best.pt` holds, or None when there is none; a damaged or
+    foreign one raises [`CheckpointError`][flockzoo.training.CheckpointError] (it is never silently
+    replaced)."""
     path = best_file(run)
     if not path.exists():
         return None
@@ -193,10 +198,11 @@ def _saved_best(run: Path) -> tuple[int, dict] | None:
 
 
 def sync_best(run: Path, config: TrainConfig, rows: Sequence[dict[str, float]]) -> None:
-    """Make ``best.pt`` / ``best.json`` hold the best of ``rows``, rebuilding them from that
+    """Make `best.pt` / `best.json` hold the best of `rows`, rebuilding them from that
     epoch's checkpoint when they are missing or stale (a run stopped between an epoch's
     checkpoint and its best file); removes them when no row was evaluated. A damaged
-    ``best.pt`` raises :class:`CheckpointError` before anything is written."""
+    `best.pt` raises [`CheckpointError`][flockzoo.training.CheckpointError] before anything is
+    written."""
     best = best_row(rows)
     if best is None:
         best_file(run).unlink(missing_ok=True)

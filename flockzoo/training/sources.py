@@ -1,16 +1,19 @@
-"""Where every command resolves a trained actor it is given (``--checkpoint``, ``--init-actor``).
+"""Where every command resolves a trained actor it is given (`--checkpoint`, `--init-actor`).
 
 A source is one of
 
-* ``pretrained:NAME``: a policy shipped in :mod:`flockzoo.pretrained` (torch alone);
+* `pretrained:NAME`: a policy shipped in [`flockzoo.pretrained`][flockzoo.pretrained] (torch alone);
 * a run folder (its best checkpoint, else its latest epoch), a checkpoint file, or
-  ``RUN:best`` / ``RUN:last`` / ``RUN:EPOCH`` (:func:`flockzoo.training.policy.checkpoint_path`;
-  needs the ``train`` extra to rebuild the TorchRL actor).
+  `RUN:best` / `RUN:last` / `RUN:EPOCH`
+  ([`flockzoo.training.policy.checkpoint_path`][flockzoo.training.policy.checkpoint_path]; needs the
+  `train` extra to rebuild the TorchRL actor).
 
-``flockzoo evaluate`` / ``render`` take the source's config (:func:`source_config`) and policy
-(:func:`source_policy`); sweeps and tuning take its policy; ``flockzoo train --init-actor``
-takes the TorchRL actor of :func:`flockzoo.training.policy.load_actor`, which goes through
-:func:`pretrained_actor` for a pretrained source.
+`flockzoo evaluate` / `render` take the source's config
+([`source_config`][flockzoo.training.sources.source_config]) and policy
+([`source_policy`][flockzoo.training.sources.source_policy]); sweeps and tuning take its policy;
+`flockzoo train --init-actor` takes the TorchRL actor of
+[`flockzoo.training.policy.load_actor`][flockzoo.training.policy.load_actor], which goes through
+[`pretrained_actor`][flockzoo.training.sources.pretrained_actor] for a pretrained source.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from flockzoo.training.config import TrainConfig
 
 
 def _card_config(card: dict[str, Any]) -> TrainConfig:
-    """The run config a card records (``training.config``, a TrainConfig as a JSON object)."""
+    """The run config a card records (`training.config`, a TrainConfig as a JSON object)."""
     try:
         return TrainConfig.from_json(json.dumps(card["training"]["config"]))
     except (KeyError, TypeError, ValueError) as error:
@@ -47,7 +50,7 @@ def source_config(source: str | Path) -> TrainConfig:
 
 
 def source_policy(source: str | Path) -> Any:
-    """``policy(obs, state) -> actions`` of the source's actor, deterministic."""
+    """`policy(obs, state) -> actions` of the source's actor, deterministic."""
     name = pretrained.parse(source)
     if name is not None:
         return pretrained.load(name)
@@ -57,8 +60,8 @@ def source_policy(source: str | Path) -> Any:
 
 
 def pretrained_actor(name: str, device: str = "cpu"):
-    """(config, TorchRL actor) of the shipped policy ``name``, as ``load_actor`` returns them
-    for a checkpoint (so it can seed ``flockzoo train --init-actor``)."""
+    """(config, TorchRL actor) of the shipped policy `name`, as `load_actor` returns them
+    for a checkpoint (so it can seed `flockzoo train --init-actor`)."""
     from flockzoo.training import builders
 
     info = pretrained.card(name)
