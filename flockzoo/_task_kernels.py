@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numba as nb
 import numpy as np
 
-from flockzoo.sim.path import _project_kernel
+from flockzoo.sim.path import project_points
 
 if TYPE_CHECKING:
     from flockzoo.config import FlockConfig
@@ -162,7 +162,7 @@ def task_step(
         cy /= n
         points[n, 0] = cx
         points[n, 1] = cy
-        _project_kernel(points, path_seg, path_tangent, path_seg_len, path_start_len, angle, arc)
+        project_points(points, path_seg, path_tangent, path_seg_len, path_start_len, angle, arc)
 
         align_sum = 0.0
         act_sum = 0.0

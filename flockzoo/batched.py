@@ -82,7 +82,7 @@ class BatchedFlock:
             geometry is fixed for the life of the env, so every world shares it.
         device: where the state lives.
         dtype: the precision of the state.
-        backend: ``"auto"``, ``"numba"``, ``"torch"`` or ``"reference"`` (see
+        backend: ``"auto"``, ``"numba"`` or ``"torch"`` (see
             :mod:`flockzoo.sim.world`).
         config: a :class:`FlockConfig`; ``**options`` override its fields by name.
     """
@@ -453,8 +453,8 @@ class BatchedFlock:
             truncated,
         )
         pos64 = pos.astype(np.float64)
-        table[:, _task_kernels.GROUP_AREA] = metrics._hull_areas(pos64)
-        table[:, _task_kernels.MIN_DISTANCE] = metrics._min_distances(pos64)
+        table[:, _task_kernels.GROUP_AREA] = metrics.hull_areas(pos64)
+        table[:, _task_kernels.MIN_DISTANCE] = metrics.min_distances(pos64)
 
     def state(self) -> torch.Tensor:
         """(B, k, k, C) global state grid for centralized critics."""

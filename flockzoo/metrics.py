@@ -209,7 +209,7 @@ def min_pairwise_distance(pos: Tensor) -> Tensor:
     _check_pos("pos", pos)
     if pos.device.type != "cpu":
         return _min_pairwise_distance_torch(pos)
-    return _from_host(_min_distances(_to_host(pos)), pos)  # (B,)
+    return _from_host(min_distances(_to_host(pos)), pos)  # (B,)
 
 
 def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
@@ -222,7 +222,7 @@ def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
 
 
 @numba.njit(cache=True, nogil=True)
-def _min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """Closest centre distance per world. ``pts``: float64 ``(B, n, 2)`` -> ``(B,)``."""
     n_worlds, n = pts.shape[0], pts.shape[1]
     out = np.empty(n_worlds)
@@ -264,7 +264,7 @@ def step_length(prev_pos: Tensor, pos: Tensor) -> Tensor:
 
 
 @numba.njit(cache=True, nogil=True)
-def _hull_areas(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+def hull_areas(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """Convex hull area of each world. ``pts``: float64 ``(B, n, 2)`` -> ``(B,)``.
 
     Andrew's monotone chain: sort by (x, y), build the lower and upper chains keeping only
@@ -330,7 +330,7 @@ def group_area(pos: Tensor) -> Tensor:
         ``(B,)`` area [m^2].
     """
     _check_pos("pos", pos)
-    return _from_host(_hull_areas(_to_host(pos)), pos)  # (B,)
+    return _from_host(hull_areas(_to_host(pos)), pos)  # (B,)
 
 
 # --------------------------------------------------------------------------------------------
@@ -373,13 +373,13 @@ def flock_metrics(pos: Tensor, theta: Tensor, path_angle: Tensor) -> FlockMetric
         )
     pts = _to_host(pos)  # one host copy shared by both compiled kernels
     if pos.device.type == "cpu":
-        min_distance = _from_host(_min_distances(pts), pos)
+        min_distance = _from_host(min_distances(pts), pos)
     else:
         min_distance = _min_pairwise_distance_torch(pos)
     return FlockMetrics(
         alignment=alignment(theta, path_angle),
         polarization=polarization(theta),
         cohesion=cohesion(pos),
-        group_area=_from_host(_hull_areas(pts), pos),
+        group_area=_from_host(hull_areas(pts), pos),
         min_distance=min_distance,
     )

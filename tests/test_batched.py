@@ -168,6 +168,12 @@ def test_impossible_population_raises(kwargs, message):
         BatchedFlock(**kwargs)
 
 
+def test_the_slow_loop_step_is_no_backend():
+    """The loop step is the tests' oracle (tests/sim/dynamics_oracle.py), not an option."""
+    with pytest.raises(ValueError, match=r"unknown simulation backend 'reference'.*'numba'"):
+        BatchedFlock(n_agents=9, backend="reference")
+
+
 def test_progress_reward_pays_for_moving_along_the_path():
     plain = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6)
     paid = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6, reward_progress=1.0)

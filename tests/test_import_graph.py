@@ -157,3 +157,90 @@ def test_every_module_imports_in_a_fresh_interpreter():
             [sys.executable, "-c", order], capture_output=True, text=True, timeout=240
         )
         assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-3000:]
+
+
+def _is_private(name: str) -> bool:
+    return name.startswith("_") and not name.startswith("__")
+
+
+def _private_uses(module: str, package: str, tree: ast.AST, modules: set[str]) -> list[str]:
+    """Every use in `module` of an underscore-prefixed name that another flockzoo module
+    defines: `from flockzoo.x import _name`, and `x._name` on a name bound to module x.
+
+    A private *module* (`from flockzoo.sim import _lidar_kernels`) is not a private name: its
+    owner imports it, and the names it exports carry no underscore.
+    """
+    found: list[str] = []
+    bound: dict[str, str] = {}  # local name -> the flockzoo module it is bound to
+
+    def absolute(node: ast.ImportFrom) -> str:
+        if not node.level:
+            return node.module or ""
+        parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+        return ".".join([*parts, *([node.module] if node.module else [])])
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                if alias.name.split(".")[0] == "flockzoo":
+                    if alias.asname:
+                        bound[alias.asname] = alias.name
+                    else:
+                        bound["flockzoo"] = "flockzoo"
+        elif isinstance(node, ast.ImportFrom):
+            base = absolute(node)
+            if base.split(".")[0] != "flockzoo":
+                continue
+            for alias in node.names:
+                target = f"{base}.{alias.name}"
+                if target in modules:
+                    bound[alias.asname or alias.name] = target
+                elif _is_private(alias.name) and base != module:
+                    found.append(f"{module}:{node.lineno} imports {alias.name} from {base}")
+
+    def dotted(node: ast.AST) -> str | None:
+        if isinstance(node, ast.Name):
+            return bound.get(node.id)
+        if isinstance(node, ast.Attribute) and (head := dotted(node.value)):
+            return f"{head}.{node.attr}"
+        return None
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and _is_private(node.attr):
+            owner = dotted(node.value)
+            if owner in modules and owner != module and f"{owner}.{node.attr}" not in modules:
+                found.append(f"{module}:{node.lineno} uses {owner}.{node.attr}")
+    return found
+
+
+def test_no_module_uses_another_modules_private_names():
+    """An underscore name is private to the module that defines it: no other flockzoo module
+    imports it or reaches it as an attribute (a kernel that two modules need gets a public
+    name in its own module)."""
+    modules = _modules()
+    names = set(modules)
+    found = []
+    for module, path in modules.items():
+        package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        found += _private_uses(module, package, ast.parse(path.read_text(), str(path)), names)
+    assert not found, "\n".join(found)
+
+
+def test_the_private_name_check_sees_each_form():
+    names = {"flockzoo", "flockzoo.sim", "flockzoo.sim.path", "flockzoo.sim._lidar_kernels"}
+    source = (
+        "import flockzoo.sim.path\n"
+        "import flockzoo.sim.path as p\n"
+        "from flockzoo.sim import path, _lidar_kernels\n"
+        "from flockzoo.sim.path import _kernel, public\n"
+        "from .path import _relative\n"
+        "p._a, path._b, flockzoo.sim.path._c, _lidar_kernels.fine, path.__doc__\n"
+    )
+    found = _private_uses("flockzoo.sim.world", "flockzoo.sim", ast.parse(source), names)
+    assert [line.split(" ", 1)[1] for line in found] == [
+        "imports _kernel from flockzoo.sim.path",
+        "imports _relative from flockzoo.sim.path",
+        "uses flockzoo.sim.path._a",
+        "uses flockzoo.sim.path._b",
+        "uses flockzoo.sim.path._c",
+    ]

@@ -3,7 +3,8 @@
 Why a kernel: the step is dominated by the n^2 robot-pair tests of the neighbour law and the
 contact loop. Vectorized torch allocates (B, n, n, 2) temporaries for each of them and pays
 per-op overhead that dominates small populations; a loop per world touches each pair once and
-allocates nothing but per-world scratch. ``step_reference`` stays the judge of correctness.
+allocates nothing but per-world scratch. The oracle in `tests/sim/dynamics_oracle.py` stays the
+judge of correctness.
 """
 
 from __future__ import annotations

@@ -52,6 +52,7 @@ __all__ = [
     "LidarSpec",
     "cast_lidar",
     "lidar_numba",
+    "lidar_numba_unchecked",
     "lidar_reference",
     "lidar_torch",
 ]
@@ -427,12 +428,12 @@ def lidar_numba(
     pos = np.asarray(pos)
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)
     _check_dtype(pos.dtype, _FLOAT_NP, "pos")
-    return _lidar_numba(
+    return lidar_numba_unchecked(
         pos, theta, segments, LidarSpec.of(radius, n_beams, range_min, range_max), out, parallel
     )
 
 
-def _lidar_numba(
+def lidar_numba_unchecked(
     pos: np.ndarray,
     theta: Any,
     segments: Any,
@@ -440,7 +441,8 @@ def _lidar_numba(
     out: np.ndarray | None = None,
     parallel: bool | None = None,
 ) -> np.ndarray:
-    """:func:`lidar_numba` without validation of shapes and scalars (already checked)."""
+    """`lidar_numba` without validation of shapes and scalars, for callers whose arrays are
+    valid by construction (the batched `World` on the numba backend, every step)."""
     radius, n_beams, range_min, range_max = (
         spec.radius,
         spec.n_beams,
@@ -551,7 +553,7 @@ def cast_lidar(
         _to_numpy(segments).astype(pos_np.dtype, copy=False),
     )
     if backend == "numba":
-        result = _lidar_numba(*args, spec)
+        result = lidar_numba_unchecked(*args, spec)
     else:
         result = lidar_reference(*args, **spec._asdict())
     out = torch.from_numpy(result)

@@ -20,8 +20,10 @@ from flockzoo.sim.dynamics import segment_offsets
 
 
 @nb.njit(cache=True, nogil=True)
-def _project_kernel(points, segments, tangent, seg_length, start_length, out_angle, out_arc):
-    """points (m, 2); segments (P, 4); outputs (m,), written in place."""
+def project_points(points, segments, tangent, seg_length, start_length, out_angle, out_arc):
+    """Compiled nearest-path-point query, the loop behind `PathGeometry.project` on the CPU
+    (the task kernel calls it too): points (m, 2); segments (P, 4); tangent, seg_length,
+    start_length (P,) as in `PathGeometry`; out_angle, out_arc (m,), written in place."""
     for i in range(points.shape[0]):
         px = points[i, 0]
         py = points[i, 1]
@@ -97,7 +99,7 @@ class PathGeometry:
         flat = points.detach().reshape(-1, 2).contiguous()
         angle = torch.empty(flat.shape[0], dtype=points.dtype)
         arc = torch.empty(flat.shape[0], dtype=points.dtype)
-        _project_kernel(
+        project_points(
             flat.numpy(),
             self.segments.numpy(),
             self.tangent.numpy(),

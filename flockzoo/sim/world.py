@@ -14,8 +14,9 @@ tensor             shape        meaning
 ``wall_contact``   (B, n) bool  the robot touched a wall or obstacle in the last step
 =================  ===========  =========================================================
 
-Backends: ``"numba"`` (compiled CPU kernels, the default on CPU), ``"torch"`` (vectorized,
-any device, the default on CUDA) and ``"reference"`` (slow loops, for tests).
+Backends: ``"numba"`` (compiled CPU kernels, the default on CPU) and ``"torch"`` (vectorized,
+any device, the default on CUDA). The slow, obviously-correct step they are tested against is
+an oracle in the tests (`tests/sim/dynamics_oracle.py`), not a backend.
 """
 
 from __future__ import annotations
@@ -25,10 +26,10 @@ import torch
 
 from flockzoo.config import FlockConfig
 from flockzoo.sim._copies import pack, unpack
-from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
-from flockzoo.sim.lidar import LidarSpec, _lidar_numba, cast_lidar
+from flockzoo.sim.dynamics import DynamicsParams, step_torch
+from flockzoo.sim.lidar import LidarSpec, cast_lidar, lidar_numba_unchecked
 
-BACKENDS = ("auto", "numba", "torch", "reference")
+BACKENDS = ("auto", "numba", "torch")
 
 
 def resolve_backend(backend: str, device: torch.device) -> str:
@@ -37,7 +38,7 @@ def resolve_backend(backend: str, device: torch.device) -> str:
         raise ValueError(f"unknown simulation backend {backend!r}; choose one of {BACKENDS}")
     if backend == "auto":
         return "numba" if device.type == "cpu" else "torch"
-    if backend in ("numba", "reference") and device.type != "cpu":
+    if backend == "numba" and device.type != "cpu":
         raise ValueError(f"backend {backend!r} runs on the CPU only, not on {device}")
     return backend
 
@@ -121,10 +122,12 @@ class World:
         action (B, n, 2) in [-1, 1] (body-frame desired velocity / v_max; clipped by the
         caller), u (B, n) uniform samples in [0, 1) that pick new headings after contacts.
         """
-        if self.backend == "torch":
-            result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
-        else:
-            args = (
+        if self.backend == "numba":
+            from flockzoo.sim._dynamics_kernels import step_numba
+
+            # new arrays of the world's dtype: wrap them as they are and keep them as the
+            # arrays() views (the same memory), skipping conversions and checks
+            arrays = step_numba(
                 self.pos.numpy(),
                 self.theta.numpy(),
                 action.numpy(),
@@ -132,24 +135,17 @@ class World:
                 self._segments_np,
                 self.params,
             )
-            if self.backend == "numba":
-                from flockzoo.sim._dynamics_kernels import step_numba
-
-                # new arrays of the world's dtype: wrap them as they are and keep them as the
-                # arrays() views (the same memory), skipping conversions and checks
-                arrays = step_numba(*args)
-                (
-                    self.pos,
-                    self.theta,
-                    self.v,
-                    self.omega,
-                    self.robot_contact,
-                    self.wall_contact,
-                ) = map(torch.from_numpy, arrays)
-                self._arrays = tuple(arrays)
-                return
-            result = step_reference(*args)
-            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
+            (
+                self.pos,
+                self.theta,
+                self.v,
+                self.omega,
+                self.robot_contact,
+                self.wall_contact,
+            ) = map(torch.from_numpy, arrays)
+            self._arrays = tuple(arrays)
+            return
+        result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
         dtype = self.dtype
         self.pos, self.theta, self.v, self.omega = (
             x if x.dtype == dtype else x.to(dtype) for x in result[:4]
@@ -183,7 +179,7 @@ class World:
         if self.backend == "numba":
             # the world's arrays are already valid and contiguous: skip the public checks
             pos, theta = self.arrays()[:2]
-            return torch.from_numpy(_lidar_numba(pos, theta, self._segments_np, spec))
+            return torch.from_numpy(lidar_numba_unchecked(pos, theta, self._segments_np, spec))
         return cast_lidar(
             self.pos, self.theta, self.segments, **spec._asdict(), backend=self.backend
         )

@@ -1,4 +1,5 @@
-"""The control step: three implementations agree, and the physics invariants hold."""
+"""The control step: the numba and torch implementations agree with the oracle
+(`tests/sim/dynamics_oracle.py`), and the physics invariants hold."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from hypothesis import strategies as st
 
 from flockzoo.config import FlockConfig
 from flockzoo.sim._dynamics_kernels import step_numba
-from flockzoo.sim.dynamics import DynamicsParams, step_reference, step_torch
+from flockzoo.sim.dynamics import DynamicsParams, step_torch
+from tests.sim.dynamics_oracle import step_reference
 
 PARAMS = DynamicsParams.from_config(FlockConfig())
 R = PARAMS.radius
