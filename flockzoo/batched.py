@@ -13,6 +13,11 @@ Shapes (B = ``num_envs``, n = ``n_agents``, D = ``obs_dim``, k = state grid side
 
 Worlds are not reset automatically: call ``reset(mask=done)`` for the finished ones (that is
 what TorchRL's partial resets do).
+
+Every world runs on one map (the scenario's walls, obstacles, path, spawn region and goal).
+`set_scenario` and `reset(scenario_seed=k)` swap it, and with `FlockConfig.map_seeds` set to
+`"train"` or `"held_out"` every reset of all worlds draws a fresh map seed; the observation,
+action and state shapes do not depend on the map.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import torch
 from flockzoo import _task_kernels, metrics, scenarios, task
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
+from flockzoo.scenarios.procedural import EVAL_SEED_START
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim.path import PathGeometry
 from flockzoo.sim.world import World
@@ -78,8 +84,10 @@ class BatchedFlock:
             :class:`~flockzoo.geometry.Scenario`.
         max_cycles: steps before truncation (overrides ``config.max_cycles``).
         seed: seed of the first reset when ``reset`` is called without one.
-        scenario_seed: seed of the scenario's own randomness (the ``obstacles`` layout); the
-            geometry is fixed for the life of the env, so every world shares it.
+        scenario_seed: seed of a seeded scenario's map (`obstacles`, the `procedural`
+            family; `scenarios.is_seeded`). Every world shares the map; `reset(...,
+            scenario_seed=k)` and `set_scenario` swap it, and `FlockConfig.map_seeds` draws
+            a fresh one at every full reset.
         device: where the state lives.
         dtype: the precision of the state.
         backend: ``"auto"``, ``"numba"`` or ``"torch"`` (see
@@ -109,17 +117,11 @@ class BatchedFlock:
         if max_cycles is not None:
             options["max_cycles"] = max_cycles
         self.config = FlockConfig.from_options(options, base=config)
-        self.scenario = scenarios.make(
-            scenario, n_agents=n_agents, seed=scenario_seed, robot_radius=self.config.robot_radius
-        )
-        self.scenario.check_resolution(
-            self.config.max_linear_speed * self.config.dt, torch.finfo(dtype).eps
-        )
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)
         self.world = World(
-            self.scenario.wall_segments(),
+            np.zeros((0, 4)),
             num_envs,
             n_agents,
             self.config,
@@ -127,18 +129,13 @@ class BatchedFlock:
             dtype=dtype,
             backend=backend,
         )
-        self.path = PathGeometry(self.scenario.path_points(), self.device, dtype)
         self.layout = task.ObservationLayout(self.config.lidar_beams)
         self.obs_dim = self.layout.size
         k = task.grid_size(n_agents)
         self.state_shape = (k, k, 4 if self.config.state_occupancy else 3)
-        self._goal_radius = float(self.scenario.goal_radius)
-        self._bounds = tuple(float(b) for b in self.scenario.bounds)
-        self._kernel_params = _task_kernels.TaskParams.from_config(
-            self.config, self.path.goal.double().cpu().tolist(), self._goal_radius, self.path.length
-        )
         self._default_seed = check_seed(seed)
         self._np_rng: np.random.Generator | None = None
+        self._map_rng: np.random.Generator | None = None
         self._generator = torch.Generator(device=self.device)
         self.steps = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         self.travelled = torch.zeros((num_envs, n_agents), dtype=dtype, device=self.device)
@@ -146,8 +143,60 @@ class BatchedFlock:
         # the flock centroid's arc length along the path after the last step (progress reward)
         self.centroid_arc = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self._obs: torch.Tensor | None = None
-        self._compiled_views = self._make_compiled_views()
         self._fast_buffers: tuple | None = None  # _step_arrays' outputs, made on first use
+        self.set_scenario(scenario, scenario_seed)
+        self._stale_poses = False  # (a first reset may leave worlds out, as it always could)
+
+    # ------------------------------------------------------------------------------------------
+    def set_scenario(
+        self, scenario: str | os.PathLike[str] | Scenario, scenario_seed: int = 0
+    ) -> None:
+        """Put every world on another map: walls, obstacles, path, spawn region and goal.
+
+        The observation, action and state shapes stay the same; the robots' poses do not fit
+        the new map, so call `reset` (of all worlds) before the next `step`.
+
+        Args:
+            scenario: a registered name, a GeoJSON/WKT file path or a
+                [`Scenario`][flockzoo.geometry.Scenario], validated for this population.
+            scenario_seed: the map seed of a seeded scenario (ignored by the others).
+
+        Raises:
+            TypeError, ValueError: `scenario_seed` is not an int >= 0; the scenario is
+                unknown or invalid for this population; `FlockConfig.map_seeds` draws maps
+                but the scenario is not seeded.
+        """
+        seed = check_seed(scenario_seed, "scenario_seed")
+        if seed is None:
+            raise TypeError("scenario_seed must be an int >= 0, got None")
+        seeded = scenarios.is_seeded(scenario)
+        if self.config.map_seeds != "fixed" and not seeded:
+            raise ValueError(
+                f"FlockConfig.map_seeds={self.config.map_seeds!r} draws a map per episode, but "
+                f"scenario {_describe(scenario)} is not seeded; seeded scenarios: "
+                f"{[name for name in scenarios.names() if scenarios.is_seeded(name)]}"
+            )
+        built = scenarios.make(
+            scenario, n_agents=self.n_agents, seed=seed, robot_radius=self.config.robot_radius
+        )
+        built.check_resolution(
+            self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
+        )
+        self.scenario = built
+        # what the map was built from (name, path or object; reset(scenario_seed=k) rebuilds
+        # it with another seed) and its seed (None for a scenario that is not seeded)
+        self.scenario_source = scenario
+        self.scenario_seed = seed if seeded else None
+        self.world.set_segments(built.wall_segments())
+        self.path = PathGeometry(built.path_points(), self.device, self.world.dtype)
+        self._goal_radius = float(built.goal_radius)
+        self._bounds = tuple(float(b) for b in built.bounds)
+        self._kernel_params = _task_kernels.TaskParams.from_config(
+            self.config, self.path.goal.double().cpu().tolist(), self._goal_radius, self.path.length
+        )
+        self._compiled_views = self._make_compiled_views()
+        self._obs = None  # the poses belong to the old map: reset every world before stepping
+        self._stale_poses = True
 
     def _make_compiled_views(self) -> tuple | None:
         """numpy views of the persistent tensors (all updated in place) for the task kernel
@@ -188,31 +237,58 @@ class BatchedFlock:
             TypeError, ValueError: ``seed`` is not None or an int >= 0.
         """
         sequence = np.random.SeedSequence(check_seed(seed))
-        spawn_seq, torch_seq = sequence.spawn(2)
+        # a third child for the map draws: the first two (and so every spawn layout and
+        # contact draw of a given seed) are the same as before it existed
+        spawn_seq, torch_seq, map_seq = sequence.spawn(3)
         self._np_rng = np.random.default_rng(spawn_seq)
         self._generator.manual_seed(int(torch_seq.generate_state(1, dtype=np.uint64)[0] >> 1))
+        self._map_rng = np.random.default_rng(map_seq)
 
     def rng_state(self) -> dict[str, Any]:
-        """The spawn and dynamics generators' states (for exact resume of training)."""
+        """The spawn, dynamics and map generators' states (for exact resume of training)."""
         if self._np_rng is None:
             self.seed(self._default_seed)
-        return {"numpy": self._np_rng.bit_generator.state, "torch": self._generator.get_state()}
+        return {
+            "numpy": self._np_rng.bit_generator.state,
+            "torch": self._generator.get_state(),
+            "map": self._map_rng.bit_generator.state,
+        }
 
     def set_rng_state(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`rng_state` returned."""
+        """Restore what :meth:`rng_state` returned (a state saved before the map generator
+        existed leaves it as it is)."""
         if self._np_rng is None:
             self.seed(self._default_seed)
         self._np_rng.bit_generator.state = state["numpy"]
         self._generator.set_state(state["torch"])
+        if "map" in state:
+            self._map_rng.bit_generator.state = state["map"]
 
-    def reset(self, seed: int | None = None, mask: torch.Tensor | None = None) -> torch.Tensor:
+    def reset(
+        self,
+        seed: int | None = None,
+        mask: torch.Tensor | None = None,
+        scenario_seed: int | None = None,
+    ) -> torch.Tensor:
         """Re-spawn all worlds (or those where ``mask`` (B,) is True); return (B, n, D) obs.
 
+        Args:
+            seed: re-seeds the spawn, dynamics and map generators first (None: go on with
+                them; the constructor's `seed` on the first reset).
+            mask: (B,) bool, the worlds to reset (None: all).
+            scenario_seed: put every world on the map of this seed of the (seeded) scenario
+                first, as `set_scenario(scenario, scenario_seed)` would; the episode is then
+                the one an env built with `scenario_seed` would start with the same `seed`.
+                Without it, a reset of all worlds with `FlockConfig.map_seeds` "train" or
+                "held_out" draws the map seed from the map generator.
+
         Raises:
-            TypeError, ValueError: ``seed`` is not None or an int >= 0; ``mask`` has the wrong
-                shape or is not boolean.
+            TypeError, ValueError: ``seed`` or `scenario_seed` is not None or an int >= 0;
+                ``mask`` has the wrong shape or is not boolean; `scenario_seed` is given for
+                a scenario that is not seeded, or with a mask that leaves worlds out.
         """
         seed = check_seed(seed)
+        scenario_seed = check_seed(scenario_seed, "scenario_seed")
         if seed is not None or self._np_rng is None:
             self.seed(seed if seed is not None else self._default_seed)
         if mask is None:
@@ -227,6 +303,26 @@ class BatchedFlock:
                     f"reset mask must have shape ({self.num_envs},), got {tuple(mask.shape)}"
                 )
             worlds = mask.nonzero().flatten()
+        every_world = len(worlds) == self.num_envs
+        if scenario_seed is not None:
+            if not scenarios.is_seeded(self.scenario_source):
+                raise ValueError(
+                    f"scenario_seed={scenario_seed} given, but scenario "
+                    f"{_describe(self.scenario_source)} is not seeded: no seed changes its map"
+                )
+            if not every_world:
+                raise ValueError(
+                    "scenario_seed needs a reset of every world (the worlds share one map); "
+                    f"the mask resets {len(worlds)} of {self.num_envs}"
+                )
+            self._switch_map(scenario_seed)
+        elif every_world and self.config.map_seeds != "fixed":
+            self._draw_map()
+        if self._stale_poses and not every_world:
+            raise RuntimeError(
+                "the map changed (set_scenario): reset every world before a partial reset"
+            )
+        self._stale_poses = False
         if len(worlds):
             poses = np.stack(
                 [
@@ -249,6 +345,33 @@ class BatchedFlock:
         heading = task.heading_error(world.theta, path_angle)
         self._obs = task.observe(lidar, world.v, world.omega, heading, self.config)
         return self._obs
+
+    def _switch_map(self, scenario_seed: int) -> None:
+        """The map of `scenario_seed` of the current scenario (built only if it differs)."""
+        if scenario_seed != self.scenario_seed:
+            self.set_scenario(self.scenario_source, scenario_seed)
+
+    def _draw_map(self) -> None:
+        """Switch to the next map seed of `FlockConfig.map_seeds`: below `EVAL_SEED_START`
+        for "train", from it upwards for "held_out". A seed whose map cannot hold this
+        population (`scenarios.make` refuses it) is passed over for the next draw."""
+        if self.config.map_seeds == "train":
+            low, high = 0, EVAL_SEED_START
+        else:
+            low, high = EVAL_SEED_START, 2**32
+        error: ValueError | None = None
+        for _ in range(_MAP_DRAWS):
+            try:
+                self._switch_map(int(self._map_rng.integers(low, high)))
+            except ValueError as failure:  # set_scenario changes nothing before it succeeds
+                error = failure
+                continue
+            return
+        raise ValueError(
+            f"FlockConfig.map_seeds={self.config.map_seeds!r}: no valid map of scenario "
+            f"{_describe(self.scenario_source)} for {self.n_agents} robots in {_MAP_DRAWS} "
+            f"draws; last reason: {error}"
+        )
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
@@ -461,6 +584,17 @@ class BatchedFlock:
         return task.state_grid(
             self.world.pos, self.world.theta, self._bounds, self.config.state_occupancy
         )
+
+
+_MAP_DRAWS = 16
+"""Map seeds drawn per reset before `FlockConfig.map_seeds` gives up on a population."""
+
+
+def _describe(scenario: object) -> str:
+    """A scenario source in an error message: its name or path, or the object's name."""
+    if isinstance(scenario, Scenario):
+        return f"{scenario.name!r} (a Scenario object)"
+    return repr(os.fspath(scenario)) if isinstance(scenario, os.PathLike) else repr(scenario)
 
 
 def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:

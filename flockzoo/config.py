@@ -106,6 +106,13 @@ class FlockConfig:
     """Truncation horizon in steps (one paper 'epoch')."""
     state_occupancy: bool = False
     """Add a fourth state() channel that is 1 where a grid cell holds a robot."""
+    map_seeds: str = "fixed"
+    """Which map each episode of a seeded scenario (obstacles, the procedural family) runs on.
+    "fixed": the map of scenario_seed, for the life of the env. "train": every reset of all
+    worlds draws a fresh map seed below 1_000_000 (the training maps) from a stream seeded by
+    the reset seed, so the same seeds give the same maps. "held_out": the same from 1_000_000
+    upwards (the evaluation maps, flockzoo.scenarios.procedural.EVAL_SEED_START), never a
+    training map. A reset of only some worlds keeps the map (the worlds share it)."""
 
     # --- rendering -------------------------------------------------------------------------
     render_beams: bool = False
@@ -278,6 +285,7 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "action_frame": FieldSpec(str, choices=("body", "world")),
     "max_cycles": FieldSpec(int, 1, 10**9),
     "state_occupancy": FieldSpec(bool),
+    "map_seeds": FieldSpec(str, choices=("fixed", "train", "held_out")),
     "render_beams": FieldSpec(bool),
 }
 """Type and range of every :class:`FlockConfig` field (one row per field; a test checks that

@@ -25,9 +25,14 @@ Arguments:
         field is checked for type and range at construction (``FlockConfig.FIELD_SPECS``).
 
 * Reset: ``reset(seed=None, options=None)``. ``seed`` is None or an int >= 0 (else
-  ``TypeError``/``ValueError`` naming ``seed``). There are no reset options
-  (``flockzoo.envs.pettingzoo.RESET_OPTIONS`` is empty): unknown keys warn that they are
-  ignored (PettingZoo's conformance test passes one, so they cannot raise).
+  ``TypeError``/``ValueError`` naming ``seed``). One reset option
+  (``flockzoo.envs.pettingzoo.RESET_OPTIONS``): ``options={"scenario_seed": k}`` (an int
+  >= 0) starts the episode on map k of a seeded scenario (``obstacles``, ``procedural``),
+  the episode an env built with ``scenario_seed=k`` starts with the same seed; a bad value
+  or a scenario without seeds raises naming ``scenario_seed``. ``map_seeds="train"`` (or
+  ``"held_out"``) draws a fresh map at every reset instead. Unknown keys warn that they are
+  ignored (PettingZoo's conformance test passes one, so they cannot raise). The spaces never
+  depend on the map.
 * Observation: ``Box(float32, (B + 4,))`` with B = ``lidar_beams`` (40 values by default),
   local only, named slices in :class:`flockzoo.task.ObservationLayout`:
 

@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from flockzoo.batched import INFO_KEYS, BatchedFlock
-from flockzoo.config import FlockConfig
+from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 
 AgentID = str
@@ -78,15 +78,21 @@ class FlockParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[AgentID, np.ndarray], dict[AgentID, dict]]:
-        """Start an episode; ``seed`` None or an int >= 0; ``options``: none are defined
-        (unknown keys warn, see :func:`check_reset_options`).
+        """Start an episode; ``seed`` None or an int >= 0.
+
+        ``options`` (None or a dict; keys in `RESET_OPTIONS`): ``"scenario_seed"`` (an int
+        >= 0) starts the episode on that map of a seeded scenario (`obstacles`, the
+        `procedural` family), the same episode as an env built with that `scenario_seed`
+        and reset with the same ``seed``; the env stays on that map until the next map
+        change. Unknown keys warn (see `check_reset_options`).
 
         Raises:
             TypeError, ValueError: ``seed`` is not None or an int >= 0; ``options`` is not a
-                dict.
+                dict, or an option's value is invalid (the message names the key); the
+                scenario is not seeded.
         """
-        check_reset_options(options)
-        obs = self.core.reset(seed=seed)[0].numpy()
+        scenario_seed = check_reset_options(options).get("scenario_seed")
+        obs = self.core.reset(seed=seed, scenario_seed=scenario_seed)[0].numpy()
         self.agents = list(self.possible_agents)
         observations = {a: obs[i] for i, a in enumerate(self.agents)}
         info = {k: float(v[0]) for k, v in self.core.info_now().items()}
@@ -225,33 +231,46 @@ class FlockParallelEnv(ParallelEnv):
         return self.core.config
 
 
-RESET_OPTIONS: tuple[str, ...] = ()
-"""Keys ``reset(options=...)`` understands: none. Everything about an episode is fixed at
-construction (scenario, population, config); only the seed varies per reset."""
+RESET_OPTIONS: tuple[str, ...] = ("scenario_seed",)
+"""Keys ``reset(options=...)`` understands. ``"scenario_seed"``: an int >= 0, the map of a
+seeded scenario the episode starts on. Everything else about an episode (scenario,
+population, config) is fixed at construction; `FlockConfig.map_seeds` draws a fresh map per
+episode without options."""
 
 
-def check_reset_options(options: Any) -> None:
-    """Check ``reset(options=...)``: None or a dict; keys it does not know are reported.
+def check_reset_options(options: Any) -> dict[str, Any]:
+    """Check ``reset(options=...)``: None or a dict; return the known options, checked.
 
     Unknown keys warn rather than raise because PettingZoo's own conformance tests
     (``api_test``, ``parallel_api_test``) call ``reset(options={"options": 1})`` and require
-    an env to accept it; a warning still tells a user that the option does nothing.
+    an env to accept it; a warning still tells a user that the option does nothing. A known
+    key with a bad value raises.
 
     Raises:
-        TypeError: ``options`` is neither None nor a dict.
+        TypeError: ``options`` is neither None nor a dict; ``scenario_seed`` is not an int.
+        ValueError: ``scenario_seed`` is negative.
     """
     if options is None:
-        return
+        return {}
     if not isinstance(options, dict):
         raise TypeError(f"reset options must be None or a dict, got {type(options).__name__}")
     unknown = sorted(map(repr, set(options) - set(RESET_OPTIONS)))
     if unknown:
         warnings.warn(
-            f"reset option(s) {', '.join(unknown)} ignored: flock_v0 has no reset options; "
-            "pass settings (scenario, FlockConfig fields) when creating the env",
+            f"reset option(s) {', '.join(unknown)} ignored: flock_v0 understands "
+            f"{', '.join(map(repr, RESET_OPTIONS))}; pass other settings (scenario, "
+            "FlockConfig fields) when creating the env",
             UserWarning,
             stacklevel=3,
         )
+    known = {}
+    if "scenario_seed" in options:
+        name = "reset option 'scenario_seed'"
+        value = options["scenario_seed"]
+        if value is None:
+            raise TypeError(f"{name} must be an int >= 0, got None")
+        known["scenario_seed"] = check_seed(value, name)
+    return known
 
 
 def check_action(name: AgentID, value: Any) -> np.ndarray:

@@ -25,13 +25,14 @@ from flockzoo.scenarios.loaders import (
     load_wkt,
     scenario_from_geojson,
 )
-from flockzoo.scenarios.registry import make, names, register
+from flockzoo.scenarios.registry import is_seeded, make, names, register
 from flockzoo.scenarios.spawn import spawn_capacity, spawn_poses
 
 __all__ = [
     "Scenario",
     "default_spawn_region",
     "goal_radius",
+    "is_seeded",
     "load_geojson",
     "load_wkt",
     "make",

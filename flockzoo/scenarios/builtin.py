@@ -129,7 +129,7 @@ def _random_obstacle(rng: np.random.Generator, centre: tuple[float, float]) -> P
     return Point(centre).buffer(rng.uniform(0.25, 0.7), quad_segs=6)
 
 
-@register("obstacles")
+@register("obstacles", seeded=True)
 def build_obstacles(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """Rectangle arena with seeded random obstacles and a seeded dog-leg path.
 

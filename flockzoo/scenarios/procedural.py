@@ -591,7 +591,7 @@ def build_kind(kind: str, n_agents: int, seed: int, robot_radius: float) -> Scen
     )
 
 
-@register("procedural")
+@register("procedural", seeded=True)
 def build_procedural(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """A random map of a random kind (:func:`kind_of`) drawn from ``seed``; see the module."""
     return build_kind(kind_of(seed), n_agents, seed, robot_radius)
@@ -603,7 +603,7 @@ def _register_kind(kind: str) -> None:
 
     builder.__name__ = f"build_procedural_{kind}"
     builder.__doc__ = f"Only ``{kind}`` maps of the ``procedural`` family, drawn from ``seed``."
-    register(f"procedural_{kind}")(builder)
+    register(f"procedural_{kind}", seeded=True)(builder)
 
 
 for _kind in KINDS:

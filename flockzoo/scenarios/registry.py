@@ -20,12 +20,19 @@ Builder = Callable[[int, int, float], Scenario]
 """``builder(n_agents, seed, robot_radius) -> Scenario``."""
 
 _BUILDERS: dict[str, Builder] = {}
+_SEEDED: set[str] = set()
 
 _FILE_SUFFIXES = (".geojson", ".json", ".wkt")
 
 
-def register(name: str) -> Callable[[Builder], Builder]:
+def register(name: str, *, seeded: bool = False) -> Callable[[Builder], Builder]:
     """Decorator registering ``builder(n_agents, seed, robot_radius) -> Scenario`` as ``name``.
+
+    Args:
+        name: the scenario's name.
+        seeded: the builder draws its map from `seed` (different seeds, different maps), so
+            an env may switch maps by seed (`reset(options={"scenario_seed": k})`,
+            `FlockConfig.map_seeds`); see [`is_seeded`][flockzoo.scenarios.is_seeded].
 
     Raises:
         ValueError: ``name`` is empty, looks like a file path, or is already registered.
@@ -41,6 +48,8 @@ def register(name: str) -> Callable[[Builder], Builder]:
         if not callable(builder):
             raise TypeError(f"scenario builder for {name!r} must be callable")
         _BUILDERS[name] = builder
+        if seeded:
+            _SEEDED.add(name)
         return builder
 
     return decorator
@@ -49,6 +58,13 @@ def register(name: str) -> Callable[[Builder], Builder]:
 def names() -> list[str]:
     """Registered scenario names, sorted."""
     return sorted(_BUILDERS)
+
+
+def is_seeded(name_or_path: object) -> bool:
+    """Whether `name_or_path` names a registered scenario whose map depends on its seed
+    (`obstacles` and the `procedural` family); False for the fixed maps, files and
+    `Scenario` objects, whose geometry no seed changes."""
+    return isinstance(name_or_path, str) and name_or_path in _SEEDED
 
 
 def make(

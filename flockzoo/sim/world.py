@@ -61,7 +61,6 @@ class World:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
         if n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-        segments = np.array(segments, dtype=np.float64).reshape(-1, 4)
         self.device = torch.device(device)
         self.dtype = dtype
         self.backend = resolve_backend(backend, self.device)
@@ -70,8 +69,7 @@ class World:
         self.lidar_spec = LidarSpec.from_config(config)
         self.num_worlds = num_worlds
         self.n_agents = n_agents
-        self.segments = torch.as_tensor(segments, dtype=dtype, device=self.device)
-        self._segments_np = self.segments.numpy() if self.device.type == "cpu" else None
+        self.set_segments(segments)
         shape = (num_worlds, n_agents)
         self.pos = torch.zeros((*shape, 2), dtype=dtype, device=self.device)
         self.theta = torch.zeros(shape, dtype=dtype, device=self.device)
@@ -95,6 +93,13 @@ class World:
         self.__dict__.update(unpack(state))
         if self.device.type == "cpu":
             self._segments_np = self.segments.numpy()
+
+    def set_segments(self, segments: np.ndarray) -> None:
+        """Replace the walls and obstacles: segments (S, 4) rows [x0, y0, x1, y1] [m], shared
+        by every world (a new map). Poses are left as they are: place the robots next."""
+        segments = np.array(segments, dtype=np.float64).reshape(-1, 4)
+        self.segments = torch.as_tensor(segments, dtype=self.dtype, device=self.device)
+        self._segments_np = self.segments.numpy() if self.device.type == "cpu" else None
 
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
         """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
