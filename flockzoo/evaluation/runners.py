@@ -29,7 +29,7 @@ def env_args(spec: EvalSpec | RenderSpec) -> dict[str, Any]:
         saved = source_config(spec.checkpoint)
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
-        options = saved.flock_options()
+        options = saved.eval_flock_options()
     return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
 
 

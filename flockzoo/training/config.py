@@ -176,6 +176,17 @@ class TrainConfig:
         robot's own reward and the team critic from the team's."""
         return {"per_agent_reward": self.critic != "team", **self.env_options}
 
+    def eval_flock_options(self) -> dict[str, Any]:
+        """The FlockConfig options of the envs that score this run's actor (the in-training
+        evaluation, and flockzoo evaluate / render of its checkpoints): flock_options, except
+        that a run training on a fresh map per episode (map_seeds "train") is scored on fresh
+        held-out maps (map_seeds "held_out", seeds from EVAL_SEED_START up), never on a
+        training map."""
+        options = self.flock_options()
+        if options.get("map_seeds") == "train":
+            options["map_seeds"] = "held_out"
+        return options
+
     def __post_init__(self) -> None:
         positive = (
             "agents",
@@ -225,6 +236,7 @@ class TrainConfig:
         self._check_mix()
         self._check_scenario_mix()
         self._check_eval()
+        self._check_map_seeds()
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
 
     def _check_mix(self) -> None:
@@ -259,6 +271,27 @@ class TrainConfig:
         object.__setattr__(self, "scenario_mix", mix)
         if mix and self.ray_address is not None:
             raise ValueError("TrainConfig.scenario_mix does not combine with ray_address yet")
+
+    def _check_map_seeds(self) -> None:
+        mode = self.env_options.get("map_seeds", "fixed")
+        if mode == "fixed":
+            return
+        from flockzoo.scenarios import is_seeded
+
+        fixed = [s for s in self.scenarios if not is_seeded(s)]
+        if fixed:
+            raise ValueError(
+                f"TrainConfig: env_options map_seeds={mode!r} draws a map per episode, but "
+                f"scenario(s) {fixed} have no seeds (seeded: obstacles, procedural, "
+                "procedural_<kind>)"
+            )
+        if self.num_envs > 1:
+            raise ValueError(
+                f"TrainConfig: env_options map_seeds={mode!r} needs num_envs = 1 (got "
+                f"{self.num_envs}): the worlds of one env share a map, which changes only when "
+                "every world resets at once; for more worlds per batch use workers (each "
+                "worker env draws its own maps)"
+            )
 
     def _check_eval(self) -> None:
         for name in ("eval_every", "eval_episodes", "eval_seed"):

@@ -104,7 +104,7 @@ def evaluate_actor(config: TrainConfig, actor) -> dict[str, float]:
                     seed=config.eval_seed,
                     max_cycles=config.max_cycles,
                     device=config.device,
-                    **config.flock_options(),
+                    **config.eval_flock_options(),
                 )
                 records.extend(result.records)
     finally:

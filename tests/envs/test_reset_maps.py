@@ -244,3 +244,26 @@ def test_a_pickled_core_after_set_scenario_steps_and_truncates_like_the_original
             torch.testing.assert_close(x, y, rtol=0, atol=0)
     assert bool(got[-1].truncated.all())  # the compiled views count the clone's steps
     assert clone.scenario.name == core.scenario.name == "procedural_aisles_s11"
+
+
+def test_the_torchrl_env_of_one_world_draws_a_map_per_episode():
+    pytest.importorskip("torchrl")
+    from flockzoo.envs.torchrl import FlockingEnv
+
+    def maps_of(seed: int) -> list[int]:
+        env = FlockingEnv(1, N, "procedural", max_cycles=3, seed=seed, map_seeds="train")
+        seen = []
+
+        def policy(td):
+            seen.append(env.core.scenario_seed)
+            return td.update(env.full_action_spec.zero())
+
+        env.rollout(9, policy, break_when_any_done=False)  # partial resets of world 0
+        return seen
+
+    seen = maps_of(0)
+    assert len(set(seen)) == 3 and seen == [s for s in dict.fromkeys(seen) for _ in range(3)]
+    # the PettingZoo env with the same seed meets the same maps
+    env = flockzoo.parallel_env(N, "procedural", max_cycles=3, map_seeds="train")
+    assert map_sequence(env, seed=0, episodes=3)[0] == list(dict.fromkeys(seen))
+    assert maps_of(0) == seen != maps_of(1)
