@@ -597,7 +597,7 @@ def build_kind(kind: str, n_agents: int, seed: int, robot_radius: float) -> Scen
     )
 
 
-@register("procedural")
+@register("procedural", seeded=True)
 def build_procedural(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     """A random map of a random kind ([`kind_of`][flockzoo.scenarios.procedural.kind_of]) drawn from
     `seed`; see the module."""
@@ -609,8 +609,8 @@ def _register_kind(kind: str) -> None:
         return build_kind(kind, n_agents, seed, robot_radius)
 
     builder.__name__ = f"build_procedural_{kind}"
-    builder.__doc__ = f"Only `{kind}` maps of the `procedural` family, drawn from `seed`."
-    register(f"procedural_{kind}")(builder)
+    builder.__doc__ = f"Only ``{kind}`` maps of the ``procedural`` family, drawn from ``seed``."
+    register(f"procedural_{kind}", seeded=True)(builder)
 
 
 for _kind in KINDS:

@@ -12,8 +12,9 @@ any RL API. State lives in torch tensors, batch first, on one device:
 | `robot_contact` | (B, n) bool | the robot touched another robot in the last step |
 | `wall_contact` | (B, n) bool | the robot touched a wall or obstacle in the last step |
 
-Backends: `"numba"` (compiled CPU kernels, the default on CPU), `"torch"` (vectorized,
-any device, the default on CUDA) and `"reference"` (slow loops, for tests).
+Backends: `"numba"` (compiled CPU kernels, the default on CPU) and `"torch"` (vectorized,
+any device, the default on CUDA). The slow, obviously-correct step they are tested against is
+an oracle in the tests (`tests/sim/dynamics_oracle.py`), not a backend.
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ import torch
 
 from flockzoo.config import FlockConfig
 from flockzoo.sim._copies import pack, unpack
-from flockzoo.sim.dynamics import DynamicsParams, StepResult, step_reference, step_torch
-from flockzoo.sim.lidar import LidarSpec, _lidar_numba, cast_lidar
+from flockzoo.sim.dynamics import DynamicsParams, step_torch
+from flockzoo.sim.lidar import LidarSpec, cast_lidar, lidar_numba_unchecked
 
-BACKENDS = ("auto", "numba", "torch", "reference")
+BACKENDS = ("auto", "numba", "torch")
 
 
 def resolve_backend(backend: str, device: torch.device) -> str:
@@ -35,7 +36,7 @@ def resolve_backend(backend: str, device: torch.device) -> str:
         raise ValueError(f"unknown simulation backend {backend!r}; choose one of {BACKENDS}")
     if backend == "auto":
         return "numba" if device.type == "cpu" else "torch"
-    if backend in ("numba", "reference") and device.type != "cpu":
+    if backend == "numba" and device.type != "cpu":
         raise ValueError(f"backend {backend!r} runs on the CPU only, not on {device}")
     return backend
 
@@ -58,7 +59,6 @@ class World:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
         if n_agents < 1:
             raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-        segments = np.array(segments, dtype=np.float64).reshape(-1, 4)
         self.device = torch.device(device)
         self.dtype = dtype
         self.backend = resolve_backend(backend, self.device)
@@ -67,8 +67,7 @@ class World:
         self.lidar_spec = LidarSpec.from_config(config)
         self.num_worlds = num_worlds
         self.n_agents = n_agents
-        self.segments = torch.as_tensor(segments, dtype=dtype, device=self.device)
-        self._segments_np = self.segments.numpy() if self.device.type == "cpu" else None
+        self.set_segments(segments)
         shape = (num_worlds, n_agents)
         self.pos = torch.zeros((*shape, 2), dtype=dtype, device=self.device)
         self.theta = torch.zeros(shape, dtype=dtype, device=self.device)
@@ -92,6 +91,13 @@ class World:
         self.__dict__.update(unpack(state))
         if self.device.type == "cpu":
             self._segments_np = self.segments.numpy()
+
+    def set_segments(self, segments: np.ndarray) -> None:
+        """Replace the walls and obstacles: segments (S, 4) rows [x0, y0, x1, y1] [m], shared
+        by every world (a new map). Poses are left as they are: place the robots next."""
+        segments = np.array(segments, dtype=np.float64).reshape(-1, 4)
+        self.segments = torch.as_tensor(segments, dtype=self.dtype, device=self.device)
+        self._segments_np = self.segments.numpy() if self.device.type == "cpu" else None
 
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
         """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by `worlds`.
@@ -119,10 +125,12 @@ class World:
         action (B, n, 2) in [-1, 1] (body-frame desired velocity / v_max; clipped by the
         caller), u (B, n) uniform samples in [0, 1) that pick new headings after contacts.
         """
-        if self.backend == "torch":
-            result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
-        else:
-            args = (
+        if self.backend == "numba":
+            from flockzoo.sim._dynamics_kernels import step_numba
+
+            # new arrays of the world's dtype: wrap them as they are and keep them as the
+            # arrays() views (the same memory), skipping conversions and checks
+            arrays = step_numba(
                 self.pos.numpy(),
                 self.theta.numpy(),
                 action.numpy(),
@@ -130,24 +138,17 @@ class World:
                 self._segments_np,
                 self.params,
             )
-            if self.backend == "numba":
-                from flockzoo.sim._dynamics_kernels import step_numba
-
-                # new arrays of the world's dtype: wrap them as they are and keep them as the
-                # arrays() views (the same memory), skipping conversions and checks
-                arrays = step_numba(*args)
-                (
-                    self.pos,
-                    self.theta,
-                    self.v,
-                    self.omega,
-                    self.robot_contact,
-                    self.wall_contact,
-                ) = map(torch.from_numpy, arrays)
-                self._arrays = tuple(arrays)
-                return
-            result = step_reference(*args)
-            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
+            (
+                self.pos,
+                self.theta,
+                self.v,
+                self.omega,
+                self.robot_contact,
+                self.wall_contact,
+            ) = map(torch.from_numpy, arrays)
+            self._arrays = tuple(arrays)
+            return
+        result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
         dtype = self.dtype
         self.pos, self.theta, self.v, self.omega = (
             x if x.dtype == dtype else x.to(dtype) for x in result[:4]
@@ -181,7 +182,7 @@ class World:
         if self.backend == "numba":
             # the world's arrays are already valid and contiguous: skip the public checks
             pos, theta = self.arrays()[:2]
-            return torch.from_numpy(_lidar_numba(pos, theta, self._segments_np, spec))
+            return torch.from_numpy(lidar_numba_unchecked(pos, theta, self._segments_np, spec))
         return cast_lidar(
             self.pos, self.theta, self.segments, **spec._asdict(), backend=self.backend
         )
