@@ -180,7 +180,8 @@ def _with_help(cls: type) -> type:
             else field(default_factory=f.default_factory) if f.default_factory is not MISSING
             else field()
         )  # fmt: skip
-        hint = Annotated[hints[f.name], tyro.conf.arg(help=docs.get(f.name) or None)]
+        # a type built at run time for tyro: mypy reads Annotated[...] as a static type
+        hint = Annotated[hints[f.name], tyro.conf.arg(help=docs.get(f.name) or None)]  # type: ignore[name-defined,valid-type]
         spec_fields.append((f.name, hint, default))
     sub = make_dataclass(cls.__name__, spec_fields, bases=(cls,), frozen=True)
     sub.__doc__ = _doc(cls)

@@ -27,10 +27,10 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import tyro
 
-SCRIPTED = ("path", "zero", "boids", "vicsek", "random", "align")
-"""Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
-
 ScriptedName = Literal["path", "zero", "boids", "vicsek", "random", "align"]
+
+SCRIPTED: tuple[ScriptedName, ...] = ("path", "zero", "boids", "vicsek", "random", "align")
+"""Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
 
 Case = tuple[str, int]
 """(scenario, population size n): one case of a tuning run."""

@@ -34,8 +34,9 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import Any, overload
 
+import numpy as np
 import torch
 
 from flockzoo.baselines._arrays import Array, Generator, torch_generator
@@ -44,6 +45,7 @@ from flockzoo.baselines.perception import Sensing, SensingLike, as_sensing
 from flockzoo.baselines.simple import align_in_place, path_follower, random_policy, zero_policy
 from flockzoo.baselines.vicsek import VicsekParams, vicsek
 from flockzoo.config import FlockConfig
+from flockzoo.policy import PolicyFactory
 
 POLICIES: dict[str, Callable[..., Array]] = {
     "zero": zero_policy,
@@ -84,7 +86,12 @@ class ScriptedPolicy:
         self.generator = generator
         self._act = act
 
-    def __call__(self, obs: Array, state: torch.Tensor | None = None) -> Array:
+    @overload
+    def __call__(self, obs: torch.Tensor, state: object = None) -> torch.Tensor: ...
+    @overload
+    def __call__(self, obs: np.ndarray, state: object = None) -> np.ndarray: ...
+    def __call__(self, obs: Array, state: object = None) -> Array:
+        # the controllers return the caller's kind (_arrays.as_rows): tensor in, tensor out
         return self._act(obs)
 
     def __repr__(self) -> str:
@@ -143,11 +150,6 @@ def make_policy(
             raise ValueError(f"align policy speed must be in [0, 1], got {speed}")
         return ScriptedPolicy(name, lambda obs: align_in_place(obs, sense, speed), values)
     return ScriptedPolicy(name, lambda obs: zero_policy(obs, sense), values)
-
-
-PolicyFactory = Callable[[FlockConfig, int], Callable[..., Any]]
-"""``factory(config, seed) -> policy(obs, state)``: what :func:`flockzoo.evaluation.sweep`
-calls once per (scenario, population size, seed) cell so stochastic policies restart."""
 
 
 def policy_factory(name: str, **params: Any) -> PolicyFactory:

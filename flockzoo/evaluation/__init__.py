@@ -25,7 +25,6 @@ from flockzoo.evaluation.bounds import navigation_time_bound
 from flockzoo.evaluation.episodes import (
     RECORD_KEYS,
     EvalResult,
-    Policy,
     evaluate,
     evaluate_on,
     format_table,
@@ -33,9 +32,10 @@ from flockzoo.evaluation.episodes import (
 from flockzoo.evaluation.report import SweepReport, run_sweep
 from flockzoo.evaluation.runners import EvalReport, RenderReport, run_evaluation, run_render
 from flockzoo.evaluation.stats import mean_ci95, t_critical
-from flockzoo.evaluation.sweep import PolicyFactory, scenario_label, sweep
+from flockzoo.evaluation.sweep import scenario_label, sweep
 from flockzoo.evaluation.table import METRICS, UNITS, SweepTable
 from flockzoo.evaluation.tuning import TuneReport, run_tuning
+from flockzoo.policy import Policy, PolicyFactory
 from flockzoo.specs import EvalSpec, RenderSpec, SweepSpec, TuneSpec
 
 __all__ = [

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,13 +18,11 @@ import torch
 
 from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
-from flockzoo.evaluation.episodes import Policy, evaluate_on
+from flockzoo.evaluation.episodes import evaluate_on
 from flockzoo.evaluation.table import METRICS
 from flockzoo.geometry import Scenario
+from flockzoo.policy import PolicyFactory
 from flockzoo.specs import SweepSpec
-
-PolicyFactory = Callable[[FlockConfig, int], Policy]
-"""``factory(config, seed) -> policy(obs (B, n, D), state (B, k, k, C)) -> action (B, n, 2)``."""
 
 ScenarioSpec = str | os.PathLike[str] | Scenario
 

@@ -21,13 +21,13 @@ from flockzoo._ray import ray_session
 from flockzoo.config import FlockConfig
 from flockzoo.evaluation.cells import (
     CellRows,
-    PolicyFactory,
     ScenarioSpec,
     cell_rows,
     split_options,
     sweep_jobs,
 )
 from flockzoo.geometry import Scenario
+from flockzoo.policy import PolicyFactory
 from flockzoo.scenarios import make, names
 from flockzoo.specs import SweepSpec
 

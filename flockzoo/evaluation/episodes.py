@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,8 +26,7 @@ import torch
 from flockzoo import task
 from flockzoo.batched import BatchedFlock
 from flockzoo.geometry import Scenario
-
-Policy = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+from flockzoo.policy import Policy
 
 RECORD_KEYS = (
     "success",

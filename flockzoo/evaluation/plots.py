@@ -17,8 +17,8 @@ import numpy as np
 import torch
 
 from flockzoo.batched import BatchedFlock
-from flockzoo.evaluation.episodes import Policy
 from flockzoo.evaluation.table import AXIS_LABELS, METRICS, SweepTable
+from flockzoo.policy import Policy
 
 
 def bar_charts(

@@ -21,7 +21,6 @@ from pathlib import Path
 
 from flockzoo.batched import BatchedFlock
 from flockzoo.evaluation.sweep import (
-    PolicyFactory,
     scenario_label,
     spec_factories,
     split_options,
@@ -29,6 +28,7 @@ from flockzoo.evaluation.sweep import (
     sweep_jobs,
 )
 from flockzoo.evaluation.table import SweepTable
+from flockzoo.policy import PolicyFactory
 from flockzoo.specs import SweepSpec, to_json_dict
 
 

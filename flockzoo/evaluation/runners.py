@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from flockzoo.evaluation.episodes import EvalResult, Policy, evaluate, format_table
+from flockzoo.evaluation.episodes import EvalResult, evaluate, format_table
+from flockzoo.policy import Policy
 from flockzoo.specs import EvalSpec, RenderSpec
 
 
@@ -137,7 +138,8 @@ def run_render(spec: RenderSpec) -> RenderReport:
             core.scenario, core.world.poses[0].double().numpy(), core.config.robot_radius
         )
 
-    frames, rows = [frame()], []
+    frames = [frame()]
+    rows: list[dict[str, float]] = []
     start = time.perf_counter()
     with (
         torch.no_grad(),

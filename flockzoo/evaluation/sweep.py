@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import torch
@@ -27,7 +27,6 @@ from flockzoo.baselines import policy_factory
 from flockzoo.evaluation.cells import (
     CellRows,
     Job,
-    PolicyFactory,
     ScenarioSpec,
     cell_rows,
     scenario_label,
@@ -36,6 +35,7 @@ from flockzoo.evaluation.cells import (
 )
 from flockzoo.evaluation.stats import mean_ci95
 from flockzoo.evaluation.table import METRICS, SweepTable
+from flockzoo.policy import PolicyFactory
 from flockzoo.specs import SweepSpec
 
 __all__ = [
@@ -117,6 +117,7 @@ def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> 
     ``spec.policies`` and ``spec.checkpoints`` say."""
     split_options(spec.env_options, spec.max_cycles)  # an unknown option fails before any cell
     jobs = sweep_jobs(spec)
+    results: Iterable[CellRows]
     if spec.ray_address is None:
         results = local_cells(spec, factories)
     else:

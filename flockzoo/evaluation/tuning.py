@@ -42,7 +42,6 @@ import numpy as np
 from flockzoo.baselines import BoidsParams, policy_factory
 from flockzoo.evaluation.stats import mean_ci95
 from flockzoo.evaluation.sweep import (
-    PolicyFactory,
     ScenarioSpec,
     checkpoint_factory,
     resolve_factories,
@@ -50,6 +49,7 @@ from flockzoo.evaluation.sweep import (
     sweep_factories,
 )
 from flockzoo.evaluation.table import METRICS, SweepTable
+from flockzoo.policy import PolicyFactory
 from flockzoo.specs import Case, SweepSpec, TuneSpec, to_json_dict
 
 DEFAULT_RANGES: dict[str, tuple[float, float]] = {

@@ -33,9 +33,10 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 from importlib.resources import files
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import torch
@@ -110,7 +111,7 @@ def card(name: str, directory: str | Path | None = None) -> dict[str, Any]:
     return data
 
 
-def parse(source: str | Path | None) -> str | None:
+def parse(source: str | os.PathLike[str] | None) -> str | None:
     """The policy name when ``source`` is ``pretrained:NAME`` (checked: an unknown name is a
     :class:`PretrainedError` listing :func:`names`); None for any other checkpoint source."""
     if source is None:
@@ -198,8 +199,14 @@ class PretrainedPolicy:
         self.net.to(device)
         return self
 
+    @overload
+    def __call__(self, obs: torch.Tensor, state: object = None) -> torch.Tensor: ...
+    @overload
+    def __call__(self, obs: np.ndarray, state: object = None) -> np.ndarray: ...
     @torch.no_grad()
-    def __call__(self, obs: Any, state: Any = None) -> Any:
+    def __call__(
+        self, obs: torch.Tensor | np.ndarray, state: object = None
+    ) -> torch.Tensor | np.ndarray:
         if isinstance(obs, torch.Tensor):
             return self.net(obs.to(torch.float32))
         out = self.net(torch.as_tensor(np.asarray(obs, dtype=np.float32)))

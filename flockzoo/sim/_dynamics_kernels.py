@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import math
 import types
+from collections.abc import Callable
+from typing import Any
 
 import numba as nb
 import numpy as np
 
 from flockzoo.sim._parallel import parallel_allowed
-from flockzoo.sim.dynamics import DynamicsParams, StepResult
+from flockzoo.sim.dynamics import DynamicsParams, StepArrays
 
 _TWO_PI = 2.0 * math.pi
 CONTACT_CANDIDATES = 32
@@ -239,9 +241,11 @@ def _step_batch(
         )
 
 
-def _named_copy(func: types.FunctionType, name: str) -> types.FunctionType:
+def _named_copy(func: Callable[..., Any], name: str) -> types.FunctionType:
     """The same function under another name: numba's on-disk cache is keyed by the qualified
     name, not by the compile flags, so the serial and the parallel build need distinct names."""
+    if not isinstance(func, types.FunctionType):
+        raise TypeError(f"_named_copy copies a plain Python function, got {func!r}")
     clone = types.FunctionType(
         func.__code__, func.__globals__, name, func.__defaults__, func.__closure__
     )
@@ -265,7 +269,7 @@ def step_numba(
     u: np.ndarray,
     segments: np.ndarray,
     params: DynamicsParams,
-) -> StepResult:
+) -> StepArrays:
     """Compiled step; numpy arrays in (one float dtype throughout), new numpy arrays out."""
     n_worlds, n = theta.shape
     dtype = pos.dtype
@@ -292,4 +296,4 @@ def step_numba(
         robot_contact,
         wall_contact,
     )
-    return StepResult(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)
+    return StepArrays(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)

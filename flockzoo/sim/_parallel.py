@@ -41,7 +41,8 @@ def _gnu_openmp_started() -> bool:
     if layer != "omp":
         return False
     try:
-        from numba.np.ufunc import omppool
+        # a compiled extension of OpenMP builds only: numba's typed sources do not list it
+        from numba.np.ufunc import omppool  # type: ignore[attr-defined]
     except ImportError:  # pragma: no cover - numba built without OpenMP cannot report omp
         return True
     return getattr(omppool, "openmp_vendor", "GNU") == "GNU"

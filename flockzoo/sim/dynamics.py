@@ -73,18 +73,33 @@ class DynamicsParams(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """End-of-step state. Same container type as the inputs (numpy or torch).
+    """End-of-step state of B worlds of n robots, as tensors: what `step_torch` returns
+    (the numpy steps return the same fields as `StepArrays`)."""
 
-    pos (B, n, 2), theta (B, n) wrapped to [-pi, pi), v (B, n) linear speed actually driven,
-    omega (B, n) angular speed actually driven, robot_contact / wall_contact (B, n) bool.
-    """
+    pos: torch.Tensor
+    """(B, n, 2) positions [m] at the end of the step (a stopped robot keeps its old one)."""
+    theta: torch.Tensor
+    """(B, n) headings [rad], wrapped to [-pi, pi)."""
+    v: torch.Tensor
+    """(B, n) linear speed actually driven [m/s] (0 for a robot stopped by a contact)."""
+    omega: torch.Tensor
+    """(B, n) angular speed actually driven [rad/s]."""
+    robot_contact: torch.Tensor
+    """(B, n) bool: the robot touched another robot this step."""
+    wall_contact: torch.Tensor
+    """(B, n) bool: the robot touched a wall or obstacle segment this step."""
 
-    pos: object
-    theta: object
-    v: object
-    omega: object
-    robot_contact: object
-    wall_contact: object
+
+class StepArrays(NamedTuple):
+    """`StepResult` as numpy arrays, the same fields and shapes: what `step_reference`
+    (float64) and the compiled `step_numba` (the input dtype) return."""
+
+    pos: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    robot_contact: np.ndarray
+    wall_contact: np.ndarray
 
 
 def wrap_angle_np(x: np.ndarray | float) -> np.ndarray | float:
@@ -112,7 +127,7 @@ def step_reference(
     u: np.ndarray,
     segments: np.ndarray,
     params: DynamicsParams,
-) -> StepResult:
+) -> StepArrays:
     """Slow, obviously-correct step (module docstring); numpy in, numpy float64 out."""
     p = params
     n_worlds, n = theta.shape
@@ -197,7 +212,7 @@ def step_reference(
                 out_v[b, i] = out_w[b, i] = 0.0
         out_pos[b] = current
         out_theta[b] = wrap_angle_np(new_theta)
-    return StepResult(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)
+    return StepArrays(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)
 
 
 # ----------------------------------------------------------------------------------------------

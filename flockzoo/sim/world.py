@@ -124,20 +124,15 @@ class World:
         if self.backend == "torch":
             result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
         else:
-            args = (
-                self.pos.numpy(),
-                self.theta.numpy(),
-                action.numpy(),
-                u.numpy(),
-                self._segments_np,
-                self.params,
-            )
+            segments = self._segments_np
+            assert segments is not None  # the CPU backends: __init__ / __setstate__ set it
+            args = (self.pos.numpy(), self.theta.numpy(), action.numpy(), u.numpy(), segments)
             if self.backend == "numba":
                 from flockzoo.sim._dynamics_kernels import step_numba
 
                 # new arrays of the world's dtype: wrap them as they are and keep them as the
                 # arrays() views (the same memory), skipping conversions and checks
-                arrays = step_numba(*args)
+                arrays = step_numba(*args, self.params)
                 (
                     self.pos,
                     self.theta,
@@ -148,8 +143,8 @@ class World:
                 ) = map(torch.from_numpy, arrays)
                 self._arrays = tuple(arrays)
                 return
-            result = step_reference(*args)
-            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
+            reference = step_reference(*args, self.params)
+            result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in reference))
         dtype = self.dtype
         self.pos, self.theta, self.v, self.omega = (
             x if x.dtype == dtype else x.to(dtype) for x in result[:4]

@@ -73,7 +73,7 @@ def epoch_file(folder: Path, epoch: int) -> Path:
 # --- atomic, checksummed files -----------------------------------------------------------
 
 
-def atomic_write(path: Path, write: Callable[[io.BufferedWriter], None]) -> None:
+def atomic_write(path: Path, write: Callable[[io.BufferedWriter], object]) -> None:
     """Call ``write(handle)`` on a temporary file unique to this process, then rename it to
     ``path``: a crash leaves either the old file or the new one, never half a file."""
     path = Path(path)
@@ -331,7 +331,10 @@ def upgrade_legacy_run(run: Path) -> list[Path]:
         for path in sorted((run / folder).glob("epoch_*.pt")):
             if path.read_bytes()[:1] == b"{":
                 continue  # already in this format
-            epoch = int(_EPOCH_FILE.search(path.name).group(1))
+            match = _EPOCH_FILE.search(path.name)
+            if match is None:
+                raise CheckpointError(f"{path}: not an epoch file name (epoch_NNNN.pt)")
+            epoch = int(match.group(1))
             old = torch.load(path, map_location="cpu", weights_only=False)  # trusted by the caller
             if kind == "checkpoint":
                 state = old["state"]

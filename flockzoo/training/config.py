@@ -307,7 +307,9 @@ class TrainConfig:
     def for_population(self, agents: int, scenario: str | None = None) -> TrainConfig:
         """This config with one population (size, and scenario when given): what the
         per-population builders read."""
-        single = {} if scenario is None else {"scenario": scenario, "scenario_mix": ()}
+        single: dict[str, Any] = (
+            {} if scenario is None else {"scenario": scenario, "scenario_mix": ()}
+        )
         return dataclasses.replace(self, agents=agents, agents_mix=(), **single)
 
     def _check_ray(self) -> None:

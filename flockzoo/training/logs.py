@@ -9,6 +9,7 @@ best epoch marked; :mod:`flockzoo.training.selection`).
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
 from collections.abc import Sequence
@@ -110,7 +111,7 @@ def plot_curves(
         figures["success.png"] = success
     for name, fig in figures.items():
         path = Path(out) / name
-        atomic_write(path, lambda handle, fig=fig: fig.savefig(handle, format="png"))
+        atomic_write(path, functools.partial(fig.savefig, format="png"))
         written.append(path)
     return written
 

@@ -247,7 +247,9 @@ def _prepare_run(
     config: TrainConfig, run: Path, resume: bool, epochs: int | None, progress: bool | None
 ) -> tuple[TrainConfig, dict | None]:
     """The run's config and (when resuming) its last checkpoint; the caller holds the lock."""
-    overrides = {k: v for k, v in (("epochs", epochs), ("progress", progress)) if v is not None}
+    overrides: dict[str, Any] = {
+        k: v for k, v in (("epochs", epochs), ("progress", progress)) if v is not None
+    }
     if not resume:
         if latest_epoch(run) is not None:
             raise CheckpointError(

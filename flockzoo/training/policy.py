@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import torch
@@ -15,6 +16,7 @@ except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training.policy (trained checkpoints)", error) from error
 
 from flockzoo.envs.torchrl import GROUP
+from flockzoo.policy import Policy
 from flockzoo.task import ObservationLayout
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import (
@@ -30,7 +32,7 @@ SELECTORS = ("best", "last")
 """What ``RUN:WHICH`` may name besides an epoch number."""
 
 
-def checkpoint_path(path: str | Path) -> Path:
+def checkpoint_path(path: str | os.PathLike[str]) -> Path:
     """The checkpoint file that ``path`` names.
 
     * a checkpoint file: that file;
@@ -88,7 +90,9 @@ def checkpoint_path(path: str | Path) -> Path:
     return path
 
 
-def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
+def load_actor(
+    path: str | os.PathLike[str], device: str = "cpu"
+) -> tuple[TrainConfig, TensorDictModule]:
     """The trained actor of a run folder (its best checkpoint, else its latest epoch) or of
     the checkpoint file ``path`` names (:func:`checkpoint_path`), in eval mode.
 
@@ -119,7 +123,7 @@ def load_actor(path: str | Path, device: str = "cpu") -> tuple[TrainConfig, Tens
     return config, actor.to(device).eval()
 
 
-def as_policy(actor: TensorDictModule):
+def as_policy(actor: TensorDictModule) -> Policy:
     """Wrap a TensorDict actor as ``policy(obs, state) -> action`` on batched tensors."""
 
     @torch.no_grad()

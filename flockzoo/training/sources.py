@@ -17,11 +17,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
-from typing import Any
+import os
+from typing import TYPE_CHECKING, Any, cast
+
+import torch
 
 from flockzoo import pretrained
+from flockzoo.policy import Policy
 from flockzoo.training.config import TrainConfig
+
+if TYPE_CHECKING:  # the train extra; this module runs on the base install
+    from tensordict.nn import TensorDictModule
 
 
 def _card_config(card: dict[str, Any]) -> TrainConfig:
@@ -35,7 +41,7 @@ def _card_config(card: dict[str, Any]) -> TrainConfig:
         ) from error
 
 
-def source_config(source: str | Path) -> TrainConfig:
+def source_config(source: str | os.PathLike[str]) -> TrainConfig:
     """The run config the source's actor was trained with (population, scenario, options)."""
     name = pretrained.parse(source)
     if name is not None:
@@ -46,7 +52,7 @@ def source_config(source: str | Path) -> TrainConfig:
     return TrainConfig.from_json(load_checkpoint(checkpoint_path(source))["config"])
 
 
-def source_policy(source: str | Path) -> Any:
+def source_policy(source: str | os.PathLike[str]) -> Policy:
     """``policy(obs, state) -> actions`` of the source's actor, deterministic."""
     name = pretrained.parse(source)
     if name is not None:
@@ -56,7 +62,7 @@ def source_policy(source: str | Path) -> Any:
     return as_policy(load_actor(source)[1])
 
 
-def pretrained_actor(name: str, device: str = "cpu"):
+def pretrained_actor(name: str, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
     """(config, TorchRL actor) of the shipped policy ``name``, as ``load_actor`` returns them
     for a checkpoint (so it can seed ``flockzoo train --init-actor``)."""
     from flockzoo.training import builders
@@ -65,5 +71,6 @@ def pretrained_actor(name: str, device: str = "cpu"):
     config = _card_config(info)
     built = dataclasses.replace(config, device="cpu")  # the weights are CPU float32
     actor = builders.make_actor(built, int(info["actor"]["obs_dim"]))
-    actor.module.load_state_dict(pretrained.state_dict(name))
+    # TensorDictModule types .module as any callable; make_actor's is a SharedActorNet
+    cast(torch.nn.Module, actor.module).load_state_dict(pretrained.state_dict(name))
     return config, actor.to(device).eval()
