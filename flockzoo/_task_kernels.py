@@ -14,6 +14,7 @@ minimum distance columns are left to :mod:`flockzoo.metrics`' own kernels.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 import numba as nb
@@ -59,7 +60,7 @@ class TaskParams(NamedTuple):
     def from_config(
         cls,
         config: FlockConfig,
-        goal: tuple[float, float],
+        goal: Sequence[float],
         goal_radius: float,
         path_length: float,
     ) -> TaskParams:

@@ -18,7 +18,8 @@ what TorchRL's partial resets do).
 from __future__ import annotations
 
 import os
-from typing import Any, NamedTuple
+from collections.abc import Mapping
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch
@@ -66,6 +67,18 @@ class FlockStep(NamedTuple):
     @property
     def info(self) -> dict[str, torch.Tensor]:
         return dict(zip(INFO_KEYS, self.info_table.unbind(1), strict=True))
+
+
+class _CompiledViews(NamedTuple):
+    """numpy views of the core's persistent tensors that the compiled task step updates in
+    place (numba backend): steps (B,), travelled (B, n), goal_reached (B,), centroid_arc (B,),
+    and the path's segments, tangent, seg_length, start_length."""
+
+    steps: np.ndarray
+    travelled: np.ndarray
+    goal_reached: np.ndarray
+    centroid_arc: np.ndarray
+    path_arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 class BatchedFlock:
@@ -133,7 +146,8 @@ class BatchedFlock:
         k = task.grid_size(n_agents)
         self.state_shape = (k, k, 4 if self.config.state_occupancy else 3)
         self._goal_radius = float(self.scenario.goal_radius)
-        self._bounds = tuple(float(b) for b in self.scenario.bounds)
+        x0, y0, x1, y1 = self.scenario.bounds
+        self._bounds = (float(x0), float(y0), float(x1), float(y1))
         self._kernel_params = _task_kernels.TaskParams.from_config(
             self.config, self.path.goal.double().cpu().tolist(), self._goal_radius, self.path.length
         )
@@ -149,21 +163,32 @@ class BatchedFlock:
         self._compiled_views = self._make_compiled_views()
         self._fast_buffers: tuple | None = None  # _step_arrays' outputs, made on first use
 
-    def _make_compiled_views(self) -> tuple | None:
+    def _make_compiled_views(self) -> _CompiledViews | None:
         """numpy views of the persistent tensors (all updated in place) for the task kernel
         (numba backend only; None otherwise)."""
         if self.world.backend != "numba":
             return None
         path = self.path
-        return (
+        return _CompiledViews(
             self.steps.numpy(),
             self.travelled.numpy(),
             self.goal_reached.numpy(),
             self.centroid_arc.numpy(),
-            tuple(
-                t.numpy() for t in (path.segments, path.tangent, path.seg_length, path.start_length)
+            (
+                path.segments.numpy(),
+                path.tangent.numpy(),
+                path.seg_length.numpy(),
+                path.start_length.numpy(),
             ),
         )
+
+    def _numba_views(self) -> _CompiledViews:
+        views = self._compiled_views
+        if views is None:
+            raise RuntimeError(
+                f"the compiled task step needs the numba backend, not {self.world.backend!r}"
+            )
+        return views
 
     # copies and pickles: tensors and the generator go by value (flockzoo/sim/_copies.py), and
     # the numpy views are dropped and rebuilt on the new tensors: a view copied or unpickled
@@ -192,17 +217,20 @@ class BatchedFlock:
         self._np_rng = np.random.default_rng(spawn_seq)
         self._generator.manual_seed(int(torch_seq.generate_state(1, dtype=np.uint64)[0] >> 1))
 
-    def rng_state(self) -> dict[str, Any]:
-        """The spawn and dynamics generators' states (for exact resume of training)."""
+    def _spawn_rng(self) -> np.random.Generator:
+        """The spawn generator, seeded with the default seed on first use."""
         if self._np_rng is None:
             self.seed(self._default_seed)
-        return {"numpy": self._np_rng.bit_generator.state, "torch": self._generator.get_state()}
+        return cast(np.random.Generator, self._np_rng)  # seed() has just set it
+
+    def rng_state(self) -> dict[str, Any]:
+        """The spawn and dynamics generators' states (for exact resume of training)."""
+        spawn = self._spawn_rng()
+        return {"numpy": spawn.bit_generator.state, "torch": self._generator.get_state()}
 
     def set_rng_state(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`rng_state` returned."""
-        if self._np_rng is None:
-            self.seed(self._default_seed)
-        self._np_rng.bit_generator.state = state["numpy"]
+        self._spawn_rng().bit_generator.state = state["numpy"]
         self._generator.set_state(state["torch"])
 
     def reset(self, seed: int | None = None, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -213,8 +241,9 @@ class BatchedFlock:
                 shape or is not boolean.
         """
         seed = check_seed(seed)
-        if seed is not None or self._np_rng is None:
-            self.seed(seed if seed is not None else self._default_seed)
+        if seed is not None:
+            self.seed(seed)
+        rng = self._spawn_rng()  # the default seed on first use
         if mask is None:
             worlds = torch.arange(self.num_envs, device=self.device)
         else:
@@ -231,7 +260,7 @@ class BatchedFlock:
             poses = np.stack(
                 [
                     scenarios.spawn_poses(
-                        self.scenario, self.n_agents, self.config.robot_radius, self._np_rng
+                        self.scenario, self.n_agents, self.config.robot_radius, rng
                     )
                     for _ in range(len(worlds))
                 ]
@@ -333,9 +362,9 @@ class BatchedFlock:
         """(B, len(INFO_KEYS)) metrics of the worlds as they are now, from the robots' path
         tangents (B, n) and the centroid's arc length (B,): the torch definition."""
         world = self.world
-        info: dict[str, torch.Tensor] = dict(
-            metrics.flock_metrics(world.pos, world.theta, path_angle)
-        )
+        flock = metrics.flock_metrics(world.pos, world.theta, path_angle)
+        # every FlockMetrics value is a (B,) tensor; a TypedDict reads as Mapping[str, object]
+        info: dict[str, torch.Tensor] = dict(cast(Mapping[str, torch.Tensor], flock))
         dtype = world.dtype
         info.update(
             robot_collisions=world.robot_contact.sum(-1).to(dtype),
@@ -386,7 +415,7 @@ class BatchedFlock:
         world = self.world
         prev = world.pos
         world.step(self._body_frame(clamped), u)
-        steps = self._compiled_views[0]  # self.steps, through its numpy view
+        steps = self._numba_views().steps  # self.steps, through its numpy view
         steps += 1
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
         obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
@@ -429,7 +458,7 @@ class BatchedFlock:
         """The compiled task step, written into the given output arrays."""
         world = self.world
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
-        steps, travelled, goal_reached, centroid_arc, path_arrays = self._compiled_views
+        steps, travelled, goal_reached, centroid_arc, path_arrays = self._numba_views()
         _task_kernels.task_step(
             pos,
             prev.numpy(),

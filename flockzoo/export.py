@@ -184,6 +184,8 @@ def export_actor(
                 dynamic_shapes=_BATCH,
                 verbose=False,
             )
+            if onnx_program is None:  # only the legacy exporter (dynamo=False) returns None
+                raise RuntimeError("torch.onnx.export(dynamo=True) returned no ONNXProgram")
             onnx_program.model.metadata_props[METADATA_FILE] = meta
             onnx_program.save(tmp_name)
         os.replace(tmp_name, path)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
@@ -21,6 +21,9 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
+
+if TYPE_CHECKING:  # rendering imports matplotlib: on first render only
+    from flockzoo.render import HumanViewer
 
 AgentID = str
 
@@ -66,7 +69,7 @@ class FlockParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(
             low=-1.0, high=1.0, shape=self.core.state_shape, dtype=np.float32
         )
-        self._viewer = None
+        self._viewer: HumanViewer | None = None
 
     # --- PettingZoo API ---------------------------------------------------------------------
     def observation_space(self, agent: AgentID) -> spaces.Box:

@@ -23,12 +23,13 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import shapely
 import shapely.errors
 from shapely.geometry import LineString, MultiPolygon, Point, Polygon
+from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from flockzoo.geometry.packing import DEFAULT_CLEARANCE, DEFAULT_JITTER, grid_cells
@@ -77,7 +78,7 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return array
 
 
-def _is_count(value: object) -> bool:
+def _is_count(value: object) -> TypeGuard[numbers.Integral]:
     """True for an integer >= 1 (numpy integers included, bools excluded)."""
     return isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) >= 1
 
@@ -207,7 +208,7 @@ class Scenario:
                     "obstacle.intersection(arena) or enlarge the arena"
                 )
 
-    def _check_path(self, free: Polygon | MultiPolygon) -> None:
+    def _check_path(self, free: BaseGeometry) -> None:
         path = self.path
         if not isinstance(path, LineString):
             raise ValueError(
@@ -229,7 +230,7 @@ class Scenario:
                 "or the arena wall)"
             )
 
-    def _check_spawn(self, free: Polygon | MultiPolygon) -> None:
+    def _check_spawn(self, free: BaseGeometry) -> None:
         spawn = self.spawn_region
         if not isinstance(spawn, Polygon):
             raise ValueError(
@@ -250,7 +251,7 @@ class Scenario:
                 f"e.g. at {_fmt_xy(outside.representative_point())}"
             )
 
-    def _check_goal(self, free: Polygon | MultiPolygon) -> None:
+    def _check_goal(self, free: BaseGeometry) -> None:
         radius = self.goal_radius
         if (
             not isinstance(radius, numbers.Real)

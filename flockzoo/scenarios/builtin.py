@@ -106,7 +106,9 @@ def build_corridor(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     path = LineString([(0.0, 0.0), (leg1, 0.0), (leg1, leg2)])
     spawn = _square((0.0, 0.0), s)
     dx, dy = -arena.bounds[0], -arena.bounds[1]
-    arena, path, spawn = (affinity.translate(geom, dx, dy) for geom in (arena, path, spawn))
+    arena = affinity.translate(arena, dx, dy)
+    path = affinity.translate(path, dx, dy)
+    spawn = affinity.translate(spawn, dx, dy)
     return Scenario(
         name="corridor", arena=arena, obstacles=(), path=path, spawn_region=spawn, goal_radius=g
     )

@@ -39,7 +39,16 @@ import numpy as np
 import shapely
 import shapely.errors
 import shapely.wkt
-from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box, shape
+from shapely.geometry import (
+    GeometryCollection,
+    LineString,
+    MultiPolygon,
+    Point,
+    Polygon,
+    box,
+    shape,
+)
+from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from flockzoo.geometry import Scenario, check_geometry
@@ -283,7 +292,7 @@ def load_wkt(
         collection = shapely.force_2d(shapely.wkt.loads(text))
     except shapely.errors.ShapelyError as exc:
         raise ValueError(f"{source}: not valid WKT: {exc}") from exc
-    if collection.geom_type != "GeometryCollection":
+    if not isinstance(collection, GeometryCollection):
         raise ValueError(f"{source}: expected a GEOMETRYCOLLECTION, got {collection.geom_type}")
     polygons: list[Polygon] = []
     lines: list[LineString] = []
@@ -327,7 +336,7 @@ def _default_spawn(
         raise ValueError(f"{source}: {exc}") from exc
 
 
-def _expect(geometry: Any, kind: type, where: str, extra: str = "") -> None:
+def _expect(geometry: Any, kind: type[BaseGeometry], where: str, extra: str = "") -> None:
     if not isinstance(geometry, kind) or geometry.is_empty:
         got = geometry.geom_type if hasattr(geometry, "geom_type") else type(geometry).__name__
         raise ValueError(f"{where}: geometry must be a non-empty {kind.__name__}{extra}, got {got}")

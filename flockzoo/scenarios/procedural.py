@@ -196,8 +196,12 @@ def _to_origin(
 ) -> tuple[Polygon, tuple[Polygon, ...], LineString, Polygon]:
     """Translate everything so that the arena's bounding box starts at (0, 0)."""
     dx, dy = -arena.bounds[0], -arena.bounds[1]
-    move = [affinity.translate(geom, dx, dy) for geom in (arena, path, spawn, *obstacles)]
-    return move[0], tuple(move[3:]), move[1], move[2]
+    return (
+        affinity.translate(arena, dx, dy),
+        tuple(affinity.translate(o, dx, dy) for o in obstacles),
+        affinity.translate(path, dx, dy),
+        affinity.translate(spawn, dx, dy),
+    )
 
 
 def _scenario(
