@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -90,7 +90,11 @@ def parse_case(text: str) -> Case:
 
 
 def _repeated(
-    metavar: str, parse, to_text, merge, kind
+    metavar: str,
+    parse: Callable[[str], Any],
+    to_text: Callable[[Any], list[str]],
+    merge: Callable[[list[Any]], Any] | None,
+    kind: type,
 ) -> tyro.constructors.PrimitiveConstructorSpec:
     """A repeatable flag, one ``metavar`` token each. tyro merges the values of a dict field
     (``merge`` builds a one-entry dict) and appends those of a tuple field (``merge`` is None:

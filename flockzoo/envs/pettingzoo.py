@@ -22,7 +22,7 @@ from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
-if TYPE_CHECKING:  # rendering imports matplotlib: on first render only
+if TYPE_CHECKING:  # imported on the first human render only (as in render())
     from flockzoo.render import HumanViewer
 
 AgentID = str

@@ -38,6 +38,7 @@ except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.envs.torchrl (the TorchRL env)", error) from error
 
 from flockzoo.batched import INFO_KEYS, BatchedFlock
+from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
 GROUP = "robot"
@@ -81,7 +82,7 @@ class FlockingEnv(EnvBase):
         self._make_specs()
 
     @property
-    def config(self):
+    def config(self) -> FlockConfig:
         """The frozen :class:`flockzoo.config.FlockConfig` of the worlds."""
         return self.core.config
 

@@ -20,7 +20,15 @@ from flockzoo.sim.dynamics import segment_offsets
 
 
 @nb.njit(cache=True, nogil=True)
-def _project_kernel(points, segments, tangent, seg_length, start_length, out_angle, out_arc):
+def _project_kernel(
+    points: np.ndarray,
+    segments: np.ndarray,
+    tangent: np.ndarray,
+    seg_length: np.ndarray,
+    start_length: np.ndarray,
+    out_angle: np.ndarray,
+    out_arc: np.ndarray,
+) -> None:
     """points (m, 2); segments (P, 4); outputs (m,), written in place."""
     for i in range(points.shape[0]):
         px = points[i, 0]

@@ -46,11 +46,14 @@ import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
 from flockzoo.training.config import TrainConfig
+
+if TYPE_CHECKING:  # the train extra: load_chunk imports it where it is used
+    from tensordict import TensorDict, TensorDictBase
 
 FORMAT = "flockzoo-checkpoint/2"
 """Format tag in every file's header (checkpoints and replay chunks)."""
@@ -111,7 +114,7 @@ def write_record(path: Path, kind: str, payload: Any) -> None:
     }
     line = (json.dumps(header, sort_keys=True) + "\n").encode()
 
-    def write(handle) -> None:
+    def write(handle: io.BufferedWriter) -> None:
         handle.write(line)
         handle.write(data)
 
@@ -240,25 +243,26 @@ def write_run_config(run: Path, config: TrainConfig) -> None:
 # --- replay chunks -----------------------------------------------------------------------
 
 
-def save_chunk(path: Path, epoch: int, transitions) -> None:
+def save_chunk(path: Path, epoch: int, transitions: TensorDictBase) -> None:
     """Write one epoch's transitions (a TensorDict) as plain key paths, tensors and the
     batch size of every nested TensorDict."""
-    nodes = [[[], list(transitions.batch_size)]]
-    keys, tensors = [], []
+    nodes: list[list[Any]] = [[[], list(transitions.batch_size)]]  # [key path, batch size]
+    keys: list[list[str]] = []
+    tensors: list[torch.Tensor] = []
     for key, value in transitions.items(include_nested=True):
-        key = [key] if isinstance(key, str) else list(key)
+        key_path = [key] if isinstance(key, str) else list(key)
         if isinstance(value, torch.Tensor):
-            keys.append(key)
+            keys.append(key_path)
             tensors.append(value)
         elif hasattr(value, "batch_size"):
-            nodes.append([key, list(value.batch_size)])
+            nodes.append([key_path, list(value.batch_size)])
         else:
-            raise TypeError(f"replay chunk entry {key} is neither a tensor nor a TensorDict")
+            raise TypeError(f"replay chunk entry {key_path} is neither a tensor nor a TensorDict")
     payload = {"epoch": epoch, "nodes": nodes, "keys": keys, "tensors": tensors}
     write_record(path, "replay-chunk", payload)
 
 
-def load_chunk(path: Path, epoch: int):
+def load_chunk(path: Path, epoch: int) -> TensorDict:
     """The TensorDict :func:`save_chunk` wrote for ``epoch``."""
     from tensordict import TensorDict
 

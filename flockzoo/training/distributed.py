@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import ExitStack
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -42,6 +43,9 @@ from flockzoo._ray import ray_session
 from flockzoo.envs.torchrl import FlockingEnv
 from flockzoo.training.config import TrainConfig, worker_seed_offset
 from flockzoo.training.envs import make_env
+
+if TYPE_CHECKING:
+    from torchrl.collectors import Collector
 
 
 class RemoteEnvFactory:
@@ -85,7 +89,7 @@ class RayCollection:
         self.update_policy_weights_()
 
     @staticmethod
-    def _build(config: TrainConfig, policy: TensorDictSequential):
+    def _build(config: TrainConfig, policy: TensorDictSequential) -> Collector:
         from torchrl.collectors import Collector
 
         derived = config.derived

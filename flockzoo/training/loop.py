@@ -26,7 +26,7 @@ import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import torch
@@ -35,6 +35,7 @@ from flockzoo._extras import missing_train_extra
 
 try:
     from tensordict import TensorDictBase
+    from tensordict.nn import TensorDictModule
     from torchrl.data import ReplayBuffer
     from torchrl.modules import AdditiveGaussianModule
 except ImportError as error:  # the 'train' extra
@@ -65,6 +66,9 @@ from flockzoo.training.selection import (
     sync_best,
     write_best,
 )
+
+if TYPE_CHECKING:  # the progress bar is imported when it is shown
+    from tqdm import tqdm
 
 
 @dataclass
@@ -155,7 +159,9 @@ class Population:
     _batches: Iterator[TensorDictBase] | None = None
 
     @classmethod
-    def build(cls, config: TrainConfig, env: FlockingEnv, actor) -> Population:
+    def build(
+        cls, config: TrainConfig, env: FlockingEnv, actor: TensorDictModule
+    ) -> Population:
         """The per-population pieces for ``config`` (a one-population config,
         ``for_population``)."""
         noise = builders.make_exploration(config, env)
@@ -229,7 +235,7 @@ def _check_same_shapes(config: TrainConfig, envs: list[FlockingEnv]) -> None:
             )
 
 
-def _init_actor_from(actor, source: str) -> None:
+def _init_actor_from(actor: TensorDictModule, source: str) -> None:
     """Load the trained actor of ``source`` (run folder or checkpoint) into ``actor``."""
     from flockzoo.training.policy import load_actor
 
@@ -314,7 +320,13 @@ def train(
 class _Trainer:
     """One session of a run: the networks, populations and counters, built or restored."""
 
-    def __init__(self, config: TrainConfig, run: Path, payload: dict | None, on_epoch) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        run: Path,
+        payload: dict | None,
+        on_epoch: Callable[[dict[str, float]], None] | None,
+    ) -> None:
         self.config, self.run_dir, self.on_epoch = config, run, on_epoch
         self.derived = config.derived
         torch.set_num_threads(config.threads)
@@ -437,7 +449,9 @@ class _Trainer:
                         raise
         return RunResult(self.run_dir, self.rows)
 
-    def _collect_and_update(self, population: Population, bar) -> tuple[EpochStats, list]:
+    def _collect_and_update(
+        self, population: Population, bar: tqdm | None
+    ) -> tuple[EpochStats, list]:
         """One epoch: fresh episodes, batches of ``update_every`` steps, each followed by its
         gradient updates."""
         config, derived = self.config, self.derived
@@ -494,7 +508,8 @@ class _Trainer:
 
     def _save(self, epoch: int, chunks: list, wall: float) -> None:
         """The epoch's replay chunk, then its checkpoint, then the CSV and the plots."""
-        chunk = torch.cat(chunks) if len(chunks) > 1 else chunks[0]
+        # torch.cat hands TensorDicts to TensorDict's own cat (torch's stubs say Tensor)
+        chunk = cast(TensorDictBase, torch.cat(chunks)) if len(chunks) > 1 else chunks[0]
         save_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch, chunk)
         state = {
             "actor": self.actor.state_dict(),

@@ -30,7 +30,7 @@ import math
 import random
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -42,6 +42,9 @@ from flockzoo.training.checkpoint import (
     write_record,
 )
 from flockzoo.training.config import TrainConfig
+
+if TYPE_CHECKING:  # the train extra: this module imports no TensorDict at run time
+    from tensordict.nn import TensorDictModule
 
 EVAL_COLUMNS = ("eval_success", "eval_time_to_goal", "eval_contacts", "eval_reward")
 """Per-epoch evaluation metrics (NaN in epochs without an evaluation): ``eval_success``, the
@@ -83,7 +86,7 @@ def _global_generators_kept(device: str) -> Iterator[None]:
             torch.cuda.set_rng_state_all(cuda)
 
 
-def evaluate_actor(config: TrainConfig, actor) -> dict[str, float]:
+def evaluate_actor(config: TrainConfig, actor: TensorDictModule) -> dict[str, float]:
     """The :data:`EVAL_COLUMNS` of ``actor`` (noise-free, no gradients) on the run's task:
     ``eval_episodes`` episodes per population (scenario and size), pooled."""
     from flockzoo.evaluation.episodes import EvalResult, evaluate
