@@ -159,9 +159,7 @@ class Population:
     _batches: Iterator[TensorDictBase] | None = None
 
     @classmethod
-    def build(
-        cls, config: TrainConfig, env: FlockingEnv, actor: TensorDictModule
-    ) -> Population:
+    def build(cls, config: TrainConfig, env: FlockingEnv, actor: TensorDictModule) -> Population:
         """The per-population pieces for ``config`` (a one-population config,
         ``for_population``)."""
         noise = builders.make_exploration(config, env)
