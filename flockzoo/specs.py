@@ -27,16 +27,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal, TypeVar
 
 import tyro
 
-SCRIPTED = ("path", "zero", "boids", "vicsek", "random", "align")
-"""Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
-
 ScriptedName = Literal["path", "zero", "boids", "vicsek", "random", "align"]
+
+SCRIPTED: tuple[ScriptedName, ...] = ("path", "zero", "boids", "vicsek", "random", "align")
+"""Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
 
 Case = tuple[str, int]
 """(scenario, population size n): one case of a tuning run."""
@@ -96,7 +96,11 @@ def parse_case(text: str) -> Case:
 
 
 def _repeated(
-    metavar: str, parse, to_text, merge, kind
+    metavar: str,
+    parse: Callable[[str], Any],
+    to_text: Callable[[Any], list[str]],
+    merge: Callable[[list[Any]], Any] | None,
+    kind: type,
 ) -> tyro.constructors.PrimitiveConstructorSpec:
     """A repeatable flag, one `metavar` token each. tyro merges the values of a dict field
     (`merge` builds a one-entry dict) and appends those of a tuple field (`merge` is None:

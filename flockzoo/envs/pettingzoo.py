@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 import warnings
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
@@ -22,6 +22,9 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from flockzoo.batched import INFO_KEYS, BatchedFlock
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
+
+if TYPE_CHECKING:  # imported on the first human render only (as in render())
+    from flockzoo.render import HumanViewer
 
 AgentID = str
 
@@ -67,7 +70,7 @@ class FlockParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(
             low=-1.0, high=1.0, shape=self.core.state_shape, dtype=np.float32
         )
-        self._viewer = None
+        self._viewer: HumanViewer | None = None
 
     # --- PettingZoo API ---------------------------------------------------------------------
     def observation_space(self, agent: AgentID) -> spaces.Box:

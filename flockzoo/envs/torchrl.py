@@ -36,6 +36,7 @@ except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.envs.torchrl (the TorchRL env)", error) from error
 
 from flockzoo.batched import INFO_KEYS, BatchedFlock
+from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
 GROUP = "robot"
@@ -79,7 +80,7 @@ class FlockingEnv(EnvBase):
         self._make_specs()
 
     @property
-    def config(self):
+    def config(self) -> FlockConfig:
         """The frozen [`flockzoo.config.FlockConfig`][flockzoo.config.FlockConfig] of the worlds."""
         return self.core.config
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import torch
@@ -29,8 +29,6 @@ from flockzoo.config import POLICY_INTERFACE, FlockConfig
 from flockzoo.evaluation.cells import (
     CellRows,
     Job,
-    Policy,
-    PolicyFactory,
     ScenarioSpec,
     cell_rows,
     scenario_label,
@@ -39,6 +37,7 @@ from flockzoo.evaluation.cells import (
 )
 from flockzoo.evaluation.stats import mean_ci95
 from flockzoo.evaluation.table import METRICS, SweepTable
+from flockzoo.policy import Policy, PolicyFactory
 from flockzoo.specs import SweepSpec
 
 __all__ = [
@@ -141,6 +140,7 @@ def sweep_factories(spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> 
     `factories`, whatever `spec.policies` and `spec.checkpoints` say."""
     split_options(spec.env_options, spec.max_cycles)  # an unknown option fails before any cell
     jobs = sweep_jobs(spec)
+    results: Iterable[CellRows]
     if spec.ray_address is None:
         results = local_cells(spec, factories)
     else:

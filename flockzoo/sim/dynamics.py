@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from flockzoo.config import FlockConfig
@@ -75,18 +76,33 @@ class DynamicsParams(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """End-of-step state. Same container type as the inputs (numpy or torch).
+    """End-of-step state of B worlds of n robots, as tensors: what `step_torch` returns
+    (the numpy steps return the same fields as `StepArrays`)."""
 
-    pos (B, n, 2), theta (B, n) wrapped to [-pi, pi), v (B, n) linear speed actually driven,
-    omega (B, n) angular speed actually driven, robot_contact / wall_contact (B, n) bool.
-    """
+    pos: torch.Tensor
+    """(B, n, 2) positions [m] at the end of the step (a stopped robot keeps its old one)."""
+    theta: torch.Tensor
+    """(B, n) headings [rad], wrapped to [-pi, pi)."""
+    v: torch.Tensor
+    """(B, n) linear speed actually driven [m/s] (0 for a robot stopped by a contact)."""
+    omega: torch.Tensor
+    """(B, n) angular speed actually driven [rad/s]."""
+    robot_contact: torch.Tensor
+    """(B, n) bool: the robot touched another robot this step."""
+    wall_contact: torch.Tensor
+    """(B, n) bool: the robot touched a wall or obstacle segment this step."""
 
-    pos: object
-    theta: object
-    v: object
-    omega: object
-    robot_contact: object
-    wall_contact: object
+
+class StepArrays(NamedTuple):
+    """`StepResult` as numpy arrays, the same fields and shapes: what `step_reference`
+    (float64) and the compiled `step_numba` (the input dtype) return."""
+
+    pos: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    robot_contact: np.ndarray
+    wall_contact: np.ndarray
 
 
 # ----------------------------------------------------------------------------------------------

@@ -20,7 +20,15 @@ from flockzoo.sim.dynamics import segment_offsets
 
 
 @nb.njit(cache=True, nogil=True)
-def project_points(points, segments, tangent, seg_length, start_length, out_angle, out_arc):
+def project_points(
+    points: np.ndarray,
+    segments: np.ndarray,
+    tangent: np.ndarray,
+    seg_length: np.ndarray,
+    start_length: np.ndarray,
+    out_angle: np.ndarray,
+    out_arc: np.ndarray,
+) -> None:
     """Compiled nearest-path-point query, the loop behind `PathGeometry.project` on the CPU
     (the task kernel calls it too): points (m, 2); segments (P, 4); tangent, seg_length,
     start_length (P,) as in `PathGeometry`; out_angle, out_arc (m,), written in place."""

@@ -44,6 +44,9 @@ def resolve_backend(backend: str, device: torch.device) -> str:
 class World:
     """Poses and physics of `num_worlds` worlds of `n_agents` robots (module docstring)."""
 
+    _segments_np: np.ndarray | None
+    """The walls as a numpy view of `segments` for the CPU kernels (None on other devices)."""
+
     def __init__(
         self,
         segments: np.ndarray,
@@ -127,6 +130,8 @@ class World:
         """
         if self.backend == "numba":
             from flockzoo.sim._dynamics_kernels import step_numba
+
+            assert self._segments_np is not None  # CPU backends: __init__/__setstate__ set it
 
             # new arrays of the world's dtype: wrap them as they are and keep them as the
             # arrays() views (the same memory), skipping conversions and checks

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from flockzoo.sim.dynamics import DynamicsParams, StepResult
+from flockzoo.sim.dynamics import DynamicsParams, StepArrays
 
 
 def wrap_angle_np(x: np.ndarray | float) -> np.ndarray | float:
@@ -35,7 +35,7 @@ def step_reference(
     u: np.ndarray,
     segments: np.ndarray,
     params: DynamicsParams,
-) -> StepResult:
+) -> StepArrays:
     """Slow, obviously-correct step (`flockzoo.sim.dynamics` docstring); numpy in, numpy
     float64 out."""
     p = params
@@ -121,4 +121,4 @@ def step_reference(
                 out_v[b, i] = out_w[b, i] = 0.0
         out_pos[b] = current
         out_theta[b] = wrap_angle_np(new_theta)
-    return StepResult(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)
+    return StepArrays(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)
