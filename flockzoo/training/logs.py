@@ -11,12 +11,13 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from flockzoo.training.checkpoint import atomic_write
+from flockzoo.training.config import TrainConfig
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -251,3 +252,81 @@ class TensorBoardLog:
 
     def close(self) -> None:
         self.writer.close()
+
+
+class RunLog:
+    """Where a training session reports: `metrics.csv`, the plots, TensorBoard, the progress
+    bar and the caller's `on_epoch` callback.
+
+    The loop's *log* step: [`epoch`][flockzoo.training.logs.RunLog.epoch] after each epoch's
+    checkpoint, [`batch`][flockzoo.training.logs.RunLog.batch] after each collected batch,
+    [`close`][flockzoo.training.logs.RunLog.close] when the session ends (also on an error or
+    Ctrl-C). Nothing here draws random numbers, so logging never changes what a run trains.
+
+    Args:
+        run: the run folder.
+        config: the run's config (`tensorboard`, `progress`, the Q scale, the budget).
+        reward_cap: the env's per-step reward cap, drawn on `reward.png`.
+        start_epoch: the first epoch of this session (a resumed run's bar starts there).
+        batches_per_epoch: progress bar steps per epoch.
+        on_epoch: called with each epoch's row plus `best_epoch`.
+
+    Raises:
+        ImportError: `config.tensorboard` without the tensorboard package.
+    """
+
+    def __init__(
+        self,
+        run: Path,
+        config: TrainConfig,
+        reward_cap: float,
+        *,
+        start_epoch: int,
+        batches_per_epoch: int,
+        on_epoch: Callable[[dict[str, float]], None] | None = None,
+    ) -> None:
+        self.run, self.reward_cap, self.on_epoch = run, reward_cap, on_epoch
+        self.q_scale = QScale(config.gamma, config.reward_scale, config.reward_offset)
+        self.tensorboard = TensorBoardLog(run / "tensorboard") if config.tensorboard else None
+        self.bar = None
+        if config.progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=config.epochs * batches_per_epoch,
+                initial=start_epoch * batches_per_epoch,
+                desc="ddpg",
+                unit="batch",
+            )
+
+    def batch(self) -> None:
+        """One batch collected (and its updates made): advance the progress bar."""
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def epoch(self, rows: Sequence[dict[str, float]], best_epoch: float) -> None:
+        """The run's rows after an epoch (its row last): rewrite the CSV and the plots, show
+        the row on the bar and in TensorBoard, then call `on_epoch`.
+
+        Args:
+            rows: every epoch's row so far, the checkpoint's copy (the CSV mirrors it).
+            best_epoch: the run's best evaluated epoch so far (NaN before the first
+                evaluation), passed on to `on_epoch`.
+        """
+        row = rows[-1]
+        write_rows(self.run / "metrics.csv", rows)
+        plot_curves(rows, self.run, self.reward_cap, q_scale=self.q_scale)
+        if self.bar is not None:
+            self.bar.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}",
+                                 eval_success=f"{row['eval_success']:.2f}")  # fmt: skip
+        if self.tensorboard is not None:
+            self.tensorboard.log(row)
+        if self.on_epoch is not None:
+            self.on_epoch({**row, "best_epoch": best_epoch})
+
+    def close(self) -> None:
+        """Close the bar and the TensorBoard writer."""
+        if self.bar is not None:
+            self.bar.close()
+        if self.tensorboard is not None:
+            self.tensorboard.close()

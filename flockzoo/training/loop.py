@@ -1,19 +1,37 @@
-"""The DDPG training loop: collect -> extend buffer -> update -> log -> checkpoint.
+"""The DDPG training loop, in the shape of TorchRL's `sota-implementations/ddpg/ddpg.py`.
 
-Each epoch starts fresh episodes (``collector.reset()``), runs ``steps_per_epoch`` env steps
-in batches of ``update_every`` steps and follows each batch with ``updates_per_step`` gradient
-updates per step (default one, the paper's Algorithm 1), then evaluates the actor without
-noise on held-out episodes (every ``eval_every`` epochs, :mod:`flockzoo.training.selection`),
-writes a checkpoint, the best checkpoint when the evaluation beats every earlier one, a CSV
-row and the plots.
-Resuming loads the last checkpoint, rebuilds the replay buffer from the per-epoch chunks and
+[`train`][flockzoo.training.loop.train] prepares the run folder, builds the session (or
+restores it from the last checkpoint) and runs its epochs. Each epoch is a sequence of named
+steps of [`_Trainer`][flockzoo.training.loop._Trainer]:
+
+```
+for epoch:                                  # _Trainer.run_epoch
+    collector.reset()                       # fresh episodes
+    for batch of update_every env steps:
+        collect -> store -> update          # _Trainer.collect / store / update
+    evaluate                                # noise-free, held-out episodes, every eval_every
+    checkpoint                              # replay chunk, checkpoint, best.pt when best
+    log                                     # metrics.csv, plots, TensorBoard, bar, on_epoch
+```
+
+The update itself (critic, actor, target networks) is one function,
+[`Learner.update`][flockzoo.training.update.Learner.update]; the builders are in
+[`flockzoo.training.builders`][flockzoo.training.builders], the per-population pieces in
+[`flockzoo.training.populations`][flockzoo.training.populations], the log step in
+[`RunLog`][flockzoo.training.logs.RunLog]. Each batch is followed by `updates_per_step`
+gradient updates per env step (default one, the paper's Algorithm 1); a run over several
+populations (`agents_mix`, `scenario_mix`) collects from one population per epoch, in turn,
+while the updates take their samples from every population that has collected, in turn.
+
+Resuming loads the last checkpoint, rebuilds the replay buffers from the per-epoch chunks and
 restores every generator, so with one collector worker the resumed run equals the
-uninterrupted one; ``train(..., resume=RUN, epochs=N)`` extends a finished run to N epochs.
-The run folder is locked while a run writes it (:func:`~flockzoo.training.checkpoint.run_lock`);
-Ctrl-C raises :class:`TrainingInterrupted`, which names the run and its last saved epoch.
-(With several worker processes the workers' env generators are not saved: a resumed
-multi-worker run continues from the checkpoint but is not bit-identical; the same holds for
-Ray collectors, :mod:`flockzoo.training.distributed`.)
+uninterrupted one; `train(..., resume=RUN, epochs=N)` extends a finished run to N epochs.
+The run folder is locked while a run writes it
+([`run_lock`][flockzoo.training.checkpoint.run_lock]); Ctrl-C raises
+[`TrainingInterrupted`][flockzoo.training.loop.TrainingInterrupted], which names the run and
+its last saved epoch. (With several worker processes the workers' env generators are not
+saved: a resumed multi-worker run continues from the checkpoint but is not bit-identical; the
+same holds for Ray collectors, [`flockzoo.training.distributed`][flockzoo.training.distributed].)
 """
 
 from __future__ import annotations
@@ -23,10 +41,9 @@ import math
 import random
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -35,12 +52,10 @@ from flockzoo._extras import missing_train_extra
 
 try:
     from tensordict import TensorDictBase
-    from torchrl.data import ReplayBuffer
-    from torchrl.modules import AdditiveGaussianModule
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
-from flockzoo.envs.torchrl import GROUP, FlockingEnv
+from flockzoo.envs.torchrl import GROUP
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import (
     CheckpointError,
@@ -55,7 +70,8 @@ from flockzoo.training.checkpoint import (
     write_run_config,
 )
 from flockzoo.training.config import TrainConfig
-from flockzoo.training.logs import QScale, TensorBoardLog, plot_curves, write_rows
+from flockzoo.training.logs import RunLog
+from flockzoo.training.populations import Population, check_same_shapes, rng_state, set_rng_state
 from flockzoo.training.selection import (
     EVAL_COLUMNS,
     best_row,
@@ -65,6 +81,7 @@ from flockzoo.training.selection import (
     sync_best,
     write_best,
 )
+from flockzoo.training.update import Learner, UpdateStats
 
 
 @dataclass
@@ -88,6 +105,7 @@ class EpochStats:
     frames: int = 0
 
     def add_batch(self, batch: TensorDictBase) -> None:
+        """Add a collected batch's rewards, flocking metrics, contacts and episode ends."""
         nxt = batch.get("next")
         worlds_steps = nxt.get("done").numel()
         self.reward_sum += float(nxt.get((GROUP, "reward")).mean(-2).sum())
@@ -102,7 +120,16 @@ class EpochStats:
         self.episodes += int(nxt.get("done").sum())
         self.frames += worlds_steps
 
+    def add_update(self, update: UpdateStats) -> None:
+        """Add one update's Q estimate and losses."""
+        self.q_values.append(update.q_value)
+        self.critic_losses.append(update.critic_loss)
+        self.actor_losses.append(update.actor_loss)
+
     def row(self, epoch: int, updates: int, total_frames: int, wall: float) -> dict[str, float]:
+        """The epoch's training columns of `metrics.csv` (means over its steps and updates;
+        NaN where it made no update or ended no episode)."""
+
         def mean(values: list[float]) -> float:
             return float(np.mean(values)) if values else math.nan
 
@@ -127,62 +154,16 @@ class EpochStats:
 
 @dataclass
 class RunResult:
-    """What :func:`train` returns: the run folder and its per-epoch rows."""
+    """What [`train`][flockzoo.training.loop.train] returns: the run folder and its
+    per-epoch rows."""
 
     run: Path
     rows: list[dict[str, float]]
 
 
-@dataclass
-class Population:
-    """What a run keeps per population, a (scenario, size) pair: env, exploration noise,
-    collector and replay.
-
-    The actor, critic, loss and optimizers are shared by every population (the shared actor
-    and the per-robot and local critics do not depend on n, and no actor or critic depends
-    on the map); a run with one size and one scenario has one population.
-    """
-
-    agents: int
-    scenario: str
-    env: FlockingEnv
-    noise: AdditiveGaussianModule
-    collector: Any
-    buffer: ReplayBuffer
-    remote: bool
-    """Whether collection runs outside this process (then weights are pushed after updates
-    and the env generators are not part of the checkpoint)."""
-    _batches: Iterator[TensorDictBase] | None = None
-
-    @classmethod
-    def build(cls, config: TrainConfig, env: FlockingEnv, actor) -> Population:
-        """The per-population pieces for ``config`` (a one-population config,
-        ``for_population``)."""
-        noise = builders.make_exploration(config, env)
-        policy = builders.exploration_policy(actor, noise)
-        return cls(
-            agents=config.agents,
-            scenario=config.scenario,
-            env=env,
-            noise=noise,
-            collector=builders.make_collector(config, env, policy),
-            buffer=builders.make_buffer(config),
-            remote=builders.uses_remote_collectors(config),
-        )
-
-    def next_batch(self) -> TensorDictBase:
-        if self._batches is None:
-            self._batches = iter(self.collector)
-        return next(self._batches)
-
-    @property
-    def local_env(self) -> FlockingEnv | None:
-        return None if self.remote else self.env
-
-
 class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C (or SIGINT) during :func:`train`: the run folder holds every epoch up to
-    ``epoch`` (None: none yet) and continues with ``flockzoo train --resume RUN``."""
+    """Ctrl-C (or SIGINT) during [`train`][flockzoo.training.loop.train]: the run folder holds
+    every epoch up to `epoch` (None: none yet) and continues with `flockzoo train --resume RUN`."""
 
     def __init__(self, run: Path, epoch: int | None) -> None:
         self.run, self.epoch = run, epoch
@@ -194,59 +175,55 @@ class TrainingInterrupted(KeyboardInterrupt):
         return f"flockzoo train --resume {self.run}"
 
 
-def _rng_state(populations: list[Population]) -> dict:
-    """Every generator's state as tensors and plain Python values (weights-only loadable)."""
-    return {
-        "torch": torch.get_rng_state(),
-        "python": random.getstate(),
-        "envs": [p.local_env.core.rng_state() if p.local_env else None for p in populations],
-    }
+def train(
+    config: TrainConfig,
+    resume: str | Path | None = None,
+    *,
+    epochs: int | None = None,
+    progress: bool | None = None,
+    on_epoch: Callable[[dict[str, float]], None] | None = None,
+) -> RunResult:
+    """Train DDPG as configured (or continue the run in `resume`); returns the run's rows.
 
+    Args:
+        config: the run's config (ignored with `resume`: the run's own config.json is used).
+        resume: a run folder to continue from its last checkpoint.
+        epochs: overrides the epoch budget; with `resume` it extends the run (to `epochs`
+            epochs in all; its config.json is updated).
+        progress: overrides the progress bar.
+        on_epoch: called after each epoch's checkpoint (and best checkpoint) is written, with
+            the row plus `best_epoch` (the run's best evaluated epoch so far, NaN before the
+            first evaluation).
 
-def _set_rng_state(state: dict, populations: list[Population]) -> None:
-    torch.set_rng_state(state["torch"])
-    version, internal, gauss = state["python"]
-    random.setstate((version, tuple(internal), gauss))
-    for population, env_state in zip(populations, state["envs"], strict=False):
-        if population.local_env is not None and env_state is not None:
-            population.local_env.core.set_rng_state(env_state)
-
-
-def _check_same_shapes(config: TrainConfig, envs: list[FlockingEnv]) -> None:
-    """Every population's observations and state grid must fit the one actor and critic: the
-    size-free pieces take any n, and no map changes a shape (observations are local, the
-    state grid normalises positions by the scenario's bounds); checked, not assumed, for
-    scenario files."""
-    first = envs[0].core
-    for (scenario, n), env in zip(config.populations, envs, strict=True):
-        core = env.core
-        if core.obs_dim != first.obs_dim or core.state_shape[-1] != first.state_shape[-1]:
-            raise ValueError(
-                f"TrainConfig.scenario_mix: scenario {scenario!r} (n = {n}) gives observations "
-                f"of {core.obs_dim} values and {core.state_shape[-1]} state channels, the "
-                f"first population ({config.scenario!r}) {first.obs_dim} and "
-                f"{first.state_shape[-1]}: one actor and critic cannot serve both"
-            )
-
-
-def _init_actor_from(actor, source: str) -> None:
-    """Load the trained actor of ``source`` (run folder or checkpoint) into ``actor``."""
-    from flockzoo.training.policy import load_actor
-
-    _, trained = load_actor(source)
-    try:
-        actor.load_state_dict(trained.state_dict())
-    except RuntimeError as error:
-        raise CheckpointError(
-            f"the actor in {source} does not fit this run's actor (actor type and "
-            f"--actor-hidden must match): {error}"
-        ) from error
+    Raises:
+        CheckpointError: another process trains into the same folder, a checkpoint is broken,
+            or the config does not match the run.
+        TrainingInterrupted: Ctrl-C.
+    """
+    run = Path(resume if resume is not None else config.out)
+    if resume is not None:
+        load_run_config(run)  # a clear error, and no folder created, for a wrong path
+    run.mkdir(parents=True, exist_ok=True)
+    with run_lock(run):
+        config, payload = _prepare_run(config, run, resume is not None, epochs, progress)
+        if payload is not None and _finished(run, config, payload):
+            return RunResult(run, list(payload["state"]["rows"]))
+        trainer = _Trainer(config, run, fresh=payload is None)
+        if payload is not None:
+            trainer.restore(payload)  # checks every file it reads
+        if resume is not None:
+            _extend_budget(run, config)
+        return trainer.run(on_epoch)
 
 
 def _prepare_run(
     config: TrainConfig, run: Path, resume: bool, epochs: int | None, progress: bool | None
 ) -> tuple[TrainConfig, dict | None]:
-    """The run's config and (when resuming) its last checkpoint; the caller holds the lock."""
+    """The run's config and (when resuming) its last checkpoint; the caller holds the lock.
+
+    A new run writes its config.json here, so that a run stopped before its first epoch
+    ended can be resumed from it.
+    """
     overrides = {k: v for k, v in (("epochs", epochs), ("progress", progress)) if v is not None}
     if not resume:
         if latest_epoch(run) is not None:
@@ -269,51 +246,54 @@ def _prepare_run(
     return dataclasses.replace(saved, **overrides), payload
 
 
-def train(
-    config: TrainConfig,
-    resume: str | Path | None = None,
-    *,
-    epochs: int | None = None,
-    progress: bool | None = None,
-    on_epoch: Callable[[dict[str, float]], None] | None = None,
-) -> RunResult:
-    """Train DDPG as configured (or continue the run in ``resume``); returns the run's rows.
+def _finished(run: Path, config: TrainConfig, payload: dict) -> bool:
+    """Whether the resumed run has no epoch left (it warns, naming how to extend it)."""
+    if payload["epoch"] + 1 < config.epochs:
+        return False
+    warnings.warn(
+        f"{run} already finished its {config.epochs} epochs: nothing to resume; extend "
+        f"it with epochs=N (flockzoo train --resume {run} --epochs N), N > "
+        f"{config.epochs}",
+        stacklevel=3,  # train's caller
+    )
+    return True
 
-    ``epochs`` overrides the epoch budget; with ``resume`` it extends the run (to ``epochs``
-    epochs in all; its config.json is updated). ``progress`` overrides the progress bar.
-    ``on_epoch(row)`` is called after each epoch's checkpoint (and best checkpoint) is
-    written, with the row plus ``best_epoch`` (the run's best evaluated epoch so far, NaN
-    before the first evaluation). Another process
-    training into the same folder, a broken checkpoint or a config mismatch raise
-    :class:`CheckpointError`; Ctrl-C raises :class:`TrainingInterrupted`.
-    """
-    run = Path(resume if resume is not None else config.out)
-    if resume is not None:
-        load_run_config(run)  # a clear error, and no folder created, for a wrong path
-    run.mkdir(parents=True, exist_ok=True)
-    with run_lock(run):
-        config, payload = _prepare_run(config, run, resume is not None, epochs, progress)
-        if payload is not None and payload["epoch"] + 1 >= config.epochs:
-            warnings.warn(
-                f"{run} already finished its {config.epochs} epochs: nothing to resume; extend "
-                f"it with epochs=N (flockzoo train --resume {run} --epochs N), N > "
-                f"{config.epochs}",
-                stacklevel=2,
-            )
-            return RunResult(run, list(payload["state"]["rows"]))
-        trainer = _Trainer(config, run, payload, on_epoch)  # checks every file it reads
-        if resume is not None:
-            saved = load_run_config(run)
-            if saved.epochs != config.epochs:  # extended: the run's budget is the new one
-                write_run_config(run, dataclasses.replace(saved, epochs=config.epochs))
-        return trainer.run()
+
+def _extend_budget(run: Path, config: TrainConfig) -> None:
+    """Record a resumed run's new epoch budget in its config.json (after the checkpoint it
+    resumes from was read and found usable)."""
+    saved = load_run_config(run)
+    if saved.epochs != config.epochs:
+        write_run_config(run, dataclasses.replace(saved, epochs=config.epochs))
+
+
+def _init_actor_from(actor, source: str) -> None:
+    """Load the trained actor of `source` (run folder or checkpoint) into `actor`."""
+    from flockzoo.training.policy import load_actor
+
+    _, trained = load_actor(source)
+    try:
+        actor.load_state_dict(trained.state_dict())
+    except RuntimeError as error:
+        raise CheckpointError(
+            f"the actor in {source} does not fit this run's actor (actor type and "
+            f"--actor-hidden must match): {error}"
+        ) from error
 
 
 class _Trainer:
-    """One session of a run: the networks, populations and counters, built or restored."""
+    """One session of a run: the networks, populations and counters, and the loop's steps.
 
-    def __init__(self, config: TrainConfig, run: Path, payload: dict | None, on_epoch) -> None:
-        self.config, self.run_dir, self.on_epoch = config, run, on_epoch
+    Built fresh by `__init__` (seeding every generator from `config.seed`), then either run
+    as it is or first brought to the last checkpoint's state by
+    [`restore`][flockzoo.training.loop._Trainer.restore].
+    """
+
+    def __init__(self, config: TrainConfig, run: Path, *, fresh: bool = True) -> None:
+        """Seed, then build envs, actor, critic, learner and populations, in this order
+        (each may draw from the global generator, so the order is part of the run's
+        numbers). `fresh`: a new run, which takes `config.init_actor`'s weights."""
+        self.config, self.run_dir = config, run
         self.derived = config.derived
         torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)
@@ -322,42 +302,39 @@ class _Trainer:
         pieces = [config.for_population(n, scenario) for scenario, n in config.populations]
         envs = [builders.make_env(piece) for piece in pieces]
         self.env = envs[0]
-        _check_same_shapes(config, envs)
+        check_same_shapes(config, envs)
         self.actor = builders.make_actor(config, self.env.core.obs_dim)
-        if config.init_actor is not None and payload is None:
+        if config.init_actor is not None and fresh:
             _init_actor_from(self.actor, config.init_actor)
         critic = builders.make_critic_module(
             config, self.env.core.state_shape[-1], self.env.core.obs_dim
         )
-        # the loss copies the actor into its target network, so any initial weights go in first
-        self.loss, self.target_updater = builders.make_loss(config, self.actor, critic)
-        self.optim_actor = torch.optim.Adam(
-            self.loss.actor_network_params.values(True, True), lr=config.lr_actor
-        )
-        self.optim_critic = torch.optim.Adam(
-            self.loss.value_network_params.values(True, True), lr=config.lr_critic
-        )
+        self.learner = Learner.build(config, self.actor, critic)
         self.populations = [
             Population.build(piece, e, self.actor) for piece, e in zip(pieces, envs, strict=True)
         ]
         self.rows: list[dict[str, float]] = []
-        self.start_epoch, self.updates, self.total_frames, self.wall_before = 0, 0, 0, 0.0
-        if payload is not None:
-            self._restore(payload)
+        self.start_epoch, self.total_frames, self.wall_before = 0, 0, 0.0
+        self.started = time.perf_counter()
 
-    def _restore(self, payload: dict) -> None:
-        """Load the checkpoint's state and rebuild the replay buffers from the chunks."""
+    # -- restore ------------------------------------------------------------------------------
+
+    def restore(self, payload: dict) -> None:
+        """Bring the session to the checkpoint `payload`'s state: networks, optimizers, noise,
+        counters and rows, the replay buffers (rebuilt from the per-epoch chunks) and every
+        generator; remote collectors get the restored weights.
+
+        Raises:
+            CheckpointError: the checkpoint or a chunk does not fit this run.
+        """
         path = epoch_file(self.run_dir / "checkpoints", payload["epoch"])
         state = payload["state"]
         try:
-            self.loss.load_state_dict(state["loss"])
-            self.optim_actor.load_state_dict(state["optim_actor"])
-            self.optim_critic.load_state_dict(state["optim_critic"])
+            self.learner.load_state_dict(state)
             for population, noise_state in zip(self.populations, state["noise"], strict=True):
                 population.noise.load_state_dict(noise_state)
             rows = list(state["rows"])  # the checkpoint's, not the CSV's: it may lag by a row
-            updates, frames, wall = state["updates"], state["frames"], state["wall_time"]
-            rng = state["rng"]
+            frames, wall, rng = state["frames"], state["wall_time"], state["rng"]
         except (KeyError, TypeError, ValueError, RuntimeError) as error:
             raise CheckpointError(
                 f"checkpoint {path} does not hold a usable training state for this run: "
@@ -373,147 +350,148 @@ class _Trainer:
         self.rows = rows
         sync_best(self.run_dir, self.config, rows)  # the best file of the rows resumed from
         self.start_epoch = payload["epoch"] + 1
-        self.updates, self.total_frames, self.wall_before = updates, frames, wall
+        self.total_frames, self.wall_before = frames, wall
         try:
-            _set_rng_state(rng, self.populations)
+            set_rng_state(rng, self.populations)
         except (KeyError, TypeError, ValueError, RuntimeError) as error:
             raise CheckpointError(
                 f"checkpoint {path} holds unusable generator states: {error}"
             ) from error
-        for population in self.populations:
-            if population.remote:
-                population.collector.update_policy_weights_()
+        self.sync_weights()
 
-    def run(self) -> RunResult:
-        config = self.config
-        tensorboard = TensorBoardLog(self.run_dir / "tensorboard") if config.tensorboard else None
-        bar = None
-        if config.progress:
-            from tqdm import tqdm
+    # -- the epochs ---------------------------------------------------------------------------
 
-            per_epoch = self.derived.batches_per_epoch
-            bar = tqdm(
-                total=config.epochs * per_epoch,
-                initial=self.start_epoch * per_epoch,
-                desc="ddpg",
-                unit="batch",
-            )
-        started = time.perf_counter()
+    def run(self, on_epoch: Callable[[dict[str, float]], None] | None = None) -> RunResult:
+        """The remaining epochs, then the collectors shut down (also on an error or Ctrl-C).
+
+        Raises:
+            TrainingInterrupted: Ctrl-C; every finished epoch is saved.
+        """
+        log = RunLog(
+            self.run_dir,
+            self.config,
+            self.env.config.reward_max,
+            start_epoch=self.start_epoch,
+            batches_per_epoch=self.derived.batches_per_epoch,
+            on_epoch=on_epoch,
+        )
+        self.started = time.perf_counter()
         interrupted = False
         try:
-            for epoch in range(self.start_epoch, config.epochs):
-                population = self.populations[epoch % len(self.populations)]
-                stats, chunks = self._collect_and_update(population, bar)
-                scores = (
-                    evaluate_actor(config, self.actor) if due(config, epoch) else no_evaluation()
-                )
-                wall = self.wall_before + time.perf_counter() - started
-                row = {**stats.row(epoch, self.updates, self.total_frames, wall), **scores}
-                self.rows.append(row)
-                if bar is not None:
-                    bar.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}",
-                                    eval_success=f"{row['eval_success']:.2f}")  # fmt: skip
-                self._save(epoch, chunks, wall)
-                if tensorboard is not None:
-                    tensorboard.log(row)
-                if self.on_epoch is not None:
-                    best = best_row(self.rows)
-                    self.on_epoch({**row, "best_epoch": best["epoch"] if best else math.nan})
+            for epoch in range(self.start_epoch, self.config.epochs):
+                self.run_epoch(epoch, log)
         except KeyboardInterrupt:
             interrupted = True
             raise TrainingInterrupted(self.run_dir, latest_epoch(self.run_dir)) from None
         finally:
-            if bar is not None:
-                bar.close()
-            if tensorboard is not None:
-                tensorboard.close()
-            for population in self.populations:
-                try:
-                    population.collector.shutdown()
-                except Exception:  # a second error would hide the first
-                    if not interrupted:
-                        raise
+            log.close()
+            self.shutdown(quiet=interrupted)
         return RunResult(self.run_dir, self.rows)
 
-    def _collect_and_update(self, population: Population, bar) -> tuple[EpochStats, list]:
-        """One epoch: fresh episodes, batches of ``update_every`` steps, each followed by its
-        gradient updates."""
-        config, derived = self.config, self.derived
-        buffer = population.buffer
+    def run_epoch(self, epoch: int, log: RunLog) -> None:
+        """One epoch: fresh episodes, its batches (collect -> store -> update), then evaluate
+        -> checkpoint -> log. The populations take the epochs in turn."""
+        population = self.populations[epoch % len(self.populations)]
         population.collector.reset()
         stats = EpochStats(agents=population.agents)
         chunks = []
-        for _ in range(derived.batches_per_epoch):
-            batch = population.next_batch()
-            for each in self.populations:  # one noise schedule over the run's frames
-                each.noise.step(batch.numel())
+        for _ in range(self.derived.batches_per_epoch):
+            batch = self.collect(population)
             stats.add_batch(batch)
-            transitions = builders.team_transitions(
-                batch,
-                config.reward_scale,
-                config.reward_offset,
-                config.critic,
-                goal_value=derived.goal_value,
-            )
-            buffer.extend(transitions)
-            chunks.append(transitions.cpu())
-            self.total_frames += transitions.numel()
-            if len(buffer) >= config.warmup_steps * derived.worlds:
-                # every size that has collected takes its turn, update by update, so the
-                # actor never follows one population for a whole epoch
-                ready = [p.buffer for p in self.populations if len(p.buffer) > 0]
-                for _ in range(derived.updates_per_batch):
-                    self._update(ready[self.updates % len(ready)].sample(), stats)
-                for each in self.populations:
-                    if each.remote:
-                        each.collector.update_policy_weights_()
-            if bar is not None:
-                bar.update(1)
-        return stats, chunks
+            chunks.append(self.store(population, batch))
+            if len(population.buffer) >= self.config.warmup_steps * self.derived.worlds:
+                self.update(stats)
+            log.batch()
+        scores = self.evaluate(epoch)
+        wall = self.wall_before + time.perf_counter() - self.started
+        self.rows.append({**stats.row(epoch, self.learner.updates, self.total_frames, wall),
+                          **scores})  # fmt: skip
+        self.checkpoint(epoch, chunks, wall)
+        best = best_row(self.rows)
+        log.epoch(self.rows, best_epoch=best["epoch"] if best else math.nan)
 
-    def _update(self, sample: TensorDictBase, stats: EpochStats) -> None:
-        """One DDPG update: critic always, actor after ``actor_warmup_updates``, targets."""
-        out = self.loss(sample)
-        train_actor = self.updates >= self.config.actor_warmup_updates
-        self.optim_actor.zero_grad()
-        self.optim_critic.zero_grad()
-        total = out["loss_value"]
-        if train_actor:
-            total = total + out["loss_actor"]
-        total.backward()
-        self.optim_critic.step()
-        if train_actor:
-            self.optim_actor.step()
-        self.target_updater.step()
-        self.updates += 1
-        stats.q_values.append(float(out["pred_value"].detach().mean()))
-        stats.critic_losses.append(float(out["loss_value"].detach()))
-        stats.actor_losses.append(float(out["loss_actor"].detach()))
+    # -- the steps ----------------------------------------------------------------------------
 
-    def _save(self, epoch: int, chunks: list, wall: float) -> None:
-        """The epoch's replay chunk, then its checkpoint, then the CSV and the plots."""
+    def collect(self, population: Population) -> TensorDictBase:
+        """The population's next batch of `update_every` env steps; every population's noise
+        anneals by its frames (one noise schedule over the run's frames, whichever population
+        collected them)."""
+        batch = population.next_batch()
+        for each in self.populations:
+            each.noise.step(batch.numel())
+        return batch
+
+    def store(self, population: Population, batch: TensorDictBase) -> TensorDictBase:
+        """Add the batch's team transitions (scaled rewards, the goal's value) to the
+        population's replay buffer; returns them on the CPU for the epoch's replay chunk."""
+        config = self.config
+        transitions = builders.team_transitions(
+            batch,
+            config.reward_scale,
+            config.reward_offset,
+            config.critic,
+            goal_value=self.derived.goal_value,
+        )
+        population.buffer.extend(transitions)
+        self.total_frames += transitions.numel()
+        return transitions.cpu()
+
+    def update(self, stats: EpochStats) -> None:
+        """`updates_per_batch` DDPG updates, then the new weights to remote collectors.
+
+        Every population that has collected takes its turn, update by update (by the run's
+        update count), so the actor never follows one population for a whole epoch.
+        """
+        ready = [p.buffer for p in self.populations if len(p.buffer) > 0]
+        for _ in range(self.derived.updates_per_batch):
+            sample = ready[self.learner.updates % len(ready)].sample()
+            stats.add_update(self.learner.update(sample))
+        self.sync_weights()
+
+    def sync_weights(self) -> None:
+        """Push the actor's weights to the collectors that run outside this process (local
+        collectors share the actor itself)."""
+        for population in self.populations:
+            if population.remote:
+                population.collector.update_policy_weights_()
+
+    def evaluate(self, epoch: int) -> dict[str, float]:
+        """The actor without noise on held-out episodes when `epoch` is due (`eval_every`,
+        and always the last epoch), else NaN scores; keeps the training generators as they
+        were ([`evaluate_actor`][flockzoo.training.selection.evaluate_actor])."""
+        if not due(self.config, epoch):
+            return no_evaluation()
+        return evaluate_actor(self.config, self.actor)
+
+    def checkpoint(self, epoch: int, chunks: list[TensorDictBase], wall: float) -> None:
+        """Save the epoch: its replay chunk first, then the checkpoint that refers to it,
+        then `best.pt` when this epoch's evaluation beats every earlier one.
+
+        The chunk goes first so that a checkpoint never exists without the replay it
+        resumes from.
+        """
         chunk = torch.cat(chunks) if len(chunks) > 1 else chunks[0]
         save_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch, chunk)
         state = {
             "actor": self.actor.state_dict(),
-            "loss": self.loss.state_dict(),
-            "optim_actor": self.optim_actor.state_dict(),
-            "optim_critic": self.optim_critic.state_dict(),
+            **self.learner.state_dict(),  # loss, optim_actor, optim_critic
             "noise": [p.noise.state_dict() for p in self.populations],
-            "updates": self.updates,
+            "updates": self.learner.updates,
             "frames": self.total_frames,
             "wall_time": wall,
-            "rng": _rng_state(self.populations),
+            "rng": rng_state(self.populations),
             "rows": self.rows,
         }
         save_checkpoint(self.run_dir, epoch, self.config, state)
-        if best_row(self.rows) is self.rows[-1]:  # this epoch's evaluation beats every earlier
+        if best_row(self.rows) is self.rows[-1]:
             write_best(self.run_dir, self.config, self.rows[-1], state["actor"])
-        write_rows(self.run_dir / "metrics.csv", self.rows)
-        config = self.config
-        plot_curves(
-            self.rows,
-            self.run_dir,
-            self.env.config.reward_max,
-            q_scale=QScale(config.gamma, config.reward_scale, config.reward_offset),
-        )
+
+    def shutdown(self, quiet: bool) -> None:
+        """Stop every collector (worker processes, Ray actors). `quiet`: after Ctrl-C, a
+        failing shutdown is ignored, so that it cannot hide the interrupt."""
+        for population in self.populations:
+            try:
+                population.collector.shutdown()
+            except Exception:
+                if not quiet:
+                    raise

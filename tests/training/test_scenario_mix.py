@@ -12,6 +12,7 @@ from flockzoo.evaluation import episodes
 from flockzoo.training import TrainConfig, train
 from flockzoo.training import loop as training_loop
 from flockzoo.training.checkpoint import load_run_config
+from flockzoo.training.populations import Population
 from tests.training.interrupt import comparable, train_until_killed
 from tests.training.tiny import tiny
 
@@ -22,7 +23,7 @@ LOCAL = dict(critic="local", env_options={"per_agent_reward": True})
 def watched(monkeypatch):
     """What a run collects from and evaluates on, and its trainer (for its buffers)."""
     seen = {"batches": [], "evaluated": [], "trainers": []}
-    next_batch, evaluate = training_loop.Population.next_batch, episodes.evaluate
+    next_batch, evaluate = Population.next_batch, episodes.evaluate
     init = training_loop._Trainer.__init__
 
     def batch(self):
@@ -38,7 +39,7 @@ def watched(monkeypatch):
         init(self, *args, **kwargs)
         seen["trainers"].append(self)
 
-    monkeypatch.setattr(training_loop.Population, "next_batch", batch)
+    monkeypatch.setattr(Population, "next_batch", batch)
     monkeypatch.setattr(episodes, "evaluate", spy)
     monkeypatch.setattr(training_loop._Trainer, "__init__", keep)
     return seen
