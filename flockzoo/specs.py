@@ -298,39 +298,13 @@ class TuneSpec:
 
 
 @dataclass(frozen=True)
-class EvalSpec:
-    """Metrics of a checkpoint or a scripted policy over parallel episodes."""
+class EpisodeSpec:
+    """What [`EvalSpec`][flockzoo.specs.EvalSpec] and [`RenderSpec`][flockzoo.specs.RenderSpec]
+    share: the policy (a trained checkpoint or a scripted policy) and the episodes it acts in.
 
-    checkpoint: str | None = None
-    """Run folder or checkpoint file of a trained actor, or pretrained:NAME (a shipped
-    policy, flockzoo.pretrained.names()), instead of policy."""
-    policy: ScriptedName | None = None
-    """Scripted policy (default path): path follows the path tangent, zero is wild motion,
-    boids, vicsek, random (seeded by seed), align faces the path tangent and stops."""
-    agents: int | None = None
-    """Robots (default: the checkpoint's, else 9)."""
-    scenario: str | None = None
-    """Scenario name or GeoJSON file (default: the checkpoint's, else open)."""
-    max_cycles: int = 1000
-    """Episode length limit, in steps."""
-    seed: int = 2_000_000_000
-    """Seed of the spawn layouts (and of the random policy). The default is far from every
-    training seed (seed + 1000 k) and from the in-training evaluation's eval_seed (10 to the
-    9), so a trained policy is scored on episodes it never saw."""
-    episodes: int = 8
-    """Episodes (parallel worlds)."""
-    out: str | None = None
-    """CSV file for the per-episode records (default: none)."""
-
-    def __post_init__(self) -> None:
-        _check_source(self)
-        _positive(self, "max_cycles", "episodes")
-
-
-@dataclass(frozen=True)
-class RenderSpec:
-    """One episode of a checkpoint or a scripted policy as a GIF (or MP4), with a per-step
-    metrics CSV beside it."""
+    The base of the two specs, not a command of its own; each may give `seed` its own default.
+    Fields appear on the command line in this order, before the command's own.
+    """
 
     checkpoint: str | None = None
     """Run folder or checkpoint file of a trained actor, or pretrained:NAME (a shipped
@@ -346,6 +320,52 @@ class RenderSpec:
     """Episode length limit, in steps."""
     seed: int = 0
     """Seed of the spawn layout (and of the random policy)."""
+
+    def __post_init__(self) -> None:
+        """Check the policy source (a checkpoint or a known scripted policy, not both), and
+        that `agents` and `max_cycles` are positive.
+
+        Raises:
+            ValueError: naming the spec's class and the field.
+        """
+        if self.checkpoint is not None and self.policy is not None:
+            raise ValueError(
+                f"{type(self).__name__}: give a checkpoint or a policy, not both "
+                f"(checkpoint={self.checkpoint!r}, policy={self.policy!r})"
+            )
+        if self.policy is not None and self.policy not in SCRIPTED:
+            raise ValueError(
+                f"{type(self).__name__}.policy must be one of {list(SCRIPTED)}, "
+                f"got {self.policy!r}"
+            )
+        if self.agents is not None:
+            _positive(self, "agents")
+        _positive(self, "max_cycles")
+
+
+@dataclass(frozen=True)
+class EvalSpec(EpisodeSpec):
+    """Metrics of a checkpoint or a scripted policy over parallel episodes."""
+
+    seed: int = 2_000_000_000
+    """Seed of the spawn layouts (and of the random policy). The default is far from every
+    training seed (seed + 1000 k) and from the in-training evaluation's eval_seed (10 to the
+    9), so a trained policy is scored on episodes it never saw."""
+    episodes: int = 8
+    """Episodes (parallel worlds)."""
+    out: str | None = None
+    """CSV file for the per-episode records (default: none)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _positive(self, "episodes")
+
+
+@dataclass(frozen=True)
+class RenderSpec(EpisodeSpec):
+    """One episode of a checkpoint or a scripted policy as a GIF (or MP4), with a per-step
+    metrics CSV beside it."""
+
     out: str = "runs/render/episode.gif"
     """Video file: .gif, or .mp4 (needs the render extra); the metrics CSV goes beside it."""
     frame_every: int = 4
@@ -356,22 +376,8 @@ class RenderSpec:
     """Show a progress bar."""
 
     def __post_init__(self) -> None:
-        _check_source(self)
-        _positive(self, "max_cycles", "frame_every", "fps")
-
-
-def _check_source(spec: EvalSpec | RenderSpec) -> None:
-    if spec.checkpoint is not None and spec.policy is not None:
-        raise ValueError(
-            f"{type(spec).__name__}: give a checkpoint or a policy, not both "
-            f"(checkpoint={spec.checkpoint!r}, policy={spec.policy!r})"
-        )
-    if spec.policy is not None and spec.policy not in SCRIPTED:
-        raise ValueError(
-            f"{type(spec).__name__}.policy must be one of {list(SCRIPTED)}, got {spec.policy!r}"
-        )
-    if spec.agents is not None:
-        _positive(spec, "agents")
+        super().__post_init__()
+        _positive(self, "frame_every", "fps")
 
 
 def _freeze(spec: object) -> None:

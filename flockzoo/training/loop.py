@@ -2,7 +2,7 @@
 
 [`train`][flockzoo.training.loop.train] prepares the run folder, builds the session (or
 restores it from the last checkpoint) and runs its epochs. Each epoch is a sequence of named
-steps of [`_Trainer`][flockzoo.training.loop._Trainer]:
+steps, each a short method of the session (`_Trainer`):
 
 ```
 for epoch:                                  # _Trainer.run_epoch
@@ -16,7 +16,7 @@ for epoch:                                  # _Trainer.run_epoch
 
 The update itself (critic, actor, target networks) is one function,
 [`Learner.update`][flockzoo.training.update.Learner.update]; the builders are in
-[`flockzoo.training.builders`][flockzoo.training.builders], the per-population pieces in
+`flockzoo.training.builders`, the per-population pieces in
 [`flockzoo.training.populations`][flockzoo.training.populations], the log step in
 [`RunLog`][flockzoo.training.logs.RunLog]. Each batch is followed by `updates_per_step`
 gradient updates per env step (default one, the paper's Algorithm 1); a run over several
@@ -285,8 +285,7 @@ class _Trainer:
     """One session of a run: the networks, populations and counters, and the loop's steps.
 
     Built fresh by `__init__` (seeding every generator from `config.seed`), then either run
-    as it is or first brought to the last checkpoint's state by
-    [`restore`][flockzoo.training.loop._Trainer.restore].
+    as it is or first brought to the last checkpoint's state by `restore`.
     """
 
     def __init__(self, config: TrainConfig, run: Path, *, fresh: bool = True) -> None:
