@@ -8,7 +8,7 @@ import json
 import pytest
 
 from flockzoo import cli
-from flockzoo.specs import SweepSpec, TuneSpec, load_spec, parse_case
+from flockzoo.specs import EvalSpec, RenderSpec, SweepSpec, TuneSpec, load_spec, parse_case
 from flockzoo.training.config import TrainConfig
 
 COMMANDS = ["train", "evaluate", "render", "sweep", "tune", "upgrade-run"]
@@ -32,6 +32,33 @@ def test_train_help_lists_every_config_field(capsys):
     out = capsys.readouterr().out
     for name in ("--agents-mix", "--env-option", "--lr-actor", "--resume", "--config"):
         assert name in out, name
+
+
+@pytest.mark.parametrize(
+    ("command", "spec", "seed_help"),
+    [("evaluate", EvalSpec, "scored on episodes it never saw"),
+     ("render", RenderSpec, "Seed of the spawn layout (and of the random policy).")],
+)  # fmt: skip
+def test_evaluate_and_render_help_show_the_shared_fields_with_their_docs(command, spec, seed_help,
+                                                                          capsys):  # fmt: skip
+    """The policy and episode fields come from one base spec; each command still lists them
+    as one-paragraph help, with its own seed default."""
+    with pytest.raises(SystemExit):
+        cli.main([command, "--help"])
+    out = " ".join(capsys.readouterr().out.replace("│", " ").split())
+    for name in ("--checkpoint", "--policy", "--agents", "--scenario", "--max-cycles", "--seed"):
+        assert name in out, name
+    assert "or pretrained:NAME (a shipped policy, flockzoo.pretrained.names())" in out
+    assert seed_help in out and f"(default: {spec().seed})" in out
+    assert cli.field_docs(spec)["checkpoint"].startswith("Run folder or checkpoint file")
+
+
+def test_evaluate_and_render_refuse_a_checkpoint_and_a_policy_together():
+    for spec in (EvalSpec, RenderSpec):
+        with pytest.raises(ValueError, match=f"{spec.__name__}: give a checkpoint or a policy"):
+            spec(checkpoint="runs/x", policy="boids")
+        with pytest.raises(ValueError, match=f"{spec.__name__}.max_cycles must be an int >= 1"):
+            spec(max_cycles=0)
 
 
 def test_rollout_is_gone(capsys):
