@@ -211,6 +211,39 @@ def test_tensorboard_logs_when_asked(tmp_path):
     assert any((run / "tensorboard").iterdir())
 
 
+def test_tensorboard_gets_every_epoch_and_is_closed_also_on_ctrl_c(tmp_path, monkeypatch):
+    """The log step's TensorBoard writer, without the tensorboard package: a stand-in
+    SummaryWriter records what the run writes."""
+    import sys
+    import types
+
+    writers = []
+
+    class Writer:
+        def __init__(self, folder):
+            self.folder, self.scalars, self.closed = folder, [], False
+            writers.append(self)
+
+        def add_scalar(self, tag, value, step):
+            self.scalars.append((tag, step))
+
+        def flush(self):
+            pass
+
+        def close(self):
+            self.closed = True
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard",
+                        types.SimpleNamespace(SummaryWriter=Writer))  # fmt: skip
+    train(tiny(tmp_path, "tb", tensorboard=True, eval_every=0))
+    (writer,) = writers
+    assert writer.closed and writer.folder == str(tmp_path / "tb" / "tensorboard")
+    assert {step for tag, step in writer.scalars if tag == "train/reward"} == {0, 1}
+
+    train_until_killed(tiny(tmp_path, "tb_stopped", tensorboard=True, eval_every=0), 0, monkeypatch)
+    assert writers[-1].closed and {s for _, s in writers[-1].scalars} == set()
+
+
 def test_exported_policy_matches_the_trained_actor(tmp_path, finished_run):
     from flockzoo.export import export_actor, load_exported
 
