@@ -19,10 +19,11 @@ evidence that it flocks to the goal.
 from __future__ import annotations
 
 import argparse
-import csv
 import glob
 import math
 from pathlib import Path
+
+from flockzoo.training.logs import read_rows
 
 PANELS = (
     ("reward", "training reward / step"),
@@ -30,13 +31,6 @@ PANELS = (
     ("eval_time_to_goal", "evaluation time to goal [s]"),
     ("eval_contacts", "evaluation contacts / robot-min"),
 )
-
-
-def read_rows(run: Path) -> list[dict[str, float]]:
-    """metrics.csv as floats (empty cells, runs from before evaluation: NaN)."""
-    with open(run / "metrics.csv", newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    return [{key: float(v) if v else math.nan for key, v in row.items()} for row in rows]
 
 
 def groups(specs: list[str]) -> list[tuple[str, list[list[dict[str, float]]]]]:
@@ -49,7 +43,7 @@ def groups(specs: list[str]) -> list[tuple[str, list[list[dict[str, float]]]]]:
         runs = sorted(Path(p) for p in glob.glob(pattern) if (Path(p) / "metrics.csv").is_file())
         if not runs:
             raise SystemExit(f"{pattern!r} matches no run folder with a metrics.csv")
-        out.append((label, [read_rows(run) for run in runs]))
+        out.append((label, [read_rows(run / "metrics.csv") for run in runs]))
     return out
 
 

@@ -82,6 +82,7 @@ class QScale:
 
 
 def read_rows(path: Path) -> list[dict[str, float]]:
+    """A run's metrics.csv as rows of floats (what `write_rows` wrote; no file: no rows)."""
     if not path.is_file():
         return []
     with open(path, newline="") as handle:
