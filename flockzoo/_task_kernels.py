@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numba as nb
 import numpy as np
 
+from flockzoo.metrics import _hull_areas, _min_distances
 from flockzoo.sim.path import _project_kernel
 
 if TYPE_CHECKING:
@@ -242,3 +243,69 @@ def task_step(
         info[b, TRAVELLED] = moved / n
         info[b, GOAL_REACHED] = 1.0 if goal_reached[b] else 0.0
         info[b, TIME] = steps[b] * dt
+
+
+@nb.njit(cache=True, nogil=True)
+def task_step_metrics(
+    pos,
+    prev_pos,
+    theta,
+    v,
+    omega,
+    ranges,
+    action,
+    robot_contact,
+    wall_contact,
+    steps,
+    travelled,
+    goal_reached,
+    centroid_arc,
+    path_seg,
+    path_tangent,
+    path_seg_len,
+    path_start_len,
+    prm_values,
+    obs,
+    reward,
+    info,
+    terminated,
+    truncated,
+):
+    """[`task_step`][flockzoo._task_kernels.task_step] plus the group-area and minimum-distance
+    columns of `info` (the float64 kernels of `flockzoo.metrics`), in one compiled call.
+
+    `prm_values` is `tuple(params)` of a [`TaskParams`][flockzoo._task_kernels.TaskParams]:
+    the named tuple is rebuilt here from its own field order (numba types a plain tuple
+    several times faster than a 20-field named tuple on every call).
+    """
+    task_step(
+        pos,
+        prev_pos,
+        theta,
+        v,
+        omega,
+        ranges,
+        action,
+        robot_contact,
+        wall_contact,
+        steps,
+        travelled,
+        goal_reached,
+        centroid_arc,
+        path_seg,
+        path_tangent,
+        path_seg_len,
+        path_start_len,
+        TaskParams(*prm_values),
+        obs,
+        reward,
+        info,
+        terminated,
+        truncated,
+    )
+    points = pos.astype(np.float64)
+    areas = _hull_areas(points)
+    closest = _min_distances(points)
+    for b in range(pos.shape[0]):
+        info[b, GROUP_AREA] = areas[b]
+        info[b, MIN_DISTANCE] = closest[b]

@@ -137,6 +137,7 @@ class BatchedFlock:
         self._kernel_params = _task_kernels.TaskParams.from_config(
             self.config, self.path.goal.double().cpu().tolist(), self._goal_radius, self.path.length
         )
+        self._kernel_values = tuple(self._kernel_params)  # what task_step_metrics takes
         self._default_seed = check_seed(seed)
         self._np_rng: np.random.Generator | None = None
         self._generator = torch.Generator(device=self.device)
@@ -379,16 +380,23 @@ class BatchedFlock:
                 np.empty(b, dtype=np.bool_),
                 np.empty(b, dtype=np.bool_),
             )
-            buffers = self._fast_buffers = (clamped, clamped.numpy(), u, outputs)
-        clamped, clamped_np, u, outputs = buffers
+            lidar = np.empty((b, n, self.config.lidar_beams), dtype=dtype)
+            buffers = self._fast_buffers = (clamped, clamped.numpy(), u, u.numpy(), lidar, outputs)
+        clamped, clamped_np, u, u_np, lidar, outputs = buffers
         np.minimum(np.maximum(action, -1.0, out=clamped_np), 1.0, out=clamped_np)  # clamp
         torch.rand(u.shape, generator=self._generator, dtype=u.dtype, out=u)
         world = self.world
-        prev = world.pos
-        world.step(self._body_frame(clamped), u)
+        config = self.config
+        prev = world.arrays()[0]
+        if config.action_frame == "body":
+            world.step_arrays(clamped_np, u_np)
+        else:
+            world.step_arrays(self._body_frame(clamped).numpy(), u_np)
         steps = self._compiled_views[0]  # self.steps, through its numpy view
         steps += 1
-        lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
+        world.lidar_array(lidar)  # the buffer: only the task kernel reads it
+        if config.lidar_noise_std > 0 or config.lidar_dropout > 0:
+            lidar = task.sensor_noise(torch.from_numpy(lidar), config, self._generator).numpy()
         obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         self._task_compiled(prev, lidar, clamped_np, obs, *outputs)
         self._obs = torch.from_numpy(obs)
@@ -405,7 +413,9 @@ class BatchedFlock:
         table = np.empty((b, len(INFO_KEYS)), dtype=dtype)
         terminated = np.empty(b, dtype=np.bool_)
         truncated = np.empty(b, dtype=np.bool_)
-        self._task_compiled(prev, lidar, action.numpy(), obs, rew, table, terminated, truncated)
+        self._task_compiled(
+            prev.numpy(), lidar.numpy(), action.numpy(), obs, rew, table, terminated, truncated
+        )
         self._obs = torch.from_numpy(obs)
         return FlockStep(
             self._obs,
@@ -417,8 +427,8 @@ class BatchedFlock:
 
     def _task_compiled(
         self,
-        prev: torch.Tensor,
-        lidar: torch.Tensor,
+        prev: np.ndarray,
+        lidar: np.ndarray,
         action: np.ndarray,
         obs: np.ndarray,
         rew: np.ndarray,
@@ -426,17 +436,18 @@ class BatchedFlock:
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> None:
-        """The compiled task step, written into the given output arrays."""
+        """The compiled task step and metrics, written into the given output arrays: prev
+        (B, n, 2) positions before the step, lidar (B, n, beams) ranges after any noise."""
         world = self.world
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
         steps, travelled, goal_reached, centroid_arc, path_arrays = self._compiled_views
-        _task_kernels.task_step(
+        _task_kernels.task_step_metrics(
             pos,
-            prev.numpy(),
+            prev,
             theta,
             v,
             omega,
-            lidar.numpy(),
+            lidar,
             action,
             robot_contact,
             wall_contact,
@@ -445,16 +456,13 @@ class BatchedFlock:
             goal_reached,
             centroid_arc,
             *path_arrays,
-            self._kernel_params,
+            self._kernel_values,
             obs,
             rew,
             table,
             terminated,
             truncated,
         )
-        pos64 = pos.astype(np.float64)
-        table[:, _task_kernels.GROUP_AREA] = metrics._hull_areas(pos64)
-        table[:, _task_kernels.MIN_DISTANCE] = metrics._min_distances(pos64)
 
     def state(self) -> torch.Tensor:
         """(B, k, k, C) global state grid for centralized critics."""

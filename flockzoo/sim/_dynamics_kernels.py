@@ -267,6 +267,28 @@ def step_numba(
     params: DynamicsParams,
 ) -> StepResult:
     """Compiled step; numpy arrays in (one float dtype throughout), new numpy arrays out."""
+    dtype = pos.dtype
+    return step_numba_prepared(
+        np.ascontiguousarray(pos),
+        np.ascontiguousarray(theta),
+        np.ascontiguousarray(action, dtype=dtype),
+        np.ascontiguousarray(u, dtype=dtype),
+        np.ascontiguousarray(segments, dtype=dtype),
+        tuple(float(x) for x in params),
+    )
+
+
+def step_numba_prepared(
+    pos: np.ndarray,
+    theta: np.ndarray,
+    action: np.ndarray,
+    u: np.ndarray,
+    segments: np.ndarray,
+    prm: tuple[float, ...],
+) -> StepResult:
+    """[`step_numba`][flockzoo.sim._dynamics_kernels.step_numba] for callers whose arrays are
+    C-contiguous and of pos's dtype already, with `prm` = `tuple(float(x) for x in params)`
+    made once (the simulator's per-step path: no conversions, no tuple built per call)."""
     n_worlds, n = theta.shape
     dtype = pos.dtype
     out_pos = np.empty_like(pos)
@@ -275,15 +297,14 @@ def step_numba(
     out_w = np.empty((n_worlds, n), dtype=dtype)
     robot_contact = np.empty((n_worlds, n), dtype=np.bool_)
     wall_contact = np.empty((n_worlds, n), dtype=np.bool_)
-    prm = tuple(float(x) for x in params)
     parallel = n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS and parallel_allowed()
     kernel = _step_parallel if parallel else _step_serial
     kernel(
-        np.ascontiguousarray(pos),
-        np.ascontiguousarray(theta),
-        np.ascontiguousarray(action, dtype=dtype),
-        np.ascontiguousarray(u, dtype=dtype),
-        np.ascontiguousarray(segments, dtype=dtype),
+        pos,
+        theta,
+        action,
+        u,
+        segments,
         prm,
         out_pos,
         out_theta,

@@ -30,6 +30,9 @@ from flockzoo.sim.lidar import LidarSpec, _lidar_numba, cast_lidar
 
 BACKENDS = ("auto", "numba", "torch", "reference")
 
+_STATE = ("pos", "theta", "v", "omega", "robot_contact", "wall_contact")
+"""The state tensors, in the order of [`World.arrays`][flockzoo.sim.world.World.arrays]."""
+
 
 def resolve_backend(backend: str, device: torch.device) -> str:
     """Map ``"auto"`` to the fastest backend for ``device``; reject unknown names."""
@@ -66,6 +69,7 @@ class World:
         self.backend = resolve_backend(backend, self.device)
         self.config = config
         self.params = DynamicsParams.from_config(config)
+        self._params_values = tuple(float(x) for x in self.params)  # what the kernel takes
         self.lidar_spec = LidarSpec.from_config(config)
         self.num_worlds = num_worlds
         self.n_agents = n_agents
@@ -84,7 +88,19 @@ class World:
     # copies and pickles: tensors go by value (sim/_copies.py); the numpy views of them are
     # dropped and rebuilt on the new tensors (a view copied beside its tensor would become a
     # separate array, and the compiled kernels would read stale poses)
+    def __getattr__(self, name: str):
+        # only reached when `name` is not in __dict__: after a numba step the state tensors
+        # are made from the kernel's arrays on first read (the per-step path reads the arrays
+        # and never needs them)
+        if name in _STATE:
+            arrays = self.__dict__.get("_arrays")
+            if arrays is not None and "pos" not in self.__dict__:
+                self.__dict__.update(zip(_STATE, map(torch.from_numpy, arrays), strict=True))
+                return self.__dict__[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     def __getstate__(self) -> dict:
+        self.pos  # noqa: B018 - make the state tensors if a numba step left them to be made
         state = pack(self.__dict__)
         state["_segments_np"] = None
         state["_arrays"] = None
@@ -94,6 +110,7 @@ class World:
         self.__dict__.update(unpack(state))
         if self.device.type == "cpu":
             self._segments_np = self.segments.numpy()
+        self._params_values = tuple(float(x) for x in self.params)
 
     def set_poses(self, poses: torch.Tensor, worlds: torch.Tensor | None = None) -> None:
         """Place robots: poses (W, n, 3) [x, y, theta] for the worlds indexed by ``worlds``.
@@ -124,6 +141,11 @@ class World:
         if self.backend == "torch":
             result = step_torch(self.pos, self.theta, action, u, self.segments, self.params)
         else:
+            if self.backend == "numba":
+                dtype = self.dtype
+                action = action.to(dtype).contiguous()
+                self.step_arrays(action.numpy(), u.to(dtype).contiguous().numpy())
+                return
             args = (
                 self.pos.numpy(),
                 self.theta.numpy(),
@@ -132,22 +154,6 @@ class World:
                 self._segments_np,
                 self.params,
             )
-            if self.backend == "numba":
-                from flockzoo.sim._dynamics_kernels import step_numba
-
-                # new arrays of the world's dtype: wrap them as they are and keep them as the
-                # arrays() views (the same memory), skipping conversions and checks
-                arrays = step_numba(*args)
-                (
-                    self.pos,
-                    self.theta,
-                    self.v,
-                    self.omega,
-                    self.robot_contact,
-                    self.wall_contact,
-                ) = map(torch.from_numpy, arrays)
-                self._arrays = tuple(arrays)
-                return
             result = step_reference(*args)
             result = StepResult(*(torch.from_numpy(np.asarray(x)) for x in result))
         dtype = self.dtype
@@ -157,6 +163,30 @@ class World:
         self.robot_contact = result.robot_contact
         self.wall_contact = result.wall_contact
         self._arrays = None
+
+    def step_arrays(self, action: np.ndarray, u: np.ndarray) -> None:
+        """[`step`][flockzoo.sim.world.World.step] on the numba backend for numpy inputs that
+        are C-contiguous and of the world's dtype already: action (B, n, 2) clipped, u (B, n).
+
+        The kernel's new arrays become the [`arrays`][flockzoo.sim.world.World.arrays] views
+        as they are; the state tensors are wrapped around them when first read.
+        """
+        from flockzoo.sim._dynamics_kernels import step_numba_prepared
+
+        pos, theta = self.arrays()[:2]
+        arrays = step_numba_prepared(
+            pos, theta, action, u, self._segments_np, self._params_values
+        )
+        state = self.__dict__
+        for name in _STATE:
+            state.pop(name, None)
+        self._arrays = tuple(arrays)
+
+    def lidar_array(self, out: np.ndarray | None = None) -> np.ndarray:
+        """(B, n, beams) LiDAR ranges as a numpy array (numba backend), written into `out` (a
+        C-contiguous array of that shape and the world's dtype) when given."""
+        pos, theta = self.arrays()[:2]
+        return _lidar_numba(pos, theta, self._segments_np, self.lidar_spec, out)
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """numpy views (CPU only) of pos, theta, v, omega, robot_contact, wall_contact.
@@ -182,8 +212,7 @@ class World:
         spec = self.lidar_spec
         if self.backend == "numba":
             # the world's arrays are already valid and contiguous: skip the public checks
-            pos, theta = self.arrays()[:2]
-            return torch.from_numpy(_lidar_numba(pos, theta, self._segments_np, spec))
+            return torch.from_numpy(self.lidar_array())
         return cast_lidar(
             self.pos, self.theta, self.segments, **spec._asdict(), backend=self.backend
         )
