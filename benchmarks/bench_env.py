@@ -326,6 +326,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         default="all",
         help="run one half only (the ratios then show n/a)",
     )
+    p.add_argument(
+        "--case",
+        action="append",
+        default=None,
+        metavar="TEXT",
+        help="run only the cases whose key contains TEXT (repeatable; e.g. --case 'n=9 B=1')",
+    )
     p.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
     p.add_argument(
         "--write-docs",
@@ -341,6 +348,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     target_s = args.target_s or (0.1 if args.quick else 1.5)
     threads = set_threads(args.threads)
     selected = [c for c in cases() if args.only in ("all", c.group)]
+    if args.case:
+        selected = [c for c in selected if any(text in c.key for text in args.case)]
+        if not selected:
+            raise SystemExit(f"--case {args.case}: no case key contains it")
     load_start = load_average()
     print(
         f"torch {torch.__version__}, {threads} threads; {len(selected)} cases; median of "
