@@ -198,9 +198,10 @@ def time_whole(epochs: int, steps_per_epoch: int, repeats: int, threads: int) ->
             print(f"{name}: {wall[name][-1]:.1f} s wall, {cpu[name][-1]:.1f} s CPU",
                   file=sys.stderr)  # fmt: skip
     load_end = os.getloadavg()
+    date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     print(f"`flockzoo train --agents 9 --epochs {epochs} --steps-per-epoch {steps_per_epoch} "
           f"--eval-every 0 --threads {threads}` against the plain loop of as many steps and "
-          f"updates; {repeats} alternating repeats, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"updates; {repeats} alternating repeats, {date}, "
           f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end")  # fmt: skip
     print("")
     print("| process | wall, median [s] | wall, runs [s] | CPU time, median [s] |")
