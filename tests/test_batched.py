@@ -305,3 +305,23 @@ def flock_for_range(backend: str, per_agent: bool) -> BatchedFlock:
         max_cycles=5,
         per_agent_reward=per_agent,
     )
+
+
+def test_world_state_after_a_compiled_step_reads_and_writes_the_kernel_arrays():
+    """After a numba step the state tensors are made on first read, around the kernel's own
+    arrays: what a caller reads or writes through them is what the next step uses."""
+    core = BatchedFlock(1, 9, seed=0)
+    core.reset()
+    core.step(torch.zeros(1, 9, 2))
+    world = core.world
+    arrays = world.arrays()
+    names = ("pos", "theta", "v", "omega", "robot_contact", "wall_contact")
+    tensors = [getattr(world, name) for name in names]
+    for tensor, array in zip(tensors, arrays, strict=True):
+        assert np.shares_memory(tensor.numpy(), array)
+    poses = torch.zeros(1, 9, 3)
+    poses[..., 0] = torch.arange(9.0)
+    world.set_poses(poses)
+    np.testing.assert_array_equal(world.arrays()[0][0, :, 0], np.arange(9.0))
+    with pytest.raises(AttributeError, match="no attribute 'velocity'"):
+        world.velocity  # noqa: B018
