@@ -174,9 +174,7 @@ class World:
         from flockzoo.sim._dynamics_kernels import step_numba_prepared
 
         pos, theta = self.arrays()[:2]
-        arrays = step_numba_prepared(
-            pos, theta, action, u, self._segments_np, self._params_values
-        )
+        arrays = step_numba_prepared(pos, theta, action, u, self._segments_np, self._params_values)
         state = self.__dict__
         for name in _STATE:
             state.pop(name, None)
