@@ -1,33 +1,38 @@
 """Turn a run folder's trained actor into a shipped policy: weights (.npz) + card (.json).
 
-Usage::
+Usage:
 
     python benchmarks/export_pretrained.py RUN_DIR NAME                  # into flockzoo/pretrained
     python benchmarks/export_pretrained.py /work/exp/local_s7 flock_n9 \\
         --summary "..." --measure 9:16 25:8 100:2
     python benchmarks/export_pretrained.py RUN_DIR:3 NAME --out /tmp/zoo  # epoch 3, elsewhere
 
-``RUN_DIR`` is any checkpoint source :func:`flockzoo.training.policy.load_actor` accepts (a run
-folder gives its best checkpoint, ``checkpoints/best.pt``, else its latest epoch). Needs the
-``train`` extra (it rebuilds the TorchRL actor to read the checkpoint).
+`RUN_DIR` is any checkpoint source `flockzoo.training.policy.load_actor` accepts (a run
+folder gives its best checkpoint, `checkpoints/best.pt`, else its latest epoch). Needs the
+`train` extra (it rebuilds the TorchRL actor to read the checkpoint). Both actor types ship:
+`--actor shared` (the decentralized MLP) and `--actor paper` (the paper's centralized CNN,
+which only runs at its training population).
 
-What is written (format: :mod:`flockzoo.pretrained`):
+What is written (format: `flockzoo.pretrained`):
 
-* ``NAME.npz``: the shared actor's ``state_dict`` as little-endian float32 arrays;
-* ``NAME.json``: the card: the actor's architecture (type, hidden widths, obs_dim, action_dim,
-  action frame, every env option of the run), the training command (rebuilt from the run's
-  config.json: every field that differs from ``flockzoo train``'s defaults; ``--command``
-  overrides it), the full run config, which checkpoint was exported and why (its epoch,
-  ``best.json`` when the run has one), the SHA-256 of the weights, and ``metrics``.
+* `NAME.npz`: the actor network's `state_dict` as little-endian float32 arrays;
+* `NAME.json`: the card: the actor's architecture (type; hidden widths and obs_dim for a shared
+  actor, n_agents, in_channels and grid_side for a paper one; action_dim, action frame), every
+  env option of the run, the training command (rebuilt from the run's config.json: every
+  field that differs from `flockzoo train`'s defaults; `--command` overrides it), the full run
+  config, which checkpoint was exported and why (its epoch, `best.json` when the run has one),
+  the SHA-256 of the weights, and `metrics`.
 
-Metrics: for each ``--measure N:EPISODES`` the exported policy (loaded back from the files
-just written, through :func:`flockzoo.pretrained.load`) runs ``EPISODES`` deterministic
-episodes of ``--max-cycles`` steps at population N on ``--scenario`` (default: the run's),
-seeded with ``--seed`` (default 2,000,000,000: never a training seed, and not the
+Metrics: for each `--measure N:EPISODES` the exported policy (loaded back from the files
+just written, through `flockzoo.pretrained.load`) runs `EPISODES` deterministic
+episodes of `--max-cycles` steps at population N on `--scenario` (default: the run's),
+seeded with `--seed` (default 2,000,000,000: never a training seed, and not the
 in-training evaluation seed 1,000,000,000 that chose the best epoch), with the run's env
-options: exactly what ``flockzoo evaluate --checkpoint pretrained:NAME --agents N ...`` runs.
+options: exactly what `flockzoo evaluate --checkpoint pretrained:NAME --agents N ...` runs.
 Each row stores that command, the mean and 95 % CI half-width of success, navigation time
 (over successful episodes), contacts per robot-minute, reward, alignment and polarization.
+Default `--measure`: `9:8 25:8 100:2` for a shared actor, `N:2` at its own n for a paper one
+(another N is refused).
 """
 
 from __future__ import annotations
@@ -134,6 +139,34 @@ def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> 
     return row
 
 
+def actor_fields(net: Any) -> dict[str, Any]:
+    """The card's `actor` sizes of a trained network (`SharedActorNet` or `PaperActor`)."""
+    from flockzoo.paper_net import PaperActor
+
+    if isinstance(net, PaperActor):
+        return {
+            "type": "paper",
+            "n_agents": net.n_agents,
+            "in_channels": net.in_channels,
+            "grid_side": net.k,
+            "padded_side": net.side,
+            "action_dim": 2,
+            "input": "state",
+            "trunk": "conv5x5 20 same, relu, maxpool2, conv5x5 50 same, relu, maxpool2",
+            "dense": 500,
+            "activation": "relu",
+            "output": "sigmoid, mapped to 2y - 1",
+        }
+    return {
+        "type": "shared",
+        "hidden": list(net.hidden),
+        "obs_dim": net.obs_dim,
+        "action_dim": net.action_dim,
+        "activation": "relu",
+        "output": "tanh",
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run", help="run folder or checkpoint source (RUN:best, RUN:3, a .pt)")
@@ -144,9 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--measure",
         nargs="*",
-        default=["9:8", "25:8", "100:2"],
+        default=None,
         metavar="N:EPISODES",
-        help="populations and episodes of the card metrics (default 9:8 25:8 100:2)",
+        help="populations and episodes of the card metrics (default 9:8 25:8 100:2; for a "
+        "paper actor N:2 at its own population N)",
     )
     parser.add_argument("--scenario", help="scenario of the metrics (default: the run's)")
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED, help="evaluation seed")
@@ -166,12 +200,6 @@ def main(argv: list[str] | None = None) -> int:
     weights_path, card_path = out / f"{args.name}.npz", out / f"{args.name}.json"
     if not args.force and (weights_path.exists() or card_path.exists()):
         parser.error(f"{card_path} exists; pass --force to replace it")
-    measured = []
-    for item in args.measure:
-        n, _, episodes = item.partition(":")
-        if not (n.isdigit() and episodes.isdigit()):
-            parser.error(f"--measure expects N:EPISODES, got {item!r}")
-        measured.append((int(n), int(episodes)))
 
     file = checkpoint_path(args.run)
     payload = load_checkpoint(file)
@@ -180,6 +208,20 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(
             f"{file}: actor {config.actor!r} cannot be shipped (only {pretrained.ACTOR_TYPES})"
         )
+    paper = config.actor == "paper"
+    if args.measure is None:
+        args.measure = [f"{config.agents}:2"] if paper else ["9:8", "25:8", "100:2"]
+    measured = []
+    for item in args.measure:
+        n, _, episodes = item.partition(":")
+        if not (n.isdigit() and episodes.isdigit()):
+            parser.error(f"--measure expects N:EPISODES, got {item!r}")
+        if paper and int(n) != config.agents:
+            parser.error(
+                f"--measure {item}: {file} holds the paper's centralized actor, which acts for "
+                f"n={config.agents} only"
+            )
+        measured.append((int(n), int(episodes)))
     args.max_cycles = args.max_cycles or config.max_cycles
     net = actor.module
     arrays = {k: v.detach().cpu().numpy().astype("<f4") for k, v in net.state_dict().items()}
@@ -229,15 +271,10 @@ def main(argv: list[str] | None = None) -> int:
             "sha256": hashlib.sha256(data).hexdigest(),
             "bytes": len(data),
             "encoding": "numpy .npz (np.savez), little-endian float32, keys of "
-            "SharedActorNet.state_dict(); load with numpy.load(allow_pickle=False)",
+            f"{type(net).__name__}.state_dict(); load with numpy.load(allow_pickle=False)",
         },
         "actor": {
-            "type": config.actor,
-            "hidden": list(net.hidden),
-            "obs_dim": net.obs_dim,
-            "action_dim": net.action_dim,
-            "activation": "relu",
-            "output": "tanh",
+            **actor_fields(net),
             "lidar_beams": options.get("lidar_beams", flockzoo.FlockConfig().lidar_beams),
             "action_frame": options.get("action_frame", flockzoo.FlockConfig().action_frame),
             "parameters": int(sum(a.size for a in arrays.values())),

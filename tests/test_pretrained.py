@@ -42,9 +42,15 @@ def test_every_card_says_what_it_is_how_it_was_trained_and_what_it_scored(name):
     info = pretrained.card(name)
     assert set(CARD_FIELDS) <= info.keys() and info["name"] == name
     actor = info["actor"]
-    assert actor["type"] == "shared" and actor["output"] == "tanh"
-    assert {"hidden", "obs_dim", "action_dim", "action_frame", "lidar_beams"} <= actor.keys()
-    assert actor["obs_dim"] == actor["lidar_beams"] + 4
+    assert actor["type"] in pretrained.ACTOR_TYPES
+    assert {"action_dim", "action_frame", "lidar_beams"} <= actor.keys()
+    if actor["type"] == "shared":
+        assert actor["output"] == "tanh" and {"hidden", "obs_dim"} <= actor.keys()
+        assert actor["obs_dim"] == actor["lidar_beams"] + 4
+    else:  # the paper's centralized actor: one population, read from the state grid
+        assert actor["grid_side"] ** 2 == actor["n_agents"] == info["env"]["agents"]
+        assert actor["in_channels"] in (3, 4)
+        assert {row["agents"] for row in info["metrics"]} == {actor["n_agents"]}
     assert info["training"]["command"].startswith("flockzoo train ")
     assert {"agents", "scenario", "env_options"} <= info["env"].keys()
     assert info["training"]["config"]["env_options"] == info["env"]["env_options"]
@@ -283,3 +289,182 @@ def test_export_script_turns_a_run_into_a_loadable_policy(tmp_path):
     assert torch.equal(pretrained.load("tiny", zoo)(obs), as_policy(actor)(obs, None))
     with pytest.raises(SystemExit):  # an existing policy is not overwritten without --force
         module.main(argv)
+
+
+# --- the paper's centralized CNN actor ------------------------------------------------------
+
+PAPER = "tiny_paper"
+
+
+def _export_module():
+    spec = importlib.util.spec_from_file_location(
+        "export_pretrained", REPO / "benchmarks" / "export_pretrained.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def paper_zoo(tmp_path_factory):
+    """(run folder, zoo folder) of a tiny `--actor paper` run exported as `tiny_paper`."""
+    pytest.importorskip("torchrl")
+    from flockzoo.training import train
+    from tests.training.tiny import tiny
+
+    base = tmp_path_factory.mktemp("paper")
+    config = tiny(base, "run", actor="paper", epochs=1, eval_episodes=1,
+                  env_options={"action_frame": "world"})  # fmt: skip
+    run = train(config).run
+    zoo = base / "zoo"
+    argv = [str(run), PAPER, "--out", str(zoo), "--measure", "9:1", "--max-cycles", "20"]
+    assert _export_module().main(argv) == 0
+    return run, zoo
+
+
+def _worlds(batch: int, n: int = 9, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(observations (B, n, D), state grids (B, k, k, C)) of real worlds a few steps in."""
+    from flockzoo.batched import BatchedFlock
+
+    flock = BatchedFlock(num_envs=batch, n_agents=n, seed=seed, action_frame="world")
+    obs = flock.reset()
+    for _ in range(3):
+        obs = flock.step(torch.rand(batch, n, 2) * 2 - 1).obs
+    return obs, flock.state()
+
+
+def _states(batch: int, n: int = 9) -> torch.Tensor:
+    return _worlds(batch, n)[1]
+
+
+def test_a_paper_card_records_the_centralized_actor(paper_zoo):
+    _, zoo = paper_zoo
+    info = pretrained.card(PAPER, zoo)
+    actor = info["actor"]
+    assert actor["type"] == "paper" and actor["n_agents"] == 9 and actor["grid_side"] == 3
+    assert actor["in_channels"] == 3 and actor["action_frame"] == "world"
+    assert info["env"]["env_options"] == {"action_frame": "world"}
+    assert "--actor paper" in info["training"]["command"]
+    assert [row["agents"] for row in info["metrics"]] == [9]
+    policy = pretrained.load(PAPER, zoo)
+    assert policy.n_agents == 9 and policy.env_kwargs["action_frame"] == "world"
+    assert "paper n=9" in repr(policy)
+
+
+def test_a_paper_policy_gives_the_trained_torchrl_actors_actions(paper_zoo):
+    from flockzoo.paper_net import PaperActor
+    from flockzoo.training.policy import as_policy, load_actor
+
+    run, zoo = paper_zoo
+    _, actor = load_actor(run)
+    policy = pretrained.load(PAPER, zoo)
+    assert type(policy.net) is PaperActor and PaperActor.__module__ == "flockzoo.paper_net"
+    obs, state = _worlds(4)
+    expected = as_policy(actor)(obs, state)
+    actions = policy(obs, state)
+    assert actions.shape == (4, 9, 2) and torch.equal(actions, expected)
+    assert torch.equal(policy(None, state), expected)  # the observations are not read
+    assert np.array_equal(policy(obs.numpy(), state.numpy()), expected.numpy())
+    assert torch.allclose(policy(obs[1], state[1]), expected[1], atol=1e-6)  # unbatched
+
+
+def test_a_paper_policy_refuses_another_population(paper_zoo):
+    _, zoo = paper_zoo
+    policy = pretrained.load(PAPER, zoo)
+    with pytest.raises(ValueError, match=rf"{PAPER}.*n=9.*n=16"):
+        policy(torch.zeros(2, 16, 40), _states(2, n=16))
+    with pytest.raises(ValueError, match=rf"{PAPER}.*n=9.*\(2, 4, 4, 3\)"):
+        policy(None, _states(2, n=16))
+    with pytest.raises(ValueError, match=rf"{PAPER}.*state grid"):
+        policy(torch.zeros(2, 9, 40), None)
+
+
+def test_paper_weights_are_float32_arrays_read_without_pickle(paper_zoo, monkeypatch):
+    _, zoo = paper_zoo
+    info = pretrained.card(PAPER, zoo)
+    with np.load(zoo / info["weights"]["file"], allow_pickle=False) as archive:
+        assert archive.files and all(archive[k].dtype == np.dtype("<f4") for k in archive.files)
+        assert "head.2.weight" in archive.files and "trunk.layers.0.weight" in archive.files
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("pretrained loading unpickled something")
+
+    for attribute in ("load", "loads", "Unpickler"):
+        monkeypatch.setattr(pickle, attribute, refuse)
+    assert pretrained.load(PAPER, zoo)(None, _states(1)).shape == (1, 9, 2)
+
+
+def test_a_paper_card_whose_sizes_do_not_make_a_network_names_the_policy(paper_zoo, tmp_path):
+    _, zoo = paper_zoo
+    folder = tmp_path / "zoo"
+    shutil.copytree(zoo, folder)
+    card_path = folder / f"{PAPER}.json"
+    card = json.loads(card_path.read_text())
+    card["actor"]["n_agents"] = 16  # no longer grid_side ** 2
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(PretrainedError, match=rf"{PAPER}.*grid_side"):
+        pretrained.load(PAPER, folder)
+
+
+def test_a_paper_policy_loads_without_torchrl(paper_zoo, tmp_path):
+    _, zoo = paper_zoo
+    script = f"""
+import sys
+sys.modules["torchrl"] = None  # importing either now fails, as in the base install
+sys.modules["tensordict"] = None
+import torch
+from flockzoo import pretrained
+policy = pretrained.load("{PAPER}", {str(zoo)!r})
+assert policy(None, torch.zeros(2, 3, 3, 3)).shape == (2, 9, 2)
+print("ok")
+"""
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path,
+        env={"PYTHONPATH": str(REPO), "PATH": ""}, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0 and "ok" in result.stdout, result.stderr
+
+
+def test_pretrained_actor_gives_a_torchrl_paper_actor(paper_zoo):
+    from flockzoo.models import STATE_KEY, PaperActor
+    from flockzoo.training.policy import as_policy, load_actor
+    from flockzoo.training.sources import pretrained_actor
+
+    run, zoo = paper_zoo
+    config, actor = pretrained_actor(PAPER, directory=zoo)
+    assert config.actor == "paper" and config.env_options == {"action_frame": "world"}
+    assert isinstance(actor.module, PaperActor) and actor.in_keys == [STATE_KEY]
+    _, trained = load_actor(run)
+    obs, state = _worlds(2)
+    assert torch.equal(as_policy(actor)(obs, state), as_policy(trained)(obs, state))
+
+
+def test_evaluate_and_init_actor_take_a_pretrained_paper_policy(paper_zoo, tmp_path, monkeypatch):
+    """`pretrained:NAME` of a paper policy: `evaluate` runs it at its n with the card's env
+    options (the world action frame), and `--init-actor` seeds a paper run with its weights."""
+    from flockzoo.evaluation import run_evaluation
+    from flockzoo.specs import EvalSpec
+    from flockzoo.training import train
+    from flockzoo.training.policy import load_actor
+    from tests.training.tiny import tiny
+
+    _, zoo = paper_zoo
+    folder = pretrained._folder
+    monkeypatch.setattr(pretrained, "_folder", lambda d: folder(zoo if d is None else d))
+    report = run_evaluation(EvalSpec(checkpoint=f"pretrained:{PAPER}", episodes=1, max_cycles=20))
+    assert report.env["n_agents"] == 9 and report.env["action_frame"] == "world"
+    with pytest.raises(ValueError, match=rf"{PAPER}.*n=9"):
+        run_evaluation(EvalSpec(checkpoint=f"pretrained:{PAPER}", agents=16, episodes=1,
+                                max_cycles=5))  # fmt: skip
+    config = tiny(tmp_path, "seeded", actor="paper", epochs=1, warmup_steps=10**6,
+                  eval_every=0, init_actor=f"pretrained:{PAPER}")  # fmt: skip
+    _, seeded = load_actor(train(config).run)  # no update: the actor stays as initialised
+    for key, value in pretrained.state_dict(PAPER, zoo).items():
+        assert torch.equal(seeded.module.state_dict()[key], value), key
+
+
+def test_export_refuses_to_measure_a_paper_actor_at_another_population(paper_zoo, tmp_path):
+    run, _ = paper_zoo
+    with pytest.raises(SystemExit):
+        _export_module().main([str(run), "other", "--out", str(tmp_path), "--measure", "16:1"])
+    assert not list(tmp_path.iterdir())

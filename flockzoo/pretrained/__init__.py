@@ -6,22 +6,32 @@
 >>> policy = pretrained.load("flock_n9")                # doctest: +SKIP
 >>> env = flockzoo.parallel_env(**policy.env_kwargs)    # the env it was trained in
 >>> actions = policy(observations, None)                # (..., n, obs_dim) -> (..., n, 2)
+>>> paper = pretrained.load("paper_n100")               # doctest: +SKIP
+>>> actions = paper(observations, state)                # reads state (..., 10, 10, 3)
 
 Every policy NAME is two files in this folder:
 
-* `NAME.npz`: the shared actor's `state_dict` (the keys of
-  [`SharedActorNet`][flockzoo.models.SharedActorNet], `mlp.0.weight` ...) as little-endian float32
-  arrays in a NumPy archive, read with `numpy.load(allow_pickle=False)`: nothing in it is
-  unpickled or run. Its SHA-256 is in the card and checked before the file is parsed.
-* `NAME.json`: the card ([`CARD_FORMAT`][flockzoo.pretrained.CARD_FORMAT]): what the actor is (type,
-  hidden widths, observation and action sizes, the env options it was trained with, action frame
-  included), how it was trained (the `flockzoo train` command, the full run config, the checkpoint
-  it was exported from) and what it scored (`metrics`: each row names the exact
-  `flockzoo evaluate` command that measured it).
+* `NAME.npz`: the actor's `state_dict` as little-endian float32 arrays in a NumPy archive, read
+  with `numpy.load(allow_pickle=False)`: nothing in it is unpickled or run. Its SHA-256 is in the
+  card and checked before the file is parsed.
+* `NAME.json`: the card ([`CARD_FORMAT`][flockzoo.pretrained.CARD_FORMAT]): what the actor is
+  (`actor.type`, its sizes, the env options it was trained with, action frame included), how it
+  was trained (the `flockzoo train` command, the full run config, the checkpoint it was exported
+  from) and what it scored (`metrics`: each row names the exact `flockzoo evaluate` command that
+  measured it).
 
-Loading needs torch alone (not TorchRL): the network is
-[`flockzoo.actor_net.SharedActorNet`][flockzoo.models.SharedActorNet], the very module the TorchRL
-actor wraps, and it imports no TorchRL (a test proves the loaded policy gives the trained actor's
+Two actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
+
+* `"shared"`: the decentralized MLP
+  [`flockzoo.actor_net.SharedActorNet`][flockzoo.actor_net.SharedActorNet] (keys `mlp.0.weight`
+  ...; card: `hidden`, `obs_dim`, `action_dim`). Each robot acts on its own observation; any n.
+* `"paper"`: the paper's centralized CNN
+  [`flockzoo.paper_net.PaperActor`][flockzoo.paper_net.PaperActor] (keys `trunk.layers.0.weight`,
+  `head.0.weight` ...; card: `n_agents`, `in_channels`, `grid_side`). It reads the state grid
+  and acts for its fixed population n = `grid_side`^2 only.
+
+Loading needs torch alone (not TorchRL): both networks are the very modules the TorchRL actors
+wrap, from modules that import no TorchRL (tests prove a loaded policy gives the trained actor's
 actions). `pretrained:NAME` is accepted wherever a checkpoint is (`flockzoo evaluate/render
 --checkpoint`, `sweep`/`tune --checkpoint LABEL=pretrained:NAME`, `flockzoo train
 --init-actor`); [`flockzoo.training.sources`][flockzoo.training.sources] resolves it.
@@ -42,6 +52,7 @@ import numpy as np
 import torch
 
 from flockzoo.actor_net import SharedActorNet
+from flockzoo.paper_net import PaperActor
 
 PREFIX = "pretrained:"
 """How a checkpoint argument names a shipped policy: `pretrained:NAME`."""
@@ -49,10 +60,15 @@ CARD_FORMAT = "flockzoo-pretrained/1"
 """Format tag of every card; a card with another tag is refused."""
 CARD_FIELDS = ("name", "format", "summary", "weights", "actor", "env", "training", "metrics")
 """Keys every card has."""
-ACTOR_TYPES = ("shared",)
-"""Actor types a pretrained policy can be (the decentralized MLP: it runs at any n)."""
+ACTOR_TYPES = ("shared", "paper")
+"""Actor types a pretrained policy can be: the decentralized MLP (`"shared"`, any n) and the
+paper's centralized CNN over the state grid (`"paper"`, its training population only)."""
+
+ActorNet = SharedActorNet | PaperActor
+"""The network of a pretrained policy, by its card's actor type."""
 
 __all__ = [
+    "ACTOR_TYPES",
     "CARD_FORMAT",
     "PREFIX",
     "PretrainedError",
@@ -154,17 +170,43 @@ def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
 
 
 def state_dict(name: str, directory: str | Path | None = None) -> dict[str, torch.Tensor]:
-    """The actor's weights (`SharedActorNet.state_dict()` keys), checked against the card."""
+    """The actor's weights (the `state_dict()` keys of its network), checked against the card."""
     info = card(name, directory)["weights"]
     path = _folder(directory) / info["file"]
     return {k: torch.from_numpy(v.copy()) for k, v in read_weights(path, info["sha256"]).items()}
 
 
-def load_net(name: str, directory: str | Path | None = None) -> SharedActorNet:
-    """The policy's network in eval mode (CPU, float32, no gradients)."""
+def build_net(info: dict[str, Any]) -> ActorNet:
+    """The untrained network that card `info` describes (`info["actor"]["type"]`).
+
+    Raises:
+        PretrainedError: the card lacks a size of its actor type, or the sizes do not make a
+            network (e.g. a paper actor whose `n_agents` is not `grid_side`^2).
+    """
+    actor = info["actor"]
+    try:
+        if actor["type"] == "paper":
+            net: ActorNet = PaperActor(int(actor["n_agents"]), int(actor["in_channels"]))
+            if net.k != int(actor["grid_side"]):
+                raise ValueError(
+                    f"grid_side {actor['grid_side']} is not sqrt(n_agents={net.n_agents})"
+                )
+            return net
+        return SharedActorNet(int(actor["obs_dim"]), actor["hidden"], int(actor["action_dim"]))
+    except (KeyError, TypeError, ValueError) as error:
+        raise PretrainedError(
+            f"the card of pretrained policy {info['name']!r} does not describe a "
+            f"{actor['type']} actor ({actor}): {error!r}"
+        ) from error
+
+
+def load_net(name: str, directory: str | Path | None = None) -> ActorNet:
+    """The policy's network in eval mode (CPU, float32, no gradients):
+    [`SharedActorNet`][flockzoo.actor_net.SharedActorNet] or
+    [`PaperActor`][flockzoo.paper_net.PaperActor], by the card's actor type."""
     info = card(name, directory)
     actor = info["actor"]
-    net = SharedActorNet(int(actor["obs_dim"]), actor["hidden"], int(actor["action_dim"]))
+    net = build_net(info)
     weights = state_dict(name, directory)
     try:
         net.load_state_dict(weights)
@@ -181,16 +223,29 @@ def load_net(name: str, directory: str | Path | None = None) -> SharedActorNet:
 class PretrainedPolicy:
     """`policy(obs, state=None) -> actions`, the evaluation convention of flockzoo.
 
-    `obs` is (..., n, obs_dim), a torch tensor (actions come back as a tensor on its
-    device) or a NumPy array (actions come back as float32 NumPy); `state` is ignored (the
-    actor is decentralized: each robot acts on its own observation). `env_kwargs` are the
-    arguments of [`flockzoo.parallel_env`][flockzoo.parallel_env] /
+    `obs` is (..., n, obs_dim) and `state` the state grid (..., k, k, C), torch tensors
+    (actions come back as a tensor on the input's device) or NumPy arrays (actions come back as
+    float32 NumPy); actions are (..., n, 2), in the run's action frame (the card's
+    `actor.action_frame`, also in `env_kwargs`).
+
+    * A `"shared"` policy is decentralized: each robot acts on its own observation, `state` is
+      ignored (None is fine), any n works.
+    * A `"paper"` policy is the centralized CNN: it reads `state` alone (`obs` may be None) and
+      acts for its training population [`n_agents`][flockzoo.pretrained.PretrainedPolicy.n_agents]
+      only; another n (from `obs` or the grid) is a `ValueError` naming the policy and its n.
+
+    `env_kwargs` are the arguments of [`flockzoo.parallel_env`][flockzoo.parallel_env] /
     [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate] for the env it was trained in;
-    change `n_agents` and `scenario` freely, keep the options.
+    change `scenario` freely (and `n_agents` for a shared policy), keep the options.
     """
 
-    def __init__(self, name: str, card: dict[str, Any], net: SharedActorNet) -> None:
+    def __init__(self, name: str, card: dict[str, Any], net: ActorNet) -> None:
         self.name, self.card, self.net = name, card, net
+
+    @property
+    def n_agents(self) -> int | None:
+        """The one population a `"paper"` policy acts for; None for a shared one (any n)."""
+        return self.net.n_agents if isinstance(self.net, PaperActor) else None
 
     @property
     def env_kwargs(self) -> dict[str, Any]:
@@ -205,17 +260,54 @@ class PretrainedPolicy:
     def __call__(self, obs: torch.Tensor, state: object = None) -> torch.Tensor: ...
     @overload
     def __call__(self, obs: np.ndarray, state: object = None) -> np.ndarray: ...
+    @overload
+    def __call__(self, obs: None, state: torch.Tensor) -> torch.Tensor: ...
+    @overload
+    def __call__(self, obs: None, state: np.ndarray) -> np.ndarray: ...
     @torch.no_grad()
     def __call__(
-        self, obs: torch.Tensor | np.ndarray, state: object = None
+        self, obs: torch.Tensor | np.ndarray | None, state: object = None
     ) -> torch.Tensor | np.ndarray:
+        if isinstance(self.net, PaperActor):
+            return self._paper(self.net, obs, state)
+        if obs is None:
+            raise ValueError(f"pretrained policy {self.name!r} (shared actor) needs obs, got None")
         if isinstance(obs, torch.Tensor):
             return self.net(obs.to(torch.float32))
         out = self.net(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
         return out.numpy()
 
+    def _paper(
+        self, net: PaperActor, obs: torch.Tensor | np.ndarray | None, state: object
+    ) -> torch.Tensor | np.ndarray:
+        """The centralized actor: `state` (..., k, k, C) -> (..., n, 2), n checked."""
+        n, k, c = net.n_agents, net.k, net.in_channels
+        what = f"pretrained policy {self.name!r} is the paper's centralized actor for n={n}"
+        if obs is not None and (np.ndim(obs) < 2 or obs.shape[-2] != n):
+            got = obs.shape[-2] if np.ndim(obs) >= 2 else "?"
+            raise ValueError(
+                f"{what} only: obs of shape {tuple(obs.shape)} has n={got} robots (a centralized "
+                f"actor cannot change its population; a shared policy can)"
+            )
+        if not isinstance(state, torch.Tensor | np.ndarray):
+            raise ValueError(
+                f"{what}: it reads the state grid, so state must be a ({k}, {k}, {c}) grid "
+                f"(batched: (..., {k}, {k}, {c})), got {type(state).__name__}"
+            )
+        if state.ndim < 3 or tuple(state.shape[-3:]) != (k, k, c):
+            raise ValueError(
+                f"{what}: state must be (..., {k}, {k}, {c}), got {tuple(state.shape)} (a grid "
+                "of another population or channel count)"
+            )
+        if isinstance(state, torch.Tensor):
+            return net(state.to(torch.float32))
+        return net(torch.as_tensor(np.asarray(state, dtype=np.float32))).numpy()
+
     def __repr__(self) -> str:
         a = self.card["actor"]
+        if a["type"] == "paper":
+            grid = f"{a['grid_side']}x{a['grid_side']}x{a['in_channels']}"
+            return f"PretrainedPolicy({self.name!r}, paper n={a['n_agents']}, state {grid})"
         return f"PretrainedPolicy({self.name!r}, {a['type']} {a['hidden']}, obs_dim={a['obs_dim']})"
 
 

@@ -21,11 +21,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import torch
 
 from flockzoo import pretrained
+from flockzoo.paper_net import PaperActor
 from flockzoo.policy import Policy
 from flockzoo.training.config import TrainConfig
 
@@ -65,15 +67,36 @@ def source_policy(source: str | os.PathLike[str]) -> Policy:
     return as_policy(load_actor(source)[1])
 
 
-def pretrained_actor(name: str, device: str = "cpu") -> tuple[TrainConfig, TensorDictModule]:
+def pretrained_actor(
+    name: str, device: str = "cpu", directory: str | Path | None = None
+) -> tuple[TrainConfig, TensorDictModule]:
     """(config, TorchRL actor) of the shipped policy `name`, as `load_actor` returns them
-    for a checkpoint (so it can seed `flockzoo train --init-actor`)."""
+    for a checkpoint (so it can seed `flockzoo train --init-actor`).
+
+    The actor is the kind the card names: the shared MLP (`("robot", "observation")` ->
+    `("robot", "action")`) or the paper's CNN (`"state"` -> `("robot", "action")`, built with
+    the card's population and state channels). `directory`: a folder of policies other than
+    the package's (as in [`flockzoo.pretrained.load`][flockzoo.pretrained.load]).
+    """
+    from flockzoo.models import make_paper_actor
     from flockzoo.training import builders
 
-    info = pretrained.card(name)
+    info = pretrained.card(name, directory)
     config = _card_config(info)
     built = dataclasses.replace(config, device="cpu")  # the weights are CPU float32
-    actor = builders.make_actor(built, int(info["actor"]["obs_dim"]))
-    # TensorDictModule types .module as any callable; make_actor's is a SharedActorNet
-    cast(torch.nn.Module, actor.module).load_state_dict(pretrained.state_dict(name))
+    spec = info["actor"]
+    net = pretrained.build_net(info)  # checks the card's sizes
+    if isinstance(net, PaperActor):
+        actor = make_paper_actor(net.n_agents, net.in_channels)
+    else:
+        actor = builders.make_actor(built, int(spec["obs_dim"]))
+    # TensorDictModule types .module as any callable; here it is the card's network
+    module = cast(torch.nn.Module, actor.module)
+    try:
+        module.load_state_dict(pretrained.state_dict(name, directory))
+    except RuntimeError as error:
+        raise pretrained.PretrainedError(
+            f"pretrained weights {info['weights']['file']} do not fit the {spec['type']} actor "
+            f"in the card of {name!r}: {error}"
+        ) from error
     return config, actor.to(device).eval()
