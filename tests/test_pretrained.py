@@ -463,6 +463,22 @@ def test_evaluate_and_init_actor_take_a_pretrained_paper_policy(paper_zoo, tmp_p
         assert torch.equal(seeded.module.state_dict()[key], value), key
 
 
+def test_a_paper_policy_steps_the_pettingzoo_env_from_its_state(paper_zoo):
+    """What the wheel smoke does with every shipped policy: the PettingZoo env's `state()`
+    is the grid the paper actor reads, at the policy's own population."""
+    _, zoo = paper_zoo
+    policy = pretrained.load(PAPER, zoo)
+    env = flockzoo.parallel_env(**{**policy.env_kwargs, "n_agents": policy.n_agents},
+                                max_cycles=10)  # fmt: skip
+    observations, _ = env.reset(seed=3)
+    while env.agents:
+        stacked = np.stack([observations[a] for a in env.agents])
+        actions = policy(stacked, env.state())
+        assert actions.shape == (9, 2) and actions.dtype == np.float32
+        observations, rewards, _, _, _ = env.step(dict(zip(env.agents, actions, strict=True)))
+    assert np.isfinite(list(rewards.values())).all()
+
+
 def test_export_refuses_to_measure_a_paper_actor_at_another_population(paper_zoo, tmp_path):
     run, _ = paper_zoo
     with pytest.raises(SystemExit):
