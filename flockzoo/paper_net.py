@@ -2,10 +2,10 @@
 
 Why a module of its own: [`flockzoo.models`][flockzoo.models] builds TorchRL modules and so imports
 TensorDict, but a shipped actor ([`flockzoo.pretrained`][flockzoo.pretrained]) must run on the base
-install. [`PaperActor`][flockzoo.paper_net.PaperActor] is the network both use
+install. [`PaperActor`][flockzoo.models.PaperActor] is the network both use
 ([`flockzoo.models.make_paper_actor`][flockzoo.models.make_paper_actor] wraps it for TorchRL; it is
 re-exported as `flockzoo.models.PaperActor`), and
-[`LeNetTrunk`][flockzoo.paper_net.LeNetTrunk] is the convolutional trunk it shares with the
+`LeNetTrunk` is the convolutional trunk it shares with the
 centralized critics (`flockzoo.models.critics`).
 
 The LeNet-like trunk (paper, section 3): two 5x5 convolutions (20 then 50 channels), each

@@ -13,7 +13,7 @@ the env expects (SPEC section 7).
   [`make_paper_actor`][flockzoo.models.make_paper_actor]: the paper's LeNet-like CNN over the global
   k x k x 3 state grid, producing all 2n actions at once (section 3). Faithful to the paper but
   centralized, so it needs n = k^2 and cannot run on a single robot. The network lives in the
-  torch-only [`flockzoo.paper_net`][flockzoo.paper_net] (a shipped paper policy loads without
+  torch-only `flockzoo.paper_net` (a shipped paper policy loads without
   TensorDict) and is re-exported here.
 """
 

@@ -1,5 +1,5 @@
 """The LeNet-like trunk of the paper's actor and critic: re-exported from
-[`flockzoo.paper_net`][flockzoo.paper_net], its torch-only home (so that the shipped paper actor
+`flockzoo.paper_net`, its torch-only home (so that the shipped paper actor
 loads without TensorDict). Kept so `from flockzoo.models.lenet import LeNetTrunk` still works.
 """
 

@@ -23,10 +23,10 @@ Every policy NAME is two files in this folder:
 Two actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
 
 * `"shared"`: the decentralized MLP
-  [`flockzoo.actor_net.SharedActorNet`][flockzoo.actor_net.SharedActorNet] (keys `mlp.0.weight`
+  [`flockzoo.actor_net.SharedActorNet`][flockzoo.models.SharedActorNet] (keys `mlp.0.weight`
   ...; card: `hidden`, `obs_dim`, `action_dim`). Each robot acts on its own observation; any n.
 * `"paper"`: the paper's centralized CNN
-  [`flockzoo.paper_net.PaperActor`][flockzoo.paper_net.PaperActor] (keys `trunk.layers.0.weight`,
+  [`flockzoo.paper_net.PaperActor`][flockzoo.models.PaperActor] (keys `trunk.layers.0.weight`,
   `head.0.weight` ...; card: `n_agents`, `in_channels`, `grid_side`). It reads the state grid
   and acts for its fixed population n = `grid_side`^2 only.
 
@@ -202,8 +202,8 @@ def build_net(info: dict[str, Any]) -> ActorNet:
 
 def load_net(name: str, directory: str | Path | None = None) -> ActorNet:
     """The policy's network in eval mode (CPU, float32, no gradients):
-    [`SharedActorNet`][flockzoo.actor_net.SharedActorNet] or
-    [`PaperActor`][flockzoo.paper_net.PaperActor], by the card's actor type."""
+    [`SharedActorNet`][flockzoo.models.SharedActorNet] or
+    [`PaperActor`][flockzoo.models.PaperActor], by the card's actor type."""
     info = card(name, directory)
     actor = info["actor"]
     net = build_net(info)
