@@ -3,7 +3,7 @@
     python benchmarks/learning_curves.py \
         "default n=9 (10 seeds)=docs/runs/seed_study/seed_*" \
         "default n=100=docs/runs/default_n100_scratch" \
-        "paper CNN actor + local critic n=100=docs/runs/paper_local_n100" \
+        "paper CNN actor + local critics n=100=docs/runs/paper_local_n100" \
         "paper CNN actor + team critic n=100=docs/runs/paper_cnn_n100_scratch" \
         --out docs/img/learning_curves.png
 
