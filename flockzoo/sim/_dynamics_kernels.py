@@ -290,8 +290,8 @@ def step_numba_prepared(
     u: np.ndarray,
     segments: np.ndarray,
     prm: tuple[float, ...],
-) -> StepResult:
-    """[`step_numba`][flockzoo.sim._dynamics_kernels.step_numba] for callers whose arrays are
+) -> StepArrays:
+    """`step_numba` for callers whose arrays are
     C-contiguous and of pos's dtype already, with `prm` = `tuple(float(x) for x in params)`
     made once (the simulator's per-step path: no conversions, no tuple built per call)."""
     n_worlds, n = theta.shape

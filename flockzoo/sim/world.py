@@ -88,7 +88,7 @@ class World:
     # copies and pickles: tensors go by value (sim/_copies.py); the numpy views of them are
     # dropped and rebuilt on the new tensors (a view copied beside its tensor would become a
     # separate array, and the compiled kernels would read stale poses)
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> torch.Tensor:
         # only reached when `name` is not in __dict__: after a numba step the state tensors
         # are made from the kernel's arrays on first read (the per-step path reads the arrays
         # and never needs them)
@@ -168,6 +168,7 @@ class World:
         """
         from flockzoo.sim._dynamics_kernels import step_numba_prepared
 
+        assert self._segments_np is not None  # CPU backends: __init__/__setstate__ set it
         pos, theta = self.arrays()[:2]
         arrays = step_numba_prepared(pos, theta, action, u, self._segments_np, self._params_values)
         state = self.__dict__
