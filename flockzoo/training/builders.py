@@ -81,7 +81,9 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
     """Shared decentralized MLP actor, or the paper's centralized CNN actor."""
     if config.actor == "shared":
         return make_shared_actor(obs_dim, config.agents, config.actor_hidden, device=config.device)
-    return make_paper_actor(config.agents, device=config.device)
+    # the state grid's channels: 3, and a fourth with the occupancy option
+    channels = 4 if config.flock_options().get("state_occupancy", False) else 3
+    return make_paper_actor(config.agents, in_channels=channels, device=config.device)
 
 
 def make_critic_module(

@@ -10,6 +10,8 @@ import pytest
 import torch
 
 from flockzoo import cli
+from flockzoo.batched import BatchedFlock
+from flockzoo.config import FlockConfig
 from flockzoo.training import CheckpointError, TrainConfig, builders, train
 from flockzoo.training.checkpoint import epoch_file, load_checkpoint
 from flockzoo.training.policy import as_policy, load_actor
@@ -150,6 +152,18 @@ def test_checkpoint_round_trip_gives_the_same_actions(finished_run):
 def test_paper_actor_trains(tmp_path):
     result = train(tiny(tmp_path, "paper", actor="paper", epochs=1))
     assert len(result.rows) == 1 and result.rows[0]["updates"] > 0
+
+
+def test_paper_actor_reads_the_occupancy_channel(tmp_path):
+    # the state grid has a fourth channel with state_occupancy: the CNN actor must take it
+    config = tiny(tmp_path, "occ", actor="paper", epochs=1, eval_every=0,
+                  env_options={"state_occupancy": True})  # fmt: skip
+    result = train(config)
+    assert result.rows[0]["updates"] > 0
+    _, actor = load_actor(result.run)
+    core = BatchedFlock(num_envs=2, n_agents=9, config=FlockConfig(state_occupancy=True))
+    action = as_policy(actor)(core.reset(seed=0), core.state())
+    assert core.state().shape[-1] == 4 and action.shape == (2, 9, 2)
 
 
 def test_cli_train_evaluate_render(tmp_path, capsys):
