@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import ExitStack
+from datetime import timedelta
 from typing import TYPE_CHECKING
 
 import torch
@@ -47,6 +48,29 @@ from flockzoo.training.envs import make_env
 
 if TYPE_CHECKING:
     from torchrl.collectors import Collector
+
+
+WEIGHT_SYNC_TIMEOUT = timedelta(minutes=10)
+"""How long the learner waits for every remote collector to join TorchRL's weight-sync group."""
+
+
+def patient_weight_sync() -> None:
+    """Raise TorchRL's Ray weight-sync wait from its 60 s to `WEIGHT_SYNC_TIMEOUT`.
+
+    TorchRL 0.14/0.15 waits a fixed 60 s (the private `_DIST_TIMEOUT` of
+    `torchrl.weight_update._ray`) for each remote collector to join the process group that
+    carries the weights. A Ray actor that must first import torch and torchrl on a busy node
+    can take longer: on the 2-core CI machine, shared with three other jobs, the learner gave
+    up with `DistStoreError: wait timeout after 60000ms`. Nothing else changes; where the
+    constant is gone (another TorchRL version) this does nothing.
+    """
+    try:
+        from torchrl.weight_update import _ray as ray_sync
+    except ImportError:
+        return
+    current = getattr(ray_sync, "_DIST_TIMEOUT", None)
+    if isinstance(current, timedelta) and current < WEIGHT_SYNC_TIMEOUT:
+        ray_sync._DIST_TIMEOUT = WEIGHT_SYNC_TIMEOUT
 
 
 class RemoteEnvFactory:
@@ -95,6 +119,7 @@ class RayCollection:
     def _build(config: TrainConfig, policy: TensorDictSequential) -> Collector:
         from torchrl.collectors import Collector
 
+        patient_weight_sync()
         derived = config.derived
         count = config.ray_collectors
         return Collector(

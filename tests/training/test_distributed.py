@@ -136,3 +136,18 @@ def test_remote_collectors_get_own_seeds_and_the_learners_weights(tmp_path, loca
     finally:
         collection.shutdown()
     assert local_ray.is_initialized()
+
+
+def test_the_learner_waits_minutes_not_seconds_for_remote_collectors(monkeypatch):
+    # TorchRL's fixed 60 s weight-sync wait failed CI on a loaded 2-core machine
+    ray_sync = pytest.importorskip("torchrl.weight_update._ray")
+    from datetime import timedelta
+
+    from flockzoo.training.distributed import WEIGHT_SYNC_TIMEOUT, patient_weight_sync
+
+    monkeypatch.setattr(ray_sync, "_DIST_TIMEOUT", timedelta(seconds=60))
+    patient_weight_sync()
+    assert ray_sync._DIST_TIMEOUT == WEIGHT_SYNC_TIMEOUT >= timedelta(minutes=5)
+    monkeypatch.setattr(ray_sync, "_DIST_TIMEOUT", timedelta(hours=1))
+    patient_weight_sync()  # a longer wait is kept
+    assert ray_sync._DIST_TIMEOUT == timedelta(hours=1)
