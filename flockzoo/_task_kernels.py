@@ -112,7 +112,7 @@ def task_step(
     path_tangent,
     path_seg_len,
     path_start_len,
-    prm,
+    prm_values,
     obs,
     reward,
     info,
@@ -123,10 +123,14 @@ def task_step(
 
     pos, prev_pos (B, n, 2); theta, v, omega (B, n); ranges (B, n, beams) [m]; action
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
-    (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm: the
-    `TaskParams` of the core (fields read by name). Outputs: obs (B, n, beams + 4)
-    float32, reward (B, n), info (B, 11), terminated / truncated (B,) bool.
+    (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm_values:
+    `tuple(params)` of the core's `TaskParams`, rebuilt here from its own field order, so
+    fields are read by name (numba types a plain tuple several times faster than a 20-field
+    named tuple on every call). Outputs: obs (B, n, beams + 4) float32, reward (B, n), info
+    (B, 11) including the group-area and minimum-distance columns (the float64 kernels of
+    `flockzoo.metrics`), terminated / truncated (B,) bool.
     """
+    prm = TaskParams(*prm_values)
     range_min = prm.range_min
     range_max = prm.range_max
     v_max = prm.v_max
@@ -245,66 +249,6 @@ def task_step(
         info[b, TRAVELLED] = moved / n
         info[b, GOAL_REACHED] = 1.0 if goal_reached[b] else 0.0
         info[b, TIME] = steps[b] * dt
-
-
-@nb.njit(cache=True, nogil=True)
-def task_step_metrics(
-    pos,
-    prev_pos,
-    theta,
-    v,
-    omega,
-    ranges,
-    action,
-    robot_contact,
-    wall_contact,
-    steps,
-    travelled,
-    goal_reached,
-    centroid_arc,
-    path_seg,
-    path_tangent,
-    path_seg_len,
-    path_start_len,
-    prm_values,
-    obs,
-    reward,
-    info,
-    terminated,
-    truncated,
-):
-    """[`task_step`][flockzoo._task_kernels.task_step] plus the group-area and minimum-distance
-    columns of `info` (the float64 kernels of `flockzoo.metrics`), in one compiled call.
-
-    `prm_values` is `tuple(params)` of a [`TaskParams`][flockzoo._task_kernels.TaskParams]:
-    the named tuple is rebuilt here from its own field order (numba types a plain tuple
-    several times faster than a 20-field named tuple on every call).
-    """
-    task_step(
-        pos,
-        prev_pos,
-        theta,
-        v,
-        omega,
-        ranges,
-        action,
-        robot_contact,
-        wall_contact,
-        steps,
-        travelled,
-        goal_reached,
-        centroid_arc,
-        path_seg,
-        path_tangent,
-        path_seg_len,
-        path_start_len,
-        TaskParams(*prm_values),
-        obs,
-        reward,
-        info,
-        terminated,
-        truncated,
-    )
     points = pos.astype(np.float64)
     areas = hull_areas(points)
     closest = min_distances(points)

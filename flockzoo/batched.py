@@ -207,10 +207,13 @@ class BatchedFlock:
         self._goal_radius = float(built.goal_radius)
         x0, y0, x1, y1 = (float(b) for b in built.bounds)
         self._bounds = (x0, y0, x1, y1)
-        self._kernel_params = _task_kernels.TaskParams.from_config(
-            self.config, self.path.goal.double().cpu().tolist(), self._goal_radius, self.path.length
+        # a plain tuple of the TaskParams: what task_step takes (it rebuilds them by name)
+        self._kernel_values = tuple(
+            _task_kernels.TaskParams.from_config(
+                self.config, self.path.goal.double().cpu().tolist(), self._goal_radius,
+                self.path.length,
+            )
         )
-        self._kernel_values = tuple(self._kernel_params)  # what task_step_metrics takes
         self._compiled_views = self._make_compiled_views()
         self._obs = None  # the poses belong to the old map: reset every world before stepping
         self._stale_poses = True
@@ -602,7 +605,7 @@ class BatchedFlock:
         world = self.world
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
         steps, travelled, goal_reached, centroid_arc, path_arrays = self._numba_views()
-        _task_kernels.task_step_metrics(
+        _task_kernels.task_step(
             pos,
             prev,
             theta,
