@@ -73,6 +73,7 @@ except ImportError as error:  # the 'train' extra
 
 from flockzoo.config import FlockConfig
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
+from flockzoo.training.config import arrival_value
 
 INSTALL_HINT = (
     "flockzoo.integrations.benchmarl needs BenchMARL: "
@@ -194,9 +195,7 @@ class FlockzooTaskConfig:
         if self.arrival == "raw":
             return 0.0
         reward_max = FlockConfig.from_options(self.env_options).reward_max
-        return (
-            self.gamma / (1.0 - self.gamma) * (reward_max - self.reward_offset) * self.reward_scale
-        )
+        return arrival_value(self.gamma, reward_max, self.reward_offset, self.reward_scale)
 
     def flock_options(self) -> dict[str, Any]:
         """FlockConfig options of the env (the raw arrival bonus off with arrival "value")."""

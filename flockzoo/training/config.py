@@ -28,6 +28,19 @@ WORKER_SEED_STRIDE = 1000
 `WORKER_SEED_STRIDE * (k + 1)`; the learner's env has offset 0."""
 
 
+def arrival_value(
+    gamma: float, reward_max: float, reward_offset: float, reward_scale: float
+) -> float:
+    """The learning reward of reaching the goal: gamma / (1 - gamma) x (R_max - reward_offset)
+    x reward_scale, the discounted value of staying at the reward cap forever.
+
+    Arriving ends the episode, so its TD target has no bootstrap; paying this value on that
+    step makes arriving worth at least as much as any way of staying out of the goal. Used by
+    `flockzoo train` (`Derived.goal_value`) and by the BenchMARL task (`arrival: "value"`).
+    """
+    return gamma / (1.0 - gamma) * (reward_max - reward_offset) * reward_scale
+
+
 def worker_seed_offset(worker: int) -> int:
     """The seed offset of collector worker (or Ray collector) `worker` (0-based)."""
     return WORKER_SEED_STRIDE * (worker + 1)
@@ -430,8 +443,7 @@ class Derived:
             buffer_size=config.buffer_size or total_steps * worlds,
             total_steps=total_steps,
             noise_anneal_frames=max(1, total_steps * worlds // 2),
-            goal_value=config.gamma
-            / (1.0 - config.gamma)
-            * (reward_max - config.reward_offset)
-            * config.reward_scale,
+            goal_value=arrival_value(
+                config.gamma, reward_max, config.reward_offset, config.reward_scale
+            ),
         )
