@@ -140,8 +140,18 @@ def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> 
 
 
 def actor_fields(net: Any) -> dict[str, Any]:
-    """The card's `actor` sizes of a trained network (`SharedActorNet` or `PaperActor`)."""
+    """The card's `actor` sizes of a trained network (`SharedActorNet`, `ResidualBoidsNet`
+    or `PaperActor`)."""
     from flockzoo.paper_net import PaperActor
+    from flockzoo.residual_net import ResidualBoidsNet
+
+    if isinstance(net, ResidualBoidsNet):
+        return {
+            "type": "residual",
+            **net.describe(),
+            "activation": "relu",
+            "output": "clip(boids(obs; base) + scale * tanh(mlp(obs)), -1, 1)",
+        }
 
     if isinstance(net, PaperActor):
         return {

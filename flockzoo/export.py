@@ -92,11 +92,17 @@ def _require(modules: tuple[str, ...], purpose: str) -> None:
 def _find_shared_net(actor: nn.Module) -> SharedActorNet:
     """The one [`SharedActorNet`][flockzoo.models.SharedActorNet] inside `actor` (itself, a
     TensorDictModule, a sequence)."""
-    from flockzoo.models import PaperActor, SharedActorNet
+    from flockzoo.models import PaperActor, ResidualBoidsNet, SharedActorNet
 
     nets = [m for m in actor.modules() if isinstance(m, SharedActorNet)]
     if len(nets) == 1:
         return nets[0]
+    if any(isinstance(m, ResidualBoidsNet) for m in actor.modules()):
+        raise TypeError(
+            "the residual actor (boids plus a learned correction) is not exportable yet: its "
+            "boids part is Python code, not a traced graph; run it with "
+            "flockzoo.pretrained.load or the checkpoint instead"
+        )
     if any(isinstance(m, PaperActor) for m in actor.modules()):
         raise TypeError(
             "the paper's CNN actor is centralized (it reads the global state grid) and cannot "

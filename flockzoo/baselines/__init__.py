@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from flockzoo.baselines._arrays import Array, Generator, torch_generator
-from flockzoo.baselines.boids import BoidsParams, boids
+from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
 from flockzoo.baselines.perception import Sensing, SensingLike, as_sensing
 from flockzoo.baselines.simple import align_in_place, path_follower, random_policy, zero_policy
 from flockzoo.baselines.vicsek import VicsekParams, vicsek
@@ -167,6 +167,7 @@ def policy_factory(name: str, **params: Any) -> PolicyFactory:
 __all__ = [
     "NAMES",
     "POLICIES",
+    "TUNED_BOIDS",
     "BoidsParams",
     "PolicyFactory",
     "ScriptedPolicy",

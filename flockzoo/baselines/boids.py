@@ -87,3 +87,18 @@ def boids(obs: Array, sensing: SensingLike = None, params: BoidsParams | None = 
         + p.path_weight * tangent
     )  # (N, 2)
     return back(clip_norm(steer, p.max_action))
+
+
+TUNED_BOIDS = BoidsParams(
+    separation_weight=0.44629203669749373,
+    separation_radius=0.5863144069114775,
+    cohesion_weight=1.334903333580781,
+    cohesion_radius=2.5559345688576762,
+    alignment_weight=0.7199818857117483,
+    path_weight=0.6566526093687817,
+)
+"""The best-overall hand-tuned setting (`c017` of the tuning study in `docs/results.md`: the
+lowest mean time-plus-contacts cost over 12 scenario x size cases, then confirmed on fresh
+seeds). It is the baseline a learned flock has to beat, and the base controller of the
+`residual` actor ([`flockzoo.residual_net`][flockzoo.residual_net])."""
+

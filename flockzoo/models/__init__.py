@@ -2,6 +2,8 @@
 
 - [`make_shared_actor`][flockzoo.models.make_shared_actor]: `("robot", "observation")` ->
   `("robot", "action")`
+- [`make_residual_actor`][flockzoo.models.make_residual_actor]: `("robot", "observation")` ->
+  `("robot", "action")`, the tuned boids plus a learned correction
 - [`make_paper_actor`][flockzoo.models.make_paper_actor]: `"state"` -> `("robot", "action")`
 - [`make_critic`][flockzoo.models.make_critic]: `"state"`, `("robot", "action")` ->
   `"state_action_value"`
@@ -24,8 +26,10 @@ from flockzoo.models.actors import (
     OBS_KEY,
     STATE_KEY,
     PaperActor,
+    ResidualBoidsNet,
     SharedActorNet,
     make_paper_actor,
+    make_residual_actor,
     make_shared_actor,
 )
 from flockzoo.models.critics import (
@@ -51,12 +55,14 @@ __all__ = [
     "LocalCritic",
     "PaperActor",
     "PerRobotCritic",
+    "ResidualBoidsNet",
     "SharedActorNet",
     "count_parameters",
     "make_critic",
     "make_local_critic",
     "make_paper_actor",
     "make_per_robot_critic",
+    "make_residual_actor",
     "make_shared_actor",
     "scatter_actions",
 ]

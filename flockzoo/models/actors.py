@@ -29,7 +29,10 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.models", error) from error
 
+from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams
+from flockzoo.baselines.perception import Sensing
 from flockzoo.paper_net import PaperActor, square_side
+from flockzoo.residual_net import ResidualBoidsNet
 
 GROUP = "robot"
 OBS_KEY = (GROUP, "observation")
@@ -45,8 +48,10 @@ __all__ = [
     "OBS_KEY",
     "STATE_KEY",
     "PaperActor",
+    "ResidualBoidsNet",
     "SharedActorNet",
     "make_paper_actor",
+    "make_residual_actor",
     "make_shared_actor",
     "square_side",
 ]
@@ -69,6 +74,23 @@ def make_shared_actor(
     if n_agents < 1:
         raise ValueError(f"n_agents must be >= 1, got {n_agents}")
     net = SharedActorNet(obs_dim, hidden)
+    if device is not None:
+        net = net.to(device)
+    return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[ACTION_KEY])
+
+
+def make_residual_actor(
+    obs_dim: int,
+    sensing: Sensing,
+    hidden: tuple[int, ...] = (256, 256),
+    scale: float = 0.5,
+    base: BoidsParams = TUNED_BOIDS,
+    device: DeviceLike = None,
+) -> TensorDictModule:
+    """The residual actor: `("robot", "observation")` -> `("robot", "action")`, the tuned
+    boids plus a bounded learned correction
+    ([`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet]); `actor.module` is that net."""
+    net = ResidualBoidsNet(obs_dim, hidden, scale, base, sensing)
     if device is not None:
         net = net.to(device)
     return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[ACTION_KEY])

@@ -20,7 +20,7 @@ Every policy NAME is two files in this folder:
   from) and what it scored (`metrics`: each row names the exact `flockzoo evaluate` command that
   measured it).
 
-Two actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
+Three actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
 
 * `"shared"`: the decentralized MLP
   [`flockzoo.actor_net.SharedActorNet`][flockzoo.models.SharedActorNet] (keys `mlp.0.weight`
@@ -29,6 +29,10 @@ Two actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
   [`flockzoo.paper_net.PaperActor`][flockzoo.models.PaperActor] (keys `trunk.layers.0.weight`,
   `head.0.weight` ...; card: `n_agents`, `in_channels`, `grid_side`). It reads the state grid
   and acts for its fixed population n = `grid_side`^2 only.
+* `"residual"`: the tuned boids plus a learned, bounded correction,
+  [`flockzoo.residual_net.ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet] (keys
+  `mlp.0.weight` ...; card: `hidden`, `obs_dim`, `action_dim`, `scale`, the boids parameters
+  `base` and the sensor facts `sensing`). Decentralized like `"shared"`; any n.
 
 Loading needs torch alone (not TorchRL): both networks are the very modules the TorchRL actors
 wrap, from modules that import no TorchRL (tests prove a loaded policy gives the trained actor's
@@ -53,6 +57,7 @@ import torch
 
 from flockzoo.actor_net import SharedActorNet
 from flockzoo.paper_net import PaperActor
+from flockzoo.residual_net import ResidualBoidsNet
 
 PREFIX = "pretrained:"
 """How a checkpoint argument names a shipped policy: `pretrained:NAME`."""
@@ -60,11 +65,12 @@ CARD_FORMAT = "flockzoo-pretrained/1"
 """Format tag of every card; a card with another tag is refused."""
 CARD_FIELDS = ("name", "format", "summary", "weights", "actor", "env", "training", "metrics")
 """Keys every card has."""
-ACTOR_TYPES = ("shared", "paper")
-"""Actor types a pretrained policy can be: the decentralized MLP (`"shared"`, any n) and the
-paper's centralized CNN over the state grid (`"paper"`, its training population only)."""
+ACTOR_TYPES = ("shared", "paper", "residual")
+"""Actor types a pretrained policy can be: the decentralized MLP (`"shared"`, any n), the
+paper's centralized CNN over the state grid (`"paper"`, its training population only) and the
+tuned boids plus a learned correction (`"residual"`, decentralized, any n)."""
 
-ActorNet = SharedActorNet | PaperActor
+ActorNet = SharedActorNet | PaperActor | ResidualBoidsNet
 """The network of a pretrained policy, by its card's actor type."""
 
 __all__ = [
@@ -192,6 +198,8 @@ def build_net(info: dict[str, Any]) -> ActorNet:
                     f"grid_side {actor['grid_side']} is not sqrt(n_agents={net.n_agents})"
                 )
             return net
+        if actor["type"] == "residual":
+            return ResidualBoidsNet.from_description(actor)
         return SharedActorNet(int(actor["obs_dim"]), actor["hidden"], int(actor["action_dim"]))
     except (KeyError, TypeError, ValueError) as error:
         raise PretrainedError(
@@ -308,6 +316,11 @@ class PretrainedPolicy:
         if a["type"] == "paper":
             grid = f"{a['grid_side']}x{a['grid_side']}x{a['in_channels']}"
             return f"PretrainedPolicy({self.name!r}, paper n={a['n_agents']}, state {grid})"
+        if a["type"] == "residual":
+            return (
+                f"PretrainedPolicy({self.name!r}, residual on boids {a['hidden']}, "
+                f"scale={a['scale']}, obs_dim={a['obs_dim']})"
+            )
         return f"PretrainedPolicy({self.name!r}, {a['type']} {a['hidden']}, obs_dim={a['obs_dim']})"
 
 

@@ -23,6 +23,7 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
+from flockzoo.baselines.perception import Sensing
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.models import (
     ROBOT_VALUE_KEY,
@@ -30,6 +31,7 @@ from flockzoo.models import (
     make_local_critic,
     make_paper_actor,
     make_per_robot_critic,
+    make_residual_actor,
     make_shared_actor,
 )
 from flockzoo.training.config import TrainConfig, worker_seed_offset
@@ -78,9 +80,17 @@ def env_factory(config: TrainConfig, worker: int) -> Callable[[], FlockingEnv]:
 
 
 def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
-    """Shared decentralized MLP actor, or the paper's centralized CNN actor."""
+    """Shared decentralized MLP actor, residual-on-boids actor, or the paper's CNN actor."""
     if config.actor == "shared":
         return make_shared_actor(obs_dim, config.agents, config.actor_hidden, device=config.device)
+    if config.actor == "residual":
+        return make_residual_actor(
+            obs_dim,
+            Sensing.from_config(config.flock_config()),
+            config.actor_hidden,
+            config.residual_scale,
+            device=config.device,
+        )
     # the state grid's channels: 3, and a fourth with the occupancy option
     channels = 4 if config.flock_options().get("state_occupancy", False) else 3
     return make_paper_actor(config.agents, in_channels=channels, device=config.device)

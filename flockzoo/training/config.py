@@ -23,6 +23,9 @@ CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
 """env_options keys that go to the simulator core, not to
 [`FlockConfig`][flockzoo.config.FlockConfig] (the env takes both kinds)."""
 
+ACTORS = ("shared", "paper", "residual")
+"""Actor kinds of [`TrainConfig.actor`][flockzoo.training.TrainConfig.actor]."""
+
 WORKER_SEED_STRIDE = 1000
 """Collector worker k's env (and, on Ray, noise) seed is `seed + worker_seed_offset(k)`,
 `WORKER_SEED_STRIDE * (k + 1)`; the learner's env has offset 0."""
@@ -93,9 +96,14 @@ class TrainConfig:
     # --- models -----------------------------------------------------------------------------
     actor: str = "shared"
     """"shared": decentralized MLP, one parameter set for all robots; "paper": the paper's
-    centralized CNN over the state grid (needs a square population)."""
+    centralized CNN over the state grid (needs a square population); "residual": the tuned
+    boids plus a learned, bounded correction from each robot's own observation (decentralized,
+    shared parameters, any n; it starts as the tuned boids, flockzoo.residual_net)."""
     actor_hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer widths of the shared actor."""
+    """Hidden layer widths of the shared actor (and of the residual actor's MLP)."""
+    residual_scale: float = 0.5
+    """Largest correction the residual actor adds to each boids action component, in units
+    of v_max (0 < scale <= 2)."""
     init_actor: str | None = None
     """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
     initialises this run's actor (same actor type and widths). The shared actor runs at any
@@ -190,6 +198,12 @@ class TrainConfig:
         robot's own reward and the team critic from the team's."""
         return {"per_agent_reward": self.critic != "team", **self.env_options}
 
+    def flock_config(self) -> FlockConfig:
+        """The [`FlockConfig`][flockzoo.config.FlockConfig] of the run's training envs (its
+        flock_options without the core's keys): sensor facts, reward weights, limits."""
+        fields = {k: v for k, v in self.flock_options().items() if k not in CORE_OPTIONS}
+        return FlockConfig.from_options(fields)
+
     def eval_flock_options(self) -> dict[str, Any]:
         """The FlockConfig options of the envs that score this run's actor (the in-training
         evaluation, and flockzoo evaluate / render of its checkpoints): flock_options, except
@@ -218,8 +232,12 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
-        if self.actor not in ("shared", "paper"):
-            raise ValueError(f"TrainConfig.actor must be 'shared' or 'paper', got {self.actor!r}")
+        if self.actor not in ACTORS:
+            raise ValueError(f"TrainConfig.actor must be one of {ACTORS}, got {self.actor!r}")
+        if not 0.0 < self.residual_scale <= 2.0:
+            raise ValueError(
+                f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}"
+            )
         if self.critic not in ("team", "robot", "local"):
             raise ValueError(
                 f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"
@@ -260,10 +278,10 @@ class TrainConfig:
         object.__setattr__(self, "agents_mix", mix)
         if not mix:
             return
-        if self.actor != "shared" or self.critic == "team":
+        if self.actor == "paper" or self.critic == "team":
             raise ValueError(
-                "TrainConfig.agents_mix needs actor='shared' and critic 'robot' or 'local' (the "
-                "paper's "
+                "TrainConfig.agents_mix needs a decentralized actor ('shared' or 'residual') and "
+                "critic 'robot' or 'local' (the paper's "
                 f"CNN actor and the team critic are sized for one n), got actor={self.actor!r}, "
                 f"critic={self.critic!r}"
             )
@@ -431,8 +449,7 @@ class Derived:
     @classmethod
     def of(cls, config: TrainConfig) -> Derived:
         collectors = config.workers if config.ray_address is None else config.ray_collectors
-        fields = {k: v for k, v in config.flock_options().items() if k not in CORE_OPTIONS}
-        reward_max = FlockConfig.from_options(fields).reward_max
+        reward_max = config.flock_config().reward_max
         worlds = config.num_envs * collectors
         total_steps = config.epochs * config.steps_per_epoch
         return cls(

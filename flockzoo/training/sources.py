@@ -29,6 +29,7 @@ import torch
 from flockzoo import pretrained
 from flockzoo.paper_net import PaperActor
 from flockzoo.policy import Policy
+from flockzoo.residual_net import ResidualBoidsNet
 from flockzoo.training.config import TrainConfig
 
 if TYPE_CHECKING:  # the train extra; this module runs on the base install
@@ -73,12 +74,13 @@ def pretrained_actor(
     """(config, TorchRL actor) of the shipped policy `name`, as `load_actor` returns them
     for a checkpoint (so it can seed `flockzoo train --init-actor`).
 
-    The actor is the kind the card names: the shared MLP (`("robot", "observation")` ->
-    `("robot", "action")`) or the paper's CNN (`"state"` -> `("robot", "action")`, built with
-    the card's population and state channels). `directory`: a folder of policies other than
-    the package's (as in [`flockzoo.pretrained.load`][flockzoo.pretrained.load]).
+    The actor is the kind the card names: the shared MLP or the residual actor
+    (`("robot", "observation")` -> `("robot", "action")`) or the paper's CNN (`"state"` ->
+    `("robot", "action")`, built with the card's population and state channels). `directory`:
+    a folder of policies other than the package's (as in
+    [`flockzoo.pretrained.load`][flockzoo.pretrained.load]).
     """
-    from flockzoo.models import make_paper_actor
+    from flockzoo.models import make_paper_actor, make_residual_actor
     from flockzoo.training import builders
 
     info = pretrained.card(name, directory)
@@ -88,6 +90,8 @@ def pretrained_actor(
     net = pretrained.build_net(info)  # checks the card's sizes
     if isinstance(net, PaperActor):
         actor = make_paper_actor(net.n_agents, net.in_channels)
+    elif isinstance(net, ResidualBoidsNet):  # its base and sensor facts come from the card
+        actor = make_residual_actor(net.obs_dim, net.sensing, net.hidden, net.scale, net.base)
     else:
         actor = builders.make_actor(built, int(spec["obs_dim"]))
     # TensorDictModule types .module as any callable; here it is the card's network

@@ -1,0 +1,113 @@
+"""A learned residual on the tuned boids: the actor of `flockzoo train --actor residual`.
+
+Why: a policy learned from scratch has to rediscover what a hand-tuned controller already does
+well (keep spacing, follow the path, never touch) before it can improve on it, and in the
+study of `docs/results.md` the from-scratch policies matched boids' success but kept packing
+into narrow passages. The paper's own conclusion is that RL should tune such schemes. Here the
+action is
+
+    a = clip(boids(o; TUNED_BOIDS) + scale * tanh(MLP(o)), -1, 1)
+
+for every robot, from its own observation o only (decentralized, shared parameters, any n).
+The MLP's output layer starts at zero, so an untrained residual actor *is* the tuned boids
+([`flockzoo.baselines.TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS]); DDPG then learns only the
+correction, bounded by `scale` per action component. The boids part has no parameters and no
+gradient: the policy gradient flows through the residual alone.
+
+A module of its own, in plain torch (no TorchRL), because shipped policies
+([`flockzoo.pretrained`][flockzoo.pretrained]) load it on the base install.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+from flockzoo.actor_net import ACTION_DIM, mlp_layers
+from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
+from flockzoo.baselines.perception import Sensing
+
+
+class ResidualBoidsNet(nn.Module):
+    """One robot's policy: boids from its observation plus a bounded learned correction.
+
+    Args:
+        obs_dim: length D of one robot's observation (`lidar_beams + 4`); must match
+            `sensing`'s beam count.
+        hidden: widths of the residual MLP's hidden layers.
+        scale: largest correction per action component, in units of v_max (0 < scale <= 2).
+        base: the boids parameters of the base controller (default: the tuned setting).
+        sensing: the sensor facts the boids part reads the scan with (build them from the
+            env's config, [`Sensing.from_config`][flockzoo.baselines.Sensing]).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: Sequence[int] = (256, 256),
+        scale: float = 0.5,
+        base: BoidsParams = TUNED_BOIDS,
+        sensing: Sensing | None = None,
+    ) -> None:
+        super().__init__()
+        sensing = sensing or Sensing()
+        if obs_dim != sensing.layout.size:
+            raise ValueError(
+                f"obs_dim {obs_dim} does not fit a {sensing.beams}-beam observation "
+                f"({sensing.layout.size})"
+            )
+        if any(h < 1 for h in hidden):
+            raise ValueError(f"hidden widths must be >= 1, got {tuple(hidden)}")
+        if not 0.0 < scale <= 2.0:
+            raise ValueError(f"residual scale must be in (0, 2], got {scale}")
+        self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, ACTION_DIM), nn.Tanh())
+        last = self.mlp[-2]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)  # an untrained residual actor acts exactly like its base
+        nn.init.zeros_(last.bias)
+        self.obs_dim = obs_dim
+        self.action_dim = ACTION_DIM
+        self.hidden = tuple(int(h) for h in hidden)
+        self.scale = float(scale)
+        self.base = base
+        self.sensing = sensing
+
+    def base_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., obs_dim) -> (..., 2): the boids part alone (no gradient)."""
+        with torch.no_grad():
+            out = boids(obs, self.sensing, self.base)
+        assert isinstance(out, torch.Tensor)
+        return out.to(obs.dtype)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., obs_dim) -> (..., 2) in [-1, 1]."""
+        if obs.shape[-1] != self.obs_dim:
+            raise ValueError(f"observation must end in obs_dim={self.obs_dim}, got {obs.shape}")
+        return (self.base_action(obs) + self.scale * self.mlp(obs)).clamp(-1.0, 1.0)
+
+    def describe(self) -> dict[str, Any]:
+        """The sizes and fixed parts a card or checkpoint needs to rebuild this network."""
+        return {
+            "hidden": list(self.hidden),
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "scale": self.scale,
+            "base": dataclasses.asdict(self.base),
+            "sensing": dataclasses.asdict(self.sensing),
+        }
+
+    @classmethod
+    def from_description(cls, info: dict[str, Any]) -> ResidualBoidsNet:
+        """The untrained network [`describe`][flockzoo.residual_net.ResidualBoidsNet.describe]
+        wrote (`KeyError` / `TypeError` / `ValueError` on a description that does not fit)."""
+        return cls(
+            int(info["obs_dim"]),
+            [int(h) for h in info["hidden"]],
+            float(info["scale"]),
+            BoidsParams(**info["base"]),
+            Sensing(**info["sensing"]),
+        )

@@ -1,0 +1,124 @@
+"""The residual actor: the tuned boids plus a bounded learned correction (flockzoo.residual_net)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from flockzoo.baselines import TUNED_BOIDS, BoidsParams, Sensing, boids
+from flockzoo.batched import BatchedFlock
+from flockzoo.config import FlockConfig
+from flockzoo.residual_net import ResidualBoidsNet
+from flockzoo.training import TrainConfig, builders
+from flockzoo.training.loop import train
+from flockzoo.training.policy import as_policy, load_actor
+from tests.training.tiny import tiny
+
+
+def _observations(n: int = 9, batch: int = 2, steps: int = 40) -> torch.Tensor:
+    """Real observations: a batched world driven by boids for a few steps (robots near walls,
+    neighbours and each other, not random numbers)."""
+    core = BatchedFlock(num_envs=batch, n_agents=n, scenario="corridor", max_cycles=10**6)
+    obs = core.reset(seed=3)
+    frames = [obs]
+    for _ in range(steps):
+        obs = core.step(boids(obs, core.config, TUNED_BOIDS)).obs
+        frames.append(obs)
+    return torch.cat(frames).to(torch.float32)
+
+
+def test_an_untrained_residual_actor_is_the_tuned_boids():
+    obs = _observations()
+    net = ResidualBoidsNet(obs.shape[-1])
+    assert torch.equal(net(obs), boids(obs, None, TUNED_BOIDS))
+
+
+def test_the_correction_is_bounded_by_the_scale():
+    obs = _observations()
+    net = ResidualBoidsNet(obs.shape[-1], hidden=(16,), scale=0.3)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.normal_(0.0, 3.0)  # a wildly trained residual
+    out = net(obs)
+    base = boids(obs, None, TUNED_BOIDS)
+    assert out.abs().max() <= 1.0
+    assert (out - base).abs().max() <= 0.3 + 1e-6
+    assert (out - base).abs().max() > 0.1  # it does move the action
+
+
+def test_gradients_reach_the_residual_only():
+    obs = _observations(steps=2)
+    net = ResidualBoidsNet(obs.shape[-1], hidden=(16,))
+    net(obs).sum().backward()
+    grads = [p.grad for p in net.parameters()]
+    assert all(g is not None for g in grads)
+    assert net.mlp[-2].weight.grad.abs().sum() > 0  # the zero-initialised output layer learns
+
+
+def test_each_robot_acts_on_its_own_observation():
+    obs = _observations(steps=1)[:1]
+    net = ResidualBoidsNet(obs.shape[-1], hidden=(16,))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.normal_(0.0, 1.0)
+    changed = obs.clone()
+    changed[0, 4] = torch.rand_like(changed[0, 4])
+    before, after = net(obs), net(changed)
+    assert not torch.equal(before[0, 4], after[0, 4])
+    keep = [i for i in range(obs.shape[1]) if i != 4]
+    assert torch.equal(before[0, keep], after[0, keep])
+
+
+def test_sizes_that_do_not_fit_are_refused():
+    with pytest.raises(ValueError, match="obs_dim 39 does not fit a 36-beam"):
+        ResidualBoidsNet(39)
+    with pytest.raises(ValueError, match="residual scale"):
+        ResidualBoidsNet(40, scale=0.0)
+    with pytest.raises(ValueError, match="observation must end in obs_dim=40"):
+        ResidualBoidsNet(40)(torch.zeros(3, 41))
+    with pytest.raises(ValueError, match="residual_scale must be in"):
+        TrainConfig(actor="residual", residual_scale=3.0)
+    with pytest.raises(ValueError, match="actor must be one of"):
+        TrainConfig(actor="boids")
+
+
+def test_the_description_rebuilds_the_same_network():
+    sensing = Sensing.from_config(FlockConfig(lidar_beams=24, lidar_range_max=2.0))
+    base = dataclasses.replace(TUNED_BOIDS, path_weight=0.9)
+    net = ResidualBoidsNet(28, (8, 8), 0.25, base, sensing)
+    again = ResidualBoidsNet.from_description(net.describe())
+    again.load_state_dict(net.state_dict())
+    assert again.describe() == net.describe()
+    assert again.base == base and again.sensing == sensing
+
+
+def test_the_builder_reads_the_envs_sensor_facts():
+    config = TrainConfig(
+        actor="residual", agents=9, env_options={"lidar_beams": 24, "lidar_range_max": 2.5}
+    )
+    net = builders.make_actor(config, 28).module
+    assert isinstance(net, ResidualBoidsNet)
+    assert net.sensing.beams == 24 and net.sensing.range_max == 2.5
+    assert net.base == TUNED_BOIDS and isinstance(net.base, BoidsParams)
+
+
+def test_a_residual_run_trains_checkpoints_and_reloads(tmp_path):
+    """Across population sizes (the actor is decentralized), then load_actor gives the very
+    actions of the trained actor, and the export refuses it with a reason."""
+    config = tiny(tmp_path, "res", actor="residual", agents_mix=(16,), actor_hidden=(32,))
+    train(config)
+    loaded_config, actor = load_actor(tmp_path / "res")
+    assert loaded_config.actor == "residual"
+    net = actor.module
+    assert isinstance(net, ResidualBoidsNet)
+    obs = _observations(steps=3)
+    trained = net(obs)
+    assert not torch.equal(trained, boids(obs, None, TUNED_BOIDS))  # it learned a correction
+    state = torch.zeros(obs.shape[0], 3, 3, 3)
+    assert torch.equal(as_policy(actor)(obs, state), trained)
+    from flockzoo.export import export_actor
+
+    with pytest.raises(TypeError, match="residual actor"):
+        export_actor(actor, tmp_path / "res.pt2", obs.shape[-1])
