@@ -6,9 +6,14 @@ study of `docs/results.md` the from-scratch policies matched boids' success but 
 into narrow passages. The paper's own conclusion is that RL should tune such schemes. Here the
 action is
 
-    a = clip(boids(o; TUNED_BOIDS) + scale * tanh(MLP(o)), -1, 1)
+    a = clip(boids(o; TUNED_BOIDS) + filter(scale * tanh(MLP(o))), -1, 1)
 
 for every robot, from its own observation o only (decentralized, shared parameters, any n).
+The **safety filter** removes the part of the correction that points toward close returns:
+with `t` the unit sum of the beam directions k weighted by `(1 - d_k / safety_radius)_+`
+(where the scan says something is near), a correction `c` with `c . t > 0` loses that
+component, so learning can change how the flock moves but can never steer a robot into what
+its own LiDAR shows within `safety_radius` (the boids' separation still acts as tuned).
 The MLP's output layer starts at zero, so an untrained residual actor *is* the tuned boids
 ([`flockzoo.baselines.TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS]); DDPG then learns only the
 correction, bounded by `scale` per action component. The boids part has no parameters and no
@@ -29,7 +34,7 @@ from torch import nn
 
 from flockzoo.actor_net import ACTION_DIM, mlp_layers
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
-from flockzoo.baselines.perception import Sensing
+from flockzoo.baselines.perception import Sensing, ranges, repulsion
 
 
 class ResidualBoidsNet(nn.Module):
@@ -43,6 +48,8 @@ class ResidualBoidsNet(nn.Module):
         base: the boids parameters of the base controller (default: the tuned setting).
         sensing: the sensor facts the boids part reads the scan with (build them from the
             env's config, [`Sensing.from_config`][flockzoo.baselines.Sensing]).
+        safety_radius: returns closer than this [m, surface distance] block corrections
+            toward them (module docstring); 0 turns the filter off.
     """
 
     def __init__(
@@ -52,6 +59,7 @@ class ResidualBoidsNet(nn.Module):
         scale: float = 0.5,
         base: BoidsParams = TUNED_BOIDS,
         sensing: Sensing | None = None,
+        safety_radius: float = 0.0,
     ) -> None:
         super().__init__()
         sensing = sensing or Sensing()
@@ -64,6 +72,10 @@ class ResidualBoidsNet(nn.Module):
             raise ValueError(f"hidden widths must be >= 1, got {tuple(hidden)}")
         if not 0.0 < scale <= 2.0:
             raise ValueError(f"residual scale must be in (0, 2], got {scale}")
+        if not 0.0 <= safety_radius <= sensing.range_max:
+            raise ValueError(
+                f"safety_radius must be in [0, range_max={sensing.range_max}], got {safety_radius}"
+            )
         self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, ACTION_DIM), nn.Tanh())
         last = self.mlp[-2]
         assert isinstance(last, nn.Linear)
@@ -75,6 +87,7 @@ class ResidualBoidsNet(nn.Module):
         self.scale = float(scale)
         self.base = base
         self.sensing = sensing
+        self.safety_radius = float(safety_radius)
 
     def base_action(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., obs_dim) -> (..., 2): the boids part alone (no gradient)."""
@@ -87,7 +100,19 @@ class ResidualBoidsNet(nn.Module):
         """(..., obs_dim) -> (..., 2) in [-1, 1]."""
         if obs.shape[-1] != self.obs_dim:
             raise ValueError(f"observation must end in obs_dim={self.obs_dim}, got {obs.shape}")
-        return (self.base_action(obs) + self.scale * self.mlp(obs)).clamp(-1.0, 1.0)
+        correction = self.scale * self.mlp(obs)
+        if self.safety_radius > 0.0:
+            correction = self.filtered(obs, correction)
+        return (self.base_action(obs) + correction).clamp(-1.0, 1.0)
+
+    def filtered(self, obs: torch.Tensor, correction: torch.Tensor) -> torch.Tensor:
+        """`correction` (..., 2) without its component toward close returns (module doc)."""
+        rows = obs.detach().reshape(-1, self.obs_dim)
+        threat = -repulsion(ranges(rows, self.sensing), self.sensing, self.safety_radius)
+        toward = threat.reshape(correction.shape).to(correction)  # points at what is near
+        unit = toward / toward.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+        push = (correction * unit).sum(-1, keepdim=True).clamp(min=0.0)
+        return correction - push * unit
 
     def describe(self) -> dict[str, Any]:
         """The sizes and fixed parts a card or checkpoint needs to rebuild this network."""
@@ -98,6 +123,7 @@ class ResidualBoidsNet(nn.Module):
             "scale": self.scale,
             "base": dataclasses.asdict(self.base),
             "sensing": dataclasses.asdict(self.sensing),
+            "safety_radius": self.safety_radius,
         }
 
     @classmethod
@@ -110,4 +136,5 @@ class ResidualBoidsNet(nn.Module):
             float(info["scale"]),
             BoidsParams(**info["base"]),
             Sensing(**info["sensing"]),
+            float(info.get("safety_radius", 0.0)),
         )

@@ -104,6 +104,9 @@ class TrainConfig:
     residual_scale: float = 0.5
     """Largest correction the residual actor adds to each boids action component, in units
     of v_max (0 < scale <= 2)."""
+    residual_safety_radius: float = 0.0
+    """Safety filter of the residual actor [m]: its correction may not point toward LiDAR
+    returns closer than this (surface distance); 0 (default) turns the filter off."""
     init_actor: str | None = None
     """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
     initialises this run's actor (same actor type and widths). The shared actor runs at any
@@ -234,6 +237,11 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
         if self.actor not in ACTORS:
             raise ValueError(f"TrainConfig.actor must be one of {ACTORS}, got {self.actor!r}")
+        if not 0.0 <= self.residual_safety_radius:
+            raise ValueError(
+                f"TrainConfig.residual_safety_radius must be >= 0, got "
+                f"{self.residual_safety_radius!r}"
+            )
         if not 0.0 < self.residual_scale <= 2.0:
             raise ValueError(
                 f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}"

@@ -91,7 +91,9 @@ def pretrained_actor(
     if isinstance(net, PaperActor):
         actor = make_paper_actor(net.n_agents, net.in_channels)
     elif isinstance(net, ResidualBoidsNet):  # its base and sensor facts come from the card
-        actor = make_residual_actor(net.obs_dim, net.sensing, net.hidden, net.scale, net.base)
+        actor = make_residual_actor(
+            net.obs_dim, net.sensing, net.hidden, net.scale, net.base, net.safety_radius
+        )
     else:
         actor = builders.make_actor(built, int(spec["obs_dim"]))
     # TensorDictModule types .module as any callable; here it is the card's network

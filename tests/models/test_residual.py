@@ -122,3 +122,38 @@ def test_a_residual_run_trains_checkpoints_and_reloads(tmp_path):
 
     with pytest.raises(TypeError, match="residual actor"):
         export_actor(actor, tmp_path / "res.pt2", obs.shape[-1])
+
+
+def _scan(close_beam: int | None, distance: float = 0.15) -> torch.Tensor:
+    """One robot's observation: nothing in range except, optionally, one close return."""
+    layout = Sensing().layout
+    obs = torch.zeros(layout.size)
+    obs[layout.lidar] = 1.0
+    if close_beam is not None:
+        obs[layout.lidar.start + close_beam] = distance / Sensing().range_max
+    obs[layout.heading_error_cos] = 1.0
+    return obs
+
+
+def test_the_safety_filter_blocks_corrections_toward_close_returns():
+    net = ResidualBoidsNet(40, (8,), safety_radius=0.3)
+    ahead = _scan(0)  # beam 0 points along the heading: something 0.15 m ahead
+    forward, left = torch.tensor([0.4, 0.0]), torch.tensor([0.0, 0.4])
+    back = torch.tensor([-0.4, 0.0])
+    assert torch.allclose(net.filtered(ahead, forward), torch.zeros(2), atol=1e-6)
+    assert torch.allclose(net.filtered(ahead, left), left)  # sideways is not toward it
+    assert torch.equal(net.filtered(ahead, back), back)  # away from it is always allowed
+    clear = _scan(None)
+    assert torch.equal(net.filtered(clear, forward), forward)  # nothing near: no change
+    far = _scan(0, distance=0.5)
+    assert torch.equal(net.filtered(far, forward), forward)  # beyond the safety radius
+
+
+def test_the_safety_filter_travels_with_the_description():
+    net = ResidualBoidsNet(40, (8,), safety_radius=0.25)
+    assert ResidualBoidsNet.from_description(net.describe()).safety_radius == 0.25
+    with pytest.raises(ValueError, match="safety_radius"):
+        ResidualBoidsNet(40, safety_radius=-1.0)
+    config = TrainConfig(actor="residual", agents=9, residual_safety_radius=0.3)
+    built = builders.make_actor(config, 40).module
+    assert isinstance(built, ResidualBoidsNet) and built.safety_radius == 0.3
