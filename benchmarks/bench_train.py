@@ -3,11 +3,11 @@
     python benchmarks/bench_train.py [--agents 9 100] [--threads 1 2] [--hidden 256,256 128,128]
         [--critic team robot] [--updates-per-step 1 0.5]
 
-Times (medians of 5 repeats of 10 updates) one full update of the trainer's loss (actor and
-critic losses, backward, both Adam steps, the Polyak target update) on a fixed replay batch of
-32, and one step of the trainer's collector (batched env + actor + exploration noise). The
-paper's budget is 50,000 steps with one update each, so a run costs about
-``50,000 * (updates_per_step * update + step)``.
+Times (medians of 5 repeats of 10 updates) one full update of the trainer
+(`Learner.update`: actor and critic losses, backward, both Adam steps, the Polyak target
+update) on a fixed replay batch of 32, and one step of the trainer's collector (batched env +
+actor + exploration noise). The paper's budget is 50,000 steps with one update each, so a
+run costs about ``50,000 * (updates_per_step * update + step)``.
 
 Whole process (issue 13 goal 3)::
 
@@ -44,14 +44,15 @@ def time_update(
 ) -> float:
     """Median seconds of one DDPG update."""
     from flockzoo.training import TrainConfig, builders
+    from flockzoo.training.update import Learner
 
     options = {"per_agent_reward": True} if critic != "team" else {}
     config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     critic = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
-    loss, target = builders.make_loss(config, actor, critic)
-    optim = torch.optim.Adam(loss.parameters(), lr=config.lr_actor)
+    learner = Learner.build(config, actor, critic)
+    learner.actor_warmup_updates = 0  # every timed update trains both networks
     with torch.no_grad():
         batch = env.rollout(40, actor, break_when_any_done=False)
     batch = builders.team_transitions(
@@ -63,11 +64,7 @@ def time_update(
     )[:32]
 
     def update() -> None:
-        out = loss(batch)
-        optim.zero_grad()
-        (out["loss_actor"] + out["loss_value"]).backward()
-        optim.step()
-        target.step()
+        learner.update(batch)
 
     for _ in range(3):
         update()
