@@ -15,7 +15,7 @@ parameters into the modules, and select, copy and look up tensordicts, on every 
 the same arithmetic in plain torch does not spend (issue 13: the whole `flockzoo train`
 process is to cost at most 1.1x a plain PyTorch loop, `benchmarks/bench_train.py --whole`).
 The `DDPGLoss` and `SoftUpdate` objects are still built
-([`make_loss`][flockzoo.training.builders.make_loss]) and keep what they held: the loss owns
+(`flockzoo.training.builders.make_loss`) and keep what they held: the loss owns
 the target parameters (the target networks here are bound to those tensors, so the Polyak
 step and checkpoint loads change them in place), gamma, the reward and done keys and the
 checkpoint layout (`loss`), so checkpoints written before load and resume unchanged; the
@@ -118,7 +118,7 @@ class DirectDDPG:
     For a sample with `s` the actor's and critic's other inputs, `a` the stored action, `r`
     and `terminated` the entries under `"next"` that `loss.tensor_keys` names (the root ones
     for the team critic, the `("robot", ...)` ones, one per robot, for the per-robot
-    critics; see [`make_loss`][flockzoo.training.builders.make_loss]):
+    critics; see `flockzoo.training.builders.make_loss`):
 
     - critic: `mean((Q(s, a) - y)^2)`, `y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))`
       with the target networks `Q'`, `mu'` and no gradient through `y` (TorchRL's TD(0)
