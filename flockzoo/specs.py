@@ -33,9 +33,12 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import tyro
 
-ScriptedName = Literal["path", "zero", "boids", "vicsek", "random", "align"]
+ScriptedName = Literal["path", "zero", "boids", "tuned_boids", "vicsek", "random", "align"]
 
 SCRIPTED: tuple[ScriptedName, ...] = ("path", "zero", "boids", "vicsek", "random", "align")
+"""The scripted policies a sweep compares by default (every name of flockzoo.baselines.NAMES
+but `tuned_boids`, which is `boids` with other defaults)."""
+NAMED: tuple[ScriptedName, ...] = (*SCRIPTED, "tuned_boids")
 """Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
 
 Case = tuple[str, int]
@@ -343,9 +346,9 @@ class EpisodeSpec:
                 f"{type(self).__name__}: give a checkpoint or a policy, not both "
                 f"(checkpoint={self.checkpoint!r}, policy={self.policy!r})"
             )
-        if self.policy is not None and self.policy not in SCRIPTED:
+        if self.policy is not None and self.policy not in NAMED:
             raise ValueError(
-                f"{type(self).__name__}.policy must be one of {list(SCRIPTED)}, "
+                f"{type(self).__name__}.policy must be one of {list(NAMED)}, "
                 f"got {self.policy!r}"
             )
         if self.agents is not None:

@@ -11,6 +11,7 @@ PettingZoo env (one robot at a time or stacked) and the batched core, with ident
 | `path` | full speed along the path tangent | `gain` |
 | `random` | uniform random actions, seeded | `scale` |
 | `boids` | Reynolds boids (LiDAR) + path term | [`BoidsParams`][flockzoo.baselines.BoidsParams] |
+| `tuned_boids` | `boids`, defaults [`TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS] | as `boids` |
 | `vicsek` | Vicsek headings + seeded noise | [`VicsekParams`][flockzoo.baselines.VicsekParams] |
 
 `zero`, `align`, `path` and `random` live in `flockzoo.baselines.simple`.
@@ -54,10 +55,15 @@ POLICIES: dict[str, Callable[..., Array]] = {
 }
 """Deterministic controllers as `fn(obs, layout) -> action` (defaults for every parameter)."""
 
-NAMES = ("boids", "vicsek", "zero", "random", "path", "align")
+NAMES = ("boids", "tuned_boids", "vicsek", "zero", "random", "path", "align")
 """Every name [`make_policy`][flockzoo.baselines.make_policy] knows."""
 
-_PARAMS: dict[str, type] = {"boids": BoidsParams, "vicsek": VicsekParams}
+_PARAMS: dict[str, Callable[..., Any]] = {
+    "boids": BoidsParams,
+    "tuned_boids": lambda **fields: dataclasses.replace(TUNED_BOIDS, **fields),
+    "vicsek": VicsekParams,
+}
+"""Parameter dataclass (or a factory of one) of each parametrized controller."""
 _PLAIN_PARAMS: dict[str, dict[str, float]] = {
     "zero": {},
     "align": {"speed": 0.1},
@@ -128,7 +134,7 @@ def make_policy(
                 f"policy {name!r} takes no parameter(s) {unknown}; valid: {sorted(allowed)}"
             )
         values = {**allowed, **params}
-    if name == "boids":
+    if name in ("boids", "tuned_boids"):
         return ScriptedPolicy(name, lambda obs: boids(obs, sense, bound), values)
     if name == "vicsek":
         gen = torch_generator(seed)

@@ -221,3 +221,17 @@ def test_policies_dict_keeps_the_obs_layout_signature():
         torch.cat((obs[..., -1:], -obs[..., -2:-1]), -1).clamp(-1, 1),
     )
     assert not POLICIES["zero"](obs, layout).any()
+
+
+def test_tuned_boids_is_boids_with_the_tuned_setting():
+    import dataclasses
+
+    import torch
+
+    from flockzoo.baselines import TUNED_BOIDS, make_policy
+
+    obs = torch.rand(2, 9, 40)
+    tuned = make_policy("tuned_boids")
+    by_hand = make_policy("boids", **dataclasses.asdict(TUNED_BOIDS))
+    assert torch.equal(tuned(obs), by_hand(obs))
+    assert make_policy("tuned_boids", path_weight=1.0).params["path_weight"] == 1.0
