@@ -123,9 +123,28 @@ def _repeated(
     )
 
 
-def _nested(pairs: list[tuple[str, str, Any]]) -> dict[str, dict[str, Any]]:
+def _flat(pairs: list[tuple[str, str, Any]]) -> dict[str, Any]:
+    """One `--policy-option` as `{"POLICY.FIELD": value}`: tyro merges the flags' dicts
+    shallowly (`dict.update`), so a nested `{policy: {field: value}}` per flag would keep only
+    the last field of each policy; [`nest_policy_options`][flockzoo.specs.nest_policy_options]
+    folds the flat keys back."""
+    return {f"{policy}.{name}": value for policy, name, value in pairs}
+
+
+def nest_policy_options(options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """`{policy: {field: value}}` from nested entries (a JSON or YAML config) and flat
+    `"POLICY.FIELD"` ones (the command line), merged field by field."""
     out: dict[str, dict[str, Any]] = {}
-    for policy, name, value in pairs:
+    for key, value in options.items():
+        if isinstance(value, Mapping):
+            out.setdefault(key, {}).update(value)
+            continue
+        policy, dot, name = key.partition(".")
+        if not dot or not policy or not name:
+            raise ValueError(
+                f"policy_options: {key!r}={value!r} is neither POLICY: {{FIELD: VALUE}} nor "
+                "POLICY.FIELD: VALUE"
+            )
         out.setdefault(policy, {})[name] = value
     return out
 
@@ -151,7 +170,7 @@ PolicyOptions = Annotated[
     dict[str, dict[str, Any]],
     _repeated("POLICY.FIELD=VALUE", parse_policy_option,
               lambda d: [f"{p}.{k}={json.dumps(v)}" for p, kv in d.items() for k, v in kv.items()],
-              _nested, dict),
+              _flat, dict),
     tyro.conf.arg(name="policy-option"),
 ]  # fmt: skip
 """Controller parameters by policy: `--policy-option boids.cohesion_weight=0.8`."""
@@ -235,6 +254,7 @@ class SweepSpec:
         if not self.scenarios or not self.agents or not self.seeds:
             raise ValueError("SweepSpec needs at least one scenario, population size and seed")
         _distinct(self, "seeds")
+        object.__setattr__(self, "policy_options", nest_policy_options(self.policy_options))
         for policy in self.policy_options:
             if policy not in self.policies:
                 raise ValueError(

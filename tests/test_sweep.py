@@ -182,3 +182,26 @@ def test_cli_sweep(tmp_path, capsys):
     assert cli.main([*argv[:-1], "vicsek.cohesion_weight=1"]) == 2
     assert "'vicsek' is not in policies" in capsys.readouterr().err
     assert cli.main(["evaluate", "--policy", "boids", "--episodes", "1", "--max-cycles", "5"]) == 0
+
+
+def test_every_policy_option_of_a_policy_is_kept(tmp_path, capsys):
+    """Repeated --policy-option flags for one policy: each field arrives (tyro merges the
+    flags' dicts shallowly; a nested dict per flag used to keep only the last field)."""
+    import json
+
+    out = tmp_path / "opts"
+    argv = ["sweep", "--policies", "boids", "--scenarios", "open", "--agents", "9",
+            "--seeds", "0", "--episodes", "1", "--max-cycles", "5", "--out", str(out),
+            "--no-plots", "--no-media", "--no-progress",
+            "--policy-option", "boids.cohesion_weight=0.8",
+            "--policy-option", "boids.separation_radius=0.5",
+            "--policy-option", "boids.path_weight=0.7"]  # fmt: skip
+    assert cli.main(argv) == 0
+    spec = json.loads((out / "sweep.json").read_text())["spec"]
+    assert spec["policy_options"] == {
+        "boids": {"cohesion_weight": 0.8, "separation_radius": 0.5, "path_weight": 0.7}
+    }
+    nested = tiny(policies=("boids",), policy_options={"boids": {"cohesion_weight": 1.0}})
+    assert nested.policy_options == {"boids": {"cohesion_weight": 1.0}}
+    with pytest.raises(ValueError, match="neither POLICY"):
+        tiny(policies=("boids",), policy_options={"cohesion_weight": 1.0})
