@@ -247,7 +247,9 @@ def _step_received(env: BatchedFlock, queue) -> None:
     result = None
     for _ in range(3):
         result = env.step(torch.zeros(NUM_ENVS, N_AGENTS, 2))
-    queue.put(result.info_table.clone())
+    # as a NumPy array: a tensor would travel as a shared-memory handle that the parent can
+    # only open while this process is alive (a race with its exit)
+    queue.put(result.info_table.numpy().copy())
 
 
 @pytest.mark.slow
@@ -263,7 +265,7 @@ def test_an_env_sent_through_torch_multiprocessing_shares_nothing():
     queue = ctx.Queue()
     worker = ctx.Process(target=_step_received, args=(sent, queue))
     worker.start()
-    received = queue.get(timeout=120)
+    received = torch.from_numpy(queue.get(timeout=120))
     worker.join(60)
     assert worker.exitcode == 0
     for _ in range(3):
