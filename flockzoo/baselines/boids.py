@@ -101,4 +101,3 @@ TUNED_BOIDS = BoidsParams(
 lowest mean time-plus-contacts cost over 12 scenario x size cases, then confirmed on fresh
 seeds). It is the baseline a learned flock has to beat, and the base controller of the
 `residual` actor ([`flockzoo.residual_net`][flockzoo.residual_net])."""
-

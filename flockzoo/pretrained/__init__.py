@@ -34,8 +34,8 @@ Three actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
   `mlp.0.weight` ...; card: `hidden`, `obs_dim`, `action_dim`, `scale`, the boids parameters
   `base` and the sensor facts `sensing`). Decentralized like `"shared"`; any n.
 
-Loading needs torch alone (not TorchRL): both networks are the very modules the TorchRL actors
-wrap, from modules that import no TorchRL (tests prove a loaded policy gives the trained actor's
+Loading needs torch alone (not TorchRL): each network is the very module its TorchRL actor
+wraps, from modules that import no TorchRL (tests prove a loaded policy gives the trained actor's
 actions). `pretrained:NAME` is accepted wherever a checkpoint is (`flockzoo evaluate/render
 --checkpoint`, `sweep`/`tune --checkpoint LABEL=pretrained:NAME`, `flockzoo train
 --init-actor`); [`flockzoo.training.sources`][flockzoo.training.sources] resolves it.
