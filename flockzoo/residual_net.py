@@ -36,6 +36,23 @@ from flockzoo.actor_net import ACTION_DIM, mlp_layers
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
 from flockzoo.baselines.perception import Sensing, ranges, repulsion
 
+RESIDUAL_SCALE_MAX = 2.0
+"""Largest residual scale (units of v_max): the correction may at most flip a full-speed
+boids action component (from -1 to +1), beyond that it would only be clipped away."""
+
+
+def check_residual_scale(scale: float, name: str = "residual scale") -> float:
+    """`scale` as a float when `0 < scale <= RESIDUAL_SCALE_MAX`, else a `ValueError` that
+    names it as `name`.
+
+    The one check of [`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet] and
+    [`TrainConfig.residual_scale`][flockzoo.training.TrainConfig.residual_scale], so that the
+    two cannot disagree on the bound.
+    """
+    if not 0.0 < scale <= RESIDUAL_SCALE_MAX:
+        raise ValueError(f"{name} must be in (0, {RESIDUAL_SCALE_MAX:g}], got {scale!r}")
+    return float(scale)
+
 
 class ResidualBoidsNet(nn.Module):
     """One robot's policy: boids from its observation plus a bounded learned correction.
@@ -44,7 +61,8 @@ class ResidualBoidsNet(nn.Module):
         obs_dim: length D of one robot's observation (`lidar_beams + 4`); must match
             `sensing`'s beam count.
         hidden: widths of the residual MLP's hidden layers.
-        scale: largest correction per action component, in units of v_max (0 < scale <= 2).
+        scale: largest correction per action component, in units of v_max (0 < scale <=
+            [`RESIDUAL_SCALE_MAX`][flockzoo.residual_net.RESIDUAL_SCALE_MAX]).
         base: the boids parameters of the base controller (default: the tuned setting).
         sensing: the sensor facts the boids part reads the scan with (build them from the
             env's config, [`Sensing.from_config`][flockzoo.baselines.Sensing]).
@@ -70,8 +88,7 @@ class ResidualBoidsNet(nn.Module):
             )
         if any(h < 1 for h in hidden):
             raise ValueError(f"hidden widths must be >= 1, got {tuple(hidden)}")
-        if not 0.0 < scale <= 2.0:
-            raise ValueError(f"residual scale must be in (0, 2], got {scale}")
+        scale = check_residual_scale(scale)
         if not 0.0 <= safety_radius <= sensing.range_max:
             raise ValueError(
                 f"safety_radius must be in [0, range_max={sensing.range_max}], got {safety_radius}"
@@ -84,7 +101,7 @@ class ResidualBoidsNet(nn.Module):
         self.obs_dim = obs_dim
         self.action_dim = ACTION_DIM
         self.hidden = tuple(int(h) for h in hidden)
-        self.scale = float(scale)
+        self.scale = scale
         self.base = base
         self.sensing = sensing
         self.safety_radius = float(safety_radius)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from flockzoo.config import FlockConfig
+from flockzoo.residual_net import check_residual_scale
 from flockzoo.specs import EnvOptions
 
 CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
@@ -242,10 +243,7 @@ class TrainConfig:
                 f"TrainConfig.residual_safety_radius must be >= 0, got "
                 f"{self.residual_safety_radius!r}"
             )
-        if not 0.0 < self.residual_scale <= 2.0:
-            raise ValueError(
-                f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}"
-            )
+        check_residual_scale(self.residual_scale, "TrainConfig.residual_scale")
         if self.critic not in ("team", "robot", "local"):
             raise ValueError(
                 f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"

@@ -10,7 +10,7 @@ import torch
 from flockzoo.baselines import TUNED_BOIDS, BoidsParams, Sensing, boids
 from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
-from flockzoo.residual_net import ResidualBoidsNet
+from flockzoo.residual_net import RESIDUAL_SCALE_MAX, ResidualBoidsNet
 from flockzoo.training import TrainConfig, builders
 from flockzoo.training.loop import train
 from flockzoo.training.policy import as_policy, load_actor
@@ -82,6 +82,16 @@ def test_sizes_that_do_not_fit_are_refused():
         TrainConfig(actor="residual", residual_scale=3.0)
     with pytest.raises(ValueError, match="actor must be one of"):
         TrainConfig(actor="boids")
+
+
+def test_the_network_and_the_config_share_one_scale_bound():
+    assert ResidualBoidsNet(40, hidden=(4,), scale=RESIDUAL_SCALE_MAX).scale == RESIDUAL_SCALE_MAX
+    assert TrainConfig(actor="residual", residual_scale=RESIDUAL_SCALE_MAX).residual_scale == 2
+    above = RESIDUAL_SCALE_MAX + 1e-6
+    with pytest.raises(ValueError, match=r"^residual scale must be in \(0, 2\], got"):
+        ResidualBoidsNet(40, scale=above)
+    with pytest.raises(ValueError, match=r"^TrainConfig.residual_scale must be in \(0, 2\], got"):
+        TrainConfig(actor="residual", residual_scale=above)
 
 
 def test_the_description_rebuilds_the_same_network():
