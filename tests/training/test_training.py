@@ -15,6 +15,7 @@ from flockzoo.config import FlockConfig
 from flockzoo.training import CheckpointError, TrainConfig, builders, train
 from flockzoo.training.checkpoint import epoch_file, load_checkpoint
 from flockzoo.training.policy import as_policy, load_actor
+from flockzoo.training.update import Learner
 from tests.training.interrupt import comparable, train_until_killed
 from tests.training.tiny import TINY, folder_digest, tiny
 
@@ -112,13 +113,14 @@ def test_new_run_never_overwrites_an_existing_one(finished_run):
 
 @pytest.mark.parametrize("critic", ["team", "robot", "local"])
 def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
+    # the trainer's own update (Learner.update: DirectDDPG's losses, Adam, the Polyak step)
     torch.manual_seed(0)
     options = {"per_agent_reward": True} if critic != "team" else {}
     config = TrainConfig(**{**TINY, "lr_critic": 1e-3, "critic": critic, "env_options": options})
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
-    loss, _ = builders.make_loss(config, actor, critic_module)
+    learner = Learner.build(config, actor, critic_module)
     with torch.no_grad():
         batch = env.rollout(32, actor, break_when_any_done=False)
     batch = builders.team_transitions(
@@ -128,13 +130,11 @@ def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
         config.critic,
         goal_value=config.derived.goal_value,
     )
-    optim = torch.optim.Adam(loss.value_network_params.values(True, True), lr=1e-3)
-    before = float(loss(batch)["loss_value"])
-    for _ in range(5):
-        optim.zero_grad()
-        loss(batch)["loss_value"].backward()
-        optim.step()
-    assert float(loss(batch)["loss_value"]) < before
+    before = learner.direct(batch).value.item()
+    stats = [learner.update(batch) for _ in range(5)]
+    assert stats[0].critic_loss == pytest.approx(before)  # reported before its own step
+    assert learner.updates == 5
+    assert learner.direct(batch).value.item() < before
 
 
 def test_checkpoint_round_trip_gives_the_same_actions(finished_run):
