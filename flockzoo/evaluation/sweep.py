@@ -78,11 +78,11 @@ class CheckpointFactory:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         # the training package on demand only
-        from flockzoo.training.sources import source_config, source_policy
+        from flockzoo.training.sources import load_source
 
         self.path = os.fspath(path)
-        self.policy = source_policy(path)
-        options = source_config(path).flock_options()
+        config, self.policy = load_source(path)  # one read of the checkpoint for both
+        options = config.flock_options()
         defaults = FlockConfig()  # what the run trained with where it set nothing
         self.env_options = {k: options.get(k, getattr(defaults, k)) for k in POLICY_INTERFACE}
 

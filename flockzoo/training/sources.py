@@ -10,7 +10,9 @@ A source is one of
 
 `flockzoo evaluate` / `render` take the source's config
 ([`source_config`][flockzoo.training.sources.source_config]) and policy
-([`source_policy`][flockzoo.training.sources.source_policy]); sweeps and tuning take its policy;
+([`source_policy`][flockzoo.training.sources.source_policy]); sweeps and tuning take its policy
+and its policy-interface options, both from one read
+([`load_source`][flockzoo.training.sources.load_source]);
 `flockzoo train --init-actor` takes the TorchRL actor of
 [`flockzoo.training.policy.load_actor`][flockzoo.training.policy.load_actor], which goes through
 [`pretrained_actor`][flockzoo.training.sources.pretrained_actor] for a pretrained source.
@@ -66,6 +68,21 @@ def source_policy(source: str | os.PathLike[str]) -> Policy:
     from flockzoo.training.policy import as_policy, load_actor
 
     return as_policy(load_actor(source)[1])
+
+
+def load_source(source: str | os.PathLike[str]) -> tuple[TrainConfig, Policy]:
+    """(run config, policy) of the source: what
+    [`source_config`][flockzoo.training.sources.source_config] and
+    [`source_policy`][flockzoo.training.sources.source_policy] give, with the checkpoint file
+    read (checksum, weights-only load) once instead of once for each, and the same errors."""
+    name = pretrained.parse(source)
+    if name is not None:
+        policy = pretrained.load(name)
+        return _card_config(policy.card), policy
+    from flockzoo.training.policy import as_policy, load_actor
+
+    config, actor = load_actor(source)
+    return config, as_policy(actor)
 
 
 def pretrained_actor(

@@ -15,7 +15,8 @@ from flockzoo.config import FlockConfig
 from flockzoo.evaluation import SweepSpec, sweep
 from flockzoo.evaluation.episodes import evaluate_on
 from flockzoo.evaluation.sweep import checkpoint_factory
-from flockzoo.training import train
+from flockzoo.training import CheckpointError, checkpoint, train
+from flockzoo.training.checkpoint import epoch_file
 from flockzoo.training.sources import source_policy
 
 from .tiny import tiny
@@ -40,6 +41,31 @@ def test_checkpoint_factory_carries_the_interface_it_was_trained_with(world_fram
     assert factory.env_options["action_frame"] == "world"
     assert factory.env_options["lidar_beams"] == FlockConfig().lidar_beams
     assert "reward_speed" not in factory.env_options  # the task's fields stay the sweep's
+
+
+def test_checkpoint_factory_reads_the_checkpoint_once(world_frame_run, monkeypatch):
+    reads = []
+    real = checkpoint.read_record
+
+    def counted(path, kind, what=None):
+        reads.append(kind)
+        return real(path, kind, what)
+
+    monkeypatch.setattr(checkpoint, "read_record", counted)
+    factory = checkpoint_factory(world_frame_run)
+    assert reads == ["checkpoint"]
+    assert factory.env_options["action_frame"] == "world"
+
+
+def test_checkpoint_factory_names_a_corrupt_or_missing_checkpoint(world_frame_run, tmp_path):
+    raw = bytearray(epoch_file(world_frame_run / "checkpoints", 1).read_bytes())
+    raw[-1] ^= 0xFF  # one flipped byte in the weights
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(CheckpointError, match=r"bad\.pt is corrupt: its SHA-256 does not match"):
+        checkpoint_factory(bad)
+    with pytest.raises(CheckpointError, match=r"missing\.pt does not exist"):
+        checkpoint_factory(tmp_path / "missing.pt")
 
 
 def test_sweep_runs_each_policy_in_its_own_frame(world_frame_run):
