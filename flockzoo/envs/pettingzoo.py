@@ -303,7 +303,7 @@ def check_action(name: AgentID, value: Any) -> np.ndarray:
         array = np.asarray(value)
     except (TypeError, ValueError) as error:
         raise ValueError(f"action of {name} is not numeric: {value!r}") from error
-    if array.dtype.kind not in "fiu":
+    if array.dtype.kind not in _REAL_KINDS:
         raise ValueError(
             f"action of {name} is not numeric: {value!r} (dtype {array.dtype}); actions are "
             "real numbers in [-1, 1]"
