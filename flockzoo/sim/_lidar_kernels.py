@@ -1,39 +1,44 @@
 """Compiled (numba) CPU kernels of the LiDAR described in `flockzoo.sim.lidar`.
 
 Why a kernel: testing every beam against every robot and every segment costs
-B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot this kernel
+B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot these kernels
 
-1. drops every segment farther than `range_max` (point-segment distance) and every robot
+1. drop every segment farther than `range_max` (point-segment distance) and every robot
    whose disc starts beyond `range_max`;
-2. tests a surviving object only on the beams inside the angular interval it subtends (the
+2. test a surviving object only on the beams inside the angular interval it subtends (the
    arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
-3. skips the exact test of a beam whose current reading is already nearer than a segment's
-   nearest point (occlusion). A disc narrower than half a beam spacing (a far neighbour)
-   can only be hit by the beam nearest its centre direction: that single beam is tested
-   branch-free; a wider disc is tested, branch-free too, on each beam of its interval.
+3. skip the exact test of a beam whose current reading is already nearer than a segment's
+   nearest point (occlusion).
+
+Worlds of fewer than `grid_min` robots (`flockzoo.sim.lidar.GRID_MIN_ROBOTS`, the common
+case) go through `scan_dense`, which splits a robot's neighbours into passes without
+data-dependent branches: one SIMD pass computes every neighbour's distance, angle and
+nearest beam; a scalar pass tests each on that beam alone (all a disc narrower than half a
+beam spacing can reach: most of a flock); the few wider discs, listed branch-free, are tested
+on the three beams around their centre (all a disc narrower than 1.5 spacings can reach) and
+only the nearest ones beam by beam. Mispredicted branches and variable-length loops per
+neighbour, not arithmetic, were what the one-loop kernel spent its time on: the passes take
+about half its time at n = 100 (see docs/performance.md).
+
+In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
+(`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
+cell that lies beyond range or whose every disc is hidden behind what the beams able to reach
+it already read (`_cell_hidden`). Exact, and a large gain where the flock is wider than the
+range.
 
 Tried and measured slower (CPU time, n = 100, B = 64, 36 beams): visiting neighbours nearest
 first (a counting sort into distance buckets: the saved ray tests cost less than the sort);
-occlusion tests on the beams of a disc (they mispredict); splitting the neighbour loop into a
-SIMD pass (angle and nearest beam of every neighbour, branch-free) and a scalar pass (the
-beam-direction lookup is a gather, which LLVM does not vectorize on this CPU): the extra pass
-over memory cost more than the SIMD angle saved.
-
-In worlds of many robots (`grid_min`, set by `flockzoo.sim.lidar.GRID_MIN_ROBOTS`) the
-robots are also binned into a uniform grid (`build_grid`): each robot visits the cells in
-rings nearest first and skips, from the second ring on, a cell that lies beyond range or whose
-every disc is hidden behind what the beams able to reach it already read (`_cell_hidden`).
-Exact, and a large gain where the flock is wider than the range; a small one in a dense flock
-of 100, where ~97 of a robot's 99 neighbours are in range. What dominates then is the
-per-neighbour angle and nearest-beam test (hence a polynomial atan2, float index arithmetic,
-no integer division, few branches).
+occlusion tests on the beams of a disc (they mispredict); the one-beam test in SIMD with the
+beam direction from a polynomial sine/cosine instead of the table (LLVM does not vectorize the
+table lookup, a gather; the vector square roots and polynomials cost more than the scalar
+gathers); the three-beam test of every neighbour instead of the listed wide ones.
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
-rejects, never the reverse. Numbers are computed in float64 whatever the input dtype and
-written into `out` (float32 or float64). Nothing is allocated per robot: scratch arrays are
-allocated once per chunk of robots; a robot's readings are built in a float64 row and copied
-into `out` once.
+rejects, never the reverse. Numbers are computed in float64 whatever the input dtype (inputs
+are read through `np.float64`: numba's `float()` keeps a float32 a float32) and written into
+`out` (float32 or float64). Nothing is allocated per robot: scratch arrays are allocated once
+per chunk of robots; a robot's readings are built in a float64 row and copied into `out` once.
 
 The geometric tolerances (`PARALLEL_EPS`, `SEGMENT_EPS`) are shared with the torch and
 reference implementations so that all three agree on degenerate rays.
@@ -69,28 +74,46 @@ ON_SEGMENT_EPS = 1e-12
 def fast_atan2(y, x):
     """atan2(y, x) [rad] to within 1.7e-6 rad, several times cheaper than libm's.
 
-    Octant reduction plus an odd degree-11 minimax polynomial of atan on [0, 1]. Used only
-    for culling intervals, which are widened by `ATAN_TOL`; returns 0 for (0, 0).
+    Octant reduction plus an odd degree-11 minimax polynomial of atan on [0, 1], written
+    with selects only (no branch), so that a loop over neighbours vectorizes. Used only for
+    culling intervals, which are widened by `ATAN_TOL`; returns 0 for (0, 0).
     """
     ax = abs(x)
     ay = abs(y)
-    mx = max(ax, ay)
-    if mx == 0.0:
-        return 0.0
-    a = min(ax, ay) / mx
+    a = min(ax, ay) / max(ax, ay, 1e-300)  # 0 for (0, 0)
     s = a * a
     r = a * (
         0.99997726
         + s
         * (-0.33262347 + s * (0.19354346 + s * (-0.11643287 + s * (0.05265332 + s * -0.01172120))))
     )
-    if ay > ax:
-        r = HALF_PI - r
-    if x < 0.0:
-        r = math.pi - r
-    if y < 0.0:
-        r = -r
-    return r
+    r = HALF_PI - r if ay > ax else r
+    r = math.pi - r if x < 0.0 else r
+    return -r if y < 0.0 else r
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _nearest_beam(u, nf, inv_n):
+    """Index in [0, nf), as a float, of the beam nearest to the direction u [beam units from
+    the heading, any real]; 0 for a non-finite u. Floating-point reduction, no integer
+    division or int/float round trip (np.floor stays a float; numba's math.floor returns an
+    int); select-only, so it vectorizes."""
+    kc = np.floor(u + 0.5)
+    kc -= nf * np.floor(kc * inv_n)
+    kc = kc - nf if kc >= nf else kc
+    return kc if (kc >= 0.0) & (kc < nf) else 0.0
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _disc_hit(qx, qy, dx, dy, cc):
+    """Distance along the unit beam (dx, dy) from the origin to the disc of centre (qx, qy)
+    and cc = |q|^2 - r^2 > 0, inf on a miss; branch-free. bb - sqrt(disc) without the
+    division of the cancellation-free form: its absolute error is a few ulp of bb
+    (<= range_max), far inside the tests' tolerance."""
+    bb = qx * dx + qy * dy
+    disc = bb * bb - cc
+    t = bb - math.sqrt(max(disc, 0.0))
+    return t if (bb > 0.0) & (disc >= 0.0) else math.inf
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -209,43 +232,14 @@ def build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i):
     grid_i[1] = ny
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-def scan_robot(
-    pos,
-    theta,
-    segments,
-    radius,
-    range_min,
-    range_max,
-    cos_tab,
-    sin_tab,
-    b,
-    i,
-    row,
-    dir_x,
-    dir_y,
-    cell_start,
-    items,
-    grid_f,
-    grid_i,
-):
-    """Readings of robot i of world b, written into `row` (n_beams,).
-
-    pos (B, n, 2) [m], theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab
-    (n_beams,) the cosines / sines of the beam offsets 2*pi*k/n_beams; dir_x, dir_y
-    (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors;
-    cell_start, items, grid_f, grid_i: world b's grid from `build_grid` (a single
-    cell holding every robot tests them all).
-    """
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def scan_walls(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
+    """Start the scan of a robot at (px, py) with heading th: every reading of `row` to
+    range_max, (dir_x, dir_y) to its beams' unit vectors, then the wall / obstacle segments
+    (S, 4) into `row`. Returns (th_red, scale, inv_n, margin): the heading reduced to
+    [0, 2*pi), radians -> beam units, 1 / n_beams and the culling margin [beam units]."""
     n_beams = row.shape[0]
     n_seg = segments.shape[0]
-    px = float(pos[b, i, 0])
-    py = float(pos[b, i, 1])
-    th = float(theta[b, i])
-    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
-        for k in range(n_beams):
-            row[k] = np.nan
-        return
     ct = math.cos(th)
     st = math.sin(th)
     for k in range(n_beams):
@@ -260,10 +254,10 @@ def scan_robot(
     # --- wall / obstacle segments --------------------------------------------------------
     rmax2 = range_max * range_max
     for s in range(n_seg):
-        ax = float(segments[s, 0]) - px
-        ay = float(segments[s, 1]) - py
-        bx = float(segments[s, 2]) - px
-        by = float(segments[s, 3]) - py
+        ax = np.float64(segments[s, 0]) - px
+        ay = np.float64(segments[s, 1]) - py
+        bx = np.float64(segments[s, 2]) - px
+        by = np.float64(segments[s, 3]) - py
         # Bounding-box distance first: rejects most far segments before any division.
         gx = max(min(ax, bx), -max(ax, bx), 0.0)
         gy = max(min(ay, by), -max(ay, by), 0.0)
@@ -324,19 +318,81 @@ def scan_robot(
             if t < row[k]:
                 row[k] = t
 
+    return th_red, scale, inv_n, margin
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n):
+    """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, centre direction u [beam units], on
+    each beam of its angular interval. tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d):
+    a wider, cheaper half-angle. Branch-free per beam (an occlusion test per beam was
+    measured slower: it mispredicts, and the interval is a few beams)."""
+    n_beams = row.shape[0]
+    w = radius / math.sqrt(cc) * scale + margin
+    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
+    for _ in range(count):
+        row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+        k = k + 1 if k + 1 < n_beams else 0
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _narrow_bound(radius, scale, margin, half_width):
+    """cc = d^2 - r^2 above which a disc's culling interval, half-angle plus margin, is
+    narrower than `half_width` beam spacings: r / sqrt(cc) * scale + margin < half_width.
+    inf (no disc is that narrow) where the margin itself nears the bound (~100k+ beams)."""
+    room = half_width - margin
+    return (radius * scale / room) ** 2 if room > 0.5 * half_width else math.inf
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def scan_robot(
+    pos,
+    theta,
+    segments,
+    radius,
+    range_min,
+    range_max,
+    cos_tab,
+    sin_tab,
+    b,
+    i,
+    row,
+    dir_x,
+    dir_y,
+    cell_start,
+    items,
+    grid_f,
+    grid_i,
+):
+    """Readings of robot i of world b, written into `row` (n_beams,), the robots visited
+    through world b's grid (large worlds).
+
+    pos (B, n, 2) [m], theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab
+    (n_beams,) the cosines / sines of the beam offsets 2*pi*k/n_beams; dir_x, dir_y
+    (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors;
+    cell_start, items, grid_f, grid_i: world b's grid from `build_grid`.
+    """
+    n_beams = row.shape[0]
+    px = np.float64(pos[b, i, 0])
+    py = np.float64(pos[b, i, 1])
+    th = np.float64(theta[b, i])
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
+        for k in range(n_beams):
+            row[k] = np.nan
+        return
+    th_red, scale, inv_n, margin = scan_walls(
+        px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+    )
+
     # --- other robots' discs -------------------------------------------------------------
     r2 = radius * radius
     reach = range_max + radius
     reach2 = reach * reach
-    # Above cc_narrow = d^2 - r^2, a disc's half-angle plus the culling margin is under half a
-    # beam spacing: r / sqrt(cc) * scale + margin < 0.5. (Never, with ~100k+ beams, where the
-    # margin itself nears half a spacing.)
-    cc_narrow = (radius * scale / (0.5 - margin)) ** 2 if margin < 0.25 else math.inf
+    cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
     nf = float(n_beams)
     # The grid's cells in rings of growing Chebyshev distance m around the robot's cell, so
     # that near discs lower the readings first; from ring 2 on, a cell every disc of which
-    # lies behind what its beams already read (or beyond range) is skipped whole. Without a
-    # grid, one cell holds every robot.
+    # lies behind what its beams already read (or beyond range) is skipped whole.
     nx = grid_i[0]
     ny = grid_i[1]
     x0 = grid_f[0]
@@ -380,8 +436,8 @@ def scan_robot(
                     j = items[q]
                     if j == i:
                         continue
-                    qx = float(pos[b, j, 0]) - px
-                    qy = float(pos[b, j, 1]) - py
+                    qx = np.float64(pos[b, j, 0]) - px
+                    qy = np.float64(pos[b, j, 1]) - py
                     d2 = qx * qx + qy * qy
                     if not (d2 < reach2):  # also skips NaN neighbours
                         continue
@@ -393,37 +449,114 @@ def scan_robot(
                         return
                     u = (fast_atan2(qy, qx) - th_red) * scale
                     if cc > cc_narrow:
-                        # Narrow disc (most of a flock): only the beam nearest to its centre
-                        # direction can hit it. Tested without branches, which mispredict
-                        # here more than they save; the beam index is reduced in floating
-                        # point (np.floor stays a float; numba's math.floor returns an int,
-                        # and every int/float round trip costs).
-                        kc = np.floor(u + 0.5)
-                        kc -= nf * np.floor(kc * inv_n)
-                        kc = kc - nf if kc >= nf else kc
-                        kc = kc + nf if kc < 0.0 else kc
-                        k = int(kc)
-                        bb = qx * dir_x[k] + qy * dir_y[k]
-                        disc = bb * bb - cc
-                        # bb - sqrt(disc), without the division of the cancellation-free
-                        # form: its absolute error is a few ulp of bb (<= range_max), far
-                        # inside the tests' tolerance.
-                        t = bb - math.sqrt(max(disc, 0.0))
-                        row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
-                        continue
-                    # tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d): a wider, cheaper
-                    # half-angle.
-                    w = radius / math.sqrt(cc) * scale + margin
-                    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
-                    # Every beam of the interval, branch-free (an occlusion test per beam
-                    # was measured slower: it mispredicts, and the interval is a few beams).
-                    for _ in range(count):
-                        bb = qx * dir_x[k] + qy * dir_y[k]
-                        disc = bb * bb - cc
-                        t = cc / (bb + math.sqrt(max(disc, 0.0)))  # without cancellation
-                        row[k] = min(row[k], t if (bb > 0.0) & (disc >= 0.0) else math.inf)
-                        k = k + 1 if k + 1 < n_beams else 0
+                        # Narrow disc: only the beam nearest to its centre direction can hit.
+                        k = int(_nearest_beam(u, nf, inv_n))
+                        row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+                    else:
+                        _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n)
 
+    for k in range(n_beams):
+        if row[k] < range_min:
+            row[k] = range_min
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+def scan_dense(
+    theta,
+    segments,
+    radius,
+    range_min,
+    range_max,
+    cos_tab,
+    sin_tab,
+    b,
+    i,
+    row,
+    dir_x,
+    dir_y,
+    scratch,
+):
+    """Readings of robot i of world b, written into `row` (n_beams,), every other robot of
+    the world tested (small and mid-sized worlds), in passes without data-dependent branches.
+
+    theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab (n_beams,) as in
+    `scan_robot`; scratch: `_DenseScratch` arrays, with x, y (n,) float64 already holding
+    world b's robot positions (copied once per world by `_scan_range`).
+    """
+    xs, ys, t0, kf, us, ccs, listed, listed2 = scratch
+    n_beams = row.shape[0]
+    n = xs.shape[0]
+    px = xs[i]
+    py = ys[i]
+    th = np.float64(theta[b, i])
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
+        for k in range(n_beams):
+            row[k] = np.nan
+        return
+    th_red, scale, inv_n, margin = scan_walls(
+        px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+    )
+    r2 = radius * radius
+    reach = range_max + radius
+    reach2 = reach * reach
+    cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
+    cc_mid = _narrow_bound(radius, scale, margin, 1.5)
+    nf = float(n_beams)
+    inf = math.inf
+    # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
+    # finite), centre direction u [beam units] and nearest beam.
+    for j in range(n):
+        qx = xs[j] - px
+        qy = ys[j] - py
+        d2 = qx * qx + qy * qy
+        u = (fast_atan2(qy, qx) - th_red) * scale
+        kf[j] = _nearest_beam(u, nf, inv_n)
+        us[j] = u
+        ccs[j] = d2 - r2 if (d2 < reach2) & (j != i) else inf
+    # Pass 2: every robot on its nearest beam (all a narrow disc can reach), then into the
+    # readings. A scalar loop: the beam-direction lookup is a gather LLVM does not vectorize.
+    for j in range(n):
+        k = int(kf[j])
+        cc = ccs[j]
+        t = _disc_hit(xs[j] - px, ys[j] - py, dir_x[k], dir_y[k], cc)
+        t0[j] = t if cc < inf else inf
+    for j in range(n):
+        k = int(kf[j])
+        row[k] = min(row[k], t0[j])
+    # Pass 3: list the wide discs, branch-free: those narrower than 1.5 spacings (most of
+    # them) can reach only the beams kc - 1 and kc + 1 besides kc; the rest (very near, or
+    # overlapping the robot) are tested beam by beam.
+    m_mid = 0
+    m_near = 0
+    for j in range(n):
+        cc = ccs[j]
+        wide = cc <= cc_narrow
+        mid = wide & (cc > cc_mid)
+        listed[m_mid] = j
+        m_mid += mid
+        listed2[m_near] = j
+        m_near += wide & ~mid
+    for q in range(m_mid):
+        j = listed[q]
+        qx = xs[j] - px
+        qy = ys[j] - py
+        cc = ccs[j]
+        k = int(kf[j])
+        k_lo = k - 1 if k > 0 else n_beams - 1
+        k_hi = k + 1 if k + 1 < n_beams else 0
+        row[k_lo] = min(row[k_lo], _disc_hit(qx, qy, dir_x[k_lo], dir_y[k_lo], cc))
+        row[k_hi] = min(row[k_hi], _disc_hit(qx, qy, dir_x[k_hi], dir_y[k_hi], cc))
+    for q in range(m_near):
+        j = listed2[q]
+        cc = ccs[j]
+        if cc <= 0.0:
+            # Origin inside (or on) disc j: every ray hits at distance 0.
+            for k in range(n_beams):
+                row[k] = range_min
+            return
+        _wide_disc(
+            xs[j] - px, ys[j] - py, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n
+        )
     for k in range(n_beams):
         if row[k] < range_min:
             row[k] = range_min
@@ -445,23 +578,31 @@ def _scan_range(
     grid_min,
     occupancy,
 ):
-    """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays;
-    worlds of at least `grid_min` robots are binned into a grid (`build_grid`) once per
-    world the range touches."""
+    """Robots first..last-1 of the flattened (B * n) index, with one set of scratch arrays.
+    Worlds of fewer than `grid_min` robots are scanned by `scan_dense` (positions copied into
+    float64 arrays once per world the range touches); larger ones are binned into a grid
+    (`build_grid`) once per world and scanned by `scan_robot`."""
     n = pos.shape[1]
     use_grid = n >= grid_min
     n_cells = GRID_MAX_SIDE * GRID_MAX_SIDE if use_grid else 1
     cell_start = np.empty(n_cells + 1, dtype=np.int64)
     cursor = np.empty(n_cells, dtype=np.int64)
-    items = np.empty(n, dtype=np.int64)
     grid_f = np.zeros(4, dtype=np.float64)
     grid_i = np.ones(2, dtype=np.int64)
-    if not use_grid:  # one cell of every robot, in index order
-        for j in range(n):
-            items[j] = j
-        cell_start[0] = 0
-        cell_start[1] = n
-        grid_f[2] = math.inf
+    m = 0 if use_grid else n  # the dense scan's scratch: x, y, t0, kf, u, cc, two lists
+    xs = np.empty(m, dtype=np.float64)
+    ys = np.empty(m, dtype=np.float64)
+    scratch = (
+        xs,
+        ys,
+        np.empty(m, dtype=np.float64),
+        np.empty(m, dtype=np.float64),
+        np.empty(m, dtype=np.float64),
+        np.empty(m, dtype=np.float64),
+        np.empty(m, dtype=np.int64),
+        np.empty(m, dtype=np.int64),
+    )
+    items = np.empty(n, dtype=np.int64)
     world = -1
     n_beams = out.shape[2]
     dir_x = np.empty(n_beams, dtype=np.float64)
@@ -472,28 +613,50 @@ def _scan_range(
     for idx in range(first, last):
         b = idx // n
         i = idx - b * n
-        if use_grid and b != world:
-            build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
+        if b != world:
+            if use_grid:
+                build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
+            else:
+                for j in range(n):
+                    xs[j] = pos[b, j, 0]
+                    ys[j] = pos[b, j, 1]
             world = b
-        scan_robot(
-            pos,
-            theta,
-            segments,
-            radius,
-            range_min,
-            range_max,
-            cos_tab,
-            sin_tab,
-            b,
-            i,
-            row,
-            dir_x,
-            dir_y,
-            cell_start,
-            items,
-            grid_f,
-            grid_i,
-        )
+        if use_grid:
+            scan_robot(
+                pos,
+                theta,
+                segments,
+                radius,
+                range_min,
+                range_max,
+                cos_tab,
+                sin_tab,
+                b,
+                i,
+                row,
+                dir_x,
+                dir_y,
+                cell_start,
+                items,
+                grid_f,
+                grid_i,
+            )
+        else:
+            scan_dense(
+                theta,
+                segments,
+                radius,
+                range_min,
+                range_max,
+                cos_tab,
+                sin_tab,
+                b,
+                i,
+                row,
+                dir_x,
+                dir_y,
+                scratch,
+            )
         dest = out[b, i]
         for k in range(n_beams):
             dest[k] = row[k]

@@ -99,12 +99,14 @@ thread, each allocating its small scratch once. A scheduler that balances work (
 even out robots of unequal cost (a flock's edge sees more open space than its interior);
 numba's OpenMP and workqueue layers split the chunks statically."""
 
-GRID_MIN_ROBOTS = 64
+GRID_MIN_ROBOTS = 256
 """`lidar_numba` bins the robots of a world into a uniform grid (cell lists) when it has at
 least this many, visits the cells nearest first around each robot and skips a cell whose every
-disc lies behind what its beams already read, or beyond range. In a dense flock of 100 only
-~13 of a robot's ~97 neighbours in range determine a reading, so most of the far ones are
-skipped; for small worlds the grid costs more than it saves."""
+disc lies behind what its beams already read, or beyond range; smaller worlds go through the
+dense, branch-free passes of `_lidar_kernels.scan_dense`, which test every robot. Measured
+(CPU time, one thread, `open` scenario after 100 random steps): the dense scan takes about 0.55
+of the grid scan's time at n = 100 and 0.7 at n = 200, the same at n = 400, where a flock
+wider than the range lets the grid skip whole cells."""
 
 GRID_OCCUPANCY = 10.0
 """Robots per grid cell the grid is sized for (on the robots' bounding box)."""

@@ -425,6 +425,26 @@ def test_float32_matches_reference():
         np.testing.assert_allclose(out.numpy(), ref, atol=1e-4)
 
 
+@pytest.mark.parametrize("grid_min", [1, 10**9], ids=["grid", "dense"])
+def test_float32_inputs_are_computed_in_float64(monkeypatch, grid_min):
+    """numba's float() keeps a float32 a float32, and a beam direction computed from a float32
+    heading is off by ~1e-7, which a grazing ray turns into ~1e-5 m. A float32 world's readings
+    must be the float64 reference's on the same (float32) numbers, rounded once."""
+    from flockzoo.sim import lidar
+
+    monkeypatch.setattr(lidar, "GRID_MIN_ROBOTS", grid_min)
+    rng = np.random.default_rng(32)
+    grid = np.stack(np.meshgrid(np.arange(10), np.arange(10), indexing="ij"), -1).reshape(-1, 2)
+    p32 = (0.5 + 0.35 * grid + rng.uniform(-0.05, 0.05, size=(3, 100, 2))).astype(np.float32)
+    t32 = rng.uniform(-math.pi, math.pi, size=(3, 100)).astype(np.float32)
+    s32 = box(0, 0, 4.5, 4.0).astype(np.float32)
+    ref = lidar_reference(*(x.astype(np.float64) for x in (p32, t32, s32)), R, 36, RMIN, RMAX)
+    for parallel in (False, True):
+        got = lidar_numba(p32, t32, s32, R, 36, RMIN, RMAX, parallel=parallel)
+        # one float32 rounding of a reading <= 3.5 m: half an ulp is 1.2e-7
+        np.testing.assert_allclose(got, ref, atol=2.5e-7, rtol=0)
+
+
 def test_torch_chunks_of_worlds_match_one_pass(monkeypatch):
     from flockzoo.sim import lidar
 
