@@ -22,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from flockzoo.metrics import hull_areas, min_distances
+from flockzoo.sim._parallel import named_copy, parallel_allowed
 from flockzoo.sim.path import project_points
 
 if TYPE_CHECKING:
@@ -94,7 +95,9 @@ class TaskParams(NamedTuple):
 
 
 @nb.njit(cache=True, nogil=True)
-def task_step(
+def _task_worlds(
+    first,
+    last,
     pos,
     prev_pos,
     theta,
@@ -119,7 +122,7 @@ def task_step(
     terminated,
     truncated,
 ):
-    """One task step for all worlds; every output array is written in place.
+    """One task step for worlds first..last-1; every output array is written in place.
 
     pos, prev_pos (B, n, 2); theta, v, omega (B, n); ranges (B, n, beams) [m]; action
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
@@ -152,12 +155,12 @@ def task_step(
     speed_weight = prm.speed_weight
     goal_weight = prm.goal_weight
     cap = r_max - speed_weight
-    n_worlds, n = theta.shape
+    n = theta.shape[1]
     beams = ranges.shape[2]
     angle = np.empty(n + 1, dtype=pos.dtype)
     arc = np.empty(n + 1, dtype=pos.dtype)
     points = np.empty((n + 1, 2), dtype=pos.dtype)
-    for b in range(n_worlds):
+    for b in range(first, last):
         cx = 0.0
         cy = 0.0
         for i in range(n):
@@ -249,9 +252,95 @@ def task_step(
         info[b, TRAVELLED] = moved / n
         info[b, GOAL_REACHED] = 1.0 if goal_reached[b] else 0.0
         info[b, TIME] = steps[b] * dt
-    points = pos.astype(np.float64)
-    areas = hull_areas(points)
-    closest = min_distances(points)
-    for b in range(pos.shape[0]):
-        info[b, GROUP_AREA] = areas[b]
-        info[b, MIN_DISTANCE] = closest[b]
+    points64 = pos[first:last].astype(np.float64)
+    areas = hull_areas(points64)
+    closest = min_distances(points64)
+    for b in range(first, last):
+        info[b, GROUP_AREA] = areas[b - first]
+        info[b, MIN_DISTANCE] = closest[b - first]
+
+
+def _task_batch(
+    pos,
+    prev_pos,
+    theta,
+    v,
+    omega,
+    ranges,
+    action,
+    robot_contact,
+    wall_contact,
+    steps,
+    travelled,
+    goal_reached,
+    centroid_arc,
+    path_seg,
+    path_tangent,
+    path_seg_len,
+    path_start_len,
+    prm_values,
+    obs,
+    reward,
+    info,
+    terminated,
+    truncated,
+    n_chunks,
+):
+    """Every world, in `n_chunks` contiguous chunks of worlds (`_task_worlds` each); compiled
+    twice below, as a serial loop and as a parallel (prange) one. Worlds are independent, so
+    the results do not depend on the chunks."""
+    n_worlds = theta.shape[0]
+    n_chunks = max(1, min(n_chunks, n_worlds))
+    for c in nb.prange(n_chunks):
+        _task_worlds(
+            c * n_worlds // n_chunks,
+            (c + 1) * n_worlds // n_chunks,
+            pos,
+            prev_pos,
+            theta,
+            v,
+            omega,
+            ranges,
+            action,
+            robot_contact,
+            wall_contact,
+            steps,
+            travelled,
+            goal_reached,
+            centroid_arc,
+            path_seg,
+            path_tangent,
+            path_seg_len,
+            path_start_len,
+            prm_values,
+            obs,
+            reward,
+            info,
+            terminated,
+            truncated,
+        )
+
+
+task_step_serial = nb.njit(cache=True, nogil=True)(named_copy(_task_batch, "task_step_serial"))
+task_step_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
+    named_copy(_task_batch, "task_step_parallel")
+)
+
+PARALLEL_MIN_ROBOTS = 2048
+"""`task_step` spreads the worlds over numba's threads when the batch holds at least this many
+robots (B * n) in more than one world: below, starting the threads costs more than the step
+(tens of microseconds)."""
+
+
+def task_step(*arrays: object) -> None:
+    """The task step of every world (arguments as `_task_worlds` takes them after its world
+    range), on numba's threads when the batch is large enough (`PARALLEL_MIN_ROBOTS`) and
+    threads are allowed (not in a fork of a GNU OpenMP process, see `flockzoo/sim/_parallel.py`)."""
+    theta = arrays[2]
+    assert isinstance(theta, np.ndarray)
+    n_worlds, n = theta.shape
+    threads = nb.get_num_threads()
+    if n_worlds > 1 and n_worlds * n >= PARALLEL_MIN_ROBOTS and threads > 1 and parallel_allowed():
+        task_step_parallel(*arrays, threads)
+    else:
+        task_step_serial(*arrays, 1)

@@ -108,6 +108,44 @@ def test_compiled_step_matches_torch_step(scenario, options):
         assert torch.equal(ra.truncated, rb.truncated)
 
 
+def test_task_step_on_threads_matches_one_thread(monkeypatch):
+    """Large batches spread the compiled task step over numba's threads (worlds in chunks):
+    the results must be those of the serial kernel, bit for bit, world by world."""
+    import numba
+
+    from flockzoo import _task_kernels
+
+    if numba.get_num_threads() < 2:
+        pytest.skip("one numba thread: the parallel task kernel never runs")
+    calls = []
+    original = _task_kernels.task_step_parallel
+    monkeypatch.setattr(
+        _task_kernels, "task_step_parallel", lambda *a: calls.append(a[-1]) or original(*a)
+    )
+
+    def run(min_robots):
+        monkeypatch.setattr(_task_kernels, "PARALLEL_MIN_ROBOTS", min_robots)
+        core = BatchedFlock(
+            num_envs=5, n_agents=N, scenario="corridor", max_cycles=30, reward_progress=0.5
+        )
+        core.reset(seed=3)
+        gen = torch.Generator().manual_seed(1)
+        steps = []
+        for _ in range(35):
+            out = core.step(torch.rand((5, N, 2), generator=gen) * 2 - 1)
+            steps.append([x.clone() for x in (out.obs, out.reward, out.info_table)])
+            steps[-1] += [out.terminated.clone(), out.truncated.clone()]
+        return steps
+
+    serial = run(10**9)
+    assert not calls
+    parallel = run(1)
+    assert calls  # the threaded kernel ran
+    for got, want in zip(parallel, serial, strict=True):
+        for x, y in zip(got, want, strict=True):
+            assert torch.equal(x, y)
+
+
 def test_partial_reset_only_touches_masked_worlds():
     core = BatchedFlock(num_envs=3, n_agents=N, max_cycles=10**6)
     core.reset(seed=0)

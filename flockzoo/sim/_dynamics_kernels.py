@@ -10,14 +10,11 @@ judge of correctness.
 from __future__ import annotations
 
 import math
-import types
-from collections.abc import Callable
-from typing import Any
 
 import numba as nb
 import numpy as np
 
-from flockzoo.sim._parallel import parallel_allowed
+from flockzoo.sim._parallel import named_copy, parallel_allowed
 from flockzoo.sim.dynamics import DynamicsParams, StepArrays
 
 _TWO_PI = 2.0 * math.pi
@@ -242,21 +239,9 @@ def _step_batch(
         )
 
 
-def _named_copy(func: Callable[..., Any], name: str) -> types.FunctionType:
-    """The same function under another name: numba's on-disk cache is keyed by the qualified
-    name, not by the compile flags, so the serial and the parallel build need distinct names."""
-    if not isinstance(func, types.FunctionType):
-        raise TypeError(f"_named_copy copies a plain Python function, got {func!r}")
-    clone = types.FunctionType(
-        func.__code__, func.__globals__, name, func.__defaults__, func.__closure__
-    )
-    clone.__qualname__ = name
-    return clone
-
-
-_step_serial = nb.njit(cache=True, nogil=True)(_named_copy(_step_batch, "_step_serial"))
+_step_serial = nb.njit(cache=True, nogil=True)(named_copy(_step_batch, "_step_serial"))
 _step_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
-    _named_copy(_step_batch, "_step_parallel")
+    named_copy(_step_batch, "_step_parallel")
 )
 
 # Below this many robot pairs in the batch, thread start-up costs more than it saves.

@@ -25,6 +25,9 @@ never triggers.
 from __future__ import annotations
 
 import os
+import types
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import torch
@@ -64,3 +67,15 @@ os.register_at_fork(after_in_child=_after_fork_in_child)
 def parallel_allowed() -> bool:
     """Whether this process may launch numba's parallel kernels (module docstring)."""
     return not _forked_from_gnu_openmp
+
+
+def named_copy(func: Callable[..., Any], name: str) -> types.FunctionType:
+    """The same function under another name: numba's on-disk cache is keyed by the qualified
+    name, not by the compile flags, so the serial and the parallel build need distinct names."""
+    if not isinstance(func, types.FunctionType):
+        raise TypeError(f"named_copy copies a plain Python function, got {func!r}")
+    clone = types.FunctionType(
+        func.__code__, func.__globals__, name, func.__defaults__, func.__closure__
+    )
+    clone.__qualname__ = name
+    return clone
