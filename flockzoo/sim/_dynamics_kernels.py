@@ -23,7 +23,7 @@ CONTACT_CANDIDATES = 32
 the candidate distance); beyond, that robot's contact test goes over every robot."""
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True)
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 def _step_world(
     pos,
     theta,
@@ -43,17 +43,20 @@ def _step_world(
     tested_once,
     cand,
     cand_count,
+    xs,
+    ys,
+    pull_x,
+    pull_y,
+    pulled,
+    near,
 ):
     """One world: pos (n, 2), theta (n,), action (n, 2), u (n,), outputs written in place;
-    proposed, normal (n, 2), stopped, tested_once (n,) bool, cand (n, CONTACT_CANDIDATES)
-    and cand_count (n,) int64 are scratch."""
+    scratch: proposed, normal (n, 2), stopped, tested_once (n,) bool, cand
+    (n, CONTACT_CANDIDATES + 1) and cand_count (n,) int64, xs, ys (n,) of pos's dtype,
+    pull_x, pull_y (n,) float64, pulled, near (n,) int64."""
     (radius, max_speed, max_turn, dt, cruise, gain, nb_range, nb_spacing, nb_gain, spread) = prm
     n = theta.shape[0]
     n_seg = segments.shape[0]
-    # Squared-distance pre-test, slightly wider than nb_range so that rounding of the square
-    # never drops a neighbour the exact test below would keep; it spares the square root of
-    # every pair out of range (most of a large flock).
-    nb_range2 = nb_range * nb_range * (1.0 + 1e-9)
     # Contact candidates: a robot moves at most max_speed * dt per step, so two robots can
     # touch after it (proposed pose against the other's new or old pose, < 2r) only if their
     # centres are now nearer than 2r + 2 max_speed dt (with slack for rounding, float32
@@ -62,31 +65,39 @@ def _step_world(
     # is tested against every robot, as before.
     cand_r = (2.0 * radius + 2.0 * max_speed * dt) * (1.0 + 1e-5) + 1e-6
     cand2 = cand_r * cand_r
+    for j in range(n):  # contiguous coordinates: the pair loop below vectorizes on them
+        xs[j] = pos[j, 0]
+        ys[j] = pos[j, 1]
     for i in range(n):
-        xi = pos[i, 0]
-        yi = pos[i, 1]
+        xi = xs[i]
+        yi = ys[i]
+        # Pass 1 (SIMD, no data-dependent branch): every pair's pull toward robot j, zero out
+        # of range, and whether j is a contact candidate.
+        for j in range(n):
+            dx = xs[j] - xi
+            dy = ys[j] - yi
+            d2 = dx * dx + dy * dy
+            d = math.sqrt(d2)
+            pull = (j != i) & (d > 0.0) & (d < nb_range)
+            k = (d - nb_spacing) / (d if pull else 1.0)
+            pull_x[j] = k * dx if pull else 0.0
+            pull_y[j] = k * dy if pull else 0.0
+            pulled[j] = pull
+            near[j] = (j != i) & (d2 < cand2)
+        # Pass 2: the sums in index order, as the one-loop kernel added them (adding the zero
+        # of a pair out of range leaves a sum as it was: bit-identical results), and the
+        # candidates listed in index order, branch-free (column CONTACT_CANDIDATES of `cand`
+        # takes the overflow).
         gx = 0.0
         gy = 0.0
         count = 0
         n_cand = 0
         for j in range(n):
-            dx = pos[j, 0] - xi
-            dy = pos[j, 1] - yi
-            d2 = dx * dx + dy * dy
-            if j == i:
-                continue
-            if d2 < cand2:
-                if n_cand < CONTACT_CANDIDATES:
-                    cand[i, n_cand] = j
-                n_cand += 1
-            if not (d2 < nb_range2):
-                continue
-            d = math.sqrt(d2)
-            if d > 0.0 and d < nb_range:
-                k = (d - nb_spacing) / d
-                gx += k * dx
-                gy += k * dy
-                count += 1
+            gx += pull_x[j]
+            gy += pull_y[j]
+            count += pulled[j]
+            cand[i, min(n_cand, CONTACT_CANDIDATES)] = j
+            n_cand += near[j]
         if count > 0:
             gx = nb_gain * gx / count
             gy = nb_gain * gy / count
@@ -215,8 +226,14 @@ def _step_batch(
         normal = np.empty((n, 2), dtype=pos.dtype)
         stopped = np.empty(n, dtype=np.bool_)
         tested = np.empty(n, dtype=np.bool_)
-        cand = np.empty((n, CONTACT_CANDIDATES), dtype=np.int64)
+        cand = np.empty((n, CONTACT_CANDIDATES + 1), dtype=np.int64)
         cand_count = np.empty(n, dtype=np.int64)
+        xs = np.empty(n, dtype=pos.dtype)
+        ys = np.empty(n, dtype=pos.dtype)
+        pull_x = np.empty(n, dtype=np.float64)
+        pull_y = np.empty(n, dtype=np.float64)
+        pulled = np.empty(n, dtype=np.int64)
+        near = np.empty(n, dtype=np.int64)
         _step_world(
             pos[b],
             theta[b],
@@ -236,6 +253,12 @@ def _step_batch(
             tested,
             cand,
             cand_count,
+            xs,
+            ys,
+            pull_x,
+            pull_y,
+            pulled,
+            near,
         )
 
 
