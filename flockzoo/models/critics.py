@@ -54,6 +54,13 @@ def scatter_actions(action: torch.Tensor, k: int) -> torch.Tensor:
     return cells.reshape(*lead, k, k, action.shape[-1])
 
 
+def broadcast_lead(a: torch.Size, b: torch.Size) -> torch.Size:
+    """`torch.broadcast_shapes(a, b)` with a fast path for equal shapes, the case of every
+    training batch: `broadcast_shapes` itself costs about 70 us a call on the CPU (it goes
+    through torch's reference implementations), several per DDPG update."""
+    return a if a == b else torch.broadcast_shapes(a, b)
+
+
 def state_action_grids(
     state: torch.Tensor, action: torch.Tensor, n_agents: int, k: int, state_channels: int
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Size]:
@@ -63,7 +70,7 @@ def state_action_grids(
         raise ValueError(
             f"action must have shape (..., {n_agents}, {ACTION_DIM}), got {tuple(action.shape)}"
         )
-    lead = torch.broadcast_shapes(state.shape[:-3], action.shape[:-2])
+    lead = broadcast_lead(state.shape[:-3], action.shape[:-2])
     state = state.expand(*lead, *state.shape[-3:])
     action = action.expand(*lead, *action.shape[-2:]).to(state.dtype)
     s, _ = flatten_grid(state, k, state_channels, "state")

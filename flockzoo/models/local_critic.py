@@ -25,7 +25,7 @@ except ImportError as error:  # the 'train' extra
 
 from flockzoo.actor_net import ACTION_DIM, mlp_layers
 from flockzoo.models.actors import ACTION_KEY, OBS_KEY, DeviceLike
-from flockzoo.models.critics import ROBOT_VALUE_KEY
+from flockzoo.models.critics import ROBOT_VALUE_KEY, broadcast_lead
 
 
 class LocalCritic(nn.Module):
@@ -48,7 +48,7 @@ class LocalCritic(nn.Module):
                 f"observation (..., {self.obs_dim}) and action (..., {ACTION_DIM}) expected, "
                 f"got {tuple(obs.shape)} and {tuple(action.shape)}"
             )
-        lead = torch.broadcast_shapes(obs.shape[:-1], action.shape[:-1])
+        lead = broadcast_lead(obs.shape[:-1], action.shape[:-1])
         obs = obs.expand(*lead, self.obs_dim)
         action = action.expand(*lead, ACTION_DIM).to(obs.dtype)
         return self.net(torch.cat((obs, action), dim=-1))
