@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 
 from flockzoo.metrics import hull_areas, min_distances
-from flockzoo.sim._parallel import named_copy, parallel_allowed
+from flockzoo.sim._parallel import named_copy, parallel_threads
 from flockzoo.sim.path import project_points
 
 if TYPE_CHECKING:
@@ -335,12 +335,13 @@ robots (B * n) in more than one world: below, starting the threads costs more th
 def task_step(*arrays: object) -> None:
     """The task step of every world (arguments as `_task_worlds` takes them after its world
     range), on numba's threads when the batch is large enough (`PARALLEL_MIN_ROBOTS`) and
-    threads are allowed (not in a fork of a GNU OpenMP process, see `flockzoo/sim/_parallel.py`)."""
+    threads are allowed (`flockzoo.sim._parallel.parallel_threads`)."""
     theta = arrays[2]
     assert isinstance(theta, np.ndarray)
     n_worlds, n = theta.shape
-    threads = nb.get_num_threads()
-    if n_worlds > 1 and n_worlds * n >= PARALLEL_MIN_ROBOTS and threads > 1 and parallel_allowed():
-        task_step_parallel(*arrays, threads)
-    else:
-        task_step_serial(*arrays, 1)
+    if n_worlds > 1 and n_worlds * n >= PARALLEL_MIN_ROBOTS:
+        threads = parallel_threads()
+        if threads > 1:
+            task_step_parallel(*arrays, threads)
+            return
+    task_step_serial(*arrays, 1)

@@ -14,7 +14,7 @@ import math
 import numba as nb
 import numpy as np
 
-from flockzoo.sim._parallel import named_copy, parallel_allowed
+from flockzoo.sim._parallel import named_copy, parallel_threads
 from flockzoo.sim.dynamics import DynamicsParams, StepArrays
 
 _TWO_PI = 2.0 * math.pi
@@ -310,7 +310,7 @@ def step_numba_prepared(
     out_w = np.empty((n_worlds, n), dtype=dtype)
     robot_contact = np.empty((n_worlds, n), dtype=np.bool_)
     wall_contact = np.empty((n_worlds, n), dtype=np.bool_)
-    parallel = n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS and parallel_allowed()
+    parallel = n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS and parallel_threads() > 1
     kernel = _step_parallel if parallel else _step_serial
     kernel(
         pos,

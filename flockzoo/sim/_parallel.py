@@ -69,6 +69,35 @@ def parallel_allowed() -> bool:
     return not _forked_from_gnu_openmp
 
 
+_pool_started = False
+
+
+def parallel_threads() -> int:
+    """The threads a parallel kernel about to run may use: 1 where `parallel_allowed` says no,
+    else numba's thread count, starting numba's thread pool first if it is not running yet
+    without changing torch's intra-op thread count.
+
+    Why: numba's OpenMP pool, when it starts, sets the OpenMP thread count of the calling
+    thread, and torch's CPU ops on the same libgomp read that setting. A process that chose
+    `torch.set_num_threads(1)` (the trainer's `--threads 1`) then ran torch on numba's thread
+    count from its first parallel kernel on: measured, a one-world training process used 1.5
+    cores, its second thread spinning between torch ops. The dispatchers of the compiled
+    kernels (`lidar.py`, `_dynamics_kernels.py`, `_task_kernels.py`) call this before they
+    choose a parallel build.
+    """
+    global _pool_started
+    if not parallel_allowed():
+        return 1
+    if _pool_started:
+        return numba.get_num_threads()
+    before = torch.get_num_threads()
+    count = numba.get_num_threads()  # starts the pool
+    if torch.get_num_threads() != before:
+        torch.set_num_threads(before)
+    _pool_started = True
+    return count
+
+
 def named_copy(func: Callable[..., Any], name: str) -> types.FunctionType:
     """The same function under another name: numba's on-disk cache is keyed by the qualified
     name, not by the compile flags, so the serial and the parallel build need distinct names."""

@@ -39,12 +39,11 @@ import math
 from functools import lru_cache
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-import numba as nb
 import numpy as np
 import torch
 
 from flockzoo.sim import _lidar_kernels as _k
-from flockzoo.sim._parallel import parallel_allowed
+from flockzoo.sim._parallel import parallel_allowed, parallel_threads
 
 if TYPE_CHECKING:
     from flockzoo.config import FlockConfig
@@ -470,7 +469,7 @@ def lidar_numba_unchecked(
         parallel = False
     elif parallel is None:
         parallel = (
-            n_worlds * n * (n + segments.shape[0]) >= PARALLEL_MIN_WORK and nb.get_num_threads() > 1
+            n_worlds * n * (n + segments.shape[0]) >= PARALLEL_MIN_WORK and parallel_threads() > 1
         )
     cos_tab, sin_tab = _beam_table(n_beams)
     if parallel:
@@ -484,7 +483,7 @@ def lidar_numba_unchecked(
             cos_tab,
             sin_tab,
             out,
-            CHUNKS_PER_THREAD * nb.get_num_threads(),
+            CHUNKS_PER_THREAD * parallel_threads(),
             GRID_MIN_ROBOTS,
             GRID_OCCUPANCY,
         )
