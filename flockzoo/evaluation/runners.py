@@ -12,7 +12,7 @@ import csv
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -21,28 +21,48 @@ from flockzoo.evaluation.episodes import EvalResult, evaluate, format_table
 from flockzoo.policy import Policy
 from flockzoo.specs import EvalSpec, RenderSpec
 
+if TYPE_CHECKING:
+    from flockzoo.training.config import TrainConfig
 
-def env_args(spec: EvalSpec | RenderSpec) -> dict[str, Any]:
-    """n_agents, scenario and env options: the checkpoint's unless the spec gives them."""
+
+def load_checkpoint_source(spec: EvalSpec | RenderSpec) -> tuple[TrainConfig, Policy] | None:
+    """(run config, policy) of the spec's checkpoint, read once (checksum, weights-only load),
+    or None without one; `env_args` and `spec_policy` take it so that a command does not
+    read the file twice."""
+    if not spec.checkpoint:
+        return None
+    from flockzoo.training.sources import load_source
+
+    return load_source(spec.checkpoint)
+
+
+def env_args(
+    spec: EvalSpec | RenderSpec, loaded: tuple[TrainConfig, Policy] | None = None
+) -> dict[str, Any]:
+    """n_agents, scenario and env options: the checkpoint's unless the spec gives them.
+    `loaded`: the checkpoint as `load_checkpoint_source` returned it (read here if not)."""
     agents, scenario, options = spec.agents, spec.scenario, {}
     if spec.checkpoint:
-        from flockzoo.training.sources import source_config
-
-        saved = source_config(spec.checkpoint)
+        source = loaded or load_checkpoint_source(spec)
+        assert source is not None  # spec.checkpoint is set
+        saved = source[0]
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
         options = saved.eval_flock_options()
     return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
 
 
-def spec_policy(spec: EvalSpec | RenderSpec, sensing: Any) -> tuple[str, Policy]:
-    """(name, policy(obs, state)) of the spec's checkpoint or scripted policy."""
+def spec_policy(
+    spec: EvalSpec | RenderSpec, sensing: Any, loaded: tuple[TrainConfig, Policy] | None = None
+) -> tuple[str, Policy]:
+    """(name, policy(obs, state)) of the spec's checkpoint or scripted policy. `loaded`: the
+    checkpoint as `load_checkpoint_source` returned it (read here if not)."""
     from flockzoo.baselines import make_policy
 
     if spec.checkpoint:
-        from flockzoo.training.sources import source_policy
-
-        return f"checkpoint {spec.checkpoint}", source_policy(spec.checkpoint)
+        source = loaded or load_checkpoint_source(spec)
+        assert source is not None  # spec.checkpoint is set
+        return f"checkpoint {spec.checkpoint}", source[1]
     name = spec.policy or "path"
     return name, make_policy(name, sensing, seed=spec.seed)
 
@@ -69,10 +89,11 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
     when it is given."""
     from flockzoo.config import FlockConfig
 
-    args = env_args(spec)
+    loaded = load_checkpoint_source(spec)
+    args = env_args(spec, loaded)
     known = FlockConfig.field_names()
     config = FlockConfig.from_options({k: v for k, v in args.items() if k in known})
-    name, policy = spec_policy(spec, config)
+    name, policy = spec_policy(spec, config, loaded)
     result = evaluate(
         policy, episodes=spec.episodes, seed=spec.seed, max_cycles=spec.max_cycles, **args
     )
@@ -127,9 +148,10 @@ def run_render(spec: RenderSpec) -> RenderReport:
     from flockzoo.batched import BatchedFlock
     from flockzoo.render import render_frame, save_gif, save_mp4
 
-    args = env_args(spec)
+    loaded = load_checkpoint_source(spec)
+    args = env_args(spec, loaded)
     core = BatchedFlock(num_envs=1, max_cycles=spec.max_cycles, **args)
-    name, policy = spec_policy(spec, core.config)
+    name, policy = spec_policy(spec, core.config, loaded)
     obs = core.reset(seed=spec.seed)
     out = Path(spec.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -81,3 +81,23 @@ def test_sweep_runs_each_policy_in_its_own_frame(world_frame_run):
     assert in_world["alignment"] != pytest.approx(in_body["alignment"])  # the frame matters
     path = _direct(policy_factory("path")(FlockConfig(max_cycles=CYCLES), 0))
     assert rows["path"]["alignment"] == pytest.approx(path["alignment"])  # the sweep's worlds
+
+
+@pytest.mark.parametrize("command", ["evaluate", "render"])
+def test_evaluate_and_render_read_the_checkpoint_once(world_frame_run, monkeypatch, tmp_path,
+                                                      command):  # fmt: skip
+    """The run config (for the env) and the actor come from one read of the file."""
+    from flockzoo.evaluation.runners import run_evaluation, run_render
+    from flockzoo.specs import EvalSpec, RenderSpec
+
+    reads = []
+    real = checkpoint.read_record
+    monkeypatch.setattr(checkpoint, "read_record", lambda *a, **k: reads.append(a) or real(*a, **k))
+    if command == "evaluate":
+        report = run_evaluation(EvalSpec(checkpoint=str(world_frame_run), episodes=1,
+                                         max_cycles=CYCLES))  # fmt: skip
+        assert report.env["action_frame"] == "world"  # the checkpoint's interface
+    else:
+        run_render(RenderSpec(checkpoint=str(world_frame_run), max_cycles=5,
+                              out=str(tmp_path / "r.gif")))  # fmt: skip
+    assert len(reads) == 1
