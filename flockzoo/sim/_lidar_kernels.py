@@ -233,13 +233,33 @@ def build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def scan_walls(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
+def _fill(row, value):
+    """Every reading of `row` to `value` (NaN for a non-finite pose, range_min for a ray
+    origin inside another robot's disc)."""
+    for k in range(row.shape[0]):
+        row[k] = value
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _floor_readings(row, range_min):
+    """Readings nearer than range_min read range_min (the sensor's dead zone)."""
+    for k in range(row.shape[0]):
+        if row[k] < range_min:
+            row[k] = range_min
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
     """Start the scan of a robot at (px, py) with heading th: every reading of `row` to
     range_max, (dir_x, dir_y) to its beams' unit vectors, then the wall / obstacle segments
-    (S, 4) into `row`. Returns (th_red, scale, inv_n, margin): the heading reduced to
-    [0, 2*pi), radians -> beam units, 1 / n_beams and the culling margin [beam units]."""
+    (S, 4) into `row`. Returns (finite, th_red, scale, inv_n, margin): whether the pose is
+    finite (if not, `row` reads NaN and the scan is over), the heading reduced to [0, 2*pi),
+    radians -> beam units, 1 / n_beams and the culling margin [beam units]."""
     n_beams = row.shape[0]
     n_seg = segments.shape[0]
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
+        _fill(row, np.nan)
+        return False, 0.0, 0.0, 0.0, 0.0
     ct = math.cos(th)
     st = math.sin(th)
     for k in range(n_beams):
@@ -318,7 +338,7 @@ def scan_walls(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, di
             if t < row[k]:
                 row[k] = t
 
-    return th_red, scale, inv_n, margin
+    return True, th_red, scale, inv_n, margin
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -375,14 +395,11 @@ def scan_robot(
     n_beams = row.shape[0]
     px = np.float64(pos[b, i, 0])
     py = np.float64(pos[b, i, 1])
-    th = np.float64(theta[b, i])
-    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
-        for k in range(n_beams):
-            row[k] = np.nan
-        return
-    th_red, scale, inv_n, margin = scan_walls(
-        px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+    finite, th_red, scale, inv_n, margin = start_scan(
+        px, py, np.float64(theta[b, i]), segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
     )
+    if not finite:
+        return
 
     # --- other robots' discs -------------------------------------------------------------
     r2 = radius * radius
@@ -444,8 +461,7 @@ def scan_robot(
                     cc = d2 - r2
                     if cc <= 0.0:
                         # Origin inside (or on) disc j: every ray hits at distance 0.
-                        for k in range(n_beams):
-                            row[k] = range_min
+                        _fill(row, range_min)
                         return
                     u = (fast_atan2(qy, qx) - th_red) * scale
                     if cc > cc_narrow:
@@ -455,9 +471,7 @@ def scan_robot(
                     else:
                         _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n)
 
-    for k in range(n_beams):
-        if row[k] < range_min:
-            row[k] = range_min
+    _floor_readings(row, range_min)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -480,22 +494,20 @@ def scan_dense(
     the world tested (small and mid-sized worlds), in passes without data-dependent branches.
 
     theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab (n_beams,) as in
-    `scan_robot`; scratch: `_DenseScratch` arrays, with x, y (n,) float64 already holding
-    world b's robot positions (copied once per world by `_scan_range`).
+    `scan_robot`; scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y
+    (float64) already holding world b's robot positions, then t0, kf, u, cc (float64) and two
+    index lists (int64), overwritten here.
     """
     xs, ys, t0, kf, us, ccs, listed, listed2 = scratch
     n_beams = row.shape[0]
     n = xs.shape[0]
     px = xs[i]
     py = ys[i]
-    th = np.float64(theta[b, i])
-    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
-        for k in range(n_beams):
-            row[k] = np.nan
-        return
-    th_red, scale, inv_n, margin = scan_walls(
-        px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+    finite, th_red, scale, inv_n, margin = start_scan(
+        px, py, np.float64(theta[b, i]), segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
     )
+    if not finite:
+        return
     r2 = radius * radius
     reach = range_max + radius
     reach2 = reach * reach
@@ -551,15 +563,12 @@ def scan_dense(
         cc = ccs[j]
         if cc <= 0.0:
             # Origin inside (or on) disc j: every ray hits at distance 0.
-            for k in range(n_beams):
-                row[k] = range_min
+            _fill(row, range_min)
             return
         _wide_disc(
             xs[j] - px, ys[j] - py, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n
         )
-    for k in range(n_beams):
-        if row[k] < range_min:
-            row[k] = range_min
+    _floor_readings(row, range_min)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
