@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import re
 import subprocess
 import sys
 import tempfile
@@ -44,14 +45,30 @@ KERNELS = {
 }
 
 
+def git_show(rev: str, path: str) -> str:
+    """The text of `path` at git revision `rev`."""
+    return subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+
+
+def grid_min_at(rev: str) -> int:
+    """`GRID_MIN_ROBOTS` of revision `rev`'s LiDAR: the grid threshold its kernels were
+    dispatched with (64 before 2026-12-21, 256 since)."""
+    found = re.search(r"^GRID_MIN_ROBOTS = (\d+)", git_show(rev, "flockzoo/sim/lidar.py"), re.M)
+    if found is None:
+        raise ValueError(
+            f"no GRID_MIN_ROBOTS in flockzoo/sim/lidar.py at {rev}; pass --old-grid-min"
+        )
+    return int(found.group(1))
+
+
 def kernels_at(rev: str, workdir: Path) -> dict[str, ModuleType]:
     """The kernel modules of git revision `rev`, imported under private names (compiled
     without numba's disk cache, so nothing is written beside them)."""
     modules = {}
     for name, path in KERNELS.items():
-        source = subprocess.run(
-            ["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.replace("cache=True", "cache=False")
+        source = git_show(rev, path).replace("cache=True", "cache=False")
         file = workdir / f"old_{name}_kernels.py"
         file.write_text(source)
         spec = importlib.util.spec_from_file_location(file.stem, file)
@@ -117,13 +134,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--old-grid-min",
         type=int,
-        default=64,
-        help="the old LiDAR's grid threshold (64 before 2026-12-21)",
+        help="the old LiDAR's grid threshold (default: GRID_MIN_ROBOTS of --against)",
     )
     args = parser.parse_args(argv)
     numba.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         old = kernels_at(args.against, Path(tmp)) if args.against else None
+        old_grid_min = args.old_grid_min
+        if args.against and old_grid_min is None:
+            old_grid_min = grid_min_at(args.against)
         print(f"CPU time of one thread, ms, median (best) of {args.rounds} rounds x 2 calls")
         for case in args.cases:
             n, b = (int(x) for x in case.split("x"))
@@ -136,7 +155,7 @@ def main(argv: list[str] | None = None) -> None:
                 )
                 print(f"n={n} B={b}: {text}")
                 continue
-            before = calls(env, old["lidar"], old["dynamics"], args.old_grid_min)
+            before = calls(env, old["lidar"], old["dynamics"], old_grid_min)
             fns = [f for k in new for f in (before[k], new[k])]
             results = time_rounds(fns, args.rounds)
             parts = []
