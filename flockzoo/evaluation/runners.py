@@ -37,15 +37,13 @@ def load_checkpoint_source(spec: EvalSpec | RenderSpec) -> tuple[TrainConfig, Po
 
 
 def env_args(
-    spec: EvalSpec | RenderSpec, loaded: tuple[TrainConfig, Policy] | None = None
+    spec: EvalSpec | RenderSpec, loaded: tuple[TrainConfig, Policy] | None
 ) -> dict[str, Any]:
-    """n_agents, scenario and env options: the checkpoint's unless the spec gives them.
-    `loaded`: the checkpoint as `load_checkpoint_source` returned it (read here if not)."""
+    """n_agents, scenario and env options: the checkpoint's (`loaded`, as
+    `load_checkpoint_source` returned it) unless the spec gives them."""
     agents, scenario, options = spec.agents, spec.scenario, {}
-    if spec.checkpoint:
-        source = loaded or load_checkpoint_source(spec)
-        assert source is not None  # spec.checkpoint is set
-        saved = source[0]
+    if loaded is not None:
+        saved = loaded[0]
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
         options = saved.eval_flock_options()
@@ -53,16 +51,14 @@ def env_args(
 
 
 def spec_policy(
-    spec: EvalSpec | RenderSpec, sensing: Any, loaded: tuple[TrainConfig, Policy] | None = None
+    spec: EvalSpec | RenderSpec, sensing: Any, loaded: tuple[TrainConfig, Policy] | None
 ) -> tuple[str, Policy]:
-    """(name, policy(obs, state)) of the spec's checkpoint or scripted policy. `loaded`: the
-    checkpoint as `load_checkpoint_source` returned it (read here if not)."""
+    """(name, policy(obs, state)) of the spec's checkpoint (`loaded`, as
+    `load_checkpoint_source` returned it) or scripted policy."""
     from flockzoo.baselines import make_policy
 
-    if spec.checkpoint:
-        source = loaded or load_checkpoint_source(spec)
-        assert source is not None  # spec.checkpoint is set
-        return f"checkpoint {spec.checkpoint}", source[1]
+    if loaded is not None:
+        return f"checkpoint {spec.checkpoint}", loaded[1]
     name = spec.policy or "path"
     return name, make_policy(name, sensing, seed=spec.seed)
 

@@ -62,12 +62,7 @@ def source_config(source: str | os.PathLike[str]) -> TrainConfig:
 
 def source_policy(source: str | os.PathLike[str]) -> Policy:
     """`policy(obs, state) -> actions` of the source's actor, deterministic."""
-    name = pretrained.parse(source)
-    if name is not None:
-        return pretrained.load(name)
-    from flockzoo.training.policy import as_policy, load_actor
-
-    return as_policy(load_actor(source)[1])
+    return load_source(source)[1]
 
 
 def load_source(source: str | os.PathLike[str]) -> tuple[TrainConfig, Policy]:
