@@ -58,6 +58,21 @@ path over the path length; `distance_travelled` the mean distance per robot sinc
 goal region."""
 
 
+_STATE_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+def _state_dtype(dtype: torch.dtype | str) -> torch.dtype:
+    """The state's precision from a torch dtype or its name (checked: the kernels take only
+    these two)."""
+    chosen = _STATE_DTYPES.get(dtype.removeprefix("torch.")) if isinstance(dtype, str) else dtype
+    if chosen is None or chosen not in _STATE_DTYPES.values():
+        raise ValueError(
+            f"dtype must be torch.float32 or torch.float64 (or 'float32' / 'float64'), "
+            f"got {dtype!r}"
+        )
+    return chosen
+
+
 class FlockStep(NamedTuple):
     """What one batched step returns (module docstring for shapes).
 
@@ -103,7 +118,8 @@ class BatchedFlock:
             scenario_seed=k)` and `set_scenario` swap it, and `FlockConfig.map_seeds` draws
             a fresh one at every full reset.
         device: where the state lives.
-        dtype: the precision of the state.
+        dtype: the precision of the state: `torch.float32` or `torch.float64` (or their
+            names, "float32" / "float64", as env options from the command line give them).
         backend: `"auto"`, `"numba"` or `"torch"` (see
             `flockzoo.sim.world`).
         config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
@@ -120,11 +136,12 @@ class BatchedFlock:
         seed: int | None = None,
         scenario_seed: int = 0,
         device: torch.device | str = "cpu",
-        dtype: torch.dtype = torch.float32,
+        dtype: torch.dtype | str = torch.float32,
         backend: str = "auto",
         config: FlockConfig | None = None,
         **options: Any,
     ) -> None:
+        dtype = _state_dtype(dtype)
         if not isinstance(n_agents, int) or n_agents < 1:
             raise ValueError(f"n_agents must be a positive int, got {n_agents!r}")
         if not isinstance(num_envs, int) or num_envs < 1:

@@ -179,6 +179,14 @@ def test_goal_reached_terminates():
     assert result.info["goal_reached"][0] == 1.0
 
 
+def test_state_dtype_by_name_or_dtype_and_bad_ones_named():
+    assert BatchedFlock(n_agents=N, dtype="float64").world.dtype == torch.float64
+    assert BatchedFlock(n_agents=N, dtype=torch.float64).world.dtype == torch.float64
+    for bad in ("float16", torch.int32, 3):
+        with pytest.raises(ValueError, match=r"dtype must be torch\.float32 or torch\.float64"):
+            BatchedFlock(n_agents=N, dtype=bad)
+
+
 def test_bad_actions_raise():
     core = BatchedFlock(num_envs=2, n_agents=N)
     core.reset(seed=0)

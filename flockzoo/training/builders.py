@@ -15,7 +15,7 @@ from flockzoo._extras import missing_train_extra
 try:
     from tensordict import TensorDictBase
     from tensordict.nn import TensorDictModule, TensorDictSequential
-    from torchrl.collectors import Collector, MultiSyncCollector
+    from torchrl.collectors import MultiSyncCollector
     from torchrl.data import LazyTensorStorage, ReplayBuffer
     from torchrl.data.replay_buffers import RandomSampler
     from torchrl.modules import AdditiveGaussianModule
@@ -34,6 +34,7 @@ from flockzoo.models import (
     make_residual_actor,
     make_shared_actor,
 )
+from flockzoo.training.collection import InlineCollector
 from flockzoo.training.config import TrainConfig, worker_seed_offset
 from flockzoo.training.envs import make_env
 
@@ -155,9 +156,12 @@ def make_buffer(config: TrainConfig) -> ReplayBuffer:
 
 def make_collector(
     config: TrainConfig, env: FlockingEnv, policy: TensorDictSequential
-) -> Collector | MultiSyncCollector | RayCollection:
+) -> InlineCollector | MultiSyncCollector | RayCollection:
     """One in-process collector over the batched env, `workers` synchronous processes, or
-    `ray_collectors` remote collectors on the Ray cluster at `ray_address`."""
+    `ray_collectors` remote collectors on the Ray cluster at `ray_address`.
+
+    The in-process one is [`InlineCollector`][flockzoo.training.collection.InlineCollector]:
+    TorchRL `Collector`'s batches, bit for bit, at a fraction of its per-step cost."""
     derived = config.derived
     if config.ray_address is not None:
         # lazy, not a cycle (distributed does not import this module): a run without an
@@ -166,14 +170,7 @@ def make_collector(
 
         return RayCollection(config, policy)
     if config.workers == 1:
-        return Collector(
-            env,
-            policy,
-            frames_per_batch=derived.frames_per_batch,
-            total_frames=-1,
-            device=config.device,
-            auto_register_policy_transforms=False,  # the policy needs no env transforms
-        )
+        return InlineCollector(env, policy, derived.frames_per_batch)
     return MultiSyncCollector(
         [env_factory(config, w) for w in range(config.workers)],
         policy,

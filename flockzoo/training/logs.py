@@ -12,6 +12,7 @@ import csv
 import functools
 import io
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -258,6 +259,13 @@ class TensorBoardLog:
         self.writer.close()
 
 
+PLOT_INTERVAL_S = 30.0
+"""Seconds of wall time between two redraws of a run's plots (and at the session's end).
+Drawing them costs about 0.1 s a figure, and the first drawing of a process another 0.6 s
+for importing matplotlib: per epoch, that was 3 % of a short run (issue 13). `metrics.csv`
+is rewritten after every epoch, whatever the interval."""
+
+
 class RunLog:
     """Where a training session reports: `metrics.csv`, the plots, TensorBoard, the progress
     bar and the caller's `on_epoch` callback.
@@ -290,6 +298,8 @@ class RunLog:
         on_epoch: Callable[[dict[str, float]], None] | None = None,
     ) -> None:
         self.run, self.reward_cap, self.on_epoch = run, reward_cap, on_epoch
+        self._unplotted: Sequence[dict[str, float]] | None = None
+        self._plotted_at = time.monotonic()  # the first drawing waits an interval too
         self.q_scale = QScale(config.gamma, config.reward_scale, config.reward_offset)
         self.tensorboard = TensorBoardLog(run / "tensorboard") if config.tensorboard else None
         self.bar = None
@@ -309,8 +319,10 @@ class RunLog:
             self.bar.update(1)
 
     def epoch(self, rows: Sequence[dict[str, float]], best_epoch: float) -> None:
-        """The run's rows after an epoch (its row last): rewrite the CSV and the plots, show
-        the row on the bar and in TensorBoard, then call `on_epoch`.
+        """The run's rows after an epoch (its row last): rewrite the CSV, and the plots when
+        [`PLOT_INTERVAL_S`][flockzoo.training.logs.PLOT_INTERVAL_S] have passed since they were
+        last drawn (`close` draws the rest), show the row on the bar and in TensorBoard, then
+        call `on_epoch`.
 
         Args:
             rows: every epoch's row so far, the checkpoint's copy (the CSV mirrors it).
@@ -319,7 +331,9 @@ class RunLog:
         """
         row = rows[-1]
         write_rows(self.run / "metrics.csv", rows)
-        plot_curves(rows, self.run, self.reward_cap, q_scale=self.q_scale)
+        self._unplotted = list(rows)
+        if time.monotonic() - self._plotted_at >= PLOT_INTERVAL_S:
+            self._plot()
         if self.bar is not None:
             self.bar.set_postfix(reward=f"{row['reward']:.1f}", q=f"{row['q_value']:.2f}",
                                  eval_success=f"{row['eval_success']:.2f}")  # fmt: skip
@@ -328,8 +342,16 @@ class RunLog:
         if self.on_epoch is not None:
             self.on_epoch({**row, "best_epoch": best_epoch})
 
+    def _plot(self) -> None:
+        """Draw the plots of the rows not drawn yet."""
+        if self._unplotted is not None:
+            plot_curves(self._unplotted, self.run, self.reward_cap, q_scale=self.q_scale)
+            self._unplotted = None
+        self._plotted_at = time.monotonic()
+
     def close(self) -> None:
-        """Close the bar and the TensorBoard writer."""
+        """Draw the plots up to the last epoch, close the bar and the TensorBoard writer."""
+        self._plot()
         if self.bar is not None:
             self.bar.close()
         if self.tensorboard is not None:

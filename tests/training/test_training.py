@@ -329,3 +329,32 @@ def test_reaching_the_goal_is_worth_staying_at_the_cap_forever(critic):
     added = valued[key] - plain[key]
     torch.testing.assert_close(added[1], torch.full_like(added[1], 9.0))
     torch.testing.assert_close(added[[0, 2]], torch.zeros_like(added[[0, 2]]))
+
+
+def test_plots_are_redrawn_at_most_every_interval_and_at_the_end(tmp_path, monkeypatch):
+    """metrics.csv follows every epoch; the plots wait for PLOT_INTERVAL_S, and the end of
+    the session draws what is left, so a finished run's plots show every epoch."""
+    from flockzoo.training import logs
+
+    drawn: list[int] = []
+    real = logs.plot_curves
+
+    def counted(rows, *args, **kwargs):
+        drawn.append(len(rows))
+        return real(rows, *args, **kwargs)
+
+    monkeypatch.setattr(logs, "plot_curves", counted)
+    monkeypatch.setattr(logs, "PLOT_INTERVAL_S", 1e9)
+    run = tmp_path / "slow_plots"
+    csv_rows: list[int] = []
+
+    def on_epoch(row: dict) -> None:
+        csv_rows.append(len(logs.read_rows(run / "metrics.csv")))
+
+    train(tiny(tmp_path, "slow_plots", epochs=3), on_epoch=on_epoch)
+    assert csv_rows == [1, 2, 3] and drawn == [3]
+    assert (run / "reward.png").is_file()
+    drawn.clear()
+    monkeypatch.setattr(logs, "PLOT_INTERVAL_S", 0.0)
+    train(tiny(tmp_path, "every_epoch", epochs=3))
+    assert drawn == [1, 2, 3]  # nothing left to draw at the end
