@@ -13,6 +13,7 @@ Whole process (issue 13 goal 3)::
 
     python benchmarks/bench_train.py --whole [--epochs 3] [--steps-per-epoch 1000] [--repeats 3]
 
+(``--marginal``: also one-epoch runs, for the ratio of what the epochs after the first cost)
 times, as separate processes run alternately, (a) ``flockzoo train --agents 9 --epochs E
 --steps-per-epoch S --eval-every 0`` (default recipe, no per-epoch evaluation: the reference
 has none) and (b) the reference: a plain eager-PyTorch DDPG loop in a fresh interpreter
@@ -21,7 +22,7 @@ imports torch and the simulator core (no TorchRL), steps one `BatchedFlock` worl
 times with the shared actor plus Gaussian noise, keeps the transitions in preallocated
 tensors, and after the same warm-up does the same number of updates (batch 32, the local
 critic's TD(0) target with target networks, both Adam steps, the Polyak update). It reports
-the median of each and the ratio (a) / (b).
+the median of each and the median of the pairs' ratios (a) / (b).
 """
 
 from __future__ import annotations
@@ -164,36 +165,58 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
                 update()
 
 
-def time_whole(epochs: int, steps_per_epoch: int, repeats: int, threads: int) -> None:
-    """Time `flockzoo train` and the reference loop as processes, alternately; print both."""
-    env = dict(os.environ)
+def _run(cmd: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system, children) of one process."""
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime + after.ru_stime - used.ru_utime - used.ru_stime
+
+
+def _pair(epochs: int, steps_per_epoch: int, threads: int) -> dict[str, tuple[float, float]]:
+    """One `flockzoo train` run and one reference run of the same length, back to back:
+    {name: (wall, cpu)}."""
+    run_dir = tempfile.mkdtemp(prefix="bench_train_")
     train_cmd = [
         sys.executable, "-m", "flockzoo.cli", "train", "--agents", "9",
         "--epochs", str(epochs), "--steps-per-epoch", str(steps_per_epoch),
-        "--eval-every", "0", "--threads", str(threads),
+        "--eval-every", "0", "--threads", str(threads), "--out", run_dir,
     ]  # fmt: skip
     ref_cmd = [
         sys.executable, __file__, "--reference-loop", "--agents", "9",
         "--steps", str(epochs * steps_per_epoch), "--threads", str(threads),
     ]  # fmt: skip
-    names = ("flockzoo train", "plain PyTorch loop")
-    wall: dict[str, list[float]] = {name: [] for name in names}
-    cpu: dict[str, list[float]] = {name: [] for name in names}
+    try:
+        result = {_NAMES[0]: _run(train_cmd), _NAMES[1]: _run(ref_cmd)}
+    finally:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    for name, (wall, cpu) in result.items():
+        print(f"{epochs} epochs, {name}: {wall:.1f} s wall, {cpu:.1f} s CPU", file=sys.stderr)
+    return result
+
+
+_NAMES = ("flockzoo train", "plain PyTorch loop")
+
+
+def time_whole(
+    epochs: int, steps_per_epoch: int, repeats: int, threads: int, marginal: bool = False
+) -> None:
+    """Time `flockzoo train` and the reference loop as processes, alternately; print both.
+
+    The ratio is the median over repeats of each back-to-back pair's ratio (the machine's
+    speed drifts between pairs more than within one). With `marginal`, every repeat also
+    runs both for one epoch, and the marginal ratio is (train_E - train_1) / (ref_E - ref_1):
+    the cost of the epochs after the first, i.e. of a longer run, without the start-up
+    (imports, first reset) both pay once.
+    """
+    lengths = (1, epochs) if marginal else (epochs,)
+    runs: dict[int, list[dict[str, tuple[float, float]]]] = {e: [] for e in lengths}
     load_start = os.getloadavg()
     for _ in range(repeats):
-        for name, cmd in zip(names, (train_cmd, ref_cmd), strict=True):
-            run_dir = tempfile.mkdtemp(prefix="bench_train_")
-            full = [*cmd, "--out", run_dir] if name == names[0] else cmd
-            used = resource.getrusage(resource.RUSAGE_CHILDREN)
-            start = time.perf_counter()
-            subprocess.run(full, check=True, env=env, stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)  # fmt: skip
-            wall[name].append(time.perf_counter() - start)
-            after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            cpu[name].append(after.ru_utime + after.ru_stime - used.ru_utime - used.ru_stime)
-            shutil.rmtree(run_dir, ignore_errors=True)
-            print(f"{name}: {wall[name][-1]:.1f} s wall, {cpu[name][-1]:.1f} s CPU",
-                  file=sys.stderr)  # fmt: skip
+        for length in lengths:
+            runs[length].append(_pair(length, steps_per_epoch, threads))
     load_end = os.getloadavg()
     date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     print(f"`flockzoo train --agents 9 --epochs {epochs} --steps-per-epoch {steps_per_epoch} "
@@ -201,17 +224,37 @@ def time_whole(epochs: int, steps_per_epoch: int, repeats: int, threads: int) ->
           f"updates; {repeats} alternating repeats, {date}, "
           f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end")  # fmt: skip
     print("")
-    print("| process | wall, median [s] | wall, runs [s] | CPU time, median [s] |")
-    print("|---|--:|---|--:|")
-    for name in names:
-        print(f"| {name} | {statistics.median(wall[name]):.1f} | "
-              f"{', '.join(f'{v:.1f}' for v in wall[name])} | "
-              f"{statistics.median(cpu[name]):.1f} |")  # fmt: skip
-    ratio = statistics.median(wall[names[0]]) / statistics.median(wall[names[1]])
-    ratio_cpu = statistics.median(cpu[names[0]]) / statistics.median(cpu[names[1]])
+    print("| epochs | process | wall, median [s] | wall, runs [s] | CPU time, median [s] |")
+    print("|--:|---|--:|---|--:|")
+    for length in lengths:
+        for name in _NAMES:
+            walls = ", ".join(f"{pair[name][0]:.1f}" for pair in runs[length])
+            wall = statistics.median(pair[name][0] for pair in runs[length])
+            cpu = statistics.median(pair[name][1] for pair in runs[length])
+            print(f"| {length} | {name} | {wall:.1f} | {walls} | {cpu:.1f} |")
     print("")
-    print(f"ratio flockzoo train / plain loop: {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU time "
-          "(target <= 1.1x)")  # fmt: skip
+    for which, label in ((0, "wall"), (1, "CPU time")):
+        whole = [_ratio(runs[epochs][i], which) for i in range(repeats)]
+        print(f"ratio flockzoo train / plain loop, {epochs} epochs, {label}: "
+              f"{_median_of(whole)} (target <= 1.1x)")  # fmt: skip
+        if marginal:
+            more = [_ratio(runs[epochs][i], which, runs[1][i]) for i in range(repeats)]
+            print(f"marginal ratio (epochs 2-{epochs}), {label}: {_median_of(more)}")
+
+
+def _ratio(pair: dict[str, tuple[float, float]], which: int, short: dict | None = None) -> float:
+    """train / reference of one pair (`which`: 0 wall, 1 CPU); with `short`, of what each
+    took beyond its run in `short`."""
+
+    def cost(name: str) -> float:
+        return pair[name][which] - (short[name][which] if short is not None else 0.0)
+
+    return cost(_NAMES[0]) / cost(_NAMES[1])
+
+
+def _median_of(values: list[float]) -> str:
+    pairs = ", ".join(f"{v:.2f}" for v in values)
+    return f"{statistics.median(values):.2f}x (pairs: {pairs})"
 
 
 def main() -> None:
@@ -231,6 +274,9 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=3, help="--whole: epochs (default 3)")
     parser.add_argument("--steps-per-epoch", type=int, default=1000, help="--whole: steps")
     parser.add_argument("--repeats", type=int, default=3, help="--whole: alternating repeats")
+    parser.add_argument(
+        "--marginal", action="store_true", help="--whole: one-epoch runs too (marginal ratio)"
+    )
     parser.add_argument("--reference-loop", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=3000, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -238,7 +284,9 @@ def main() -> None:
         reference_loop(args.agents[0], args.steps, args.threads[0])
         return
     if args.whole:
-        time_whole(args.epochs, args.steps_per_epoch, args.repeats, args.threads[0])
+        if args.marginal and args.epochs < 2:
+            parser.error("--marginal needs --epochs 2 or more (it subtracts one-epoch runs)")
+        time_whole(args.epochs, args.steps_per_epoch, args.repeats, args.threads[0], args.marginal)
         return
     print(
         "| n | threads | actor hidden | critic | update [ms] | collector step [ms] | "
