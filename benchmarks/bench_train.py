@@ -13,7 +13,8 @@ Whole process (issue 13 goal 3)::
 
     python benchmarks/bench_train.py --whole [--epochs 3] [--steps-per-epoch 1000] [--repeats 3]
 
-(``--marginal``: also one-epoch runs, for the ratio of what the epochs after the first cost)
+(``--marginal``: also one-epoch runs, for the ratio of what the epochs after the first cost;
+``--together``: the two processes of a pair at the same time, one core each)
 times, as separate processes run alternately, (a) ``flockzoo train --agents 9 --epochs E
 --steps-per-epoch S --eval-every 0`` (default recipe, no per-epoch evaluation: the reference
 has none) and (b) the reference: a plain eager-PyTorch DDPG loop in a fresh interpreter
@@ -102,7 +103,7 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
     """The plain eager-PyTorch DDPG run the whole-process comparison divides by (module
     docstring): the trainer's default recipe (local critic, per-robot rewards, actor widths
     (256, 256), batch 32, warm-up 100 steps, 50 steps then 50 updates, gamma 0.9, tau 0.005,
-    Adam 3e-4, noise sigma 0.2), written out without TorchRL."""
+    Adam 3e-4 with foreach=True, noise sigma 0.2), written out without TorchRL."""
     import copy
 
     from torch import nn
@@ -117,8 +118,10 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
     actor = SharedActorNet(obs_dim, hidden)
     critic = nn.Sequential(*mlp_layers(obs_dim + 2, hidden, 1))
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
-    optim_actor = torch.optim.Adam(actor.parameters(), lr=3e-4)
-    optim_critic = torch.optim.Adam(critic.parameters(), lr=3e-4)
+    # foreach=True as the trainer's optimizers (the same numbers, less optimizer time on the
+    # CPU, where torch's default is the per-tensor loop): the same update, the faster way
+    optim_actor = torch.optim.Adam(actor.parameters(), lr=3e-4, foreach=True)
+    optim_critic = torch.optim.Adam(critic.parameters(), lr=3e-4, foreach=True)
     gamma, tau, batch, warmup, every = 0.9, 0.005, 32, 100, 50
     o_buf = torch.empty((steps, agents, obs_dim))
     a_buf = torch.empty((steps, agents, 2))
@@ -175,9 +178,28 @@ def _run(cmd: list[str]) -> tuple[float, float]:
     return wall, after.ru_utime + after.ru_stime - used.ru_utime - used.ru_stime
 
 
-def _pair(epochs: int, steps_per_epoch: int, threads: int) -> dict[str, tuple[float, float]]:
-    """One `flockzoo train` run and one reference run of the same length, back to back:
-    {name: (wall, cpu)}."""
+def _run_together(cmds: dict[str, list[str]]) -> dict[str, tuple[float, float]]:
+    """Wall and CPU seconds of each process, all started at once (one core each)."""
+    start = time.perf_counter()
+    procs = {
+        subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL).pid: name
+        for name, cmd in cmds.items()
+    }
+    result = {}
+    while procs:
+        pid, status, usage = os.wait4(-1, 0)
+        name = procs.pop(pid)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise RuntimeError(f"{name} failed ({cmds[name]})")
+        result[name] = (time.perf_counter() - start, usage.ru_utime + usage.ru_stime)
+    return result
+
+
+def _pair(
+    epochs: int, steps_per_epoch: int, threads: int, together: bool = False
+) -> dict[str, tuple[float, float]]:
+    """One `flockzoo train` run and one reference run of the same length, back to back (or,
+    `together`, at the same time): {name: (wall, cpu)}."""
     run_dir = tempfile.mkdtemp(prefix="bench_train_")
     train_cmd = [
         sys.executable, "-m", "flockzoo.cli", "train", "--agents", "9",
@@ -189,7 +211,10 @@ def _pair(epochs: int, steps_per_epoch: int, threads: int) -> dict[str, tuple[fl
         "--steps", str(epochs * steps_per_epoch), "--threads", str(threads),
     ]  # fmt: skip
     try:
-        result = {_NAMES[0]: _run(train_cmd), _NAMES[1]: _run(ref_cmd)}
+        if together:
+            result = _run_together({_NAMES[0]: train_cmd, _NAMES[1]: ref_cmd})
+        else:
+            result = {_NAMES[0]: _run(train_cmd), _NAMES[1]: _run(ref_cmd)}
     finally:
         shutil.rmtree(run_dir, ignore_errors=True)
     for name, (wall, cpu) in result.items():
@@ -201,7 +226,12 @@ _NAMES = ("flockzoo train", "plain PyTorch loop")
 
 
 def time_whole(
-    epochs: int, steps_per_epoch: int, repeats: int, threads: int, marginal: bool = False
+    epochs: int,
+    steps_per_epoch: int,
+    repeats: int,
+    threads: int,
+    marginal: bool = False,
+    together: bool = False,
 ) -> None:
     """Time `flockzoo train` and the reference loop as processes, alternately; print both.
 
@@ -209,19 +239,23 @@ def time_whole(
     speed drifts between pairs more than within one). With `marginal`, every repeat also
     runs both for one epoch, and the marginal ratio is (train_E - train_1) / (ref_E - ref_1):
     the cost of the epochs after the first, i.e. of a longer run, without the start-up
-    (imports, first reset) both pay once.
+    (imports, first reset) both pay once. With `together` (and `threads` = 1 on a machine
+    with two free cores) the two processes of a pair run at the same time, one core each,
+    so that the host's speed changes, which on a shared VM move whole runs by 10-30 %,
+    slow both alike.
     """
     lengths = (1, epochs) if marginal else (epochs,)
     runs: dict[int, list[dict[str, tuple[float, float]]]] = {e: [] for e in lengths}
     load_start = os.getloadavg()
     for _ in range(repeats):
         for length in lengths:
-            runs[length].append(_pair(length, steps_per_epoch, threads))
+            runs[length].append(_pair(length, steps_per_epoch, threads, together))
     load_end = os.getloadavg()
     date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    how = "pairs run side by side, one core each" if together else "alternating repeats"
     print(f"`flockzoo train --agents 9 --epochs {epochs} --steps-per-epoch {steps_per_epoch} "
           f"--eval-every 0 --threads {threads}` against the plain loop of as many steps and "
-          f"updates; {repeats} alternating repeats, {date}, "
+          f"updates; {repeats} {how}, {date}, "
           f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end")  # fmt: skip
     print("")
     print("| epochs | process | wall, median [s] | wall, runs [s] | CPU time, median [s] |")
@@ -277,6 +311,9 @@ def main() -> None:
     parser.add_argument(
         "--marginal", action="store_true", help="--whole: one-epoch runs too (marginal ratio)"
     )
+    parser.add_argument(
+        "--together", action="store_true", help="--whole: run each pair at once, a core each"
+    )
     parser.add_argument("--reference-loop", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=3000, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -286,7 +323,14 @@ def main() -> None:
     if args.whole:
         if args.marginal and args.epochs < 2:
             parser.error("--marginal needs --epochs 2 or more (it subtracts one-epoch runs)")
-        time_whole(args.epochs, args.steps_per_epoch, args.repeats, args.threads[0], args.marginal)
+        time_whole(
+            args.epochs,
+            args.steps_per_epoch,
+            args.repeats,
+            args.threads[0],
+            marginal=args.marginal,
+            together=args.together,
+        )
         return
     print(
         "| n | threads | actor hidden | critic | update [ms] | collector step [ms] | "

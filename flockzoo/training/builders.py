@@ -16,8 +16,6 @@ try:
     from tensordict import TensorDictBase
     from tensordict.nn import TensorDictModule, TensorDictSequential
     from torchrl.collectors import MultiSyncCollector
-    from torchrl.data import LazyTensorStorage, ReplayBuffer
-    from torchrl.data.replay_buffers import RandomSampler
     from torchrl.modules import AdditiveGaussianModule
     from torchrl.objectives import DDPGLoss, SoftUpdate
 except ImportError as error:  # the 'train' extra
@@ -37,6 +35,7 @@ from flockzoo.models import (
 from flockzoo.training.collection import InlineCollector
 from flockzoo.training.config import TrainConfig, worker_seed_offset
 from flockzoo.training.envs import make_env
+from flockzoo.training.replay import TransitionReplay
 
 if TYPE_CHECKING:
     from flockzoo.training.distributed import RayCollection
@@ -145,13 +144,11 @@ def make_loss(
     return loss, SoftUpdate(loss, tau=config.tau)
 
 
-def make_buffer(config: TrainConfig) -> ReplayBuffer:
-    """Uniform replay over every transition kept in memory (`LazyTensorStorage`)."""
-    return ReplayBuffer(
-        storage=LazyTensorStorage(config.derived.buffer_size, device=config.device),
-        sampler=RandomSampler(),
-        batch_size=config.batch_size,
-    )
+def make_buffer(config: TrainConfig) -> TransitionReplay:
+    """Uniform replay over every transition kept in memory: the ring and the draws of
+    TorchRL's `ReplayBuffer(LazyTensorStorage, RandomSampler)`, sampled without its layers
+    ([`TransitionReplay`][flockzoo.training.replay.TransitionReplay])."""
+    return TransitionReplay(config.derived.buffer_size, config.batch_size, config.device)
 
 
 def make_collector(

@@ -20,7 +20,6 @@ from flockzoo._extras import missing_train_extra
 try:
     from tensordict import TensorDictBase
     from tensordict.nn import TensorDictModule
-    from torchrl.data import ReplayBuffer
     from torchrl.modules import AdditiveGaussianModule
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
@@ -28,6 +27,7 @@ except ImportError as error:  # the 'train' extra
 from flockzoo.envs.torchrl import FlockingEnv
 from flockzoo.training import builders
 from flockzoo.training.config import TrainConfig
+from flockzoo.training.replay import TransitionReplay
 
 
 @dataclass
@@ -44,7 +44,7 @@ class Population:
     env: FlockingEnv
     noise: AdditiveGaussianModule
     collector: Any
-    buffer: ReplayBuffer
+    buffer: TransitionReplay
     remote: bool
     """Whether collection runs outside this process (then weights are pushed after updates
     and the env generators are not part of the checkpoint)."""
