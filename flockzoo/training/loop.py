@@ -36,12 +36,14 @@ same holds for Ray collectors, [`flockzoo.training.distributed`][flockzoo.traini
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import math
 import random
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,7 +209,7 @@ def train(
     if resume is not None:
         load_run_config(run)  # a clear error, and no folder created, for a wrong path
     run.mkdir(parents=True, exist_ok=True)
-    with run_lock(run):
+    with run_lock(run), _long_lived_objects_frozen():
         config, payload = _prepare_run(config, run, resume is not None, epochs, progress)
         if payload is not None and _finished(run, config, payload):
             return RunResult(run, list(payload["state"]["rows"]))
@@ -284,6 +286,28 @@ def _init_actor_from(actor: TensorDictModule, source: str) -> None:
             f"the actor in {source} does not fit this run's actor (actor type and "
             f"--actor-hidden must match): {error}"
         ) from error
+
+
+@contextlib.contextmanager
+def _long_lived_objects_frozen() -> Iterator[None]:
+    """Keep the objects that exist now (the imported libraries': about 400,000 after
+    importing torch, TensorDict and TorchRL) out of the garbage collector's full passes while
+    a run trains (`gc.freeze`), and hand them back after.
+
+    A full pass walks every tracked object: with those imports loaded one took 0.2-0.4 s
+    (`gc.callbacks`, docs/performance.md), and building a run's session set one off. Nothing
+    is leaked: `gc.unfreeze` returns the objects to the oldest generation. A caller that
+    froze objects itself (`gc.get_freeze_count() > 0`, e.g. a pre-fork server) is left as it
+    is.
+    """
+    if gc.get_freeze_count() > 0:
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 class _Trainer:

@@ -358,3 +358,21 @@ def test_plots_are_redrawn_at_most_every_interval_and_at_the_end(tmp_path, monke
     monkeypatch.setattr(logs, "PLOT_INTERVAL_S", 0.0)
     train(tiny(tmp_path, "every_epoch", epochs=3))
     assert drawn == [1, 2, 3]  # nothing left to draw at the end
+
+
+def test_train_hands_frozen_objects_back_and_respects_a_callers_freeze(tmp_path):
+    """train() freezes the long-lived objects for the run (fewer costly full collections)
+    and unfreezes them after; a caller that froze objects itself keeps them frozen."""
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    train(tiny(tmp_path, "freeze", epochs=1))
+    assert gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        train(tiny(tmp_path, "callers_freeze", epochs=1))
+        # still frozen (a few frozen objects may have been freed by reference counting)
+        assert gc.get_freeze_count() > 0.99 * frozen
+    finally:
+        gc.unfreeze()
