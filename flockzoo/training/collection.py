@@ -30,6 +30,7 @@ from flockzoo._extras import missing_train_extra
 try:
     from tensordict import TensorDict, TensorDictBase
     from tensordict.nn import TensorDictModule, TensorDictSequential
+    from tensordict.utils import unravel_key
     from torchrl.modules import AdditiveGaussianModule
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
@@ -133,7 +134,7 @@ class InlineCollector:
         """The actor's action plus the exploration noise, projected into the action box (as
         `AdditiveGaussianModule` under `ExplorationType.RANDOM`, the collector's default)."""
         inputs = {(GROUP, "observation"): self._obs, "state": self._state}
-        action = self.actor.module(*(inputs[_key(k)] for k in self.actor.in_keys))
+        action = self.actor.module(*(inputs[unravel_key(k)] for k in self.actor.in_keys))
         noise = self._noise_sample(action.shape, dtype=action.dtype, device=action.device)
         return torch.clamp(action + noise * self.noise.sigma, self._low, self._high)
 
@@ -170,7 +171,8 @@ class InlineCollector:
         self._obs = torch.where(worlds, fresh, obs)
         self._state = torch.where(done.view(-1, *([1] * (state.dim() - 1))), fresh_state, state)
         self._info = info.masked_fill(done.view(-1, 1), 0)
-        self._flags = tuple(flag & ~flags[0] for flag in flags)  # type: ignore[assignment]
+        going = ~flags[0]  # a reset world starts with every flag down
+        self._flags = (flags[0] & going, flags[1] & going, flags[2] & going)
 
     def _start_all(self) -> None:
         """Reset every world (TorchRL: `env.reset()` and fresh trajectory ids for all)."""
@@ -236,13 +238,6 @@ class _Steps:
         }
 
 
-def _key(key: str | tuple[str, ...]) -> str | tuple[str, ...]:
-    """A TensorDict key in the form `_act`'s inputs use (a one-element tuple is its string)."""
-    if isinstance(key, tuple) and len(key) == 1:
-        return key[0]
-    return key
-
-
 def _split_policy(policy: TensorDictSequential) -> tuple[TensorDictModule, AdditiveGaussianModule]:
     """The actor and the noise module of the trainer's exploration policy (checked)."""
     modules: list = list(policy.module) if isinstance(policy, TensorDictSequential) else []
@@ -257,7 +252,7 @@ def _split_policy(policy: TensorDictSequential) -> tuple[TensorDictModule, Addit
         )
     actor, noise = modules
     known = {(GROUP, "observation"), "state"}
-    inputs = [_key(k) for k in actor.in_keys]
+    inputs = [unravel_key(k) for k in actor.in_keys]
     if any(k not in known for k in inputs) or list(actor.out_keys) != [noise.action_key]:
         raise TypeError(
             f"InlineCollector: the actor must read {sorted(map(str, known))} and write "
