@@ -47,6 +47,9 @@ def test_every_card_says_what_it_is_how_it_was_trained_and_what_it_scored(name):
     if actor["type"] == "shared":
         assert actor["output"] == "tanh" and {"hidden", "obs_dim"} <= actor.keys()
         assert actor["obs_dim"] == actor["lidar_beams"] + 4
+    elif actor["type"] == "residual":  # the tuned boids plus a bounded correction, any n
+        assert {"hidden", "obs_dim", "scale", "base", "sensing"} <= actor.keys()
+        assert actor["obs_dim"] == actor["lidar_beams"] + 4
     else:  # the paper's centralized actor: one population, read from the state grid
         assert actor["grid_side"] ** 2 == actor["n_agents"] == info["env"]["agents"]
         assert actor["in_channels"] in (3, 4)
