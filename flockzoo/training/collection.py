@@ -78,9 +78,7 @@ class InlineCollector:
             # TorchRL's Collector runs the policy once on a fake tensordict when it is built,
             # which draws one noise sample from the global generator; drawn here too, so that
             # a run's random numbers (and so its numbers) are those of the TorchRL collector
-            self._noise_sample(
-                (worlds, self.core.n_agents, 2), dtype=torch.float32, device=env.device
-            )
+            self._noise_sample((worlds, self.core.n_agents, 2), env.device)
 
     # -- the collector interface ---------------------------------------------------------------
 
@@ -135,21 +133,22 @@ class InlineCollector:
         `AdditiveGaussianModule` under `ExplorationType.RANDOM`, the collector's default)."""
         inputs = {(GROUP, "observation"): self._obs, "state": self._state}
         action = self.actor.module(*(inputs[unravel_key(k)] for k in self.actor.in_keys))
-        noise = self._noise_sample(action.shape, dtype=action.dtype, device=action.device)
+        noise = self._noise_sample(action.shape, action.device)
         return torch.clamp(action + noise * self.noise.sigma, self._low, self._high)
 
     def _noise_sample(
-        self, shape: torch.Size | tuple[int, ...], dtype: torch.dtype, device: torch.device
+        self, shape: torch.Size | tuple[int, ...], device: torch.device
     ) -> torch.Tensor:
-        """One standard-normal draw of `shape`, made as `AdditiveGaussianModule` makes it
-        (`torch.normal` of its mean and std buffers, expanded), so the values are the same."""
+        """One standard-normal draw of `shape` on `device`, made as `AdditiveGaussianModule`
+        makes it (`torch.normal` of its mean and std buffers, expanded; moved, not cast), so
+        the values and their dtype are the same."""
         mean = self.noise.mean.expand(shape)
         std = self.noise.std.expand(shape)
         if not mean.dtype.is_floating_point:
             mean = mean.to(torch.get_default_dtype())
         if not std.dtype.is_floating_point:
             std = std.to(torch.get_default_dtype())
-        return torch.normal(mean=mean, std=std).to(device=device, dtype=dtype)
+        return torch.normal(mean=mean, std=std).to(device)
 
     def _carry(
         self,
@@ -166,10 +165,12 @@ class InlineCollector:
             return
         self._new_trajectories(done)
         fresh = self.core.reset(mask=done)
-        fresh_state = self.core.state()
-        worlds = done.view(-1, *([1] * (obs.dim() - 1)))
-        self._obs = torch.where(worlds, fresh, obs)
-        self._state = torch.where(done.view(-1, *([1] * (state.dim() - 1))), fresh_state, state)
+
+        def reset_worlds(new: torch.Tensor, old: torch.Tensor) -> torch.Tensor:
+            return torch.where(done.view(-1, *([1] * (old.dim() - 1))), new, old)
+
+        self._obs = reset_worlds(fresh, obs)
+        self._state = reset_worlds(self.core.state(), state)
         self._info = info.masked_fill(done.view(-1, 1), 0)
         going = ~flags[0]  # a reset world starts with every flag down
         self._flags = (flags[0] & going, flags[1] & going, flags[2] & going)
