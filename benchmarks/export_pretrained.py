@@ -139,6 +139,20 @@ def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> 
     return row
 
 
+def with_crowd_gate(net: Any, radius: float, parser: argparse.ArgumentParser) -> Any:
+    """The residual network `net` with the same weights and its crowd gate at `radius` m."""
+    from flockzoo.residual_net import ResidualBoidsNet
+
+    if not isinstance(net, ResidualBoidsNet):
+        parser.error(f"--crowd-radius needs a residual actor, got {type(net).__name__}")
+    try:
+        gated = ResidualBoidsNet.from_description({**net.describe(), "crowd_radius": radius})
+    except ValueError as error:
+        parser.error(f"--crowd-radius {radius}: {error}")
+    gated.load_state_dict(net.state_dict())
+    return gated.eval()
+
+
 def actor_fields(net: Any) -> dict[str, Any]:
     """The card's `actor` sizes of a trained network (`SharedActorNet`, `ResidualBoidsNet`
     or `PaperActor`)."""
@@ -150,7 +164,9 @@ def actor_fields(net: Any) -> dict[str, Any]:
             "type": "residual",
             **net.describe(),
             "activation": "relu",
-            "output": "clip(boids(obs; base) + scale * tanh(mlp(obs)), -1, 1)",
+            "output": "clip(boids(obs; base) + scale * tanh(mlp(obs)), -1, 1)"
+            if not net.crowd_radius
+            else "clip(boids(obs; base) + gate(obs) * scale * tanh(mlp(obs)), -1, 1)",
         }
 
     if isinstance(net, PaperActor):
@@ -196,6 +212,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED, help="evaluation seed")
     parser.add_argument("--max-cycles", type=int, default=None, help="default: the run's")
     parser.add_argument("--force", action="store_true", help="replace an existing policy")
+    parser.add_argument(
+        "--crowd-radius",
+        type=float,
+        default=None,
+        metavar="R",
+        help="residual actors: ship the trained weights with the crowd gate set to R m "
+        "(flockzoo.residual_net; the card records that it was set at export, not trained)",
+    )
     args = parser.parse_args(argv)
 
     import flockzoo
@@ -234,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
         measured.append((int(n), int(episodes)))
     args.max_cycles = args.max_cycles or config.max_cycles
     net = actor.module
+    if args.crowd_radius is not None:
+        net = with_crowd_gate(net, args.crowd_radius, parser)
     arrays = {k: v.detach().cpu().numpy().astype("<f4") for k, v in net.state_dict().items()}
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
@@ -298,6 +324,7 @@ def main(argv: list[str] | None = None) -> int:
             "epoch": payload["epoch"],
             "selected": selected,
             "best": best,
+            "crowd_radius_set_at_export": args.crowd_radius,
             "flockzoo_version": flockzoo.__version__,
         },
         "metrics_note": (

@@ -14,6 +14,13 @@ with `t` the unit sum of the beam directions k weighted by `(1 - d_k / safety_ra
 (where the scan says something is near), a correction `c` with `c . t > 0` loses that
 component, so learning can change how the flock moves but can never steer a robot into what
 its own LiDAR shows within `safety_radius` (the boids' separation still acts as tuned).
+The **crowd gate** fades the whole correction out as the robot's nearest return `d` comes
+closer than `crowd_radius`: it is scaled by `clamp((d - range_min) / (crowd_radius -
+range_min), 0, 1)`, full in free space, none when something touches. Why: in the study of
+`docs/results.md` the learned correction gained most in the open parts of a bend and lost
+most in a packed queue (a doorway at n >= 144: 5-6 contacts per robot-minute against the
+tuned boids' 0.5-1.3), where every robot pushing a little harder only jams the queue; there
+the gate hands the robot back to the tuned boids.
 The MLP's output layer starts at zero, so an untrained residual actor *is* the tuned boids
 ([`flockzoo.baselines.TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS]); DDPG then learns only the
 correction, bounded by `scale` per action component. The boids part has no parameters and no
@@ -68,6 +75,9 @@ class ResidualBoidsNet(nn.Module):
             env's config, [`Sensing.from_config`][flockzoo.baselines.Sensing]).
         safety_radius: returns closer than this [m, surface distance] block corrections
             toward them (module docstring); 0 turns the filter off.
+        crowd_radius: the correction fades out as the nearest return comes closer than
+            this [m] (module docstring); 0 turns the gate off, else it must exceed the
+            sensor's `range_min`.
     """
 
     def __init__(
@@ -78,6 +88,7 @@ class ResidualBoidsNet(nn.Module):
         base: BoidsParams = TUNED_BOIDS,
         sensing: Sensing | None = None,
         safety_radius: float = 0.0,
+        crowd_radius: float = 0.0,
     ) -> None:
         super().__init__()
         sensing = sensing or Sensing()
@@ -93,6 +104,11 @@ class ResidualBoidsNet(nn.Module):
             raise ValueError(
                 f"safety_radius must be in [0, range_max={sensing.range_max}], got {safety_radius}"
             )
+        if crowd_radius != 0.0 and not sensing.range_min < crowd_radius <= sensing.range_max:
+            raise ValueError(
+                f"crowd_radius must be 0 (off) or in (range_min={sensing.range_min}, "
+                f"range_max={sensing.range_max}], got {crowd_radius}"
+            )
         self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, ACTION_DIM), nn.Tanh())
         last = self.mlp[-2]
         assert isinstance(last, nn.Linear)
@@ -105,6 +121,7 @@ class ResidualBoidsNet(nn.Module):
         self.base = base
         self.sensing = sensing
         self.safety_radius = float(safety_radius)
+        self.crowd_radius = float(crowd_radius)
 
     def base_action(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., obs_dim) -> (..., 2): the boids part alone (no gradient)."""
@@ -120,6 +137,8 @@ class ResidualBoidsNet(nn.Module):
         correction = self.scale * self.mlp(obs)
         if self.safety_radius > 0.0:
             correction = self.filtered(obs, correction)
+        if self.crowd_radius > 0.0:
+            correction = correction * self.crowd_gate(obs)
         return (self.base_action(obs) + correction).clamp(-1.0, 1.0)
 
     def filtered(self, obs: torch.Tensor, correction: torch.Tensor) -> torch.Tensor:
@@ -131,6 +150,14 @@ class ResidualBoidsNet(nn.Module):
         push = (correction * unit).sum(-1, keepdim=True).clamp(min=0.0)
         return correction - push * unit
 
+    def crowd_gate(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., 1) in [0, 1]: how much of the correction a robot keeps, from its nearest
+        LiDAR return (module docstring)."""
+        nearest = ranges(obs.detach().reshape(-1, self.obs_dim), self.sensing).min(-1).values
+        floor = self.sensing.range_min
+        gate = ((nearest - floor) / (self.crowd_radius - floor)).clamp(0.0, 1.0)
+        return gate.reshape(*obs.shape[:-1], 1).to(obs.dtype)
+
     def describe(self) -> dict[str, Any]:
         """The sizes and fixed parts a card or checkpoint needs to rebuild this network."""
         return {
@@ -141,6 +168,7 @@ class ResidualBoidsNet(nn.Module):
             "base": dataclasses.asdict(self.base),
             "sensing": dataclasses.asdict(self.sensing),
             "safety_radius": self.safety_radius,
+            "crowd_radius": self.crowd_radius,
         }
 
     @classmethod
@@ -154,4 +182,5 @@ class ResidualBoidsNet(nn.Module):
             BoidsParams(**info["base"]),
             Sensing(**info["sensing"]),
             float(info.get("safety_radius", 0.0)),
+            float(info.get("crowd_radius", 0.0)),  # cards and checkpoints before the gate
         )

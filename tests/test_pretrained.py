@@ -292,6 +292,33 @@ def test_export_script_turns_a_run_into_a_loadable_policy(tmp_path):
     assert torch.equal(pretrained.load("tiny", zoo)(obs), as_policy(actor)(obs, None))
     with pytest.raises(SystemExit):  # an existing policy is not overwritten without --force
         module.main(argv)
+    with pytest.raises(SystemExit):  # the crowd gate is a residual actor's
+        module.main([*argv, "--force", "--crowd-radius", "0.7"])
+
+
+def test_export_can_ship_a_residual_actor_with_its_crowd_gate_set(tmp_path):
+    pytest.importorskip("torchrl")
+    from flockzoo.residual_net import ResidualBoidsNet
+    from flockzoo.training import train
+    from flockzoo.training.policy import load_actor
+    from tests.training.tiny import tiny
+
+    run = train(tiny(tmp_path, "res", actor="residual", epochs=1, eval_episodes=1)).run
+    zoo = tmp_path / "zoo"
+    argv = [str(run), "gated", "--out", str(zoo), "--measure", "9:1", "--max-cycles", "20"]
+    assert _export_module().main([*argv, "--crowd-radius", "0.7"]) == 0
+    info = pretrained.card("gated", zoo)
+    assert info["actor"]["crowd_radius"] == 0.7
+    assert info["training"]["crowd_radius_set_at_export"] == 0.7
+    assert "gate(obs)" in info["actor"]["output"]
+    net = pretrained.load_net("gated", zoo)
+    _, actor = load_actor(run)
+    assert isinstance(net, ResidualBoidsNet) and net.crowd_radius == 0.7
+    assert actor.module.crowd_radius == 0.0  # the run itself is left as it was trained
+    for key, value in actor.module.state_dict().items():
+        assert torch.equal(net.state_dict()[key], value), key
+    with pytest.raises(SystemExit):  # a gate inside the sensor's floor is refused
+        _export_module().main([*argv, "--force", "--crowd-radius", "0.05"])
 
 
 # --- the paper's centralized CNN actor ------------------------------------------------------

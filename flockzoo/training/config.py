@@ -108,6 +108,10 @@ class TrainConfig:
     residual_safety_radius: float = 0.0
     """Safety filter of the residual actor [m]: its correction may not point toward LiDAR
     returns closer than this (surface distance); 0 (default) turns the filter off."""
+    residual_crowd_radius: float = 0.0
+    """Crowd gate of the residual actor [m]: its correction fades out as a robot's nearest
+    LiDAR return comes closer than this, so a packed robot acts as the tuned boids; 0
+    (default) turns the gate off, else it must exceed the LiDAR's range_min."""
     init_actor: str | None = None
     """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
     initialises this run's actor (same actor type and widths). The shared actor runs at any
@@ -238,11 +242,9 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
         if self.actor not in ACTORS:
             raise ValueError(f"TrainConfig.actor must be one of {ACTORS}, got {self.actor!r}")
-        if not 0.0 <= self.residual_safety_radius:
-            raise ValueError(
-                f"TrainConfig.residual_safety_radius must be >= 0, got "
-                f"{self.residual_safety_radius!r}"
-            )
+        for name in ("residual_safety_radius", "residual_crowd_radius"):
+            if not 0.0 <= getattr(self, name):
+                raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         check_residual_scale(self.residual_scale, "TrainConfig.residual_scale")
         if self.critic not in ("team", "robot", "local"):
             raise ValueError(

@@ -104,7 +104,13 @@ def pretrained_actor(
         actor = make_paper_actor(net.n_agents, net.in_channels)
     elif isinstance(net, ResidualBoidsNet):  # its base and sensor facts come from the card
         actor = make_residual_actor(
-            net.obs_dim, net.sensing, net.hidden, net.scale, net.base, net.safety_radius
+            net.obs_dim,
+            net.sensing,
+            net.hidden,
+            net.scale,
+            net.base,
+            net.safety_radius,
+            net.crowd_radius,
         )
     else:
         actor = builders.make_actor(built, int(spec["obs_dim"]))

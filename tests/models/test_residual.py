@@ -167,3 +167,59 @@ def test_the_safety_filter_travels_with_the_description():
     config = TrainConfig(actor="residual", agents=9, residual_safety_radius=0.3)
     built = builders.make_actor(config, 40).module
     assert isinstance(built, ResidualBoidsNet) and built.safety_radius == 0.3
+
+
+def _with_correction(net: ResidualBoidsNet, correction: tuple[float, float]) -> ResidualBoidsNet:
+    """`net` whose MLP outputs tanh^-1 of `correction / scale` for every input (bias only)."""
+    last = net.mlp[-2]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.atanh(torch.tensor(correction) / net.scale))
+    return net
+
+
+def test_the_crowd_gate_hands_a_packed_robot_back_to_the_boids():
+    net = _with_correction(ResidualBoidsNet(40, (8,), scale=0.3, crowd_radius=0.7), (-0.2, -0.1))
+    floor = net.sensing.range_min
+    touching, halfway, clear = _scan(9, floor), _scan(9, 0.5 * (floor + 0.7)), _scan(None)
+    obs = torch.stack((touching, halfway, clear, _scan(9, 0.7)))
+    gate = net.crowd_gate(obs)
+    assert gate.shape == (4, 1)
+    assert torch.allclose(gate[:, 0], torch.tensor([0.0, 0.5, 1.0, 1.0]), atol=1e-6)
+    base = boids(obs, None, TUNED_BOIDS)
+    action = net(obs)
+    assert torch.equal(action[0], base[0])  # touching: the tuned boids alone
+    assert torch.allclose(action[2], (base[2] + torch.tensor([-0.2, -0.1])).clamp(-1, 1))
+    assert torch.allclose(action[1] - base[1], 0.5 * (action[2] - base[2]), atol=1e-6)
+
+
+def test_without_the_gate_the_correction_is_the_same_everywhere():
+    net = _with_correction(ResidualBoidsNet(40, (8,), scale=0.3), (-0.2, -0.1))
+    obs = torch.stack((_scan(9, net.sensing.range_min), _scan(None)))
+    assert torch.allclose(net(obs) - boids(obs, None, TUNED_BOIDS), torch.tensor([-0.2, -0.1]))
+
+
+def test_the_gate_passes_gradient_to_the_correction_only_where_it_is_open():
+    net = _with_correction(ResidualBoidsNet(40, (8,), scale=0.3, crowd_radius=0.7), (0.0, 0.0))
+    obs = torch.stack((_scan(9, net.sensing.range_min), _scan(None)))
+    net(obs).sum().backward()
+    grad = net.mlp[-2].bias.grad
+    assert grad is not None and torch.all(grad > 0)  # from the clear robot alone
+    net.zero_grad()
+    net(obs[:1]).sum().backward()
+    assert torch.equal(net.mlp[-2].bias.grad, torch.zeros(2))  # the touching robot: none
+
+
+def test_the_crowd_gate_travels_with_the_description_and_the_config():
+    net = ResidualBoidsNet(40, (8,), crowd_radius=0.6)
+    assert ResidualBoidsNet.from_description(net.describe()).crowd_radius == 0.6
+    old = {k: v for k, v in net.describe().items() if k != "crowd_radius"}
+    assert ResidualBoidsNet.from_description(old).crowd_radius == 0.0  # cards before the gate
+    for bad in (-0.5, 0.05, Sensing().range_min, 10.0, float("nan")):
+        with pytest.raises(ValueError, match="crowd_radius"):
+            ResidualBoidsNet(40, crowd_radius=bad)
+    with pytest.raises(ValueError, match="residual_crowd_radius"):
+        TrainConfig(actor="residual", residual_crowd_radius=-1.0)
+    config = TrainConfig(actor="residual", agents=9, residual_crowd_radius=0.7)
+    built = builders.make_actor(config, 40).module
+    assert isinstance(built, ResidualBoidsNet) and built.crowd_radius == 0.7
