@@ -19,6 +19,7 @@ import torch
 
 from flockzoo.evaluation.episodes import EvalResult, evaluate, format_table
 from flockzoo.policy import Policy
+from flockzoo.scenarios import is_seeded
 from flockzoo.specs import EvalSpec, RenderSpec
 
 if TYPE_CHECKING:
@@ -47,6 +48,8 @@ def env_args(
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
         options = saved.eval_flock_options()
+        if not is_seeded(scenario):  # one map: a run on fresh maps also runs on fixed ones
+            options.pop("map_seeds", None)
     return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
 
 

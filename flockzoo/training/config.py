@@ -318,12 +318,11 @@ class TrainConfig:
             return
         from flockzoo.scenarios import is_seeded
 
-        fixed = [s for s in self.scenarios if not is_seeded(s)]
-        if fixed:
+        if not any(is_seeded(s) for s in self.scenarios):
             raise ValueError(
-                f"TrainConfig: env_options map_seeds={mode!r} draws a map per episode, but "
-                f"scenario(s) {fixed} have no seeds (seeded: obstacles, procedural, "
-                "procedural_<kind>)"
+                f"TrainConfig: env_options map_seeds={mode!r} draws a map per episode of the "
+                f"seeded scenarios, but none of {list(self.scenarios)} has seeds (seeded: "
+                "obstacles, procedural, procedural_<kind>)"
             )
         if self.num_envs > 1:
             raise ValueError(
@@ -381,10 +380,20 @@ class TrainConfig:
 
     def for_population(self, agents: int, scenario: str | None = None) -> TrainConfig:
         """This config with one population (size, and scenario when given): what the
-        per-population builders read."""
-        single: dict[str, Any] = (
-            {} if scenario is None else {"scenario": scenario, "scenario_mix": ()}
-        )
+        per-population builders read.
+
+        A scenario without seeds loses map_seeds: in a mix such as `corridor` + `procedural`
+        with map_seeds "train", the procedural population draws a fresh map per episode and
+        the corridor, which has one map, is built as it is (its core would refuse
+        map_seeds)."""
+        single: dict[str, Any] = {}
+        if scenario is not None:
+            single = {"scenario": scenario, "scenario_mix": ()}
+            from flockzoo.scenarios import is_seeded
+
+            if "map_seeds" in self.env_options and not is_seeded(scenario):
+                options = {k: v for k, v in self.env_options.items() if k != "map_seeds"}
+                single["env_options"] = options
         return dataclasses.replace(self, agents=agents, agents_mix=(), **single)
 
     def _check_ray(self) -> None:

@@ -111,7 +111,7 @@ def evaluate_actor(config: TrainConfig, actor: TensorDictModule) -> dict[str, fl
                     seed=config.eval_seed,
                     max_cycles=config.max_cycles,
                     device=config.device,
-                    **config.eval_flock_options(),
+                    **config.for_population(agents, scenario).eval_flock_options(),
                 )
                 records.extend(result.records)
     finally:

@@ -53,11 +53,41 @@ def test_checkpoints_are_scored_on_held_out_maps():
 
 @pytest.mark.parametrize(("overrides", "message"), [
     ({"num_envs": 2}, r"map_seeds='train' needs num_envs = 1 \(got 2\)"),
-    ({"scenario_mix": ("open",)}, r"scenario\(s\) \['open'\] have no seeds"),
+    ({"scenario": "open"}, r"none of \['open'\] has seeds"),
+    ({"scenario": "open", "scenario_mix": ("corridor",)}, r"none of \['open', 'corridor'\]"),
 ])  # fmt: skip
 def test_a_run_that_cannot_draw_maps_per_episode_is_refused(overrides, message):
     with pytest.raises(ValueError, match=message):
-        TrainConfig(**MAPS, **overrides)
+        TrainConfig(**{**MAPS, **overrides})
+
+
+def test_in_a_mix_only_the_seeded_scenarios_draw_fresh_maps(tmp_path, monkeypatch):
+    """corridor (one map) + procedural with map_seeds "train": the procedural population
+    collects on fresh maps and is scored on held-out ones, the corridor runs as it is."""
+    config = TrainConfig(**MAPS, scenario_mix=("corridor",))
+    assert config.for_population(9, "procedural").flock_options()["map_seeds"] == "train"
+    assert "map_seeds" not in config.for_population(9, "corridor").flock_options()
+    seen = []
+    evaluate = episodes.evaluate
+
+    def spy(policy, n_agents, scenario, **kwargs):
+        seen.append((scenario, kwargs.get("map_seeds")))
+        return evaluate(policy, n_agents=n_agents, scenario=scenario, **kwargs)
+
+    monkeypatch.setattr(episodes, "evaluate", spy)
+    run = tiny(tmp_path, "mix", max_cycles=10, epochs=2, scenario_mix=("corridor",), **MAPS)
+    train(run)
+    assert seen == [("procedural", "held_out"), ("corridor", None)] * 2
+
+
+def test_a_checkpoint_trained_on_fresh_maps_evaluates_on_a_fixed_map():
+    from flockzoo.evaluation.runners import env_args
+    from flockzoo.specs import EvalSpec
+
+    loaded = (TrainConfig(**MAPS), None)
+    assert env_args(EvalSpec(scenario="open"), loaded)["scenario"] == "open"
+    assert "map_seeds" not in env_args(EvalSpec(scenario="open"), loaded)
+    assert env_args(EvalSpec(), loaded)["map_seeds"] == "held_out"
 
 
 @pytest.mark.slow
