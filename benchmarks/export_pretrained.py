@@ -153,6 +153,17 @@ def with_crowd_gate(net: Any, radius: float, parser: argparse.ArgumentParser) ->
     return gated.eval()
 
 
+def residual_output(net: Any) -> str:
+    """The card's formula of a residual actor, with its mirror and crowd gate when set."""
+    correction = (
+        "scale * (tanh(mlp(obs)) + S tanh(mlp(M obs))) / 2"
+        if net.mirror
+        else "scale * tanh(mlp(obs))"
+    )
+    gate = "gate(obs) * " if net.crowd_radius else ""
+    return f"clip(boids(obs; base) + {gate}{correction}, -1, 1)"
+
+
 def actor_fields(net: Any) -> dict[str, Any]:
     """The card's `actor` sizes of a trained network (`SharedActorNet`, `ResidualBoidsNet`
     or `PaperActor`)."""
@@ -164,9 +175,7 @@ def actor_fields(net: Any) -> dict[str, Any]:
             "type": "residual",
             **net.describe(),
             "activation": "relu",
-            "output": "clip(boids(obs; base) + scale * tanh(mlp(obs)), -1, 1)"
-            if not net.crowd_radius
-            else "clip(boids(obs; base) + gate(obs) * scale * tanh(mlp(obs)), -1, 1)",
+            "output": residual_output(net),
         }
 
     if isinstance(net, PaperActor):

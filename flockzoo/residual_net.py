@@ -21,6 +21,15 @@ range_min), 0, 1)`, full in free space, none when something touches. Why: in the
 most in a packed queue (a doorway at n >= 144: 5-6 contacts per robot-minute against the
 tuned boids' 0.5-1.3), where every robot pushing a little harder only jams the queue; there
 the gate hands the robot back to the tuned boids.
+The **mirror** option makes the correction left-right symmetric by construction:
+`c(o) = (f(o) + S f(M o)) / 2`, with `M o` the observation of the mirrored world (the scan
+read clockwise instead of counter-clockwise, turn rate and heading-error sine negated) and
+`S = diag(1, -1)` the mirrored body-frame action. The tuned boids are symmetric already, so
+the whole policy then turns right in a world that bends right exactly as it turns left in
+its mirror image. Why: `res5`'s correction leaned left everywhere (mean lateral component
++0.1 of its 0.3 bound, on every map), which paid on the built-in corridor (it bends left)
+and cost time on held-out maps that bend right (docs/results.md); a symmetric correction can
+only learn what holds both ways.
 The MLP's output layer starts at zero, so an untrained residual actor *is* the tuned boids
 ([`flockzoo.baselines.TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS]); DDPG then learns only the
 correction, bounded by `scale` per action component. The boids part has no parameters and no
@@ -78,7 +87,12 @@ class ResidualBoidsNet(nn.Module):
         crowd_radius: the correction fades out as the nearest return comes closer than
             this [m] (module docstring); 0 turns the gate off, else it must exceed the
             sensor's `range_min`.
+        mirror: make the correction left-right symmetric (module docstring).
     """
+
+    _mirror_order: torch.Tensor
+    _mirror_sign: torch.Tensor
+    _action_sign: torch.Tensor
 
     def __init__(
         self,
@@ -89,6 +103,7 @@ class ResidualBoidsNet(nn.Module):
         sensing: Sensing | None = None,
         safety_radius: float = 0.0,
         crowd_radius: float = 0.0,
+        mirror: bool = False,
     ) -> None:
         super().__init__()
         sensing = sensing or Sensing()
@@ -122,6 +137,17 @@ class ResidualBoidsNet(nn.Module):
         self.sensing = sensing
         self.safety_radius = float(safety_radius)
         self.crowd_radius = float(crowd_radius)
+        self.mirror = bool(mirror)
+        layout = sensing.layout
+        beams = torch.arange(sensing.beams)
+        order = torch.arange(layout.size)
+        order[layout.lidar] = (-beams) % sensing.beams  # beam k of the mirror is beam -k
+        sign = torch.ones(layout.size)
+        sign[layout.turn_rate] = -1.0
+        sign[layout.heading_error_sin] = -1.0
+        self.register_buffer("_mirror_order", order, persistent=False)
+        self.register_buffer("_mirror_sign", sign, persistent=False)
+        self.register_buffer("_action_sign", torch.tensor([1.0, -1.0]), persistent=False)
 
     def base_action(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., obs_dim) -> (..., 2): the boids part alone (no gradient)."""
@@ -134,12 +160,20 @@ class ResidualBoidsNet(nn.Module):
         """(..., obs_dim) -> (..., 2) in [-1, 1]."""
         if obs.shape[-1] != self.obs_dim:
             raise ValueError(f"observation must end in obs_dim={self.obs_dim}, got {obs.shape}")
-        correction = self.scale * self.mlp(obs)
+        correction = self.scale * self.raw_correction(obs)
         if self.safety_radius > 0.0:
             correction = self.filtered(obs, correction)
         if self.crowd_radius > 0.0:
             correction = correction * self.crowd_gate(obs)
         return (self.base_action(obs) + correction).clamp(-1.0, 1.0)
+
+    def raw_correction(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., obs_dim) -> (..., 2) in [-1, 1]: the MLP's output, symmetrized with `mirror`."""
+        out = self.mlp(obs)
+        if not self.mirror:
+            return out
+        mirrored = obs[..., self._mirror_order] * self._mirror_sign.to(obs.dtype)
+        return 0.5 * (out + self.mlp(mirrored) * self._action_sign.to(out.dtype))
 
     def filtered(self, obs: torch.Tensor, correction: torch.Tensor) -> torch.Tensor:
         """`correction` (..., 2) without its component toward close returns (module doc)."""
@@ -169,6 +203,7 @@ class ResidualBoidsNet(nn.Module):
             "sensing": dataclasses.asdict(self.sensing),
             "safety_radius": self.safety_radius,
             "crowd_radius": self.crowd_radius,
+            "mirror": self.mirror,
         }
 
     @classmethod
@@ -183,4 +218,5 @@ class ResidualBoidsNet(nn.Module):
             Sensing(**info["sensing"]),
             float(info.get("safety_radius", 0.0)),
             float(info.get("crowd_radius", 0.0)),  # cards and checkpoints before the gate
+            bool(info.get("mirror", False)),
         )

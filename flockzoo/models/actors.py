@@ -87,12 +87,15 @@ def make_residual_actor(
     base: BoidsParams = TUNED_BOIDS,
     safety_radius: float = 0.0,
     crowd_radius: float = 0.0,
+    mirror: bool = False,
     device: DeviceLike = None,
 ) -> TensorDictModule:
     """The residual actor: `("robot", "observation")` -> `("robot", "action")`, the tuned
     boids plus a bounded learned correction
     ([`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet]); `actor.module` is that net."""
-    net = ResidualBoidsNet(obs_dim, hidden, scale, base, sensing, safety_radius, crowd_radius)
+    net = ResidualBoidsNet(
+        obs_dim, hidden, scale, base, sensing, safety_radius, crowd_radius, mirror
+    )
     if device is not None:
         net = net.to(device)
     return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[ACTION_KEY])

@@ -91,6 +91,7 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
             config.residual_scale,
             safety_radius=config.residual_safety_radius,
             crowd_radius=config.residual_crowd_radius,
+            mirror=config.residual_mirror,
             device=config.device,
         )
     # the state grid's channels: 3, and a fourth with the occupancy option

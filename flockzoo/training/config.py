@@ -112,6 +112,10 @@ class TrainConfig:
     """Crowd gate of the residual actor [m]: its correction fades out as a robot's nearest
     LiDAR return comes closer than this, so a packed robot acts as the tuned boids; 0
     (default) turns the gate off, else it must exceed the LiDAR's range_min."""
+    residual_mirror: bool = False
+    """Left-right symmetric residual correction: the MLP's output averaged with its mirror
+    image's, so the policy cannot learn a turn it would not also make in the mirrored world
+    (flockzoo.residual_net)."""
     init_actor: str | None = None
     """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
     initialises this run's actor (same actor type and widths). The shared actor runs at any

@@ -111,6 +111,7 @@ def pretrained_actor(
             net.base,
             net.safety_radius,
             net.crowd_radius,
+            net.mirror,
         )
     else:
         actor = builders.make_actor(built, int(spec["obs_dim"]))

@@ -6,6 +6,7 @@ import dataclasses
 
 import pytest
 import torch
+from torch import nn
 
 from flockzoo.baselines import TUNED_BOIDS, BoidsParams, Sensing, boids
 from flockzoo.batched import BatchedFlock
@@ -223,3 +224,40 @@ def test_the_crowd_gate_travels_with_the_description_and_the_config():
     config = TrainConfig(actor="residual", agents=9, residual_crowd_radius=0.7)
     built = builders.make_actor(config, 40).module
     assert isinstance(built, ResidualBoidsNet) and built.crowd_radius == 0.7
+
+
+def _mirrored(net: ResidualBoidsNet, obs: torch.Tensor) -> torch.Tensor:
+    """The observation of the mirror-image world: the scan read clockwise (beam k is beam -k),
+    turn rate and heading-error sine negated (docs/environment.md's layout)."""
+    layout, beams = net.sensing.layout, net.sensing.beams
+    out = obs.clone()
+    out[..., layout.lidar] = obs[..., layout.lidar][..., [(-k) % beams for k in range(beams)]]
+    out[..., layout.turn_rate] = -obs[..., layout.turn_rate]
+    out[..., layout.heading_error_sin] = -obs[..., layout.heading_error_sin]
+    return out
+
+
+def test_a_mirror_residual_turns_right_in_the_mirror_world_as_it_turns_left_in_this_one():
+    obs = _observations(steps=20)
+    torch.manual_seed(0)
+    net = ResidualBoidsNet(40, (16,), scale=0.5, safety_radius=0.3, crowd_radius=0.7, mirror=True)
+    nn.init.normal_(net.mlp[-2].weight)  # a correction that is far from symmetric by itself
+    flip = torch.tensor([1.0, -1.0])
+    assert torch.allclose(net(_mirrored(net, obs)), net(obs) * flip, atol=1e-6)
+    plain = ResidualBoidsNet(40, (16,), scale=0.5, mirror=False)
+    plain.mlp.load_state_dict(net.mlp.state_dict())
+    assert not torch.allclose(plain(_mirrored(net, obs)), plain(obs) * flip, atol=1e-3)
+    base = boids(obs, None, TUNED_BOIDS)  # the base is symmetric by itself
+    assert torch.allclose(boids(_mirrored(net, obs), None, TUNED_BOIDS), base * flip, atol=1e-6)
+
+
+def test_an_untrained_mirror_residual_is_the_tuned_boids_and_the_flag_travels():
+    obs = _observations(steps=3)
+    net = ResidualBoidsNet(40, (8,), mirror=True)
+    assert torch.equal(net(obs), boids(obs, None, TUNED_BOIDS))
+    assert ResidualBoidsNet.from_description(net.describe()).mirror is True
+    old = {k: v for k, v in net.describe().items() if k != "mirror"}
+    assert ResidualBoidsNet.from_description(old).mirror is False  # cards before the option
+    assert set(net.state_dict()) == set(ResidualBoidsNet(40, (8,)).state_dict())
+    built = builders.make_actor(TrainConfig(actor="residual", residual_mirror=True), 40).module
+    assert isinstance(built, ResidualBoidsNet) and built.mirror
