@@ -153,6 +153,25 @@ def test_corridor_has_one_right_angle_bend() -> None:
     assert sc.path.distance(sc.free_space.boundary) >= 0.5 * max(2.5, scenarios.spawn_side(100, R))
 
 
+@pytest.mark.parametrize("n", [1, 9, 49, 200])
+def test_corridor_right_is_the_mirror_image_of_corridor(n: int) -> None:
+    left, right = built("corridor", n), built("corridor_right", n)
+    ly, ry = left.spawn_region.centroid.y, right.spawn_region.centroid.y
+
+    def mirrored(geometry):  # right's geometry reflected onto left's spawn line
+        flipped = shapely.affinity.scale(geometry, 1.0, -1.0, origin=(0.0, ry))
+        return shapely.affinity.translate(flipped, 0.0, ly - ry)
+
+    for part in ("arena", "path", "spawn_region"):
+        ours, theirs = getattr(left, part), mirrored(getattr(right, part))
+        assert ours.symmetric_difference(theirs).area < 1e-9, part
+        assert ours.hausdorff_distance(theirs) < 1e-9, part
+    assert right.goal_radius == left.goal_radius and right.obstacles == ()
+    (x0, y0), (x1, y1), (x2, y2) = right.path_points()
+    cross = (x1 - x0) * (y2 - y1) - (y1 - y0) * (x2 - x1)
+    assert cross < 0  # a right turn (left's is a left turn)
+
+
 def test_obstacles_seeded() -> None:
     a, b = built("obstacles", 9, 0), built("obstacles", 9, 1)
     fresh = scenarios.make("obstacles", 9, seed=0)

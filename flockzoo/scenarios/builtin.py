@@ -1,4 +1,5 @@
-"""The built-in scenarios: `open`, `corridor`, `obstacles`, `warehouse`, `doorway`.
+"""The built-in scenarios: `open`, `corridor` (and its mirror `corridor_right`), `obstacles`,
+`warehouse`, `doorway`.
 
 Why they are sized this way (SPEC section 2): a TurtleBot3 moves at most 0.22 m/s, i.e.
 0.022 m per 0.1 s step, so a well-aligned flock at full speed covers about 11 m in 500 steps.
@@ -97,20 +98,36 @@ def build_corridor(n_agents: int, seed: int, robot_radius: float) -> Scenario:
     The flock must turn together: the alignment reference (path tangent) turns 90 degrees at
     the bend.
     """
+    return _corridor("corridor", n_agents, robot_radius, turn=1.0)
+
+
+@register("corridor_right")
+def build_corridor_right(n_agents: int, seed: int, robot_radius: float) -> Scenario:
+    """`corridor`'s mirror image: the same L-shaped corridor with a 90 degree right bend.
+
+    Why: a policy trained on `corridor` alone can win it with a left lean instead of a skill
+    for bends (docs/results.md found one); the pair measures a bend both ways.
+    """
+    return _corridor("corridor_right", n_agents, robot_radius, turn=-1.0)
+
+
+def _corridor(name: str, n_agents: int, robot_radius: float, turn: float) -> Scenario:
+    """The corridor of `build_corridor`, bending left (`turn` = 1) or right (-1)."""
     s, g = spawn_side(n_agents, robot_radius), goal_radius(n_agents, robot_radius)
     width = max(2.5, s + 1.0)
     leg1 = 0.5 * (PATH_BASE + s)
     leg2 = 0.5 * PATH_BASE
-    centreline = LineString([(-(0.5 * s + 0.5), 0.0), (leg1, 0.0), (leg1, leg2 + g + 0.5)])
+    end = turn * (leg2 + g + 0.5)
+    centreline = LineString([(-(0.5 * s + 0.5), 0.0), (leg1, 0.0), (leg1, end)])
     arena = centreline.buffer(0.5 * width, cap_style="flat", join_style="mitre")
-    path = LineString([(0.0, 0.0), (leg1, 0.0), (leg1, leg2)])
+    path = LineString([(0.0, 0.0), (leg1, 0.0), (leg1, turn * leg2)])
     spawn = _square((0.0, 0.0), s)
     dx, dy = -arena.bounds[0], -arena.bounds[1]
     arena = affinity.translate(arena, dx, dy)
     path = affinity.translate(path, dx, dy)
     spawn = affinity.translate(spawn, dx, dy)
     return Scenario(
-        name="corridor", arena=arena, obstacles=(), path=path, spawn_region=spawn, goal_radius=g
+        name=name, arena=arena, obstacles=(), path=path, spawn_region=spawn, goal_radius=g
     )
 
 
