@@ -145,9 +145,11 @@ class ResidualBoidsNet(nn.Module):
         sign = torch.ones(layout.size)
         sign[layout.turn_rate] = -1.0
         sign[layout.heading_error_sin] = -1.0
-        self.register_buffer("_mirror_order", order, persistent=False)
-        self.register_buffer("_mirror_sign", sign, persistent=False)
-        self.register_buffer("_action_sign", torch.tensor([1.0, -1.0]), persistent=False)
+        # plain attributes, not buffers: TorchRL's losses copy a module's buffers into its
+        # target parameters (and would perturb or average an index), and they are constants
+        self._mirror_order = order
+        self._mirror_sign = sign
+        self._action_sign = torch.tensor([1.0, -1.0])
 
     def base_action(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., obs_dim) -> (..., 2): the boids part alone (no gradient)."""
@@ -172,8 +174,9 @@ class ResidualBoidsNet(nn.Module):
         out = self.mlp(obs)
         if not self.mirror:
             return out
-        mirrored = obs[..., self._mirror_order] * self._mirror_sign.to(obs.dtype)
-        return 0.5 * (out + self.mlp(mirrored) * self._action_sign.to(out.dtype))
+        order = self._mirror_order.to(obs.device)
+        mirrored = obs[..., order] * self._mirror_sign.to(obs)
+        return 0.5 * (out + self.mlp(mirrored) * self._action_sign.to(out))
 
     def filtered(self, obs: torch.Tensor, correction: torch.Tensor) -> torch.Tensor:
         """`correction` (..., 2) without its component toward close returns (module doc)."""

@@ -259,5 +259,6 @@ def test_an_untrained_mirror_residual_is_the_tuned_boids_and_the_flag_travels():
     old = {k: v for k, v in net.describe().items() if k != "mirror"}
     assert ResidualBoidsNet.from_description(old).mirror is False  # cards before the option
     assert set(net.state_dict()) == set(ResidualBoidsNet(40, (8,)).state_dict())
+    assert list(net.buffers()) == []  # TorchRL's target copies would take (and perturb) them
     built = builders.make_actor(TrainConfig(actor="residual", residual_mirror=True), 40).module
     assert isinstance(built, ResidualBoidsNet) and built.mirror
