@@ -442,6 +442,45 @@ def test_interrupted_library_run_names_its_last_saved_epoch(tmp_path):
     assert not (Path(config.out) / ".lock").read_text()  # the lock went with the run
 
 
+def test_a_ctrl_c_that_something_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    """SIGINT raised where Python cannot propagate it (inside a `__del__` or a gc callback:
+    "Exception ignored") once let a run go on to its last epoch."""
+    from flockzoo.training import loop
+
+    config = tiny(tmp_path, "swallowed", epochs=5)
+    next_batch, calls = loop.Population.next_batch, []
+
+    def batch(self):
+        calls.append(1)
+        if len(calls) == 3:  # during epoch 1's first batch
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                pass  # what an ignored exception in a finalizer amounts to
+        return next_batch(self)
+
+    monkeypatch.setattr(loop.Population, "next_batch", batch)
+    with pytest.raises(TrainingInterrupted) as caught:
+        train(config)
+    assert caught.value.epoch == 0  # epoch 1 stopped after its batch, before it was saved
+    assert len(calls) == 3
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handed back
+
+
+def test_a_callers_own_sigint_handler_is_left_alone(tmp_path):
+    seen = []
+
+    def handler(signum, frame):
+        seen.append(signum)
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        train(tiny(tmp_path, "own", epochs=1))
+        assert signal.getsignal(signal.SIGINT) is handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_resume_of_a_run_stopped_before_its_first_epoch_starts_it(tmp_path):
     config = tiny(tmp_path, "early", epochs=1)
     train(config)
@@ -463,7 +502,7 @@ def test_a_real_sigint_prints_one_line_and_leaves_the_run_resumable(tmp_path):
         time.sleep(0.1)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
-    assert process.returncode == 130
+    assert process.returncode == 130, err[-2000:]  # what the run printed, if it went on
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].endswith(f"Continue with: flockzoo train --resume {run}")
     last = int(lines[0].split("epochs 0-")[1].split()[0])
