@@ -41,8 +41,6 @@ import dataclasses
 import gc
 import math
 import random
-import signal
-import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
@@ -312,41 +310,6 @@ def _long_lived_objects_frozen() -> Iterator[None]:
         gc.unfreeze()
 
 
-class _InterruptLatch:
-    """Ctrl-C that a swallowed `KeyboardInterrupt` cannot lose.
-
-    Python raises the interrupt wherever the main thread is: inside a `__del__`, a weakref
-    finalizer or a garbage-collector callback it is printed as "Exception ignored" and the
-    run goes on, to the last epoch (seen once in a CI run under heavy load). So while the
-    epochs run, SIGINT also sets a flag, and the loop raises the interrupt again at its next
-    batch. Only Python's default handler in the main thread is replaced, and only for the
-    run: an application's own SIGINT handler is left alone.
-    """
-
-    def __init__(self) -> None:
-        self.pressed = False
-        self._previous: Any = None
-
-    def __enter__(self) -> _InterruptLatch:
-        in_main = threading.current_thread() is threading.main_thread()
-        if in_main and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: object) -> None:
-        self.pressed = True
-        raise KeyboardInterrupt
-
-    def check(self) -> None:
-        """Raise the interrupt if Ctrl-C came since the run started."""
-        if self.pressed:
-            raise KeyboardInterrupt
-
-    def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-
-
 class _Trainer:
     """One session of a run: the networks, populations and counters, and the loop's steps.
 
@@ -379,7 +342,6 @@ class _Trainer:
             Population.build(piece, e, self.actor) for piece, e in zip(pieces, envs, strict=True)
         ]
         self.rows: list[dict[str, float]] = []
-        self.latch = _InterruptLatch()
         self.start_epoch, self.total_frames, self.wall_before = 0, 0, 0.0
         self.started = time.perf_counter()
 
@@ -444,10 +406,8 @@ class _Trainer:
         self.started = time.perf_counter()
         interrupted = False
         try:
-            with self.latch:
-                for epoch in range(self.start_epoch, self.config.epochs):
-                    self.latch.check()
-                    self.run_epoch(epoch, log)
+            for epoch in range(self.start_epoch, self.config.epochs):
+                self.run_epoch(epoch, log)
         except KeyboardInterrupt:
             interrupted = True
             raise TrainingInterrupted(self.run_dir, latest_epoch(self.run_dir)) from None
@@ -470,7 +430,6 @@ class _Trainer:
             if len(population.buffer) >= self.config.warmup_steps * self.derived.worlds:
                 self.update(stats)
             log.batch()
-            self.latch.check()
         scores = self.evaluate(epoch)
         wall = self.wall_before + time.perf_counter() - self.started
         self.rows.append({**stats.row(epoch, self.learner.updates, self.total_frames, wall),

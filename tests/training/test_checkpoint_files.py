@@ -442,45 +442,6 @@ def test_interrupted_library_run_names_its_last_saved_epoch(tmp_path):
     assert not (Path(config.out) / ".lock").read_text()  # the lock went with the run
 
 
-def test_a_ctrl_c_that_something_swallowed_still_stops_the_run(tmp_path, monkeypatch):
-    """SIGINT raised where Python cannot propagate it (inside a `__del__` or a gc callback:
-    "Exception ignored") once let a run go on to its last epoch."""
-    from flockzoo.training import loop
-
-    config = tiny(tmp_path, "swallowed", epochs=5)
-    next_batch, calls = loop.Population.next_batch, []
-
-    def batch(self):
-        calls.append(1)
-        if len(calls) == 3:  # during epoch 1's first batch
-            try:
-                signal.raise_signal(signal.SIGINT)
-            except KeyboardInterrupt:
-                pass  # what an ignored exception in a finalizer amounts to
-        return next_batch(self)
-
-    monkeypatch.setattr(loop.Population, "next_batch", batch)
-    with pytest.raises(TrainingInterrupted) as caught:
-        train(config)
-    assert caught.value.epoch == 0  # epoch 1 stopped after its batch, before it was saved
-    assert len(calls) == 3
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handed back
-
-
-def test_a_callers_own_sigint_handler_is_left_alone(tmp_path):
-    seen = []
-
-    def handler(signum, frame):
-        seen.append(signum)
-
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        train(tiny(tmp_path, "own", epochs=1))
-        assert signal.getsignal(signal.SIGINT) is handler
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def test_resume_of_a_run_stopped_before_its_first_epoch_starts_it(tmp_path):
     config = tiny(tmp_path, "early", epochs=1)
     train(config)
@@ -489,10 +450,28 @@ def test_resume_of_a_run_stopped_before_its_first_epoch_starts_it(tmp_path):
     assert [r["epoch"] for r in result.rows] == [0]
 
 
+CLI_WITH_CTRL_C = (
+    "import signal, sys\n"
+    "signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})\n"
+    "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+    "from flockzoo.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+"""`python -m flockzoo.cli`, except that Ctrl-C starts as Python's default whatever this test
+process passes on. An ignored SIGINT is inherited by every child, and a shell ignores it for a
+job it starts in the background (`.ci/run &`): the run below then ignored the signal and
+finished (exit 0), twice this way. The test process's state is in the failure message."""
+
+
+def _sigint_state() -> str:
+    blocked = signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    return f"test process: SIGINT blocked={blocked}, handler={signal.getsignal(signal.SIGINT)!r}"
+
+
 @pytest.mark.slow
 def test_a_real_sigint_prints_one_line_and_leaves_the_run_resumable(tmp_path):
     run = tmp_path / "sig"
-    argv = [sys.executable, "-m", "flockzoo.cli", "train", *TINY_FLAGS, "--epochs", "200",
+    argv = [sys.executable, "-c", CLI_WITH_CTRL_C, "train", *TINY_FLAGS, "--epochs", "200",
             "--out", str(run)]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": os.getcwd(), "NUMBA_NUM_THREADS": "1"}
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -502,7 +481,7 @@ def test_a_real_sigint_prints_one_line_and_leaves_the_run_resumable(tmp_path):
         time.sleep(0.1)
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=120)
-    assert process.returncode == 130, err[-2000:]  # what the run printed, if it went on
+    assert process.returncode == 130, f"{_sigint_state()}; the run printed: {err[-2000:]}"
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].endswith(f"Continue with: flockzoo train --resume {run}")
     last = int(lines[0].split("epochs 0-")[1].split()[0])
