@@ -3,7 +3,7 @@
 
     python benchmarks/learned_vs_boids.py --sweeps docs/runs/flock_vs_boids_builtin \
         docs/runs/flock_vs_boids_maps --learned flock --boids boids \
-        --bends corridor procedural --out docs/runs/flock_vs_boids.md
+        --bends corridor corridor_right procedural --out docs/runs/flock_vs_boids.md
 
 Reads the `seeds.csv` of finished `flockzoo sweep` folders (one row per policy, scenario,
 size and seed; every policy of a sweep met the same spawns, and with `map_seeds="held_out"` the
@@ -14,7 +14,9 @@ spawn-to-spawn and map-to-map spread that dominates unpaired CIs. Then the goals
 
 * success ≥ boids in every cell;
 * mean time to goal ≤ boids over all cells, and lower in every cell of a `--bends` scenario
-  (a path that turns);
+  (a path that turns; default `corridor`, its mirror image `corridor_right` and `procedural`).
+  A bend scenario judged without its mirror image gets a caution in the verdict: a policy that
+  leans one way wins one of the pair and loses the other;
 * contacts ≤ 0.5 per robot-minute on average over the cells, and ≤ 2 in every cell.
 
 Why a script and not a sweep option: the verdict needs two sweeps side by side (fixed built-in
@@ -58,6 +60,23 @@ def fmt(mean: float, half: float, digits: int = 1) -> str:
     return f"{mean:.{digits}f} ± {half:.{digits}f}"
 
 
+MIRRORS = {"corridor": "corridor_right"}
+"""Built-in bend scenarios and their mirror images: a policy that leans one way wins one of the
+pair and loses the other (docs/results.md), so a bend verdict needs both."""
+
+
+def unpaired_bends(cells: list[tuple[str, int]], bends: tuple[str, ...]) -> list[str]:
+    """The `bends` scenarios in `cells` whose mirror image is missing (not swept, or not among
+    `bends`)."""
+    swept = {scenario for scenario, _ in cells}
+    out = []
+    for left, right in MIRRORS.items():
+        for one, other in ((left, right), (right, left)):
+            if one in swept and one in bends and (other not in swept or other not in bends):
+                out.append(f"{one} without {other}")
+    return out
+
+
 def compare(rows, learned: str, boids: str, bends: tuple[str, ...]) -> tuple[list[str], dict]:
     """Markdown lines of the per-cell table, and the goal verdicts."""
     cells = sorted({(s, n) for (p, s, n) in rows if p == learned and (boids, s, n) in rows})
@@ -96,6 +115,7 @@ def compare(rows, learned: str, boids: str, bends: tuple[str, ...]) -> tuple[lis
         (x, y) for x, y in zip(times[learned], times[boids], strict=True) if math.isfinite(x + y)
     ]
     verdict["cells"] = len(cells)
+    verdict["unpaired"] = unpaired_bends(cells, bends)
     verdict["mean_time"] = (
         math.fsum(x for x, _ in finite) / max(len(finite), 1),
         math.fsum(y for _, y in finite) / max(len(finite), 1),
@@ -118,7 +138,11 @@ def summary(verdict: dict, learned: str, boids: str) -> list[str]:
         "- lower in every cell where the path bends: **"
         + ("met" if not verdict["bend_slower"] else "NOT met")
         + "**"
-        + "".join(f"; {s} n={n}: Δt {d:+.2f} ± {h:.2f} s" for s, n, d, h in verdict["bend_slower"]),
+        + "".join(f"; {s} n={n}: Δt {d:+.2f} ± {h:.2f} s" for s, n, d, h in verdict["bend_slower"])
+        + "".join(
+            f" (caution: {pair}, so a policy that leans one way can pass)"
+            for pair in verdict["unpaired"]
+        ),
         f"- contacts {verdict['mean_contacts']:.2f} per robot-minute on average (goal ≤ 0.5): **"
         + ("met" if verdict["mean_contacts"] <= 0.5 else "NOT met")
         + "**",
@@ -135,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweeps", type=Path, nargs="+", required=True)
     parser.add_argument("--learned", required=True, help="policy label of the learned policy")
     parser.add_argument("--boids", default="boids", help="policy label of the tuned boids")
-    parser.add_argument("--bends", nargs="*", default=["corridor", "procedural"])
+    parser.add_argument("--bends", nargs="*", default=["corridor", "corridor_right", "procedural"])
     parser.add_argument("--out", type=Path, help="also write the markdown here")
     args = parser.parse_args(argv)
     rows = read_seeds(args.sweeps)
