@@ -19,7 +19,7 @@ import torch
 
 from flockzoo.evaluation.episodes import EvalResult, evaluate, format_table
 from flockzoo.policy import Policy
-from flockzoo.scenarios import is_seeded
+from flockzoo.scenarios import fixed_map_options
 from flockzoo.specs import EvalSpec, RenderSpec
 
 if TYPE_CHECKING:
@@ -47,9 +47,7 @@ def env_args(
         saved = loaded[0]
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
-        options = saved.eval_flock_options()
-        if not is_seeded(scenario):  # one map: a run on fresh maps also runs on fixed ones
-            options.pop("map_seeds", None)
+        options = fixed_map_options(scenario, saved.eval_flock_options())
     return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
 
 

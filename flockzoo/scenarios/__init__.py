@@ -28,12 +28,13 @@ from flockzoo.scenarios.loaders import (
     load_wkt,
     scenario_from_geojson,
 )
-from flockzoo.scenarios.registry import is_seeded, make, names, register
+from flockzoo.scenarios.registry import fixed_map_options, is_seeded, make, names, register
 from flockzoo.scenarios.spawn import spawn_capacity, spawn_poses
 
 __all__ = [
     "Scenario",
     "default_spawn_region",
+    "fixed_map_options",
     "goal_radius",
     "is_seeded",
     "load_geojson",

@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 import numbers
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 from flockzoo.geometry import DEFAULT_ROBOT_RADIUS, Scenario
 
@@ -66,6 +67,16 @@ def is_seeded(name_or_path: object) -> bool:
     (`obstacles` and the `procedural` family); False for the fixed maps, files and
     `Scenario` objects, whose geometry no seed changes."""
     return isinstance(name_or_path, str) and name_or_path in _SEEDED
+
+
+def fixed_map_options(name_or_path: object, options: Mapping[str, Any]) -> dict[str, Any]:
+    """`options` (FlockConfig options) for an env on `name_or_path`: without `map_seeds` when
+    the scenario has no seeds. Its one map is the same under every map-seed mode, so a run
+    or a checkpoint that draws fresh maps of its seeded scenarios (`map_seeds` "train" or
+    "held_out") runs on a fixed map as it is; the core refuses the option there."""
+    if is_seeded(name_or_path):
+        return dict(options)
+    return {k: v for k, v in options.items() if k != "map_seeds"}
 
 
 def make(

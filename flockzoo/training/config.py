@@ -392,12 +392,10 @@ class TrainConfig:
         map_seeds)."""
         single: dict[str, Any] = {}
         if scenario is not None:
-            single = {"scenario": scenario, "scenario_mix": ()}
-            from flockzoo.scenarios import is_seeded
+            from flockzoo.scenarios import fixed_map_options
 
-            if "map_seeds" in self.env_options and not is_seeded(scenario):
-                options = {k: v for k, v in self.env_options.items() if k != "map_seeds"}
-                single["env_options"] = options
+            options = fixed_map_options(scenario, self.env_options)
+            single = {"scenario": scenario, "scenario_mix": (), "env_options": options}
         return dataclasses.replace(self, agents=agents, agents_mix=(), **single)
 
     def _check_ray(self) -> None:

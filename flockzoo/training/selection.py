@@ -94,6 +94,7 @@ def evaluate_actor(config: TrainConfig, actor: TensorDictModule) -> dict[str, fl
     gradients) on the run's task: `eval_episodes` episodes per population (scenario and size),
     pooled."""
     from flockzoo.evaluation.episodes import EvalResult, evaluate
+    from flockzoo.scenarios import fixed_map_options
     from flockzoo.training.policy import as_policy
 
     policy = as_policy(actor)
@@ -111,7 +112,7 @@ def evaluate_actor(config: TrainConfig, actor: TensorDictModule) -> dict[str, fl
                     seed=config.eval_seed,
                     max_cycles=config.max_cycles,
                     device=config.device,
-                    **config.for_population(agents, scenario).eval_flock_options(),
+                    **fixed_map_options(scenario, config.eval_flock_options()),
                 )
                 records.extend(result.records)
     finally:
