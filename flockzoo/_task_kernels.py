@@ -23,7 +23,8 @@ import numpy as np
 
 from flockzoo.metrics import hull_areas, min_distances
 from flockzoo.sim._parallel import named_copy, parallel_threads
-from flockzoo.sim.path import project_points
+from flockzoo.sim.path import point_at_arc, project_points
+from flockzoo.task import LOOKAHEAD_MIN_DISTANCE
 
 if TYPE_CHECKING:
     from flockzoo.config import FlockConfig
@@ -58,6 +59,7 @@ class TaskParams(NamedTuple):
     contact_weight: float
     speed_weight: float
     goal_weight: float
+    lookahead: float
 
     @classmethod
     def from_config(
@@ -91,6 +93,7 @@ class TaskParams(NamedTuple):
             contact_weight=float(c.reward_contact),
             speed_weight=float(c.reward_speed),
             goal_weight=float(c.reward_goal),
+            lookahead=float(c.path_lookahead),
         )
 
 
@@ -129,9 +132,9 @@ def _task_worlds(
     (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm_values:
     `tuple(params)` of the core's `TaskParams`, rebuilt here from its own field order, so
     fields are read by name (numba types a plain tuple several times faster than a 20-field
-    named tuple on every call). Outputs: obs (B, n, beams + 4) float32, reward (B, n), info
-    (B, 11) including the group-area and minimum-distance columns (the float64 kernels of
-    `flockzoo.metrics`), terminated / truncated (B,) bool.
+    named tuple on every call). Outputs: obs (B, n, beams + 4, or + 6 with the lookahead)
+    float32, reward (B, n), info (B, 11) including the group-area and minimum-distance
+    columns (the float64 kernels of `flockzoo.metrics`), terminated / truncated (B,) bool.
     """
     prm = TaskParams(*prm_values)
     range_min = prm.range_min
@@ -154,6 +157,7 @@ def _task_worlds(
     contact_weight = prm.contact_weight
     speed_weight = prm.speed_weight
     goal_weight = prm.goal_weight
+    lookahead = prm.lookahead
     cap = r_max - speed_weight
     n = theta.shape[1]
     beams = ranges.shape[2]
@@ -193,6 +197,15 @@ def _task_worlds(
             obs[b, i, beams + 1] = omega[b, i] / w_max
             obs[b, i, beams + 2] = math.sin(err)
             obs[b, i, beams + 3] = math.cos(err)
+            if lookahead > 0.0:
+                ax, ay = point_at_arc(arc[i] + lookahead, path_seg, path_seg_len, path_start_len)
+                ax -= pos[b, i, 0]
+                ay -= pos[b, i, 1]
+                psi = angle[i]  # at the lookahead point itself: the tangent (task.py)
+                if math.sqrt(ax * ax + ay * ay) >= LOOKAHEAD_MIN_DISTANCE:
+                    psi = math.atan2(ay, ax)
+                obs[b, i, beams + 4] = math.sin(th - psi)
+                obs[b, i, beams + 5] = math.cos(th - psi)
             a_i = math.cos(err)
             m_i = math.sqrt(action[b, i, 0] ** 2 + action[b, i, 1] ** 2)
             s_i = min(max(v[b, i] * a_i / v_max, -1.0), 1.0)

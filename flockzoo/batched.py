@@ -161,7 +161,7 @@ class BatchedFlock:
             dtype=dtype,
             backend=backend,
         )
-        self.layout = task.ObservationLayout(self.config.lidar_beams)
+        self.layout = task.ObservationLayout.from_config(self.config)
         self.obs_dim = self.layout.size
         k = task.grid_size(n_agents)
         self.state_shape = (k, k, 4 if self.config.state_occupancy else 3)
@@ -396,11 +396,24 @@ class BatchedFlock:
             _, arc = self.path.project(self.world.pos[worlds].mean(1))
             self.centroid_arc[worlds] = arc
         world = self.world
-        path_angle, _ = self.path.project(world.pos)
+        path_angle, arc = self.path.project(world.pos)
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
-        heading = task.heading_error(world.theta, path_angle)
-        self._obs = task.observe(lidar, world.v, world.omega, heading, self.config)
+        self._obs = self._observe(lidar, path_angle, arc)
         return self._obs
+
+    def _observe(
+        self, lidar: torch.Tensor, path_angle: torch.Tensor, arc: torch.Tensor
+    ) -> torch.Tensor:
+        """(B, n, D) observations of the worlds as they are now (torch), from the ranges after
+        any noise and each robot's nearest path point (tangent and arc, (B, n))."""
+        world = self.world
+        ahead = None
+        if self.config.path_lookahead > 0:
+            ahead = task.lookahead_error(
+                self.path, world.pos, world.theta, path_angle, arc, self.config.path_lookahead
+            )
+        heading = task.heading_error(world.theta, path_angle)
+        return task.observe(lidar, world.v, world.omega, heading, self.config, ahead)
 
     def _switch_map(self, scenario_seed: int) -> None:
         """The map of `scenario_seed` of the current scenario (built only if it differs)."""
@@ -480,9 +493,7 @@ class BatchedFlock:
         centroid = world.pos.mean(1, keepdim=True)  # (B, 1, 2)
         angles, arcs = self.path.project(torch.cat((world.pos, centroid), dim=1))
         path_angle = angles[:, :-1]
-        self._obs = task.observe(
-            lidar, world.v, world.omega, task.heading_error(world.theta, path_angle), self.config
-        )
+        self._obs = self._observe(lidar, path_angle, arcs[:, :-1])
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
         speed = task.speed_along_path(world.v, aligned, self.config.max_linear_speed)
         rew = task.reward(aligned, action, speed, self.config)

@@ -53,6 +53,13 @@ class FlockConfig:
     """Std of Gaussian range noise [m] (seeded); 0 disables it."""
     lidar_dropout: float = 0.0
     """Probability that a beam reads max range (seeded dropout); 0 disables it."""
+    path_lookahead: float = 0.0
+    """Beyond the paper: when > 0, the observation ends in two more values, sin and cos of
+    theta - psi, psi the bearing from the robot to the path point this many metres [m] of
+    arc beyond its nearest path point (the goal once that is nearer). The paper's
+    observation holds the path tangent where the robot is, so a robot only turns once it is
+    in a bend; this lets it see the bend coming (and steer back to the path when off it).
+    0 keeps the paper's observation."""
 
     # --- linear neighbour law ---------------------------------------------------------------
     neighbour_range: float = 1.2
@@ -170,7 +177,7 @@ class FlockConfig:
 
 
 POLICY_INTERFACE = ("action_frame", "lidar_beams", "lidar_range_min", "lidar_range_max",
-                    "state_occupancy")  # fmt: skip
+                    "path_lookahead", "state_occupancy")  # fmt: skip
 """FlockConfig fields that change what a trained policy reads (the observation layout and its
 scaling, the state channels) or what its action means (the frame). A checkpoint only runs
 correctly in an env with the values it was trained with, so evaluating it elsewhere (a sweep,
@@ -278,6 +285,7 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "lidar_range_max": FieldSpec(float, 1e-3, _MAX_LENGTH),
     "lidar_noise_std": FieldSpec(float, 0.0, _MAX_LENGTH),
     "lidar_dropout": FieldSpec(float, 0.0, 1.0, high_open=True),
+    "path_lookahead": FieldSpec(float, 0.0, _MAX_LENGTH),
     "neighbour_range": FieldSpec(float, 1e-3, _MAX_LENGTH),
     "neighbour_spacing": FieldSpec(float, 0.0, _MAX_LENGTH),
     "neighbour_gain": FieldSpec(float, 0.0, _MAX_WEIGHT),

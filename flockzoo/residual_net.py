@@ -74,8 +74,8 @@ class ResidualBoidsNet(nn.Module):
     """One robot's policy: boids from its observation plus a bounded learned correction.
 
     Args:
-        obs_dim: length D of one robot's observation (`lidar_beams + 4`); must match
-            `sensing`'s beam count.
+        obs_dim: length D of one robot's observation (`lidar_beams + 4`, + 6 with the
+            lookahead); must match `sensing`'s layout.
         hidden: widths of the residual MLP's hidden layers.
         scale: largest correction per action component, in units of v_max (0 < scale <=
             [`RESIDUAL_SCALE_MAX`][flockzoo.residual_net.RESIDUAL_SCALE_MAX]).
@@ -145,6 +145,8 @@ class ResidualBoidsNet(nn.Module):
         sign = torch.ones(layout.size)
         sign[layout.turn_rate] = -1.0
         sign[layout.heading_error_sin] = -1.0
+        if layout.lookahead:
+            sign[layout.lookahead_sin] = -1.0
         # plain attributes, not buffers: TorchRL's losses copy a module's buffers into its
         # target parameters (and would perturb or average an index), and they are constants
         self._mirror_order = order

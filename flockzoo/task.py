@@ -3,7 +3,8 @@
 Everything here is batched (B worlds first) torch and device-agnostic. Nothing here knows of
 PettingZoo or TorchRL; the adapters in `flockzoo.envs` only reshape what it returns.
 
-Observation of one robot (float32, `obs_dim = beams + 4`), see
+Observation of one robot (float32, `obs_dim = beams + 4`, `beams + 6` with
+`FlockConfig.path_lookahead`), see
 [`ObservationLayout`][flockzoo.task.ObservationLayout]:
 
 | index [start, end) | name | meaning |
@@ -13,9 +14,13 @@ Observation of one robot (float32, `obs_dim = beams + 4`), see
 | [beams+1, beams+2) | `turn_rate` | angular speed / w_max, in [-1, 1] |
 | [beams+2, beams+3) | `heading_error_sin` | sin(theta - phi) |
 | [beams+3, beams+4) | `heading_error_cos` | cos(theta - phi); 1 when aligned with the path |
+| [beams+4, beams+5) | `lookahead_sin` | sin(theta - psi), only with `path_lookahead` > 0 |
+| [beams+5, beams+6) | `lookahead_cos` | cos(theta - psi), only with `path_lookahead` > 0 |
 
 LiDAR beam 0 points along the heading, the others follow counter-clockwise; phi is the
-direction of the path tangent at the robot's nearest path point.
+direction of the path tangent at the robot's nearest path point; psi is the bearing from the
+robot to the path point `path_lookahead` metres of arc beyond that nearest point (the goal
+once that is nearer), so that a robot sees a bend before it is in it.
 
 Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text, made so that it
 cannot be won standing still; docs/environment.md has the derivation and the audit):
@@ -44,6 +49,7 @@ import torch
 
 from flockzoo.config import FlockConfig
 from flockzoo.sim.dynamics import wrap_angle
+from flockzoo.sim.path import PathGeometry
 
 
 @dataclass(frozen=True)
@@ -51,6 +57,13 @@ class ObservationLayout:
     """Named slices of the local observation vector (module docstring has the table)."""
 
     beams: int
+    lookahead: bool = False
+    """The observation ends in the two lookahead values (`FlockConfig.path_lookahead` > 0)."""
+
+    @classmethod
+    def from_config(cls, config: FlockConfig) -> ObservationLayout:
+        """The layout of the observation an env with `config` produces."""
+        return cls(config.lidar_beams, config.path_lookahead > 0)
 
     @property
     def lidar(self) -> slice:
@@ -73,8 +86,23 @@ class ObservationLayout:
         return slice(self.beams + 3, self.beams + 4)
 
     @property
+    def lookahead_sin(self) -> slice:
+        return self._lookahead(0)
+
+    @property
+    def lookahead_cos(self) -> slice:
+        return self._lookahead(1)
+
+    def _lookahead(self, offset: int) -> slice:
+        if not self.lookahead:
+            raise ValueError(
+                "this observation has no lookahead bearing (FlockConfig.path_lookahead is 0)"
+            )
+        return slice(self.beams + 4 + offset, self.beams + 5 + offset)
+
+    @property
     def size(self) -> int:
-        return self.beams + 4
+        return self.beams + (6 if self.lookahead else 4)
 
     def bounds(self, config: FlockConfig) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) float32 arrays of the observation Box."""
@@ -107,22 +135,26 @@ def observe(
     omega: torch.Tensor,
     heading_error: torch.Tensor,
     config: FlockConfig,
+    lookahead_error: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Assemble (B, n, obs_dim) float32 observations (module docstring has the layout).
 
     lidar (B, n, beams) [m] (after [`sensor_noise`][flockzoo.task.sensor_noise]); v, omega,
-    heading_error (B, n).
+    heading_error (B, n); lookahead_error (B, n) theta - psi, required exactly when
+    `config.path_lookahead` > 0.
     """
+    if (lookahead_error is None) != (config.path_lookahead == 0):
+        raise ValueError("lookahead_error must be given exactly when config.path_lookahead > 0")
     ranges = lidar.clamp(config.lidar_range_min, config.lidar_range_max) / config.lidar_range_max
-    own = torch.stack(
-        (
-            v / config.max_linear_speed,
-            omega / config.max_angular_speed,
-            torch.sin(heading_error),
-            torch.cos(heading_error),
-        ),
-        dim=-1,
-    )
+    values = [
+        v / config.max_linear_speed,
+        omega / config.max_angular_speed,
+        torch.sin(heading_error),
+        torch.cos(heading_error),
+    ]
+    if lookahead_error is not None:
+        values += [torch.sin(lookahead_error), torch.cos(lookahead_error)]
+    own = torch.stack(values, dim=-1)
     return torch.cat((ranges, own), dim=-1).to(torch.float32)
 
 
@@ -207,3 +239,25 @@ def state_grid(
 def heading_error(theta: torch.Tensor, path_angle: torch.Tensor) -> torch.Tensor:
     """theta - phi wrapped to [-pi, pi), (B, n)."""
     return wrap_angle(theta - path_angle)
+
+
+LOOKAHEAD_MIN_DISTANCE = 1e-6
+"""[m] A robot this close to its lookahead point (at the goal) takes the path tangent as psi:
+the bearing to a point it stands on has no direction."""
+
+
+def lookahead_error(
+    path: PathGeometry,
+    pos: torch.Tensor,
+    theta: torch.Tensor,
+    path_angle: torch.Tensor,
+    arc: torch.Tensor,
+    distance: float,
+) -> torch.Tensor:
+    """theta - psi (B, n) [rad] (module docstring): psi the bearing from each robot at pos
+    (B, n, 2) to the path point `distance` [m] of arc beyond its nearest path point, whose arc
+    length and tangent are `arc` and `path_angle` (B, n)."""
+    ahead = path.point_at(arc + distance) - pos  # (B, n, 2)
+    bearing = torch.atan2(ahead[..., 1], ahead[..., 0])
+    near = ahead.norm(dim=-1) < LOOKAHEAD_MIN_DISTANCE
+    return theta - torch.where(near, path_angle, bearing)

@@ -79,6 +79,8 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
         {"reward_contact": 3.0, "per_agent_reward": True},
         {"reward_speed": 0.0, "per_agent_reward": True},
         {"reward_speed": 45.0, "reward_goal": 0.0},
+        {"path_lookahead": 2.5},
+        {"path_lookahead": 60.0},  # beyond the goal from the start: the goal's bearing
     ],
 )
 def test_compiled_step_matches_torch_step(scenario, options):

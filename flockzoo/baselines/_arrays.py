@@ -39,7 +39,8 @@ def as_rows(obs: Array, dim: int) -> tuple[torch.Tensor, Callable[[torch.Tensor]
     if tensor.ndim < 1 or tensor.shape[-1] != dim:
         raise ValueError(
             f"observation must have shape (..., {dim}), got {tuple(tensor.shape)}; "
-            "does the controller's beam count match the env's lidar_beams?"
+            "do the controller's beam count and lookahead match the env's lidar_beams "
+            "and path_lookahead?"
         )
     lead = tensor.shape[:-1]
     rows = tensor.reshape(-1, dim)

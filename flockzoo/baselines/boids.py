@@ -18,6 +18,11 @@ is the weighted sum of four steering vectors, scaled down to norm `max_action`:
   Read it as "consensus where there is a group", not as true velocity matching;
 * **path** `t`: always on, so the flock makes progress toward the goal.
 
+With `lookahead_weight` w > 0 (the env's `path_lookahead` on) the alignment and path terms
+use `(1 - w) t + w l`, normalized, in place of t: l points at the path point
+`path_lookahead` metres ahead ([`flockzoo.task`][flockzoo.task]), so the flock turns into a
+bend before it reaches it and cuts its inside. Beyond classical boids; 0 keeps them.
+
 With every weight but `path_weight` at 0 this is
 [`path_follower`][flockzoo.baselines.path_follower].
 """
@@ -31,6 +36,7 @@ from flockzoo.baselines.perception import (
     SensingLike,
     as_sensing,
     clip_norm,
+    lookahead_direction,
     neighbour_centroid,
     path_tangent,
     ranges,
@@ -59,6 +65,9 @@ class BoidsParams:
     """Rise in range [m] on both sides of a blob for it to count as a robot, not a wall."""
     max_action: float = 1.0
     """Norm cap of the action (1 = full speed on top of the cruise velocity)."""
+    lookahead_weight: float = 0.0
+    """Share in [0, 1] of the lookahead direction in the path and alignment terms (module
+    docstring); > 0 needs an observation with the lookahead bearing."""
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -69,6 +78,10 @@ class BoidsParams:
         for name in ("separation_radius", "cohesion_radius", "max_action"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"BoidsParams.{name} must be > 0, got {getattr(self, name)}")
+        if self.lookahead_weight > 1:
+            raise ValueError(
+                f"BoidsParams.lookahead_weight must be in [0, 1], got {self.lookahead_weight}"
+            )
 
 
 def boids(obs: Array, sensing: SensingLike = None, params: BoidsParams | None = None) -> Array:
@@ -78,6 +91,17 @@ def boids(obs: Array, sensing: SensingLike = None, params: BoidsParams | None = 
     rows, back = as_rows(obs, sense.layout.size)
     r = ranges(rows, sense)  # (N, beams) [m]
     tangent = path_tangent(rows, sense)  # (N, 2)
+    if p.lookahead_weight > 0:
+        if not sense.lookahead:
+            raise ValueError(
+                "BoidsParams.lookahead_weight > 0 needs the lookahead bearing in the "
+                "observation: set the env's path_lookahead (and build the controller's "
+                "sensing from that config)"
+            )
+        blend = (1 - p.lookahead_weight) * tangent + p.lookahead_weight * lookahead_direction(
+            rows, sense
+        )
+        tangent = blend / blend.norm(dim=-1, keepdim=True).clamp(min=1e-9)
     centroid, count = neighbour_centroid(r, sense, p.cohesion_radius, p.neighbour_jump)
     share = (count / (count + 1.0)).unsqueeze(-1)  # (N, 1)
     steer = (

@@ -52,6 +52,10 @@ class Sensing:
     """The robot's own wild-motion cruise speed [m/s] (what a zero action drives at)."""
     max_speed: float = 0.22
     """The robot's own speed limit v_max [m/s]: actions are in units of it."""
+    lookahead: bool = False
+    """The observation ends in the lookahead bearing (`FlockConfig.path_lookahead` > 0,
+    [`flockzoo.task`][flockzoo.task]); the controllers here do not read it, but they must
+    know the observation's length."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.beams, int) or self.beams < 3:
@@ -62,6 +66,8 @@ class Sensing:
             )
         if self.robot_radius <= 0:
             raise ValueError(f"robot_radius must be positive, got {self.robot_radius}")
+        if not isinstance(self.lookahead, bool):
+            raise ValueError(f"lookahead must be a bool, got {self.lookahead!r}")
         if not 0 <= self.cruise_speed <= self.max_speed or self.max_speed <= 0:
             raise ValueError(
                 f"need 0 <= cruise_speed <= max_speed and max_speed > 0, got "
@@ -77,11 +83,12 @@ class Sensing:
             robot_radius=config.robot_radius,
             cruise_speed=config.cruise_speed,
             max_speed=config.max_linear_speed,
+            lookahead=config.path_lookahead > 0,
         )
 
     @property
     def layout(self) -> ObservationLayout:
-        return ObservationLayout(self.beams)
+        return ObservationLayout(self.beams, self.lookahead)
 
 
 SensingLike = Sensing | FlockConfig | ObservationLayout | None
@@ -101,7 +108,7 @@ def as_sensing(spec: SensingLike) -> Sensing:
     if isinstance(spec, FlockConfig):
         return Sensing.from_config(spec)
     if isinstance(spec, ObservationLayout):
-        return Sensing(beams=spec.beams)
+        return Sensing(beams=spec.beams, lookahead=spec.lookahead)
     raise TypeError(
         f"expected Sensing, FlockConfig or ObservationLayout, got {type(spec).__name__}"
     )
@@ -122,6 +129,13 @@ def path_tangent(rows: torch.Tensor, sensing: Sensing) -> torch.Tensor:
     """(N, 2) unit path direction in the body frame: `(cos e, -sin e)`, e = heading error."""
     layout = sensing.layout
     return torch.cat((rows[:, layout.heading_error_cos], -rows[:, layout.heading_error_sin]), -1)
+
+
+def lookahead_direction(rows: torch.Tensor, sensing: Sensing) -> torch.Tensor:
+    """(N, 2) unit direction to the lookahead point in the body frame, `(cos l, -sin l)` with
+    l = theta - psi the observed lookahead error (the observation must carry it)."""
+    layout = sensing.layout
+    return torch.cat((rows[:, layout.lookahead_cos], -rows[:, layout.lookahead_sin]), -1)
 
 
 def _max_half_width(sensing: Sensing) -> int:

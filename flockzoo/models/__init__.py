@@ -31,6 +31,7 @@ from flockzoo.models.actors import (
     make_paper_actor,
     make_residual_actor,
     make_shared_actor,
+    residual_actor,
 )
 from flockzoo.models.critics import (
     PAPER_CRITIC_PARAMETERS,
@@ -64,6 +65,7 @@ __all__ = [
     "make_per_robot_critic",
     "make_residual_actor",
     "make_shared_actor",
+    "residual_actor",
     "scatter_actions",
 ]
 

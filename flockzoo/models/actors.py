@@ -96,6 +96,12 @@ def make_residual_actor(
     net = ResidualBoidsNet(
         obs_dim, hidden, scale, base, sensing, safety_radius, crowd_radius, mirror
     )
+    return residual_actor(net, device)
+
+
+def residual_actor(net: ResidualBoidsNet, device: DeviceLike = None) -> TensorDictModule:
+    """A built [`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet] (e.g. a card's,
+    every option as it was saved) as the TorchRL residual actor."""
     if device is not None:
         net = net.to(device)
     return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[ACTION_KEY])

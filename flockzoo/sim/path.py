@@ -58,6 +58,24 @@ def project_points(
         out_arc[i] = start_length[best_k] + best_t * seg_length[best_k]
 
 
+@nb.njit(cache=True, nogil=True)
+def point_at_arc(
+    arc: float, segments: np.ndarray, seg_length: np.ndarray, start_length: np.ndarray
+) -> tuple[float, float]:
+    """Compiled twin of `PathGeometry.point_at` for one arc length [m] (the task kernel's
+    lookahead point): the point of the path at that arc, clamped to the path's ends."""
+    last = segments.shape[0] - 1
+    arc = min(max(arc, 0.0), start_length[last] + seg_length[last])
+    k = 0
+    for j in range(1, last + 1):  # the last segment starting at or before `arc`
+        if start_length[j] <= arc:
+            k = j
+    t = min(1.0, max(0.0, (arc - start_length[k]) / seg_length[k]))
+    x = segments[k, 0] + t * (segments[k, 2] - segments[k, 0])
+    y = segments[k, 1] + t * (segments[k, 3] - segments[k, 1])
+    return x, y
+
+
 class PathGeometry:
     """A polyline path: `segments` (P, 4), `tangent` (P,) direction of each segment [rad],
     `seg_length` / `start_length` (P,) [m], total `length` [m] and `goal` (2,).
@@ -118,6 +136,21 @@ class PathGeometry:
         )
         shape = points.shape[:-1]
         return angle.reshape(shape), arc.reshape(shape)
+
+    def point_at(self, arc: torch.Tensor) -> torch.Tensor:
+        """(..., 2) points of the path at arc lengths `arc` (...) [m], clamped to its ends.
+
+        An arc on a vertex shared by two segments gives the vertex either way; the compiled
+        twin is `point_at_arc`.
+        """
+        last = self.segments.shape[0] - 1
+        arc = arc.clamp(0.0, self.start_length[last].item() + self.seg_length[last].item())
+        flat = arc.reshape(-1).contiguous()
+        k = (torch.searchsorted(self.start_length, flat, right=True) - 1).clamp(0, last)
+        k = k.reshape(arc.shape)
+        t = ((arc - self.start_length[k]) / self.seg_length[k]).clamp(0.0, 1.0)
+        seg = self.segments[k]  # (..., 4)
+        return seg[..., :2] + t.unsqueeze(-1) * (seg[..., 2:] - seg[..., :2])
 
     def _project_torch(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         off = segment_offsets(points, self.segments)  # (..., P, 2)

@@ -116,6 +116,11 @@ class TrainConfig:
     """Left-right symmetric residual correction: the MLP's output averaged with its mirror
     image's, so the policy cannot learn a turn it would not also make in the mirrored world
     (flockzoo.residual_net)."""
+    residual_lookahead_weight: float = 0.0
+    """Share in [0, 1] of the lookahead direction in the residual actor's base boids
+    (BoidsParams.lookahead_weight; needs env option path_lookahead > 0): the base then
+    steers toward the path point ahead instead of along the local tangent. 0 (default):
+    the tuned boids as they are."""
     init_actor: str | None = None
     """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
     initialises this run's actor (same actor type and widths). The shared actor runs at any
@@ -250,6 +255,16 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name):
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         check_residual_scale(self.residual_scale, "TrainConfig.residual_scale")
+        if not 0.0 <= self.residual_lookahead_weight <= 1.0:
+            raise ValueError(
+                "TrainConfig.residual_lookahead_weight must be in [0, 1], got "
+                f"{self.residual_lookahead_weight!r}"
+            )
+        if self.residual_lookahead_weight > 0 and not self.env_options.get("path_lookahead"):
+            raise ValueError(
+                "TrainConfig.residual_lookahead_weight > 0 needs env option path_lookahead > 0 "
+                "(the base boids read the lookahead bearing from the observation)"
+            )
         if self.critic not in ("team", "robot", "local"):
             raise ValueError(
                 f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"

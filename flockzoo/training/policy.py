@@ -115,7 +115,7 @@ def load_actor(
     config = TrainConfig.from_json(payload["config"])
     if (file.parent.parent / "config.json").is_file():
         load_run_config(file.parent.parent)  # a broken run folder should fail loudly too
-    layout = ObservationLayout(config.env_options.get("lidar_beams", 36))
+    layout = ObservationLayout.from_config(config.flock_config())
     actor = builders.make_actor(config, layout.size)
     try:
         actor.load_state_dict(payload["state"]["actor"])

@@ -92,7 +92,7 @@ def pretrained_actor(
     a folder of policies other than the package's (as in
     [`flockzoo.pretrained.load`][flockzoo.pretrained.load]).
     """
-    from flockzoo.models import make_paper_actor, make_residual_actor
+    from flockzoo.models import make_paper_actor, residual_actor
     from flockzoo.training import builders
 
     info = pretrained.card(name, directory)
@@ -103,16 +103,7 @@ def pretrained_actor(
     if isinstance(net, PaperActor):
         actor = make_paper_actor(net.n_agents, net.in_channels)
     elif isinstance(net, ResidualBoidsNet):  # its base and sensor facts come from the card
-        actor = make_residual_actor(
-            net.obs_dim,
-            net.sensing,
-            net.hidden,
-            net.scale,
-            net.base,
-            net.safety_radius,
-            net.crowd_radius,
-            net.mirror,
-        )
+        actor = residual_actor(net)
     else:
         actor = builders.make_actor(built, int(spec["obs_dim"]))
     # TensorDictModule types .module as any callable; here it is the card's network
