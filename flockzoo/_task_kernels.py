@@ -199,9 +199,10 @@ def _task_worlds(
             obs[b, i, beams + 3] = math.cos(err)
             if lookahead > 0.0:
                 ax, ay = point_at_arc(arc[i] + lookahead, path_seg, path_seg_len, path_start_len)
-                ax -= pos[b, i, 0]
-                ay -= pos[b, i, 1]
-                psi = angle[i]  # at the lookahead point itself: the tangent (task.py)
+                px, py = point_at_arc(arc[i], path_seg, path_seg_len, path_start_len)
+                ax -= px
+                ay -= py
+                psi = angle[i]  # at the goal: the tangent (task.lookahead_error)
                 if math.sqrt(ax * ax + ay * ay) >= LOOKAHEAD_MIN_DISTANCE:
                     psi = math.atan2(ay, ax)
                 obs[b, i, beams + 4] = math.sin(th - psi)

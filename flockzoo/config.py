@@ -55,11 +55,10 @@ class FlockConfig:
     """Probability that a beam reads max range (seeded dropout); 0 disables it."""
     path_lookahead: float = 0.0
     """Beyond the paper: when > 0, the observation ends in two more values, sin and cos of
-    theta - psi, psi the bearing from the robot to the path point this many metres [m] of
-    arc beyond its nearest path point (the goal once that is nearer). The paper's
-    observation holds the path tangent where the robot is, so a robot only turns once it is
-    in a bend; this lets it see the bend coming (and steer back to the path when off it).
-    0 keeps the paper's observation."""
+    theta - psi, psi the direction from the robot's nearest path point to the path point this
+    many metres [m] of arc beyond it (the goal once that is nearer). The paper's observation
+    holds the path tangent where the robot is, so a robot only turns once it is in a bend;
+    this lets it see the bend coming. 0 keeps the paper's observation."""
 
     # --- linear neighbour law ---------------------------------------------------------------
     neighbour_range: float = 1.2

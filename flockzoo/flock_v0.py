@@ -33,7 +33,8 @@ Arguments:
   `"held_out"`) draws a fresh map at every reset instead. Unknown keys warn that they are
   ignored (PettingZoo's conformance test passes one, so they cannot raise). The spaces never
   depend on the map.
-* Observation: `Box(float32, (B + 4,))` with B = `lidar_beams` (40 values by default),
+* Observation: `Box(float32, (B + 4,))` with B = `lidar_beams` (40 values by default; B + 6
+  with `path_lookahead`),
   local only, named slices in [`flockzoo.task.ObservationLayout`][flockzoo.task.ObservationLayout]:
 
 | index [start, end) | name | meaning |
@@ -43,6 +44,7 @@ Arguments:
 | [B+1, B+2) | `turn_rate` | angular speed / ω_max, in [-1, 1] |
 | [B+2, B+3) | `heading_error_sin` | sin(θ − φ), φ = path tangent at the nearest path point |
 | [B+3, B+4) | `heading_error_cos` | cos(θ − φ); 1 when aligned with the path |
+| [B+4, B+6) | `lookahead_sin`, `lookahead_cos` | with `path_lookahead` only: sin, cos(θ − ψ) |
 
 * Action: `Box(-1, 1, (2,), float32)`: desired body-frame velocity (vx, vy) / v_max. A
   dict with one action per live agent, each real numbers of shape (2,) (numpy array, list,

@@ -18,9 +18,10 @@ Observation of one robot (float32, `obs_dim = beams + 4`, `beams + 6` with
 | [beams+5, beams+6) | `lookahead_cos` | cos(theta - psi), only with `path_lookahead` > 0 |
 
 LiDAR beam 0 points along the heading, the others follow counter-clockwise; phi is the
-direction of the path tangent at the robot's nearest path point; psi is the bearing from the
-robot to the path point `path_lookahead` metres of arc beyond that nearest point (the goal
-once that is nearer), so that a robot sees a bend before it is in it.
+direction of the path tangent at the robot's nearest path point; psi is the direction from
+that nearest point to the path point `path_lookahead` metres of arc beyond it (the goal once
+that is nearer; the tangent at the goal itself), so that a robot sees a bend before it is in
+it ([`lookahead_error`][flockzoo.task.lookahead_error]).
 
 Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text, made so that it
 cannot be won standing still; docs/environment.md has the derivation and the audit):
@@ -96,7 +97,7 @@ class ObservationLayout:
     def _lookahead(self, offset: int) -> slice:
         if not self.lookahead:
             raise ValueError(
-                "this observation has no lookahead bearing (FlockConfig.path_lookahead is 0)"
+                "this observation has no lookahead direction (FlockConfig.path_lookahead is 0)"
             )
         return slice(self.beams + 4 + offset, self.beams + 5 + offset)
 
@@ -242,8 +243,8 @@ def heading_error(theta: torch.Tensor, path_angle: torch.Tensor) -> torch.Tensor
 
 
 LOOKAHEAD_MIN_DISTANCE = 1e-6
-"""[m] A robot this close to its lookahead point (at the goal) takes the path tangent as psi:
-the bearing to a point it stands on has no direction."""
+"""[m] Where the lookahead point is this close to the nearest path point (at the goal) psi is
+the path tangent: a chord that short has no direction."""
 
 
 def lookahead_error(
@@ -254,10 +255,14 @@ def lookahead_error(
     arc: torch.Tensor,
     distance: float,
 ) -> torch.Tensor:
-    """theta - psi (B, n) [rad] (module docstring): psi the bearing from each robot at pos
-    (B, n, 2) to the path point `distance` [m] of arc beyond its nearest path point, whose arc
-    length and tangent are `arc` and `path_angle` (B, n)."""
-    ahead = path.point_at(arc + distance) - pos  # (B, n, 2)
-    bearing = torch.atan2(ahead[..., 1], ahead[..., 0])
+    """theta - psi (B, n) [rad] (module docstring): psi the direction from each robot's
+    nearest path point to the path point `distance` [m] of arc beyond it, the nearest point
+    given by its arc length and tangent `arc` and `path_angle` (B, n).
+
+    The direction is the path's, not the bearing from the robot itself: robots side by side
+    see the same psi, as they see the same tangent, so steering by it turns a wide flock
+    into a bend without pulling every robot onto the path line."""
+    ahead = path.point_at(arc + distance) - path.point_at(arc)  # (B, n, 2)
+    direction = torch.atan2(ahead[..., 1], ahead[..., 0])
     near = ahead.norm(dim=-1) < LOOKAHEAD_MIN_DISTANCE
-    return theta - torch.where(near, path_angle, bearing)
+    return theta - torch.where(near, path_angle, direction)

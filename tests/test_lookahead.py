@@ -1,4 +1,4 @@
-"""The lookahead path bearing (FlockConfig.path_lookahead): values, layout, and the controllers
+"""The lookahead path direction (FlockConfig.path_lookahead): values, layout, and the controllers
 that read it."""
 
 from __future__ import annotations
@@ -31,12 +31,14 @@ def _error(pos, theta, distance):
     return float(lookahead_error(L_PATH, pos, theta, angle, arc, distance)[0])
 
 
-def test_the_bearing_points_at_the_path_point_ahead():
-    # on the first leg, 0.5 m left of it, facing along it: the point 2 m ahead is to the right
-    assert math.sin(_error([1.0, 0.5], 0.0, 2.0)) == pytest.approx(0.5 / math.hypot(2.0, 0.5))
-    # 1 m before the corner with 2 m of lookahead: the point is 1 m up the second leg
+def test_the_lookahead_is_the_direction_of_the_path_ahead():
+    # on the first leg, beside it or on it: the path 2 m ahead is still straight
+    assert _error([1.0, 0.5], 0.0, 2.0) == pytest.approx(0.0)
+    assert _error([1.0, -0.7], 0.2, 2.0) == pytest.approx(0.2)
+    # 1 m before the corner with 2 m of lookahead: the chord to 1 m up the second leg
     assert _error([3.0, 0.0], 0.0, 2.0) == pytest.approx(-math.pi / 4)
-    # a lookahead beyond the goal aims at the goal; standing on the goal, the path tangent
+    assert _error([3.0, 0.4], 0.0, 2.0) == pytest.approx(-math.pi / 4)  # beside: the same
+    # a lookahead beyond the goal aims at the goal; at the goal itself, the path tangent
     assert _error([4.0, 1.0], 0.0, 50.0) == pytest.approx(-math.pi / 2)
     assert _error([4.0, 3.0], 0.3, 50.0) == pytest.approx(0.3 - math.pi / 2)
 

@@ -19,9 +19,10 @@ is the weighted sum of four steering vectors, scaled down to norm `max_action`:
 * **path** `t`: always on, so the flock makes progress toward the goal.
 
 With `lookahead_weight` w > 0 (the env's `path_lookahead` on) the alignment and path terms
-use `(1 - w) t + w l`, normalized, in place of t: l points at the path point
-`path_lookahead` metres ahead ([`flockzoo.task`][flockzoo.task]), so the flock turns into a
-bend before it reaches it and cuts its inside. Beyond classical boids; 0 keeps them.
+use `(1 - w) t + w l`, normalized, in place of t: l is the direction of the path from the
+robot's nearest path point to the point `path_lookahead` metres further on
+([`flockzoo.task`][flockzoo.task]), so the flock turns into a bend before it reaches it and cuts
+its inside. Beyond classical boids; 0 keeps them.
 
 With every weight but `path_weight` at 0 this is
 [`path_follower`][flockzoo.baselines.path_follower].
@@ -67,7 +68,7 @@ class BoidsParams:
     """Norm cap of the action (1 = full speed on top of the cruise velocity)."""
     lookahead_weight: float = 0.0
     """Share in [0, 1] of the lookahead direction in the path and alignment terms (module
-    docstring); > 0 needs an observation with the lookahead bearing."""
+    docstring); > 0 needs an observation with the lookahead direction."""
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -94,7 +95,7 @@ def boids(obs: Array, sensing: SensingLike = None, params: BoidsParams | None = 
     if p.lookahead_weight > 0:
         if not sense.lookahead:
             raise ValueError(
-                "BoidsParams.lookahead_weight > 0 needs the lookahead bearing in the "
+                "BoidsParams.lookahead_weight > 0 needs the lookahead direction in the "
                 "observation: set the env's path_lookahead (and build the controller's "
                 "sensing from that config)"
             )

@@ -53,7 +53,7 @@ class Sensing:
     max_speed: float = 0.22
     """The robot's own speed limit v_max [m/s]: actions are in units of it."""
     lookahead: bool = False
-    """The observation ends in the lookahead bearing (`FlockConfig.path_lookahead` > 0,
+    """The observation ends in the lookahead direction (`FlockConfig.path_lookahead` > 0,
     [`flockzoo.task`][flockzoo.task]); the controllers here do not read it, but they must
     know the observation's length."""
 
@@ -132,7 +132,7 @@ def path_tangent(rows: torch.Tensor, sensing: Sensing) -> torch.Tensor:
 
 
 def lookahead_direction(rows: torch.Tensor, sensing: Sensing) -> torch.Tensor:
-    """(N, 2) unit direction to the lookahead point in the body frame, `(cos l, -sin l)` with
+    """(N, 2) unit direction of the path ahead in the body frame, `(cos l, -sin l)` with
     l = theta - psi the observed lookahead error (the observation must carry it)."""
     layout = sensing.layout
     return torch.cat((rows[:, layout.lookahead_cos], -rows[:, layout.lookahead_sin]), -1)

@@ -263,7 +263,7 @@ class TrainConfig:
         if self.residual_lookahead_weight > 0 and not self.env_options.get("path_lookahead"):
             raise ValueError(
                 "TrainConfig.residual_lookahead_weight > 0 needs env option path_lookahead > 0 "
-                "(the base boids read the lookahead bearing from the observation)"
+                "(the base boids read the lookahead direction from the observation)"
             )
         if self.critic not in ("team", "robot", "local"):
             raise ValueError(
