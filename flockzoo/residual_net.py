@@ -29,7 +29,11 @@ the whole policy then turns right in a world that bends right exactly as it turn
 its mirror image. Why: `res5`'s correction leaned left everywhere (mean lateral component
 +0.1 of its 0.3 bound, on every map), which paid on the built-in corridor (it bends left)
 and cost time on held-out maps that bend right (docs/results.md); a symmetric correction can
-only learn what holds both ways.
+only learn what holds both ways (with the lookahead in the observation its sine is negated
+too).
+The base need not be the tuned boids as they are: with the env's `path_lookahead` the base
+may steer by the direction of the path ahead (`BoidsParams.lookahead_weight`,
+`--residual-lookahead-weight`), and the MLP sees that direction either way.
 The MLP's output layer starts at zero, so an untrained residual actor *is* the tuned boids
 ([`flockzoo.baselines.TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS]); DDPG then learns only the
 correction, bounded by `scale` per action component. The boids part has no parameters and no

@@ -144,7 +144,7 @@ class PathGeometry:
         twin is `point_at_arc`.
         """
         last = self.segments.shape[0] - 1
-        arc = arc.clamp(0.0, self.start_length[last].item() + self.seg_length[last].item())
+        arc = arc.clamp(0.0, self.length)  # (t is clamped below too: no rounding past the end)
         flat = arc.reshape(-1).contiguous()
         k = (torch.searchsorted(self.start_length, flat, right=True) - 1).clamp(0, last)
         k = k.reshape(arc.shape)
