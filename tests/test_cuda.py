@@ -17,11 +17,19 @@ def test_cuda_core_matches_cpu_torch_backend(options):
     """Same spawn, same first step (no contact can happen yet: spawn leaves 0.1 m gaps); later
     steps draw contact headings from the device's own generator, so only invariants."""
     cpu = BatchedFlock(
-        num_envs=4, n_agents=N, scenario="obstacles", backend="torch", dtype=torch.float64,
+        num_envs=4,
+        n_agents=N,
+        scenario="obstacles",
+        backend="torch",
+        dtype=torch.float64,
         **options,
     )
     gpu = BatchedFlock(
-        num_envs=4, n_agents=N, scenario="obstacles", device="cuda", dtype=torch.float64,
+        num_envs=4,
+        n_agents=N,
+        scenario="obstacles",
+        device="cuda",
+        dtype=torch.float64,
         **options,
     )
     assert gpu.world.backend == "torch"

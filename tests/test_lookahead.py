@@ -44,8 +44,9 @@ def test_the_lookahead_is_the_direction_of_the_path_ahead():
 
 
 def test_the_layout_grows_by_two_values_only_with_the_option():
-    plain, ahead = ObservationLayout(36), ObservationLayout.from_config(
-        FlockConfig(path_lookahead=3.0)
+    plain, ahead = (
+        ObservationLayout(36),
+        ObservationLayout.from_config(FlockConfig(path_lookahead=3.0)),
     )
     assert (plain.size, ahead.size) == (40, 42)
     assert (ahead.lookahead_sin, ahead.lookahead_cos) == (slice(40, 41), slice(41, 42))
