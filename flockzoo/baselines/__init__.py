@@ -12,6 +12,7 @@ PettingZoo env (one robot at a time or stacked) and the batched core, with ident
 | `random` | uniform random actions, seeded | `scale` |
 | `boids` | Reynolds boids (LiDAR) + path term | [`BoidsParams`][flockzoo.baselines.BoidsParams] |
 | `tuned_boids` | `boids`, defaults [`TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS] | as `boids` |
+| `lookahead_boids` | `tuned_boids` half steered by the path ahead (`path_lookahead`) | as `boids` |
 | `vicsek` | Vicsek headings + seeded noise | [`VicsekParams`][flockzoo.baselines.VicsekParams] |
 
 `zero`, `align`, `path` and `random` live in `flockzoo.baselines.simple`.
@@ -40,7 +41,7 @@ import numpy as np
 import torch
 
 from flockzoo.baselines._arrays import Array, Generator, torch_generator
-from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
+from flockzoo.baselines.boids import LOOKAHEAD_BOIDS, TUNED_BOIDS, BoidsParams, boids
 from flockzoo.baselines.perception import Sensing, SensingLike, as_sensing
 from flockzoo.baselines.simple import align_in_place, path_follower, random_policy, zero_policy
 from flockzoo.baselines.vicsek import VicsekParams, vicsek
@@ -55,12 +56,13 @@ POLICIES: dict[str, Callable[..., Array]] = {
 }
 """Deterministic controllers as `fn(obs, layout) -> action` (defaults for every parameter)."""
 
-NAMES = ("boids", "tuned_boids", "vicsek", "zero", "random", "path", "align")
+NAMES = ("boids", "tuned_boids", "lookahead_boids", "vicsek", "zero", "random", "path", "align")
 """Every name [`make_policy`][flockzoo.baselines.make_policy] knows."""
 
 _PARAMS: dict[str, Callable[..., Any]] = {
     "boids": BoidsParams,
     "tuned_boids": lambda **fields: dataclasses.replace(TUNED_BOIDS, **fields),
+    "lookahead_boids": lambda **fields: dataclasses.replace(LOOKAHEAD_BOIDS, **fields),
     "vicsek": VicsekParams,
 }
 """Parameter dataclass (or a factory of one) of each parametrized controller."""
@@ -134,7 +136,7 @@ def make_policy(
                 f"policy {name!r} takes no parameter(s) {unknown}; valid: {sorted(allowed)}"
             )
         values = {**allowed, **params}
-    if name in ("boids", "tuned_boids"):
+    if name in ("boids", "tuned_boids", "lookahead_boids"):
         return ScriptedPolicy(name, lambda obs: boids(obs, sense, bound), values)
     if name == "vicsek":
         gen = torch_generator(seed)
@@ -171,6 +173,7 @@ def policy_factory(name: str, **params: Any) -> PolicyFactory:
 
 
 __all__ = [
+    "LOOKAHEAD_BOIDS",
     "NAMES",
     "POLICIES",
     "TUNED_BOIDS",

@@ -30,6 +30,7 @@ With every weight but `path_weight` at 0 this is
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 from flockzoo.baselines._arrays import Array, as_rows
@@ -126,3 +127,9 @@ TUNED_BOIDS = BoidsParams(
 lowest mean time-plus-contacts cost over 12 scenario x size cases, then confirmed on fresh
 seeds). It is the baseline a learned flock has to beat, and the base controller of the
 `residual` actor ([`flockzoo.residual_net`][flockzoo.residual_net])."""
+
+LOOKAHEAD_BOIDS = dataclasses.replace(TUNED_BOIDS, lookahead_weight=0.5)
+"""[`TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS] steering half by the direction of the path
+ahead (`lookahead_weight` 0.5; run it with the env's `path_lookahead`, 4 m in
+`docs/results.md`). Not tuned: the weight is the better of the two probed there (0.5 and 1.0),
+and the other fields are the tuned ones."""

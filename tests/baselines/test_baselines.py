@@ -38,8 +38,21 @@ LAYOUT = SENSING.layout
 
 
 @functools.cache
-def core(scenario: str = "open", num_envs: int = 2, max_cycles: int = 40) -> BatchedFlock:
-    return BatchedFlock(num_envs=num_envs, n_agents=N, scenario=scenario, max_cycles=max_cycles)
+def core(
+    scenario: str = "open", num_envs: int = 2, max_cycles: int = 40, lookahead: float = 0.0
+) -> BatchedFlock:
+    return BatchedFlock(
+        num_envs=num_envs,
+        n_agents=N,
+        scenario=scenario,
+        max_cycles=max_cycles,
+        path_lookahead=lookahead,
+    )
+
+
+def lookahead_for(name: str) -> float:
+    """The env's path_lookahead a controller needs (`lookahead_boids` steers by it)."""
+    return 4.0 if name == "lookahead_boids" else 0.0
 
 
 def scan(ranges_m: dict[int, float] | None = None, heading_error: float = 0.0) -> np.ndarray:
@@ -57,7 +70,7 @@ def scan(ranges_m: dict[int, float] | None = None, heading_error: float = 0.0) -
 # --- through the batched core and the PettingZoo env ---------------------------------------
 @pytest.mark.parametrize("name", NAMES)
 def test_controller_keeps_invariants_and_finishes_on_batched_core(name):
-    flock = core("corridor")
+    flock = core("corridor", lookahead=lookahead_for(name))
     policy = make_policy(name, flock.config, seed=1)
     obs = flock.reset(seed=5)
     for _ in range(flock.config.max_cycles):
@@ -74,7 +87,7 @@ def test_controller_keeps_invariants_and_finishes_on_batched_core(name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_controller_drives_pettingzoo_env_per_agent_like_stacked(name):
-    env = flockzoo.parallel_env(N, "open", max_cycles=30)
+    env = flockzoo.parallel_env(N, "open", max_cycles=30, path_lookahead=lookahead_for(name))
     per_agent = make_policy(name, env.config, seed=2)
     stacked = make_policy(name, env.config, seed=2)
     observations, _ = env.reset(seed=3)
@@ -99,7 +112,7 @@ def test_controller_drives_pettingzoo_env_per_agent_like_stacked(name):
 # --- one implementation for every input kind -----------------------------------------------
 @pytest.mark.parametrize("name", NAMES)
 def test_numpy_and_torch_inputs_give_the_same_actions(name):
-    flock = core()
+    flock = core(lookahead=lookahead_for(name))
     obs = flock.reset(seed=11)  # (B, n, D) torch float32
     from_torch = make_policy(name, flock.config, seed=4)(obs)
     from_numpy = make_policy(name, flock.config, seed=4)(obs.numpy())
@@ -235,3 +248,17 @@ def test_tuned_boids_is_boids_with_the_tuned_setting():
     by_hand = make_policy("boids", **dataclasses.asdict(TUNED_BOIDS))
     assert torch.equal(tuned(obs), by_hand(obs))
     assert make_policy("tuned_boids", path_weight=1.0).params["path_weight"] == 1.0
+
+
+def test_lookahead_boids_need_the_lookahead_and_are_the_tuned_boids_half_steered_by_it():
+    import dataclasses
+
+    from flockzoo.baselines import LOOKAHEAD_BOIDS, TUNED_BOIDS
+
+    assert LOOKAHEAD_BOIDS == dataclasses.replace(TUNED_BOIDS, lookahead_weight=0.5)
+    flock = core("corridor", lookahead=4.0)
+    obs = flock.reset(seed=1)
+    ahead = make_policy("lookahead_boids", flock.config)
+    assert torch.equal(ahead(obs), boids(obs, flock.config, LOOKAHEAD_BOIDS))
+    with pytest.raises(ValueError, match="path_lookahead"):
+        make_policy("lookahead_boids", core().config)(core().reset(seed=1))
