@@ -95,12 +95,18 @@ def _float(value: float) -> float | None:
 
 def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> dict[str, Any]:
     """One card metrics row: the exported policy at population ``n``."""
-    from flockzoo import pretrained
+    from flockzoo import pretrained, scenarios
     from flockzoo.evaluation import evaluate
     from flockzoo.evaluation.stats import mean_ci95
 
     scenario = args.scenario or env["scenario"]
     policy = pretrained.load(name, folder)
+    # as flockzoo evaluate scores a checkpoint: a run on fresh training maps is scored on
+    # held-out ones, and a scenario without seeds drops the option
+    options = dict(env["env_options"])
+    if options.get("map_seeds") == "train":
+        options["map_seeds"] = "held_out"
+    options = scenarios.fixed_map_options(scenario, options)
     start = time.perf_counter()
     result = evaluate(
         policy,
@@ -109,7 +115,7 @@ def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> 
         episodes=episodes,
         seed=args.seed,
         max_cycles=args.max_cycles,
-        **env["env_options"],
+        **options,
     )
     command = (
         f"flockzoo evaluate --checkpoint pretrained:{name} --agents {n} --scenario {scenario} "

@@ -167,7 +167,10 @@ class ResidualBoidsNet(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """(..., obs_dim) -> (..., 2) in [-1, 1]."""
         if obs.shape[-1] != self.obs_dim:
-            raise ValueError(f"observation must end in obs_dim={self.obs_dim}, got {obs.shape}")
+            hint = " (it reads the lookahead: an env with path_lookahead)" * self.sensing.lookahead
+            raise ValueError(
+                f"observation must end in obs_dim={self.obs_dim}{hint}, got {tuple(obs.shape)}"
+            )
         correction = self.scale * self.raw_correction(obs)
         if self.safety_radius > 0.0:
             correction = self.filtered(obs, correction)

@@ -49,7 +49,9 @@ def test_every_card_says_what_it_is_how_it_was_trained_and_what_it_scored(name):
         assert actor["obs_dim"] == actor["lidar_beams"] + 4
     elif actor["type"] == "residual":  # the tuned boids plus a bounded correction, any n
         assert {"hidden", "obs_dim", "scale", "base", "sensing"} <= actor.keys()
-        assert actor["obs_dim"] == actor["lidar_beams"] + 4
+        ahead = info["env"]["env_options"].get("path_lookahead", 0) > 0  # 2 more values
+        assert actor["sensing"].get("lookahead", False) == ahead
+        assert actor["obs_dim"] == actor["lidar_beams"] + (6 if ahead else 4)
     else:  # the paper's centralized actor: one population, read from the state grid
         assert actor["grid_side"] ** 2 == actor["n_agents"] == info["env"]["agents"]
         assert actor["in_channels"] in (3, 4)
@@ -514,3 +516,20 @@ def test_export_refuses_to_measure_a_paper_actor_at_another_population(paper_zoo
     with pytest.raises(SystemExit):
         _export_module().main([str(run), "other", "--out", str(tmp_path), "--measure", "16:1"])
     assert not list(tmp_path.iterdir())
+
+
+def test_the_general_policy_runs_in_the_env_its_card_describes():
+    """`flock` reads the lookahead and trained on fresh maps: its env_kwargs build an env it
+    can act in (the option that changes its observation kept, the map draw made safe for a
+    scenario without seeds), and a plain env's observation is refused naming the option."""
+    import numpy as np
+
+    import flockzoo
+
+    policy = pretrained.load("flock")
+    env = flockzoo.parallel_env(**policy.env_kwargs)
+    obs, _ = env.reset(seed=0)
+    stacked = np.stack([obs[a] for a in env.agents])
+    assert stacked.shape[-1] == 42 and policy(stacked).shape == (len(env.agents), 2)
+    with pytest.raises(ValueError, match="path_lookahead"):
+        policy(stacked[:, :40])

@@ -58,6 +58,7 @@ import torch
 from flockzoo.actor_net import SharedActorNet
 from flockzoo.paper_net import PaperActor
 from flockzoo.residual_net import ResidualBoidsNet
+from flockzoo.scenarios import fixed_map_options
 
 PREFIX = "pretrained:"
 """How a checkpoint argument names a shipped policy: `pretrained:NAME`."""
@@ -243,8 +244,10 @@ class PretrainedPolicy:
       only; another n (from `obs` or the grid) is a `ValueError` naming the policy and its n.
 
     `env_kwargs` are the arguments of [`flockzoo.parallel_env`][flockzoo.parallel_env] /
-    [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate] for the env it was trained in;
-    change `scenario` freely (and `n_agents` for a shared policy), keep the options.
+    [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate] for the env it was trained in
+    (a policy trained on fresh maps per episode gets `map_seeds="held_out"`, and none on a
+    scenario without seeds); change `scenario` freely (and `n_agents` for a shared policy),
+    keep the options: some change what the policy reads (`path_lookahead`).
     """
 
     def __init__(self, name: str, card: dict[str, Any], net: ActorNet) -> None:
@@ -258,7 +261,11 @@ class PretrainedPolicy:
     @property
     def env_kwargs(self) -> dict[str, Any]:
         env = self.card["env"]
-        return {"n_agents": env["agents"], "scenario": env["scenario"], **env["env_options"]}
+        options = dict(env["env_options"])
+        if options.get("map_seeds") == "train":  # trained on fresh maps: run it on unseen ones
+            options["map_seeds"] = "held_out"
+        options = fixed_map_options(env["scenario"], options)
+        return {"n_agents": env["agents"], "scenario": env["scenario"], **options}
 
     def to(self, device: str | torch.device) -> PretrainedPolicy:
         self.net.to(device)
