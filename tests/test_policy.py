@@ -28,7 +28,7 @@ def test_every_old_import_path_names_the_one_definition():
     [
         lambda: make_policy("boids", FlockConfig()),
         lambda: policy_factory("vicsek")(FlockConfig(), 3),
-        lambda: pretrained.load(pretrained.names()[0]),
+        lambda: pretrained.load("flock_n9"),
     ],
     ids=["scripted", "factory", "pretrained"],
 )
