@@ -103,10 +103,9 @@ def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> 
     policy = pretrained.load(name, folder)
     # as flockzoo evaluate scores a checkpoint: a run on fresh training maps is scored on
     # held-out ones, and a scenario without seeds drops the option
-    options = dict(env["env_options"])
-    if options.get("map_seeds") == "train":
-        options["map_seeds"] = "held_out"
-    options = scenarios.fixed_map_options(scenario, options)
+    options = scenarios.fixed_map_options(
+        scenario, scenarios.held_out_map_options(env["env_options"])
+    )
     start = time.perf_counter()
     result = evaluate(
         policy,

@@ -58,7 +58,7 @@ import torch
 from flockzoo.actor_net import SharedActorNet
 from flockzoo.paper_net import PaperActor
 from flockzoo.residual_net import ResidualBoidsNet
-from flockzoo.scenarios import fixed_map_options
+from flockzoo.scenarios import fixed_map_options, held_out_map_options
 
 PREFIX = "pretrained:"
 """How a checkpoint argument names a shipped policy: `pretrained:NAME`."""
@@ -261,10 +261,7 @@ class PretrainedPolicy:
     @property
     def env_kwargs(self) -> dict[str, Any]:
         env = self.card["env"]
-        options = dict(env["env_options"])
-        if options.get("map_seeds") == "train":  # trained on fresh maps: run it on unseen ones
-            options["map_seeds"] = "held_out"
-        options = fixed_map_options(env["scenario"], options)
+        options = fixed_map_options(env["scenario"], held_out_map_options(env["env_options"]))
         return {"n_agents": env["agents"], "scenario": env["scenario"], **options}
 
     def to(self, device: str | torch.device) -> PretrainedPolicy:

@@ -28,7 +28,14 @@ from flockzoo.scenarios.loaders import (
     load_wkt,
     scenario_from_geojson,
 )
-from flockzoo.scenarios.registry import fixed_map_options, is_seeded, make, names, register
+from flockzoo.scenarios.registry import (
+    fixed_map_options,
+    held_out_map_options,
+    is_seeded,
+    make,
+    names,
+    register,
+)
 from flockzoo.scenarios.spawn import spawn_capacity, spawn_poses
 
 __all__ = [
@@ -36,6 +43,7 @@ __all__ = [
     "default_spawn_region",
     "fixed_map_options",
     "goal_radius",
+    "held_out_map_options",
     "is_seeded",
     "load_geojson",
     "load_wkt",

@@ -69,6 +69,17 @@ def is_seeded(name_or_path: object) -> bool:
     return isinstance(name_or_path, str) and name_or_path in _SEEDED
 
 
+def held_out_map_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """`options` (FlockConfig options) for the envs that score a policy: a policy trained on a
+    fresh map per episode (`map_seeds` "train") is scored on fresh held-out maps
+    (`map_seeds` "held_out", seeds from EVAL_SEED_START up), never on a training map; every
+    other option as it is."""
+    out = dict(options)
+    if out.get("map_seeds") == "train":
+        out["map_seeds"] = "held_out"
+    return out
+
+
 def fixed_map_options(name_or_path: object, options: Mapping[str, Any]) -> dict[str, Any]:
     """`options` (FlockConfig options) for an env on `name_or_path`: without `map_seeds` when
     the scenario has no seeds. Its one map is the same under every map-seed mode, so a run

@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -22,7 +21,6 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
-from flockzoo.baselines.boids import TUNED_BOIDS
 from flockzoo.baselines.perception import Sensing
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.models import (
@@ -91,9 +89,7 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
             Sensing.from_config(config.flock_config()),
             config.actor_hidden,
             config.residual_scale,
-            base=dataclasses.replace(
-                TUNED_BOIDS, lookahead_weight=config.residual_lookahead_weight
-            ),
+            base=config.residual_base(),
             safety_radius=config.residual_safety_radius,
             crowd_radius=config.residual_crowd_radius,
             mirror=config.residual_mirror,

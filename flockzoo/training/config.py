@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams
 from flockzoo.config import FlockConfig
 from flockzoo.residual_net import check_residual_scale
 from flockzoo.specs import EnvOptions
@@ -221,16 +222,20 @@ class TrainConfig:
         fields = {k: v for k, v in self.flock_options().items() if k not in CORE_OPTIONS}
         return FlockConfig.from_options(fields)
 
+    def residual_base(self) -> BoidsParams:
+        """The base controller of the residual actor: the tuned boids, steering by the
+        lookahead as much as `residual_lookahead_weight` says."""
+        return dataclasses.replace(TUNED_BOIDS, lookahead_weight=self.residual_lookahead_weight)
+
     def eval_flock_options(self) -> dict[str, Any]:
         """The FlockConfig options of the envs that score this run's actor (the in-training
         evaluation, and flockzoo evaluate / render of its checkpoints): flock_options, except
         that a run training on a fresh map per episode (map_seeds "train") is scored on fresh
         held-out maps (map_seeds "held_out", seeds from EVAL_SEED_START up), never on a
         training map."""
-        options = self.flock_options()
-        if options.get("map_seeds") == "train":
-            options["map_seeds"] = "held_out"
-        return options
+        from flockzoo.scenarios import held_out_map_options
+
+        return held_out_map_options(self.flock_options())
 
     def __post_init__(self) -> None:
         positive = (
@@ -255,11 +260,10 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name):
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         check_residual_scale(self.residual_scale, "TrainConfig.residual_scale")
-        if not 0.0 <= self.residual_lookahead_weight <= 1.0:
-            raise ValueError(
-                "TrainConfig.residual_lookahead_weight must be in [0, 1], got "
-                f"{self.residual_lookahead_weight!r}"
-            )
+        try:
+            self.residual_base()  # BoidsParams holds the rule for lookahead_weight
+        except ValueError as error:
+            raise ValueError(f"TrainConfig.residual_lookahead_weight: {error}") from error
         if self.residual_lookahead_weight > 0 and not self.env_options.get("path_lookahead"):
             raise ValueError(
                 "TrainConfig.residual_lookahead_weight > 0 needs env option path_lookahead > 0 "
