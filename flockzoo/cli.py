@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ast
 import functools
+import gc
 import inspect
 import itertools
 import json
@@ -84,6 +85,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print("\nflockzoo: interrupted", file=sys.stderr)
         return 130
+
+
+def console() -> int:
+    """The `flockzoo` command (and `python -m flockzoo.cli`): [`main`][flockzoo.cli.main]
+    on `sys.argv`, then the process's objects are left out of the garbage collector's passes
+    at interpreter shutdown (`gc.freeze`).
+
+    Why: shutdown runs several full collections over every tracked object. With torch,
+    TensorDict and TorchRL loaded (about 400,000 objects) they took 0.8-1.3 s of every
+    command that imports them, more than the whole rest of a short command's teardown
+    (docs/performance.md). Exit handlers still run, threads are still joined and objects
+    are still freed by reference counting; only cycles left at exit are not collected,
+    which the operating system's release of the memory makes moot. `main` itself does not
+    freeze: a caller in a longer-lived process (tests, notebooks) keeps its collector.
+    """
+    code = main()
+    gc.freeze()
+    return code
 
 
 def _dispatch(argv: list[str]) -> int:
@@ -451,4 +470,4 @@ def _is_input_error(error: BaseException) -> bool:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

@@ -3,7 +3,10 @@ config file (YAML, JSON, a run's own sweep.json / config.json) sets a command's 
 
 from __future__ import annotations
 
+import gc
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -131,3 +134,39 @@ def test_parse_case():
     assert parse_case("maps/a:b.geojson:9") == ("maps/a:b.geojson", 9)
     with pytest.raises(ValueError, match="SCENARIO:N"):
         parse_case("open")
+
+
+def _console(argv: list[str], tmp_path) -> subprocess.CompletedProcess[str]:
+    """What the installed `flockzoo` script runs (`sys.exit(cli.console())`) in a fresh
+    interpreter that has also registered an exit handler, as another library would: the
+    console entry must not skip it."""
+    script = (
+        "import atexit, sys\n"
+        "atexit.register(lambda: print('exit handler ran', flush=True))\n"
+        "from flockzoo.cli import console\n"
+        f"sys.argv = ['flockzoo', *{argv!r}]\n"
+        "sys.exit(console())\n"
+    )
+    return subprocess.run(
+        [sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
+
+
+def test_console_command_keeps_exit_codes_messages_and_exit_handlers(tmp_path):
+    """The `flockzoo` command (`cli.console`) exits with `main`'s code and its one-line error,
+    and the process's exit handlers still run after it."""
+    failed = _console(["evaluate", "--config", "missing.yaml"], tmp_path)
+    assert failed.returncode == 2, failed.stderr
+    assert "flockzoo: error:" in failed.stderr and "missing.yaml" in failed.stderr
+    assert "exit handler ran" in failed.stdout
+    helped = _console(["--help"], tmp_path)
+    assert helped.returncode == 0 and "usage: flockzoo" in helped.stdout
+    assert "exit handler ran" in helped.stdout
+
+
+def test_main_leaves_the_callers_garbage_collector_alone(capsys):
+    """Only the console entry freezes the collector at its end: `main` called in a
+    longer-lived process (this one) leaves every object collectable."""
+    before = gc.get_freeze_count()
+    assert cli.main(["evaluate", "--config", "missing.yaml"]) == 2
+    assert gc.get_freeze_count() == before
