@@ -303,27 +303,23 @@ def step_numba_prepared(
     C-contiguous and of pos's dtype already, with `prm` = `tuple(float(x) for x in params)`
     made once (the simulator's per-step path: no conversions, no tuple built per call)."""
     n_worlds, n = theta.shape
-    dtype = pos.dtype
-    out_pos = np.empty_like(pos)
-    out_theta = np.empty_like(theta)
-    out_v = np.empty((n_worlds, n), dtype=dtype)
-    out_w = np.empty((n_worlds, n), dtype=dtype)
-    robot_contact = np.empty((n_worlds, n), dtype=np.bool_)
-    wall_contact = np.empty((n_worlds, n), dtype=np.bool_)
+    out = new_state(pos, theta)
     parallel = n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS and parallel_threads() > 1
     kernel = _step_parallel if parallel else _step_serial
-    kernel(
-        pos,
-        theta,
-        action,
-        u,
-        segments,
-        prm,
-        out_pos,
-        out_theta,
-        out_v,
-        out_w,
-        robot_contact,
-        wall_contact,
+    kernel(pos, theta, action, u, segments, prm, *out)
+    return out
+
+
+def new_state(pos: np.ndarray, theta: np.ndarray) -> StepArrays:
+    """Uninitialized arrays for a step's new state, of pos's dtype: pos (B, n, 2), theta, v,
+    omega (B, n) and the two contact flags (B, n) bool. New on every step: the caller keeps
+    the previous state's arrays (the task step reads the positions before the step)."""
+    shape = theta.shape
+    return StepArrays(
+        np.empty_like(pos),
+        np.empty_like(theta),
+        np.empty(shape, dtype=pos.dtype),
+        np.empty(shape, dtype=pos.dtype),
+        np.empty(shape, dtype=np.bool_),
+        np.empty(shape, dtype=np.bool_),
     )
-    return StepArrays(out_pos, out_theta, out_v, out_w, robot_contact, wall_contact)

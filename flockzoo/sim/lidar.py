@@ -436,6 +436,12 @@ def lidar_numba(
     )
 
 
+def scans_in_parallel(n_worlds: int, n: int, n_segments: int) -> bool:
+    """Whether the compiled LiDAR of B = `n_worlds` worlds of `n` robots and `n_segments`
+    walls runs on numba's threads (`PARALLEL_MIN_WORK`, and more than one thread allowed)."""
+    return n_worlds * n * (n + n_segments) >= PARALLEL_MIN_WORK and parallel_threads() > 1
+
+
 def lidar_numba_unchecked(
     pos: np.ndarray,
     theta: Any,
@@ -468,9 +474,7 @@ def lidar_numba_unchecked(
     if not parallel_allowed():  # a fork child of a GNU OpenMP process (sim/_parallel.py)
         parallel = False
     elif parallel is None:
-        parallel = (
-            n_worlds * n * (n + segments.shape[0]) >= PARALLEL_MIN_WORK and parallel_threads() > 1
-        )
+        parallel = scans_in_parallel(n_worlds, n, segments.shape[0])
     cos_tab, sin_tab = _beam_table(n_beams)
     if parallel:
         _k.lidar_parallel(

@@ -19,6 +19,8 @@ an oracle in the tests (`tests/sim/dynamics_oracle.py`), not a backend.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 
@@ -170,11 +172,23 @@ class World:
 
         assert self._segments_np is not None  # CPU backends: __init__/__setstate__ set it
         pos, theta = self.arrays()[:2]
-        arrays = step_numba_prepared(pos, theta, action, u, self._segments_np, self._params_values)
+        segments, params = self._segments_np, self._params_values
+        self.adopt(step_numba_prepared(pos, theta, action, u, segments, params))
+
+    def adopt(self, arrays: Sequence[np.ndarray]) -> None:
+        """Make a compiled step's new state (pos, theta, v, omega, robot_contact,
+        wall_contact arrays, numba backend) the world's state, as they are; the state tensors
+        are wrapped around them when first read."""
         state = self.__dict__
         for name in _STATE:
             state.pop(name, None)
         self._arrays = tuple(arrays)
+
+    def kernel_inputs(self) -> tuple[np.ndarray, tuple[float, ...], LidarSpec]:
+        """What the compiled kernels read besides the state (numba backend): the segments
+        (S, 4) array, the dynamics parameters as floats and the LiDAR spec."""
+        assert self._segments_np is not None  # CPU backends: __init__/__setstate__ set it
+        return self._segments_np, self._params_values, self.lidar_spec
 
     def lidar_array(self, out: np.ndarray | None = None) -> np.ndarray:
         """(B, n, beams) LiDAR ranges as a numpy array (numba backend), written into `out` (a
