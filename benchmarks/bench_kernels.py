@@ -36,7 +36,7 @@ import torch
 
 from flockzoo.batched import BatchedFlock
 from flockzoo.sim import _dynamics_kernels, _lidar_kernels
-from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, _beam_table
+from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table
 
 ROOT = Path(__file__).resolve().parent.parent
 KERNELS = {
@@ -88,13 +88,20 @@ def state(n: int, b: int) -> BatchedFlock:
     return env
 
 
+def dynamics_serial(module: ModuleType) -> Callable[..., object]:
+    """The serial dynamics kernel of a `_dynamics_kernels` module: `step_serial`, named
+    `_step_serial` before 2026-12-22 (older revisions, --against)."""
+    kernel = getattr(module, "step_serial", None)
+    return kernel if kernel is not None else module._step_serial
+
+
 def calls(env: BatchedFlock, lidar: ModuleType, dynamics: ModuleType, grid_min: int) -> dict:
     """{kernel: zero-argument call} on env's current state."""
     world = env.world
     pos, theta = (np.ascontiguousarray(x) for x in world.arrays()[:2])
     segments = world._segments_np
     spec = world.lidar_spec
-    cos_tab, sin_tab = _beam_table(spec.n_beams)
+    cos_tab, sin_tab = beam_table(spec.n_beams)
     out = np.empty((*theta.shape, spec.n_beams), dtype=pos.dtype)
     rng = np.random.default_rng(0)
     action = rng.uniform(-1, 1, pos.shape).astype(pos.dtype)
@@ -106,7 +113,7 @@ def calls(env: BatchedFlock, lidar: ModuleType, dynamics: ModuleType, grid_min: 
         "lidar": lambda: lidar.lidar_serial(
             *lidar_args, cos_tab, sin_tab, out, grid_min, GRID_OCCUPANCY
         ),
-        "dynamics": lambda: dynamics._step_serial(
+        "dynamics": lambda: dynamics_serial(dynamics)(
             pos, theta, action, u, segments, world._params_values, *step_out
         ),
     }

@@ -7,10 +7,11 @@ inputs and picks its serial or parallel build. Measured at n = 9 (one thread, sa
 38.5 us for the three calls with their wrappers, 19.5 us for this one call with its array
 allocations.
 
-The results are those of the three calls bit for bit: the same compiled functions (the serial
-builds `_step_serial`, `lidar_serial`, `task_step_serial`) run in the same order on the same
-arrays. It is used only where the three dispatchers would have chosen their serial builds
-(one world, and a LiDAR below `flockzoo.sim.lidar.PARALLEL_MIN_WORK` or one thread).
+The results are those of the three calls bit for bit: the same compiled functions (the
+serial builds `_dynamics_kernels.step_serial`, `lidar_serial`, `task_step_serial`) run in the
+same order on the same arrays. It is used only where the three dispatchers would have chosen
+their serial builds (one world, and a LiDAR below `flockzoo.sim.lidar.PARALLEL_MIN_WORK` or one
+thread).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from __future__ import annotations
 import numba as nb
 
 from flockzoo._task_kernels import task_step_serial
-from flockzoo.sim._dynamics_kernels import _step_serial
+from flockzoo.sim._dynamics_kernels import step_serial as dynamics_step_serial
 from flockzoo.sim._lidar_kernels import lidar_serial
 
 
@@ -58,7 +59,7 @@ def step_serial(
     arguments) and its output `ranges` (B, n, beams); `steps` is advanced by one; the rest as
     `task_step_serial` takes them after the state and ranges."""
     new_pos, new_theta, new_v, new_omega, robot_contact, wall_contact = new_state
-    _step_serial(
+    dynamics_step_serial(
         pos,
         theta,
         action,

@@ -36,8 +36,7 @@ from flockzoo.geometry import Scenario
 from flockzoo.scenarios.procedural import EVAL_SEED_START
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
-from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, scans_in_parallel
-from flockzoo.sim.lidar import _beam_table as beam_table
+from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table, scans_in_parallel
 from flockzoo.sim.path import PathGeometry
 from flockzoo.sim.world import World
 

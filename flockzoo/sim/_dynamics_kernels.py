@@ -262,9 +262,9 @@ def _step_batch(
         )
 
 
-_step_serial = nb.njit(cache=True, nogil=True)(named_copy(_step_batch, "_step_serial"))
-_step_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
-    named_copy(_step_batch, "_step_parallel")
+step_serial = nb.njit(cache=True, nogil=True)(named_copy(_step_batch, "step_serial"))
+step_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
+    named_copy(_step_batch, "step_parallel")
 )
 
 # Below this many robot pairs in the batch, thread start-up costs more than it saves.
@@ -305,7 +305,7 @@ def step_numba_prepared(
     n_worlds, n = theta.shape
     out = new_state(pos, theta)
     parallel = n_worlds > 1 and n_worlds * n * n >= _PARALLEL_MIN_PAIRS and parallel_threads() > 1
-    kernel = _step_parallel if parallel else _step_serial
+    kernel = step_parallel if parallel else step_serial
     kernel(pos, theta, action, u, segments, prm, *out)
     return out
 

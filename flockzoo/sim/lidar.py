@@ -382,7 +382,7 @@ def _lidar_torch(
 
 
 @lru_cache(maxsize=64)
-def _beam_table(n_beams: int) -> tuple[np.ndarray, np.ndarray]:
+def beam_table(n_beams: int) -> tuple[np.ndarray, np.ndarray]:
     """cos and sin (n_beams,) float64 of the beam offsets 2*pi*k/n_beams, built once per K."""
     offsets = 2.0 * math.pi * np.arange(n_beams) / n_beams
     return np.cos(offsets), np.sin(offsets)
@@ -475,7 +475,7 @@ def lidar_numba_unchecked(
         parallel = False
     elif parallel is None:
         parallel = scans_in_parallel(n_worlds, n, segments.shape[0])
-    cos_tab, sin_tab = _beam_table(n_beams)
+    cos_tab, sin_tab = beam_table(n_beams)
     if parallel:
         _k.lidar_parallel(
             pos,
