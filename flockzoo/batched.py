@@ -229,7 +229,9 @@ class BatchedFlock:
         # a plain tuple of the TaskParams: what task_step takes (it rebuilds them by name)
         self._kernel_values = tuple(
             _task_kernels.TaskParams.from_config(
-                self.config, self.path.goal.double().cpu().tolist(), self._goal_radius,
+                self.config,
+                self.path.goal.double().cpu().tolist(),
+                self._goal_radius,
                 self.path.length,
             )
         )

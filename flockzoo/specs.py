@@ -261,8 +261,7 @@ class SweepSpec:
         for policy in self.policy_options:
             if policy not in self.policies:
                 raise ValueError(
-                    f"SweepSpec.policy_options: {policy!r} is not in policies "
-                    f"{list(self.policies)}"
+                    f"SweepSpec.policy_options: {policy!r} is not in policies {list(self.policies)}"
                 )
         clash = sorted(set(self.checkpoints) & set(self.policies))
         if clash:
@@ -371,8 +370,7 @@ class EpisodeSpec:
             )
         if self.policy is not None and self.policy not in NAMED:
             raise ValueError(
-                f"{type(self).__name__}.policy must be one of {list(NAMED)}, "
-                f"got {self.policy!r}"
+                f"{type(self).__name__}.policy must be one of {list(NAMED)}, got {self.policy!r}"
             )
         if self.agents is not None:
             _positive(self, "agents")

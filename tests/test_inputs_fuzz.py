@@ -25,7 +25,6 @@ N = 4
 STEPS = 3
 
 
-
 ANY_VALUE = st.one_of(
     st.none(),
     st.booleans(),

@@ -88,6 +88,7 @@ def test_the_type_checker_accepts_policies_and_refuses_a_wrong_one(tmp_path):
     errors = [line for line in stdout.splitlines() if ": error:" in line]
     assert status == 1 and len(errors) == 1, stdout
     assert 'Argument 1 to "evaluate" has incompatible type' in errors[0], stdout
-    assert f"{source.name}:{source.read_text().splitlines().index('evaluate(wrong)') + 1}:" in (
-        errors[0]
+    assert (
+        f"{source.name}:{source.read_text().splitlines().index('evaluate(wrong)') + 1}:"
+        in (errors[0])
     ), stdout

@@ -39,9 +39,7 @@ def test_reward_formula_team():
         + CFG.reward_beta * 1.0
         + CFG.reward_speed * 0.5
     )
-    torch.testing.assert_close(
-        reward(aligned, action, speed, CFG), torch.full((1, 4), expected)
-    )
+    torch.testing.assert_close(reward(aligned, action, speed, CFG), torch.full((1, 4), expected))
 
 
 def test_aligned_still_flock_is_capped_below_a_moving_one():
@@ -57,9 +55,7 @@ def test_aligned_still_flock_is_capped_below_a_moving_one():
 def test_speed_along_path_is_the_velocity_made_good():
     v = torch.tensor([[0.22, 0.11, 0.22, 0.0]])
     a = torch.tensor([[1.0, 1.0, -1.0, 1.0]])
-    torch.testing.assert_close(
-        speed_along_path(v, a, 0.22), torch.tensor([[1.0, 0.5, -1.0, 0.0]])
-    )
+    torch.testing.assert_close(speed_along_path(v, a, 0.22), torch.tensor([[1.0, 0.5, -1.0, 0.0]]))
 
 
 def test_per_agent_reward_differs_per_robot():

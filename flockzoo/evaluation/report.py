@@ -108,9 +108,7 @@ def _write_args(path: Path, spec: SweepSpec, factories: Mapping[str, PolicyFacto
     return path
 
 
-def _write_media(
-    root: Path, spec: SweepSpec, factories: Mapping[str, PolicyFactory]
-) -> list[Path]:
+def _write_media(root: Path, spec: SweepSpec, factories: Mapping[str, PolicyFactory]) -> list[Path]:
     """Trajectory PNG per (policy, scenario, n); GIF per policy on the first (scenario, n)."""
     from tqdm.auto import tqdm
 

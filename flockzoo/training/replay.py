@@ -36,9 +36,7 @@ class TransitionReplay:
             `extend`; `extend` with keys or shapes other than the first batch's.
     """
 
-    def __init__(
-        self, capacity: int, batch_size: int, device: torch.device | str = "cpu"
-    ) -> None:
+    def __init__(self, capacity: int, batch_size: int, device: torch.device | str = "cpu") -> None:
         if capacity < 1 or batch_size < 1:
             raise ValueError(
                 f"TransitionReplay: capacity and batch_size must be >= 1, got {capacity} "

@@ -43,9 +43,6 @@ TINY_FLAGS = ["--agents", "9", "--steps-per-epoch", "40", "--update-every", "20"
               "--warmup-steps", "20", "--max-cycles", "30", "--no-progress"]  # fmt: skip
 
 
-
-
-
 @pytest.fixture
 def copy(tmp_path, finished_run) -> Path:
     run = tmp_path / "copy"
