@@ -616,7 +616,8 @@ class BatchedFlock:
     ) -> tuple[np.ndarray, ...]:
         """`_step_arrays`' step as one compiled call (`flockzoo._step_kernel`), for one world
         whose kernels all run serially: the same kernels in the same order, so the same
-        numbers bit for bit, without the Python between them (half the time at n = 9)."""
+        numbers bit for bit, without the Python calls between them (at n = 9 the kernels'
+        part of a step took half the time, 19.5 against 38.5 us; docs/performance.md)."""
         world = self.world
         pos, theta = world.arrays()[:2]
         segments, dynamics, spec = world.kernel_inputs()
