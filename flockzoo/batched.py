@@ -583,27 +583,27 @@ class BatchedFlock:
         torch.rand(u.shape, generator=self._generator, dtype=u.dtype, out=u)
         world = self.world
         config = self.config
+        noisy = config.lidar_noise_std > 0 or config.lidar_dropout > 0
+        obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         if (
             self.num_envs == 1
             and config.action_frame == "body"
-            and config.lidar_noise_std == 0
-            and config.lidar_dropout == 0
+            and not noisy
+            and not scans_in_parallel(1, self.n_agents, len(world.segments))
         ):
-            segments = world.kernel_inputs()[0]
-            if not scans_in_parallel(1, self.n_agents, segments.shape[0]):
-                return self._step_fused(clamped_np, u_np, lidar, outputs)
-        prev = world.arrays()[0]
-        if config.action_frame == "body":
-            world.step_arrays(clamped_np, u_np)
+            self._step_fused(clamped_np, u_np, lidar, obs, outputs)
         else:
-            world.step_arrays(self._body_frame(clamped).numpy(), u_np)
-        steps = self._numba_views().steps  # self.steps, through its numpy view
-        steps += 1
-        world.lidar_array(lidar)  # the buffer: only the task kernel reads it
-        if config.lidar_noise_std > 0 or config.lidar_dropout > 0:
-            lidar = task.sensor_noise(torch.from_numpy(lidar), config, self._generator).numpy()
-        obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
-        self._task_compiled(prev, lidar, clamped_np, obs, *outputs)
+            prev = world.arrays()[0]
+            if config.action_frame == "body":
+                world.step_arrays(clamped_np, u_np)
+            else:
+                world.step_arrays(self._body_frame(clamped).numpy(), u_np)
+            steps = self._numba_views().steps  # self.steps, through its numpy view
+            steps += 1
+            world.lidar_array(lidar)  # the buffer: only the task kernel reads it
+            if noisy:
+                lidar = task.sensor_noise(torch.from_numpy(lidar), config, self._generator).numpy()
+            self._task_compiled(prev, lidar, clamped_np, obs, *outputs)
         self._obs = torch.from_numpy(obs)
         return (obs, *outputs)
 
@@ -612,9 +612,11 @@ class BatchedFlock:
         action: np.ndarray,
         u: np.ndarray,
         lidar: np.ndarray,
+        obs: np.ndarray,
         outputs: tuple[np.ndarray, ...],
-    ) -> tuple[np.ndarray, ...]:
-        """`_step_arrays`' step as one compiled call (`flockzoo._step_kernel`), for one world
+    ) -> None:
+        """`_step_arrays`' step into `obs` and `outputs` as one compiled call
+        (`flockzoo._step_kernel`), for one world
         whose kernels all run serially: the same kernels in the same order, so the same
         numbers bit for bit, without the Python calls between them (at n = 9 the kernels'
         part of a step took half the time, 19.5 against 38.5 us; docs/performance.md)."""
@@ -624,7 +626,6 @@ class BatchedFlock:
         cos_tab, sin_tab = beam_table(spec.n_beams)
         views = self._numba_views()
         new_state = new_world_state(pos, theta)
-        obs = np.empty((1, self.n_agents, self.obs_dim), dtype=np.float32)
         _step_kernel.step_serial(
             pos,
             theta,
@@ -651,8 +652,6 @@ class BatchedFlock:
             *outputs,
         )
         world.adopt(new_state)
-        self._obs = torch.from_numpy(obs)
-        return (obs, *outputs)
 
     def _finish_compiled(
         self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor

@@ -170,9 +170,8 @@ class World:
         """
         from flockzoo.sim._dynamics_kernels import step_numba_prepared
 
-        assert self._segments_np is not None  # CPU backends: __init__/__setstate__ set it
         pos, theta = self.arrays()[:2]
-        segments, params = self._segments_np, self._params_values
+        segments, params, _ = self.kernel_inputs()
         self.adopt(step_numba_prepared(pos, theta, action, u, segments, params))
 
     def adopt(self, arrays: Sequence[np.ndarray]) -> None:
