@@ -118,9 +118,7 @@ class NavigationField:
     robot_radius: float
     build_seconds: float
     reachable: np.ndarray
-    _arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = field(
-        init=False, repr=False
-    )
+    _arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         h, w = self.distance.shape
