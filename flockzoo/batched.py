@@ -30,14 +30,17 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import torch
 
-from flockzoo import _step_kernel, _task_kernels, metrics, scenarios, task
+from flockzoo import _field_task_kernels, _step_kernel, _task_kernels, metrics, scenarios, task
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
+from flockzoo.geometry.field import NavigationField, build_field
 from flockzoo.scenarios.procedural import EVAL_SEED_START
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
 from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table, scans_in_parallel
+from flockzoo.sim.field import sample_torch
 from flockzoo.sim.path import PathGeometry
+from flockzoo.scenarios.goal import fit_goal
 from flockzoo.sim.world import World
 
 INFO_KEYS = (
@@ -60,6 +63,22 @@ path over the path length; `distance_travelled` the mean distance per robot sinc
 goal region."""
 
 
+INFO_KEYS_V1 = (
+    *INFO_KEYS,
+    "arrived_fraction",
+    "contact_events",
+    "distance_to_goal",
+    "time_bound",
+)
+"""Per-world metrics of every flock_v1 step: [`INFO_KEYS`][flockzoo.batched.INFO_KEYS] and
+`arrived_fraction` (robots inside the goal region / n), `contact_events` (robots whose
+contact, with a robot, wall or obstacle, started this step), `distance_to_goal` (mean
+navigation-field distance D of the robots [m]) and `time_bound` (D(spawn centroid) / v_max,
+the episode's physical time bound [s]). In flock_v1 `progress` is 1 - mean D / its value at
+reset and `goal_reached` is 1.0 once `FlockConfig.success_fraction` of the robots were inside
+the goal region at once."""
+
+
 _STATE_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -78,8 +97,8 @@ def _state_dtype(dtype: torch.dtype | str) -> torch.dtype:
 class FlockStep(NamedTuple):
     """What one batched step returns (module docstring for shapes).
 
-    `info_table` (B, len(INFO_KEYS)) holds the metrics as columns; `info` is the same as
-    a dict of (B,) views, one per key.
+    `info_table` (B, len(INFO_KEYS)) holds the metrics as columns (B, len(INFO_KEYS_V1)) in
+    flock_v1); `info` is the same as a dict of (B,) views, one per key.
     """
 
     obs: torch.Tensor
@@ -90,7 +109,8 @@ class FlockStep(NamedTuple):
 
     @property
     def info(self) -> dict[str, torch.Tensor]:
-        return dict(zip(INFO_KEYS, self.info_table.unbind(1), strict=True))
+        keys = INFO_KEYS_V1 if self.info_table.shape[1] == len(INFO_KEYS_V1) else INFO_KEYS
+        return dict(zip(keys, self.info_table.unbind(1), strict=True))
 
 
 class _CompiledViews(NamedTuple):
@@ -176,6 +196,16 @@ class BatchedFlock:
         self.goal_reached = torch.zeros(num_envs, dtype=torch.bool, device=self.device)
         # the flock centroid's arc length along the path after the last step (progress reward)
         self.centroid_arc = torch.zeros(num_envs, dtype=dtype, device=self.device)
+        # flock_v1: each robot's field distance D after the last step, whether it was in
+        # contact, the flock's mean D at reset and the episode's time bound
+        shape = (num_envs, n_agents)
+        self.field_distance = torch.zeros(shape, dtype=dtype, device=self.device)
+        self.in_contact = torch.zeros(shape, dtype=torch.bool, device=self.device)
+        self.start_distance = torch.zeros(num_envs, dtype=dtype, device=self.device)
+        self.time_bound = torch.zeros(num_envs, dtype=dtype, device=self.device)
+        self.info_keys = INFO_KEYS_V1 if self.config.version == 1 else INFO_KEYS
+        self.field: NavigationField | None = None
+        self._field_tensors: tuple[torch.Tensor, ...] = ()
         self._obs: torch.Tensor | None = None
         self._fast_buffers: tuple | None = None  # _step_arrays' outputs, made on first use
         self.set_scenario(scenario, scenario_seed)
@@ -216,6 +246,22 @@ class BatchedFlock:
         built.check_resolution(
             self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
         )
+        if self.config.version == 1:
+            built = fit_goal(
+                built,
+                task.robots_needed(self.n_agents, self.config.success_fraction),
+                self.config.robot_radius,
+                self.config.neighbour_spacing,
+                _describe(scenario),
+                registered=isinstance(scenario, str) and scenario in scenarios.names(),
+            )
+            field = build_field(built, self.config.robot_radius)
+            self.field = field
+            distance, dir_x, dir_y, params = field.arrays()
+            self._field_arrays = (distance, dir_x, dir_y, params)
+            self._field_tensors = tuple(
+                torch.tensor(a, device=self.device) for a in (distance, dir_x, dir_y)
+            )
         self.scenario = built
         # what the map was built from (name, path or object; reset(scenario_seed=k) rebuilds
         # it with another seed) and its seed (None for a scenario that is not seeded)
@@ -235,9 +281,24 @@ class BatchedFlock:
                 self.path.length,
             )
         )
+        if self.config.version == 1:
+            self._field_values = tuple(
+                _field_task_kernels.FieldTaskParams.from_config(
+                    self.config,
+                    self.path.goal.double().cpu().tolist(),
+                    self._goal_radius,
+                    task.robots_needed(self.n_agents, self.config.success_fraction),
+                )
+            )
         self._compiled_views = self._make_compiled_views()
         self._obs = None  # the poses belong to the old map: reset every world before stepping
         self._stale_poses = True
+
+    @property
+    def goal_radius(self) -> float:
+        """[m] Radius of the goal region of the current map (flock_v1 may have grown a built-in
+        map's, `flockzoo.scenarios.goal`)."""
+        return self._goal_radius
 
     def _make_compiled_views(self) -> _CompiledViews | None:
         """numpy views of the persistent tensors (all updated in place) for the task kernel
@@ -256,6 +317,17 @@ class BatchedFlock:
                 path.seg_length.numpy(),
                 path.start_length.numpy(),
             ),
+        )
+
+    def _field_views(self) -> tuple[np.ndarray, ...]:
+        """numpy views of flock_v1's persistent tensors that its compiled task step updates in
+        place: field_distance (B, n), in_contact (B, n), start_distance (B,), time_bound (B,)
+        (made per call, so copies and pickles need nothing rebuilt)."""
+        return (
+            self.field_distance.numpy(),
+            self.in_contact.numpy(),
+            self.start_distance.numpy(),
+            self.time_bound.numpy(),
         )
 
     def _numba_views(self) -> _CompiledViews:
@@ -399,24 +471,59 @@ class BatchedFlock:
             self.goal_reached[worlds] = False
             _, arc = self.path.project(self.world.pos[worlds].mean(1))
             self.centroid_arc[worlds] = arc
+            if self.config.version == 1:
+                pos = self.world.pos[worlds]
+                distance, _ = self.sample_field(pos)
+                self.field_distance[worlds] = distance
+                self.in_contact[worlds] = False
+                self.start_distance[worlds] = distance.mean(-1)
+                centre, _ = self.sample_field(pos.mean(1, keepdim=True))
+                self.time_bound[worlds] = centre[:, 0] / self.config.max_linear_speed
         world = self.world
         path_angle, arc = self.path.project(world.pos)
+        if self.config.version == 1:
+            _, field_angle = self.sample_field(world.pos)
+            lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
+            self._obs = self._observe(lidar, field_angle, arc, path_angle)
+            return self._obs
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
         self._obs = self._observe(lidar, path_angle, arc)
         return self._obs
 
+    def sample_field(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The navigation field at `points` (..., 2) [m] (flock_v1): (D (...) [m], the
+        direction phi of the shortest route (...) [rad]), in the points' dtype.
+
+        Raises:
+            RuntimeError: the core runs flock_v0, which has no field.
+        """
+        if not self._field_tensors:
+            raise RuntimeError("flock_v0 has no navigation field (FlockConfig.version is 0)")
+        distance_t, dir_x_t, dir_y_t = self._field_tensors
+        flat = points.reshape(1, -1, 2).to(torch.float64)
+        distance, angle = sample_torch(distance_t, dir_x_t, dir_y_t, self._field_arrays[3], flat)
+        shape = points.shape[:-1]
+        return distance.reshape(shape).to(points.dtype), angle.reshape(shape).to(points.dtype)
+
     def _observe(
-        self, lidar: torch.Tensor, path_angle: torch.Tensor, arc: torch.Tensor
+        self,
+        lidar: torch.Tensor,
+        reference: torch.Tensor,
+        arc: torch.Tensor,
+        path_angle: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """(B, n, D) observations of the worlds as they are now (torch), from the ranges after
-        any noise and each robot's nearest path point (tangent and arc, (B, n))."""
+        any noise, each robot's reference direction (flock_v0: the path tangent, flock_v1:
+        the field's phi; (B, n)) and its nearest path point's arc (B, n) and tangent
+        (`path_angle`, when the reference is not the tangent) for the lookahead values."""
         world = self.world
         ahead = None
         if self.config.path_lookahead > 0:
+            tangent = reference if path_angle is None else path_angle
             ahead = task.lookahead_error(
-                self.path, world.pos, world.theta, path_angle, arc, self.config.path_lookahead
+                self.path, world.pos, world.theta, tangent, arc, self.config.path_lookahead
             )
-        heading = task.heading_error(world.theta, path_angle)
+        heading = task.heading_error(world.theta, reference)
         return task.observe(lidar, world.v, world.omega, heading, self.config, ahead)
 
     def _switch_map(self, scenario_seed: int) -> None:
@@ -473,6 +580,8 @@ class BatchedFlock:
         lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
         if world.backend == "numba":
             return self._finish_compiled(prev, lidar, action)
+        if self.config.version == 1:
+            return self._finish_torch_v1(prev, lidar, action)
         return self._finish_torch(prev, lidar, action)
 
     def _body_frame(self, action: torch.Tensor) -> torch.Tensor:
@@ -523,6 +632,63 @@ class BatchedFlock:
         table = self._info_table(path_angle, arcs[:, -1])
         return FlockStep(self._obs, rew, terminated, truncated, table)
 
+    def _finish_torch_v1(
+        self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor
+    ) -> FlockStep:
+        """flock_v1's task step in torch (any device): the definition the compiled path
+        (`flockzoo._field_task_kernels`) must match."""
+        world = self.world
+        config = self.config
+        self.travelled += (world.pos - prev).norm(dim=-1)
+        distance, field_angle = self.sample_field(world.pos)
+        arc = path_angle = None
+        if config.path_lookahead > 0:
+            path_angle, arc = self.path.project(world.pos)
+        self._obs = self._observe(lidar, field_angle, cast(torch.Tensor, arc), path_angle)
+        aligned = torch.cos(world.theta - field_angle)  # (B, n)
+        progress = task.field_progress(self.field_distance, distance, config)
+        contact = world.robot_contact | world.wall_contact
+        events = contact & ~self.in_contact
+        rew = task.reward_v1(aligned, action, progress, events, config)
+        self.field_distance.copy_(distance)
+        self.in_contact.copy_(contact)
+        inside = (world.pos - self.path.goal).norm(dim=-1) <= self._goal_radius  # (B, n)
+        arrived = inside.sum(-1) >= task.robots_needed(self.n_agents, config.success_fraction)
+        self.goal_reached |= arrived
+        terminated = arrived
+        truncated = (self.steps >= config.max_cycles) & ~terminated
+        table = self._info_table_v1(field_angle, distance, inside, events)
+        return FlockStep(self._obs, rew, terminated, truncated, table)
+
+    def _info_table_v1(
+        self,
+        field_angle: torch.Tensor,
+        distance: torch.Tensor,
+        inside: torch.Tensor,
+        events: torch.Tensor,
+    ) -> torch.Tensor:
+        """(B, len(INFO_KEYS_V1)) flock_v1 metrics from the robots' field directions and
+        distances (B, n), whether each is in the goal region and whether its contact started
+        this step (B, n) bool: the torch definition."""
+        world = self.world
+        dtype = world.dtype
+        flock = metrics.flock_metrics(world.pos, world.theta, field_angle)
+        info: dict[str, torch.Tensor] = dict(cast(Mapping[str, torch.Tensor], flock))
+        mean_distance = distance.mean(-1)
+        info.update(
+            robot_collisions=world.robot_contact.sum(-1).to(dtype),
+            wall_collisions=world.wall_contact.sum(-1).to(dtype),
+            progress=1.0 - mean_distance / self.start_distance.clamp(min=_FIELD_TINY),
+            distance_travelled=self.travelled.mean(-1),
+            goal_reached=self.goal_reached.to(dtype),
+            time=self.steps.to(dtype) * self.config.dt,
+            arrived_fraction=inside.to(dtype).mean(-1),
+            contact_events=events.sum(-1).to(dtype),
+            distance_to_goal=mean_distance,
+            time_bound=self.time_bound,
+        )
+        return torch.stack([info[k] for k in INFO_KEYS_V1], dim=1)
+
     def _info_table(self, path_angle: torch.Tensor, centroid_arc: torch.Tensor) -> torch.Tensor:
         """(B, len(INFO_KEYS)) metrics of the worlds as they are now, from the robots' path
         tangents (B, n) and the centroid's arc length (B,): the torch definition."""
@@ -548,6 +714,13 @@ class BatchedFlock:
         A step's info describes the state after that step; this is the same for the state a
         reset left, so adapters can report metrics from the first observation on (TorchRL's
         `PettingZooWrapper` builds its info specs from the reset infos)."""
+        if self.config.version == 1:
+            world = self.world
+            distance, field_angle = self.sample_field(world.pos)
+            inside = (world.pos - self.path.goal).norm(dim=-1) <= self._goal_radius
+            events = torch.zeros_like(inside)
+            table = self._info_table_v1(field_angle, distance, inside, events)
+            return dict(zip(INFO_KEYS_V1, table.unbind(1), strict=True))
         centroid = self.world.pos.mean(1, keepdim=True)
         angles, arcs = self.path.project(torch.cat((self.world.pos, centroid), dim=1))
         table = self._info_table(angles[:, :-1], arcs[:, -1])
@@ -572,7 +745,7 @@ class BatchedFlock:
             u = torch.empty((b, n), dtype=self.world.dtype)
             outputs = (
                 np.empty((b, n), dtype=dtype),
-                np.empty((b, len(INFO_KEYS)), dtype=dtype),
+                np.empty((b, len(self.info_keys)), dtype=dtype),
                 np.empty(b, dtype=np.bool_),
                 np.empty(b, dtype=np.bool_),
             )
@@ -587,6 +760,7 @@ class BatchedFlock:
         obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         if (
             self.num_envs == 1
+            and config.version == 0
             and config.action_frame == "body"
             and not noisy
             and not scans_in_parallel(1, self.n_agents, len(world.segments))
@@ -661,7 +835,7 @@ class BatchedFlock:
         dtype = self.world.numpy_dtype
         obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
         rew = np.empty((b, n), dtype=dtype)
-        table = np.empty((b, len(INFO_KEYS)), dtype=dtype)
+        table = np.empty((b, len(self.info_keys)), dtype=dtype)
         terminated = np.empty(b, dtype=np.bool_)
         truncated = np.empty(b, dtype=np.bool_)
         self._task_compiled(
@@ -692,6 +866,32 @@ class BatchedFlock:
         world = self.world
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
         steps, travelled, goal_reached, centroid_arc, path_arrays = self._numba_views()
+        if self.config.version == 1:
+            views = self._field_views()
+            _field_task_kernels.task_step(
+                pos,
+                prev,
+                theta,
+                v,
+                omega,
+                lidar,
+                action,
+                robot_contact,
+                wall_contact,
+                steps,
+                travelled,
+                goal_reached,
+                *views,
+                *path_arrays,
+                *self._field_arrays,
+                self._field_values,
+                obs,
+                rew,
+                table,
+                terminated,
+                truncated,
+            )
+            return
         _task_kernels.task_step(
             pos,
             prev,
@@ -721,6 +921,10 @@ class BatchedFlock:
             self.world.pos, self.world.theta, self._bounds, self.config.state_occupancy
         )
 
+
+_FIELD_TINY = 1e-9
+"""[m] Floor of the reset distance that flock_v1's `progress` divides by (a flock spawned in
+the goal region)."""
 
 _MAP_DRAWS = 16
 """Map seeds drawn per reset before `FlockConfig.map_seeds` gives up on a population."""

@@ -79,30 +79,43 @@ class FlockConfig:
     """Cap R_max: the reward never exceeds it."""
     reward_eps: float = 1e-3
     """eps in the alignment term; keeps it finite at perfect alignment."""
-    reward_speed: float = 40.0
-    """Weight w_v of the speed term added after the cap: w_v x the flock's velocity made good
-    along the path, mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1). The capped part is
-    capped at R_max - w_v, so a still flock facing the path earns at most R_max - w_v and
-    only one that also moves along it at v_max reaches R_max; 0 drops the term (and the
-    reward can then be won standing still)."""
-    reward_goal: float = 1.0
-    """Arrival bonus: on the step the flock reaches the goal, every robot's reward adds
-    reward_goal x R_max x (max_cycles - t), t the steps taken, so the episode's undiscounted
-    return is as if the flock earned R_max in every step it saved (reaching the goal sooner
-    scores higher, and terminating never forfeits reward); 0 disables it."""
+    reward_speed: float = 80.0
+    """Weight w_v of the motion term added after the cap (flock_v0 default 40). flock_v1:
+    progress along the navigation field, w_v x mean_i clip((D(x_i,t-1) - D(x_i,t)) /
+    (v_max dt), -1, 1), potential-based shaping on D; flock_v0: the velocity made good along
+    the path tangent, mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1). The capped part
+    is capped at R_max - w_v, so a still flock facing the goal earns at most R_max - w_v and
+    only one that also moves toward the goal at v_max reaches R_max; 0 drops the term (and
+    the reward can then be won standing still)."""
+    reward_goal: float = 0.0
+    """flock_v0 only (its default 1): arrival bonus, on the step the flock reaches the goal
+    every robot's reward adds reward_goal x R_max x (max_cycles - t), t the steps taken.
+    flock_v1 has no bonus (its per-step reward is a cost, so arriving sooner pays by
+    itself) and refuses a non-zero value."""
     reward_progress: float = 0.0
-    """Beyond the paper: weight of a progress term added after the cap, weight * (gain of the
-    flock centroid's arc length along the path this step) / (v_max * dt), so about +weight
-    per step at full speed along the path; 0 keeps the paper's reward."""
-    reward_contact: float = 0.0
-    """Beyond the paper: penalty subtracted after the cap for each robot in contact (with a
-    robot, wall or obstacle) this step: its own contact with per_agent_reward, else weight x
-    the fraction of the flock in contact. The paper's reward ignores contacts, so nothing
-    teaches a policy to avoid them; 0 keeps the paper's reward."""
+    """flock_v0 only: weight of a progress term added after the cap, weight * (gain of the
+    flock centroid's arc length along the path this step) / (v_max * dt); 0 keeps the
+    paper's reward. flock_v1 pays progress in its motion term and refuses a non-zero value."""
+    reward_contact: float = 0.5
+    """Cost of contacts (with a robot, wall or obstacle; flock_v0 default 0). flock_v1: [s of
+    return] per contact event (a robot whose contact starts this step), averaged over the
+    flock for the team reward; flock_v0: subtracted after the cap for each robot in contact
+    this step (its own with per_agent_reward, else weight x the fraction in contact)."""
     per_agent_reward: bool = False
     """False: every robot gets the team reward. True: each robot's own alignment term."""
 
     # --- task ------------------------------------------------------------------------------
+    version: int = 1
+    """Task version: 1 = flock_v1 (reference direction and progress from the navigation
+    field, a per-step reward that is a cost so the return orders flocks by time to goal,
+    success when `success_fraction` of the robots are in the goal region), 0 = flock_v0 (the
+    polyline path's tangent, the arrival bonus, success when the centroid is in the goal).
+    Set by the module an env comes from (`flockzoo.flock_v1`, `flockzoo.flock_v0`);
+    `FlockConfig.from_options` starts from that version's defaults (`VERSION_DEFAULTS`)."""
+    success_fraction: float = 0.9
+    """flock_v1: the episode succeeds (every robot terminates) when at least this fraction of
+    the robots is inside the goal region; a goal region that cannot hold that many robots at
+    the flock's spacing is refused when the env is built."""
     action_frame: str = "body"
     """Frame of the action (vx, vy) / v_max: "body" (SPEC section 4: x along the robot's
     heading, y to its left) or "world" (x and y of the arena, as the paper's centralized CNN
@@ -151,12 +164,27 @@ class FlockConfig:
                 f"FlockConfig.reward_max ({self.reward_max}) must exceed "
                 f"reward_r0 ({self.reward_r0})"
             )
+        if self.version == 1:
+            for name in V0_ONLY:
+                if getattr(self, name) != 0.0:
+                    raise ValueError(
+                        f"FlockConfig.{name} is a flock_v0 option; flock_v1 has no such term "
+                        f"(got {getattr(self, name)!r}; docs/environment.md has the v1 reward)"
+                    )
         if self.reward_speed >= self.reward_max - self.reward_r0:
             raise ValueError(
                 f"FlockConfig.reward_speed ({self.reward_speed}) must be below reward_max - "
                 f"reward_r0 ({self.reward_max - self.reward_r0}): the capped part is capped at "
                 "reward_max - reward_speed"
             )
+
+    @classmethod
+    def defaults(cls, version: int = 1) -> FlockConfig:
+        """The default config of task `version` (0 or 1): `VERSION_DEFAULTS` over the field
+        defaults."""
+        if version not in VERSION_DEFAULTS:
+            raise ValueError(f"FlockConfig.version must be one of {sorted(VERSION_DEFAULTS)}, got {version!r}")
+        return cls(version=version, **VERSION_DEFAULTS[version])
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -172,8 +200,27 @@ class FlockConfig:
             raise TypeError(
                 f"unknown flockzoo option(s) {unknown}; valid options are: {sorted(known)}"
             )
-        return dataclasses.replace(base or cls(), **options)
+        if base is None:
+            base = cls.defaults(FIELD_SPECS["version"].check("FlockConfig.version", options.get("version", 1)))
+        elif "version" in options and options["version"] != base.version:
+            # another version's defaults, then the base's explicitly differing values
+            changed = {
+                f.name: getattr(base, f.name)
+                for f in fields(cls)
+                if getattr(base, f.name) != getattr(cls.defaults(base.version), f.name)
+            }
+            base = dataclasses.replace(cls.defaults(options["version"]), **changed)
+        return dataclasses.replace(base, **options)
 
+
+VERSION_DEFAULTS: dict[int, dict[str, Any]] = {
+    1: {},
+    0: {"reward_speed": 40.0, "reward_goal": 1.0, "reward_contact": 0.0},
+}
+"""Per task version, the fields whose default differs from the dataclass's (flock_v1's)."""
+
+V0_ONLY = ("reward_goal", "reward_progress")
+"""Fields that only flock_v0 has a term for; flock_v1 refuses a non-zero value."""
 
 POLICY_INTERFACE = ("action_frame", "lidar_beams", "lidar_range_min", "lidar_range_max",
                     "path_lookahead", "state_occupancy")  # fmt: skip
@@ -298,6 +345,8 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "reward_speed": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "reward_goal": FieldSpec(float, 0.0, _MAX_WEIGHT),
     "per_agent_reward": FieldSpec(bool),
+    "version": FieldSpec(int, 0, 1),
+    "success_fraction": FieldSpec(float, 0.0, 1.0, low_open=True),
     "action_frame": FieldSpec(str, choices=("body", "world")),
     "max_cycles": FieldSpec(int, 1, 10**9),
     "state_occupancy": FieldSpec(bool),

@@ -64,6 +64,10 @@ Arguments:
 
 Version history:
 
+* v1 ([`flockzoo.flock_v1`][flockzoo.flock_v1]): the reference direction, progress and time
+  bound come from the map's navigation field; the reward is a per-step cost so that the
+  return orders flocks by time to goal; success needs 90 % of the robots in the goal region.
+  flock_v0 keeps its exact behaviour (the tests check it bit for bit).
 * v0: first release. Before it was released the reward gained its speed term outside the
   cap and the arrival bonus at the goal (`reward_speed`, `reward_goal`; the earlier reward
   could be won standing still, docs/environment.md); being unreleased, that stayed v0.
@@ -71,71 +75,11 @@ Version history:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:  # the adapter imports pettingzoo and torch: only when an env is made
-    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
-
-    from flockzoo.envs.pettingzoo import FlockAECEnv, FlockParallelEnv
-    from flockzoo.geometry import Scenario
+from flockzoo.envs.versions import module_functions
 
 __all__ = ["env", "parallel_env", "raw_env"]
 
+VERSION = 0
+"""The [`FlockConfig.version`][flockzoo.config.FlockConfig.version] of this module's envs."""
 
-def parallel_env(
-    n_agents: int = 9,
-    scenario: str | Scenario | Any = "open",
-    max_cycles: int = 1000,
-    render_mode: str | None = None,
-    **options: Any,
-) -> FlockParallelEnv:
-    """The flocking `ParallelEnv` (the module docstring is the env card)."""
-    from flockzoo.envs.pettingzoo import FlockParallelEnv
-
-    return FlockParallelEnv(
-        n_agents=n_agents,
-        scenario=scenario,
-        max_cycles=max_cycles,
-        render_mode=render_mode,
-        **options,
-    )
-
-
-def raw_env(
-    n_agents: int = 9,
-    scenario: str | Scenario | Any = "open",
-    max_cycles: int = 1000,
-    render_mode: str | None = None,
-    **options: Any,
-) -> FlockAECEnv:
-    """The AEC env without PettingZoo's wrappers; same arguments as
-    [`parallel_env`][flockzoo.flock_v0.parallel_env].
-
-    Each agent's action is checked at its own `step` (a bad one raises `ValueError`
-    naming that agent and leaves the env usable).
-    """
-    from flockzoo.envs.pettingzoo import FlockAECEnv
-
-    return FlockAECEnv(
-        parallel_env(n_agents, scenario, max_cycles, render_mode=render_mode, **options)
-    )
-
-
-def env(
-    n_agents: int = 9,
-    scenario: str | Scenario | Any = "open",
-    max_cycles: int = 1000,
-    render_mode: str | None = None,
-    **options: Any,
-) -> OrderEnforcingWrapper:
-    """The AEC env ([`raw_env`][flockzoo.flock_v0.raw_env] in PettingZoo's `OrderEnforcingWrapper`);
-    same arguments.
-
-    Each agent's action is checked at its own `step` (a bad one raises `ValueError`
-    naming that agent and leaves the env usable).
-    """
-    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
-
-    return OrderEnforcingWrapper(
-        raw_env(n_agents, scenario, max_cycles, render_mode=render_mode, **options)
-    )
+parallel_env, raw_env, env = module_functions(VERSION)

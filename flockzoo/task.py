@@ -266,3 +266,75 @@ def lookahead_error(
     direction = torch.atan2(ahead[..., 1], ahead[..., 0])
     near = ahead.norm(dim=-1) < LOOKAHEAD_MIN_DISTANCE
     return theta - torch.where(near, path_angle, direction)
+
+
+# --- flock_v1: the navigation field as the reference ----------------------------------------
+
+
+def field_progress(
+    distance_before: torch.Tensor, distance_after: torch.Tensor, config: FlockConfig
+) -> torch.Tensor:
+    """Each robot's progress along the navigation field this step, (B, n): clip((D(x_{t-1}) -
+    D(x_t)) / (v_max dt), -1, 1), 1 for a robot that drove its full step along the shortest
+    route. A difference of potentials, so its sum over an episode telescopes to
+    (D(x_0) - D(x_T)) / (v_max dt): it cannot be farmed by circling or standing still."""
+    step = config.max_linear_speed * config.dt
+    return ((distance_before - distance_after) / step).clamp(-1.0, 1.0)
+
+
+def reward_v1(
+    alignment_per_robot: torch.Tensor,
+    action: torch.Tensor,
+    progress: torch.Tensor,
+    contact_events: torch.Tensor,
+    config: FlockConfig,
+) -> torch.Tensor:
+    """(B, n) flock_v1 reward from a_i = cos(theta_i - phi(x_i)) (B, n), actions (B, n, 2),
+    field progress p_i (B, n) ([`field_progress`][flockzoo.task.field_progress]) and contact
+    events (B, n) bool (a contact that starts this step).
+
+    The paper's eq. 3 with the field as the reference and progress as the motion term,
+
+        R = min(R_max - w_v, R0 + alpha / (e + eps) + beta * mean_i ||a_i||) + w_v * mean_i p_i
+
+    in [R0 - w_v, R_max], is paid as the time it costs: the reward is
+
+        r = -dt * (1 + (R_max - R) / (R_max - R0)) - c * (contact events / n)
+
+    so every step before arrival costs at least dt (a step at the cap costs exactly dt) and
+    the goal, which ends the episode, costs nothing more. The return of an episode that
+    arrives after T seconds is -T - (w_v / (R_max - R0)) (T - T_bound) - (alignment
+    shortfall) - c (contact events per robot), with T_bound = D(x_0) / v_max: arriving
+    sooner with no more contacts scores higher. docs/environment.md has the argument.
+    With `per_agent_reward` robot i gets the same formula with its own e_i = 1 - a_i,
+    ||a_i||, p_i and contact event.
+    """
+    magnitude = action.norm(dim=-1)  # (B, n)
+    events = contact_events.to(alignment_per_robot.dtype)
+    if config.per_agent_reward:
+        error = 1.0 - alignment_per_robot
+        act, moved, hits = magnitude, progress, events
+    else:
+        error = (1.0 - alignment_per_robot.mean(-1, keepdim=True)).expand_as(alignment_per_robot)
+        act = magnitude.mean(-1, keepdim=True).expand_as(magnitude)
+        moved = progress.mean(-1, keepdim=True).expand_as(progress)
+        hits = events.mean(-1, keepdim=True).expand_as(events)
+    value = config.reward_r0 + config.reward_alpha / (error + config.reward_eps)
+    capped = (value + config.reward_beta * act).clamp(max=config.reward_max - config.reward_speed)
+    eq3 = capped + config.reward_speed * moved
+    shortfall = (config.reward_max - eq3) / (config.reward_max - config.reward_r0)
+    return -config.dt * (1.0 + shortfall) - config.reward_contact * hits
+
+
+def reward_v1_range(config: FlockConfig) -> tuple[float, float]:
+    """(lowest, highest) flock_v1 reward of one step: highest -dt (aligned, full progress, no
+    contact), lowest -dt (1 + (R_max - R0 + w_v) / (R_max - R0)) - c (backwards, misaligned,
+    every robot starting a contact)."""
+    span = config.reward_max - config.reward_r0
+    worst = config.reward_max - (config.reward_r0 - config.reward_speed)
+    return -config.dt * (1.0 + worst / span) - config.reward_contact, -config.dt
+
+
+def robots_needed(n_agents: int, fraction: float) -> int:
+    """Robots that must be in the goal region for success: ceil(fraction n), at least 1."""
+    return max(1, math.ceil(fraction * n_agents - 1e-9))

@@ -71,20 +71,28 @@ def test_invariants_hold_under_random_and_extreme_actions(scenario, seed, mode):
 @pytest.mark.parametrize(
     "options",
     [
+        {"version": 0},
+        {"version": 0, "per_agent_reward": True},
+        {"version": 0, "lidar_noise_std": 0.05, "lidar_dropout": 0.1},
+        {"version": 0, "reward_progress": 2.0},
+        {"version": 0, "reward_contact": 3.0},
+        {"version": 0, "reward_contact": 3.0, "per_agent_reward": True},
+        {"version": 0, "reward_speed": 0.0, "per_agent_reward": True},
+        {"version": 0, "reward_speed": 45.0, "reward_goal": 0.0},
+        {"version": 0, "path_lookahead": 2.5},
+        {"version": 0, "path_lookahead": 60.0},  # beyond the goal from the start
         {},
         {"per_agent_reward": True},
         {"lidar_noise_std": 0.05, "lidar_dropout": 0.1},
-        {"reward_progress": 2.0},
-        {"reward_contact": 3.0},
         {"reward_contact": 3.0, "per_agent_reward": True},
         {"reward_speed": 0.0, "per_agent_reward": True},
-        {"reward_speed": 45.0, "reward_goal": 0.0},
         {"path_lookahead": 2.5},
-        {"path_lookahead": 60.0},  # beyond the goal from the start: the goal's bearing
+        {"path_lookahead": 60.0},
     ],
 )
 def test_compiled_step_matches_torch_step(scenario, options):
-    """The numba backend (compiled physics and task kernels) against the torch definition."""
+    """The numba backend (compiled physics and task kernels) against the torch definition,
+    for flock_v0 and flock_v1 (the default)."""
 
     def make(backend):
         return BatchedFlock(

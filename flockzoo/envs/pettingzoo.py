@@ -19,7 +19,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from flockzoo.batched import INFO_KEYS, BatchedFlock
+from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 
@@ -59,6 +59,8 @@ class FlockParallelEnv(ParallelEnv):
         self.core = BatchedFlock(
             num_envs=1, n_agents=n_agents, scenario=scenario, max_cycles=max_cycles, **options
         )
+        # the versioned module's name (PettingZoo's metadata["name"]), per instance
+        self.metadata = {**self.metadata, "name": f"flock_v{self.core.config.version}"}
         self.possible_agents: list[AgentID] = [f"robot_{i}" for i in range(n_agents)]
         self.agents: list[AgentID] = []
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
@@ -136,7 +138,7 @@ class FlockParallelEnv(ParallelEnv):
         rewards = dict(zip(agents, reward, strict=True))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        info = dict(zip(INFO_KEYS, table, strict=True))
+        info = dict(zip(core.info_keys, table, strict=True))
         infos = {a: info.copy() for a in agents}  # one dict per agent: callers may mutate theirs
         if terminated or truncated:
             self.agents = []

@@ -4,13 +4,22 @@ A policy is any callable `policy(obs, state) -> action` on batched tensors: obs 
 state (B, k, k, C), action (B, n, 2) in [-1, 1]. Scripted baselines ignore `state`; the
 paper's centralized actor ignores `obs`. Evaluation is deterministic given the seed.
 
-Per episode (one world from reset to its first done) the record holds: `success` (reached
-the goal), `navigation_time` [s] (time to the goal, NaN if it was not reached), and means
-over the episode's steps of `reward` (team reward per step, before the arrival bonus),
-`alignment`, `polarization`, `cohesion`,
-`group_area`, plus `min_distance` (episode minimum, m), `collisions_per_robot_minute`
-and `distance_travelled` (mean per robot, m); `return` is the episode's undiscounted team
-return with the arrival bonus (what the env's rewards sum to).
+Per episode (one world from reset to its first done) the record holds: `success` (the
+env's success condition: flock_v1, `success_fraction` of the robots in the goal region;
+flock_v0, the centroid), `navigation_time` [s] (time to goal: when success first held, NaN
+if it did not), `time_bound` [s] (D(spawn centroid) / v_max, flock_v1; NaN in flock_v0),
+`score` (success x time_bound / max(navigation_time, time_bound), SPL with time for path
+length; NaN in flock_v0), `arrived_fraction` (robots in the goal region when the episode
+ended, flock_v1), `last_robot_time` [s] (when every robot had been in the goal region: the
+world keeps running after success until then or `max_cycles`; NaN if never, flock_v1), and
+means over the episode's steps of `reward` (team reward per step, before flock_v0's arrival
+bonus), `alignment`, `polarization`, `cohesion`, `group_area`, plus `min_distance`
+(episode minimum, m), `contact_events_per_robot_minute` (contacts that start, robot-robot
+or robot-wall, per robot per minute), `contact_time_fraction` (share of robot-steps in
+contact), `collisions_per_robot_minute` (robot-steps in contact per robot-minute: not a
+count of contacts, kept for the tables made with it) and `distance_travelled` (mean per
+robot, m); `return` is the episode's undiscounted team return (what the env's rewards sum
+to, flock_v0's arrival bonus included).
 """
 
 from __future__ import annotations
@@ -40,7 +49,13 @@ RECORD_KEYS = (
     "group_area",
     "min_distance",
     "collisions_per_robot_minute",
+    "contact_events_per_robot_minute",
+    "contact_time_fraction",
     "distance_travelled",
+    "time_bound",
+    "score",
+    "arrived_fraction",
+    "last_robot_time",
 )
 
 
@@ -118,16 +133,36 @@ def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, 
         )
     }
     steps = torch.zeros(b, dtype=torch.float64)
+    world = core.world
+    touching = torch.zeros((b, n), dtype=torch.bool)
+    events = torch.zeros(b, dtype=torch.float64)
+    v1 = core.config.version == 1
+    nan = torch.full((b,), math.nan, dtype=torch.float64)
+    time_bound = core.time_bound.double().cpu().clone() if v1 else nan.clone()
+    arrived_at_end = nan.clone()
+    last_robot = nan.clone()
+    been_inside = torch.zeros((b, n), dtype=torch.bool)
+    running = torch.ones(b, dtype=torch.bool)  # worlds still stepping (live, or waiting for
+    # their last robot after success)
+    goal = core.path.goal.double().cpu()
     min_distance = torch.full((b,), math.inf, dtype=torch.float64)
     success = torch.zeros(b, dtype=torch.bool)
     time_at_end = torch.zeros(b, dtype=torch.float64)
     travelled = torch.zeros(b, dtype=torch.float64)
-    while bool(live.any()):
+    while bool(running.any()):
         action = policy(obs, core.state())
         result = core.step(action)
         obs = result.obs
         info = {k: v.double().cpu() for k, v in result.info.items()}
+        contact = (world.robot_contact | world.wall_contact).cpu()
+        started = (contact & ~touching).sum(-1).double()
+        touching = contact
+        if v1:
+            been_inside |= (world.pos.double().cpu() - goal).norm(dim=-1) <= core.goal_radius
+            everyone = been_inside.all(-1) & running & last_robot.isnan()
+            last_robot = torch.where(everyone, info["time"], last_robot)
         mask = live.double()
+        events += started * mask
         steps += mask
         team = result.reward.double().mean(-1).cpu()
         bonus = task.goal_bonus(result.terminated, core.steps, core.config).cpu()
@@ -143,11 +178,22 @@ def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, 
         success |= result.terminated.cpu() & live
         time_at_end = torch.where(done, info["time"], time_at_end)
         travelled = torch.where(done, info["distance_travelled"], travelled)
+        if v1:
+            arrived_at_end = torch.where(done, info["arrived_fraction"], arrived_at_end)
         live &= ~done
+        # after success a world runs on until every robot has been in the goal region
+        waiting = success & last_robot.isnan() & (core.steps.cpu() < core.config.max_cycles)
+        running = live | (waiting if v1 else torch.zeros_like(live))
     dt = core.config.dt
     records = []
     for w in range(b):
         count = float(steps[w])
+        reached = bool(success[w])
+        bound = float(time_bound[w])
+        score = math.nan
+        if v1:
+            score = bound / max(float(time_at_end[w]), bound) if reached and bound > 0 else 0.0
+            score = 1.0 if reached and bound <= 0 else score
         records.append(
             {
                 "success": float(success[w]),
@@ -161,7 +207,13 @@ def _run_round(core: BatchedFlock, policy: Policy, seed: int) -> list[dict[str, 
                 "group_area": float(sums["group_area"][w]) / count,
                 "min_distance": float(min_distance[w]),
                 "collisions_per_robot_minute": float(sums["contacts"][w]) / n / (count * dt / 60.0),
+                "contact_events_per_robot_minute": float(events[w]) / n / (count * dt / 60.0),
+                "contact_time_fraction": float(sums["contacts"][w]) / n / count,
                 "distance_travelled": float(travelled[w]),
+                "time_bound": bound,
+                "score": score,
+                "arrived_fraction": float(arrived_at_end[w]),
+                "last_robot_time": float(last_robot[w]),
             }
         )
     return records
