@@ -139,7 +139,7 @@ class NavigationField:
     @property
     def shape(self) -> tuple[int, int]:
         """(H, W): raster rows (along y) and columns (along x)."""
-        return self.distance.shape  # type: ignore[return-value]
+        return self.distance.shape
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The field for compiled kernels: C-contiguous, read-only float64 arrays
@@ -228,7 +228,8 @@ def _check_radius(scenario: Scenario, robot_radius: float) -> float:
     r = float(robot_radius)
     if not math.isfinite(r) or r < 0:
         raise ValueError(
-            f"scenario {scenario.name!r}: robot_radius must be finite and >= 0, got {robot_radius!r}"
+            f"scenario {scenario.name!r}: robot_radius must be finite and >= 0, "
+            f"got {robot_radius!r}"
         )
     return r
 
@@ -288,8 +289,8 @@ def _raster(scenario: Scenario, cell: float) -> tuple[float, tuple[float, float]
     minx, miny, maxx, maxy = scenario.bounds
     h = cell
     while True:
-        w = int(math.ceil((maxx - minx) / h)) + 2  # one padding cell each side
-        hh = int(math.ceil((maxy - miny) / h)) + 2
+        w = math.ceil((maxx - minx) / h) + 2  # one padding cell each side
+        hh = math.ceil((maxy - miny) / h) + 2
         if w * hh <= MAX_CELLS:
             break
         h *= math.sqrt(w * hh / MAX_CELLS) * 1.001
@@ -306,7 +307,7 @@ def _build(scenario: Scenario, r: float, cell: float) -> NavigationField:
     ys = oy + h * np.arange(nh)
     gx, gy = np.meshgrid(xs, ys)  # (H, W)
     shapely.prepare(shrunk)
-    free = shapely.contains_xy(shrunk, gx, gy)
+    free = np.asarray(shapely.contains_xy(shrunk, gx, gy), dtype=bool)
     goal = np.asarray(scenario.goal, dtype=np.float64)
     radius = float(scenario.goal_radius)
     signed = np.hypot(gx - goal[0], gy - goal[1]) - radius
@@ -524,7 +525,7 @@ def _graph(scenario: Scenario, robot_radius: float) -> _Graph:
     radius = float(scenario.goal_radius)
     reflex = _reflex_vertices(shrunk)
     ends = _goal_arc_ends(shrunk, goal, radius)
-    nv, ne = len(reflex), len(ends)
+    nv = len(reflex)
     nodes = np.concatenate([reflex[:, 0], ends]) if nv else ends
     n = len(nodes)
     # candidate edges: reflex-reflex pairs tangent at both ends, reflex-end pairs tangent at the

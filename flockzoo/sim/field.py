@@ -36,8 +36,8 @@ def sample_point(distance, dir_x, dir_y, params, x, y):
     cell = params[2]
     fx = min(max((x - params[0]) / cell, 0.0), w - 1.0)
     fy = min(max((y - params[1]) / cell, 0.0), h - 1.0)
-    i0 = min(int(math.floor(fx)), w - 2)
-    j0 = min(int(math.floor(fy)), h - 2)
+    i0 = min(int(fx), w - 2)  # fx >= 0: truncation is floor
+    j0 = min(int(fy), h - 2)
     tx = fx - i0
     ty = fy - j0
     w00 = (1.0 - ty) * (1.0 - tx)

@@ -163,11 +163,11 @@ def test_bad_inputs_raise_naming_the_scenario():
             build_field(scenario, **kwargs)  # type: ignore[arg-type]
     # the goal lies in a corner, closer to the walls than a robot radius
     corner = room(path=LineString([(1.0, 2.0), (9.97, 3.97)]), goal_radius=0.03)
-    with pytest.raises(ValueError, match="room.*goal region"):
+    with pytest.raises(ValueError, match=r"room.*goal region"):
         build_field(corner, R)
-    with pytest.raises(ValueError, match="room.*goal region"):
+    with pytest.raises(ValueError, match=r"room.*goal region"):
         exact_distance(corner, R, np.zeros((1, 2)))
     # a wall with a gap narrower than a robot: the spawn side cannot reach the goal
     wall = (box(4.9, 0, 5.1, 1.925), box(4.9, 2.075, 5.1, 4))
-    with pytest.raises(ValueError, match="room.*spawn region"):
+    with pytest.raises(ValueError, match=r"room.*spawn region"):
         build_field(room(obstacles=wall), R)
