@@ -100,7 +100,7 @@ def test_D_is_zero_in_the_goal_nonnegative_finite_and_1_lipschitz(name):
 
 
 def test_direction_is_unit_and_following_it_reaches_the_goal_along_the_shortest_route():
-    for name in ("corridor", "warehouse"):
+    for name in ("corridor", "warehouse", "procedural_zigzag"):
         scenario = flockzoo.scenarios.make(name, n_agents=9, seed=0)
         field = build_field(scenario, R)
         assert np.allclose(np.hypot(field.direction[..., 0], field.direction[..., 1]), 1.0)
