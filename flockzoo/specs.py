@@ -34,14 +34,15 @@ from typing import Annotated, Any, Literal, TypeVar
 import tyro
 
 ScriptedName = Literal[
-    "path", "zero", "boids", "tuned_boids", "lookahead_boids", "vicsek", "random", "align"
+    "path", "field", "zero", "boids", "tuned_boids", "lookahead_boids", "vicsek", "random",
+    "align",
 ]
 
 SCRIPTED: tuple[ScriptedName, ...] = ("path", "zero", "boids", "vicsek", "random", "align")
 """The scripted policies a sweep compares by default (every name of flockzoo.baselines.NAMES
 but `tuned_boids`, which is `boids` with other defaults, and `lookahead_boids`, which needs the
 env option `path_lookahead`)."""
-NAMED: tuple[ScriptedName, ...] = (*SCRIPTED, "tuned_boids", "lookahead_boids")
+NAMED: tuple[ScriptedName, ...] = (*SCRIPTED, "field", "tuned_boids", "lookahead_boids")
 """Scripted policy names a spec accepts (the same as flockzoo.baselines.NAMES)."""
 
 Case = tuple[str, int]

@@ -8,7 +8,8 @@ PettingZoo env (one robot at a time or stacked) and the batched core, with ident
 |---|---|---|
 | `zero` | wild motion alone, action 0 (no learning) | none |
 | `align` | face the path tangent and stop | `speed` |
-| `path` | full speed along the path tangent | `gain` |
+| `path` | full speed along the observation's reference direction (flock_v0: the path tangent; flock_v1: the field's phi) | `gain` |
+| `field` | the field follower: `path` under the name it has in flock_v1, each robot driving along phi | `gain` |
 | `random` | uniform random actions, seeded | `scale` |
 | `boids` | Reynolds boids (LiDAR) + path term | [`BoidsParams`][flockzoo.baselines.BoidsParams] |
 | `tuned_boids` | `boids`, defaults [`TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS] | as `boids` |
@@ -56,7 +57,17 @@ POLICIES: dict[str, Callable[..., Array]] = {
 }
 """Deterministic controllers as `fn(obs, layout) -> action` (defaults for every parameter)."""
 
-NAMES = ("boids", "tuned_boids", "lookahead_boids", "vicsek", "zero", "random", "path", "align")
+NAMES = (
+    "boids",
+    "tuned_boids",
+    "lookahead_boids",
+    "vicsek",
+    "zero",
+    "random",
+    "path",
+    "field",
+    "align",
+)
 """Every name [`make_policy`][flockzoo.baselines.make_policy] knows."""
 
 _PARAMS: dict[str, Callable[..., Any]] = {
@@ -70,6 +81,7 @@ _PLAIN_PARAMS: dict[str, dict[str, float]] = {
     "zero": {},
     "align": {"speed": 0.1},
     "path": {"gain": 1.0},
+    "field": {"gain": 1.0},
     "random": {"scale": 1.0},
 }
 
@@ -150,7 +162,7 @@ def make_policy(
         return ScriptedPolicy(
             name, lambda obs: random_policy(obs, sense, generator=gen, scale=scale), values, gen
         )
-    if name == "path":
+    if name in ("path", "field"):
         gain = float(values["gain"])
         return ScriptedPolicy(name, lambda obs: path_follower(obs, sense, gain), values)
     if name == "align":
