@@ -20,7 +20,7 @@ from flockzoo.config import FlockConfig
 from flockzoo.flock_v1 import env, parallel_env
 
 _SUBMODULES = frozenset(
-    {"baselines", "batched", "geometry", "metrics", "render", "scenarios", "task"}
+    {"baselines", "batched", "flock_v0", "geometry", "metrics", "render", "scenarios", "task"}
 )
 """Submodules reachable as attributes after `import flockzoo` (`flockzoo.scenarios.names()`),
 imported on first access so that `import flockzoo` itself stays light."""

@@ -356,6 +356,12 @@ class EpisodeSpec:
     """Episode length limit, in steps."""
     seed: int = 0
     """Seed of the spawn layout (and of the random policy)."""
+    env_options: EnvOptions = field(default_factory=dict)
+    """A FlockConfig field of the env the episodes run in (VALUE read as JSON), e.g.
+    path_lookahead=4.0 for lookahead_boids, or version=0 for flock_v0. A checkpoint's
+    observation and action interface (lidar beams and ranges, path_lookahead, action_frame,
+    state channels) always applies; its training-only options (reward weights,
+    per_agent_reward) do not, so the reward reported is the env's as evaluated."""
 
     def __post_init__(self) -> None:
         """Check the policy source (a checkpoint or a known scripted policy, not both), and

@@ -136,7 +136,12 @@ def test_task_step_on_threads_matches_one_thread(monkeypatch):
     def run(min_robots):
         monkeypatch.setattr(_task_kernels, "PARALLEL_MIN_ROBOTS", min_robots)
         core = BatchedFlock(
-            num_envs=5, n_agents=N, scenario="corridor", max_cycles=30, reward_progress=0.5
+            version=0,
+            num_envs=5,
+            n_agents=N,
+            scenario="corridor",
+            max_cycles=30,
+            reward_progress=0.5,
         )
         core.reset(seed=3)
         gen = torch.Generator().manual_seed(1)
@@ -231,8 +236,8 @@ def test_the_slow_loop_step_is_no_backend():
 
 
 def test_progress_reward_pays_for_moving_along_the_path():
-    plain = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6)
-    paid = BatchedFlock(num_envs=1, n_agents=N, max_cycles=10**6, reward_progress=1.0)
+    plain = BatchedFlock(version=0, num_envs=1, n_agents=N, max_cycles=10**6)
+    paid = BatchedFlock(version=0, num_envs=1, n_agents=N, max_cycles=10**6, reward_progress=1.0)
     plain.reset(seed=0)
     paid.reset(seed=0)
     poses = torch.zeros((1, N, 3))
@@ -249,9 +254,16 @@ def test_progress_reward_pays_for_moving_along_the_path():
 @pytest.mark.parametrize("per_agent", [False, True])
 def test_contact_reward_charges_robots_in_contact(per_agent):
     """Same world, same actions: the penalized reward is lower exactly where robots touch."""
-    plain = BatchedFlock(num_envs=2, n_agents=N, max_cycles=10**6, per_agent_reward=per_agent)
+    plain = BatchedFlock(
+        version=0, num_envs=2, n_agents=N, max_cycles=10**6, per_agent_reward=per_agent
+    )
     charged = BatchedFlock(
-        num_envs=2, n_agents=N, max_cycles=10**6, per_agent_reward=per_agent, reward_contact=2.0
+        version=0,
+        num_envs=2,
+        n_agents=N,
+        max_cycles=10**6,
+        per_agent_reward=per_agent,
+        reward_contact=2.0,
     )
     plain.reset(seed=3)
     charged.reset(seed=3)
@@ -282,6 +294,7 @@ def test_arrival_bonus_pays_the_cap_for_every_step_saved(backend, per_agent):
 
     def make(**options):
         core = BatchedFlock(
+            version=0,
             num_envs=2,
             n_agents=N,
             max_cycles=50,
@@ -319,13 +332,17 @@ coordinate = st.floats(0.0, 1.0, allow_nan=False)
     steps=st.integers(1, 6),
     per_agent=st.booleans(),
     goal=st.booleans(),
+    version=st.sampled_from([0, 1]),
 )
-def test_reward_stays_in_its_range_for_any_state(cells, headings, actions, steps, per_agent, goal):
-    """R in [R0 - w_v, R_max] (+ the arrival bonus on arrival), finite, for both backends, from
-    any positions (overlapping too), headings, driven speeds and actions."""
+def test_reward_stays_in_its_range_for_any_state(
+    cells, headings, actions, steps, per_agent, goal, version
+):
+    """flock_v0: R in [R0 - w_v, R_max] (+ the arrival bonus on arrival); flock_v1: every step
+    in task.reward_v1_range (no bonus); finite, for both backends, from any positions
+    (overlapping too), headings, driven speeds and actions."""
     results = []
     for backend in ("numba", "torch"):
-        core = flock_for_range(backend, per_agent)
+        core = flock_for_range(backend, per_agent, version)
         core.reset(seed=0)
         minx, miny, maxx, maxy = core.scenario.bounds
         r = core.config.robot_radius
@@ -340,13 +357,20 @@ def test_reward_stays_in_its_range_for_any_state(cells, headings, actions, steps
         action = torch.tensor([actions], dtype=torch.float64)
         for _ in range(steps):
             result = core.step(action)
-        results.append(result)
         c = core.config
+        assert torch.isfinite(result.reward).all()
+        if version == 1:
+            low, high = task.reward_v1_range(c)
+            assert (result.reward >= low - 1e-9).all()
+            assert (result.reward <= high + 1e-9).all()
+            results.append(result)
+            continue
         bonus = task.goal_bonus(result.terminated, core.steps, c).unsqueeze(-1)
         base = result.reward - bonus
         assert torch.isfinite(result.reward).all()
         assert (base >= c.reward_r0 - c.reward_speed - 1e-9).all()
         assert (base <= c.reward_max + 1e-9).all()
+        results.append(result)
     # The backends agree on states the dynamics can reach. From overlapping robots (which no
     # step ever leaves behind) the contact resolution may order a knife-edge contact
     # differently, so the trajectories, and with them the rewards, may part.
@@ -357,8 +381,9 @@ def test_reward_stays_in_its_range_for_any_state(cells, headings, actions, steps
 
 
 @functools.cache
-def flock_for_range(backend: str, per_agent: bool) -> BatchedFlock:
+def flock_for_range(backend: str, per_agent: bool, version: int = 0) -> BatchedFlock:
     return BatchedFlock(
+        version=version,
         num_envs=1,
         n_agents=N,
         scenario="open",

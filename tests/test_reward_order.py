@@ -12,7 +12,7 @@ from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.evaluation import evaluate
 
-CFG = FlockConfig()
+CFG = FlockConfig.defaults(0)  # the flock_v0 audit; flock_v1's is tests/test_reward_v1.py
 MARGIN = 0.1 * (CFG.reward_max - CFG.reward_r0)  # SPEC: at least 10 % of R_max - R0 per step
 
 
@@ -24,6 +24,7 @@ def per_step_reward(policy: str, scenario: str) -> float:
         scenario=scenario,
         episodes=2,
         max_cycles=300,
+        version=0,
         reward_goal=0.0,
     )
     return result.summary()["reward"]
@@ -66,7 +67,7 @@ def test_align_policy_takes_only_its_speed():
 
 def test_evaluation_reports_the_reward_before_the_bonus_and_the_return_with_it():
     """A flock that arrives at step t has return = sum of per-step rewards + R_max (T - t)."""
-    kwargs = dict(n_agents=9, scenario="open", episodes=2, max_cycles=600)
+    kwargs = dict(n_agents=9, scenario="open", episodes=2, max_cycles=600, version=0)
     paid = evaluate(make_policy("path", CFG), **kwargs).records
     plain = evaluate(make_policy("path", CFG), reward_goal=0.0, **kwargs).records
     for a, b in zip(paid, plain, strict=True):

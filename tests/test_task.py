@@ -21,7 +21,7 @@ from flockzoo.task import (
     state_grid,
 )
 
-CFG = FlockConfig()
+CFG = FlockConfig.defaults(0)  # flock_v0's reward (flock_v1's: tests/test_reward_v1.py)
 
 
 def still(shape):
@@ -59,7 +59,7 @@ def test_speed_along_path_is_the_velocity_made_good():
 
 
 def test_per_agent_reward_differs_per_robot():
-    cfg = FlockConfig(per_agent_reward=True)
+    cfg = FlockConfig.defaults(0).__class__.from_options({"per_agent_reward": True}, CFG)
     speed = torch.tensor([[0.0, 0.5]])
     r = reward(torch.tensor([[0.9, -0.5]]), torch.zeros((1, 2, 2)), speed, cfg)
     assert r[0, 0] > r[0, 1]
@@ -72,7 +72,7 @@ def test_goal_bonus_pays_the_cap_for_every_step_saved():
     steps = torch.tensor([400, 400, CFG.max_cycles])
     bonus = goal_bonus(at_goal, steps, CFG)
     assert bonus.tolist() == [CFG.reward_max * (CFG.max_cycles - 400), 0.0, 0.0]
-    off = goal_bonus(at_goal, steps, FlockConfig(reward_goal=0.0))
+    off = goal_bonus(at_goal, steps, FlockConfig.from_options({"reward_goal": 0.0}, CFG))
     assert off.tolist() == [0.0, 0.0, 0.0]
 
 

@@ -35,7 +35,7 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.envs.torchrl (the TorchRL env)", error) from error
 
-from flockzoo.batched import INFO_KEYS, BatchedFlock
+from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.geometry import Scenario
 
@@ -97,7 +97,7 @@ class FlockingEnv(EnvBase):
             device=dev,
         )
         info = Composite(
-            {k: Unbounded(shape=(b,), dtype=core.world.dtype, device=dev) for k in INFO_KEYS},
+            {k: Unbounded(shape=(b,), dtype=core.world.dtype, device=dev) for k in core.info_keys},
             shape=(b,),
             device=dev,
         )
@@ -198,7 +198,7 @@ class FlockingEnv(EnvBase):
         zeros = torch.zeros(self.core.num_envs, dtype=torch.bool, device=self.device)
         info = {
             k: torch.zeros(self.core.num_envs, dtype=self.core.world.dtype, device=self.device)
-            for k in INFO_KEYS
+            for k in self.core.info_keys
         }
         return self._output(obs, zeros, zeros, info)
 

@@ -37,17 +37,45 @@ def load_checkpoint_source(spec: EvalSpec | RenderSpec) -> tuple[TrainConfig, Po
     return load_source(spec.checkpoint)
 
 
+MAP_OPTIONS = ("map_seeds", "scenario_seed")
+"""A checkpoint's env options that say which maps its own evaluation runs on (held-out maps
+of its training family); they apply unless the spec gives them."""
+
+
 def env_args(
     spec: EvalSpec | RenderSpec, loaded: tuple[TrainConfig, Policy] | None
 ) -> dict[str, Any]:
-    """n_agents, scenario and env options: the checkpoint's (`loaded`, as
-    `load_checkpoint_source` returned it) unless the spec gives them."""
-    agents, scenario, options = spec.agents, spec.scenario, {}
+    """n_agents, scenario and env options of the episodes: the spec's `env_options`, and from
+    the checkpoint (`loaded`, as `load_checkpoint_source` returned it) its population and
+    scenario unless the spec gives them, its map options, and its observation and action
+    interface (`flockzoo.config.POLICY_INTERFACE`), never its training-only reward options.
+
+    Raises:
+        ValueError: the spec's env_options change the checkpoint's interface (the actor
+            would read observations it was not trained on).
+    """
+    from flockzoo.config import POLICY_INTERFACE
+
+    agents, scenario = spec.agents, spec.scenario
+    options: dict[str, Any] = dict(spec.env_options)
     if loaded is not None:
         saved = loaded[0]
         agents = agents or saved.agents
         scenario = scenario or saved.scenario
-        options = fixed_map_options(scenario, saved.eval_flock_options())
+        trained = saved.eval_flock_options()
+        for key in MAP_OPTIONS:
+            if key in trained:
+                options.setdefault(key, trained[key])
+        for key in POLICY_INTERFACE:
+            if key not in trained:
+                continue
+            if key in options and options[key] != trained[key]:
+                raise ValueError(
+                    f"env option {key}={options[key]!r} differs from the checkpoint's "
+                    f"{trained[key]!r}: its actor reads the observation it was trained on"
+                )
+            options[key] = trained[key]
+        options = fixed_map_options(scenario, options)
     return {"n_agents": agents or 9, "scenario": scenario or "open", **options}
 
 
@@ -76,7 +104,12 @@ class EvalReport:
     def summary(self) -> str:
         """The metrics table (markdown) and the files written."""
         title = f"{self.name} on {self.env['scenario']}, n={self.env['n_agents']}"
+        version = self.env.get("version", 1)
         lines = [format_table(self.result.summary(), title)]
+        lines.append(
+            f"reward / return: the team reward of flock_v{version} as evaluated (env options "
+            f"{ {k: v for k, v in self.env.items() if k not in ('n_agents', 'scenario')} })"
+        )
         lines += [f"wrote {path}" for path in self.files]
         return "\n".join(lines)
 
@@ -120,8 +153,6 @@ class RenderReport:
 
     def summary(self) -> str:
         """Policy, steps and speed, final and mean value of each metric, the files."""
-        from flockzoo.batched import INFO_KEYS
-
         rows, last = self.rows, self.rows[-1]
         lines = [
             f"policy={self.name} scenario={self.env['scenario']} "
@@ -129,7 +160,8 @@ class RenderReport:
             f"steps={len(rows)} wall={self.wall_s:.2f}s ({len(rows) / self.wall_s:.0f} steps/s)",
             f"{'metric':<20}{'final':>12}{'mean':>12}",
         ]
-        for key in ("reward", *(k for k in INFO_KEYS if k not in ("goal_reached", "time"))):
+        keys = [k for k in last if k not in ("step", "goal_reached", "time")]
+        for key in keys:
             mean = float(np.mean([r[key] for r in rows]))
             lines.append(f"{key:<20}{last[key]:>12.3f}{mean:>12.3f}")
         lines.append(f"goal_reached={bool(last['goal_reached'])} time={last['time']:.1f}s")

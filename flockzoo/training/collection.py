@@ -35,7 +35,6 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
-from flockzoo.batched import INFO_KEYS
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 
 _FLAGS = ("done", "terminated", "truncated")
@@ -100,7 +99,7 @@ class InlineCollector:
     def rollout(self) -> TensorDictBase:
         """The next (B, T) batch; finished worlds are reset as they finish."""
         core, b, t_max = self.core, self.core.num_envs, self.steps
-        root, nxt = _Steps(), _Steps()
+        root, nxt = _Steps(self.core.info_keys), _Steps(self.core.info_keys)
         actions, rewards, trajs = [], [], []
         for _ in range(t_max):
             root.add(self._obs, self._state, self._info, self._flags)
@@ -181,7 +180,7 @@ class InlineCollector:
         dev = self.env.device
         self._obs = core.reset()
         self._state = core.state()
-        self._info = torch.zeros((b, len(INFO_KEYS)), dtype=core.world.dtype, device=dev)
+        self._info = torch.zeros((b, len(core.info_keys)), dtype=core.world.dtype, device=dev)
         false = torch.zeros((b, 1), dtype=torch.bool, device=dev)
         self._flags = (false, false.clone(), false.clone())
         self._traj = torch.arange(self._next_traj, self._next_traj + b, device=dev)
@@ -200,7 +199,8 @@ class _Steps:
     grids (B, k, k, C), metric tables (B, K) and the three world flags (B, 1), stacked to
     (B, T, ...) at the end."""
 
-    def __init__(self) -> None:
+    def __init__(self, keys: tuple[str, ...]) -> None:
+        self.keys = keys  # the metric names of the table's columns (the core's info_keys)
         self.obs: list[torch.Tensor] = []
         self.state: list[torch.Tensor] = []
         self.info: list[torch.Tensor] = []
@@ -230,7 +230,7 @@ class _Steps:
         return {
             **dict(zip(_FLAGS, flags, strict=True)),
             "state": torch.stack(self.state, 1),
-            "info": dict(zip(INFO_KEYS, columns, strict=True)),
+            "info": dict(zip(self.keys, columns, strict=True)),
             GROUP: {
                 "observation": torch.stack(self.obs, 1),
                 **dict(zip(_FLAGS, copies, strict=True)),

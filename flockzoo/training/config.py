@@ -144,19 +144,20 @@ class TrainConfig:
     """Adam learning rate of the critic (paper)."""
     batch_size: int = 32
     """Transitions per gradient update (paper)."""
-    gamma: float = 0.9
-    """Discount factor (not given by the paper). 0.9 values about the next second of flight;
-    with 0.99 and this reward the policy gradient was too weak to learn in 8 epochs at n = 9
-    (docs/results.md)."""
+    gamma: float = 0.99
+    """Discount factor (not given by the paper). flock_v1's reward is a per-step cost of about
+    dt, so the discounted return from the start is -dt (1 - gamma^T) / (1 - gamma) plus the
+    shortfalls: 0.99 (a horizon of ~10 s) orders behaviours by time to goal in the reward
+    audit (docs/environment.md); flock_v0 runs kept 0.9."""
     tau: float = 0.005
     """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
-    reward_offset: float = 100.0
-    """Subtracted from the team reward before learning (default: the env's R0), so the critic
-    learns the part that depends on the policy instead of a large constant; logs are raw."""
-    reward_scale: float = 0.01
-    """The centred team reward is multiplied by this before learning (default 1 / (R_max -
-    R0): per-step learning rewards lie in [-w_v / (R_max - R0), 1] = [-0.4, 1], plus
-    derived.goal_value on reaching the goal); logged rewards are unscaled."""
+    reward_offset: float = 0.0
+    """Subtracted from the reward before learning; logs are raw. flock_v1's reward is
+    learning-ready as it is (0); flock_v0 runs used its R0, 100."""
+    reward_scale: float = 1.0
+    """The centred reward is multiplied by this before learning (flock_v1: 1, per-step
+    rewards in [-0.78, -0.1]; flock_v0 runs used 1 / (R_max - R0) = 0.01); logged rewards
+    are unscaled."""
     noise_sigma: float = 0.2
     """Std of the Gaussian exploration noise added to actions at the start of training."""
     noise_sigma_end: float = 0.05
@@ -238,6 +239,9 @@ class TrainConfig:
         return held_out_map_options(self.flock_options())
 
     def __post_init__(self) -> None:
+        if isinstance(self.env_options, dict) and "version" not in self.env_options:
+            # the task version is always written out, so a saved config says which it ran
+            object.__setattr__(self, "env_options", {"version": 1, **self.env_options})
         positive = (
             "agents",
             "max_cycles",
@@ -443,7 +447,12 @@ class TrainConfig:
 
     @classmethod
     def from_json(cls, text: str) -> TrainConfig:
+        """A saved run config. One saved before flock_v1 existed names no task version in its
+        env_options: every such run trained on flock_v0, so it reads back as version 0 (an
+        explicit migration; configs written since always carry the version)."""
         data = json.loads(text)
+        if isinstance(data, dict) and isinstance(data.get("env_options"), dict):
+            data["env_options"] = {"version": 0, **data["env_options"]}
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -500,5 +509,7 @@ class Derived:
             noise_anneal_frames=max(1, total_steps * worlds // 2),
             goal_value=arrival_value(
                 config.gamma, reward_max, config.reward_offset, config.reward_scale
-            ),
+            )
+            if config.flock_config().version == 0
+            else 0.0,
         )

@@ -48,11 +48,26 @@ def test_env_raw_env_parallel_env_follow_pettingzoo_layout():
     assert set(flock_v0.__all__) == {"env", "parallel_env", "raw_env"}
 
 
-def test_package_functions_are_the_module_functions():
-    assert flockzoo.parallel_env is flock_v0.parallel_env
-    assert flockzoo.env is flock_v0.env
+def test_package_functions_are_the_default_versions_module_functions():
+    from flockzoo import flock_v1
+
+    assert flockzoo.parallel_env is flock_v1.parallel_env
+    assert flockzoo.env is flock_v1.env
     assert "flock_v0" in dir(flockzoo)
-    assert "Version history" in flock_v0.__doc__ and "heading_error_cos" in flock_v0.__doc__
+    for module in (flock_v0, flock_v1):
+        assert "Version history" in module.__doc__ and "heading_error_cos" in module.__doc__
+
+
+@pytest.mark.parametrize("version", [0, 1])
+def test_each_module_builds_its_version_and_refuses_another(version):
+    import importlib
+
+    module = importlib.import_module(f"flockzoo.flock_v{version}")
+    env = module.parallel_env(N, max_cycles=3)
+    assert env.core.config.version == version
+    assert env.metadata["name"] == f"flock_v{version}"
+    with pytest.raises(ValueError, match=f"flock_v{version} builds version {version}"):
+        module.parallel_env(N, version=1 - version)
 
 
 def test_module_reachable_after_plain_import_and_import_stays_light():

@@ -180,13 +180,16 @@ def test_infos_carry_flock_metrics():
         {},
         {"lidar_noise_std": 0.02, "lidar_dropout": 0.1, "action_frame": "world"},
         {"backend": "torch"},
+        {"version": 0},
+        {"version": 0, "lidar_noise_std": 0.02, "lidar_dropout": 0.1, "action_frame": "world"},
     ],
-    ids=["default", "noise-world-frame", "torch"],
+    ids=["default", "noise-world-frame", "torch", "v0", "v0-noise-world-frame"],
 )
 def test_parallel_env_matches_batched_core_bit_for_bit(options):
     """300 steps (two truncations, re-seeded resets) of the ParallelEnv and of BatchedFlock at
     B = 1 with the same seed and actions: every output identical, bit for bit."""
-    env = flockzoo.parallel_env(N, "obstacles", max_cycles=120, **options)
+    module = flockzoo.flock_v0 if options.get("version") == 0 else flockzoo
+    env = module.parallel_env(N, "obstacles", max_cycles=120, **options)
     core = flockzoo.batched.BatchedFlock(1, N, "obstacles", max_cycles=120, **options)
     agents = env.possible_agents
     rng = np.random.default_rng(3)
@@ -211,7 +214,7 @@ def test_parallel_env_matches_batched_core_bit_for_bit(options):
             assert rew[a] == result.reward[0, i].item()
             assert term[a] is bool(result.terminated[0])
             assert trunc[a] is bool(result.truncated[0])
-            assert infos[a] == dict(zip(flockzoo.batched.INFO_KEYS, table, strict=True))
+            assert infos[a] == dict(zip(core.info_keys, table, strict=True))
         kept.append((obs["robot_0"], obs["robot_0"].copy(), rew["robot_0"]))
         if not env.agents:
             seed += 1
