@@ -183,7 +183,9 @@ class FlockConfig:
         """The default config of task `version` (0 or 1): `VERSION_DEFAULTS` over the field
         defaults."""
         if version not in VERSION_DEFAULTS:
-            raise ValueError(f"FlockConfig.version must be one of {sorted(VERSION_DEFAULTS)}, got {version!r}")
+            raise ValueError(
+                f"FlockConfig.version must be one of {sorted(VERSION_DEFAULTS)}, got {version!r}"
+            )
         return cls(version=version, **VERSION_DEFAULTS[version])
 
     @classmethod
@@ -201,7 +203,9 @@ class FlockConfig:
                 f"unknown flockzoo option(s) {unknown}; valid options are: {sorted(known)}"
             )
         if base is None:
-            base = cls.defaults(FIELD_SPECS["version"].check("FlockConfig.version", options.get("version", 1)))
+            base = cls.defaults(
+                FIELD_SPECS["version"].check("FlockConfig.version", options.get("version", 1))
+            )
         elif "version" in options and options["version"] != base.version:
             # another version's defaults, then the base's explicitly differing values
             changed = {

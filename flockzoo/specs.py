@@ -34,7 +34,14 @@ from typing import Annotated, Any, Literal, TypeVar
 import tyro
 
 ScriptedName = Literal[
-    "path", "field", "zero", "boids", "tuned_boids", "lookahead_boids", "vicsek", "random",
+    "path",
+    "field",
+    "zero",
+    "boids",
+    "tuned_boids",
+    "lookahead_boids",
+    "vicsek",
+    "random",
     "align",
 ]
 

@@ -375,7 +375,7 @@ def test_a_paper_card_records_the_centralized_actor(paper_zoo):
     actor = info["actor"]
     assert actor["type"] == "paper" and actor["n_agents"] == 9 and actor["grid_side"] == 3
     assert actor["in_channels"] == 3 and actor["action_frame"] == "world"
-    assert info["env"]["env_options"] == {"action_frame": "world"}
+    assert info["env"]["env_options"] == {"version": 1, "action_frame": "world"}
     assert "--actor paper" in info["training"]["command"]
     assert [row["agents"] for row in info["metrics"]] == [9]
     policy = pretrained.load(PAPER, zoo)
@@ -464,7 +464,8 @@ def test_pretrained_actor_gives_a_torchrl_paper_actor(paper_zoo):
 
     run, zoo = paper_zoo
     config, actor = pretrained_actor(PAPER, directory=zoo)
-    assert config.actor == "paper" and config.env_options == {"action_frame": "world"}
+    assert config.actor == "paper"
+    assert config.env_options == {"version": 1, "action_frame": "world"}
     assert isinstance(actor.module, PaperActor) and actor.in_keys == [STATE_KEY]
     _, trained = load_actor(run)
     obs, state = _worlds(2)

@@ -37,7 +37,9 @@ def versioned_options(version: int, options: dict[str, Any]) -> dict[str, Any]:
 def module_functions(
     version: int,
 ) -> tuple[
-    Callable[..., FlockParallelEnv], Callable[..., FlockAECEnv], Callable[..., OrderEnforcingWrapper]
+    Callable[..., FlockParallelEnv],
+    Callable[..., FlockAECEnv],
+    Callable[..., OrderEnforcingWrapper],
 ]:
     """(parallel_env, raw_env, env) of task `version`."""
 

@@ -119,4 +119,3 @@ def fit_goal(
         f"it at {spacing:g} m spacing ({area:.2f} m^2): give it {hint}, or lower "
         "success_fraction"
     )
-

@@ -316,11 +316,14 @@ def test_reaching_the_goal_is_worth_staying_at_the_cap_forever(critic):
     reward adds gamma / (1 - gamma) * (R_max - offset) * scale instead, so ending the episode
     at the goal never forfeits the (positive) rewards of later steps."""
     options = {"per_agent_reward": True} if critic != "team" else {}
-    env_options = {**options, "reward_goal": 2.0}
-    config = TrainConfig(**{**TINY, "critic": critic, "env_options": env_options})
+    env_options = {**options, "reward_goal": 2.0, "version": 0}
+    v0 = {"gamma": 0.9, "reward_offset": 100.0, "reward_scale": 0.01}  # flock_v0's learning reward
+    config = TrainConfig(**{**TINY, **v0, "critic": critic, "env_options": env_options})
     env = builders.make_env(config)
     assert env.core.config.reward_goal == 0.0  # the trainer's env: per-step rewards only
     assert config.derived.goal_value == pytest.approx(0.9 / 0.1 * 100.0 * 0.01)
+    # flock_v1's reward is a per-step cost: arriving ends it, and the terminal value 0 is right
+    assert TrainConfig(**{**TINY, "critic": critic}).derived.goal_value == 0.0
     batch = env.rollout(3, break_when_any_done=False)[0]  # (3,) steps of the one world
     batch["next", "robot", "terminated"][1] = True  # the second step reaches the goal
     plain = builders.team_transitions(batch.clone(), 0.01, 100.0, critic)
