@@ -29,6 +29,17 @@ widths, flockzoo version; `extra/flockzoo_actor.json` in the torch archives, a
 `metadata_props` entry in ONNX), which [`load_exported`][flockzoo.export.load_exported] checks, so a
 wrong or damaged file fails with [`ExportError`][flockzoo.export.ExportError] rather than with a
 torch stack trace.
+
+**Files are data.** An exported file may come from anyone, so loading it runs none of its code:
+the file is read once (a regular file of at most
+[`MAX_EXPORT_BYTES`][flockzoo.export.MAX_EXPORT_BYTES]) and, for a `torch.export` archive,
+checked before torch sees it. `torch.export.load` unpickles (`weights_only=False`) every weight
+or constant whose config says `use_pickle`, the legacy `data/weights/MODEL.pt` files and
+custom objects, falls back to unpickling sample inputs that the weights-only loader refuses,
+and loads compiled AOTInductor libraries; an actor export needs none of these, so an archive
+holding any of them (or any member that is not a plain tensor, a JSON config or the graph, or
+members declaring more than `MAX_EXPORT_BYTES` uncompressed) is refused with
+[`ExportError`][flockzoo.export.ExportError].
 """
 
 from __future__ import annotations
@@ -36,8 +47,10 @@ from __future__ import annotations
 import contextlib
 import copy
 import importlib.util
+import io
 import json
 import os
+import re
 import tempfile
 import warnings
 import zipfile
@@ -48,6 +61,8 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
+from flockzoo._files import FileRefused, read_bytes
+
 if TYPE_CHECKING:
     from tensordict.nn import TensorDictModule
 
@@ -57,6 +72,18 @@ FORMATS = ("torch.export", "torchscript", "onnx")
 DEFAULT_FORMAT = "torch.export"
 ONNX_INSTALL_HINT = 'pip install "flockzoo[onnx]" (or: pip install onnx onnxscript onnxruntime)'
 METADATA_FILE = "flockzoo_actor.json"
+MAX_EXPORT_BYTES = 256 * 2**20
+"""Largest exported actor read, as a file and unpacked [bytes] (256 MiB; the paper's 256x256
+actor is 0.3 MB)."""
+_ARCHIVE_MEMBERS = re.compile(
+    r"(archive_format|archive_version|byteorder|\.data/version|\.data/serialization_id"
+    r"|models/[^/]+\.json|data/weights/weight_\d+|data/weights/[^/]+_weights_config\.json"
+    r"|data/constants/tensor_\d+|data/constants/[^/]+_constants_config\.json"
+    r"|data/sample_inputs/[^/]+\.pt|extra/[^/]+\.json)"
+)
+"""The members of a `torch.export` archive of an actor (below its root folder): plain tensor
+payloads, JSON configs, the graph and the sample inputs; nothing that torch would unpickle as
+code or load as a compiled library."""
 EXPORT_VERSION = 1
 _BATCH = {"obs": {0: torch.export.Dim("batch")}}
 """Dynamic batch dimension of the exported graph (SharedActorNet.forward's argument `obs`)."""
@@ -174,7 +201,10 @@ def export_actor(
     if path.is_dir():
         raise IsADirectoryError(f"export path {path} is a directory; give a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # the temporary name keeps the suffix: torch.export.save warns about any other than .pt2
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent
+    )
     os.close(fd)
     try:
         if format == "torchscript":
@@ -248,11 +278,17 @@ class ExportedActor:
         return f"ExportedActor(format={self.format!r}, obs_dim={self.obs_dim})"
 
 
-def _read_metadata(path: Path) -> dict[str, Any]:
-    """The JSON [`export_actor`][flockzoo.export.export_actor] stored in the archive;
-    [`ExportError`][flockzoo.export.ExportError] if absent."""
+def _read_metadata(path: Path, data: bytes) -> dict[str, Any]:
+    """The JSON [`export_actor`][flockzoo.export.export_actor] stored in the archive `data`
+    (read from `path`); [`ExportError`][flockzoo.export.ExportError] if absent."""
     try:
-        with zipfile.ZipFile(path) as archive:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            unpacked = sum(info.file_size for info in archive.infolist())
+            if unpacked > MAX_EXPORT_BYTES:
+                raise ExportError(
+                    f"{path}: its members declare {unpacked} bytes unpacked, more than the "
+                    f"{MAX_EXPORT_BYTES} (MAX_EXPORT_BYTES) an actor export may hold; refused"
+                )
             names = [n for n in archive.namelist() if n.endswith(f"extra/{METADATA_FILE}")]
             if not names:
                 raise ExportError(
@@ -260,7 +296,7 @@ def _read_metadata(path: Path) -> dict[str, Any]:
                     f"(no {METADATA_FILE}); write it with flockzoo.export.export_actor"
                 )
             meta = json.loads(archive.read(names[0]))
-    except (zipfile.BadZipFile, OSError, EOFError) as err:
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError) as err:
         raise ExportError(
             f"{path} is not an exported flockzoo actor (not a readable TorchScript or "
             f"torch.export archive: corrupt, truncated or another kind of file): {err}"
@@ -268,6 +304,50 @@ def _read_metadata(path: Path) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ExportError(f"{path}: damaged {METADATA_FILE}: {err}") from err
     return _check_metadata(path, meta)
+
+
+def _check_torch_export_archive(path: Path, data: bytes) -> None:
+    """Refuse (`ExportError`) a `torch.export` archive that would make `torch.export.load`
+    unpickle or load code (the module docstring says which members do); nothing in it is
+    unpickled here either (sample inputs are read weights-only)."""
+
+    def refuse(why: str) -> ExportError:
+        return ExportError(
+            f"{path}: {why}; an exported flockzoo actor holds only tensors, JSON and its graph, "
+            "so this file is refused unread (torch would unpickle it, which can run code)"
+        )
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            names = archive.namelist()
+            roots = {name.split("/", 1)[0] for name in names}
+            if len(roots) != 1 or any("/" not in name for name in names):
+                raise refuse(f"its members are not inside one root folder ({sorted(roots)[:3]})")
+            for name in names:
+                member = name.split("/", 1)[1]
+                if member.endswith("/"):
+                    continue  # a folder entry
+                if not _ARCHIVE_MEMBERS.fullmatch(member):
+                    raise refuse(f"unexpected archive member {member!r}")
+                if member.endswith("_config.json") and member.startswith("data/"):
+                    config = json.loads(archive.read(name))
+                    entries = config.get("config") if isinstance(config, dict) else None
+                    if not isinstance(entries, dict):
+                        raise refuse(f"{member} is not a weights or constants config")
+                    for key, entry in entries.items():
+                        if not isinstance(entry, dict) or entry.get("use_pickle") is not False:
+                            raise refuse(f"{member} marks {key!r} as a pickle (use_pickle)")
+                        if not str(entry.get("path_name", "")).startswith(("weight_", "tensor_")):
+                            raise refuse(f"{member}: {key!r} is not a plain tensor")
+                elif member.startswith("data/sample_inputs/"):
+                    try:  # torch would retry a refused file with weights_only=False
+                        torch.load(io.BytesIO(archive.read(name)), weights_only=True)
+                    except Exception:
+                        raise refuse(f"{member} is not weights-only data") from None
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError) as err:
+        raise ExportError(f"{path}: corrupt or truncated archive: {err}") from err
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
+        raise refuse(f"a damaged config ({err})") from err
 
 
 def _check_metadata(path: Path, meta: Any) -> dict[str, Any]:
@@ -283,13 +363,13 @@ def _check_metadata(path: Path, meta: Any) -> dict[str, Any]:
     return meta
 
 
-def _load_onnx(path: Path) -> ExportedActor:
-    """An `.onnx` export run by ONNX Runtime."""
+def _load_onnx(path: Path, data: bytes) -> ExportedActor:
+    """An `.onnx` export (the bytes `data` read from `path`) run by ONNX Runtime."""
     _require(("onnxruntime",), f"loading the ONNX actor {path}")
     import onnxruntime
 
     try:
-        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        session = onnxruntime.InferenceSession(data, providers=["CPUExecutionProvider"])
     except Exception as err:  # onnxruntime raises its own Fail/InvalidProtobuf classes
         raise ExportError(
             f"{path} is not an exported flockzoo actor (not a readable ONNX model: corrupt, "
@@ -325,17 +405,23 @@ def load_exported(path: str | os.PathLike[str]) -> ExportedActor:
         raise FileNotFoundError(f"no exported actor at {path}")
     if path.is_dir():
         raise IsADirectoryError(f"{path} is a directory, not an exported actor file")
+    try:
+        data = read_bytes(path, MAX_EXPORT_BYTES, limit_name="MAX_EXPORT_BYTES")
+    except FileRefused as err:
+        raise ExportError(f"{err}; not an exported actor") from None
     if path.suffix.lower() == ".onnx":
-        return _load_onnx(path)
-    meta = _read_metadata(path)
+        return _load_onnx(path, data)
+    meta = _read_metadata(path, data)
     if meta["format"] == "onnx":
         raise ExportError(f"{path}: {METADATA_FILE} says ONNX, but the file is a torch archive")
+    if meta["format"] == "torch.export":
+        _check_torch_export_archive(path, data)
     try:
         if meta["format"] == "torchscript":
             with _quiet_jit():
-                module = torch.jit.load(str(path), map_location="cpu")
+                module = torch.jit.load(io.BytesIO(data), map_location="cpu")
         else:
-            module = torch.export.load(str(path)).module()
+            module = torch.export.load(io.BytesIO(data)).module()
     except Exception as err:  # torch raises RuntimeError/KeyError/... for damaged archives
         raise ExportError(f"{path}: could not load the {meta['format']} actor: {err}") from err
     return ExportedActor(module, meta)

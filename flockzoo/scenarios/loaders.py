@@ -33,7 +33,6 @@ import json
 import math
 import numbers
 import os
-import stat
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +52,7 @@ from shapely.geometry import (
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
+from flockzoo._files import read_text
 from flockzoo.geometry import Scenario, check_geometry
 
 DEFAULT_GOAL_RADIUS = 1.0
@@ -81,31 +81,7 @@ def read_scenario_text(path: str | os.PathLike[str]) -> str:
         ValueError: not a regular file; larger than `MAX_FILE_BYTES`; not UTF-8 text.
         OSError: the file cannot be opened (e.g. no permission); the message names it.
     """
-    source = os.fspath(path)
-    info = os.stat(source)  # follows symlinks: a link to /dev/zero is a character device
-    if not stat.S_ISREG(info.st_mode):
-        raise ValueError(f"{source}: not a regular file (a directory, FIFO, socket or device)")
-    if info.st_size > MAX_FILE_BYTES:
-        raise ValueError(
-            f"{source}: {info.st_size} bytes, larger than the {MAX_FILE_BYTES} bytes "
-            "(MAX_FILE_BYTES) a scenario file may have"
-        )
-    # O_NONBLOCK: if the path was swapped for a FIFO since the stat, open must not block
-    fd = os.open(source, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    with os.fdopen(fd, "rb") as handle:
-        if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
-            raise ValueError(f"{source}: not a regular file (it changed while being opened)")
-        data = handle.read(MAX_FILE_BYTES + 1)
-    if len(data) > MAX_FILE_BYTES:
-        raise ValueError(
-            f"{source}: larger than the {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES) allowed"
-        )
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(
-            f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8"
-        ) from exc
+    return read_text(path, MAX_FILE_BYTES, limit_name="MAX_FILE_BYTES")
 
 
 def _parse_json(text: str, source: str) -> Any:

@@ -182,3 +182,88 @@ def test_onnx_file_runs_in_onnxruntime_with_its_metadata(actor, tmp_path):
     obs = torch.randn(11, D)
     (out,) = session.run(None, {session.get_inputs()[0].name: obs.numpy()})
     torch.testing.assert_close(torch.from_numpy(out), actor.module(obs).detach(), atol=1e-5, rtol=0)
+
+
+class _Marker:
+    """Unpickling this writes a file: the stand-in for an attacker's code."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _rewritten(good, out, edit):
+    """A copy of the `.pt2` archive `good` at `out`, with `edit(member, data) -> data`
+    applied to every member (named below the archive's root folder)."""
+    import zipfile
+
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in src.infolist():
+            member = info.filename.split("/", 1)[1]
+            dst.writestr(info.filename, edit(member, src.read(info.filename)))
+    return out
+
+
+@pytest.mark.parametrize("attack", ["weight", "constant", "sample_inputs", "extra_member"])
+def test_crafted_torch_export_archive_is_refused_before_torch_unpickles_anything(
+    actor, tmp_path, attack
+):
+    import io
+
+    good = export_actor(actor, tmp_path / "good.pt2", obs_dim=D)
+    marker = tmp_path / "ran"
+    evil = io.BytesIO()
+    torch.save(_Marker(str(marker)), evil)
+
+    def edit(member, data):
+        if attack == "weight" and member.endswith("weights_config.json"):
+            config = json.loads(data)
+            first = next(iter(config["config"].values()))
+            first["use_pickle"] = True
+            return json.dumps(config).encode()
+        if attack == "weight" and member == "data/weights/weight_0":
+            return evil.getvalue()
+        if attack == "constant" and member.endswith("constants_config.json"):
+            entry = {"path_name": "tensor_0", "is_param": False, "use_pickle": True}
+            return json.dumps({"config": {"c": entry}}).encode()
+        if attack == "sample_inputs" and member.startswith("data/sample_inputs/"):
+            return evil.getvalue()  # torch retries a weights-only failure with a full unpickle
+        return data
+
+    crafted = _rewritten(good, tmp_path / "crafted.pt2", edit)
+    if attack in ("constant", "extra_member"):
+        import zipfile
+
+        root = zipfile.ZipFile(good).namelist()[0].split("/", 1)[0]
+        with zipfile.ZipFile(crafted, "a") as archive:
+            name = "data/constants/tensor_0" if attack == "constant" else "data/aotinductor/x.so"
+            archive.writestr(f"{root}/{name}", evil.getvalue())
+    with pytest.raises(ExportError, match=r"crafted\.pt2: .*refused unread"):
+        load_exported(crafted)
+    assert not marker.exists()
+    load_exported(good)  # the untouched export still loads
+
+
+def test_exported_file_that_is_a_fifo_a_device_or_a_zip_bomb_is_refused(actor, tmp_path):
+    import os
+    import zipfile
+
+    import flockzoo.export as export
+
+    fifo = tmp_path / "actor.pt2"
+    os.mkfifo(fifo)
+    with pytest.raises(ExportError, match="not a regular file"):
+        load_exported(fifo)  # without the check, open() blocks forever
+    link = tmp_path / "zero.pt2"
+    link.symlink_to("/dev/zero")
+    with pytest.raises(ExportError, match="not a regular file"):
+        load_exported(link)
+    bomb = tmp_path / "bomb.pt2"
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("a/extra/flockzoo_actor.json", "{}")
+        archive.writestr("a/data/weights/weight_0", b"\0" * (export.MAX_EXPORT_BYTES + 1))
+    assert bomb.stat().st_size < 2**20
+    with pytest.raises(ExportError, match=r"bomb\.pt2: .*MAX_EXPORT_BYTES"):
+        load_exported(bomb)
