@@ -404,13 +404,14 @@ def _tune(spec: Any, wiring: dict[str, Any]) -> int:
 
 
 def _upgrade_run(spec: UpgradeRun, wiring: dict[str, Any]) -> int:
-    from flockzoo.training.checkpoint import run_lock, upgrade_legacy_run
+    from flockzoo.training.checkpoint import load_run_config, run_lock, upgrade_legacy_run
 
     if not spec.trust_pickle:
         raise ValueError(
             f"upgrade-run {spec.run} unpickles its files, which can run code: add "
             "--trust-pickle for a run you trust"
         )
+    load_run_config(Path(spec.run))  # a clear error, and no lock file, for a wrong path
     with run_lock(Path(spec.run)):
         files = upgrade_legacy_run(Path(spec.run))
     print(f"converted {len(files)} files in {spec.run}")

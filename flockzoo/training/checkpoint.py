@@ -32,6 +32,12 @@ convert it once with `flockzoo upgrade-run RUN_DIR --trust-pickle`.
 exclusive `fcntl.flock` on `RUN/.lock` (with the holder's pid in it) while a run trains; the kernel
 releases it when the process exits, however it exits. Temporary files are unique per process
 (`tempfile.mkstemp` in the target's folder) and renamed into place with `os.replace`.
+
+**No file outside the run is touched.** Files are created exclusively (`O_EXCL`) and replaced
+by renaming, which replaces a symbolic link itself, never its target; the lock file is opened
+without following links (`O_NOFOLLOW`), and one that is a link, a hard link to another file or
+not a regular file is refused before it is written, so a `RUN/.lock` planted as a link to a
+user's file cannot truncate it.
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ import json
 import os
 import pickle
 import re
+import stat
 import sys
 import tempfile
 from collections.abc import Callable, Iterator
@@ -293,7 +300,7 @@ def run_lock(run: Path) -> Iterator[Path]:
     """Hold `RUN/.lock` exclusively while the block runs; another holder -> CheckpointError
     naming the lock file and the holder's pid. The lock dies with the process."""
     path = Path(run) / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = _open_lock(path)
     try:
         _lock(fd)
     except OSError:
@@ -311,6 +318,30 @@ def run_lock(run: Path) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             os.ftruncate(fd, 0)
         os.close(fd)  # closing the descriptor releases the lock
+
+
+def _open_lock(path: Path) -> int:
+    """A descriptor of the lock file `path`: created exclusively, or the existing one if it is
+    a regular file with no other name (never a link's target)."""
+    flags = os.O_RDWR | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOFOLLOW", 0)
+    try:
+        return os.open(path, flags | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        pass
+    refused = CheckpointError(
+        f"lock file {path} is not one flockzoo wrote (a symbolic link, a hard link to another "
+        "file, or not a regular file); it is left alone and the run is not started: remove it "
+        "if the folder is yours"
+    )
+    try:
+        fd = os.open(path, flags | getattr(os, "O_NONBLOCK", 0))
+    except OSError:  # ELOOP: a symbolic link; anything else: not a lock we can use
+        raise refused from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+        os.close(fd)
+        raise refused
+    return fd
 
 
 def _lock(fd: int) -> None:

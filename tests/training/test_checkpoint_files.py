@@ -506,3 +506,34 @@ def test_training_plots_have_whole_epochs_fitted_axes_and_the_q_scale():
     near = [{"epoch": e, "reward": 190.0 + e, "q_value": 19.0} for e in range(2)]
     ax = curve_figures(near, 200.0, scale)["reward.png"].axes[0]
     assert ax.get_ylim()[1] > 200.0  # a cap close to the data is drawn within the axes
+
+
+@pytest.mark.parametrize("planted", ["symlink", "hardlink", "fifo"])
+def test_a_planted_lock_file_is_refused_and_its_target_left_intact(copy, tmp_path, capsys, planted):
+    user_file = tmp_path / "thesis.txt"
+    user_file.write_text("years of work\n")
+    lock = copy / ".lock"
+    lock.unlink(missing_ok=True)
+    if planted == "symlink":
+        lock.symlink_to(user_file)
+    elif planted == "hardlink":
+        os.link(user_file, lock)
+    else:
+        os.mkfifo(lock)
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    (fresh / ".lock").symlink_to(user_file)
+    calls = [
+        ["train", "--resume", str(copy), "--epochs", "3"],
+        ["upgrade-run", str(copy), "--trust-pickle"],
+        ["train", *TINY_FLAGS, "--epochs", "1", "--out", str(fresh)],
+    ]
+    for argv in calls:
+        code, _, err = run_cli(argv, capsys)
+        assert code == 2 and err.count("\n") == 1, argv
+        assert "lock file" in err and "is not one flockzoo wrote" in err, argv
+    with pytest.raises(CheckpointError, match="is not one flockzoo wrote"):
+        with run_lock(copy):
+            pass
+    assert user_file.read_text() == "years of work\n"
+    assert not (fresh / "config.json").exists()
