@@ -59,6 +59,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from flockzoo._files import FileRefused, read_bytes, read_text
 from flockzoo.training.config import TrainConfig
 
 if TYPE_CHECKING:  # the train extra: load_chunk imports it where it is used
@@ -71,6 +72,12 @@ RESUMABLE_FIELDS = ("epochs", "progress")
 """Config fields a resumed run may change: the epoch budget (to extend a run) and the bar."""
 _EPOCH_FILE = re.compile(r"epoch_(\d{4,})\.pt$")
 _MAX_HEADER = 4096
+MAX_RECORD_BYTES = {"checkpoint": 2**30, "replay-chunk": 8 * 2**30}
+"""Largest file read of each kind [bytes]: 1 GiB for a checkpoint (networks, optimizers and
+generators; the paper's n = 100 run's is a few MB), 8 GiB for one epoch's replay chunk. A larger
+file (a sparse file, a wrong path) is refused before it is read."""
+MAX_CONFIG_BYTES = 2**20
+"""Largest `config.json` read [bytes] (1 MiB; a run's is about 3 kB)."""
 _UPGRADE = "flockzoo upgrade-run RUN_DIR --trust-pickle"
 
 
@@ -147,10 +154,12 @@ def read_record(path: Path, kind: str, what: str | None = None) -> Any:
     it."""
     what = what or kind
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise CheckpointError(f"{what} {path} does not exist")
     try:
-        raw = path.read_bytes()
+        raw = read_bytes(path, MAX_RECORD_BYTES.get(kind, 2**30))
+    except FileRefused as error:
+        raise CheckpointError(f"{what} {error}") from None
     except OSError as error:
         raise CheckpointError(f"{what} {path} is unreadable: {error}") from error
     if raw[:2] == b"PK" or raw[:1] == b"\x80":  # a torch zip archive or a bare pickle
@@ -217,12 +226,13 @@ def load_checkpoint(path: Path, config: TrainConfig | None = None) -> dict[str, 
     payload = read_record(path, "checkpoint")
     if not isinstance(payload, dict) or not {"epoch", "config", "state"} <= payload.keys():
         raise CheckpointError(f"checkpoint {path} lacks its epoch, config or state")
-    if not isinstance(payload["epoch"], int) or not isinstance(payload["state"], dict):
-        raise CheckpointError(f"checkpoint {path} has a malformed epoch or state")
+    if not isinstance(payload["state"], dict):
+        raise CheckpointError(f"checkpoint {path} has a malformed state (not a dict)")
     try:
         saved = TrainConfig.from_json(payload["config"])
-    except (ValueError, TypeError, KeyError) as error:
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as error:
         raise CheckpointError(f"checkpoint {path} holds an invalid run config: {error}") from error
+    _check_payload(path, payload["epoch"], saved, payload["state"])
     if config is not None:
         ours = dataclasses.replace(config, **{k: getattr(saved, k) for k in RESUMABLE_FIELDS})
         if ours != saved:
@@ -236,15 +246,82 @@ def load_checkpoint(path: Path, config: TrainConfig | None = None) -> dict[str, 
     return payload
 
 
+def _check_payload(path: Path, epoch: object, config: TrainConfig, state: dict) -> None:
+    """Refuse (`CheckpointError` naming `path`) a checkpoint whose fields are out of range or of
+    the wrong type, even with a valid checksum: its epoch (a whole number within the run's
+    budget, the one in an `epoch_NNNN.pt` file name), the actor's weights, the counters and the
+    rows (one per epoch up to this one)."""
+
+    def refuse(what: str) -> CheckpointError:
+        return CheckpointError(f"checkpoint {path} is malformed: {what}")
+
+    if type(epoch) is not int or not 0 <= epoch < config.epochs:
+        raise refuse(f"epoch {epoch!r} is not a whole number in [0, {config.epochs})")
+    match = _EPOCH_FILE.search(path.name)
+    if match is not None and int(match.group(1)) != epoch:
+        raise refuse(f"it holds epoch {epoch}, its file name says {int(match.group(1))}")
+    actor = state.get("actor")
+    if "actor" in state and not (
+        isinstance(actor, dict)
+        and all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in actor.items())
+    ):
+        raise refuse("state.actor is not a dict of named tensors")
+    for key in ("updates", "frames"):
+        if key in state and (type(state[key]) is not int or state[key] < 0):
+            raise refuse(f"state.{key} {state[key]!r} is not a whole number >= 0")
+    wall = state.get("wall_time", 0.0)
+    if not _number(wall) or not 0 <= wall < float("inf"):
+        raise refuse(f"state.wall_time {wall!r} is not a finite number >= 0")
+    if "rows" in state:
+        rows = state["rows"]
+        if not isinstance(rows, list) or len(rows) != epoch + 1:
+            raise refuse(f"state.rows is not a list of {epoch + 1} rows (one per epoch)")
+        for index, row in enumerate(rows):
+            if not (
+                isinstance(row, dict)
+                and all(isinstance(k, str) and _number(v) for k, v in row.items())
+            ):
+                raise refuse(f"state.rows[{index}] is not a row of numbers")
+            if row.get("epoch") != index:
+                raise refuse(f"state.rows[{index}] is epoch {row.get('epoch')!r}, not {index}")
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 def load_run_config(run: Path) -> TrainConfig:
     """The config a run folder was started with (or extended to)."""
     path = Path(run) / "config.json"
-    if not path.is_file():
+    if not path.exists():
         raise CheckpointError(f"{run} is not a flockzoo run folder (no config.json)")
     try:
-        return TrainConfig.load(path)
-    except (ValueError, TypeError, KeyError, UnicodeDecodeError) as error:
+        return TrainConfig.from_json(read_text(path, MAX_CONFIG_BYTES))
+    except FileRefused as error:
+        raise CheckpointError(f"run config {error}") from None
+    except OSError as error:
+        raise CheckpointError(f"run config {path} is unreadable: {error}") from error
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as error:
         raise CheckpointError(f"{path} is not a valid run config: {error}") from error
+
+
+def check_new_run_folder(run: Path) -> None:
+    """Refuse (`CheckpointError`) to start a run in `run` unless it is new, empty or already a
+    flockzoo run folder (a valid `config.json`): training writes `config.json`, `metrics.csv`,
+    `best.json` and plots there, which would overwrite a user's files of those names."""
+    run = Path(run)
+    if run.exists() and not run.is_dir():
+        raise CheckpointError(f"--out {run} is a file, not a folder; give a folder for the run")
+    if not run.is_dir() or not any(p.name != LOCK_NAME for p in run.iterdir()):
+        return
+    with contextlib.suppress(CheckpointError):
+        load_run_config(run)
+        return
+    raise CheckpointError(
+        f"--out {run} is a folder that is not empty and not a flockzoo run (no valid "
+        "config.json); training would overwrite its files, so nothing was written: choose a "
+        "new or empty folder"
+    )
 
 
 def write_run_config(run: Path, config: TrainConfig) -> None:
@@ -368,13 +445,17 @@ def upgrade_legacy_run(run: Path) -> list[Path]:
     written = []
     for folder, kind in (("checkpoints", "checkpoint"), ("buffer", "replay-chunk")):
         for path in sorted((run / folder).glob("epoch_*.pt")):
-            if path.read_bytes()[:1] == b"{":
+            try:
+                raw = read_bytes(path, MAX_RECORD_BYTES[kind])
+            except FileRefused as error:
+                raise CheckpointError(str(error)) from None
+            if raw[:1] == b"{":
                 continue  # already in this format
             match = _EPOCH_FILE.search(path.name)
             if match is None:
                 raise CheckpointError(f"{path}: not an epoch file name (epoch_NNNN.pt)")
             epoch = int(match.group(1))
-            old = torch.load(path, map_location="cpu", weights_only=False)  # trusted by the caller
+            old = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=False)  # trusted
             if kind == "checkpoint":
                 state = old["state"]
                 if not isinstance(state["noise"], list):  # one-size runs of early versions

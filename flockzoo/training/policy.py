@@ -57,12 +57,12 @@ def checkpoint_path(path: str | os.PathLike[str]) -> Path:
     text = str(path)
     path = Path(path)
     run, colon, which = text.rpartition(":")
-    if not path.exists() and colon and run and (which in SELECTORS or which.isdigit()):
+    if not path.exists() and colon and run and (which in SELECTORS or _epoch_number(which)):
         folder = Path(run)
         if not folder.is_dir():
             raise CheckpointError(f"checkpoint {text}: run folder {folder} does not exist")
         if which == "best":
-            if not best_file(folder).is_file():
+            if not os.path.lexists(best_file(folder)):
                 raise CheckpointError(
                     f"checkpoint {text}: {folder} has no best checkpoint (it was trained "
                     f"without evaluations, eval_every 0, or before flockzoo kept one); use "
@@ -82,13 +82,18 @@ def checkpoint_path(path: str | os.PathLike[str]) -> Path:
             "RUN:last, RUN:EPOCH, or pretrained:NAME)"
         )
     if path.is_dir():
-        if best_file(path).is_file():
+        if os.path.lexists(best_file(path)):  # a damaged best.pt is refused, not skipped
             return best_file(path)
         last = latest_epoch(path)
         if last is None:
             raise CheckpointError(f"{path} holds no checkpoint")
         return epoch_file(path / "checkpoints", last)
     return path
+
+
+def _epoch_number(text: str) -> bool:
+    """Whether `text` names an epoch (ASCII digits: `str.isdigit` also takes "²")."""
+    return text.isascii() and text.isdigit()
 
 
 def load_actor(
