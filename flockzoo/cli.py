@@ -14,6 +14,7 @@ import json
 import math
 import sys
 import textwrap
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, is_dataclass
 from pathlib import Path
@@ -263,7 +264,7 @@ def _load_config(cls: type, path: str) -> Any:
 
 def _train(config: Any, wiring: dict[str, Any]) -> int:
     from flockzoo.training import train
-    from flockzoo.training.checkpoint import latest_epoch
+    from flockzoo.training.checkpoint import latest_epoch, load_run_config
     from flockzoo.training.config import TrainConfig
     from flockzoo.training.loop import TrainingInterrupted
 
@@ -283,10 +284,13 @@ def _train(config: Any, wiring: dict[str, Any]) -> int:
                     f"--resume continues {run} with its saved config.json; {flags} "
                     "cannot be changed (only --epochs N, to extend the run, and --[no-]progress)"
                 )
-            saved_epochs = TrainConfig.load(Path(run) / "config.json").epochs
+            saved_epochs = load_run_config(Path(run)).epochs
             done = (latest_epoch(Path(run)) or -1) + 1
             target = config.epochs
             if done and done >= target and "epochs" not in given:
+                with warnings.catch_warnings():  # train's "already finished" is said below
+                    warnings.filterwarnings("ignore", message=".*already finished its")
+                    train(load_run_config(Path(run)), resume=run)  # finishes its bookkeeping
                 print(
                     f"{run} is complete: {done} of {saved_epochs} epochs trained. To "
                     f"train longer, extend it: flockzoo train --resume {run} --epochs N "
@@ -298,7 +302,7 @@ def _train(config: Any, wiring: dict[str, Any]) -> int:
                     f"--epochs {target}: {run} has already trained {done} epochs; "
                     f"give a larger N to extend it"
                 )
-            saved = TrainConfig.load(Path(run) / "config.json")
+            saved = load_run_config(Path(run))
             result = train(
                 saved, resume=run, epochs=config.epochs if "epochs" in given else None,
                 progress=config.progress if "progress" in given else None, on_epoch=printer,

@@ -90,14 +90,27 @@ def read_rows(path: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
 
 
-def write_rows(path: Path, rows: Sequence[dict[str, float]]) -> None:
-    """Rewrite the CSV (small: one row per epoch), keeping it consistent after a resume."""
+def rows_csv(rows: Sequence[dict[str, float]]) -> bytes:
+    """The CSV file [`write_rows`][flockzoo.training.logs.write_rows] writes for `rows`."""
     text = io.StringIO(newline="")
     writer = csv.DictWriter(text, fieldnames=list(COLUMNS))
     writer.writeheader()
     for row in rows:
         writer.writerow({k: row.get(k, math.nan) for k in COLUMNS})
-    atomic_write(path, lambda handle: handle.write(text.getvalue().encode()))
+    return text.getvalue().encode()
+
+
+def write_rows(path: Path, rows: Sequence[dict[str, float]]) -> None:
+    """Rewrite the CSV (small: one row per epoch), keeping it consistent after a resume."""
+    data = rows_csv(rows)
+    atomic_write(path, lambda handle: handle.write(data))
+
+
+def plot_names(rows: Sequence[dict[str, float]]) -> list[str]:
+    """The plot files [`plot_curves`][flockzoo.training.logs.plot_curves] draws for `rows`."""
+    from flockzoo.training.selection import evaluated
+
+    return ["reward.png", "q_value.png"] + (["success.png"] if any(map(evaluated, rows)) else [])
 
 
 def plot_curves(

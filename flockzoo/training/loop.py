@@ -64,6 +64,7 @@ from flockzoo.envs.torchrl import GROUP
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import (
     CheckpointError,
+    check_new_run_folder,
     epoch_file,
     latest_epoch,
     load_checkpoint,
@@ -208,11 +209,13 @@ def train(
     run = Path(resume if resume is not None else config.out)
     if resume is not None:
         load_run_config(run)  # a clear error, and no folder created, for a wrong path
+    else:
+        check_new_run_folder(run)  # nothing of a user's folder is overwritten
     run.mkdir(parents=True, exist_ok=True)
     with run_lock(run), _long_lived_objects_frozen():
         config, payload = _prepare_run(config, run, resume is not None, epochs, progress)
         if payload is not None and _finished(run, config, payload):
-            return RunResult(run, list(payload["state"]["rows"]))
+            return RunResult(run, finish_bookkeeping(run, config, payload))
         trainer = _Trainer(config, run, fresh=payload is None)
         if payload is not None:
             trainer.restore(payload)  # checks every file it reads
@@ -264,6 +267,32 @@ def _finished(run: Path, config: TrainConfig, payload: dict) -> bool:
         stacklevel=3,  # train's caller
     )
     return True
+
+
+def finish_bookkeeping(run: Path, config: TrainConfig, payload: dict) -> list[dict[str, float]]:
+    """Write what a session stopped after its last epoch's checkpoint may have left undone
+    (`best.pt` / `best.json`, `metrics.csv`, the plots), from the checkpoint `payload`; files
+    that are already up to date are left untouched. Returns the run's rows.
+
+    A kill (or Ctrl-C) between the final checkpoint's rename and the log step would otherwise
+    leave a "complete" run whose `best.pt` is an older epoch and whose CSV lacks a row.
+    """
+    from flockzoo.training.logs import QScale, plot_curves, plot_names, rows_csv, write_rows
+
+    rows = [dict(row) for row in payload["state"]["rows"]]
+    for row in rows:  # runs from before evaluation during training have no eval columns
+        for key in EVAL_COLUMNS:
+            row.setdefault(key, math.nan)
+    sync_best(run, config, rows)
+    csv_file = run / "metrics.csv"
+    if not csv_file.is_file() or csv_file.read_bytes() != rows_csv(rows):
+        write_rows(csv_file, rows)
+    drawn_after = epoch_file(run / "checkpoints", payload["epoch"]).stat().st_mtime
+    plots = [run / name for name in plot_names(rows)]
+    if any(not p.is_file() or p.stat().st_mtime < drawn_after for p in plots):
+        q_scale = QScale(config.gamma, config.reward_scale, config.reward_offset)
+        plot_curves(rows, run, config.flock_config().reward_max, q_scale=q_scale)
+    return rows
 
 
 def _extend_budget(run: Path, config: TrainConfig) -> None:

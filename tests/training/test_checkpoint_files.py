@@ -537,3 +537,132 @@ def test_a_planted_lock_file_is_refused_and_its_target_left_intact(copy, tmp_pat
             pass
     assert user_file.read_text() == "years of work\n"
     assert not (fresh / "config.json").exists()
+
+
+def test_train_out_refuses_a_folder_that_is_not_a_run_and_writes_nothing(tmp_path, capsys):
+    project = tmp_path / "project"
+    project.mkdir()
+    (project / "config.json").write_text('{"my": "settings"}')
+    (project / "metrics.csv").write_text("mine\n")
+    before = folder_digest(project)
+    for out in (project, Path("/")):
+        code, _, err = run_cli(["train", *TINY_FLAGS, "--epochs", "1", "--out", str(out)], capsys)
+        assert code == 2 and err.count("\n") == 1
+        assert f"--out {out} is a folder that is not empty and not a flockzoo run" in err
+    assert folder_digest(project) == before and not (project / ".lock").exists()
+    afile = tmp_path / "notes.txt"
+    afile.write_text("x")
+    code, _, err = run_cli(["train", *TINY_FLAGS, "--out", str(afile)], capsys)
+    assert code == 2 and f"--out {afile} is a file, not a folder" in err
+    assert afile.read_text() == "x"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, _, _ = run_cli(["train", *TINY_FLAGS, "--epochs", "1", "--out", str(empty)], capsys)
+    assert code == 0 and (empty / "config.json").is_file()
+
+
+def _resigned(path: Path, edit) -> None:
+    """Rewrite the checkpoint `path` with `edit(payload)` applied and a valid checksum: what a
+    careless tool (or an attacker) writes."""
+    payload = read_record(path, "checkpoint")
+    edit(payload)
+    write_record(path, "checkpoint", payload)
+
+
+def _set(key, value):
+    def edit(payload):
+        target, *rest = key.split(".")
+        if not rest:
+            payload[target] = value
+        else:
+            payload[target][rest[0]] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        _set("epoch", -5),
+        _set("epoch", 7),
+        _set("epoch", "1"),
+        _set("epoch", True),
+        _set("epoch", 0),  # the file name says 1
+        _set("state.actor", [1, 2]),
+        _set("state.frames", -1),
+        _set("state.wall_time", math.nan),
+        _set("state.rows", [{"epoch": "x"}, {"epoch": 1}]),
+        _set("state.rows", [{"epoch": 0}]),
+        _set("config", "[" * 100_000 + "]" * 100_000),
+        _set("config", "1" * 5000),
+    ],
+    ids=["negative_epoch", "epoch_past_the_budget", "epoch_a_string", "epoch_a_bool",
+         "epoch_not_the_file_name", "actor_a_list", "negative_frames", "nan_wall_time",
+         "row_epoch_a_string", "rows_missing", "deep_json_config", "5000_digit_config"],
+)  # fmt: skip
+def test_a_checksummed_checkpoint_with_invalid_fields_is_refused_naming_it(copy, capsys, edit):
+    path = epoch_file(copy / "checkpoints", 1)
+    _resigned(path, edit)
+    before = folder_digest(copy)
+    with pytest.raises(CheckpointError, match=f"checkpoint {path}"):
+        train(TrainConfig(), resume=copy, epochs=3)
+    code, _, err = run_cli(["train", "--resume", str(copy), "--epochs", "3"], capsys)
+    assert code == 2 and err.count("\n") == 1 and str(path) in err
+    assert folder_digest(copy) == before
+
+
+def test_run_files_that_are_fifos_devices_or_huge_are_refused_before_reading(copy, monkeypatch):
+    from flockzoo.training import checkpoint
+
+    config = copy / "config.json"
+    saved = config.read_bytes()
+    config.unlink()
+    os.mkfifo(config)
+    with pytest.raises(CheckpointError, match=f"{config}: not a regular file"):
+        train(TrainConfig(), resume=copy, epochs=3)
+    config.unlink()
+    config.write_bytes(saved)
+    best = copy / "checkpoints" / "best.pt"
+    best.unlink()
+    best.symlink_to("/dev/zero")
+    with pytest.raises(CheckpointError, match=f"{best}: not a regular file"):
+        load_actor(copy)
+    best.unlink()
+    with open(best, "wb") as handle:  # sparse: no disk used, 1 byte over the limit
+        handle.truncate(checkpoint.MAX_RECORD_BYTES["checkpoint"] + 1)
+    with pytest.raises(CheckpointError, match=f"{best}: .* larger than"):
+        load_actor(copy)
+
+
+def test_a_checkpoint_selector_that_is_not_an_ascii_number_is_a_clear_error(copy, capsys):
+    code, _, err = run_cli(["evaluate", "--checkpoint", f"{copy}:²", "--episodes", "1"], capsys)
+    assert code == 2 and err.count("\n") == 1 and f"checkpoint {copy}:² does not exist" in err
+
+
+@pytest.mark.parametrize("how", ["cli", "library"])
+def test_resume_finishes_the_bookkeeping_an_interrupted_final_epoch_left_undone(
+    copy, finished_run, capsys, how
+):
+    # a kill after the last checkpoint was renamed into place, before best/CSV/plots
+    (copy / "checkpoints" / "best.pt").unlink()
+    (copy / "best.json").unlink()
+    csv_lines = (copy / "metrics.csv").read_text().splitlines(keepends=True)
+    (copy / "metrics.csv").write_text("".join(csv_lines[:-1]))
+    (copy / "reward.png").unlink()
+    old = epoch_file(copy / "checkpoints", 0).stat().st_mtime
+    os.utime(copy / "q_value.png", (old, old))
+    if how == "cli":
+        code, out, _ = run_cli(["train", "--resume", str(copy)], capsys)
+        assert code == 0 and "is complete" in out
+    else:
+        with pytest.warns(UserWarning, match="already finished"):
+            train(TrainConfig(), resume=copy)
+    done = folder_digest(finished_run)
+    repaired = folder_digest(copy)
+    for name in ("metrics.csv", "best.json", "checkpoints/best.pt"):
+        assert repaired[name] == done[name], name
+    assert (copy / "reward.png").is_file()
+    assert (copy / "q_value.png").stat().st_mtime > old
+    before = folder_digest(copy)
+    run_cli(["train", "--resume", str(copy)], capsys)
+    assert folder_digest(copy) == before  # nothing left to repair: nothing rewritten
