@@ -407,3 +407,14 @@ def test_wkt_loader(tmp_path: Path) -> None:
     bad.write_text("GEOMETRYCOLLECTION (POLYGON ((0 0, 1 0")
     with pytest.raises(ValueError, match="not valid WKT"):
         scenarios.make(bad)
+
+
+@pytest.mark.parametrize("bad", ["0", True, None, {"x": 0}])
+def test_geojson_coordinates_that_are_not_numbers_are_refused(tmp_path: Path, bad) -> None:
+    data = example_data()
+    arena = data["features"][0]
+    assert arena["properties"]["role"] == "arena"
+    ring = arena["geometry"]["coordinates"][0]
+    ring[1] = [bad, ring[1][1]]
+    with pytest.raises(ValueError, match=r"feature 0 \(arena\): coordinate .* is not a number"):
+        scenarios.load_geojson(write(tmp_path, data))

@@ -167,6 +167,20 @@ def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scena
     return scenario_from_geojson(data, name=name, source=str(path), default_name=path.stem)
 
 
+def _check_coordinates(geometry: Any, where: str) -> None:
+    """Refuse coordinates that are not JSON numbers (`"0"` and `true` would be read as 0.0
+    and 1.0 by shapely), in a geometry and the members of a GeometryCollection."""
+    stack = [geometry]
+    while stack:  # iterative, like the nesting check
+        value = stack.pop()
+        if isinstance(value, dict):
+            stack.extend(value.get(key) for key in ("coordinates", "geometries") if key in value)
+        elif isinstance(value, list):
+            stack.extend(value)
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where}: coordinate {value!r} is not a number")
+
+
 def scenario_from_geojson(
     data: dict[str, Any],
     name: str | None = None,
@@ -202,6 +216,7 @@ def scenario_from_geojson(
             )
         if feature.get("geometry") is None:
             raise ValueError(f"{where} ({role}): has no geometry")
+        _check_coordinates(feature["geometry"], f"{where} ({role})")
         try:
             geometry = shapely.force_2d(shape(feature["geometry"]))
         except Exception as exc:  # shapely raises several types for malformed geometry
