@@ -170,13 +170,18 @@ def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scena
 def _check_coordinates(geometry: Any, where: str) -> None:
     """Refuse coordinates that are not JSON numbers (`"0"` and `true` would be read as 0.0
     and 1.0 by shapely), in a geometry and the members of a GeometryCollection."""
-    stack = [geometry]
-    while stack:  # iterative, like the nesting check
-        value = stack.pop()
+    geometries, coordinates = [geometry], []
+    while geometries:  # iterative, like the nesting check
+        value = geometries.pop()
         if isinstance(value, dict):
-            stack.extend(value.get(key) for key in ("coordinates", "geometries") if key in value)
-        elif isinstance(value, list):
-            stack.extend(value)
+            if "coordinates" in value:
+                coordinates.append(value["coordinates"])
+            members = value.get("geometries")
+            geometries.extend(members if isinstance(members, list) else [])
+    while coordinates:
+        value = coordinates.pop()
+        if isinstance(value, list):
+            coordinates.extend(value)
         elif isinstance(value, bool) or not isinstance(value, int | float):
             raise ValueError(f"{where}: coordinate {value!r} is not a number")
 
