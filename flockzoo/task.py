@@ -156,7 +156,11 @@ def observe(
     if lookahead_error is not None:
         values += [torch.sin(lookahead_error), torch.cos(lookahead_error)]
     own = torch.stack(values, dim=-1)
-    return torch.cat((ranges, own), dim=-1).to(torch.float32)
+    obs = torch.cat((ranges, own), dim=-1).to(torch.float32)
+    # min / max in float32 can round 1 ulp below the Box's low, the float32 of min / max
+    low = float(np.float32(config.lidar_range_min / config.lidar_range_max))
+    obs[..., : lidar.shape[-1]].clamp_(min=low)
+    return obs
 
 
 def speed_along_path(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 
+import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
@@ -151,3 +152,31 @@ def test_bad_config_raises(kwargs):
 def test_unknown_config_option_lists_valid_ones():
     with pytest.raises(TypeError, match="robot_radius"):
         FlockConfig.from_options({"robot_radius_m": 0.1})
+
+
+def test_lidar_observations_stay_inside_the_observation_space_for_any_range_max():
+    from gymnasium import spaces
+
+    import flockzoo
+    from flockzoo.config import FlockConfig
+    from flockzoo.task import ObservationLayout, observe
+
+    generator = torch.Generator().manual_seed(0)
+    checked = 0
+    for range_max in np.round(np.linspace(1.0, 10.0, 300), 4):
+        config = FlockConfig(lidar_range_max=float(range_max))
+        layout = ObservationLayout.from_config(config)
+        space = spaces.Box(*layout.bounds(config), dtype=np.float32)
+        zero = torch.zeros(2, 3)
+        lidar = torch.rand(2, 3, layout.beams, generator=generator) * float(range_max)
+        lidar[0] = 0.0  # every beam below lidar_range_min: a robot touching something
+        ahead = zero if config.path_lookahead > 0 else None
+        obs = observe(lidar, zero, zero, zero, config, ahead).numpy()
+        for row in obs.reshape(-1, layout.size):
+            assert space.contains(row), range_max
+        checked += 1
+    assert checked == 300
+    env = flockzoo.parallel_env(n_agents=2, lidar_range_max=1.0226)  # one that rounded below
+    config = FlockConfig(lidar_range_max=1.0226)
+    low, _ = ObservationLayout.from_config(config).bounds(config)
+    np.testing.assert_array_equal(env.observation_space("robot_0").low, low)
