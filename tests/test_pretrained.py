@@ -533,3 +533,88 @@ def test_the_general_policy_runs_in_the_env_its_card_describes():
     assert stacked.shape[-1] == 42 and policy(stacked).shape == (len(env.agents), 2)
     with pytest.raises(ValueError, match="path_lookahead"):
         policy(stacked[:, :40])
+
+
+def _edit_card(folder: Path, edit) -> Path:
+    path = folder / f"{NAME}.json"
+    card = json.loads(path.read_text())
+    edit(card)
+    path.write_text(json.dumps(card))
+    return path
+
+
+@pytest.mark.parametrize("where", ["parent", "absolute", "link_out"])
+def test_a_card_whose_weights_leave_its_folder_is_refused(tmp_path, where):
+    import os
+
+    folder = copy_policy(tmp_path)
+    outside = tmp_path / "outside.npz"
+    shutil.copy(folder / f"{NAME}.npz", outside)
+    os.mkfifo(tmp_path / "fifo.npz")  # what a path out of the folder could reach: it would hang
+    name = {"parent": "../fifo.npz", "absolute": str(tmp_path / "fifo.npz"), "link_out": "l.npz"}
+    (folder / "l.npz").symlink_to(outside)
+
+    def edit(card):
+        card["weights"]["file"] = name[where]
+
+    _edit_card(folder, edit)
+    with pytest.raises(PretrainedError, match=r"not inside|leads out of") as caught:
+        pretrained.load(NAME, folder)
+    assert f"{NAME}.json" in str(caught.value)
+
+
+def test_weights_that_are_a_fifo_a_device_or_a_zip_bomb_are_refused(tmp_path):
+    import os
+    import zipfile
+
+    folder = copy_policy(tmp_path)
+    weights = folder / f"{NAME}.npz"
+    weights.unlink()
+    os.mkfifo(weights)
+    with pytest.raises(PretrainedError, match=f"{weights}: not a regular file"):
+        pretrained.load(NAME, folder)
+    weights.unlink()
+    weights.symlink_to("/dev/zero")
+    with pytest.raises(PretrainedError, match=f"'{weights.name}' leads out of {folder}"):
+        pretrained.load(NAME, folder)
+    weights.unlink()
+    with zipfile.ZipFile(weights, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("mlp.0.weight.npy", b"\0" * (pretrained.MAX_WEIGHTS_BYTES + 1))
+    assert weights.stat().st_size < 2**20
+
+    def edit(card):
+        card["weights"]["sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest()
+
+    _edit_card(folder, edit)
+    with pytest.raises(PretrainedError, match="MAX_WEIGHTS_BYTES"):
+        pretrained.load(NAME, folder)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("hidden", [10**6, 10**6]), ("hidden", [True]), ("obs_dim", "40"), ("hidden", "wide")],
+)
+def test_card_sizes_that_do_not_describe_its_weights_are_refused_before_building(
+    tmp_path, field, value
+):
+    folder = copy_policy(tmp_path)
+
+    def edit(card):
+        card["actor"][field] = value
+
+    _edit_card(folder, edit)
+    with pytest.raises(PretrainedError, match=f"pretrained policy '{NAME}'"):
+        pretrained.load(NAME, folder)
+
+
+def test_a_card_that_is_deep_huge_or_mistyped_is_one_clear_error(tmp_path):
+    folder = copy_policy(tmp_path)
+    path = folder / f"{NAME}.json"
+    for text in ("[" * 100_000, '{"n": ' + "1" * 5000 + "}", "\xff", '{"format": 5}'):
+        path.write_text(text, encoding="latin-1")
+        with pytest.raises(PretrainedError, match=str(path)):
+            pretrained.load(NAME, folder)
+    with open(path, "wb") as handle:
+        handle.truncate(pretrained.MAX_CARD_BYTES + 1)
+    with pytest.raises(PretrainedError, match="MAX_CARD_BYTES"):
+        pretrained.load(NAME, folder)

@@ -46,8 +46,10 @@ from __future__ import annotations
 
 import hashlib
 import io
+import itertools
 import json
 import os
+import zipfile
 from importlib.resources import files
 from pathlib import Path
 from typing import Any, overload
@@ -55,6 +57,7 @@ from typing import Any, overload
 import numpy as np
 import torch
 
+from flockzoo._files import FileRefused, inside, read_bytes, read_text
 from flockzoo.actor_net import SharedActorNet
 from flockzoo.paper_net import PaperActor
 from flockzoo.residual_net import ResidualBoidsNet
@@ -70,6 +73,12 @@ ACTOR_TYPES = ("shared", "paper", "residual")
 """Actor types a pretrained policy can be: the decentralized MLP (`"shared"`, any n), the
 paper's centralized CNN over the state grid (`"paper"`, its training population only) and the
 tuned boids plus a learned correction (`"residual"`, decentralized, any n)."""
+
+MAX_CARD_BYTES = 2**20
+"""Largest card read [bytes] (1 MiB; a card is a few kB)."""
+MAX_WEIGHTS_BYTES = 256 * 2**20
+"""Largest weights file read, and the most its arrays may declare unpacked [bytes] (256 MiB;
+the shipped ones are under 1 MB)."""
 
 ActorNet = SharedActorNet | PaperActor | ResidualBoidsNet
 """The network of a pretrained policy, by its card's actor type."""
@@ -100,7 +109,8 @@ def _folder(directory: str | Path | None) -> Path:
 def names(directory: str | Path | None = None) -> list[str]:
     """The shipped policies (those with a card and a weights file), sorted."""
     folder = _folder(directory)
-    return sorted(p.stem for p in folder.glob("*.json") if p.with_suffix(".npz").is_file())
+    # exists, not is_file: a weights file that is a FIFO or a device is refused by name later
+    return sorted(p.stem for p in folder.glob("*.json") if p.with_suffix(".npz").exists())
 
 
 def _card_file(name: str, directory: str | Path | None) -> Path:
@@ -116,9 +126,13 @@ def card(name: str, directory: str | Path | None = None) -> dict[str, Any]:
     """The card of policy `name` (a fresh dict: training, architecture, metrics)."""
     path = _card_file(name, directory)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise PretrainedError(f"pretrained card {path} is unreadable: {error}") from error
+        data = json.loads(read_text(path, MAX_CARD_BYTES, limit_name="MAX_CARD_BYTES"))
+    except FileRefused as error:
+        raise PretrainedError(f"pretrained card {error}") from None
+    except (OSError, ValueError, RecursionError) as error:  # bad JSON, 5000-digit numbers
+        raise PretrainedError(
+            f"pretrained card {path} is unreadable: {type(error).__name__}: {error}"
+        ) from None
     if not isinstance(data, dict) or data.get("format") != CARD_FORMAT:
         raise PretrainedError(f"pretrained card {path} is not a {CARD_FORMAT} card")
     missing = [k for k in CARD_FIELDS if k not in data]
@@ -126,6 +140,15 @@ def card(name: str, directory: str | Path | None = None) -> dict[str, Any]:
         raise PretrainedError(f"pretrained card {path} lacks {missing}")
     if data["name"] != name:
         raise PretrainedError(f"pretrained card {path} is for {data['name']!r}, not {name!r}")
+    weights = data["weights"]
+    if not (
+        isinstance(weights, dict)
+        and isinstance(weights.get("file"), str)
+        and isinstance(weights.get("sha256"), str)
+    ):
+        raise PretrainedError(f"pretrained card {path}: weights must name a file and its sha256")
+    if not isinstance(data["actor"], dict):
+        raise PretrainedError(f"pretrained card {path}: actor must be an object")
     if data["actor"].get("type") not in ACTOR_TYPES:
         raise PretrainedError(
             f"pretrained card {path}: actor type {data['actor'].get('type')!r} is not one of "
@@ -152,7 +175,9 @@ def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
     """The float32 arrays of an `.npz` weights file whose SHA-256 must be `sha256`."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        raw = read_bytes(path, MAX_WEIGHTS_BYTES, limit_name="MAX_WEIGHTS_BYTES")
+    except FileRefused as error:
+        raise PretrainedError(f"pretrained weights {error}") from None
     except OSError as error:
         raise PretrainedError(f"pretrained weights {path} are unreadable: {error}") from error
     digest = hashlib.sha256(raw).hexdigest()
@@ -162,9 +187,21 @@ def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
             f"match {sha256} in the card"
         )
     try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as members:  # a zip bomb declares its sizes
+            unpacked = sum(info.file_size for info in members.infolist())
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, OSError, EOFError) as error:
+        raise PretrainedError(
+            f"pretrained weights {path} are not a NumPy archive: {error}"
+        ) from None
+    if unpacked > MAX_WEIGHTS_BYTES:
+        raise PretrainedError(
+            f"pretrained weights {path} declare {unpacked} bytes unpacked, more than the "
+            f"{MAX_WEIGHTS_BYTES} (MAX_WEIGHTS_BYTES) accepted; refused unread"
+        )
+    try:
         with np.load(io.BytesIO(raw), allow_pickle=False) as archive:
             arrays = {key: archive[key] for key in archive.files}
-    except (ValueError, OSError, EOFError) as error:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as error:
         raise PretrainedError(
             f"pretrained weights {path} are not a NumPy archive: {error}"
         ) from error
@@ -179,7 +216,11 @@ def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
 def state_dict(name: str, directory: str | Path | None = None) -> dict[str, torch.Tensor]:
     """The actor's weights (the `state_dict()` keys of its network), checked against the card."""
     info = card(name, directory)["weights"]
-    path = _folder(directory) / info["file"]
+    folder = _folder(directory)
+    try:
+        path = inside(folder, info["file"], f"pretrained card {folder / name}.json")
+    except FileRefused as error:
+        raise PretrainedError(str(error)) from None
     return {k: torch.from_numpy(v.copy()) for k, v in read_weights(path, info["sha256"]).items()}
 
 
@@ -209,14 +250,36 @@ def build_net(info: dict[str, Any]) -> ActorNet:
         ) from error
 
 
+def _check_sizes(info: dict[str, Any], stored: int) -> None:
+    """Refuse a card whose sizes describe a network far larger than the `stored` numbers of
+    its weights file, before it is built (a hidden width of 1e6 would allocate terabytes)."""
+    actor = info["actor"]
+    dims = [actor.get("obs_dim"), *(actor.get("hidden") or []), actor.get("action_dim")]
+    if actor["type"] == "paper":
+        dims = [actor.get("n_agents"), actor.get("in_channels"), actor.get("grid_side")]
+    if not all(isinstance(d, int) and not isinstance(d, bool) and 0 < d <= 2**20 for d in dims):
+        raise PretrainedError(
+            f"the card of pretrained policy {info['name']!r}: actor sizes {dims} are not whole "
+            f"numbers in [1, {2**20}]"
+        )
+    if actor["type"] != "paper":
+        needed = sum(a * b + b for a, b in itertools.pairwise(dims))
+        if needed > 2 * stored:
+            raise PretrainedError(
+                f"the card of pretrained policy {info['name']!r} describes an actor of "
+                f"{needed} parameters ({dims}), its weights file holds {stored} numbers"
+            )
+
+
 def load_net(name: str, directory: str | Path | None = None) -> ActorNet:
     """The policy's network in eval mode (CPU, float32, no gradients):
     [`SharedActorNet`][flockzoo.models.SharedActorNet] or
     [`PaperActor`][flockzoo.models.PaperActor], by the card's actor type."""
     info = card(name, directory)
     actor = info["actor"]
-    net = build_net(info)
     weights = state_dict(name, directory)
+    _check_sizes(info, sum(w.numel() for w in weights.values()))
+    net = build_net(info)
     try:
         net.load_state_dict(weights)
     except RuntimeError as error:
