@@ -461,14 +461,22 @@ def _coerce(hint: Any, value: Any) -> Any:
     return value
 
 
+MAX_CONFIG_BYTES = 2**20
+"""Largest `--config` file read [bytes] (1 MiB); a FIFO or device is refused unread."""
+
+
 def load_spec(cls: type[Spec], path: str) -> Spec:
     """[`spec_from_dict`][flockzoo.specs.spec_from_dict] of a JSON or YAML file (.yaml / .yml read
     with PyYAML)."""
     from pathlib import Path
 
+    from flockzoo._files import FileRefused, read_text
+
     file = Path(path)
     try:
-        text = file.read_text(encoding="utf-8")
+        text = read_text(file, MAX_CONFIG_BYTES, limit_name="MAX_CONFIG_BYTES")
+    except FileRefused as error:
+        raise ValueError(f"--config {error}") from None
     except OSError as error:
         raise OSError(f"--config {path}: cannot read it ({error.strerror or error})") from None
     try:

@@ -170,3 +170,25 @@ def test_main_leaves_the_callers_garbage_collector_alone(capsys):
     before = gc.get_freeze_count()
     assert cli.main(["evaluate", "--config", "missing.yaml"]) == 2
     assert gc.get_freeze_count() == before
+
+
+def test_a_config_that_is_a_fifo_a_device_or_huge_is_refused_unread(tmp_path, capsys):
+    import os
+
+    from flockzoo import specs
+
+    fifo = tmp_path / "config.yaml"
+    os.mkfifo(fifo)  # reading it would block forever
+    zero = tmp_path / "zero.json"
+    zero.symlink_to("/dev/zero")  # reading it would never end
+    huge = tmp_path / "huge.json"
+    with open(huge, "wb") as handle:
+        handle.truncate(specs.MAX_CONFIG_BYTES + 1)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000)
+    for path, why in ((fifo, "not a regular file"), (zero, "not a regular file"),
+                      (huge, "MAX_CONFIG_BYTES"), (deep, "not valid")):  # fmt: skip
+        for command in ("train", "evaluate"):
+            assert cli.main([command, "--config", str(path)]) == 2
+            err = capsys.readouterr().err
+            assert f"--config {path}" in err and why in err and err.count("\n") == 1
