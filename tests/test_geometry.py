@@ -267,7 +267,8 @@ def test_no_rl_imports(package: str) -> None:
     """geometry/ and scenarios/ are the bottom of the stack: numpy + shapely only, and
     geometry never imports upward (scenarios -> geometry, never the reverse)."""
     root = Path(__file__).resolve().parents[1] / "flockzoo" / package
-    allowed_flockzoo = {"flockzoo.geometry"} | (
+    # flockzoo._files (reading untrusted files safely) is a standard-library-only leaf
+    allowed_flockzoo = {"flockzoo.geometry", "flockzoo._files"} | (
         {"flockzoo.scenarios"} if package == "scenarios" else set()
     )
     for source in root.rglob("*.py"):
@@ -286,3 +287,33 @@ def test_no_rl_imports(package: str) -> None:
                     assert any(
                         module == a or module.startswith(a + ".") for a in allowed_flockzoo
                     ), f"{source.name} imports {module}"
+
+
+def test_a_huge_spawn_region_fails_fast_instead_of_building_gigabytes(tmp_path) -> None:
+    import json
+    import time
+
+    from shapely.geometry import LineString, mapping
+
+    from flockzoo import scenarios
+    from flockzoo.geometry.packing import MAX_GRID_CELLS
+
+    def feature(role, geometry):
+        return {"type": "Feature", "properties": {"role": role}, "geometry": mapping(geometry)}
+
+    data = {
+        "type": "FeatureCollection",
+        "features": [
+            feature("arena", box(-1010, -1010, 1010, 1010)),
+            feature("path", LineString([(-900, 0), (900, 0)])),
+            feature("spawn", box(-1000, -1000, 1000, 1000)),  # inside the 2048 m limit
+        ],
+    }
+    path = tmp_path / "huge.geojson"
+    path.write_text(json.dumps(data))
+    assert path.stat().st_size < 1000
+    started = time.perf_counter()
+    with pytest.raises(ValueError, match="MAX_GRID_CELLS"):
+        scenarios.load_geojson(path)
+    assert time.perf_counter() - started < 5.0
+    assert len(grid_cells(box(-100, -100, 100, 100), R)) < MAX_GRID_CELLS  # large maps still build

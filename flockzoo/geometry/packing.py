@@ -40,6 +40,13 @@ DEFAULT_JITTER = 0.05
 """Radius [m] of the random offset of a spawned robot around its grid-cell centre."""
 
 
+MAX_GRID_CELLS = 2**21
+"""Most spawn-grid cells a region's bounding box may span (about 2.1 million: a 590 m square at
+the TurtleBot3 pitch of 0.41 m, far more than any population needs). The grid is built and
+tested cell by cell, so its memory and time grow with the area; a larger region is refused
+before it is built rather than taking gigabytes."""
+
+
 def spawn_pitch(
     robot_radius: float, clearance: float = DEFAULT_CLEARANCE, jitter: float = DEFAULT_JITTER
 ) -> float:
@@ -81,6 +88,14 @@ def grid_cells(
         count = math.floor(usable / pitch + 1e-9) + 1
         centre = 0.5 * (lo + hi)
         axes.append(centre + (np.arange(count) - 0.5 * (count - 1)) * pitch)
+    cells = len(axes[0]) * len(axes[1])
+    if cells > MAX_GRID_CELLS:
+        raise ValueError(
+            f"spawn region of {maxx - minx:.0f} m x {maxy - miny:.0f} m spans {cells} spawn-grid "
+            f"cells of pitch {pitch:g} m, more than the {MAX_GRID_CELLS} (MAX_GRID_CELLS) "
+            "checked; give a smaller 'spawn' region (the robots need only a few square metres "
+            "each)"
+        )
     gx, gy = np.meshgrid(axes[0], axes[1])
     xy = np.column_stack([gx.ravel(), gy.ravel()])  # (G, 2)
     shapely.prepare(region)
