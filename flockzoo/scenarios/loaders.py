@@ -33,7 +33,6 @@ import json
 import math
 import numbers
 import os
-import stat
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +52,7 @@ from shapely.geometry import (
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
+from flockzoo._files import read_text
 from flockzoo.geometry import Scenario, check_geometry
 
 DEFAULT_GOAL_RADIUS = 1.0
@@ -81,31 +81,7 @@ def read_scenario_text(path: str | os.PathLike[str]) -> str:
         ValueError: not a regular file; larger than `MAX_FILE_BYTES`; not UTF-8 text.
         OSError: the file cannot be opened (e.g. no permission); the message names it.
     """
-    source = os.fspath(path)
-    info = os.stat(source)  # follows symlinks: a link to /dev/zero is a character device
-    if not stat.S_ISREG(info.st_mode):
-        raise ValueError(f"{source}: not a regular file (a directory, FIFO, socket or device)")
-    if info.st_size > MAX_FILE_BYTES:
-        raise ValueError(
-            f"{source}: {info.st_size} bytes, larger than the {MAX_FILE_BYTES} bytes "
-            "(MAX_FILE_BYTES) a scenario file may have"
-        )
-    # O_NONBLOCK: if the path was swapped for a FIFO since the stat, open must not block
-    fd = os.open(source, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    with os.fdopen(fd, "rb") as handle:
-        if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
-            raise ValueError(f"{source}: not a regular file (it changed while being opened)")
-        data = handle.read(MAX_FILE_BYTES + 1)
-    if len(data) > MAX_FILE_BYTES:
-        raise ValueError(
-            f"{source}: larger than the {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES) allowed"
-        )
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ValueError(
-            f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8"
-        ) from exc
+    return read_text(path, MAX_FILE_BYTES, limit_name="MAX_FILE_BYTES")
 
 
 def _parse_json(text: str, source: str) -> Any:
@@ -191,6 +167,25 @@ def load_geojson(path: str | os.PathLike[str], name: str | None = None) -> Scena
     return scenario_from_geojson(data, name=name, source=str(path), default_name=path.stem)
 
 
+def _check_coordinates(geometry: Any, where: str) -> None:
+    """Refuse coordinates that are not JSON numbers (`"0"` and `true` would be read as 0.0
+    and 1.0 by shapely), in a geometry and the members of a GeometryCollection."""
+    geometries, coordinates = [geometry], []
+    while geometries:  # iterative, like the nesting check
+        value = geometries.pop()
+        if isinstance(value, dict):
+            if "coordinates" in value:
+                coordinates.append(value["coordinates"])
+            members = value.get("geometries")
+            geometries.extend(members if isinstance(members, list) else [])
+    while coordinates:
+        value = coordinates.pop()
+        if isinstance(value, list):
+            coordinates.extend(value)
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where}: coordinate {value!r} is not a number")
+
+
 def scenario_from_geojson(
     data: dict[str, Any],
     name: str | None = None,
@@ -226,6 +221,7 @@ def scenario_from_geojson(
             )
         if feature.get("geometry") is None:
             raise ValueError(f"{where} ({role}): has no geometry")
+        _check_coordinates(feature["geometry"], f"{where} ({role})")
         try:
             geometry = shapely.force_2d(shape(feature["geometry"]))
         except Exception as exc:  # shapely raises several types for malformed geometry
