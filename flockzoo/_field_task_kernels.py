@@ -1,7 +1,8 @@
 """Compiled CPU version of flock_v1's task step: observation, reward, metrics, episode flags.
 
-The torch code (`BatchedFlock._finish_torch_v1`, [`flockzoo.task.reward_v1`][flockzoo.task.reward_v1],
-[`flockzoo.metrics`][flockzoo.metrics], `flockzoo.sim.field.sample_torch`) is the definition
+The torch code (`BatchedFlock._finish_torch_v1`,
+[`flockzoo.task.reward_v1`][flockzoo.task.reward_v1], [`flockzoo.metrics`][flockzoo.metrics],
+`flockzoo.sim.field.sample_torch`) is the definition
 and the CUDA path; this kernel does the same arithmetic in one compiled loop (see
 `flockzoo._task_kernels` for why) and the tests check that both give the same numbers.
 The field is read with `flockzoo.sim.field.sample_point`, the path only for the optional

@@ -34,13 +34,13 @@ from flockzoo import _field_task_kernels, _step_kernel, _task_kernels, metrics, 
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.geometry.field import NavigationField, build_field
+from flockzoo.scenarios.goal import fit_goal
 from flockzoo.scenarios.procedural import EVAL_SEED_START
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
-from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table, scans_in_parallel
 from flockzoo.sim.field import sample_torch
+from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table, scans_in_parallel
 from flockzoo.sim.path import PathGeometry
-from flockzoo.scenarios.goal import fit_goal
 from flockzoo.sim.world import World
 
 INFO_KEYS = (

@@ -38,7 +38,7 @@ Arguments:
 | [B+1, B+2) | `turn_rate` | angular speed / ω_max, in [-1, 1] |
 | [B+2, B+3) | `heading_error_sin` | sin(θ − φ(x)), φ the field's direction at the robot |
 | [B+3, B+4) | `heading_error_cos` | cos(θ − φ(x)); 1 when heading along the shortest route |
-| [B+4, B+6) | `lookahead_sin`, `lookahead_cos` | with `path_lookahead` only: sin, cos(θ − ψ) of the path point ahead |
+| [B+4, B+6) | `lookahead_sin`, `lookahead_cos` | with `path_lookahead` only: sin, cos(θ − ψ) |
 
 * Action: `Box(-1, 1, (2,), float32)`: desired body-frame velocity (vx, vy) / v_max
   (`action_frame="world"`: arena frame), checked as in flock_v0.

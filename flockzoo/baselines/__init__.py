@@ -8,8 +8,8 @@ PettingZoo env (one robot at a time or stacked) and the batched core, with ident
 |---|---|---|
 | `zero` | wild motion alone, action 0 (no learning) | none |
 | `align` | face the path tangent and stop | `speed` |
-| `path` | full speed along the observation's reference direction (flock_v0: the path tangent; flock_v1: the field's phi) | `gain` |
-| `field` | the field follower: `path` under the name it has in flock_v1, each robot driving along phi | `gain` |
+| `path` | full speed along the observation's reference (v0: path tangent; v1: phi) | `gain` |
+| `field` | the field follower: `path` by its flock_v1 name, driving along phi | `gain` |
 | `random` | uniform random actions, seeded | `scale` |
 | `boids` | Reynolds boids (LiDAR) + path term | [`BoidsParams`][flockzoo.baselines.BoidsParams] |
 | `tuned_boids` | `boids`, defaults [`TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS] | as `boids` |

@@ -60,7 +60,10 @@ class FlockParallelEnv(ParallelEnv):
             num_envs=1, n_agents=n_agents, scenario=scenario, max_cycles=max_cycles, **options
         )
         # the versioned module's name (PettingZoo's metadata["name"]), per instance
-        self.metadata = {**self.metadata, "name": f"flock_v{self.core.config.version}"}
+        self.metadata = {  # type: ignore[misc]  # PettingZoo reads it from the instance
+            **self.metadata,
+            "name": f"flock_v{self.core.config.version}",
+        }
         self.possible_agents: list[AgentID] = [f"robot_{i}" for i in range(n_agents)]
         self.agents: list[AgentID] = []
         self._index = {name: i for i, name in enumerate(self.possible_agents)}
