@@ -85,6 +85,7 @@ nav:
   - Getting started: getting-started.md
   - Environment card: environment.md
   - Scenarios: scenarios.md
+  - Navigation field: navigation-field.md
   - Training guide: training.md
   - Pretrained policies: pretrained.md
   - Results: results.md

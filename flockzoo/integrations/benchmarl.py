@@ -144,21 +144,22 @@ class FlockzooTaskConfig:
     """Global state for centralized critics: "flat" (the k x k x C grid flattened, what
     BenchMARL's MLP critics take), "grid" (the grid as is, for a CNN critic) or "none" (no
     state: centralized critics see all robots' observations instead)."""
-    reward_offset: float = 100.0
-    """Subtracted from the reward before learning; default: the env's R0, as in `flockzoo
-    train`, so that critics learn the part of the reward the policy changes."""
-    reward_scale: float = 0.01
-    """Multiplies the centred reward (default 1 / (R_max - R0): rewards in about [0, 1], as in
-    `flockzoo train`). BenchMARL's logged returns are of this learning reward."""
+    reward_offset: float = 0.0
+    """Subtracted from the reward before learning. flock_v1's reward is learning-ready as it
+    comes (0, as `flockzoo train`); flock_v0 tasks used its R0, 100."""
+    reward_scale: float = 1.0
+    """Multiplies the centred reward (flock_v1: 1; flock_v0 tasks used 1 / (R_max - R0)).
+    BenchMARL's logged returns are of this learning reward."""
     arrival: str = "value"
-    """How reaching the goal is paid in the learning reward. "value" (default, as `flockzoo
+    """How reaching the goal is paid in the learning reward (flock_v0 only: flock_v1's
+    per-step cost ends at the goal and needs nothing added). "value" (default, as `flockzoo
     train`): the env's raw arrival bonus is off (reward_goal = 0) and the step that reaches the
     goal, which ends the episode and so is not bootstrapped, adds gamma / (1 - gamma) x (R_max -
     reward_offset) x reward_scale, the discounted value of staying at the reward cap forever.
     "raw": the env's own arrival bonus (R_max per step saved), which after the scaling is one
     reward of up to several hundred, a spike critics fit badly."""
-    gamma: float = 0.9
-    """Discount the arrival value is computed for: set it to the algorithm's gamma."""
+    gamma: float = 0.99
+    """Discount the flock_v0 arrival value is computed for: set it to the algorithm's gamma."""
     env_options: dict[str, Any] = field(default_factory=dict)
     """Other [`flockzoo.config.FlockConfig`][flockzoo.config.FlockConfig] fields, e.g.
     `{"reward_beta": 0.2}`."""
@@ -192,9 +193,10 @@ class FlockzooTaskConfig:
     @property
     def goal_value(self) -> float:
         """Learning reward added on the step that reaches the goal (0 with arrival "raw")."""
-        if self.arrival == "raw":
+        config = FlockConfig.from_options(self.env_options)
+        if self.arrival == "raw" or config.version == 1:
             return 0.0
-        reward_max = FlockConfig.from_options(self.env_options).reward_max
+        reward_max = config.reward_max
         return arrival_value(self.gamma, reward_max, self.reward_offset, self.reward_scale)
 
     def flock_options(self) -> dict[str, Any]:
