@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import torch
 
-import flockzoo
 from flockzoo import cli, pretrained
 from flockzoo.pretrained import CARD_FIELDS, PretrainedError
 
@@ -150,7 +149,7 @@ def test_policy_follows_the_evaluation_convention():
 
 def test_a_loaded_policy_steps_the_env_it_was_trained_in():
     policy = pretrained.load(NAME)
-    env = flockzoo.parallel_env(**{**policy.env_kwargs, "n_agents": 9}, max_cycles=20)
+    env = policy.parallel_env(n_agents=9, max_cycles=20)
     observations, _ = env.reset(seed=3)
     while env.agents:
         stacked = np.stack([observations[a] for a in env.agents])
@@ -285,7 +284,7 @@ def test_export_script_turns_a_run_into_a_loadable_policy(tmp_path):
     assert module.main(argv) == 0
     info = pretrained.card("tiny", zoo)
     assert info["actor"]["hidden"] == [32, 16] and info["actor"]["obs_dim"] == 16
-    assert info["env"]["env_options"] == {"lidar_beams": 12}
+    assert info["env"]["env_options"] == {"version": 1, "lidar_beams": 12}
     assert info["training"]["best"] is not None  # a best.pt run: its best.json is recorded
     assert "--actor-hidden 32 16" in info["training"]["command"]
     assert [row["agents"] for row in info["metrics"]] == [9, 4]
@@ -501,8 +500,7 @@ def test_a_paper_policy_steps_the_pettingzoo_env_from_its_state(paper_zoo):
     is the grid the paper actor reads, at the policy's own population."""
     _, zoo = paper_zoo
     policy = pretrained.load(PAPER, zoo)
-    env = flockzoo.parallel_env(**{**policy.env_kwargs, "n_agents": policy.n_agents},
-                                max_cycles=10)  # fmt: skip
+    env = policy.parallel_env(n_agents=policy.n_agents, max_cycles=10)
     observations, _ = env.reset(seed=3)
     while env.agents:
         stacked = np.stack([observations[a] for a in env.agents])
@@ -525,10 +523,8 @@ def test_the_general_policy_runs_in_the_env_its_card_describes():
     scenario without seeds), and a plain env's observation is refused naming the option."""
     import numpy as np
 
-    import flockzoo
-
     policy = pretrained.load("flock")
-    env = flockzoo.parallel_env(**policy.env_kwargs)
+    env = policy.parallel_env()
     obs, _ = env.reset(seed=0)
     stacked = np.stack([obs[a] for a in env.agents])
     assert stacked.shape[-1] == 42 and policy(stacked).shape == (len(env.agents), 2)

@@ -2,9 +2,10 @@
 [`flockzoo.batched.BatchedFlock`][flockzoo.batched.BatchedFlock].
 
 The env card (arguments, observation, action, reward, episode end, state, infos,
-version history) is the docstring of [`flockzoo.flock_v0`][flockzoo.flock_v0], the versioned module
-users import (`flock_v0.parallel_env`, `flock_v0.env`, `flock_v0.raw_env`); this module holds
-the classes behind it.
+version history) is the docstring of [`flockzoo.flock_v1`][flockzoo.flock_v1] (and of
+[`flockzoo.flock_v0`][flockzoo.flock_v0] for the first version), the versioned modules users
+import (`flock_v1.parallel_env`, `flock_v1.env`, `flock_v1.raw_env`); this module holds the
+classes behind them.
 """
 
 from __future__ import annotations
@@ -323,7 +324,8 @@ def check_action(name: AgentID, value: Any) -> np.ndarray:
 
 class FlockAECEnv(parallel_to_aec_wrapper):
     """The AEC view of [`FlockParallelEnv`][flockzoo.envs.pettingzoo.FlockParallelEnv] (what
-    [`flockzoo.flock_v0.raw_env`][flockzoo.flock_v0.raw_env] returns; `flock_v0.env` wraps it).
+    `raw_env` of [`flockzoo.flock_v1`][flockzoo.flock_v1] and `flockzoo.flock_v0` returns; their
+    `env` wraps it).
 
     PettingZoo's converter buffers each agent's action and hands the batch to the parallel env
     after the last agent, so a bad action would only fail there, blamed on a later agent, and

@@ -4,7 +4,7 @@
 >>> pretrained.names()                                  # doctest: +SKIP
 ['flock_n9']
 >>> policy = pretrained.load("flock_n9")                # doctest: +SKIP
->>> env = flockzoo.parallel_env(**policy.env_kwargs)    # the env it was trained in
+>>> env = policy.parallel_env()                         # the env it was trained in
 >>> actions = policy(observations, None)                # (..., n, obs_dim) -> (..., n, 2)
 >>> paper = pretrained.load("paper_n100")               # doctest: +SKIP
 >>> actions = paper(observations, state)                # reads state (..., 10, 10, 3)
@@ -306,7 +306,9 @@ class PretrainedPolicy:
       acts for its training population [`n_agents`][flockzoo.pretrained.PretrainedPolicy.n_agents]
       only; another n (from `obs` or the grid) is a `ValueError` naming the policy and its n.
 
-    `env_kwargs` are the arguments of [`flockzoo.parallel_env`][flockzoo.parallel_env] /
+    `env_kwargs` are the arguments of the versioned module's `parallel_env` (its `version`
+    names the module: `flockzoo.flock_v0` for the policies shipped so far, trained before
+    [`flockzoo.flock_v1`][flockzoo.flock_v1] existed) /
     [`flockzoo.evaluation.evaluate`][flockzoo.evaluation.evaluate] for the env it was trained in
     (a policy trained on fresh maps per episode gets `map_seeds="held_out"`, and none on a
     scenario without seeds); change `scenario` freely (and `n_agents` for a shared policy),
@@ -324,8 +326,20 @@ class PretrainedPolicy:
     @property
     def env_kwargs(self) -> dict[str, Any]:
         env = self.card["env"]
-        options = fixed_map_options(env["scenario"], held_out_map_options(env["env_options"]))
+        # a card that names no task version predates flock_v1: it was trained on flock_v0
+        trained = {"version": 0, **env["env_options"]}
+        options = fixed_map_options(env["scenario"], held_out_map_options(trained))
         return {"n_agents": env["agents"], "scenario": env["scenario"], **options}
+
+    def parallel_env(self, **overrides: Any) -> Any:
+        """The PettingZoo env it was trained in: `parallel_env(**env_kwargs)` of the versioned
+        module its `version` names, `overrides` (e.g. `n_agents`, `scenario`, `max_cycles`)
+        applied."""
+        import importlib
+
+        kwargs = {**self.env_kwargs, **overrides}
+        module = importlib.import_module(f"flockzoo.flock_v{kwargs['version']}")
+        return module.parallel_env(**kwargs)
 
     def to(self, device: str | torch.device) -> PretrainedPolicy:
         self.net.to(device)
