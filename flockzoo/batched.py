@@ -760,7 +760,6 @@ class BatchedFlock:
         obs = np.empty((self.num_envs, self.n_agents, self.obs_dim), dtype=np.float32)
         if (
             self.num_envs == 1
-            and config.version == 0
             and config.action_frame == "body"
             and not noisy
             and not scans_in_parallel(1, self.n_agents, len(world.segments))
@@ -800,7 +799,7 @@ class BatchedFlock:
         cos_tab, sin_tab = beam_table(spec.n_beams)
         views = self._numba_views()
         new_state = new_world_state(pos, theta)
-        _step_kernel.step_serial(
+        physics = (
             pos,
             theta,
             action,
@@ -819,12 +818,26 @@ class BatchedFlock:
             views.steps,
             views.travelled,
             views.goal_reached,
-            views.centroid_arc,
-            views.path_arrays,
-            self._kernel_values,
-            obs,
-            *outputs,
         )
+        if self.config.version == 1:
+            _step_kernel.step_serial_v1(
+                *physics,
+                self._field_views(),
+                views.path_arrays,
+                self._field_arrays,
+                self._field_values,
+                obs,
+                *outputs,
+            )
+        else:
+            _step_kernel.step_serial(
+                *physics,
+                views.centroid_arc,
+                views.path_arrays,
+                self._kernel_values,
+                obs,
+                *outputs,
+            )
         world.adopt(new_state)
 
     def _finish_compiled(
