@@ -340,7 +340,7 @@ class EpochPrinter:
         "of the scaled reward, docs/training.md); contacts: robots in contact per robot-step; "
         "train_success: training episodes (with exploration noise) that reached the goal / "
         "episodes that ended this epoch; eval_success, eval_t (mean time to goal, s), eval_c "
-        "(contacts per robot-minute): the policy without noise on held-out episodes after the "
+        "(contact events per robot-minute): the policy without noise on held-out episodes after the "
         "epoch (as `flockzoo evaluate`), * marks a new best (checkpoints/best.pt)"
     )
 

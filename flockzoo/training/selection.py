@@ -52,9 +52,10 @@ if TYPE_CHECKING:  # the train extra: this module imports no TensorDict at run t
 EVAL_COLUMNS = ("eval_success", "eval_time_to_goal", "eval_contacts", "eval_reward")
 """Per-epoch evaluation metrics (NaN in epochs without an evaluation): `eval_success`, the
 share of evaluation episodes that reached the goal; `eval_time_to_goal` [s], mean over the
-successful ones (NaN if none); `eval_contacts`, contacts per robot-minute; `eval_reward`,
-mean team reward per step. The same definitions as `flockzoo evaluate`'s `success_rate`,
-`navigation_time`, `collisions_per_robot_minute` and `reward`."""
+successful ones (NaN if none); `eval_contacts`, contact events (contacts that start) per
+robot-minute; `eval_reward`, mean team reward per step. The same definitions as `flockzoo
+evaluate`'s `success_rate`, `navigation_time`, `contact_events_per_robot_minute` and
+`reward`."""
 BEST_NAME = "best.pt"
 """The best checkpoint's file name in `RUN/checkpoints`."""
 ORDER = (
@@ -121,7 +122,7 @@ def evaluate_actor(config: TrainConfig, actor: TensorDictModule) -> dict[str, fl
     return {
         "eval_success": summary["success_rate"],
         "eval_time_to_goal": summary["navigation_time"],
-        "eval_contacts": summary["collisions_per_robot_minute"],
+        "eval_contacts": summary["contact_events_per_robot_minute"],
         "eval_reward": summary["reward"],
     }
 
