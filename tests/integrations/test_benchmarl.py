@@ -152,7 +152,10 @@ def test_learning_reward_is_the_centred_and_scaled_env_reward():
 
 
 def test_arrival_is_paid_as_the_value_of_the_cap_not_the_raw_bonus():
-    value_task, raw_task = _task(gamma=0.9), _task(arrival="raw")
+    """flock_v0's arrival value (flock_v1's per-step cost needs none: goal_value 0)."""
+    v0 = {"env_options": {"version": 0}, "reward_offset": 100.0, "reward_scale": 0.01}
+    value_task, raw_task = _task(gamma=0.9, **v0), _task(arrival="raw", **v0)
+    assert _task(gamma=0.9).options.goal_value == 0.0
     assert value_task.options.goal_value == pytest.approx(0.9 / 0.1 * 100.0 * 0.01)
     assert raw_task.options.goal_value == 0.0
     assert value_task.get_env_fun(1, True, 0, "cpu")().config.reward_goal == 0.0
