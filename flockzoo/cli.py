@@ -340,8 +340,8 @@ class EpochPrinter:
         "of the scaled reward, docs/training.md); contacts: robots in contact per robot-step; "
         "train_success: training episodes (with exploration noise) that reached the goal / "
         "episodes that ended this epoch; eval_success, eval_t (mean time to goal, s), eval_c "
-        "(contact events per robot-minute): the policy without noise on held-out episodes after the "
-        "epoch (as `flockzoo evaluate`), * marks a new best (checkpoints/best.pt)"
+        "(contact events per robot-minute): the policy without noise on held-out episodes "
+        "after the epoch (as `flockzoo evaluate`), * marks a new best (checkpoints/best.pt)"
     )
 
     def __init__(self) -> None:

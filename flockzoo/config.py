@@ -136,6 +136,9 @@ class FlockConfig:
     # --- rendering -------------------------------------------------------------------------
     render_beams: bool = False
     """Draw every robot's LiDAR beams in rendered frames (busy at large n)."""
+    render_field: bool = False
+    """flock_v1: draw the navigation field's direction phi under the robots in rendered
+    frames (faint arrows)."""
 
     def __post_init__(self) -> None:
         for name, spec in FIELD_SPECS.items():
@@ -356,6 +359,7 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "state_occupancy": FieldSpec(bool),
     "map_seeds": FieldSpec(str, choices=("fixed", "train", "held_out")),
     "render_beams": FieldSpec(bool),
+    "render_field": FieldSpec(bool),
 }
 """Type and range of every [`FlockConfig`][flockzoo.config.FlockConfig] field (one row per field; a
 test checks that the table and the dataclass name the same fields). `docs/environment.md` lists

@@ -197,6 +197,36 @@ def _draw_scenario(
     )
 
 
+FIELD_ARROWS = 28
+"""Arrows of the field overlay along the image's longest side."""
+_FIELD = (90, 110, 160, 150)  # translucent blue-grey
+
+
+def _draw_field(
+    draw: ImageDraw.ImageDraw, field: Any, bounds: Sequence[float], view: _Viewport, lw: int
+) -> None:
+    """phi as short arrows (a line and a dot at the head) on a grid, where the field's raster
+    cell is free space."""
+    minx, miny, maxx, maxy = (float(v) for v in bounds)
+    step = max(maxx - minx, maxy - miny) / FIELD_ARROWS
+    xs = np.arange(minx + step / 2, maxx, step)
+    ys = np.arange(miny + step / 2, maxy, step)
+    points = np.stack(np.meshgrid(xs, ys, indexing="xy"), -1).reshape(-1, 2)  # (P, 2)
+    ox, oy = field.origin
+    h, w = field.free.shape
+    col = np.clip(np.rint((points[:, 0] - ox) / field.cell).astype(int), 0, w - 1)
+    row = np.clip(np.rint((points[:, 1] - oy) / field.cell).astype(int), 0, h - 1)
+    points = points[field.free[row, col]]
+    if not len(points):
+        return
+    heads = points + 0.4 * step * field.direction_at(points)  # (P, 2)
+    tails_px, heads_px = view.to_pixel(points), view.to_pixel(heads)
+    dot = max(1.0, lw * 0.8)
+    for (x0, y0), (x1, y1) in zip(tails_px, heads_px, strict=True):
+        draw.line((x0, y0, x1, y1), fill=_FIELD, width=max(1, lw // 2))
+        draw.ellipse((x1 - dot, y1 - dot, x1 + dot, y1 + dot), fill=_FIELD)
+
+
 def render_frame(
     scenario: RenderableScenario,
     poses: np.ndarray,
@@ -205,6 +235,7 @@ def render_frame(
     lidar: np.ndarray | None = None,
     size: int = 600,
     trail: np.ndarray | None = None,
+    field: Any = None,
 ) -> np.ndarray:
     """Draw one world: arena, obstacles, path, spawn and goal regions, robots.
 
@@ -218,6 +249,9 @@ def render_frame(
         size: length in pixels of the image's longest side; the other side follows the
             aspect ratio of `scenario.bounds` (plus a [`MARGIN`][flockzoo.render.MARGIN] border).
         trail: optional `(T, n, 2)` past positions [m], drawn as one line per robot.
+        field: optional [`NavigationField`][flockzoo.geometry.field.NavigationField] of the
+            map (flock_v1): its direction phi drawn as faint arrows on a grid of
+            `FIELD_ARROWS` points along the longest side, in free space only.
 
     Returns:
         `(H, W, 3)` `uint8` RGB image with `max(H, W) == size`; image up is world +y.
@@ -243,6 +277,8 @@ def render_frame(
     img = Image.new("RGB", (view.width, view.height), _OUTSIDE)
     draw = ImageDraw.Draw(img, "RGBA")  # RGBA drawing blends translucent fills into RGB
     _draw_scenario(draw, scenario, view, lw)
+    if field is not None:
+        _draw_field(draw, field, scenario.bounds, view, lw)
 
     if n == 0:
         return np.asarray(img)

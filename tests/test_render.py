@@ -227,3 +227,16 @@ def test_human_viewer_reuses_its_image(monkeypatch: pytest.MonkeyPatch) -> None:
         assert viewer._image is artist
     assert not viewer.is_open
     viewer.close()  # idempotent
+
+
+def test_field_overlay_draws_phi_only_when_asked():
+    from flockzoo import flock_v1
+
+    frames = []
+    for overlay in (False, True):
+        env = flock_v1.parallel_env(9, "corridor", render_mode="rgb_array", render_field=overlay)
+        env.reset(seed=0)
+        frames.append(env.render())
+    plain, drawn = frames
+    assert plain.shape == drawn.shape and plain.dtype == drawn.dtype == np.uint8
+    assert (plain != drawn).any(axis=-1).mean() > 0.002  # the arrows cover part of the image

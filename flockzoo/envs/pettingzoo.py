@@ -205,6 +205,7 @@ class FlockParallelEnv(ParallelEnv):
             self.poses,
             self.config.robot_radius,
             lidar=self.core.world.lidar()[0].numpy() if self.config.render_beams else None,
+            field=self.core.field if self.config.render_field else None,
         )
         if self.render_mode == "rgb_array":
             return frame
