@@ -19,7 +19,8 @@ rewards) until the world's episode ends (success or ``max_cycles``).
 Per episode (one CSV row): ``time`` [s] (time to goal; ``max_cycles * dt`` when the episode
 failed, and then ``failed`` = 1), ``success``, ``return`` (sum of r_t), ``mean_reward``
 (per step), ``disc_<gamma>`` (sum gamma^t r_t from t = 0), ``spike`` (max |r_t| / P90 |r_t|),
-``r_min`` / ``r_max`` (lowest / highest step), ``contact_events_per_robot_minute`` and
+``r_min`` / ``r_max`` (lowest / highest step), ``contact_events_per_robot_minute`` (contacts
+that start, per robot per minute; NaN in flock_v0, whose infos do not count them) and
 ``arrived_fraction`` (robots in the goal region when the episode ended).
 
 Per cell (map x n), over all episodes of all behaviours: the Spearman rank correlation
@@ -220,7 +221,9 @@ def run_behaviour(
                 "spike": float(magnitude.max() / p90) if p90 > 0 else math.inf,
                 "r_min": float(r.min()),
                 "r_max": float(r.max()),
-                "contact_events_per_robot_minute": float(events[w]) / n / (count * dt / 60.0),
+                "contact_events_per_robot_minute": (
+                    float(events[w]) / n / (count * dt / 60.0) if version == 1 else math.nan
+                ),
                 "arrived_fraction": float(arrived[w]),
             }
         )
