@@ -25,7 +25,9 @@ that start, per robot per minute; NaN in flock_v0, whose infos do not count them
 
 Per cell (map x n), over all episodes of all behaviours: the Spearman rank correlation
 between -time and (a) the return, (b) the mean per-step reward and (c) each gamma's
-discounted return; the inversions (pairs of behaviours that arrived in every episode whose
+discounted return (``ρ ceiling``: the largest ρ any score can reach, as every failed
+episode ties at the horizon; ``ρ return, arrived``: over the arriving episodes only); the
+inversions (pairs of behaviours that arrived in every episode whose
 mean times differ by more than ``--inversion-gap`` seconds while their mean returns order
 them the other way); the largest spike and the step reward's range, checked against
 ``flockzoo.task.reward_v1_range`` (flock_v1). The goals: (a) and (c) >= 0.9, no inversion,
@@ -259,16 +261,38 @@ def inversions(rows: list[dict], key: str, gap: float) -> list[tuple[str, str, f
     return found
 
 
+def _with_tail(row: dict, gamma: float, dt: float = FlockConfig().dt) -> float:
+    """The discounted return from t = 0 plus, for a failed episode, the least a trainer that
+    bootstraps at truncation adds for the steps after it (-dt each): gamma^T (-dt) / (1 - gamma)."""
+    tail = 0.0
+    if float(row["failed"]) == 1.0:
+        tail = gamma ** float(row["steps"]) * -dt / (1.0 - gamma)
+    return float(row[f"disc_{gamma}"]) + tail
+
+
 def summarize_cell(rows: list[dict], gap: float, low: float, high: float) -> dict:
     """The cell's correlations, inversions, spike and reward range (module docstring)."""
     minus_time = [-float(r["time"]) for r in rows]
+    returns = [float(r["return"]) for r in rows]
+    # ties in time (every failed episode reads max_cycles * dt) cap rho below 1: the ceiling is
+    # rho against a score that orders by time and breaks the ties by return
+    order = sorted(range(len(rows)), key=lambda i: (minus_time[i], returns[i]))
+    ideal = [0.0] * len(rows)
+    for rank, i in enumerate(order):
+        ideal[i] = float(rank)
+    arrived = [i for i, r in enumerate(rows) if float(r["success"]) == 1.0]
     cell = {
         "map": rows[0]["map"],
         "n": int(rows[0]["n"]),
         "episodes": len(rows),
-        "rho_return": spearman(minus_time, [float(r["return"]) for r in rows]),
+        "rho_ceiling": spearman(minus_time, ideal),
+        "rho_return_arrived": spearman(
+            [minus_time[i] for i in arrived], [returns[i] for i in arrived]
+        ),
+        "rho_return": spearman(minus_time, returns),
         "rho_reward": spearman(minus_time, [float(r["mean_reward"]) for r in rows]),
         **{f"rho_{g}": spearman(minus_time, [float(r[f"disc_{g}"]) for r in rows]) for g in GAMMAS},
+        **{f"rho_{g}_tail": spearman(minus_time, [_with_tail(r, g) for r in rows]) for g in GAMMAS},
         "inversions": inversions(rows, "return", gap),
         **{f"inversions_{g}": inversions(rows, f"disc_{g}", gap) for g in GAMMAS},
         "spike": max(float(r["spike"]) for r in rows),
@@ -297,9 +321,9 @@ def markdown(rows: list[dict], gap: float, version: int) -> str:
     cells = cells_of(rows, gap, version)
     gamma_heads = " | ".join(f"ρ γ={g}" for g in GAMMAS)
     lines = [
-        f"| map | n | ρ return | ρ per-step | {gamma_heads} | inversions > {gap:g} s "
-        "| spike max | step range |",
-        "|---|---:|---:|---:|" + "---:|" * len(GAMMAS) + "---|---:|---|",
+        f"| map | n | ρ return | ρ per-step | {gamma_heads} | ρ ceiling | ρ return, arrived "
+        f"| inversions > {gap:g} s | spike max | step range |",
+        "|---|---:|---:|---:|" + "---:|" * (len(GAMMAS) + 2) + "---|---:|---|",
     ]
     for c in cells:
         inv = "; ".join(f"{a} < {b} ({dt:.1f} s)" for a, b, dt, _ in c["inversions"]) or "none"
@@ -307,7 +331,8 @@ def markdown(rows: list[dict], gap: float, version: int) -> str:
         flag = "" if c["in_range"] else " **out of range**"
         lines.append(
             f"| {c['map']} | {c['n']} | {_fmt(c['rho_return'])} | {_fmt(c['rho_reward'])} | "
-            f"{rhos} | {inv} | {c['spike']:.2f} | [{c['r_min']:.3f}, {c['r_max']:.3f}]{flag} |"
+            f"{rhos} | {_fmt(c['rho_ceiling'])} | {_fmt(c['rho_return_arrived'])} | "
+            f"{inv} | {c['spike']:.2f} | [{c['r_min']:.3f}, {c['r_max']:.3f}]{flag} |"
         )
     lines += ["", *goal_tally(cells), "", *behaviour_table(rows)]
     return "\n".join(lines)
@@ -322,16 +347,27 @@ def goal_tally(cells: list[dict]) -> list[str]:
             return "–"
         c = min(finite, key=lambda c: c[key])
         misses = sum(c[key] < CORRELATION_GOAL for c in finite)
-        return f"{c[key]:.3f} ({c['map']}, n = {c['n']}); {misses} of {len(finite)} cells < 0.9"
+        # a cell whose ceiling is below the goal misses it whatever the score; count apart the
+        # misses that ties do not explain
+        beyond = sum(c[key] < min(CORRELATION_GOAL, c["rho_ceiling"]) - 0.005 for c in finite)
+        return (
+            f"{c[key]:.3f} ({c['map']}, n = {c['n']}); {misses} of {len(finite)} cells < 0.9, "
+            f"{beyond} of them below min(0.9, ρ ceiling)"
+        )
 
     lines = [
-        f"- cells: {len(cells)}",
+        f"- cells: {len(cells)}; ρ ceiling < 0.9 in "
+        f"{sum(c['rho_ceiling'] < CORRELATION_GOAL for c in cells)}",
         f"- worst ρ return: {worst('rho_return')}",
         f"- worst ρ per-step: {worst('rho_reward')}",
     ]
     lines += [
         f"- worst ρ γ={g}: {worst(f'rho_{g}')}; "
         f"inversions: {sum(len(c[f'inversions_{g}']) for c in cells)}"
+        for g in GAMMAS
+    ]
+    lines += [
+        f"- worst ρ γ={g} with the truncation tail (`_with_tail`): {worst(f'rho_{g}_tail')}"
         for g in GAMMAS
     ]
     spike = max(cells, key=lambda c: c["spike"])
