@@ -6,6 +6,9 @@ flock that faces the goal without moving pays clearly more per step than one tha
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -155,3 +158,21 @@ def test_facing_the_goal_standing_still_pays_clearly_less_than_flocking_there(sc
     assert still["distance_travelled"] < 0.25 * flock["distance_travelled"]  # and stays
     margin = 0.25 * CFG.dt  # a quarter of the best step's cost, per step
     assert still["reward"] + margin < flock["reward"]
+
+
+def test_the_audit_script_runs_a_tiny_audit(tmp_path, capsys, monkeypatch):
+    """benchmarks/reward_audit.py end to end on one map, two behaviours, 60 steps; its CSV
+    summarizes to the same table."""
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "reward_audit.py"
+    spec = importlib.util.spec_from_file_location("reward_audit", path)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "reward_audit", module)  # its dataclasses look it up
+    spec.loader.exec_module(module)
+    rows = tmp_path / "rows.csv"
+    argv = "--maps open --procedural 0 --agents 9 --episodes 2 --max-cycles 60".split()
+    argv += ["--behaviours", "tuned_boids", "zero", "--csv", str(rows)]
+    assert module.main(argv) == 0
+    table = capsys.readouterr().out
+    assert "| open | 9 |" in table and "zero" in table
+    assert module.main(["--from-csv", str(rows)]) == 0
+    assert capsys.readouterr().out == table
