@@ -74,16 +74,22 @@ class FieldTaskParams(NamedTuple):
     goal_y: float
     goal_radius: float
     needed: int
+    path_length: float
     contact_weight: float
     speed_weight: float
     lookahead: float
 
     @classmethod
     def from_config(
-        cls, config: FlockConfig, goal: Sequence[float], goal_radius: float, needed: int
+        cls,
+        config: FlockConfig,
+        goal: Sequence[float],
+        goal_radius: float,
+        needed: int,
+        path_length: float,
     ) -> FieldTaskParams:
         """The parameters of a core with `config` on a map with this goal point and radius
-        [m], `needed` robots in the goal region for success."""
+        [m], `needed` robots in the goal region for success, and its path's length [m]."""
         c = config
         return cls(
             range_min=float(c.lidar_range_min),
@@ -102,6 +108,7 @@ class FieldTaskParams(NamedTuple):
             goal_y=float(goal[1]),
             goal_radius=float(goal_radius),
             needed=int(needed),
+            path_length=float(path_length),
             contact_weight=float(c.reward_contact),
             speed_weight=float(c.reward_speed),
             lookahead=float(c.path_lookahead),
@@ -168,6 +175,7 @@ def _task_worlds(
     goal_y = prm.goal_y
     goal_radius = prm.goal_radius
     needed = prm.needed
+    path_length = prm.path_length
     contact_weight = prm.contact_weight
     speed_weight = prm.speed_weight
     lookahead = prm.lookahead
@@ -227,6 +235,8 @@ def _task_worlds(
                 psi = angle[i]
                 if math.sqrt(ax * ax + ay * ay) >= LOOKAHEAD_MIN_DISTANCE:
                     psi = math.atan2(ay, ax)
+                if arc[i] + lookahead >= path_length:  # the point ahead is the goal: phi
+                    psi = phi
                 obs[b, i, beams + 4] = math.sin(th - psi)
                 obs[b, i, beams + 5] = math.cos(th - psi)
             a_i = math.cos(err)

@@ -288,6 +288,7 @@ class BatchedFlock:
                     self.path.goal.double().cpu().tolist(),
                     self._goal_radius,
                     task.robots_needed(self.n_agents, self.config.success_fraction),
+                    self.path.length,
                 )
             )
         self._compiled_views = self._make_compiled_views()
@@ -521,7 +522,13 @@ class BatchedFlock:
         if self.config.path_lookahead > 0:
             tangent = reference if path_angle is None else path_angle
             ahead = task.lookahead_error(
-                self.path, world.pos, world.theta, tangent, arc, self.config.path_lookahead
+                self.path,
+                world.pos,
+                world.theta,
+                tangent,
+                arc,
+                self.config.path_lookahead,
+                None if path_angle is None else reference,  # flock_v1: phi at the goal
             )
         heading = task.heading_error(world.theta, reference)
         return task.observe(lidar, world.v, world.omega, heading, self.config, ahead)

@@ -258,10 +258,14 @@ def lookahead_error(
     path_angle: torch.Tensor,
     arc: torch.Tensor,
     distance: float,
+    at_goal: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """theta - psi (B, n) [rad] (module docstring): psi the direction from each robot's
     nearest path point to the path point `distance` [m] of arc beyond it, the nearest point
-    given by its arc length and tangent `arc` and `path_angle` (B, n).
+    given by its arc length and tangent `arc` and `path_angle` (B, n). With `at_goal` (B, n)
+    [rad] (flock_v1: the field's phi), psi is that direction wherever the point ahead is the
+    goal (arc + distance reaches the path's end): the chord there runs along the last segment,
+    so a flock steered by it drives past the goal instead of into it.
 
     The direction is the path's, not the bearing from the robot itself: robots side by side
     see the same psi, as they see the same tangent, so steering by it turns a wide flock
@@ -269,7 +273,10 @@ def lookahead_error(
     ahead = path.point_at(arc + distance) - path.point_at(arc)  # (B, n, 2)
     direction = torch.atan2(ahead[..., 1], ahead[..., 0])
     near = ahead.norm(dim=-1) < LOOKAHEAD_MIN_DISTANCE
-    return theta - torch.where(near, path_angle, direction)
+    psi = torch.where(near, path_angle, direction)
+    if at_goal is not None:
+        psi = torch.where(arc + distance >= path.length, at_goal, psi)
+    return theta - psi
 
 
 # --- flock_v1: the navigation field as the reference ----------------------------------------
