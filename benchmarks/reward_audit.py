@@ -57,7 +57,7 @@ from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.scenarios.procedural import eval_seeds
 
-GAMMAS = (0.9, 0.99, 0.995, 0.998)
+GAMMAS = (0.9, 0.99, 0.995, 0.998, 0.999)
 """Discounts whose return from t = 0 the audit correlates with time to goal."""
 
 SPIKE_LIMIT = 20.0
