@@ -144,11 +144,12 @@ class TrainConfig:
     """Adam learning rate of the critic (paper)."""
     batch_size: int = 32
     """Transitions per gradient update (paper)."""
-    gamma: float = 0.99
-    """Discount factor (not given by the paper). flock_v1's reward is a per-step cost of about
-    dt, so the discounted return from the start is -dt (1 - gamma^T) / (1 - gamma) plus the
-    shortfalls: 0.99 (a horizon of ~10 s) orders behaviours by time to goal in the reward
-    audit (docs/environment.md); flock_v0 runs kept 0.9."""
+    gamma: float = 0.998
+    """Discount factor (not given by the paper). flock_v1's reward is a per-step cost of at
+    least dt, so arriving N steps sooner is worth about dt gamma^T (1 - gamma^N) / (1 - gamma):
+    the horizon 1 / (1 - gamma) = 500 steps (50 s) is the scale of an episode, and in the
+    reward audit (docs/environment.md) it orders scripted flocks by time to goal where 0.9
+    (1 s ahead) and 0.99 do not. flock_v0 runs used 0.9."""
     tau: float = 0.005
     """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
     reward_offset: float = 0.0
