@@ -11,7 +11,11 @@ never stored twice.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import math
+import re
+import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -239,7 +243,8 @@ class TrainConfig:
         return held_out_map_options(self.flock_options())
 
     def __post_init__(self) -> None:
-        if isinstance(self.env_options, dict) and "version" not in self.env_options:
+        _check_field_types(self)
+        if "version" not in self.env_options:
             # the task version is always written out, so a saved config says which it ran
             object.__setattr__(self, "env_options", {"version": 1, **self.env_options})
         positive = (
@@ -277,8 +282,31 @@ class TrainConfig:
             raise ValueError(
                 f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"
             )
-        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
-            raise ValueError(f"TrainConfig.device must be 'cpu' or 'cuda', got {self.device!r}")
+        if not _DEVICE.fullmatch(self.device):
+            raise ValueError(
+                f"TrainConfig.device must be 'cpu', 'cuda' or 'cuda:N' (N a GPU index), got "
+                f"{self.device!r}"
+            )
+        for name in ("lr_actor", "lr_critic"):
+            if not 0.0 < getattr(self, name) < math.inf:
+                raise ValueError(
+                    f"TrainConfig.{name} must be a finite number > 0, got {getattr(self, name)!r}"
+                )
+        for name in ("noise_sigma", "noise_sigma_end"):
+            if not 0.0 <= getattr(self, name) < math.inf:
+                raise ValueError(
+                    f"TrainConfig.{name} must be a finite number >= 0, got {getattr(self, name)!r}"
+                )
+        if self.noise_sigma_end > self.noise_sigma:
+            raise ValueError(
+                f"TrainConfig.noise_sigma_end ({self.noise_sigma_end}) must not exceed "
+                f"noise_sigma ({self.noise_sigma}): the exploration noise anneals down"
+            )
+        for name in ("reward_offset", "reward_scale"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(
+                    f"TrainConfig.{name} must be a finite number, got {getattr(self, name)!r}"
+                )
         if not 0.0 < self.tau <= 1.0:
             raise ValueError(f"TrainConfig.tau must be in (0, 1], got {self.tau}")
         if not 0.0 <= self.gamma < 1.0:
@@ -458,13 +486,75 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig field(s) {unknown} in saved config")
         for name in ("actor_hidden", "agents_mix", "scenario_mix"):
-            if name in data:
+            if isinstance(data.get(name), list):
                 data[name] = tuple(data[name])
         return cls(**data)
 
     @classmethod
     def load(cls, path: str | Path) -> TrainConfig:
         return cls.from_json(Path(path).read_text())
+
+
+_DEVICE = re.compile(r"cpu|cuda(:[0-9]{1,4})?", re.ASCII)
+"""TrainConfig.device: cpu, cuda or cuda:N."""
+
+
+_PLURALS = {int: "whole numbers", str: "strings"}
+
+
+@functools.cache
+def _field_types() -> dict[str, Any]:
+    return typing.get_type_hints(TrainConfig)
+
+
+def _check_field_types(config: TrainConfig) -> None:
+    """Refuse a field whose value is not of its declared type (`ValueError` naming the
+    field), before any rule reads it: a damaged config.json (`env_options: []`, `device: 5`)
+    then fails in one line saying which field is wrong, not in an attribute error.
+
+    An int is accepted for a float field (JSON writes 1.0 as 1), a list for a tuple field
+    (JSON has no tuples); a bool is never a number."""
+    for f in fields(config):
+        value = getattr(config, f.name)
+        hint = _field_types()[f.name]
+        if not _is_a(value, hint):
+            raise ValueError(
+                f"TrainConfig.{f.name} must be {_describe(hint)}, got {value!r} "
+                f"({type(value).__name__})"
+            )
+
+
+def _is_a(value: Any, hint: Any) -> bool:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    if hint is type(None):
+        return value is None
+    if origin is tuple:
+        return isinstance(value, tuple | list) and all(_is_a(v, args[0]) for v in value)
+    if origin is dict:
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
+    if args:  # a union: X | None
+        return any(_is_a(value, arg) for arg in args)
+    return True
+
+
+def _describe(hint: Any) -> str:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple:
+        return f"a list of {_PLURALS.get(args[0], str(args[0]))}"
+    if origin is dict:
+        return "a mapping of names to values"
+    if args:
+        return " or ".join(_describe(arg) for arg in args)
+    names = {bool: "true or false", int: "a whole number", float: "a number", str: "a string"}
+    return names.get(hint, "None" if hint is type(None) else str(hint))
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,61 @@ def test_bad_config_raises(bad):
         TrainConfig(**bad)
 
 
+@pytest.mark.parametrize(
+    ("flag", "value", "field"),
+    [
+        ("--lr-actor", "-1", "lr_actor"),
+        ("--lr-actor", "nan", "lr_actor"),
+        ("--lr-critic", "0", "lr_critic"),
+        ("--lr-critic", "inf", "lr_critic"),
+        ("--noise-sigma", "-1", "noise_sigma"),
+        ("--noise-sigma", "nan", "noise_sigma"),
+        ("--noise-sigma-end", "0.5", "noise_sigma_end"),
+        ("--reward-scale", "nan", "reward_scale"),
+        ("--reward-offset", "inf", "reward_offset"),
+        ("--device", "cuda:evil", "device"),
+        ("--device", "gpu", "device"),
+    ],
+)
+def test_a_bad_train_flag_is_one_line_naming_it_before_anything_runs(
+    tmp_path, capsys, flag, value, field
+):
+    out = tmp_path / "run"
+    code = cli.main(["train", "--agents", "9", "--epochs", "1", "--out", str(out), flag, value])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and f"TrainConfig.{field}" in err, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "says"),
+    [
+        ("env_options", [], "env_options must be a mapping"),
+        ("env_options", 5, "env_options must be a mapping"),
+        ("device", 5, "device must be a string"),
+        ("seed", "x", "seed must be a whole number"),
+        ("actor_hidden", 5, "actor_hidden must be a list of whole numbers"),
+        ("progress", "yes", "progress must be true or false"),
+        ("lr_actor", True, "lr_actor must be a number"),
+    ],
+)
+def test_a_saved_config_of_the_wrong_type_names_the_file_and_field(
+    tmp_path, finished_run, capsys, field, value, says
+):
+    import json
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    saved = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**saved, field: value}))
+    with pytest.raises(CheckpointError, match=f"{run / 'config.json'}.*TrainConfig.{says}"):
+        train(TrainConfig(), resume=run)
+    code = cli.main(["evaluate", "--checkpoint", str(run), "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and f"TrainConfig.{says}" in err, err
+
+
 def test_run_folder_outputs(finished_run):
     for name in ("config.json", "metrics.csv", "reward.png", "q_value.png"):
         assert (finished_run / name).is_file(), name
