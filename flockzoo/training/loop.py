@@ -208,8 +208,9 @@ def train(
     """
     run = Path(resume if resume is not None else config.out)
     if resume is not None:
-        load_run_config(run)  # a clear error, and no folder created, for a wrong path
+        check_device(load_run_config(run).device)  # a clear error, and no folder created
     else:
+        check_device(config.device)
         check_new_run_folder(run)  # nothing of a user's folder is overwritten
     run.mkdir(parents=True, exist_ok=True)
     with run_lock(run), _long_lived_objects_frozen():
@@ -222,6 +223,26 @@ def train(
         if resume is not None:
             _extend_budget(run, config)
         return trainer.run(on_epoch)
+
+
+def check_device(device: str) -> None:
+    """Refuse (`ValueError` naming TrainConfig.device) a device this torch cannot use here, before
+    anything is built or written: `cuda` on a CPU-only torch or a machine without a GPU, `cuda:N`
+    past the last GPU."""
+    if device == "cpu":
+        return
+    if not torch.cuda.is_available():
+        why = "was built without CUDA" if torch.version.cuda is None else "finds no CUDA GPU"
+        raise ValueError(
+            f"TrainConfig.device {device!r}: this torch ({torch.__version__}) {why}; train with "
+            "--device cpu, or install a CUDA build of torch on a machine with a GPU"
+        )
+    index = int(device.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ValueError(
+            f"TrainConfig.device {device!r}: this machine has {torch.cuda.device_count()} CUDA "
+            f"GPU(s), cuda:0 to cuda:{torch.cuda.device_count() - 1}"
+        )
 
 
 def _prepare_run(

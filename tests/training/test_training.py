@@ -79,6 +79,20 @@ def test_a_bad_train_flag_is_one_line_naming_it_before_anything_runs(
     assert not out.exists()
 
 
+@pytest.mark.parametrize("device", ["cuda", "cuda:0", "cuda:3"])
+def test_a_cuda_device_torch_cannot_use_is_one_line_before_anything_is_written(
+    tmp_path, capsys, monkeypatch, device
+):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: device == "cuda:3")
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    out = tmp_path / "run"
+    code = cli.main(["train", "--agents", "9", "--out", str(out), "--device", device])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and f"TrainConfig.device {device!r}" in err, err
+    assert ("--device cpu" in err) if device != "cuda:3" else ("cuda:0 to cuda:0" in err)
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("field", "value", "says"),
     [
