@@ -297,7 +297,10 @@ class FieldSpec:
         else:
             if not isinstance(value, numbers.Real):
                 raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
-            number = float(value)
+            try:
+                number = float(value)
+            except OverflowError:  # an int past float's range, e.g. 10**400
+                raise ValueError(f"{name} must be {self.allowed()}, got {value!r}") from None
             if not math.isfinite(number):
                 raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
         too_low = self.low is not None and (

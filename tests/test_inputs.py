@@ -68,7 +68,7 @@ def test_wrong_type_names_field_value_and_allowed(name, value):
         (name, v)
         for name, spec in FIELD_SPECS.items()
         if spec.kind is float
-        for v in (math.nan, math.inf, -math.inf, 1e300, -1e300)
+        for v in (math.nan, math.inf, -math.inf, 1e300, -1e300, 10**400, -(10**400))
     ],
 )
 def test_non_finite_or_huge_floats_refused(name, value):
