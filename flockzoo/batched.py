@@ -957,6 +957,24 @@ def _describe(scenario: object) -> str:
     return repr(os.fspath(scenario)) if isinstance(scenario, os.PathLike) else repr(scenario)
 
 
+def action_values(action: torch.Tensor) -> torch.Tensor:
+    """A tensor of actions as dense real numbers that convert to float32 and numpy: a sparse
+    (or other non-strided) tensor is made dense, bfloat16 and float16 become float32.
+
+    Raises:
+        TypeError: bool or complex data, or a meta tensor (it has a shape but no values).
+    """
+    if action.dtype == torch.bool or action.is_complex():
+        raise TypeError(f"action must hold real numbers, got a tensor of dtype {action.dtype}")
+    if action.is_meta:
+        raise TypeError("action must hold values, got a tensor on the meta device (shape only)")
+    if action.layout != torch.strided:
+        action = action.to_dense()
+    if action.dtype in (torch.bfloat16, torch.float16):
+        action = action.to(torch.float32)
+    return action
+
+
 def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:
     """`action` as a tensor on `device`, refusing anything that is not real numbers.
 
@@ -964,9 +982,7 @@ def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:
     differentiates). Bool, complex, string and object data raise `TypeError`.
     """
     if isinstance(action, torch.Tensor):
-        if action.dtype == torch.bool or action.is_complex():
-            raise TypeError(f"action must hold real numbers, got a tensor of dtype {action.dtype}")
-        return action.detach().to(device)
+        return action_values(action.detach()).to(device)
     kind = getattr(getattr(action, "dtype", None), "kind", None)
     if kind is not None and kind not in "fiu":
         raise TypeError(f"action must hold real numbers, got an array of dtype {action.dtype}")

@@ -175,6 +175,7 @@ def zero_actions(env):
         (np.array([1 + 0j, 0]), "not numeric"),
         (torch.zeros(2, requires_grad=True), "requires grad"),
         (torch.zeros(2, dtype=torch.bool), "real numbers"),
+        (torch.zeros(2, device="meta"), "meta device"),
         ([[0.0, 0.0]], r"shape \(2,\)"),
     ],
 )
@@ -197,6 +198,9 @@ def test_lists_tensors_and_ints_act_like_float_arrays():
         lambda v: tuple(v.tolist()),
         lambda v: torch.from_numpy(v),
         lambda v: np.round(v).astype(np.int64),
+        lambda v: torch.from_numpy(v).to(torch.bfloat16),  # the values are exact in bf16
+        lambda v: torch.from_numpy(v).half(),
+        lambda v: torch.from_numpy(v).to_sparse(),
     ]
     rng = np.random.default_rng(0)
     raw = {f"robot_{i}": np.round(rng.uniform(-1, 1, 2)) for i in range(N)}
@@ -217,6 +221,7 @@ def test_lists_tensors_and_ints_act_like_float_arrays():
         (np.full((1, N, 2), "0"), "dtype <U1"),
         ([[["a", "b"]] * N], "real numbers"),
         (np.zeros((1, N, 2), dtype=np.complex64), "dtype complex64"),
+        (torch.zeros((1, N, 2), device="meta"), "meta device"),
     ],
 )
 def test_batched_step_refuses_non_numeric_actions(bad, error):
@@ -225,6 +230,19 @@ def test_batched_step_refuses_non_numeric_actions(bad, error):
     with pytest.raises(TypeError, match=f"action must.*{error}"):
         core.step(bad)
     core.step(torch.zeros((1, N, 2)))
+
+
+def test_batched_step_takes_bf16_half_and_sparse_tensors_as_float32():
+    action = torch.round(torch.rand((1, N, 2), generator=torch.Generator().manual_seed(0)) * 2 - 1)
+    poses = []
+    for form in (lambda a: a, lambda a: a.to(torch.bfloat16), torch.Tensor.half,
+                 torch.Tensor.to_sparse):  # fmt: skip
+        core = BatchedFlock(1, N)
+        core.reset(seed=0)
+        core.step(form(action))
+        poses.append(core.world.pos.clone())
+    for other in poses[1:]:
+        torch.testing.assert_close(poses[0], other, rtol=0, atol=0)
 
 
 def test_aec_env_refuses_bad_action_at_its_own_step():

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from flockzoo.batched import BatchedFlock
+from flockzoo.batched import BatchedFlock, action_values
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 
@@ -297,9 +297,10 @@ def check_action(name: AgentID, value: Any) -> np.ndarray:
                 f"action of {name} is a tensor that requires grad; pass tensor.detach() "
                 "(env steps are not differentiable)"
             )
-        if value.dtype == torch.bool or value.is_complex():
-            raise ValueError(f"action of {name} must hold real numbers, got dtype {value.dtype}")
-        value = value.cpu().numpy()
+        try:
+            value = action_values(value).cpu().numpy()
+        except TypeError as error:
+            raise ValueError(f"{str(error).replace('action', f'action of {name}', 1)}") from None
     elif isinstance(value, str | bytes):
         raise ValueError(f"action of {name} is not numeric: {value!r}")
     elif isinstance(value, list | tuple) and any(
