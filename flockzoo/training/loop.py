@@ -60,7 +60,7 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
-from flockzoo.envs.torchrl import GROUP
+from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import (
     CheckpointError,
@@ -223,6 +223,26 @@ def train(
         if resume is not None:
             _extend_budget(run, config)
         return trainer.run(on_epoch)
+
+
+def _check_chunk(path: Path, chunk: TensorDictBase, env: FlockingEnv) -> None:
+    """Refuse (`CheckpointError` naming `path`) a replay chunk whose transitions are not of the
+    dtype and shape the run's env produces (`env.fake_tensordict()`), e.g. float64
+    observations in a float32 run, before it enters the buffer (where it would fail a later
+    write or update far from the file)."""
+    expected = env.fake_tensordict()
+    batch = len(env.batch_size)
+    for key, value in chunk.items(True, True):
+        model = expected.get(key, None)
+        if not isinstance(model, torch.Tensor):
+            continue  # keys the env does not make (none today) are the buffer's to check
+        if value.dtype != model.dtype or value.shape[1:] != model.shape[batch:]:
+            name = "/".join(key) if isinstance(key, tuple) else key
+            raise CheckpointError(
+                f"replay chunk {path} is malformed: {name} is {value.dtype} of rows "
+                f"{tuple(value.shape[1:])}, this run's env makes {model.dtype} of rows "
+                f"{tuple(model.shape[batch:])}"
+            )
 
 
 def check_device(device: str) -> None:
@@ -419,9 +439,14 @@ class _Trainer:
                 f"{type(error).__name__}: {error}"
             ) from error
         for epoch in range(payload["epoch"] + 1):
-            chunk = load_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch)
+            chunk_file = epoch_file(self.run_dir / "buffer", epoch)
+            chunk = load_chunk(chunk_file, epoch)
             population = self.populations[epoch % len(self.populations)]
-            population.buffer.extend(chunk.to(self.config.device))
+            _check_chunk(chunk_file, chunk, population.env)
+            try:
+                population.buffer.extend(chunk.to(self.config.device))
+            except ValueError as error:  # keys or shapes other than the earlier chunks'
+                raise CheckpointError(f"replay chunk {chunk_file} does not fit: {error}") from None
         for row in rows:  # runs from before evaluation during training have no eval columns
             for key in EVAL_COLUMNS:
                 row.setdefault(key, math.nan)

@@ -666,3 +666,27 @@ def test_resume_finishes_the_bookkeeping_an_interrupted_final_epoch_left_undone(
     before = folder_digest(copy)
     run_cli(["train", "--resume", str(copy)], capsys)
     assert folder_digest(copy) == before  # nothing left to repair: nothing rewritten
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (lambda t: t.double() if t.is_floating_point() else t, "is torch.float64 of rows"),
+        (lambda t: t[:, :1] if t.dim() > 2 else t, "of rows"),
+    ],
+    ids=["float64", "wrong_shape"],
+)
+@pytest.mark.parametrize("epoch", [0, 1])
+def test_a_checksummed_replay_chunk_of_another_dtype_or_shape_is_refused_naming_it(
+    copy, capsys, edit, says, epoch
+):
+    path = epoch_file(copy / "buffer", epoch)
+    payload = read_record(path, "replay-chunk")
+    payload["tensors"] = [edit(t) for t in payload["tensors"]]
+    write_record(path, "replay-chunk", payload)
+    before = folder_digest(copy)
+    with pytest.raises(CheckpointError, match=f"replay chunk {path} is malformed: .*{says}"):
+        train(TrainConfig(), resume=copy, epochs=3)
+    code, _, err = run_cli(["train", "--resume", str(copy), "--epochs", "3"], capsys)
+    assert code == 2 and err.count("\n") == 1 and str(path) in err
+    assert folder_digest(copy) == before
