@@ -120,6 +120,27 @@ def test_a_corrupted_weights_file_fails_naming_it(tmp_path):
     assert str(weights) in str(caught.value)
 
 
+def test_nan_weights_are_refused_naming_the_weights_file(tmp_path):
+    import hashlib
+    import io
+
+    folder = copy_policy(tmp_path)
+    weights = folder / f"{NAME}.npz"
+    with np.load(weights) as archive:
+        arrays = {key: archive[key] for key in archive.files}
+    first = next(iter(arrays))
+    arrays[first] = np.full_like(arrays[first], np.nan)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    weights.write_bytes(buffer.getvalue())
+    card_path = folder / f"{NAME}.json"
+    card = json.loads(card_path.read_text())
+    card["weights"]["sha256"] = hashlib.sha256(buffer.getvalue()).hexdigest()
+    card_path.write_text(json.dumps(card))
+    with pytest.raises(PretrainedError, match=f"{weights}: {first} holds NaN or inf weights"):
+        pretrained.load(NAME, folder)
+
+
 def test_weights_that_do_not_fit_the_card_fail_naming_the_policy(tmp_path):
     folder = copy_policy(tmp_path)
     card_path = folder / f"{NAME}.json"

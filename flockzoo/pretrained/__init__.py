@@ -210,6 +210,8 @@ def read_weights(path: str | Path, sha256: str) -> dict[str, np.ndarray]:
             raise PretrainedError(
                 f"pretrained weights {path}: {key} is {array.dtype}, expected little-endian float32"
             )
+        if not np.isfinite(array).all():
+            raise PretrainedError(f"pretrained weights {path}: {key} holds NaN or inf weights")
     return arrays
 
 

@@ -266,6 +266,9 @@ def _check_payload(path: Path, epoch: object, config: TrainConfig, state: dict) 
         and all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in actor.items())
     ):
         raise refuse("state.actor is not a dict of named tensors")
+    for key, tensor in (actor or {}).items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise refuse(f"state.actor {key} holds NaN or inf weights")
     for key in ("updates", "frames"):
         if key in state and (type(state[key]) is not int or state[key] < 0):
             raise refuse(f"state.{key} {state[key]!r} is not a whole number >= 0")

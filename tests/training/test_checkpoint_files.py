@@ -690,3 +690,21 @@ def test_a_checksummed_replay_chunk_of_another_dtype_or_shape_is_refused_naming_
     code, _, err = run_cli(["train", "--resume", str(copy), "--epochs", "3"], capsys)
     assert code == 2 and err.count("\n") == 1 and str(path) in err
     assert folder_digest(copy) == before
+
+
+def _nan_actor(payload):
+    actor = payload["state"]["actor"]
+    key = next(k for k, v in actor.items() if v.is_floating_point())
+    actor[key] = torch.full_like(actor[key], math.nan)
+
+
+@pytest.mark.parametrize("which", ["best.pt", "epoch_0001.pt"])
+def test_nan_actor_weights_are_refused_naming_the_file_not_as_a_later_action(copy, capsys, which):
+    path = copy / "checkpoints" / which
+    _resigned(path, _nan_actor)
+    with pytest.raises(CheckpointError, match=f"checkpoint {path} .*NaN or inf weights"):
+        load_actor(path)
+    code, _, err = run_cli(["evaluate", "--checkpoint", str(path), "--episodes", "1",
+                            "--max-cycles", "5"], capsys)  # fmt: skip
+    assert code == 2 and err.count("\n") == 1 and "NaN or inf weights" in err
+    assert str(path) in err and "not finite" not in err
