@@ -10,8 +10,29 @@ those modules imports TorchRL inside `try` and turns a failure into `missing_tra
 
 from __future__ import annotations
 
-TRAIN_INSTALL = 'pip install "flockzoo[train]"'
-"""The command that adds TorchRL and tensordict at the versions flockzoo is tested with."""
+import os
+from pathlib import Path
+
+
+def source_checkout() -> Path | None:
+    """The source checkout this flockzoo is imported from (the package's parent folder holds
+    pyproject.toml, as in a clone or an editable install), or None for an installed package."""
+    root = Path(__file__).resolve().parent.parent
+    return root if (root / "pyproject.toml").is_file() else None
+
+
+def install_command(extra: str) -> str:
+    """The pip command that adds the optional dependencies `extra` where this flockzoo is:
+    `pip install "flockzoo[EXTRA]"` for an installed package; for a source checkout
+    `pip install -e ".[EXTRA]"` run in it (or `pip install -e "CHECKOUT[EXTRA]"` from
+    elsewhere), since the released package's extra would install a second flockzoo from PyPI
+    beside the checkout, or fail for one that is not released. Every install hint of flockzoo
+    is built here."""
+    root = source_checkout()
+    if root is None:
+        return f'pip install "flockzoo[{extra}]"'
+    here = Path(os.getcwd()).resolve() == root
+    return f'pip install -e "{"." if here else root}[{extra}]"'
 
 
 def missing_train_extra(module: str, error: ImportError) -> ImportError:
@@ -24,6 +45,6 @@ def missing_train_extra(module: str, error: ImportError) -> ImportError:
     missing = error.name or "torchrl/tensordict"
     return ImportError(
         f"{module} needs TorchRL and tensordict (the 'train' extra), and importing "
-        f"{missing!r} failed: {error}. Install them with: {TRAIN_INSTALL}",
+        f"{missing!r} failed: {error}. Install them with: {install_command('train')}",
         name=error.name,
     )

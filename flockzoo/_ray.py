@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
-INSTALL_HINT = 'pip install "flockzoo[distributed]"'
+from flockzoo._extras import install_command
 
 
 def require_ray() -> ModuleType:
@@ -23,7 +23,7 @@ def require_ray() -> ModuleType:
         import ray
     except ImportError as error:
         raise ImportError(
-            f"--ray-address needs Ray, which is not installed: {INSTALL_HINT}"
+            f"--ray-address needs Ray, which is not installed: {install_command('distributed')}"
         ) from error
     return ray
 

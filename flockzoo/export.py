@@ -61,6 +61,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import nn
 
+from flockzoo._extras import install_command
 from flockzoo._files import FileRefused, read_bytes
 
 if TYPE_CHECKING:
@@ -70,7 +71,6 @@ if TYPE_CHECKING:
 
 FORMATS = ("torch.export", "torchscript", "onnx")
 DEFAULT_FORMAT = "torch.export"
-ONNX_INSTALL_HINT = 'pip install "flockzoo[onnx]" (or: pip install onnx onnxscript onnxruntime)'
 METADATA_FILE = "flockzoo_actor.json"
 MAX_EXPORT_BYTES = 256 * 2**20
 """Largest exported actor read, as a file and unpacked [bytes] (256 MiB; the paper's 256x256
@@ -113,7 +113,10 @@ def _require(modules: tuple[str, ...], purpose: str) -> None:
         if not found:
             missing.append(name)
     if missing:
-        raise ImportError(f"{purpose} needs {', '.join(missing)}: {ONNX_INSTALL_HINT}")
+        raise ImportError(
+            f"{purpose} needs {', '.join(missing)}: {install_command('onnx')} (or: pip install "
+            "onnx onnxscript onnxruntime)"
+        )
 
 
 def _find_shared_net(actor: nn.Module) -> SharedActorNet:

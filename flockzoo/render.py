@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from flockzoo._extras import install_command
+
 if TYPE_CHECKING:
     from PIL import ImageDraw
 
@@ -46,7 +48,6 @@ __all__ = [
     "save_mp4",
 ]
 
-_INSTALL_HINT = 'pip install "flockzoo[render]"'
 
 _NON_INTERACTIVE_BACKENDS = frozenset({"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"})
 """matplotlib's built-in backends that draw no window (`agg` is its fallback without a
@@ -92,7 +93,7 @@ def _require_pil() -> tuple[Any, Any]:
     try:
         from PIL import Image, ImageDraw
     except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError(f"flockzoo rendering needs Pillow: {_INSTALL_HINT}") from err
+        raise ImportError(f"flockzoo rendering needs Pillow: {install_command('render')}") from err
     return Image, ImageDraw
 
 
@@ -347,7 +348,9 @@ class HumanViewer:
         try:
             import matplotlib.pyplot as plt
         except ImportError as err:  # pragma: no cover - depends on the environment
-            raise ImportError(f"the human viewer needs matplotlib: {_INSTALL_HINT}") from err
+            raise ImportError(
+                f"the human viewer needs matplotlib: {install_command('render')}"
+            ) from err
         self._plt = plt
         backend = plt.get_backend()
         if backend.lower() in _NON_INTERACTIVE_BACKENDS and not self._warned_headless:

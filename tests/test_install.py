@@ -25,7 +25,6 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-INSTALL_HINT = 'pip install "flockzoo[train]"'
 
 WITHOUT_TRAIN_EXTRA = textwrap.dedent(
     """
@@ -168,7 +167,7 @@ def test_torchrl_features_fail_with_the_install_command(tmp_path: Path) -> None:
         "flockzoo train",
     }
     for what, message in failures.items():
-        assert INSTALL_HINT in message, f"{what}: {message}"
+        assert f'pip install -e "{REPO}[train]"' in message, f"{what}: {message}"  # a checkout
         assert "No module named" in message, f"{what} hides the original error: {message}"
     assert failures["flockzoo.envs.torchrl"].startswith("flockzoo.envs.torchrl")
     assert not (tmp_path / "run").exists(), "flockzoo train wrote a run before failing"
@@ -196,3 +195,17 @@ def test_pyproject_keeps_torchrl_out_of_the_base_install() -> None:
         assert any(spec.operator == "<" for spec in requirement.specifier), (
             f"{requirement} has no upper bound"
         )
+
+
+def test_install_hints_fit_an_installed_package_and_a_checkout(tmp_path, monkeypatch):
+    from flockzoo import _extras
+
+    assert _extras.source_checkout() == REPO  # this test suite runs from a checkout
+    monkeypatch.chdir(REPO)
+    assert _extras.install_command("train") == 'pip install -e ".[train]"'
+    monkeypatch.chdir(tmp_path)
+    assert _extras.install_command("render") == f'pip install -e "{REPO}[render]"'
+    monkeypatch.setattr(_extras, "source_checkout", lambda: None)  # site-packages/flockzoo
+    assert _extras.install_command("train") == 'pip install "flockzoo[train]"'
+    error = _extras.missing_train_extra("flockzoo.models", ImportError("no", name="torchrl"))
+    assert 'pip install "flockzoo[train]"' in str(error)

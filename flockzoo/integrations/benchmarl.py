@@ -61,7 +61,7 @@ from typing import Any
 
 import torch
 
-from flockzoo._extras import missing_train_extra
+from flockzoo._extras import install_command, missing_train_extra
 
 try:
     import torchrl.collectors
@@ -76,9 +76,8 @@ from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.training.config import arrival_value
 
 INSTALL_HINT = (
-    "flockzoo.integrations.benchmarl needs BenchMARL: "
-    'pip install "flockzoo[benchmarl]" && pip install --no-deps benchmarl==1.5.2 '
-    "(why --no-deps: docs/benchmarl.md)"
+    f"flockzoo.integrations.benchmarl needs BenchMARL: {install_command('benchmarl')} && "
+    "pip install --no-deps benchmarl==1.5.2 (why --no-deps: docs/benchmarl.md)"
 )
 
 
