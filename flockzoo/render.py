@@ -26,6 +26,7 @@ The scenario is used by duck typing: any object with `arena` (shapely Polygon),
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -461,6 +462,61 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> P
     return path
 
 
+VIDEO_SUFFIXES = (".gif", ".mp4")
+"""Video formats [`save_video`][flockzoo.render.save_video] writes, by file suffix."""
+
+
+def check_video_path(path: str | Path) -> Path:
+    """`path` as a video file flockzoo can write, checked before anything is simulated: its
+    is not a folder, its suffix names a format of `VIDEO_SUFFIXES` (an `x.png` would otherwise
+    get GIF data), the format's writer is installed (MP4 needs imageio-ffmpeg), and its
+    folder is a folder this process may write in (or one it may create).
+
+    Raises:
+        ValueError: another suffix, a folder, or a folder that cannot be written.
+        ImportError: `.mp4` without imageio and imageio-ffmpeg (with the install command).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"--out {path} is a folder; give a file such as {path / 'episode.gif'}")
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(
+            f"--out {path}: a video file ending in {' or '.join(VIDEO_SUFFIXES)} "
+            f"(got {path.suffix or 'no suffix'!r})"
+        )
+    if path.suffix.lower() == ".mp4":
+        _require_ffmpeg()
+    parent = next((p for p in (path.parent, *path.parent.parents) if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise ValueError(f"--out {path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {path}: the folder {parent} is not writable by this user")
+    return path
+
+
+def save_video(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> Path:
+    """[`save_mp4`][flockzoo.render.save_mp4] for a `.mp4` path, else
+    [`save_gif`][flockzoo.render.save_gif], after
+    [`check_video_path`][flockzoo.render.check_video_path]."""
+    path = check_video_path(path)
+    save = save_mp4 if path.suffix.lower() == ".mp4" else save_gif
+    return save(frames, path, fps=fps)
+
+
+def _require_ffmpeg() -> Any:
+    """`imageio.v2`, with its ffmpeg backend, or an ImportError with the render extra's
+    install command."""
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401  (the backend imageio needs for MP4)
+    except ImportError as err:
+        raise ImportError(
+            f"saving MP4 needs imageio with ffmpeg (the 'render' extra): "
+            f"{install_command('render')} (or write a .gif)"
+        ) from err
+    return imageio
+
+
 def save_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> Path:
     """Write frames as an H.264 MP4 through imageio's ffmpeg plugin.
 
@@ -476,19 +532,12 @@ def save_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: int = 10) -> P
         The path written.
 
     Raises:
-        RuntimeError: imageio or its ffmpeg backend is not installed.
+        ImportError: imageio or its ffmpeg backend is not installed.
     """
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
     arrays = _check_frames(frames)
-    try:
-        import imageio.v2 as imageio
-        import imageio_ffmpeg  # noqa: F401  (the backend imageio needs for MP4)
-    except ImportError as err:
-        raise RuntimeError(
-            "saving MP4 needs imageio with ffmpeg: pip install imageio imageio-ffmpeg "
-            "(or use save_gif)"
-        ) from err
+    imageio = _require_ffmpeg()
     height, width = arrays[0].shape[:2]
     pad = ((0, height % 2), (0, width % 2), (0, 0))
     odd = height % 2 == 1 or width % 2 == 1

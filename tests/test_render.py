@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -155,7 +156,7 @@ def test_bad_inputs_raise() -> None:
 
 def test_missing_pillow_gives_install_hint(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "PIL", None)
-    with pytest.raises(ImportError, match=r"flockzoo\[render\]"):
+    with pytest.raises(ImportError, match=r"Pillow: pip install .*\[render\]"):
         render_frame(make_scenario(), np.zeros((1, 3)), 0.1)
 
 
@@ -200,7 +201,7 @@ _HAS_FFMPEG = importlib.util.find_spec("imageio_ffmpeg") is not None
 
 @pytest.mark.skipif(_HAS_FFMPEG, reason="imageio-ffmpeg is installed")
 def test_save_mp4_without_ffmpeg_says_how_to_install(tmp_path: Path) -> None:
-    with pytest.raises(RuntimeError, match="imageio-ffmpeg"):
+    with pytest.raises(ImportError, match=r"imageio with ffmpeg \(the 'render' extra\): pip"):
         save_mp4(_frames(2), tmp_path / "episode.mp4")
 
 
@@ -240,3 +241,74 @@ def test_field_overlay_draws_phi_only_when_asked():
     plain, drawn = frames
     assert plain.shape == drawn.shape and plain.dtype == drawn.dtype == np.uint8
     assert (plain != drawn).any(axis=-1).mean() > 0.002  # the arrows cover part of the image
+
+
+# --- the render command's output, checked before the episode is simulated ------------------
+
+
+def _render_cli(out: object, monkeypatch, capsys) -> tuple[int, str]:
+    """`flockzoo render --out OUT` with the simulation made to fail: a refusal must come first."""
+    from flockzoo import cli
+    from flockzoo.batched import BatchedFlock
+
+    def simulated(*_args, **_kwargs):
+        raise AssertionError("the episode was simulated before the output was checked")
+
+    monkeypatch.setattr(BatchedFlock, "step", simulated)
+    code = cli.main(["render", "--policy", "boids", "--agents", "4", "--max-cycles", "5",
+                     "--no-progress", "--out", str(out)])  # fmt: skip
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["x.png", "x", "x.gif.txt"])
+def test_render_refuses_an_unknown_video_suffix_naming_the_accepted_ones(
+    tmp_path, monkeypatch, capsys, name
+):
+    code, err = _render_cli(tmp_path / name, monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and ".gif or .mp4" in err, err
+    assert not list(tmp_path.iterdir())
+
+
+def test_render_mp4_without_ffmpeg_fails_before_simulating_with_the_render_extra(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import fails as if absent
+    code, err = _render_cli(tmp_path / "x.mp4", monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "imageio with ffmpeg" in err and "[render]" in err and "pip install" in err
+    assert not list(tmp_path.iterdir())
+
+
+def test_render_out_that_is_a_folder_or_under_a_file_is_refused_before_simulating(
+    tmp_path, monkeypatch, capsys
+):
+    code, err = _render_cli("/", monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and "--out / is a folder" in err, err
+    (tmp_path / "x.gif").mkdir()
+    code, err = _render_cli(tmp_path / "x.gif", monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and "is a folder" in err, err
+    (tmp_path / "file").write_text("")
+    code, err = _render_cli(tmp_path / "file" / "x.gif", monkeypatch, capsys)
+    assert code == 2 and err.count("\n") == 1 and "is a file, not a folder" in err, err
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root writes anywhere")
+def test_render_out_in_a_read_only_folder_is_refused_before_simulating(
+    tmp_path, monkeypatch, capsys
+):
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o555)
+    try:
+        code, err = _render_cli(folder / "sub" / "x.gif", monkeypatch, capsys)
+    finally:
+        folder.chmod(0o755)
+    assert code == 2 and err.count("\n") == 1 and f"{folder} is not writable" in err, err
+
+
+def test_the_writable_check_asks_the_nearest_existing_folder(tmp_path, monkeypatch):
+    asked = []
+    monkeypatch.setattr(render.os, "access", lambda p, mode: asked.append(Path(p)) or False)
+    with pytest.raises(ValueError, match=f"the folder {tmp_path} is not writable"):
+        render.check_video_path(tmp_path / "a" / "b" / "x.gif")
+    assert asked == [tmp_path]

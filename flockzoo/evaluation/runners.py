@@ -175,14 +175,14 @@ def run_render(spec: RenderSpec) -> RenderReport:
     from tqdm import tqdm
 
     from flockzoo.batched import BatchedFlock
-    from flockzoo.render import render_frame, save_gif, save_mp4
+    from flockzoo.render import check_video_path, render_frame, save_video
 
+    out = check_video_path(spec.out)  # before anything is simulated
     loaded = load_checkpoint_source(spec)
     args = env_args(spec, loaded)
     core = BatchedFlock(num_envs=1, max_cycles=spec.max_cycles, **args)
     name, policy = spec_policy(spec, core.config, loaded)
     obs = core.reset(seed=spec.seed)
-    out = Path(spec.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def frame() -> np.ndarray:
@@ -209,11 +209,7 @@ def run_render(spec: RenderSpec) -> RenderReport:
             if done:
                 break
     elapsed = time.perf_counter() - start
-    video = (
-        save_mp4(frames, out, fps=spec.fps)
-        if out.suffix == ".mp4"
-        else save_gif(frames, out, fps=spec.fps)
-    )
+    video = save_video(frames, out, fps=spec.fps)
     metrics_path = out.with_suffix(".csv")
     with open(metrics_path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
