@@ -240,22 +240,11 @@ class BatchedFlock:
                 f"scenario {_describe(scenario)} is not seeded; seeded scenarios: "
                 f"{[name for name in scenarios.names() if scenarios.is_seeded(name)]}"
             )
-        built = scenarios.make(
-            scenario, n_agents=self.n_agents, seed=seed, robot_radius=self.config.robot_radius
-        )
-        built.check_resolution(
-            self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
-        )
-        if self.config.version == 1:
-            built = fit_goal(
-                built,
-                task.robots_needed(self.n_agents, self.config.success_fraction),
-                self.config.robot_radius,
-                self.config.neighbour_spacing,
-                _describe(scenario),
-                registered=isinstance(scenario, str) and scenario in scenarios.names(),
-            )
-            field = build_field(built, self.config.robot_radius)
+        try:
+            built, field = self._build_map(scenario, seed)
+        except ValueError as error:
+            raise _from_file(scenario, error) from None
+        if field is not None:
             self.field = field
             distance, dir_x, dir_y, params = field.arrays()
             self._field_arrays = (distance, dir_x, dir_y, params)
@@ -559,6 +548,27 @@ class BatchedFlock:
             f"{_describe(self.scenario_source)} for {self.n_agents} robots in {_MAP_DRAWS} "
             f"draws; last reason: {error}"
         )
+
+    def _build_map(self, scenario: Any, seed: int) -> tuple[Scenario, Any]:
+        """The scenario built for this population, and its navigation field (flock_v1; else
+        None)."""
+        built = scenarios.make(
+            scenario, n_agents=self.n_agents, seed=seed, robot_radius=self.config.robot_radius
+        )
+        built.check_resolution(
+            self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
+        )
+        if self.config.version != 1:
+            return built, None
+        built = fit_goal(
+            built,
+            task.robots_needed(self.n_agents, self.config.success_fraction),
+            self.config.robot_radius,
+            self.config.neighbour_spacing,
+            _describe(scenario),
+            registered=isinstance(scenario, str) and scenario in scenarios.names(),
+        )
+        return built, build_field(built, self.config.robot_radius)
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
@@ -955,6 +965,18 @@ def _describe(scenario: object) -> str:
     if isinstance(scenario, Scenario):
         return f"{scenario.name!r} (a Scenario object)"
     return repr(os.fspath(scenario)) if isinstance(scenario, os.PathLike) else repr(scenario)
+
+
+def _from_file(scenario: object, error: ValueError) -> ValueError:
+    """`error` about a scenario built from a file, prefixed with the file's path unless it
+    names it already: the scenario's own name comes from the file's properties.name, which
+    can be anything, so it alone does not say which file is wrong."""
+    if isinstance(scenario, Scenario) or not isinstance(scenario, str | os.PathLike):
+        return error
+    path = os.fspath(scenario)
+    if not os.path.isfile(path) or path in str(error):
+        return error
+    return ValueError(f"{path}: {error}")
 
 
 def action_values(action: torch.Tensor) -> torch.Tensor:

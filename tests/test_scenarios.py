@@ -418,3 +418,27 @@ def test_geojson_coordinates_that_are_not_numbers_are_refused(tmp_path: Path, ba
     ring[1] = [bad, ring[1][1]]
     with pytest.raises(ValueError, match=r"feature 0 \(arena\): coordinate .* is not a number"):
         scenarios.load_geojson(write(tmp_path, data))
+
+
+def _square(x0: float, y0: float, x1: float, y1: float) -> dict:
+    return mapping(box(x0, y0, x1, y1))
+
+
+def test_an_error_about_a_scenario_file_names_its_path_not_its_own_name(tmp_path) -> None:
+    import flockzoo
+
+    goal_too_big = {
+        "type": "FeatureCollection",
+        "properties": {"name": "/etc/looks-like-a-path", "goal_radius": 50},
+        "features": [
+            {"type": "Feature", "properties": {"role": "arena"}, "geometry": _square(0, 0, 10, 10)},
+            {"type": "Feature", "properties": {"role": "path"},
+             "geometry": {"type": "LineString", "coordinates": [[1, 1], [1, 9], [9, 9]]}},
+        ],
+    }  # fmt: skip
+    path = tmp_path / "map.geojson"
+    path.write_text(json.dumps(goal_too_big))
+    with pytest.raises(ValueError, match=f"^{path}: "):
+        flockzoo.parallel_env(n_agents=9, scenario=str(path)).reset(seed=0)
+    with pytest.raises(ValueError, match=f"^{path}: "):  # a Path as well as a string
+        flockzoo.parallel_env(n_agents=9, scenario=path).reset(seed=0)
