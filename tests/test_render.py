@@ -312,3 +312,20 @@ def test_the_writable_check_asks_the_nearest_existing_folder(tmp_path, monkeypat
     with pytest.raises(ValueError, match=f"the folder {tmp_path} is not writable"):
         render.check_video_path(tmp_path / "a" / "b" / "x.gif")
     assert asked == [tmp_path]
+
+
+def test_the_render_bar_ends_at_the_episodes_length_and_is_off_without_a_terminal(
+    tmp_path, monkeypatch, capsys
+):
+    from flockzoo.evaluation import run_render, runners
+    from flockzoo.specs import RenderSpec
+
+    spec = RenderSpec(policy="boids", agents=4, max_cycles=1000, frame_every=100,
+                      out=str(tmp_path / "x.gif"))  # fmt: skip
+    run_render(spec)
+    assert "render" not in capsys.readouterr().err  # stderr is not a terminal here
+    monkeypatch.setattr(runners, "_show_bar", lambda progress: progress)
+    report = run_render(spec)
+    steps = len(report.rows)
+    assert steps < 1000  # the flock arrives before max_cycles
+    assert f"{steps}/{steps}" in capsys.readouterr().err.rsplit("\r", 1)[-1]

@@ -9,6 +9,7 @@ options are the defaults) or a scripted controller (`spec.policy`, default path)
 from __future__ import annotations
 
 import csv
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -169,6 +170,12 @@ class RenderReport:
         return "\n".join(lines)
 
 
+def _show_bar(progress: bool) -> bool:
+    """Whether to draw a progress bar: asked for, and its stream (stderr) is a terminal, so a
+    log file does not fill with redrawn bars."""
+    return progress and sys.stderr.isatty()
+
+
 def run_render(spec: RenderSpec) -> RenderReport:
     """One episode in a single-world core, a frame every `spec.frame_every` steps (and the
     last) -> `spec.out` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv)."""
@@ -195,7 +202,9 @@ def run_render(spec: RenderSpec) -> RenderReport:
     start = time.perf_counter()
     with (
         torch.no_grad(),
-        tqdm(total=spec.max_cycles, desc="render", unit="step", disable=not spec.progress) as bar,
+        tqdm(
+            total=spec.max_cycles, desc="render", unit="step", disable=not _show_bar(spec.progress)
+        ) as bar,
     ):
         while True:
             result = core.step(policy(obs, core.state()))
@@ -207,6 +216,8 @@ def run_render(spec: RenderSpec) -> RenderReport:
                 frames.append(frame())
             bar.update(1)
             if done:
+                bar.total = len(rows)  # the episode's length: it may end before max_cycles
+                bar.refresh()
                 break
     elapsed = time.perf_counter() - start
     video = save_video(frames, out, fps=spec.fps)
