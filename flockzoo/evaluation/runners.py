@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,15 +28,17 @@ if TYPE_CHECKING:
     from flockzoo.training.config import TrainConfig
 
 
-def load_checkpoint_source(spec: EvalSpec | RenderSpec) -> tuple[TrainConfig, Policy] | None:
+def load_checkpoint_source(
+    spec: EvalSpec | RenderSpec, report: Callable[[str], object] | None = None
+) -> tuple[TrainConfig, Policy] | None:
     """(run config, policy) of the spec's checkpoint, read once (checksum, weights-only load),
     or None without one; `env_args` and `spec_policy` take it so that a command does not
-    read the file twice."""
+    read the file twice. `report` is called with what was loaded (file, epoch, critic)."""
     if not spec.checkpoint:
         return None
     from flockzoo.training.sources import load_source
 
-    return load_source(spec.checkpoint)
+    return load_source(spec.checkpoint, report=report)
 
 
 MAP_OPTIONS = ("map_seeds", "scenario_seed")
@@ -101,12 +104,14 @@ class EvalReport:
     env: dict[str, Any]
     result: EvalResult
     files: list[Path] = field(default_factory=list)
+    loaded: list[str] = field(default_factory=list)
+    """What was loaded: `loaded FILE: epoch E, critic C` for a checkpoint."""
 
     def summary(self) -> str:
-        """The metrics table (markdown) and the files written."""
+        """What was loaded, the metrics table (markdown) and the files written."""
         title = f"{self.name} on {self.env['scenario']}, n={self.env['n_agents']}"
         version = self.env.get("version", 1)
-        lines = [format_table(self.result.summary(), title)]
+        lines = [*self.loaded, format_table(self.result.summary(), title)]
         lines.append(
             f"reward / return: the team reward of flock_v{version} as evaluated (env options "
             f"{ {k: v for k, v in self.env.items() if k not in ('n_agents', 'scenario')} })"
@@ -120,7 +125,8 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
     when it is given."""
     from flockzoo.config import FlockConfig
 
-    loaded = load_checkpoint_source(spec)
+    said: list[str] = []
+    loaded = load_checkpoint_source(spec, report=said.append)
     args = env_args(spec, loaded)
     known = FlockConfig.field_names()
     config = FlockConfig.from_options({k: v for k, v in args.items() if k in known})
@@ -128,7 +134,7 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
     result = evaluate(
         policy, episodes=spec.episodes, seed=spec.seed, max_cycles=spec.max_cycles, **args
     )
-    report = EvalReport(name, args, result)
+    report = EvalReport(name, args, result, loaded=said)
     if spec.out:
         out = Path(spec.out)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -97,7 +98,9 @@ def _epoch_number(text: str) -> bool:
 
 
 def load_actor(
-    path: str | os.PathLike[str], device: str = "cpu"
+    path: str | os.PathLike[str],
+    device: str = "cpu",
+    report: Callable[[str], object] | None = None,
 ) -> tuple[TrainConfig, TensorDictModule]:
     """The trained actor of a run folder (its best checkpoint, else its latest epoch) or of
     the checkpoint file `path` names
@@ -108,7 +111,8 @@ def load_actor(
 
     The file is read as data (checksum, then a weights-only load): a corrupt, foreign or
     pickled file raises [`CheckpointError`][flockzoo.training.CheckpointError] naming it, and
-    nothing in it is run."""
+    nothing in it is run. `report`, when given, is called with one line saying what was
+    loaded (`loaded RUN/checkpoints/best.pt: epoch 3, critic local`)."""
     from flockzoo import pretrained
     from flockzoo.training.sources import pretrained_actor
 
@@ -128,6 +132,8 @@ def load_actor(
         raise CheckpointError(
             f"checkpoint {file} does not hold a matching actor: {error}"
         ) from error
+    if report is not None:
+        report(f"loaded {file}: epoch {payload['epoch']}, critic {config.critic}")
     return config, actor.to(device).eval()
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -65,18 +66,21 @@ def source_policy(source: str | os.PathLike[str]) -> Policy:
     return load_source(source)[1]
 
 
-def load_source(source: str | os.PathLike[str]) -> tuple[TrainConfig, Policy]:
+def load_source(
+    source: str | os.PathLike[str], report: Callable[[str], object] | None = None
+) -> tuple[TrainConfig, Policy]:
     """(run config, policy) of the source: what
     [`source_config`][flockzoo.training.sources.source_config] and
     [`source_policy`][flockzoo.training.sources.source_policy] give, with the checkpoint file
-    read (checksum, weights-only load) once instead of once for each, and the same errors."""
+    read (checksum, weights-only load) once instead of once for each, and the same errors.
+    `report` is called with what was loaded (a checkpoint: its file, epoch and critic)."""
     name = pretrained.parse(source)
     if name is not None:
         policy = pretrained.load(name)
         return _card_config(policy.card), policy
     from flockzoo.training.policy import as_policy, load_actor
 
-    config, actor = load_actor(source)
+    config, actor = load_actor(source, report=report)
     return config, as_policy(actor)
 
 

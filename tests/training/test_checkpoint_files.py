@@ -708,3 +708,15 @@ def test_nan_actor_weights_are_refused_naming_the_file_not_as_a_later_action(cop
                             "--max-cycles", "5"], capsys)  # fmt: skip
     assert code == 2 and err.count("\n") == 1 and "NaN or inf weights" in err
     assert str(path) in err and "not finite" not in err
+
+
+def test_evaluate_says_which_checkpoint_epoch_and_critic_it_loaded(finished_run, capsys):
+    for source, file, epoch in [
+        (str(finished_run), finished_run / "checkpoints" / "best.pt",
+         read_record(finished_run / "checkpoints" / "best.pt", "checkpoint")["epoch"]),
+        (f"{finished_run}:0", epoch_file(finished_run / "checkpoints", 0), 0),
+    ]:  # fmt: skip
+        code, out, _ = run_cli(["evaluate", "--checkpoint", source, "--episodes", "1",
+                                "--max-cycles", "5"], capsys)  # fmt: skip
+        assert code == 0
+        assert out.splitlines()[0] == f"loaded {file}: epoch {epoch}, critic local", out
