@@ -8,7 +8,8 @@ epoch, so the replay buffer is rebuilt exactly on resume without rewriting it ev
 **Files are data.** Each file is one JSON header line followed by a `torch.save` payload:
 
 ```text
-{"format": "flockzoo-checkpoint/2", "kind": "checkpoint", "bytes": N, "sha256": "..."}\\n
+{"format": "flockzoo-checkpoint/2", "kind": "checkpoint", "bytes": N, "sha256": "...",
+ "read": "not a torch.load file: ... read it with flockzoo.training.checkpoint.read_record"}\\n
 <N bytes: torch.save of tensors in plain dicts, lists, tuples, numbers and strings>
 ```
 
@@ -79,6 +80,13 @@ file (a sparse file, a wrong path) is refused before it is read."""
 MAX_CONFIG_BYTES = 2**20
 """Largest `config.json` read [bytes] (1 MiB; a run's is about 3 kB)."""
 _UPGRADE = "flockzoo upgrade-run RUN_DIR --trust-pickle"
+READ_HINT = (
+    "not a torch.load file: this JSON line precedes a checksummed torch.save payload; read it "
+    "with flockzoo.training.checkpoint.read_record(path, {kind!r}) (or load_checkpoint / "
+    "load_actor for a checkpoint)"
+)
+"""What each file's header says about reading it: `torch.load` fails on the header line with
+an error that does not name flockzoo, so `head -1 FILE` tells how."""
 
 
 class CheckpointError(RuntimeError):
@@ -127,6 +135,7 @@ def write_record(path: Path, kind: str, payload: Any) -> None:
         "kind": kind,
         "bytes": len(data),
         "sha256": hashlib.sha256(data).hexdigest(),
+        "read": READ_HINT.format(kind=kind),
     }
     line = (json.dumps(header, sort_keys=True) + "\n").encode()
 

@@ -219,6 +219,10 @@ def test_header_announces_format_length_and_checksum(finished_run):
     assert header["format"] == "flockzoo-checkpoint/2" and header["kind"] == "checkpoint"
     assert header["bytes"] == len(body)
     assert header["sha256"] == hashlib.sha256(body).hexdigest()
+    assert "not a torch.load file" in header["read"]  # torch.load's own error names no reader
+    assert "flockzoo.training.checkpoint.read_record(path, 'checkpoint')" in header["read"]
+    with pytest.raises(Exception):  # noqa: B017 - torch's error, whatever its type
+        torch.load(path, weights_only=True)
 
 
 def test_generator_states_are_plain_data(finished_run):
