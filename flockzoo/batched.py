@@ -240,22 +240,11 @@ class BatchedFlock:
                 f"scenario {_describe(scenario)} is not seeded; seeded scenarios: "
                 f"{[name for name in scenarios.names() if scenarios.is_seeded(name)]}"
             )
-        built = scenarios.make(
-            scenario, n_agents=self.n_agents, seed=seed, robot_radius=self.config.robot_radius
-        )
-        built.check_resolution(
-            self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
-        )
-        if self.config.version == 1:
-            built = fit_goal(
-                built,
-                task.robots_needed(self.n_agents, self.config.success_fraction),
-                self.config.robot_radius,
-                self.config.neighbour_spacing,
-                _describe(scenario),
-                registered=isinstance(scenario, str) and scenario in scenarios.names(),
-            )
-            field = build_field(built, self.config.robot_radius)
+        try:
+            built, field = self._build_map(scenario, seed)
+        except ValueError as error:
+            raise _from_file(scenario, error) from None
+        if field is not None:
             self.field = field
             distance, dir_x, dir_y, params = field.arrays()
             self._field_arrays = (distance, dir_x, dir_y, params)
@@ -559,6 +548,27 @@ class BatchedFlock:
             f"{_describe(self.scenario_source)} for {self.n_agents} robots in {_MAP_DRAWS} "
             f"draws; last reason: {error}"
         )
+
+    def _build_map(self, scenario: Any, seed: int) -> tuple[Scenario, Any]:
+        """The scenario built for this population, and its navigation field (flock_v1; else
+        None)."""
+        built = scenarios.make(
+            scenario, n_agents=self.n_agents, seed=seed, robot_radius=self.config.robot_radius
+        )
+        built.check_resolution(
+            self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
+        )
+        if self.config.version != 1:
+            return built, None
+        built = fit_goal(
+            built,
+            task.robots_needed(self.n_agents, self.config.success_fraction),
+            self.config.robot_radius,
+            self.config.neighbour_spacing,
+            _describe(scenario),
+            registered=isinstance(scenario, str) and scenario in scenarios.names(),
+        )
+        return built, build_field(built, self.config.robot_radius)
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
@@ -957,6 +967,36 @@ def _describe(scenario: object) -> str:
     return repr(os.fspath(scenario)) if isinstance(scenario, os.PathLike) else repr(scenario)
 
 
+def _from_file(scenario: object, error: ValueError) -> ValueError:
+    """`error` about a scenario built from a file, prefixed with the file's path unless it
+    names it already: the scenario's own name comes from the file's properties.name, which
+    can be anything, so it alone does not say which file is wrong."""
+    if isinstance(scenario, Scenario) or not isinstance(scenario, str | os.PathLike):
+        return error
+    path = os.fspath(scenario)
+    if not os.path.isfile(path) or path in str(error):
+        return error
+    return ValueError(f"{path}: {error}")
+
+
+def action_values(action: torch.Tensor) -> torch.Tensor:
+    """A tensor of actions as dense real numbers that convert to float32 and numpy: a sparse
+    (or other non-strided) tensor is made dense, bfloat16 and float16 become float32.
+
+    Raises:
+        TypeError: bool or complex data, or a meta tensor (it has a shape but no values).
+    """
+    if action.dtype == torch.bool or action.is_complex():
+        raise TypeError(f"action must hold real numbers, got a tensor of dtype {action.dtype}")
+    if action.is_meta:
+        raise TypeError("action must hold values, got a tensor on the meta device (shape only)")
+    if action.layout != torch.strided:
+        action = action.to_dense()
+    if action.dtype in (torch.bfloat16, torch.float16):
+        action = action.to(torch.float32)
+    return action
+
+
 def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:
     """`action` as a tensor on `device`, refusing anything that is not real numbers.
 
@@ -964,9 +1004,7 @@ def _action_tensor(action: Any, device: torch.device) -> torch.Tensor:
     differentiates). Bool, complex, string and object data raise `TypeError`.
     """
     if isinstance(action, torch.Tensor):
-        if action.dtype == torch.bool or action.is_complex():
-            raise TypeError(f"action must hold real numbers, got a tensor of dtype {action.dtype}")
-        return action.detach().to(device)
+        return action_values(action.detach()).to(device)
     kind = getattr(getattr(action, "dtype", None), "kind", None)
     if kind is not None and kind not in "fiu":
         raise TypeError(f"action must hold real numbers, got an array of dtype {action.dtype}")

@@ -9,7 +9,9 @@ options are the defaults) or a scripted controller (`spec.policy`, default path)
 from __future__ import annotations
 
 import csv
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -26,15 +28,17 @@ if TYPE_CHECKING:
     from flockzoo.training.config import TrainConfig
 
 
-def load_checkpoint_source(spec: EvalSpec | RenderSpec) -> tuple[TrainConfig, Policy] | None:
+def load_checkpoint_source(
+    spec: EvalSpec | RenderSpec, report: Callable[[str], object] | None = None
+) -> tuple[TrainConfig, Policy] | None:
     """(run config, policy) of the spec's checkpoint, read once (checksum, weights-only load),
     or None without one; `env_args` and `spec_policy` take it so that a command does not
-    read the file twice."""
+    read the file twice. `report` is called with what was loaded (file, epoch, critic)."""
     if not spec.checkpoint:
         return None
     from flockzoo.training.sources import load_source
 
-    return load_source(spec.checkpoint)
+    return load_source(spec.checkpoint, report=report)
 
 
 MAP_OPTIONS = ("map_seeds", "scenario_seed")
@@ -100,12 +104,14 @@ class EvalReport:
     env: dict[str, Any]
     result: EvalResult
     files: list[Path] = field(default_factory=list)
+    loaded: list[str] = field(default_factory=list)
+    """What was loaded: `loaded FILE: epoch E, critic C` for a checkpoint."""
 
     def summary(self) -> str:
-        """The metrics table (markdown) and the files written."""
+        """What was loaded, the metrics table (markdown) and the files written."""
         title = f"{self.name} on {self.env['scenario']}, n={self.env['n_agents']}"
         version = self.env.get("version", 1)
-        lines = [format_table(self.result.summary(), title)]
+        lines = [*self.loaded, format_table(self.result.summary(), title)]
         lines.append(
             f"reward / return: the team reward of flock_v{version} as evaluated (env options "
             f"{ {k: v for k, v in self.env.items() if k not in ('n_agents', 'scenario')} })"
@@ -119,7 +125,8 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
     when it is given."""
     from flockzoo.config import FlockConfig
 
-    loaded = load_checkpoint_source(spec)
+    said: list[str] = []
+    loaded = load_checkpoint_source(spec, report=said.append)
     args = env_args(spec, loaded)
     known = FlockConfig.field_names()
     config = FlockConfig.from_options({k: v for k, v in args.items() if k in known})
@@ -127,7 +134,7 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
     result = evaluate(
         policy, episodes=spec.episodes, seed=spec.seed, max_cycles=spec.max_cycles, **args
     )
-    report = EvalReport(name, args, result)
+    report = EvalReport(name, args, result, loaded=said)
     if spec.out:
         out = Path(spec.out)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -169,20 +176,26 @@ class RenderReport:
         return "\n".join(lines)
 
 
+def _show_bar(progress: bool) -> bool:
+    """Whether to draw a progress bar: asked for, and its stream (stderr) is a terminal, so a
+    log file does not fill with redrawn bars."""
+    return progress and sys.stderr.isatty()
+
+
 def run_render(spec: RenderSpec) -> RenderReport:
     """One episode in a single-world core, a frame every `spec.frame_every` steps (and the
     last) -> `spec.out` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv)."""
     from tqdm import tqdm
 
     from flockzoo.batched import BatchedFlock
-    from flockzoo.render import render_frame, save_gif, save_mp4
+    from flockzoo.render import check_video_path, render_frame, save_video
 
+    out = check_video_path(spec.out)  # before anything is simulated
     loaded = load_checkpoint_source(spec)
     args = env_args(spec, loaded)
     core = BatchedFlock(num_envs=1, max_cycles=spec.max_cycles, **args)
     name, policy = spec_policy(spec, core.config, loaded)
     obs = core.reset(seed=spec.seed)
-    out = Path(spec.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
     def frame() -> np.ndarray:
@@ -195,7 +208,9 @@ def run_render(spec: RenderSpec) -> RenderReport:
     start = time.perf_counter()
     with (
         torch.no_grad(),
-        tqdm(total=spec.max_cycles, desc="render", unit="step", disable=not spec.progress) as bar,
+        tqdm(
+            total=spec.max_cycles, desc="render", unit="step", disable=not _show_bar(spec.progress)
+        ) as bar,
     ):
         while True:
             result = core.step(policy(obs, core.state()))
@@ -207,13 +222,11 @@ def run_render(spec: RenderSpec) -> RenderReport:
                 frames.append(frame())
             bar.update(1)
             if done:
+                bar.total = len(rows)  # the episode's length: it may end before max_cycles
+                bar.refresh()
                 break
     elapsed = time.perf_counter() - start
-    video = (
-        save_mp4(frames, out, fps=spec.fps)
-        if out.suffix == ".mp4"
-        else save_gif(frames, out, fps=spec.fps)
-    )
+    video = save_video(frames, out, fps=spec.fps)
     metrics_path = out.with_suffix(".csv")
     with open(metrics_path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))

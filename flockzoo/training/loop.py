@@ -60,7 +60,7 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
-from flockzoo.envs.torchrl import GROUP
+from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import (
     CheckpointError,
@@ -208,8 +208,9 @@ def train(
     """
     run = Path(resume if resume is not None else config.out)
     if resume is not None:
-        load_run_config(run)  # a clear error, and no folder created, for a wrong path
+        check_device(load_run_config(run).device)  # a clear error, and no folder created
     else:
+        check_device(config.device)
         check_new_run_folder(run)  # nothing of a user's folder is overwritten
     run.mkdir(parents=True, exist_ok=True)
     with run_lock(run), _long_lived_objects_frozen():
@@ -222,6 +223,46 @@ def train(
         if resume is not None:
             _extend_budget(run, config)
         return trainer.run(on_epoch)
+
+
+def _check_chunk(path: Path, chunk: TensorDictBase, env: FlockingEnv) -> None:
+    """Refuse (`CheckpointError` naming `path`) a replay chunk whose transitions are not of the
+    dtype and shape the run's env produces (`env.fake_tensordict()`), e.g. float64
+    observations in a float32 run, before it enters the buffer (where it would fail a later
+    write or update far from the file)."""
+    expected = env.fake_tensordict()
+    batch = len(env.batch_size)
+    for key, value in chunk.items(True, True):
+        model = expected.get(key, None)
+        if not isinstance(model, torch.Tensor):
+            continue  # keys the env does not make (none today) are the buffer's to check
+        if value.dtype != model.dtype or value.shape[1:] != model.shape[batch:]:
+            name = "/".join(key) if isinstance(key, tuple) else key
+            raise CheckpointError(
+                f"replay chunk {path} is malformed: {name} is {value.dtype} of rows "
+                f"{tuple(value.shape[1:])}, this run's env makes {model.dtype} of rows "
+                f"{tuple(model.shape[batch:])}"
+            )
+
+
+def check_device(device: str) -> None:
+    """Refuse (`ValueError` naming TrainConfig.device) a device this torch cannot use here, before
+    anything is built or written: `cuda` on a CPU-only torch or a machine without a GPU, `cuda:N`
+    past the last GPU."""
+    if device == "cpu":
+        return
+    if not torch.cuda.is_available():
+        why = "was built without CUDA" if torch.version.cuda is None else "finds no CUDA GPU"
+        raise ValueError(
+            f"TrainConfig.device {device!r}: this torch ({torch.__version__}) {why}; train with "
+            "--device cpu, or install a CUDA build of torch on a machine with a GPU"
+        )
+    index = int(device.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ValueError(
+            f"TrainConfig.device {device!r}: this machine has {torch.cuda.device_count()} CUDA "
+            f"GPU(s), cuda:0 to cuda:{torch.cuda.device_count() - 1}"
+        )
 
 
 def _prepare_run(
@@ -398,9 +439,14 @@ class _Trainer:
                 f"{type(error).__name__}: {error}"
             ) from error
         for epoch in range(payload["epoch"] + 1):
-            chunk = load_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch)
+            chunk_file = epoch_file(self.run_dir / "buffer", epoch)
+            chunk = load_chunk(chunk_file, epoch)
             population = self.populations[epoch % len(self.populations)]
-            population.buffer.extend(chunk.to(self.config.device))
+            _check_chunk(chunk_file, chunk, population.env)
+            try:
+                population.buffer.extend(chunk.to(self.config.device))
+            except ValueError as error:  # keys or shapes other than the earlier chunks'
+                raise CheckpointError(f"replay chunk {chunk_file} does not fit: {error}") from None
         for row in rows:  # runs from before evaluation during training have no eval columns
             for key in EVAL_COLUMNS:
                 row.setdefault(key, math.nan)

@@ -219,6 +219,10 @@ def test_header_announces_format_length_and_checksum(finished_run):
     assert header["format"] == "flockzoo-checkpoint/2" and header["kind"] == "checkpoint"
     assert header["bytes"] == len(body)
     assert header["sha256"] == hashlib.sha256(body).hexdigest()
+    assert "not a torch.load file" in header["read"]  # torch.load's own error names no reader
+    assert "flockzoo.training.checkpoint.read_record(path, 'checkpoint')" in header["read"]
+    with pytest.raises(Exception):  # noqa: B017 - torch's error, whatever its type
+        torch.load(path, weights_only=True)
 
 
 def test_generator_states_are_plain_data(finished_run):
@@ -666,3 +670,57 @@ def test_resume_finishes_the_bookkeeping_an_interrupted_final_epoch_left_undone(
     before = folder_digest(copy)
     run_cli(["train", "--resume", str(copy)], capsys)
     assert folder_digest(copy) == before  # nothing left to repair: nothing rewritten
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (lambda t: t.double() if t.is_floating_point() else t, "is torch.float64 of rows"),
+        (lambda t: t[:, :1] if t.dim() > 2 else t, "of rows"),
+    ],
+    ids=["float64", "wrong_shape"],
+)
+@pytest.mark.parametrize("epoch", [0, 1])
+def test_a_checksummed_replay_chunk_of_another_dtype_or_shape_is_refused_naming_it(
+    copy, capsys, edit, says, epoch
+):
+    path = epoch_file(copy / "buffer", epoch)
+    payload = read_record(path, "replay-chunk")
+    payload["tensors"] = [edit(t) for t in payload["tensors"]]
+    write_record(path, "replay-chunk", payload)
+    before = folder_digest(copy)
+    with pytest.raises(CheckpointError, match=f"replay chunk {path} is malformed: .*{says}"):
+        train(TrainConfig(), resume=copy, epochs=3)
+    code, _, err = run_cli(["train", "--resume", str(copy), "--epochs", "3"], capsys)
+    assert code == 2 and err.count("\n") == 1 and str(path) in err
+    assert folder_digest(copy) == before
+
+
+def _nan_actor(payload):
+    actor = payload["state"]["actor"]
+    key = next(k for k, v in actor.items() if v.is_floating_point())
+    actor[key] = torch.full_like(actor[key], math.nan)
+
+
+@pytest.mark.parametrize("which", ["best.pt", "epoch_0001.pt"])
+def test_nan_actor_weights_are_refused_naming_the_file_not_as_a_later_action(copy, capsys, which):
+    path = copy / "checkpoints" / which
+    _resigned(path, _nan_actor)
+    with pytest.raises(CheckpointError, match=f"checkpoint {path} .*NaN or inf weights"):
+        load_actor(path)
+    code, _, err = run_cli(["evaluate", "--checkpoint", str(path), "--episodes", "1",
+                            "--max-cycles", "5"], capsys)  # fmt: skip
+    assert code == 2 and err.count("\n") == 1 and "NaN or inf weights" in err
+    assert str(path) in err and "not finite" not in err
+
+
+def test_evaluate_says_which_checkpoint_epoch_and_critic_it_loaded(finished_run, capsys):
+    for source, file, epoch in [
+        (str(finished_run), finished_run / "checkpoints" / "best.pt",
+         read_record(finished_run / "checkpoints" / "best.pt", "checkpoint")["epoch"]),
+        (f"{finished_run}:0", epoch_file(finished_run / "checkpoints", 0), 0),
+    ]:  # fmt: skip
+        code, out, _ = run_cli(["evaluate", "--checkpoint", source, "--episodes", "1",
+                                "--max-cycles", "5"], capsys)  # fmt: skip
+        assert code == 0
+        assert out.splitlines()[0] == f"loaded {file}: epoch {epoch}, critic local", out
