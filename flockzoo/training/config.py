@@ -148,12 +148,13 @@ class TrainConfig:
     """Adam learning rate of the critic (paper)."""
     batch_size: int = 32
     """Transitions per gradient update (paper)."""
-    gamma: float = 0.998
+    gamma: float = 0.999
     """Discount factor (not given by the paper). flock_v1's reward is a per-step cost of at
     least dt, so arriving N steps sooner is worth about dt gamma^T (1 - gamma^N) / (1 - gamma):
-    the horizon 1 / (1 - gamma) = 500 steps (50 s) is the scale of an episode, and in the
-    reward audit (docs/environment.md) it orders scripted flocks by time to goal where 0.9
-    (1 s ahead) and 0.99 do not. flock_v0 runs used 0.9."""
+    the horizon 1 / (1 - gamma) = 1,000 steps is the episode's max_cycles, and in the reward
+    audit (docs/environment.md) the discounted return from the start then orders scripted
+    flocks by time to goal (rank correlation >= 0.9 on all 58 maps x sizes, the bootstrap at
+    truncation counted) where 0.9 (1 s ahead) and 0.99 do not. flock_v0 runs used 0.9."""
     tau: float = 0.005
     """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
     reward_offset: float = 0.0
