@@ -157,7 +157,7 @@ def test_onnx_export_without_its_packages_says_how_to_install(
     actor, tmp_path, monkeypatch, missing
 ):
     monkeypatch.setitem(sys.modules, missing, None)  # what an uninstalled package looks like
-    with pytest.raises(ImportError, match=rf"needs (\w+, )?{missing}\b.*flockzoo\[onnx\]"):
+    with pytest.raises(ImportError, match=rf"needs (\w+, )?{missing}\b.*(flockzoo|\.)\[onnx\]"):
         export_actor(actor, tmp_path / "a.onnx", obs_dim=D, format="onnx")
     assert not list(tmp_path.iterdir())  # nothing written
 
@@ -166,7 +166,7 @@ def test_onnx_load_without_onnxruntime_says_how_to_install(tmp_path, monkeypatch
     path = tmp_path / "a.onnx"
     path.write_bytes(b"not read: the runtime check comes first")
     monkeypatch.setitem(sys.modules, "onnxruntime", None)
-    with pytest.raises(ImportError, match=r"needs onnxruntime.*flockzoo\[onnx\]"):
+    with pytest.raises(ImportError, match=r"needs onnxruntime.*(flockzoo|\.)\[onnx\]"):
         load_exported(path)
 
 

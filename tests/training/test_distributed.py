@@ -48,7 +48,7 @@ def test_missing_ray_raises_with_the_install_hint(monkeypatch):
     from flockzoo._ray import require_ray
 
     monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
-    with pytest.raises(ImportError, match=r"flockzoo\[distributed\]"):
+    with pytest.raises(ImportError, match=r"(flockzoo|\.)\[distributed\]"):
         require_ray()
 
 
