@@ -23,7 +23,7 @@ from typing import Annotated, Any
 import tyro
 
 DESCRIPTION = """\
-Multi-robot flocking: train, evaluate, render, sweep and tune.
+Multi-robot flocking: train, evaluate, render, sweep, tune and bench.
 
   train        DDPG on a scenario (paper defaults, every TrainConfig field a flag);
                --resume RUN_DIR continues an interrupted run exactly, --resume RUN_DIR
@@ -36,6 +36,9 @@ Multi-robot flocking: train, evaluate, render, sweep and tune.
                -> table.csv / table.md with 95 percent CIs, bar charts, trajectories, GIFs
   tune         random search over the boids weights per (scenario, n), then default /
                best-overall / per-case tuned boids (and checkpoints) on fresh seeds
+  bench        score a scripted policy, a run folder or pretrained:NAME on the benchmark's
+               tasks (held-out maps) -> scores.csv / scores.json / scores.png; --list
+               prints the tasks
   upgrade-run  convert a run folder of an older flockzoo (pickles) to data files
 
 --traceback (anywhere on the command line) shows the full traceback of an error."""
@@ -407,6 +410,16 @@ def _tune(spec: Any, wiring: dict[str, Any]) -> int:
     return 0
 
 
+def _bench(spec: Any, wiring: dict[str, Any]) -> int:
+    from flockzoo.bench import list_tasks, run_bench
+
+    if spec.list:
+        print(list_tasks())
+        return 0
+    print(run_bench(spec).summary())
+    return 0
+
+
 def _upgrade_run(spec: UpgradeRun, wiring: dict[str, Any]) -> int:
     from flockzoo.training.checkpoint import load_run_config, run_lock, upgrade_legacy_run
 
@@ -441,7 +454,7 @@ TRAIN_EXTRAS = (
 
 
 def _commands() -> dict[str, Command]:
-    from flockzoo.specs import EvalSpec, RenderSpec, SweepSpec, TuneSpec
+    from flockzoo.specs import BenchSpec, EvalSpec, RenderSpec, SweepSpec, TuneSpec
     from flockzoo.training.config import TrainConfig
 
     config = (("config", CONFIG_HELP),)
@@ -451,6 +464,7 @@ def _commands() -> dict[str, Command]:
         "render": Command(RenderSpec, _render, config),
         "sweep": Command(SweepSpec, _sweep, config),
         "tune": Command(TuneSpec, _tune, config),
+        "bench": Command(BenchSpec, _bench, config),
         "upgrade-run": Command(UpgradeRun, _upgrade_run),
     }
 

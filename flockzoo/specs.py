@@ -12,6 +12,8 @@ is generated from them with tyro; the library runs them:
   [`flockzoo.evaluation.run_evaluation`][flockzoo.evaluation.run_evaluation] (`flockzoo evaluate`);
 * [`RenderSpec`][flockzoo.specs.RenderSpec] ->
   [`flockzoo.evaluation.run_render`][flockzoo.evaluation.run_render] (`flockzoo render`);
+* [`BenchSpec`][flockzoo.specs.BenchSpec] ->
+  [`flockzoo.bench.run_bench`][flockzoo.bench.run_bench] (`flockzoo bench`);
 * [`flockzoo.training.TrainConfig`][flockzoo.training.TrainConfig] ->
   [`flockzoo.training.train`][flockzoo.training.train] (`flockzoo train`).
 
@@ -426,6 +428,58 @@ class RenderSpec(EpisodeSpec):
     def __post_init__(self) -> None:
         super().__post_init__()
         _positive(self, "frame_every", "fps")
+
+
+@dataclass(frozen=True)
+class BenchSpec:
+    """Score a scripted policy, a run folder or a shipped policy on the benchmark's tasks
+    (held-out maps and spawns): scores.csv (one row per task and the IQM across tasks, 95
+    percent bootstrap intervals), scores.json, a plot. A task already scored in OUT is not
+    run again. --list prints the tasks."""
+
+    list: bool = False
+    """Print the tasks (name, description, n, headroom) and exit."""
+    policy: ScriptedName | None = None
+    """Scripted policy to score (field, tuned_boids, lookahead_boids, ...)."""
+    checkpoint: str | None = None
+    """Run folder or checkpoint file of a trained actor, or pretrained:NAME, instead of
+    policy."""
+    tasks: tuple[str, ...] = ()
+    """Task names (default: all; see --list)."""
+    episodes: int = 8
+    """Episodes per seed and task, dealt round-robin over the task's held-out maps."""
+    seeds: tuple[int, ...] = (0, 1)
+    """Evaluation seeds (spawn layouts and the policy's own seed), 0 to 999."""
+    env_options: EnvOptions = field(default_factory=dict)
+    """An observation or action option of the policy (path_lookahead, lidar_beams, ...; a
+    checkpoint's own always apply); the task's options are fixed."""
+    label: str | None = None
+    """Name of the policy in the files (default: the policy or checkpoint)."""
+    out: str = "runs/bench"
+    """Output folder (a rerun into it skips the tasks it holds)."""
+    plots: bool = True
+    """scores.png: score per task with intervals, the references beside."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        if self.policy is not None and self.checkpoint is not None:
+            raise ValueError(
+                f"BenchSpec: give a policy or a checkpoint, not both (policy={self.policy!r}, "
+                f"checkpoint={self.checkpoint!r})"
+            )
+        if self.policy is not None and self.policy not in NAMED:
+            raise ValueError(f"BenchSpec.policy must be one of {list(NAMED)}, got "
+                             f"{self.policy!r}")  # fmt: skip
+        _positive(self, "episodes")
+        if not self.seeds:
+            raise ValueError("BenchSpec.seeds needs at least one seed")
+        _distinct(self, "seeds")
+        for seed in self.seeds:
+            if not isinstance(seed, int) or not 0 <= seed <= 999:
+                raise ValueError(f"BenchSpec.seeds must be ints in [0, 999], got {seed!r}")
+        _distinct(self, "tasks")
+        _freeze(self)
 
 
 def _freeze(spec: object) -> None:
