@@ -136,7 +136,8 @@ def test_bench_list_prints_one_task_per_line(capsys):
 def test_bench_needs_a_policy_and_refuses_task_options(tmp_path, capsys):
     assert cli.main(["bench", "--tasks", "open", "--out", str(tmp_path)]) == 2
     assert "--policy" in capsys.readouterr().err
-    args = ["bench", "--policy", "field", "--env-option", "reward_contact=0", "--out", str(tmp_path)]
+    args = ["bench", "--policy", "field", "--env-option", "reward_contact=0"]
+    args += ["--out", str(tmp_path)]
     assert cli.main(args) == 2
     assert "interface" in capsys.readouterr().err
     with pytest.raises(ValueError, match="seeds"):

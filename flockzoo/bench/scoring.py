@@ -154,9 +154,14 @@ def run_task(
     seeds: Sequence[int] = (0,),
     interface: dict[str, Any] | None = None,
     progress: Callable[[int], object] | None = None,
+    training_maps: int = 0,
 ) -> TaskResult:
     """`episodes` episodes per evaluation seed on the task's held-out maps (dealt round-robin
     over them), the policy built by `factory(config, seed)` once per seed.
+
+    With `training_maps` > 0 the episodes run instead on the task's first `training_maps`
+    training maps (those meeting its route filter) and training spawns (seeds `1000 seed +
+    map index`, below EVAL_SPAWN_START): what a search of a controller's settings may see.
 
     Args:
         task: a TaskSpec or a task name.
@@ -181,6 +186,19 @@ def run_task(
         {k: v for k, v in kwargs.items() if k in FlockConfig.field_names()}
     )
     plan = task.episode_maps(episodes)
+    spawn: Callable[[int, int], int] = task.spawn_seed
+    if training_maps:
+        from flockzoo.bench.tasks import training_maps as first_training_maps
+
+        maps = first_training_maps(task, training_maps)
+        counts = [episodes // len(maps) + (i < episodes % len(maps)) for i in range(len(maps))]
+        plan = [(i, m, c) for i, (m, c) in enumerate(zip(maps, counts, strict=True)) if c]
+
+        def training_spawn(seed: int, index: int) -> int:
+            return 1000 * seed + index
+
+        spawn = training_spawn
+
     width = max(count for _, _, count in plan)
     core = BatchedFlock(num_envs=width, scenario_seed=plan[0][1] or 0, **kwargs)
     records: list[dict[str, float]] = []
@@ -189,7 +207,7 @@ def run_task(
         for index, map_seed, count in plan:
             if map_seed is not None:
                 core.set_scenario(task.scenario, map_seed)
-            result = evaluate_on(core, policy, count, task.spawn_seed(seed, index))
+            result = evaluate_on(core, policy, count, spawn(seed, index))
             for record in result.records:
                 row = {k: float(record[k]) for k in EPISODE_KEYS}
                 row["seed"] = float(seed)

@@ -1,0 +1,204 @@
+"""The benchmark's reference scores -> flockzoo/bench/references.json (shipped in the package).
+
+    python benchmarks/bench_references.py [--tasks open bends ...] [--episodes 8] [--seeds 0 1]
+
+Scores, on every task's held-out maps and spawns (flockzoo.bench.run_task): random, zero,
+boids, tuned_boids, lookahead_boids at its defaults (weight 0.5, path_lookahead 4 m),
+lookahead_boids with its weight and lookahead distance chosen per task, and the field
+follower. The choice is a grid search (weight x distance, WEIGHTS x DISTANCES) scored on the
+task's *training* maps and spawns only (`run_task(..., training_maps=k)`); the held-out maps
+never inform it. The bound scores 1 by definition and is not run.
+
+Each task's result is cached in --cache (one JSON per task, rerun-safe: a cached task is not
+run again), so the script resumes after an interruption and several invocations with
+disjoint --tasks can run side by side; every invocation rewrites the output from all cached
+tasks. The output records this command, the settings and the wall time of each task.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from flockzoo.baselines import make_policy
+from flockzoo.bench import SUITE_VERSION, TASKS, get_task, run_task, task_names
+from flockzoo.bench.scoring import BOOTSTRAP_REPS
+
+ROOT = Path(__file__).resolve().parents[1]
+WEIGHTS = (0.25, 0.5, 0.75, 1.0)
+"""lookahead_boids weights searched."""
+DISTANCES = (2.0, 4.0, 6.0)
+"""path_lookahead distances [m] searched."""
+REFERENCES = ("random", "zero", "boids", "tuned_boids", "lookahead_boids", "field")
+"""The scripted references at their defaults (lookahead_boids with path_lookahead 4 m)."""
+TUNED = "lookahead_boids_tuned"
+"""The label of lookahead_boids with the searched weight and distance."""
+
+
+def factory(name: str, params: dict[str, Any]) -> Any:
+    def build(config: Any, seed: int) -> Any:
+        return make_policy(name, config, seed=seed, **params)
+
+    return build
+
+
+def scored(task: str, name: str, params: dict[str, Any], interface: dict[str, Any], args: Any,
+           bar: tqdm, training: int = 0, episodes: int | None = None,
+           seeds: tuple[int, ...] | None = None) -> dict[str, Any]:  # fmt: skip
+    result = run_task(
+        task, factory(name, params), episodes or args.episodes, seeds or tuple(args.seeds),
+        interface, bar.update, training_maps=training,
+    )  # fmt: skip
+    summary = result.summary()
+    return {**summary, "scores": [float(s) for s in result.scores()]}
+
+
+def search(task: str, args: Any, bar: tqdm) -> dict[str, Any]:
+    """The lookahead_boids grid on the task's training maps: every cell's mean score, and
+    the best (first of equals in grid order)."""
+    spec = get_task(task)
+    maps = args.search_maps if spec.n_agents < 100 else max(1, args.search_maps // 2)
+    grid = []
+    for weight in WEIGHTS:
+        for distance in DISTANCES:
+            row = scored(task, "lookahead_boids", {"lookahead_weight": weight},
+                         {"path_lookahead": distance}, args, bar, training=maps,
+                         episodes=maps, seeds=(0,))  # fmt: skip
+            grid.append({"weight": weight, "distance": distance, "score": row["score"]})
+    best = max(grid, key=lambda cell: cell["score"])
+    return {"training_maps": maps, "episodes": maps, "seeds": [0], "grid": grid,
+            "chosen": {"weight": best["weight"], "distance": best["distance"]},
+            "training_score": best["score"]}  # fmt: skip
+
+
+def run(task: str, args: Any) -> dict[str, Any]:
+    spec = TASKS[task]
+    maps = args.search_maps if spec.n_agents < 100 else max(1, args.search_maps // 2)
+    total = len(WEIGHTS) * len(DISTANCES) * maps + (len(REFERENCES) + 1) * args.episodes * len(
+        args.seeds
+    )
+    start = time.perf_counter()
+    out: dict[str, Any] = {"task": spec.to_dict(), "references": {}}
+    with tqdm(total=total, desc=f"{task} (n={spec.n_agents})", unit="ep") as bar:
+        found = search(task, args, bar)
+        out["lookahead_search"] = found
+        for name in REFERENCES:
+            interface = {"path_lookahead": 4.0} if name == "lookahead_boids" else {}
+            out["references"][name] = scored(task, name, {}, interface, args, bar)
+        chosen = found["chosen"]
+        out["references"][TUNED] = scored(
+            task, "lookahead_boids", {"lookahead_weight": chosen["weight"]},
+            {"path_lookahead": chosen["distance"]}, args, bar,
+        )  # fmt: skip
+    out["wall_s"] = time.perf_counter() - start
+    return out
+
+
+def assemble(cache: Path, args: Any, command: str) -> dict[str, Any]:
+    """references.json from every cached task, in suite order."""
+    tasks: dict[str, Any] = {}
+    for name in task_names():
+        path = cache / f"{name}.json"
+        if path.is_file():
+            tasks[name] = json.loads(path.read_text())
+    labels = [*REFERENCES, TUNED]
+    references: dict[str, Any] = {}
+    for label in labels:
+        entry: dict[str, Any] = {
+            "policy": "lookahead_boids" if label == TUNED else label,
+            "tasks": {},
+        }
+        if label == "lookahead_boids":
+            entry["params"] = {"lookahead_weight": 0.5, "path_lookahead": 4.0}
+        if label == TUNED:
+            entry["params"] = {
+                name: {"lookahead_weight": data["lookahead_search"]["chosen"]["weight"],
+                       "path_lookahead": data["lookahead_search"]["chosen"]["distance"]}
+                for name, data in tasks.items()
+            }  # fmt: skip
+        for name, data in tasks.items():
+            entry["tasks"][name] = data["references"][label]
+        references[label] = entry
+    headroom = {}
+    for name, data in tasks.items():
+        best_label = max(data["references"], key=lambda k: data["references"][k]["score"])
+        best = data["references"][best_label]["score"]
+        headroom[name] = {"best": best_label, "best_score": best, "headroom": 1.0 - best,
+                          "needs_learning": 1.0 - best >= 0.05}  # fmt: skip
+    return {
+        "command": command,
+        "suite_version": SUITE_VERSION,
+        "episodes": args.episodes,
+        "seeds": list(args.seeds),
+        "bootstrap_reps": BOOTSTRAP_REPS,
+        "bound": {"score": 1.0, "note": "T = T_bound: score 1 by definition, not run"},
+        "lookahead_grid": {"weights": list(WEIGHTS), "distances": list(DISTANCES)},
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch thread(s), "
+        f"python {platform.python_version()}, torch {torch.__version__}",
+        "wall_s": {name: round(data["wall_s"], 1) for name, data in tasks.items()},
+        "tasks": {name: data["task"] for name, data in tasks.items()},
+        "headroom": headroom,
+        "lookahead_search": {name: data["lookahead_search"] for name, data in tasks.items()},
+        "references": references,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", nargs="+", default=task_names(), choices=task_names())
+    parser.add_argument("--episodes", type=int, default=8, help="episodes per seed and task")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument(
+        "--search-maps", type=int, default=8,
+        help="training maps (one episode each, seed 0) per grid cell (half at n >= 100)",
+    )  # fmt: skip
+    parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "bench_references")
+    parser.add_argument("--out", type=Path, default=ROOT / "flockzoo" / "bench" / "references.json")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    args.cache.mkdir(parents=True, exist_ok=True)
+    settings = {"episodes": args.episodes, "seeds": list(args.seeds),
+                "search_maps": args.search_maps, "suite_version": SUITE_VERSION}  # fmt: skip
+    for task in args.tasks:
+        path = args.cache / f"{task}.json"
+        if path.is_file():
+            cached = json.loads(path.read_text())
+            if cached.get("settings") == settings and cached["task"] == TASKS[task].to_dict():
+                print(f"{task}: cached in {path}")
+                continue
+        data = {**run(task, args), "settings": settings}
+        path.write_text(json.dumps(data, indent=1))
+        refs = data["references"]
+        print(f"{task}: {data['wall_s']:.0f} s; " + ", ".join(
+            f"{k} {v['score']:.3f}" for k, v in refs.items()), flush=True)  # fmt: skip
+    command = "python benchmarks/bench_references.py " + shlex.join(
+        [f"--episodes={args.episodes}", "--seeds", *map(str, args.seeds),
+         f"--search-maps={args.search_maps}"]
+    )  # fmt: skip
+    result = assemble(args.cache, args, command)
+    args.out.write_text(json.dumps(result, indent=1, default=_finite) + "\n")
+    missing = [t for t in task_names() if t not in result["tasks"]]
+    print(f"wrote {args.out} ({len(result['tasks'])} tasks" + (
+        f"; not yet scored: {missing})" if missing else ")"))  # fmt: skip
+    return 0
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    raise TypeError(repr(value))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
