@@ -90,6 +90,7 @@ nav:
   - Pretrained policies: pretrained.md
   - Results: results.md
   - Baselines and evaluation: baselines.md
+  - Benchmark: benchmark.md
   - Performance: performance.md
   - Distributed: distributed.md
   - BenchMARL: benchmarl.md
@@ -103,5 +104,6 @@ nav:
       - Training: api/training.md
       - Baselines: api/baselines.md
       - Evaluation: api/evaluation.md
+      - Benchmark: api/bench.md
       - Export, rendering, pretrained: api/export-render.md
       - Integrations (BenchMARL): api/integrations.md

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import platform
 import shlex
 import sys
@@ -32,6 +31,7 @@ from tqdm import tqdm
 
 from flockzoo.baselines import make_policy
 from flockzoo.bench import SUITE_VERSION, TASKS, get_task, run_task, task_names
+from flockzoo.bench.report import finite_json
 from flockzoo.bench.scoring import BOOTSTRAP_REPS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,6 +153,51 @@ def assemble(cache: Path, args: Any, command: str) -> dict[str, Any]:
     }
 
 
+def markdown(refs: dict[str, Any]) -> str:
+    """The tables of docs/benchmark.md from a references.json: the tasks (n, maps,
+    max_cycles, headroom), the reference scores and the chosen lookahead settings."""
+    lines = ["| task | n | maps (held out) | max_cycles | best scripted | headroom |",
+             "|---|---:|---|---:|---|---:|"]  # fmt: skip
+    for name, task in refs["tasks"].items():
+        room = refs["headroom"][name]
+        maps = f"{len(task['eval_maps'])} `{task['scenario']}` seeds" if task["eval_maps"] else (
+            f"`{task['scenario']}` (one fixed map)")  # fmt: skip
+        flag = "" if room["needs_learning"] else " (does not need learning)"
+        lines.append(f"| `{name}` | {task['n_agents']} | {maps} | {task['max_cycles']} | "
+                     f"{room['best']} {room['best_score']:.3f} | "
+                     f"{100 * room['headroom']:.1f} %{flag} |")  # fmt: skip
+    names = list(refs["tasks"])
+    lines += ["", "| policy | " + " | ".join(f"`{n}`" for n in names) + " |",
+              "|---|" + "---:|" * len(names)]  # fmt: skip
+    for label, ref in refs["references"].items():
+        cells = []
+        for name in names:
+            row = ref["tasks"][name]
+            cells.append(f"{row['score']:.3f} [{row['score_low']:.2f}, {row['score_high']:.2f}]")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines.append("| bound | " + " | ".join("1" for _ in names) + " |")
+    lines += ["", "| task | chosen weight | chosen distance [m] | training-map score |",
+              "|---|---:|---:|---:|"]  # fmt: skip
+    for name, found in refs["lookahead_search"].items():
+        chosen = found["chosen"]
+        lines.append(f"| `{name}` | {chosen['weight']} | {chosen['distance']:g} | "
+                     f"{found['training_score']:.3f} |")  # fmt: skip
+    lines += ["", "| task | success (field, tuned lookahead) | time to goal [s] | bound [s] | "
+              "contacts / robot-min |", "|---|---|---|---:|---|"]  # fmt: skip
+    field, tuned = refs["references"]["field"]["tasks"], refs["references"][TUNED]["tasks"]
+    for name in names:
+        a, b = field[name], tuned[name]
+        lines.append(f"| `{name}` | {a['success']:.2f}, {b['success']:.2f} | "
+                     f"{_num(a['time_to_goal'])}, {_num(b['time_to_goal'])} | "
+                     f"{a['time_bound']:.1f} | {a['contacts_per_robot_min']:.1f}, "
+                     f"{b['contacts_per_robot_min']:.1f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=task_names(), choices=task_names())
@@ -165,7 +210,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "bench_references")
     parser.add_argument("--out", type=Path, default=ROOT / "flockzoo" / "bench" / "references.json")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--markdown", action="store_true", help="print docs/benchmark.md's tables from --out"
+    )
     args = parser.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(args.out.read_text())))
+        return 0
     torch.set_num_threads(args.threads)
     args.cache.mkdir(parents=True, exist_ok=True)
     settings = {"episodes": args.episodes, "seeds": list(args.seeds),
@@ -187,17 +238,11 @@ def main(argv: list[str] | None = None) -> int:
          f"--search-maps={args.search_maps}"]
     )  # fmt: skip
     result = assemble(args.cache, args, command)
-    args.out.write_text(json.dumps(result, indent=1, default=_finite) + "\n")
+    args.out.write_text(json.dumps(finite_json(result), indent=1, allow_nan=False) + "\n")
     missing = [t for t in task_names() if t not in result["tasks"]]
     print(f"wrote {args.out} ({len(result['tasks'])} tasks" + (
         f"; not yet scored: {missing})" if missing else ")"))  # fmt: skip
     return 0
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    raise TypeError(repr(value))
 
 
 if __name__ == "__main__":

@@ -152,7 +152,7 @@ def _stored(path: Path, identity: dict[str, Any]) -> TaskResult | None:
             f"{path} was scored with other {differ}; give another --out (or delete the "
             "file) to score this policy"
         )
-    return TaskResult(data["task"]["name"], data["records"])
+    return TaskResult(data["task"]["name"], _records(data))
 
 
 @dataclass
@@ -214,11 +214,12 @@ def run_bench(spec: BenchSpec) -> BenchReport:
         for name, path, identity in todo:
             if name in done:
                 data = json.loads(path.read_text())
-                results.append(TaskResult(name, data["records"]))
+                results.append(TaskResult(name, _records(data)))
                 continue
             bar.set_postfix_str(name)
             result = run_task(name, factory, spec.episodes, spec.seeds, interface, bar.update)
-            _write_atomic(path, json.dumps({**identity, "records": result.episodes}))
+            payload = finite_json({**identity, "records": result.episodes})
+            _write_atomic(path, json.dumps(payload, allow_nan=False))
             results.append(result)
     rows = Scores(results).table()
     report = BenchReport(label, results, rows, out, reused)
@@ -239,17 +240,30 @@ def run_bench(spec: BenchSpec) -> BenchReport:
         "references": {t.name: reference_rows(t.name) for t in tasks},
         "references_command": load_references().get("command"),
     }
-    _write_atomic(json_path, json.dumps(payload, indent=1, default=_json_default))
+    _write_atomic(json_path, json.dumps(finite_json(payload), indent=1, allow_nan=False))
     report.files += [csv_path, json_path]
     if spec.plots:
         report.files.append(plot_scores(label, results, rows, out / "scores.png"))
     return report
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, float | np.floating) and not math.isfinite(value):
-        return None
-    raise TypeError(f"not JSON serializable: {value!r}")
+def _records(data: dict[str, Any]) -> list[dict[str, float]]:
+    """A stored task's episode records, null read back as NaN."""
+    return [
+        {k: math.nan if v is None else float(v) for k, v in record.items()}
+        for record in data["records"]
+    ]
+
+
+def finite_json(value: Any) -> Any:
+    """`value` with every NaN or infinite float as None (null: strict JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    return value
 
 
 def plot_scores(
