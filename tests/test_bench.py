@@ -62,6 +62,21 @@ def test_held_out_maps_and_spawns_are_disjoint_from_training(name):
     assert task.spawn_seed(0, 0) >= EVAL_SPAWN_START
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("name", task_names())
+def test_every_held_out_map_holds_its_task_population(name):
+    from flockzoo.batched import BatchedFlock
+
+    task = TASKS[name]
+    kwargs = task.env_kwargs()
+    core = BatchedFlock(num_envs=1, scenario_seed=task.maps[0] or 0, **kwargs)
+    for seed in task.maps:  # set_scenario validates the map (and fits the goal) for n robots
+        if seed is not None:
+            core.set_scenario(task.scenario, seed)
+        core.reset(seed=task.spawn_seed(0, 0))
+        assert core.world.pos.shape == (1, task.n_agents, 2)
+
+
 def test_the_suite_has_the_ladder():
     for name in ("open", "bends", "u-turn", "bottleneck", "clutter", "large"):
         assert name in TASKS
@@ -88,6 +103,24 @@ def test_episodes_are_dealt_round_robin_over_the_maps():
     assert [s for _, s, _ in plan] == list(task.eval_maps)
     assert TASKS["open"].episode_maps(3) == [(0, None, 3)]
     assert [c for _, _, c in task.episode_maps(2)] == [1, 1]
+
+
+def test_the_next_seed_goes_on_where_the_last_stopped():
+    task = TASKS["generalization-9"]
+    first, second = task.episode_maps(8, 0), task.episode_maps(8, 1)
+    used = {i for i, _, _ in first} | {i for i, _, _ in second}
+    assert used == set(range(len(task.eval_maps)))
+    assert sum(c for _, _, c in first) == sum(c for _, _, c in second) == 8
+
+
+def test_generalization_maps_hold_every_kind_within_any_five():
+    from flockzoo.scenarios.procedural import KINDS, kind_of
+
+    maps = TASKS["generalization-9"].eval_maps
+    kinds = [kind_of(seed) for seed in maps]
+    assert sorted(kinds) == sorted(KINDS * 2)
+    for start in range(len(maps) - 4):
+        assert set(kinds[start : start + 5]) == set(KINDS)
 
 
 def test_a_policy_may_only_add_interface_options():

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from flockzoo.bench.tasks import TaskSpec, get_task, task_names
+from flockzoo.bench.tasks import TaskSpec, deal, get_task, task_names
+from flockzoo.bench.tasks import training_maps as first_training_maps
 from flockzoo.config import FlockConfig
 from flockzoo.policy import Policy, PolicyFactory
 
@@ -185,24 +186,21 @@ def run_task(
     config = FlockConfig.from_options(
         {k: v for k, v in kwargs.items() if k in FlockConfig.field_names()}
     )
-    plan = task.episode_maps(episodes)
+    maps = task.maps
     spawn: Callable[[int, int], int] = task.spawn_seed
     if training_maps:
-        from flockzoo.bench.tasks import training_maps as first_training_maps
-
-        maps = first_training_maps(task, training_maps)
-        counts = [episodes // len(maps) + (i < episodes % len(maps)) for i in range(len(maps))]
-        plan = [(i, m, c) for i, (m, c) in enumerate(zip(maps, counts, strict=True)) if c]
+        maps = tuple(first_training_maps(task, training_maps))
 
         def training_spawn(seed: int, index: int) -> int:
             return 1000 * seed + index
 
         spawn = training_spawn
 
-    width = max(count for _, _, count in plan)
-    core = BatchedFlock(num_envs=width, scenario_seed=plan[0][1] or 0, **kwargs)
+    plans = [deal(maps, episodes, k) for k in range(len(seeds))]
+    width = max(count for plan in plans for _, _, count in plan)
+    core = BatchedFlock(num_envs=width, scenario_seed=plans[0][0][1] or 0, **kwargs)
     records: list[dict[str, float]] = []
-    for seed in seeds:
+    for seed, plan in zip(seeds, plans, strict=True):
         policy = factory(config, seed)
         for index, map_seed, count in plan:
             if map_seed is not None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -161,12 +162,12 @@ class TaskSpec:
             raise ValueError(f"evaluation seed must be an int in [0, {MAX_SEED}], got {seed!r}")
         return self.spawn_start + 1000 * seed + map_index
 
-    def episode_maps(self, episodes: int) -> list[tuple[int, int | None, int]]:
-        """(map index, map seed, episodes on it) for `episodes` episodes per seed, dealt
-        round-robin over the held-out maps (maps left without an episode are omitted)."""
-        maps = self.maps
-        counts = [episodes // len(maps) + (i < episodes % len(maps)) for i in range(len(maps))]
-        return [(i, s, c) for i, (s, c) in enumerate(zip(maps, counts, strict=True)) if c]
+    def episode_maps(self, episodes: int, seed_index: int = 0) -> list[tuple[int, int | None, int]]:
+        """(map index, map seed, episodes on it) for `episodes` episodes of the `seed_index`-th
+        evaluation seed, dealt round-robin over the held-out maps and going on where the
+        previous seed stopped (episode j of seed number k goes to map (k episodes + j) mod
+        the number of maps); maps left without an episode are omitted."""
+        return deal(self.maps, episodes, seed_index)
 
     def to_dict(self) -> dict[str, Any]:
         """The task as JSON-ready data (what scores.json and references.json record)."""
@@ -186,8 +187,25 @@ class TaskSpec:
         }
 
 
+def deal(
+    maps: Sequence[int | None], episodes: int, seed_index: int = 0
+) -> list[tuple[int, int | None, int]]:
+    """(map index, map seed, episodes) of `episodes` episodes dealt round-robin over `maps`,
+    starting at map `seed_index * episodes` (mod the number of maps)."""
+    counts = [0] * len(maps)
+    for j in range(episodes):
+        counts[(seed_index * episodes + j) % len(maps)] += 1
+    return [(i, s, c) for i, (s, c) in enumerate(zip(maps, counts, strict=True)) if c]
+
+
 HELD_OUT = tuple(range(EVAL_SEED_START, EVAL_SEED_START + 8))
 """The eight held-out map seeds of the families without a route filter."""
+
+MIXED_MAPS = (1000000, 1000005, 1000003, 1000008, 1000002, 1000001, 1000011, 1000006, 1000012,
+              1000004)  # fmt: skip
+"""The held-out `procedural` seeds of the generalization tasks: the first two held-out seeds of
+each kind (corridor, zigzag, doorways, field, aisles; `kind_of`), interleaved by kind so that
+any five consecutive maps hold one of each."""
 
 U_TURN_MAPS = (1000020, 1000026, 1000034, 1000036, 1000044, 1000052, 1000056, 1000059)
 """The first eight held-out `procedural_corridor` seeds (n = 9) whose route is at least 1.4
@@ -241,11 +259,11 @@ TASKS: dict[str, TaskSpec] = {
         *(
             TaskSpec(
                 f"generalization-{n}",
-                f"held-out maps of every procedural kind, n = {n}",
+                f"held-out maps of all five procedural kinds, two of each, n = {n}",
                 "procedural",
                 n,
                 train_maps=TRAIN_MAPS,
-                eval_maps=HELD_OUT,
+                eval_maps=MIXED_MAPS,
             )
             for n in (9, 25, 49)
         ),
