@@ -218,3 +218,31 @@ def test_a_task_spec_round_trips_to_json():
     assert data["eval_maps"] == list(TASKS["bends"].eval_maps)
     assert data["train_maps"] == [0, EVAL_SEED_START]
     assert isinstance(TASKS["open"], TaskSpec)
+
+
+@pytest.mark.slow
+def test_a_shipped_policy_is_benched_with_its_own_interface(tmp_path):
+    from flockzoo.bench import run_bench
+
+    spec = BenchSpec(checkpoint="pretrained:flock", tasks=("open",), episodes=1, seeds=(0,),
+                     out=str(tmp_path), plots=False, progress=False)  # fmt: skip
+    report = run_bench(spec)
+    data = json.loads((tmp_path / "scores.json").read_text())
+    assert data["interface"]["path_lookahead"] == 4.0  # the card's observation
+    assert data["source"]["checkpoint"] == "pretrained:flock"
+    assert 0.0 <= report.rows[0]["score"] <= 1.0
+
+
+def test_shipped_references_cover_every_task_and_stay_below_the_bound():
+    from flockzoo.bench import headroom, load_references
+
+    refs = load_references()
+    assert refs["bound"]["score"] == 1.0 and "bench_references.py" in refs["command"]
+    assert set(refs["tasks"]) == set(task_names())
+    for name in task_names():
+        assert refs["tasks"][name] == TASKS[name].to_dict(), f"{name} changed since it was run"
+        for label, ref in refs["references"].items():
+            row = ref["tasks"][name]
+            assert 0.0 <= row["score_low"] <= row["score"] <= row["score_high"] < 1.0, label
+            assert len(row["scores"]) == refs["episodes"] * len(refs["seeds"])
+        assert 0.0 < headroom(name) <= 1.0

@@ -192,8 +192,9 @@ def run_bench(spec: BenchSpec) -> BenchReport:
     back, not rerun), then write scores.csv, scores.json and scores.png."""
     from tqdm import tqdm
 
-    from flockzoo.bench.scoring import Scores
+    from flockzoo.bench.scoring import Scores, rliable
 
+    rliable()  # the statistics' dependency, checked before any episode runs
     names = list(spec.tasks) or task_names()
     tasks = [get_task(n) for n in names]
     label, factory, interface, source = policy_source(spec)

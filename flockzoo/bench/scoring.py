@@ -268,6 +268,7 @@ def score(
         print(scores.table()[0]["score"])
         ```
     """
+    rliable()  # the statistics' dependency, checked before any episode runs
     make = as_factory(policy, factory)
     chosen = [get_task(t) for t in (tasks or task_names())]
     return Scores([run_task(t, make, episodes, seeds, interface) for t in chosen])
