@@ -309,13 +309,26 @@ def route_ratio(task: TaskSpec, map_seed: int | None) -> float:
 
 
 def training_maps(task: TaskSpec, count: int) -> list[int | None]:
-    """The first `count` training map seeds of the task (those meeting its route filter)."""
+    """The first `count` training map seeds of the task (those meeting its route filter;
+    the filter's answers are kept for the process, as each builds a map and its field)."""
     if not task.seeded:
         return [None]
     out: list[int | None] = []
     for seed in task.train_maps:
         if len(out) == count:
             break
-        if task.min_route_ratio <= 1.0 or route_ratio(task, seed) >= task.min_route_ratio:
+        if task.min_route_ratio <= 1.0 or _passes(task, seed):
             out.append(seed)
     return out
+
+
+_ROUTE_FILTER: dict[tuple[str, int, str, float, int], bool] = {}
+"""(scenario, n, env options, min_route_ratio, seed) -> whether the map passes the filter."""
+
+
+def _passes(task: TaskSpec, seed: int) -> bool:
+    options = repr(sorted(task.env_options.items()))
+    key = (task.scenario, task.n_agents, options, task.min_route_ratio, seed)
+    if key not in _ROUTE_FILTER:
+        _ROUTE_FILTER[key] = route_ratio(task, seed) >= task.min_route_ratio
+    return _ROUTE_FILTER[key]
