@@ -167,7 +167,8 @@ def markdown(refs: dict[str, Any]) -> str:
                      f"{room['best']} {room['best_score']:.3f} | "
                      f"{100 * room['headroom']:.1f} %{flag} |")  # fmt: skip
     names = list(refs["tasks"])
-    lines += ["", "| policy | " + " | ".join(f"`{n}`" for n in names) + " |",
+    lines += ["", "Mean score [95 % CI] per task:", "",
+              "| policy | " + " | ".join(f"`{n}`" for n in names) + " |",
               "|---|" + "---:|" * len(names)]  # fmt: skip
     for label, ref in refs["references"].items():
         cells = []
@@ -176,13 +177,16 @@ def markdown(refs: dict[str, Any]) -> str:
             cells.append(f"{row['score']:.3f} [{row['score_low']:.2f}, {row['score_high']:.2f}]")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines.append("| bound | " + " | ".join("1" for _ in names) + " |")
-    lines += ["", "| task | chosen weight | chosen distance [m] | training-map score |",
+    lines += ["", "The lookahead settings chosen on the training maps:", "",
+              "| task | chosen weight | chosen distance [m] | training-map score |",
               "|---|---:|---:|---:|"]  # fmt: skip
     for name, found in refs["lookahead_search"].items():
         chosen = found["chosen"]
         lines.append(f"| `{name}` | {chosen['weight']} | {chosen['distance']:g} | "
                      f"{found['training_score']:.3f} |")  # fmt: skip
-    lines += ["", "| task | success (field, tuned lookahead) | time to goal [s] | bound [s] | "
+    lines += ["", "Beside the score: the field follower, then the tuned lookahead boids, in each "
+              "cell:", "",
+              "| task | success | time to goal [s] | bound [s] | "
               "contacts / robot-min |", "|---|---|---|---:|---|"]  # fmt: skip
     field, tuned = refs["references"]["field"]["tasks"], refs["references"][TUNED]["tasks"]
     for name in names:
@@ -192,6 +196,20 @@ def markdown(refs: dict[str, Any]) -> str:
                      f"{a['time_bound']:.1f} | {a['contacts_per_robot_min']:.1f}, "
                      f"{b['contacts_per_robot_min']:.1f} |")  # fmt: skip
     return "\n".join(lines)
+
+
+def write_docs(page: Path, refs: dict[str, Any]) -> None:
+    """Put the tables between the page's `<!-- begin tasks ... -->` / `<!-- end tasks -->`
+    and `<!-- begin references ... -->` / `<!-- end references -->` markers."""
+    tables = markdown(refs).split("\n\n")
+    text = page.read_text()
+    for name, body in (("tasks", tables[0]), ("references", "\n\n".join(tables[1:]))):
+        begin = text.index(f"<!-- begin {name}")
+        begin = text.index("\n", begin) + 1
+        end = text.index(f"<!-- end {name} -->")
+        text = text[:begin] + body + "\n\n" + text[end:]
+    page.write_text(text)
+    print(f"wrote the tables of {page}")
 
 
 def _num(value: float | None) -> str:
@@ -213,7 +231,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--markdown", action="store_true", help="print docs/benchmark.md's tables from --out"
     )
+    parser.add_argument("--docs", type=Path, help="rewrite the tables of this page from --out")
     args = parser.parse_args(argv)
+    if args.docs:
+        write_docs(args.docs, json.loads(args.out.read_text()))
+        return 0
     if args.markdown:
         print(markdown(json.loads(args.out.read_text())))
         return 0
