@@ -166,6 +166,13 @@ def markdown(refs: dict[str, Any]) -> str:
         lines.append(f"| `{name}` | {task['n_agents']} | {maps} | {task['max_cycles']} | "
                      f"{room['best']} {room['best_score']:.3f} | "
                      f"{100 * room['headroom']:.1f} %{flag} |")  # fmt: skip
+    for name, spec in TASKS.items():
+        if name in refs["tasks"]:
+            continue
+        maps = (f"{len(spec.eval_maps)} `{spec.scenario}` seeds" if spec.eval_maps
+                else f"`{spec.scenario}` (one fixed map)")  # fmt: skip
+        lines.append(f"| `{name}` | {spec.n_agents} | {maps} | {spec.max_cycles} | "
+                     "not yet measured | - |")  # fmt: skip
     names = list(refs["tasks"])
     lines += ["", "Mean score [95 % CI] per task:", "",
               "| policy | " + " | ".join(f"`{n}`" for n in names) + " |",

@@ -52,7 +52,7 @@ def list_tasks() -> str:
     lines = []
     for name, task in TASKS.items():
         room = headroom(name)
-        note = ""
+        note = "; headroom not measured"
         if math.isfinite(room):
             note = f"; headroom {100 * room:.0f} %"
             if room < NO_LEARNING_HEADROOM:
