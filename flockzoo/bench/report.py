@@ -291,11 +291,12 @@ def plot_scores(
     )
     x = np.arange(len(tasks))
     labels = sorted({k for t in tasks for k in references(t)})
+    shown = {ref: f"{ref} (reference)" if ref == label else ref for ref in labels}
     markers = "os^vDP*Xh<>"
     palette = plt.get_cmap("tab10")
     for j, ref in enumerate(labels):
         values = [references(t).get(ref, {}).get("score", math.nan) for t in tasks]
-        ax.plot(x + 0.12, values, markers[j % len(markers)], ms=4, alpha=0.7, label=ref,
+        ax.plot(x + 0.12, values, markers[j % len(markers)], ms=4, alpha=0.7, label=shown[ref],
                 color=palette(j % 10))  # fmt: skip
     mean = np.array([r["score"] for r in task_rows])
     low = mean - np.array([r["score_low"] for r in task_rows])
@@ -313,14 +314,14 @@ def plot_scores(
         per_task = [stored_reference_scores(t).get(ref) for t in tasks]
         if all(p for p in per_task):
             runs = min(len(p) for p in per_task if p)
-            score_dict[ref] = np.stack([np.array(p[:runs]) for p in per_task if p], axis=1)
+            score_dict[shown[ref]] = np.stack([np.array(p[:runs]) for p in per_task if p], axis=1)
     taus = np.linspace(0.0, 1.0, 41)
     profiles, intervals = performance_profile(score_dict, taus)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         from rliable import plot_utils
     palette = plt.get_cmap("tab10")
-    colors = {name: palette(i % 10) for i, name in enumerate(labels)}
+    colors = {shown[name]: palette(i % 10) for i, name in enumerate(labels)}
     colors[label] = (0.0, 0.0, 0.0, 1.0)
     plot_utils.plot_performance_profiles(
         profiles, taus, performance_profile_cis=intervals, ax=prof, colors=colors,
