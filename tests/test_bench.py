@@ -233,13 +233,13 @@ def test_a_shipped_policy_is_benched_with_its_own_interface(tmp_path):
     assert 0.0 <= report.rows[0]["score"] <= 1.0
 
 
-def test_shipped_references_match_their_tasks_and_stay_below_the_bound():
+def test_shipped_references_cover_every_task_and_stay_below_the_bound():
     from flockzoo.bench import headroom, load_references
 
     refs = load_references()
     assert refs["bound"]["score"] == 1.0 and "bench_references.py" in refs["command"]
-    assert {"open", "bends"} <= set(refs["tasks"]) <= set(task_names())
-    for name in refs["tasks"]:
+    assert set(refs["tasks"]) == set(task_names())
+    for name in task_names():
         assert refs["tasks"][name] == TASKS[name].to_dict(), f"{name} changed since it was run"
         for label, ref in refs["references"].items():
             row = ref["tasks"][name]
