@@ -245,7 +245,7 @@ def test_evaluation_seeds_never_coincide_with_training_seeds(tmp_path, monkeypat
 )
 def test_bad_evaluation_settings_raise(bad):
     name = next(iter(bad))
-    with pytest.raises(ValueError, match=f"TrainConfig.{name} must be an int"):
+    with pytest.raises(ValueError, match=f"TrainConfig.{name} must be (an int|a whole number)"):
         TrainConfig(**bad)
 
 
