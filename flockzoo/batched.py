@@ -116,13 +116,15 @@ class FlockStep(NamedTuple):
 class _CompiledViews(NamedTuple):
     """numpy views of the core's persistent tensors that the compiled task step updates in
     place (numba backend): steps (B,), travelled (B, n), goal_reached (B,), centroid_arc (B,),
-    and the path's segments, tangent, seg_length, start_length."""
+    and the path's segments, tangent, seg_length, start_length; flock_v1's field_distance
+    (B, n), in_contact (B, n), start_distance (B,) and time_bound (B,) (empty in flock_v0)."""
 
     steps: np.ndarray
     travelled: np.ndarray
     goal_reached: np.ndarray
     centroid_arc: np.ndarray
     path_arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    field_state: tuple[np.ndarray, ...]
 
 
 class BatchedFlock:
@@ -307,17 +309,14 @@ class BatchedFlock:
                 path.seg_length.numpy(),
                 path.start_length.numpy(),
             ),
-        )
-
-    def _field_views(self) -> tuple[np.ndarray, ...]:
-        """numpy views of flock_v1's persistent tensors that its compiled task step updates in
-        place: field_distance (B, n), in_contact (B, n), start_distance (B,), time_bound (B,)
-        (made per call, so copies and pickles need nothing rebuilt)."""
-        return (
-            self.field_distance.numpy(),
-            self.in_contact.numpy(),
-            self.start_distance.numpy(),
-            self.time_bound.numpy(),
+            (
+                self.field_distance.numpy(),
+                self.in_contact.numpy(),
+                self.start_distance.numpy(),
+                self.time_bound.numpy(),
+            )
+            if self.config.version == 1
+            else (),
         )
 
     def _numba_views(self) -> _CompiledViews:
@@ -839,7 +838,7 @@ class BatchedFlock:
         if self.config.version == 1:
             _step_kernel.step_serial_v1(
                 *physics,
-                self._field_views(),
+                views.field_state,
                 views.path_arrays,
                 self._field_arrays,
                 self._field_values,
@@ -895,9 +894,8 @@ class BatchedFlock:
         (B, n, 2) positions before the step, lidar (B, n, beams) ranges after any noise."""
         world = self.world
         pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
-        steps, travelled, goal_reached, centroid_arc, path_arrays = self._numba_views()
+        steps, travelled, goal_reached, centroid_arc, path_arrays, field_state = self._numba_views()
         if self.config.version == 1:
-            views = self._field_views()
             _field_task_kernels.task_step(
                 pos,
                 prev,
@@ -911,7 +909,7 @@ class BatchedFlock:
                 steps,
                 travelled,
                 goal_reached,
-                *views,
+                *field_state,
                 *path_arrays,
                 *self._field_arrays,
                 self._field_values,
