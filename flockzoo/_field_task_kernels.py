@@ -218,16 +218,20 @@ def _task_worlds(
             px = pos[b, i, 0]
             py = pos[b, i, 1]
             d_i, ux, uy = sample_point(grid_distance, grid_dir_x, grid_dir_y, grid_params, px, py)
-            phi = math.atan2(uy, ux)
             for k in range(beams):
                 r = min(max(ranges[b, i, k], range_min), range_max)
                 obs[b, i, k] = r / range_max
-            err = th - phi
+            # theta - phi from phi's unit vector (ux, uy): no atan2, one sin/cos pair of theta
+            cos_th = math.cos(th)
+            sin_th = math.sin(th)
+            cos_err = cos_th * ux + sin_th * uy
+            sin_err = sin_th * ux - cos_th * uy
             obs[b, i, beams] = v[b, i] / v_max
             obs[b, i, beams + 1] = omega[b, i] / w_max
-            obs[b, i, beams + 2] = math.sin(err)
-            obs[b, i, beams + 3] = math.cos(err)
+            obs[b, i, beams + 2] = sin_err
+            obs[b, i, beams + 3] = cos_err
             if lookahead > 0.0:
+                phi = math.atan2(uy, ux)
                 ax, ay = point_at_arc(arc[i] + lookahead, path_seg, path_seg_len, path_start_len)
                 qx, qy = point_at_arc(arc[i], path_seg, path_seg_len, path_start_len)
                 ax -= qx
@@ -239,7 +243,7 @@ def _task_worlds(
                     psi = phi
                 obs[b, i, beams + 4] = math.sin(th - psi)
                 obs[b, i, beams + 5] = math.cos(th - psi)
-            a_i = math.cos(err)
+            a_i = cos_err
             m_i = math.sqrt(action[b, i, 0] ** 2 + action[b, i, 1] ** 2)
             p_i = min(max((field_distance[b, i] - d_i) / step_length, -1.0), 1.0)
             touching = robot_contact[b, i] or wall_contact[b, i]
@@ -257,8 +261,8 @@ def _task_worlds(
                 reward[b, i] = -dt * (1.0 + (r_max - eq3) / span) - contact_weight * e_i
             if math.sqrt((px - goal_x) ** 2 + (py - goal_y) ** 2) <= goal_radius:
                 inside += 1
-            hx += math.cos(th)
-            hy += math.sin(th)
+            hx += cos_th
+            hy += sin_th
             spread += math.sqrt((px - cx) ** 2 + (py - cy) ** 2)
             robots_hit += robot_contact[b, i]
             walls_hit += wall_contact[b, i]
