@@ -473,16 +473,22 @@ class TrainConfig:
         return Derived.of(self)
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+        """The config as written into run folders and checkpoints, stamped with
+        [`CONFIG_SCHEMA`][flockzoo.training.config.CONFIG_SCHEMA] so a later flockzoo knows
+        which defaults it was written under."""
+        data = {"schema": CONFIG_SCHEMA, **dataclasses.asdict(self)}
+        return json.dumps(data, indent=2, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> TrainConfig:
-        """A saved run config. One saved before flock_v1 existed names no task version in its
-        env_options: every such run trained on flock_v0, so it reads back as version 0 (an
-        explicit migration; configs written since always carry the version)."""
-        data = json.loads(text)
-        if isinstance(data, dict) and isinstance(data.get("env_options"), dict):
-            data["env_options"] = {"version": 0, **data["env_options"]}
+        """A saved run config, migrated from the schema it was written under (see
+        [`migrate_config`][flockzoo.training.config.migrate_config]).
+
+        Raises:
+            ValueError: the text is not a JSON object, was written by a newer flockzoo
+                (a schema this one does not know) or names unknown fields.
+        """
+        data = migrate_config(json.loads(text))
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -495,6 +501,44 @@ class TrainConfig:
     @classmethod
     def load(cls, path: str | Path) -> TrainConfig:
         return cls.from_json(Path(path).read_text())
+
+
+CONFIG_SCHEMA = 1
+"""Schema of saved run configs (`config.json`, checkpoints, pretrained cards). 0: written
+before configs carried a schema; such a config may lack fields whose default has changed since
+(see [`migrate_config`][flockzoo.training.config.migrate_config]). 1: every field written, the
+task version in `env_options`."""
+
+
+def migrate_config(data: Any) -> dict[str, Any]:
+    """A saved config's fields under today's schema, each older schema migrated explicitly.
+
+    A field a config of schema 0 does not name is read as what that run did, not as today's
+    default: no `critic` means the run predates the choice of critic, when the trainer ran the
+    paper's centralized team critic; no task `version` in `env_options` means it predates
+    flock_v1, so it trained on flock_v0. Every other field added since defaults to the behaviour
+    the trainer had before it existed.
+
+    Raises:
+        ValueError: `data` is not an object, or its schema is not a whole number this flockzoo
+            knows (a newer flockzoo wrote it: upgrade to read it).
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"a saved run config is a JSON object, got {type(data).__name__}")
+    data = dict(data)
+    schema = data.pop("schema", 0)
+    if isinstance(schema, bool) or not isinstance(schema, int) or schema < 0:
+        raise ValueError(f"saved run config has an invalid schema {schema!r} (a whole number)")
+    if schema > CONFIG_SCHEMA:
+        raise ValueError(
+            f"saved run config has schema {schema}, newer than this flockzoo reads "
+            f"(up to {CONFIG_SCHEMA}): upgrade flockzoo to read it"
+        )
+    if schema == 0:
+        data.setdefault("critic", "team")
+        if isinstance(data.get("env_options"), dict):
+            data["env_options"] = {"version": 0, **data["env_options"]}
+    return data
 
 
 _DEVICE = re.compile(r"cpu|cuda(:[0-9]{1,4})?", re.ASCII)

@@ -118,7 +118,7 @@ def test_the_evaluation_is_flockzoo_evaluate_on_held_out_seeds(run):
                        max_cycles=30, **config.flock_options()).summary()  # fmt: skip
     row = read_rows(run / "metrics.csv")[-1]
     assert row["eval_success"] == summary["success_rate"]
-    assert row["eval_contacts"] == pytest.approx(summary["collisions_per_robot_minute"])
+    assert row["eval_contacts"] == pytest.approx(summary["contact_events_per_robot_minute"])
     assert row["eval_reward"] == pytest.approx(summary["reward"])
 
 
