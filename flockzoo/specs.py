@@ -535,7 +535,8 @@ MAX_CONFIG_BYTES = 2**20
 
 def load_spec(cls: type[Spec], path: str) -> Spec:
     """[`spec_from_dict`][flockzoo.specs.spec_from_dict] of a JSON or YAML file (.yaml / .yml read
-    with PyYAML)."""
+    with PyYAML). A spec class with a `migrate_file` static method (TrainConfig: a saved run
+    config's schema migration) has the mapping rewritten by it first."""
     from pathlib import Path
 
     from flockzoo._files import FileRefused, read_text
@@ -557,7 +558,14 @@ def load_spec(cls: type[Spec], path: str) -> Spec:
     except Exception as error:  # a syntax error of either format
         kind = file.suffix[1:] or "JSON"
         raise ValueError(f"--config {path}: not valid {kind}: {error}") from None
-    return spec_from_dict(cls, data if data is not None else {}, f"--config {path}")
+    data = data if data is not None else {}
+    prepare: Callable[[dict[str, Any]], dict[str, Any]] | None = getattr(cls, "migrate_file", None)
+    if prepare is not None and isinstance(data, dict):
+        try:
+            data = prepare(data)
+        except ValueError as error:
+            raise ValueError(f"--config {path}: {error}") from None
+    return spec_from_dict(cls, data, f"--config {path}")
 
 
 def to_json_dict(spec: object) -> dict[str, Any]:

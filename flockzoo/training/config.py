@@ -479,6 +479,12 @@ class TrainConfig:
         data = {"schema": CONFIG_SCHEMA, **dataclasses.asdict(self)}
         return json.dumps(data, indent=2, sort_keys=True)
 
+    @staticmethod
+    def migrate_file(data: dict[str, Any]) -> dict[str, Any]:
+        """`--config FILE`'s mapping (see
+        [`migrate_config_file`][flockzoo.training.config.migrate_config_file])."""
+        return migrate_config_file(data)
+
     @classmethod
     def from_json(cls, text: str) -> TrainConfig:
         """A saved run config, migrated from the schema it was written under (see
@@ -538,6 +544,26 @@ def migrate_config(data: Any) -> dict[str, Any]:
         data.setdefault("critic", "team")
         if isinstance(data.get("env_options"), dict):
             data["env_options"] = {"version": 0, **data["env_options"]}
+    return data
+
+
+_WRITTEN_BEFORE_SCHEMA = frozenset({
+    "actor", "actor_hidden", "agents", "batch_size", "buffer_size", "device", "env_options",
+    "epochs", "gamma", "lr_actor", "lr_critic", "max_cycles", "noise_sigma", "noise_sigma_end",
+    "num_envs", "out", "progress", "reward_offset", "reward_scale", "scenario", "seed",
+    "steps_per_epoch", "tau", "tensorboard", "threads", "update_every", "warmup_steps", "workers",
+})  # fmt: skip
+"""The fields every saved run config named before configs carried a schema."""
+
+
+def migrate_config_file(data: dict[str, Any]) -> dict[str, Any]:
+    """`train --config FILE`'s fields. A saved run config (it carries a schema, or names every
+    field saved configs always did) migrates like
+    [`TrainConfig.from_json`][flockzoo.training.config.TrainConfig.from_json], so an older run's
+    config starts the run it was; a hand-written file of a few fields is read as fields over
+    today's defaults."""
+    if "schema" in data or _WRITTEN_BEFORE_SCHEMA <= data.keys():
+        return migrate_config(data)
     return data
 
 

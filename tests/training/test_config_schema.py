@@ -72,3 +72,35 @@ def test_an_invalid_schema_is_refused(schema: object) -> None:
 def test_a_config_that_is_not_an_object_is_refused() -> None:
     with pytest.raises(ValueError, match="JSON object"):
         TrainConfig.from_json("[1, 2]")
+
+
+def test_train_config_file_of_an_old_run_starts_the_run_it_was(tmp_path: Path) -> None:
+    """`flockzoo train --config docs/runs/paper_n9/config.json` reads the team critic and
+    flock_v0 it trained with; today's saved configs (with their schema) read back equal."""
+    from flockzoo.cli import _load_config
+
+    old = _load_config(TrainConfig, str(PAPER_N9))
+    assert old.critic == "team" and old.flock_config().version == 0
+    saved = TrainConfig(agents=9, critic="robot", epochs=3)
+    path = tmp_path / "config.json"
+    path.write_text(saved.to_json())
+    assert _load_config(TrainConfig, str(path)) == saved
+
+
+def test_a_hand_written_config_file_is_fields_over_todays_defaults(tmp_path: Path) -> None:
+    from flockzoo.cli import _load_config
+
+    path = tmp_path / "mine.yaml"
+    path.write_text("agents: 25\nepochs: 2\n")
+    config = _load_config(TrainConfig, str(path))
+    assert (config.agents, config.epochs) == (25, 2)
+    assert config.critic == TrainConfig().critic and config.flock_config().version == 1
+
+
+def test_a_config_file_from_a_newer_flockzoo_names_the_file(tmp_path: Path) -> None:
+    from flockzoo.cli import _load_config
+
+    path = tmp_path / "future.json"
+    path.write_text(json.dumps({"schema": CONFIG_SCHEMA + 1, "agents": 9}))
+    with pytest.raises(ValueError, match=rf"--config {path}.*upgrade flockzoo"):
+        _load_config(TrainConfig, str(path))
