@@ -25,23 +25,8 @@ import tyro
 DESCRIPTION = """\
 Multi-robot flocking: train, evaluate, render, sweep, tune and bench.
 
-  train        DDPG on a scenario (paper defaults, every TrainConfig field a flag);
-               --resume RUN_DIR continues an interrupted run exactly, --resume RUN_DIR
-               --epochs N extends a finished one; --config FILE (YAML or JSON, e.g. a
-               run's config.json) sets the defaults
-  evaluate     a checkpoint or a scripted policy -> metrics table (markdown)
-  render       one episode of a checkpoint or scripted policy -> GIF (or MP4), per-step
-               metrics CSV and a summary
-  sweep        scripted policies (and checkpoints) x scenarios x population sizes x seeds
-               -> table.csv / table.md with 95 percent CIs, bar charts, trajectories, GIFs
-  tune         random search over the boids weights per (scenario, n), then default /
-               best-overall / per-case tuned boids (and checkpoints) on fresh seeds
-  bench        score a scripted policy, a run folder or pretrained:NAME on the benchmark's
-               tasks (held-out maps) -> scores.csv / scores.json / scores.png; --list
-               prints the tasks
-  upgrade-run  convert a run folder of an older flockzoo (pickles) to data files
-
---traceback (anywhere on the command line) shows the full traceback of an error."""
+`flockzoo COMMAND --help` lists a command's flags. --traceback (anywhere on the command
+line) shows the full traceback of an error; --version prints flockzoo's version."""
 
 RESUME_FLAGS = ("epochs", "progress")
 """TrainConfig flags a resumed run accepts (the rest come from the run's config.json)."""
@@ -76,6 +61,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     traceback = "--traceback" in argv
     argv = [a for a in argv if a != "--traceback"]
+    if argv[:1] in (["--version"], ["-V"]):
+        from flockzoo import __version__
+
+        print(f"flockzoo {__version__}")
+        return 0
     try:
         return _dispatch(argv)
     except Exception as error:
@@ -116,6 +106,7 @@ def _dispatch(argv: list[str]) -> int:
     wiring: dict[str, Any] = {}
     if name in commands:
         command = commands[name]
+        _check_flags(name, command, argv)
         for flag, _ in command.extras:
             wiring[flag] = _pop_flag(argv, "--" + flag.replace("_", "-"))
         if wiring.get("resume"):
@@ -134,6 +125,44 @@ def _dispatch(argv: list[str]) -> int:
     built = parsed["spec"]
     spec = command.spec(**{f.name: getattr(built, f.name) for f in fields(command.spec)})
     return int(command.run(spec, wiring))
+
+
+def command_flags(command: Command) -> set[str]:
+    """The flags `command` takes: its spec's fields (dashed, or the name its `tyro.conf.arg`
+    gives; booleans also as `--no-NAME`), its wiring flags and `--help`."""
+    import typing
+
+    flags = {"-h", "--help"} | {"--" + flag.replace("_", "-") for flag, _ in command.extras}
+    hints = typing.get_type_hints(command.spec, include_extras=True)
+    for f in fields(command.spec):
+        hint, name = hints[f.name], f.name.replace("_", "-")
+        positional = False
+        if typing.get_origin(hint) is Annotated:
+            for meta in typing.get_args(hint)[1:]:
+                name = getattr(meta, "name", None) or name
+                positional = positional or type(meta).__name__ == "_PositionalCall"
+            hint = typing.get_args(hint)[0]
+        if positional or "Positional" in repr(hints[f.name]):
+            continue
+        flags.add("--" + name)
+        if hint is bool:
+            flags.add("--no-" + name)
+    return flags
+
+
+def _check_flags(name: str, command: Command, argv: list[str]) -> None:
+    """A mistyped flag is one line naming the nearest valid one (tyro would print a box)."""
+    import difflib
+
+    known = command_flags(command)
+    for arg in argv:
+        if arg == "--":
+            return
+        flag = arg.split("=", 1)[0]
+        if flag.startswith("--") and flag not in known:
+            near = difflib.get_close_matches(flag, sorted(known), n=1, cutoff=0.6)
+            hint = f"did you mean {near[0]}?" if near else f"`flockzoo {name} --help` lists them"
+            raise ValueError(f"flockzoo {name}: unknown flag {flag}; {hint}")
 
 
 def _tyro_function(name: str, command: Command, default: Any) -> Callable[..., dict[str, Any]]:
@@ -157,8 +186,10 @@ def _tyro_function(name: str, command: Command, default: Any) -> Callable[..., d
         )
     ]
     for flag, _ in command.extras:
+        metavar = {"config": "FILE", "resume": "RUN_DIR"}.get(flag, "STR")
+        annotation = Annotated[str | None, tyro.conf.arg(metavar=metavar, help_behavior_hint="")]
         params.append(
-            inspect.Parameter(flag, inspect.Parameter.KEYWORD_ONLY, annotation=str | None,
+            inspect.Parameter(flag, inspect.Parameter.KEYWORD_ONLY, annotation=annotation,
                               default=None)
         )  # fmt: skip
     command_function.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
@@ -207,13 +238,58 @@ def _with_help(cls: type) -> type:
             else field(default_factory=f.default_factory) if f.default_factory is not MISSING
             else field()
         )  # fmt: skip
+        doc = docs.get(f.name) or None
+        arg = tyro.conf.arg(help=doc, metavar=_metavar(hints[f.name]),
+                            help_behavior_hint=_default_hint(hints[f.name], doc))  # fmt: skip
         # a type built at run time for tyro: mypy reads Annotated[...] as a static type
-        hint = Annotated[hints[f.name], tyro.conf.arg(help=docs.get(f.name) or None)]  # type: ignore[name-defined,valid-type]
+        hint = Annotated[hints[f.name], arg]  # type: ignore[name-defined,valid-type]
         spec_fields.append((f.name, hint, default))
     sub = make_dataclass(cls.__name__, spec_fields, bases=(cls,), frozen=True)
     sub.__doc__ = _doc(cls)
     sub.__module__ = cls.__module__
     return sub
+
+
+def _metavar(hint: Any) -> str | None:
+    """A plain metavar for an optional field (`STR`, not tyro's `{None}|STR`): None is what
+    the flag's absence means, which its help says."""
+    import types
+    import typing
+
+    if typing.get_origin(hint) is Annotated:
+        hint = typing.get_args(hint)[0]
+    if typing.get_origin(hint) not in (typing.Union, types.UnionType):
+        return None
+    rest = [a for a in typing.get_args(hint) if a is not type(None)]
+    if len(rest) != 1:
+        return None
+    (inner,) = rest
+    if typing.get_origin(inner) is typing.Literal:
+        return "{" + ",".join(str(v) for v in typing.get_args(inner)) + "}"
+    names = {str: "STR", int: "INT", float: "FLOAT", bool: "BOOL", Path: "PATH"}
+    return names.get(inner)
+
+
+def _default_hint(hint: Any, doc: str | None) -> Callable[[str], str] | None:
+    """One default per help line: none added where the field's own doc states it, `none`
+    for an absent or empty value (tyro would print `None` or an empty `(default: )`); a
+    repeatable KEY=VALUE flag keeps tyro's `(repeatable)`."""
+    import typing
+
+    if typing.get_origin(hint) is Annotated:
+        hint = typing.get_args(hint)[0]
+    if typing.get_origin(hint) is dict:
+        return None
+    states_it = doc is not None and "(default" in doc.lower()
+
+    def behaviour(default: str) -> str:
+        if states_it:
+            return ""
+        if default.strip() in ("", "None", "()"):
+            return "(default: none)"
+        return f"(default: {default})"
+
+    return behaviour
 
 
 def _default(cls: type) -> Any:

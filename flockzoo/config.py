@@ -203,7 +203,8 @@ class FlockConfig:
         unknown = sorted(set(options) - known)
         if unknown:
             raise TypeError(
-                f"unknown flockzoo option(s) {unknown}; valid options are: {sorted(known)}"
+                f"unknown flockzoo option(s) {unknown}{_did_you_mean(unknown, known)}; "
+                f"valid options are: {sorted(known)}"
             )
         if base is None:
             base = cls.defaults(
@@ -386,3 +387,18 @@ def check_seed(seed: Any, name: str = "seed") -> int | None:
     if seed < 0:
         raise ValueError(f"{name} must be None or an int >= 0, got {seed!r}")
     return int(seed)
+
+
+_ENV_ARGUMENTS = ("n_agents", "num_envs", "scenario", "seed", "scenario_seed", "device", "dtype",
+                  "backend", "render_mode", "config")  # fmt: skip
+"""What the env constructors take beside the options: suggested for a near miss too."""
+
+
+def _did_you_mean(unknown: list[str], known: set[str]) -> str:
+    """` (did you mean 'lidar_beams'?)` for the unknown names with a near valid one."""
+    import difflib
+
+    names = sorted(known | set(_ENV_ARGUMENTS))
+    pairs = [(u, difflib.get_close_matches(u, names, n=1, cutoff=0.6)) for u in unknown]
+    hints = [f"{near[0]!r} for {u!r}" for u, near in pairs if near]
+    return f" (did you mean {', '.join(hints)}?)" if hints else ""

@@ -225,8 +225,9 @@ class SweepSpec:
     images and one GIF per policy."""
 
     policies: tuple[ScriptedName, ...] = SCRIPTED
-    """Scripted policies to compare (default: all). path follows the path tangent, zero is
-    wild motion, random is seeded by the seed, align faces the path tangent and stops."""
+    """Scripted policies to compare (default: path zero boids vicsek random align; field,
+    tuned_boids and lookahead_boids on request). path follows the path tangent, zero is wild
+    motion, random is seeded by the seed, align faces the path tangent and stops."""
     checkpoints: Checkpoints = field(default_factory=dict)
     """Also evaluate a trained actor (run folder, checkpoint file or pretrained:NAME) under
     LABEL."""

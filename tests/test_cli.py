@@ -192,3 +192,41 @@ def test_a_config_that_is_a_fifo_a_device_or_huge_is_refused_unread(tmp_path, ca
             assert cli.main([command, "--config", str(path)]) == 2
             err = capsys.readouterr().err
             assert f"--config {path}" in err and why in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("name", ["train", "evaluate", "render", "sweep", "tune", "bench",
+                                  "upgrade-run"])  # fmt: skip
+def test_the_flag_check_knows_exactly_the_flags_help_lists(name, capsys):
+    """A mistyped flag is refused before tyro parses, so the known set must be tyro's own."""
+    import re
+
+    with pytest.raises(SystemExit):
+        cli.main([name, "--help"])
+    listed = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*|-h)\b", capsys.readouterr().out))
+    listed -= {"--traceback", "--version"}
+    assert listed == cli.command_flags(cli._commands()[name])
+
+
+def test_help_shows_one_default_per_flag_and_plain_metavars(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["evaluate", "--help"])
+    out = capsys.readouterr().out
+    assert "{None}" not in out and "(default: None)" not in out and "(default: )" not in out
+    assert "--checkpoint STR" in out and "--config FILE" in out
+    text = " ".join(out.replace("│", " ").split())
+    assert "else 9). (default" not in text  # the doc states the default: tyro adds none
+
+
+def test_a_mistyped_flag_is_one_line_with_the_nearest_flag(capsys):
+    assert cli.main(["evaluate", "--agnets", "9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--agnets" in err and "did you mean --agents?" in err
+    assert cli.main(["train", "--no-progres"]) == 2
+    assert "did you mean --no-progress?" in capsys.readouterr().err
+
+
+def test_version(capsys):
+    from flockzoo import __version__
+
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"flockzoo {__version__}"

@@ -426,3 +426,15 @@ def test_human_mode_without_display_warns_once_with_hint():
     hints = [w for w in caught if "render_mode='rgb_array'" in str(w.message)]
     assert len(hints) == 1
     assert "agg" in str(hints[0].message)
+
+
+def test_a_mistyped_env_option_suggests_the_nearest_name():
+    import flockzoo
+
+    with pytest.raises(TypeError, match=r"did you mean 'lidar_beams' for 'lidar_beam'"):
+        flockzoo.parallel_env(lidar_beam=9)
+    with pytest.raises(TypeError, match=r"did you mean 'n_agents' for 'n_agent'"):
+        flockzoo.parallel_env(n_agent=9)
+    with pytest.raises(TypeError) as info:
+        flockzoo.parallel_env(zzz_unrelated=1)
+    assert "did you mean" not in str(info.value)
