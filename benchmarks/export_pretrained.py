@@ -239,8 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     import flockzoo
     from flockzoo import pretrained
     from flockzoo.training.checkpoint import load_checkpoint
-    from flockzoo.training.policy import checkpoint_path, load_actor
-    from flockzoo.training.selection import best_file
+    from flockzoo.training.policy import load_actor
+    from flockzoo.training.resolve import best_file, checkpoint_path
 
     if not args.name.replace("_", "").replace("-", "").isalnum():
         parser.error(f"name {args.name!r}: use letters, digits, _ and -")

@@ -21,14 +21,7 @@ import flockzoo
 
 PACKAGE = Path(flockzoo.__file__).parent
 
-KNOWN_LAZY_CYCLE_EDGES: dict[tuple[str, str], str] = {
-    # training.sources resolves checkpoints and shipped policies with the base install; the
-    # TorchRL-side helpers it calls live in training.policy (train extra), which resolves
-    # "pretrained:NAME" and the best checkpoint through sources and selection in turn.
-    # Not yet split into a leaf (issue 12, item 3).
-    ("flockzoo.training.sources", "flockzoo.training.policy"): "sources <-> policy (train extra)",
-    ("flockzoo.training.selection", "flockzoo.training.policy"): "selection <-> policy",
-}
+KNOWN_LAZY_CYCLE_EDGES: dict[tuple[str, str], str] = {}
 
 
 def _modules() -> dict[str, Path]:

@@ -222,7 +222,7 @@ def test_init_actor_accepts_a_pretrained_policy(tmp_path):
 def test_checkpoint_path_explains_a_pretrained_source():
     pytest.importorskip("torchrl")
     from flockzoo.training import CheckpointError
-    from flockzoo.training.policy import checkpoint_path
+    from flockzoo.training.resolve import checkpoint_path
 
     with pytest.raises(CheckpointError, match="shipped policy"):
         checkpoint_path(f"pretrained:{NAME}")
@@ -479,8 +479,7 @@ print("ok")
 
 def test_pretrained_actor_gives_a_torchrl_paper_actor(paper_zoo):
     from flockzoo.models import STATE_KEY, PaperActor
-    from flockzoo.training.policy import as_policy, load_actor
-    from flockzoo.training.sources import pretrained_actor
+    from flockzoo.training.policy import as_policy, load_actor, pretrained_actor
 
     run, zoo = paper_zoo
     config, actor = pretrained_actor(PAPER, directory=zoo)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import torch
 
@@ -16,85 +18,18 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training.policy (trained checkpoints)", error) from error
 
+from flockzoo import pretrained
 from flockzoo.envs.torchrl import GROUP
+from flockzoo.paper_net import PaperActor
 from flockzoo.policy import Policy
+from flockzoo.residual_net import ResidualBoidsNet
 from flockzoo.task import ObservationLayout
 from flockzoo.training import builders
-from flockzoo.training.checkpoint import (
-    CheckpointError,
-    epoch_file,
-    latest_epoch,
-    load_checkpoint,
-    load_run_config,
-)
+from flockzoo.training.checkpoint import CheckpointError, load_checkpoint, load_run_config
 from flockzoo.training.config import TrainConfig
+from flockzoo.training.resolve import SELECTORS, card_config, checkpoint_path
 
-SELECTORS = ("best", "last")
-"""What `RUN:WHICH` may name besides an epoch number."""
-
-
-def checkpoint_path(path: str | os.PathLike[str]) -> Path:
-    """The checkpoint file that `path` names.
-
-    * a checkpoint file: that file;
-    * a run folder: its best checkpoint (`checkpoints/best.pt`, written by the deterministic
-      evaluations during training) when it has one, else its latest epoch's;
-    * `RUN:best`, `RUN:last` (the latest epoch) or `RUN:EPOCH` (e.g. `RUN:3`, epoch 3
-      of the run folder RUN).
-
-    A shipped policy (`pretrained:NAME`) has no checkpoint file: load it with
-    [`load_actor`][flockzoo.training.policy.load_actor] or
-    [`flockzoo.training.sources`][flockzoo.training.sources].
-    """
-    from flockzoo import pretrained
-
-    if pretrained.parse(path) is not None:
-        raise CheckpointError(
-            f"{path} is a shipped policy (weights and card in flockzoo.pretrained), not a "
-            "checkpoint file; load it with load_actor or flockzoo.pretrained.load"
-        )
-    from flockzoo.training.selection import best_file
-
-    text = str(path)
-    path = Path(path)
-    run, colon, which = text.rpartition(":")
-    if not path.exists() and colon and run and (which in SELECTORS or _epoch_number(which)):
-        folder = Path(run)
-        if not folder.is_dir():
-            raise CheckpointError(f"checkpoint {text}: run folder {folder} does not exist")
-        if which == "best":
-            if not os.path.lexists(best_file(folder)):
-                raise CheckpointError(
-                    f"checkpoint {text}: {folder} has no best checkpoint (it was trained "
-                    f"without evaluations, eval_every 0, or before flockzoo kept one); use "
-                    f"{folder}:last"
-                )
-            return best_file(folder)
-        epoch = latest_epoch(folder) if which == "last" else int(which)
-        if epoch is None:
-            raise CheckpointError(f"checkpoint {text}: {folder} holds no checkpoint")
-        file = epoch_file(folder / "checkpoints", epoch)
-        if not file.is_file():
-            raise CheckpointError(f"checkpoint {text}: {file} does not exist")
-        return file
-    if not path.exists():
-        raise CheckpointError(
-            f"checkpoint {path} does not exist (a run folder, a .pt file, RUN:best, "
-            "RUN:last, RUN:EPOCH, or pretrained:NAME)"
-        )
-    if path.is_dir():
-        if os.path.lexists(best_file(path)):  # a damaged best.pt is refused, not skipped
-            return best_file(path)
-        last = latest_epoch(path)
-        if last is None:
-            raise CheckpointError(f"{path} holds no checkpoint")
-        return epoch_file(path / "checkpoints", last)
-    return path
-
-
-def _epoch_number(text: str) -> bool:
-    """Whether `text` names an epoch (ASCII digits: `str.isdigit` also takes "²")."""
-    return text.isascii() and text.isdigit()
+__all__ = ["SELECTORS", "as_policy", "checkpoint_path", "load_actor", "pretrained_actor"]
 
 
 def load_actor(
@@ -104,7 +39,7 @@ def load_actor(
 ) -> tuple[TrainConfig, TensorDictModule]:
     """The trained actor of a run folder (its best checkpoint, else its latest epoch) or of
     the checkpoint file `path` names
-    ([`checkpoint_path`][flockzoo.training.policy.checkpoint_path]), in eval mode.
+    ([`checkpoint_path`][flockzoo.training.resolve.checkpoint_path]), in eval mode.
 
     `pretrained:NAME` gives a policy shipped in [`flockzoo.pretrained`][flockzoo.pretrained] (its
     card's run config, its weights).
@@ -113,9 +48,6 @@ def load_actor(
     pickled file raises [`CheckpointError`][flockzoo.training.CheckpointError] naming it, and
     nothing in it is run. `report`, when given, is called with one line saying what was
     loaded (`loaded RUN/checkpoints/best.pt: epoch 3, critic local`)."""
-    from flockzoo import pretrained
-    from flockzoo.training.sources import pretrained_actor
-
     name = pretrained.parse(path)
     if name is not None:
         return pretrained_actor(name, device)
@@ -149,3 +81,40 @@ def as_policy(actor: TensorDictModule) -> Policy:
         return actor(td).get((GROUP, "action"))
 
     return policy
+
+
+def pretrained_actor(
+    name: str, device: str = "cpu", directory: str | Path | None = None
+) -> tuple[TrainConfig, TensorDictModule]:
+    """(config, TorchRL actor) of the shipped policy `name`, as `load_actor` returns them
+    for a checkpoint (so it can seed `flockzoo train --init-actor`).
+
+    The actor is the kind the card names: the shared MLP or the residual actor
+    (`("robot", "observation")` -> `("robot", "action")`) or the paper's CNN (`"state"` ->
+    `("robot", "action")`, built with the card's population and state channels). `directory`:
+    a folder of policies other than the package's (as in
+    [`flockzoo.pretrained.load`][flockzoo.pretrained.load]).
+    """
+    from flockzoo.models import make_paper_actor, residual_actor
+
+    info = pretrained.card(name, directory)
+    config = card_config(info)
+    built = dataclasses.replace(config, device="cpu")  # the weights are CPU float32
+    spec = info["actor"]
+    net = pretrained.build_net(info)  # checks the card's sizes
+    if isinstance(net, PaperActor):
+        actor = make_paper_actor(net.n_agents, net.in_channels)
+    elif isinstance(net, ResidualBoidsNet):  # its base and sensor facts come from the card
+        actor = residual_actor(net)
+    else:
+        actor = builders.make_actor(built, int(spec["obs_dim"]))
+    # TensorDictModule types .module as any callable; here it is the card's network
+    module = cast(torch.nn.Module, actor.module)
+    try:
+        module.load_state_dict(pretrained.state_dict(name, directory))
+    except RuntimeError as error:
+        raise pretrained.PretrainedError(
+            f"pretrained weights {info['weights']['file']} do not fit the {spec['type']} actor "
+            f"in the card of {name!r}: {error}"
+        ) from error
+    return config, actor.to(device).eval()

@@ -45,6 +45,7 @@ from flockzoo.training.checkpoint import (
     write_record,
 )
 from flockzoo.training.config import TrainConfig
+from flockzoo.training.resolve import BEST_NAME, best_file
 
 if TYPE_CHECKING:  # the train extra: this module imports no TensorDict at run time
     from tensordict.nn import TensorDictModule
@@ -56,16 +57,10 @@ successful ones (NaN if none); `eval_contacts`, contact events (contacts that st
 robot-minute; `eval_reward`, mean team reward per step. The same definitions as `flockzoo
 evaluate`'s `success_rate`, `navigation_time`, `contact_events_per_robot_minute` and
 `reward`."""
-BEST_NAME = "best.pt"
-"""The best checkpoint's file name in `RUN/checkpoints`."""
 ORDER = (
     "higher eval_success, then lower eval_time_to_goal, then fewer eval_contacts, then higher "
     "eval_reward; ties keep the earlier epoch"
 )
-
-
-def best_file(run: Path) -> Path:
-    return Path(run) / "checkpoints" / BEST_NAME
 
 
 def due(config: TrainConfig, epoch: int) -> bool:

@@ -17,7 +17,8 @@ from flockzoo.training import checkpoint as checkpoint_module
 from flockzoo.training import loop as training_loop
 from flockzoo.training.checkpoint import epoch_file, load_checkpoint
 from flockzoo.training.logs import read_rows
-from flockzoo.training.policy import checkpoint_path, load_actor
+from flockzoo.training.policy import load_actor
+from flockzoo.training.resolve import checkpoint_path
 from tests.training.interrupt import comparable, train_until_killed
 
 EVAL = ("eval_success", "eval_time_to_goal", "eval_contacts", "eval_reward")
