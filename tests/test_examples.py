@@ -31,8 +31,13 @@ EXAMPLES = sorted(p.name for p in EXAMPLES_DIR.glob("*.py"))
 TIMEOUT_S = 300
 """Per example; a tiny run takes 4-15 s on 2 idle cores, far more on a loaded machine."""
 
-OPTIONAL_DEPENDENCY = {"benchmarl_experiment.py": "benchmarl", "agilerl_maddpg.py": "agilerl"}
-"""Examples that need a package flockzoo does not require: skipped when it is missing."""
+OPTIONAL_DEPENDENCY = {
+    "benchmarl_experiment.py": ("benchmarl",),
+    "agilerl_maddpg.py": ("agilerl",),
+    "sb3_ppo.py": ("stable_baselines3", "supersuit", "rliable"),  # the sb3 extra
+    "cleanrl_ppo.py": ("rliable",),  # the bench-stats extra (flockzoo.bench.score)
+}
+"""Examples that need packages flockzoo does not require: skipped when one is missing."""
 
 EXTRA_ARGS = {"random_rollout.py": ["--render"]}
 """Flags beyond ``--tiny --out DIR`` (the GIF of random_rollout is opt-in)."""
@@ -78,6 +83,11 @@ EXPECT = {
         files=("agilerl_maddpg.pt",),
         metrics=("episode_return", "success_rate", "alignment", "collisions_per_robot_minute"),
     ),
+    # a tiny run learns nothing: no episode arrives, so time_to_goal is NaN and not checked
+    "sb3_ppo.py": Expect(files=("sb3_ppo.zip",), metrics=("score", "success", "time_bound")),
+    "cleanrl_ppo.py": Expect(
+        files=("cleanrl_ppo.pt",), metrics=("score", "success", "time_bound", "value_loss")
+    ),
     "exported_policy_inference.py": Expect(
         files=("actor.pt2",), metrics=("mean_alignment", "us_per_step")
     ),
@@ -100,9 +110,9 @@ def printed(stdout: str, key: str) -> list[float]:
 
 def run_example(name: str, out: Path, *extra: str) -> Run:
     """``python examples/<name> --tiny --out <out> ...`` from the repository root."""
-    module = OPTIONAL_DEPENDENCY.get(name)
-    if module is not None and importlib.util.find_spec(module) is None:
-        pytest.skip(f"{name} needs {module!r} (not installed)")
+    for module in OPTIONAL_DEPENDENCY.get(name, ()):
+        if importlib.util.find_spec(module) is None:
+            pytest.skip(f"{name} needs {module!r} (not installed)")
     env = {
         **os.environ,
         "NUMBA_NUM_THREADS": "1",
@@ -170,8 +180,9 @@ def test_example_follows_the_convention(name: str) -> None:
     defaults = mains[0].args.defaults
     assert len(mains[0].args.args) == 1 and defaults and ast.literal_eval(defaults[0]) is None
     assert 'if __name__ == "__main__":\n    raise SystemExit(main())' in source
-    for flag in ("--tiny", "--out"):
-        assert f'"{flag}"' in source, f"{name} has no {flag} flag"
+    for flag in ("--tiny", "--out"):  # an argparse flag, or a field of a tyro Args dataclass
+        field = re.search(rf"^    {flag[2:]}: \w+ = ", source, re.M)
+        assert f'"{flag}"' in source or field, f"{name} has no {flag} flag"
 
 
 def test_readme_lists_every_example() -> None:
