@@ -7,14 +7,15 @@ policy shared by every robot:
 * ``supersuit.pettingzoo_env_to_vec_env_v1`` makes the n robots of one world n rows of a
   vector env (all robots act, terminate and truncate together, so no ``black_death``);
 * ``supersuit.concat_vec_envs_v1(..., num_cpus=0, base_class="gymnasium")`` stacks several
-  worlds in this process, and :class:`SeededVecEnv` (below) turns them into an SB3 VecEnv. ``num_cpus > 1`` starts worker processes that SB3's first
-  error leaves blocked, so the script then hangs at exit instead of failing; a world steps in
-  about 0.3 ms, far less than PPO's update, so the workers would buy nothing here;
+  worlds in this process. ``num_cpus > 1`` starts worker processes that SB3's first error
+  leaves blocked, so the script then hangs at exit instead of failing; a world steps in about
+  0.3 ms, far less than PPO's update, so the workers would buy nothing here;
 * :class:`SeededVecEnv` is SuperSuit's SB3 wrapper (what ``base_class="stable_baselines3"``
-  returns) with the thin fix it needs: ``PPO(seed=...)`` calls ``env.seed``, which it forwards to a gymnasium 1.x vector env that has none
-  (``AttributeError: 'ConcatVecEnv' object has no attribute 'seed'``), and it marks
-  truncations as ``TimeLimit.truncated`` so SB3 bootstraps the value of a cut-off episode
-  instead of treating the time limit as the end of the world;
+  returns) with the thin fix it needs: ``PPO(seed=...)`` calls ``env.seed``, which the
+  wrapper forwards to a gymnasium 1.x vector env that has none (``AttributeError:
+  'ConcatVecEnv' object has no attribute 'seed'``); it also marks truncations as
+  ``TimeLimit.truncated``, so SB3 bootstraps the value of a cut-off episode instead of
+  treating the time limit as the end of the world;
 * ``VecMonitor`` records episode returns and lengths for SB3's log.
 
 Training runs on the benchmark's ``open`` task (its env options, 9 robots, 1000 steps), with

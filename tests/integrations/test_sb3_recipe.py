@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ss = pytest.importorskip("supersuit", reason='needs the sb3 extra: pip install -e ".[sb3]"')
-sb3 = pytest.importorskip("stable_baselines3", reason='needs the sb3 extra: pip install -e ".[sb3]"')
+INSTALL = 'needs the sb3 extra: pip install -e ".[sb3]"'
+ss = pytest.importorskip("supersuit", reason=INSTALL)
+sb3 = pytest.importorskip("stable_baselines3", reason=INSTALL)
 
 import flockzoo  # noqa: E402
 
