@@ -94,6 +94,7 @@ nav:
   - Performance: performance.md
   - Distributed: distributed.md
   - BenchMARL: benchmarl.md
+  - Use with other libraries: other-libraries.md
   - API reference:
       - Overview: api/index.md
       - Package and configuration: api/flockzoo.md
