@@ -27,6 +27,7 @@ from flockzoo.bench.references import reference_scores as stored_reference_score
 from flockzoo.bench.scoring import TaskResult, run_task, score_matrix
 from flockzoo.bench.tasks import NO_LEARNING_HEADROOM, TASKS, get_task, task_names
 from flockzoo.config import FlockConfig
+from flockzoo.figures import fit_labels, legend_in_headroom
 from flockzoo.policy import Policy, PolicyFactory
 from flockzoo.specs import BenchSpec, to_json_dict
 
@@ -276,24 +277,25 @@ def plot_scores(
 ) -> Path:
     """scores.png: per task, the policy's mean score with its 95 % interval and each
     reference's mean beside it; on the right, the score distributions (rliable performance
-    profiles) of the policy and the references over these tasks."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    profiles) of the policy and the references over these tasks. A bare Agg figure (pyplot's
+    backend is left alone), labels fitted and legends above the data
+    ([`flockzoo.figures`][flockzoo.figures])."""
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from flockzoo.bench.scoring import performance_profile
 
     tasks = [r.task for r in results]
     task_rows = rows[: len(tasks)]
-    fig, (ax, prof) = plt.subplots(
-        1, 2, figsize=(4 + 1.1 * len(tasks) + 4, 4.2), gridspec_kw={"width_ratios": [2, 1]}
-    )
+    fig = Figure(figsize=(4 + 1.1 * len(tasks) + 4, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax, prof = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2, 1]})
     x = np.arange(len(tasks))
     labels = sorted({k for t in tasks for k in references(t)})
     shown = {ref: f"{ref} (reference)" if ref == label else ref for ref in labels}
     markers = "os^vDP*Xh<>"
-    palette = plt.get_cmap("tab10")
+    palette = colormaps["tab10"]
     for j, ref in enumerate(labels):
         values = [references(t).get(ref, {}).get("score", math.nan) for t in tasks]
         ax.plot(x + 0.12, values, markers[j % len(markers)], ms=4, alpha=0.7, label=shown[ref],
@@ -305,10 +307,10 @@ def plot_scores(
     ax.set_xticks(x, tasks, rotation=30, ha="right")
     ax.set_xlim(-0.5, len(tasks) - 0.5)
     ax.set_ylim(-0.02, 1.02)
+    ax.set_yticks(np.linspace(0.0, 1.0, 6))  # the headroom above 1 holds the legend, not data
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")
     ax.set_ylabel("score (1 = the physical bound)")
     ax.set_title("mean score per task, 95 % CI")
-    ax.legend(fontsize=7, ncol=2, loc="lower left")
     score_dict = {label: score_matrix(results)}
     for ref in labels:
         per_task = [stored_reference_scores(t).get(ref) for t in tasks]
@@ -320,7 +322,6 @@ def plot_scores(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         from rliable import plot_utils
-    palette = plt.get_cmap("tab10")
     colors = {shown[name]: palette(i % 10) for i, name in enumerate(labels)}
     colors[label] = (0.0, 0.0, 0.0, 1.0)
     plot_utils.plot_performance_profiles(
@@ -329,9 +330,9 @@ def plot_scores(
         ticklabelsize="small",
     )  # fmt: skip
     prof.set_title("score distribution (all tasks)", fontsize="medium")
-    prof.legend(fontsize=6, loc="upper right")
-    fig.tight_layout()
+    fit_labels(fig)
+    legend_in_headroom(ax, fontsize=7)
+    legend_in_headroom(prof, fontsize=6)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

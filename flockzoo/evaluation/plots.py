@@ -12,13 +12,18 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from flockzoo.batched import BatchedFlock
-from flockzoo.evaluation.table import AXIS_LABELS, METRICS, SweepTable
+from flockzoo.evaluation.table import AXIS_LABELS, METRICS, RANGES, SweepTable
+from flockzoo.figures import error_bounds, fit_labels, legend_in_headroom
 from flockzoo.policy import Policy
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def bar_charts(
@@ -27,59 +32,72 @@ def bar_charts(
     """One PNG per metric: cells (scenario, n) on x, one bar per policy, 95% CI error bars.
 
     Bars whose mean is NaN (e.g. navigation time with no success) are marked "n/a"; NaN
-    error bars (one seed) are drawn as none.
+    error bars (one seed) are drawn as none; error bars stop at the metric's range
+    ([`RANGES`][flockzoo.evaluation.table.RANGES]: no contacts below zero). The policies'
+    legend sits inside the axes, above the bars.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Patch
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     policies = list(dict.fromkeys(r["policy"] for r in table.rows))
     cells = list(dict.fromkeys((r["scenario"], r["n_agents"]) for r in table.rows))
-    width = 0.8 / max(1, len(policies))
-    x = np.arange(len(cells))
     paths = []
     for metric in metrics:
-        wide = max(6.0, 0.4 * len(cells) * max(1, len(policies)) + 2.0)
-        fig = Figure(figsize=(wide, 4.0), layout="constrained")
-        FigureCanvasAgg(fig)
-        ax = fig.add_subplot()
-        for j, policy in enumerate(policies):
-            mean = np.full(len(cells), np.nan)
-            err = np.zeros(len(cells))
-            for i, (scenario, n) in enumerate(cells):
-                try:
-                    row = table.cell(policy, scenario, n)
-                except KeyError:
-                    continue
-                mean[i] = row[metric]
-                half = row[f"{metric}_ci95"]
-                err[i] = half if math.isfinite(half) else 0.0
-            shown = np.isfinite(mean)
-            offset = (j - (len(policies) - 1) / 2) * width
-            color = f"C{j % 10}"  # fixed per policy, so the legend holds for empty bars too
-            ax.bar(
-                x[shown] + offset,
-                mean[shown],
-                width,
-                yerr=err[shown],
-                capsize=2,
-                color=color,
-            )
-            for xi in x[~shown] + offset:  # NaN: say so instead of leaving a silent gap
-                ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=7, color=color,
-                        rotation=90)  # fmt: skip
-        ax.set_xticks(x, [f"{s}\nn={n}" for s, n in cells])
-        ax.set_title(metric)
-        ax.set_ylabel(AXIS_LABELS.get(metric, metric))
-        handles = [Patch(color=f"C{j % 10}", label=p) for j, p in enumerate(policies)]
-        fig.legend(handles=handles, loc="outside right upper", fontsize="small")
-        ax.grid(axis="y", alpha=0.3)
+        fig = bar_chart(table, metric, policies, cells)
         path = out / f"{metric}.png"
         fig.savefig(path, dpi=100)
         paths.append(path)
     return paths
+
+
+def bar_chart(
+    table: SweepTable,
+    metric: str,
+    policies: Sequence[str],
+    cells: Sequence[tuple[str, int]],
+) -> Figure:
+    """The figure of one metric of [`bar_charts`][flockzoo.evaluation.plots.bar_charts]."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    width = 0.8 / max(1, len(policies))
+    x = np.arange(len(cells))
+    low, high = RANGES.get(metric, (-math.inf, math.inf))
+    wide = max(6.0, 0.4 * len(cells) * max(1, len(policies)) + 2.0)
+    fig = Figure(figsize=(wide, 4.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for j, policy in enumerate(policies):
+        mean = np.full(len(cells), np.nan)
+        half = np.full(len(cells), np.nan)
+        for i, (scenario, n) in enumerate(cells):
+            try:
+                row = table.cell(policy, scenario, n)
+            except KeyError:
+                continue
+            mean[i] = row[metric]
+            half[i] = row[f"{metric}_ci95"]
+        shown = np.isfinite(mean)
+        offset = (j - (len(policies) - 1) / 2) * width
+        color = f"C{j % 10}"  # fixed per policy, so the legend holds for empty bars too
+        ax.bar(
+            x[shown] + offset,
+            mean[shown],
+            width,
+            yerr=error_bounds(mean[shown], half[shown], low, high),
+            capsize=2,
+            color=color,
+        )
+        for xi in x[~shown] + offset:  # NaN: say so instead of leaving a silent gap
+            ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=7, color=color,
+                    rotation=90)  # fmt: skip
+    ax.set_xticks(x, [f"{s}\nn={n}" for s, n in cells])
+    ax.set_title(metric)
+    ax.set_ylabel(AXIS_LABELS.get(metric, metric))
+    ax.grid(axis="y", alpha=0.3)
+    fit_labels(fig)
+    legend_in_headroom(ax, [Patch(color=f"C{j % 10}", label=p) for j, p in enumerate(policies)])
+    return fig
 
 
 @dataclass

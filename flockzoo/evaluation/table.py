@@ -56,6 +56,20 @@ AXIS_LABELS = {
 }
 """Short y-axis labels of the bar charts."""
 
+RANGES = {
+    "success_rate": (0.0, 1.0),
+    "navigation_time": (0.0, math.inf),
+    "alignment": (-1.0, 1.0),
+    "polarization": (0.0, 1.0),
+    "group_area": (0.0, math.inf),
+    "cohesion": (0.0, math.inf),
+    "collisions_per_robot_minute": (0.0, math.inf),
+    "min_distance": (0.0, math.inf),
+    "distance_travelled": (0.0, math.inf),
+}
+"""The values each metric can take (low, high): a chart's interval is clipped to them, since a
+t-interval of a few seeds near zero contacts otherwise reaches below zero."""
+
 KEYS = ("policy", "scenario", "n_agents")
 """Columns that identify a cell."""
 

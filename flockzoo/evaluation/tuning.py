@@ -53,6 +53,7 @@ from flockzoo.evaluation.sweep import (
     sweep_factories,
 )
 from flockzoo.evaluation.table import METRICS, SweepTable
+from flockzoo.figures import fit_labels, legend_in_headroom
 from flockzoo.policy import PolicyFactory
 from flockzoo.specs import Case, SweepSpec, TuneSpec, to_json_dict
 
@@ -506,10 +507,12 @@ def plot_best_params(result: TuningResult, path: str | os.PathLike[str]) -> Path
     ticks = [f"{_SHORT.get(n, n)}\n[{lo:g}, {hi:g}]" for n, (lo, hi) in result.space.ranges.items()]
     ax.set_xticks(x, ticks)
     ax.set_ylim(-0.05, 1.05)
+    ax.set_yticks(np.linspace(0.0, 1.0, 5))  # the headroom above 1 holds the legend, not data
     ax.set_ylabel("position in search range")
     ax.set_title("best boids setting per case")
     ax.grid(axis="y", alpha=0.3)
-    fig.legend(loc="outside right upper", fontsize="x-small")
+    fit_labels(fig)
+    legend_in_headroom(ax, fontsize="x-small")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)

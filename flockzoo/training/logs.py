@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from flockzoo.figures import fit_labels, legend_in_headroom
 from flockzoo.training.checkpoint import atomic_write
 from flockzoo.training.config import TrainConfig
 
@@ -74,7 +75,8 @@ class QScale:
 
     @property
     def label(self) -> str:
-        offset = f" - {self.reward_offset:g}" if self.reward_offset else ""
+        sign = "-" if self.reward_offset > 0 else "+"
+        offset = f" {sign} {abs(self.reward_offset):g}" if self.reward_offset else ""
         return (
             f"mean Q: discounted return of (r{offset}) x {self.reward_scale:g}, "
             f"gamma {self.gamma:g}\n(Q = {self.steady(self.reward_offset + 1.0):g} per unit of "
@@ -141,7 +143,8 @@ def curve_figures(
 
     Whole-number epoch ticks, y axes fitted to the data; the reward cap (and the Q of a reward
     held at the cap, with `q_scale`) is drawn when it is near the data, else named in the
-    legend as off scale. Bare Agg figures: pyplot's backend is left alone.
+    legend as off scale. Labels fit the figure and the legend sits above the data
+    ([`flockzoo.figures`][flockzoo.figures]). Bare Agg figures: pyplot's backend is left alone.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -176,7 +179,6 @@ def curve_figures(
                 else:
                     where = "above" if reference > high else "below"
                     ax.plot([], [], " ", label=f"{ref_label}: {reference:g} (off scale, {where})")
-                ax.legend(loc="best", fontsize="small")
         else:
             ax.text(0.5, 0.5, "no gradient updates yet", ha="center", transform=ax.transAxes)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -185,6 +187,9 @@ def curve_figures(
         ax.set_xlabel("epoch")
         ax.set_ylabel(label, fontsize="small" if "\n" in label else "medium")
         ax.grid(alpha=0.3)
+        fit_labels(fig)
+        if ax.get_legend_handles_labels()[0]:
+            legend_in_headroom(ax)
         figures[name] = fig
     return figures
 
@@ -208,6 +213,7 @@ def success_figure(rows: Sequence[dict[str, float]]) -> Figure | None:
     ax.plot(epochs, [r["eval_success"] for r in done], marker="o", markersize=3,
             color="tab:blue", label="success")  # fmt: skip
     ax.set_ylim(-0.05, 1.05)
+    ax.set_yticks([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])  # the headroom above 1 holds the legend
     ax.set_ylabel("evaluation success (no exploration noise)", fontsize="small")
     ax.set_xlabel("epoch")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -231,7 +237,8 @@ def success_figure(rows: Sequence[dict[str, float]]) -> Figure | None:
     if best is not None:
         handles.append(ax.axvline(int(best["epoch"]), color="grey", linestyle=":", linewidth=1,
                                   label=f"best (epoch {int(best['epoch'])})"))  # fmt: skip
-    ax.legend(handles=handles, loc="best", fontsize="small")
+    fit_labels(fig)
+    legend_in_headroom(ax, handles, twins=(right,))
     return fig
 
 

@@ -504,7 +504,7 @@ def test_training_plots_have_whole_epochs_fitted_axes_and_the_q_scale():
     legend = [t.get_text() for t in reward_ax.get_legend().get_texts()]
     assert legend == ["reward cap: 200 (off scale, above)"]
     q_ax = figures["q_value.png"].axes[0]
-    label = q_ax.get_ylabel()
+    label = " ".join(q_ax.get_ylabel().split())  # the label may be wrapped to fit the figure
     assert "x 0.01" in label and "gamma 0.9" in label and "Q = 0.1 per unit" in label
     assert scale.steady(200.0) == pytest.approx(20.0)
     near = [{"epoch": e, "reward": 190.0 + e, "q_value": 19.0} for e in range(2)]
