@@ -97,8 +97,10 @@ def _fit(text: Text, room: float, renderer: Any, vertical: bool) -> None:
         text.set_text("\n".join(_balanced(p, lines) for p in paragraphs))
         if length() <= room:
             return
-    while length() > room and text.get_fontsize() > _MIN_FONT_PT:
-        text.set_fontsize(max(_MIN_FONT_PT, 0.9 * text.get_fontsize()))
+    points = text.get_fontproperties().get_size_in_points()
+    while length() > room and points > _MIN_FONT_PT:
+        points = max(_MIN_FONT_PT, 0.9 * points)
+        text.set_fontsize(points)
 
 
 def _balanced(paragraph: str, lines: int) -> str:
@@ -135,7 +137,8 @@ def legend_in_headroom(
     Returns:
         The legend.
     """
-    fig = ax.figure
+    fig = ax.get_figure(root=True)
+    assert fig is not None, "the axes must belong to a figure"
     if handles is None:
         handles = ax.get_legend_handles_labels()[0]
     handles = list(handles)

@@ -13,7 +13,10 @@ What a frame shows (world y axis up, as in the world):
   a translucent green disc: the goal region;
 * robots as discs coloured by heading on the hue circle (0 rad = red, pi/2 = yellow-green,
   pi = cyan, 3 pi/2 = violet), so an aligned flock is one colour, with a dark heading tick
-  from the centre to the rim; optional LiDAR beams as thin red lines and optional trails.
+  from the centre to the rim; optional LiDAR beams as thin red lines and optional trails;
+* with `legend=True` or a `clock`, a key strip below the map: the simulation clock
+  (`t = 12.3 s`), a scale bar of [`scale_bar_length`][flockzoo.render.scale_bar_length]
+  metres and what each marker means (GIFs of `flockzoo render` carry it on every frame).
 
 Pillow and matplotlib are optional (`pip install "flockzoo[render]"`) and imported only
 inside the functions that need them, so `import flockzoo.render` works headless.
@@ -47,6 +50,7 @@ __all__ = [
     "render_frame",
     "save_gif",
     "save_mp4",
+    "scale_bar_length",
 ]
 
 
@@ -67,6 +71,8 @@ _GOAL_EDGE = (30, 140, 60)
 _BEAM = (230, 60, 60, 110)
 _TICK = (20, 20, 20)
 _MIN_ROBOT_PX = 2.0
+_KEY_BACK = (250, 250, 250)
+_KEY_INK = (25, 25, 25)
 
 
 class RenderableScenario(Protocol):
@@ -238,6 +244,8 @@ def render_frame(
     size: int = 600,
     trail: np.ndarray | None = None,
     field: Any = None,
+    legend: bool = False,
+    clock: float | None = None,
 ) -> np.ndarray:
     """Draw one world: arena, obstacles, path, spawn and goal regions, robots.
 
@@ -254,9 +262,15 @@ def render_frame(
         field: optional [`NavigationField`][flockzoo.geometry.field.NavigationField] of the
             map (flock_v1): its direction phi drawn as faint arrows on a grid of
             `FIELD_ARROWS` points along the longest side, in free space only.
+        legend: add the key strip below the map: a scale bar and what each marker drawn
+            means (robots, goal, path, obstacles, spawn region, and the field, beams and
+            trails when drawn).
+        clock: simulation time [s], written at the key strip's left (`t = 12.3 s`); adds
+            the strip (with its scale bar) by itself.
 
     Returns:
-        `(H, W, 3)` `uint8` RGB image with `max(H, W) == size`; image up is world +y.
+        `(H, W, 3)` `uint8` RGB image; image up is world +y. The map has `max(H, W) == size`;
+        a key strip adds rows below it, the map's pixels unchanged.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3:
@@ -282,8 +296,25 @@ def render_frame(
     if field is not None:
         _draw_field(draw, field, scenario.bounds, view, lw)
 
-    if n == 0:
+    if n > 0:
+        _draw_robots(draw, poses, robot_radius, view, lw, lidar, trail)
+    if not legend and clock is None:
         return np.asarray(img)
+    items = _legend_items(field is not None, lidar is not None, trail is not None) if legend else []
+    return np.asarray(_with_key(img, view, scenario.bounds, items, clock))
+
+
+def _draw_robots(
+    draw: ImageDraw.ImageDraw,
+    poses: np.ndarray,
+    robot_radius: float,
+    view: _Viewport,
+    lw: int,
+    lidar: np.ndarray | None,
+    trail: np.ndarray | None,
+) -> None:
+    """Trails, beams, then the robots' discs and heading ticks (`poses` `(n, 3)`, n >= 1)."""
+    n = poses.shape[0]
     xy = poses[:, :2]  # (n, 2)
     theta = poses[:, 2]  # (n,)
     colors = heading_colors(theta)  # (n, 3)
@@ -316,7 +347,136 @@ def render_frame(
     for (cx, cy), (tx, ty), c in zip(centre.tolist(), tips.tolist(), colors.tolist(), strict=True):
         draw.ellipse((cx - r, cy - r, cx + r, cy + r), fill=tuple(c), outline=_TICK)
         draw.line((cx, cy, tx, ty), fill=_TICK, width=tick_w)
-    return np.asarray(img)
+
+
+SCALE_BAR_LENGTHS = (0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
+"""Lengths [m] a scale bar may have: round numbers a reader takes in at a glance."""
+
+
+def scale_bar_length(width: float) -> float:
+    """The scale bar's length [m] for a map `width` metres wide: the longest of
+    `SCALE_BAR_LENGTHS` at most a fifth of it (long enough to measure by, short enough to
+    leave the strip room for the legend), the shortest for a tiny map."""
+    fitting = [length for length in SCALE_BAR_LENGTHS if length <= width / 5]
+    return fitting[-1] if fitting else SCALE_BAR_LENGTHS[0]
+
+
+_LEGEND = {
+    "robot": "robot (colour = heading)",
+    "goal": "goal",
+    "path": "path",
+    "obstacle": "obstacle / wall",
+    "outside": "outside arena",
+    "spawn": "spawn region",
+    "field": "field direction",
+    "beam": "LiDAR beam",
+    "trail": "trail",
+}
+"""Marker -> its legend text, in the order the legend lists them."""
+
+
+def _legend_items(field: bool, lidar: bool, trail: bool) -> list[str]:
+    """The markers a frame shows: always the scene's, the optional layers when drawn."""
+    shown = {"field": field, "beam": lidar, "trail": trail}
+    return [name for name in _LEGEND if shown.get(name, True)]
+
+
+def _font(pixels: int) -> Any:
+    """Pillow's bundled font at `pixels` (its fixed bitmap font without FreeType)."""
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=pixels)
+    except (TypeError, ValueError, OSError, ImportError):  # pragma: no cover - old or bare Pillow
+        return ImageFont.load_default()
+
+
+def _with_key(
+    img: Any,
+    view: _Viewport,
+    bounds: Sequence[float],
+    items: Sequence[str],
+    clock: float | None,
+) -> Any:
+    """`img` with the key strip added below: clock, scale bar, then the legend `items`, laid
+    out left to right and wrapped onto more rows as the width requires."""
+    Image, ImageDraw = _require_pil()
+    width = img.width
+    text_px = max(9, round(max(view.width, view.height) / 50))
+    font = _font(text_px)
+    pad, gap, mark = text_px // 2, text_px, text_px  # mark: a symbol's side [px]
+    row_h = round(1.6 * text_px)
+    length = scale_bar_length(float(bounds[2]) - float(bounds[0]))
+    bar_px = max(1, round(length * view.scale))
+    blocks: list[tuple[str, str, float]] = []  # (kind, text, width in px)
+    if clock is not None:
+        # room for clocks up to 9999.9 s, so the layout stays put as the clock ticks
+        widest = f"t = {'8' * max(6, len(f'{clock:.1f}'))} s"
+        blocks.append(("clock", f"t = {clock:.1f} s", font.getlength(widest)))
+    scale_text = f"{length:g} m"
+    blocks.append(("scale", scale_text, bar_px + pad + font.getlength(scale_text)))
+    for name in items:
+        blocks.append((name, _LEGEND[name], mark + pad + font.getlength(_LEGEND[name])))
+    placed: list[tuple[str, str, float, int]] = []
+    x: float = pad
+    row = 0
+    for kind, text, w in blocks:
+        if x > pad and x + w > width - pad:
+            x, row = pad, row + 1
+        placed.append((kind, text, x, row))
+        x += w + gap
+    strip = Image.new("RGB", (width, img.height + (row + 1) * row_h + pad), _KEY_BACK)
+    strip.paste(img, (0, 0))
+    draw = ImageDraw.Draw(strip, "RGBA")
+    for kind, text, x, row in placed:
+        mid = img.height + pad // 2 + row * row_h + row_h / 2  # the row's centre line
+        if kind == "clock":
+            draw.text((x, mid), text, fill=_KEY_INK, font=font, anchor="lm")
+            continue
+        if kind == "scale":
+            _draw_scale_bar(draw, x, mid, bar_px, max(2, text_px // 3))
+            draw.text((x + bar_px + pad, mid), text, fill=_KEY_INK, font=font, anchor="lm")
+            continue
+        _draw_mark(draw, kind, (x, mid - mark / 2, x + mark, mid + mark / 2))
+        draw.text((x + mark + pad, mid), text, fill=_KEY_INK, font=font, anchor="lm")
+    return strip
+
+
+def _draw_scale_bar(
+    draw: ImageDraw.ImageDraw, x: float, mid: float, length: int, tick: int
+) -> None:
+    """A bar `length` pixels long from `x` on the line `mid`, with end ticks."""
+    draw.line((x, mid, x + length, mid), fill=_KEY_INK, width=max(2, tick // 2))
+    for end in (x, x + length):
+        draw.line((end, mid - tick, end, mid + tick), fill=_KEY_INK, width=1)
+
+
+def _draw_mark(
+    draw: ImageDraw.ImageDraw, kind: str, box: tuple[float, float, float, float]
+) -> None:
+    """The legend's symbol of marker `kind` in the square `box`, drawn as the map draws it."""
+    x0, y0, x1, y1 = box
+    cy = (y0 + y1) / 2
+    if kind == "robot":
+        draw.ellipse(box, fill=tuple(heading_colors(np.zeros(1))[0].tolist()), outline=_TICK)
+        draw.line(((x0 + x1) / 2, cy, x1, cy), fill=_TICK, width=max(1, round((x1 - x0) / 8)))
+    elif kind == "goal":
+        draw.ellipse(box, fill=_GOAL_FILL, outline=_GOAL_EDGE, width=2)
+    elif kind == "path":
+        draw.line((x0, cy, x1, cy), fill=_PATH, width=3)
+    elif kind == "obstacle":
+        draw.rectangle(box, fill=_OBSTACLE)
+    elif kind == "outside":
+        draw.rectangle(box, fill=_OUTSIDE)
+    elif kind == "spawn":
+        draw.rectangle(box, outline=_SPAWN, width=1)
+    elif kind == "field":
+        draw.line((x0, cy, x1 - 2, cy), fill=_FIELD, width=2)
+        draw.ellipse((x1 - 4, cy - 2, x1, cy + 2), fill=_FIELD)
+    elif kind == "beam":
+        draw.line((x0, y1, x1, y0), fill=_BEAM, width=1)
+    elif kind == "trail":
+        draw.line((x0, y1, (x0 + x1) / 2, cy, x1, cy), fill=(200, 150, 150), width=2)
 
 
 class HumanViewer:

@@ -142,22 +142,21 @@ def sweep_table(contacts: list[float]) -> SweepTable:
                                    "seeds": len(contacts), "episodes": len(contacts)}  # fmt: skip
             for metric in METRICS:
                 low, high = RANGES[metric]
-                base = 0.0 if metric != "alignment" else -1.0
-                samples = [min(high, base + c) for c in contacts]
+                samples = [min(high, low + c) for c in contacts]
                 row[metric], row[f"{metric}_ci95"], _ = mean_ci95(samples)
             rows.append(row)
     return SweepTable(rows)
 
 
 def test_bar_chart_intervals_stop_at_zero_contacts_and_the_legend_clears_the_bars(tmp_path):
-    from flockzoo.evaluation.plots import bar_charts, bar_chart
+    from flockzoo.evaluation.plots import bar_chart, bar_charts
 
     contacts = [0.0, 0.0, 0.0, 0.4]
     table = sweep_table(contacts)
     mean, half, _ = mean_ci95(contacts)
     assert mean - half < 0  # the raw interval claims negative contacts
     policies, cells = ["boids", "field"], [("corridor", 9), ("bent", 9)]
-    for metric in METRICS:
+    for metric in ("collisions_per_robot_minute", "success_rate", "alignment"):  # 3 ranges
         fig = bar_chart(table, metric, policies, cells)
         assert_readable(fig, tmp_path / f"{metric}.png")
         ax = fig.axes[0]
@@ -171,8 +170,8 @@ def test_bar_chart_intervals_stop_at_zero_contacts_and_the_legend_clears_the_bar
         assert ends[:, :, 1].max() <= high
         if metric == "collisions_per_robot_minute":
             assert ends[:, :, 1].min() == 0.0 and ends[:, :, 1].max() == pytest.approx(mean + half)
-    written = bar_charts(table, tmp_path / "plots")
-    assert {p.stem for p in written} == set(METRICS)
+    written = bar_charts(table, tmp_path / "plots", metrics=("navigation_time",))
+    assert [p.name for p in written] == ["navigation_time.png"] and written[0].stat().st_size
 
 
 def test_error_bounds_clip_at_the_range_and_keep_the_rest():
@@ -211,13 +210,14 @@ def test_tuning_best_params_plot_is_readable(tmp_path, saved):
 
 
 def test_bench_scores_plot_is_readable(tmp_path, saved, monkeypatch):
-    from flockzoo.bench import report
+    from flockzoo.bench import report, scoring
 
+    monkeypatch.setattr(scoring, "BOOTSTRAP_REPS", 50)  # the picture, not the statistics
     rng = np.random.default_rng(0)
+    keys = ("success", "navigation_time", "time_bound", "contact_events_per_robot_minute")
+    record = dict(zip(keys, (1.0, 40.0, 30.0, 0.1), strict=True))
     results = [
-        TaskResult(task, [{"score": float(s), "success": 1.0, "navigation_time": 40.0,
-                           "time_bound": 30.0, "contact_events_per_robot_minute": 0.1}
-                          for s in rng.uniform(0.55, 0.98, 6)])  # fmt: skip
+        TaskResult(task, [{"score": float(s), **record} for s in rng.uniform(0.55, 0.98, 6)])
         for task in ("open", "corridor", "bent")
     ]
     references = {"boids": {"score": 0.7}, "field": {"score": 0.9}}

@@ -329,3 +329,92 @@ def test_the_render_bar_ends_at_the_episodes_length_and_is_off_without_a_termina
     steps = len(report.rows)
     assert steps < 1000  # the flock arrives before max_cycles
     assert f"{steps}/{steps}" in capsys.readouterr().err.rsplit("\r", 1)[-1]
+
+
+# --- the key strip: legend, scale bar and clock ---------------------------------------------
+
+
+def _poses() -> np.ndarray:
+    return np.array([[5.0, 5.0, 0.0], [7.0, 5.0, 1.0]])
+
+
+def test_the_key_strip_adds_rows_below_an_unchanged_map_with_every_marker_colour():
+    sc = make_scenario()
+    plain = render_frame(sc, _poses(), 0.2, size=400)
+    keyed = render_frame(sc, _poses(), 0.2, size=400, legend=True)
+    height = plain.shape[0]
+    assert keyed.shape[1] == plain.shape[1] and keyed.shape[0] > height
+    np.testing.assert_array_equal(keyed[:height], plain)
+    strip = {tuple(p) for p in keyed[height:].reshape(-1, 3).tolist()}
+    for colour in (render._PATH, render._GOAL_EDGE, render._OBSTACLE, render._OUTSIDE):
+        assert colour in strip, colour
+    assert tuple(heading_colors(np.zeros(1))[0]) in strip  # the robot's symbol
+
+
+def test_the_scale_bar_is_as_long_as_its_metres_on_the_map():
+    sc = make_scenario(20, 10)
+    size = 400
+    keyed = render_frame(sc, np.zeros((0, 3)), 0.2, size=size, legend=True)
+    strip = keyed[render_frame(sc, np.zeros((0, 3)), 0.2, size=size).shape[0] :]
+    ink = (strip == render._KEY_INK).all(axis=-1)  # (rows, W)
+    longest = max(_longest_run(row) for row in ink)
+    metres = render.scale_bar_length(20.0)
+    scale = size / (20.0 * (1 + 2 * MARGIN))  # pixels per metre
+    assert metres == 2.0
+    assert abs(longest - metres * scale) <= 2
+
+
+def _longest_run(row: np.ndarray) -> int:
+    best = run = 0
+    for on in row.tolist():
+        run = run + 1 if on else 0
+        best = max(best, run)
+    return best
+
+
+@pytest.mark.parametrize(
+    ("width", "metres"), [(0.3, 0.1), (6.0, 1.0), (10.0, 2.0), (30.0, 5.0), (60.0, 10.0)]
+)
+def test_the_scale_bar_is_a_round_length_of_at_most_a_fifth_of_the_map(width, metres):
+    assert render.scale_bar_length(width) == metres
+
+
+def test_the_clock_changes_only_its_own_corner_of_the_strip():
+    sc = make_scenario()
+    early = render_frame(sc, _poses(), 0.2, size=400, clock=1.0)
+    late = render_frame(sc, _poses(), 0.2, size=400, clock=12.3)
+    assert np.array_equal(early, render_frame(sc, _poses(), 0.2, size=400, clock=1.0))
+    rows, cols = np.nonzero((early != late).any(axis=-1))
+    map_height = render_frame(sc, _poses(), 0.2, size=400).shape[0]
+    assert len(rows) > 20  # the digits were redrawn
+    assert rows.min() >= map_height and cols.max() < early.shape[1] / 4
+
+
+def test_render_command_draws_the_clock_and_legend_on_every_frame(tmp_path, monkeypatch):
+    from PIL import Image
+
+    from flockzoo.evaluation import run_render
+    from flockzoo.specs import RenderSpec
+
+    drawn: list[tuple[tuple, dict, np.ndarray]] = []
+    original = render.render_frame
+
+    def recording(*args, **kwargs):
+        frame = original(*args, **kwargs)
+        drawn.append((args, kwargs, frame))
+        return frame
+
+    monkeypatch.setattr(render, "render_frame", recording)
+    spec = RenderSpec(policy="boids", agents=9, max_cycles=6, frame_every=2, progress=False,
+                      out=str(tmp_path / "x.gif"))  # fmt: skip
+    run_render(spec)
+    assert [kwargs["legend"] for _, kwargs, _ in drawn] == [True] * 4
+    assert [kwargs["clock"] for _, kwargs, _ in drawn] == pytest.approx([0.0, 0.2, 0.4, 0.6])
+    (args, _, first), (_, _, last) = drawn[0], drawn[-1]
+    assert len(args[1]) == 9
+    map_height = original(*args).shape[0]  # the same world without the strip
+    height, width = first.shape[:2]
+    clock = (slice(map_height, height), slice(0, width // 4))
+    assert (first[clock] != last[clock]).any(axis=-1).sum() > 20
+    with Image.open(tmp_path / "x.gif") as gif:
+        assert gif.n_frames == 4 and gif.size == (width, height)

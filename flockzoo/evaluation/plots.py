@@ -143,7 +143,8 @@ def trajectory_image(core: BatchedFlock, episode: Episode, size: int = 600) -> n
 def episode_frames(
     core: BatchedFlock, episode: Episode, every: int = 5, size: int = 400, trail: int = 50
 ) -> list[np.ndarray]:
-    """Frames every `every` steps (and the last), each with the last `trail` positions."""
+    """Frames every `every` steps (and the last), each with the last `trail` positions, the
+    clock, a scale bar and the legend."""
     from flockzoo.render import render_frame
 
     if every < 1:
@@ -158,6 +159,8 @@ def episode_frames(
             core.config.robot_radius,
             trail=episode.poses[max(0, t - trail) : t + 1, :, :2],
             size=size,
+            legend=True,
+            clock=t * core.config.dt,
         )
         for t in times
     ]

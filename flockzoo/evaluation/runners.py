@@ -184,7 +184,8 @@ def _show_bar(progress: bool) -> bool:
 
 def run_render(spec: RenderSpec) -> RenderReport:
     """One episode in a single-world core, a frame every `spec.frame_every` steps (and the
-    last) -> `spec.out` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv)."""
+    last) -> `spec.out` (GIF, or MP4 by suffix) and its per-step metrics beside it (.csv).
+    Every frame carries the key strip: the simulation clock, a scale bar and the legend."""
     from tqdm import tqdm
 
     from flockzoo.batched import BatchedFlock
@@ -198,12 +199,17 @@ def run_render(spec: RenderSpec) -> RenderReport:
     obs = core.reset(seed=spec.seed)
     out.parent.mkdir(parents=True, exist_ok=True)
 
-    def frame() -> np.ndarray:
+    def frame(clock: float) -> np.ndarray:
         return render_frame(
-            core.scenario, core.world.poses[0].double().numpy(), core.config.robot_radius
+            core.scenario,
+            core.world.poses[0].double().numpy(),
+            core.config.robot_radius,
+            field=core.field if core.config.render_field else None,
+            legend=True,
+            clock=clock,
         )
 
-    frames = [frame()]
+    frames = [frame(0.0)]
     rows: list[dict[str, float]] = []
     start = time.perf_counter()
     with (
@@ -219,7 +225,7 @@ def run_render(spec: RenderSpec) -> RenderReport:
             rows.append({"step": len(rows) + 1, "reward": float(result.reward.mean()), **info})
             done = bool(result.terminated[0] | result.truncated[0])
             if len(rows) % spec.frame_every == 0 or done:
-                frames.append(frame())
+                frames.append(frame(len(rows) * core.config.dt))
             bar.update(1)
             if done:
                 bar.total = len(rows)  # the episode's length: it may end before max_cycles
