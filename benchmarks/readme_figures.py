@@ -25,7 +25,7 @@ What is measured:
   tests it ran (passed, failed, skipped, errors, xfail) and its wall time, from pytest's own
   summary line.
 
-Both regions also name the machine they ran on: cores and the one-minute load average at the
+Both regions also name the machine they ran on: cores and the five-minute load average at the
 end of the measurement, since a time on a shared machine means little without its load.
 """
 
@@ -172,8 +172,10 @@ def rewrite(
 
 
 def machine() -> str:
-    """This machine as the README names it: cores and the one-minute load average now."""
-    return f"{os.cpu_count()}-core machine at a load average of {os.getloadavg()[0]:.1f}"
+    """This machine as the README names it: cores and the five-minute load average, taken as
+    a measurement ends (both take minutes, so it spans most of the run; the one-minute
+    figure tells only how the run ended)."""
+    return f"{os.cpu_count()}-core machine at a 5-minute load average of {os.getloadavg()[1]:.1f}"
 
 
 def quickstart_command(text: str) -> list[str]:
