@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from flockzoo.evaluation import SweepTable
+from flockzoo.figures import fit_labels, legend_in_headroom
 from flockzoo.specs import parse_case
 
 COLUMNS = (
@@ -119,8 +120,9 @@ def regret_strip(search: SweepTable, path: Path) -> Path:
     ax.set_xticks(x, [f"{s}\nn={n}" for s, n in cases], fontsize=7)
     ax.set_ylabel("cost - best of case [s]")
     ax.set_title(f"{len(labels)} boids settings on every case (search seeds)")
-    ax.legend(fontsize="x-small", loc="upper left")
     ax.grid(axis="y", alpha=0.3)
+    fit_labels(fig)
+    legend_in_headroom(ax, fontsize="x-small")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     return path

@@ -23,6 +23,7 @@ import glob
 import math
 from pathlib import Path
 
+from flockzoo.figures import fit_labels, legend_in_headroom
 from flockzoo.training.logs import read_rows
 
 PANELS = (
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True, layout="constrained")
     for index, (label, runs) in enumerate(data):
         colour = f"C{index}"
         for key, ax in zip((k for k, _ in PANELS), axes.flat, strict=True):
@@ -97,9 +98,9 @@ def main(argv: list[str] | None = None) -> None:
             ax.set_ylim(-0.05, 1.05)
     for ax in axes[1]:
         ax.set_xlabel("epoch (1,000 env steps)")
-    axes[0, 0].legend(fontsize=8, loc="lower right")
     fig.suptitle("flockzoo DDPG: reward beside success, time to goal and contacts")
-    fig.tight_layout()
+    fit_labels(fig)
+    legend_in_headroom(axes[0, 0], fontsize=8)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out}")

@@ -15,6 +15,8 @@ import csv
 import json
 from pathlib import Path
 
+from flockzoo.figures import fit_labels, legend_in_headroom
+
 
 def read(run: Path) -> tuple[dict, list[dict[str, float]]]:
     config = json.loads((run / "config.json").read_text())
@@ -42,7 +44,7 @@ def main() -> None:
         ("reward", "mean reward per step", 30, "reward_per_epoch.png"),
         ("q_value", "mean Q-value", 20, "q_value_per_epoch.png"),
     ):
-        fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+        fig, ax = plt.subplots(figsize=(7, 4), dpi=110, layout="constrained")
         for _run, config, rows in data:
             ax.plot(
                 [r["epoch"] for r in rows],
@@ -64,8 +66,8 @@ def main() -> None:
         ax.set_xlabel("epoch (1,000 steps)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
+        fit_labels(fig)
+        legend_in_headroom(ax, fontsize=8)
         fig.savefig(args.out / name)
         plt.close(fig)
         print(f"wrote {args.out / name}")

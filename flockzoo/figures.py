@@ -125,8 +125,8 @@ def legend_in_headroom(
     The legend takes as many columns as fit the axes' width; the y limits of `ax` and of its
     `twins` (axes sharing its pixels, such as a `twinx`) are raised by the legend's height,
     so everything drawn within the old limits stays below the legend. Call it last, after the
-    limits are final (and after [`fit_labels`][flockzoo.figures.fit_labels]); linear y axes
-    only.
+    limits are final (and after [`fit_labels`][flockzoo.figures.fit_labels]). The room is
+    measured in the axis' own scale, so log and symlog axes get it too.
 
     Args:
         ax: the axes that holds the legend.
@@ -155,6 +155,8 @@ def legend_in_headroom(
     if extent.x1 > box.x1 or share > HEADROOM_LIMIT:
         return ax.legend(handles=handles, loc="best", fontsize=fontsize)
     for axes in (ax, *twins):
-        bottom, top = axes.get_ylim()
-        axes.set_ylim(bottom, bottom + (top - bottom) / (1.0 - share))
+        scale = axes.yaxis.get_transform()  # data -> the axis' linear space (log, symlog)
+        bottom, top = scale.transform(np.array(axes.get_ylim()))
+        raised = scale.inverted().transform(np.array([bottom + (top - bottom) / (1.0 - share)]))
+        axes.set_ylim(axes.get_ylim()[0], float(raised[0]))
     return legend

@@ -226,3 +226,19 @@ def test_bench_scores_plot_is_readable(tmp_path, saved, monkeypatch):
     report.plot_scores("mine", results, rows, tmp_path / "scores.png", lambda t: references)
     (fig,) = saved
     assert_readable(fig, tmp_path / "again.png")
+
+
+@pytest.mark.parametrize("scale", ["linear", "log", "symlog"])
+def test_the_legend_headroom_is_measured_in_the_axis_scale(tmp_path, scale):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = np.arange(1, 20)
+    for k in range(4):
+        ax.plot(x, x ** (1 + k / 2), marker="o", label=f"power {1 + k / 2:g}")
+    ax.set_yscale(scale)
+    legend_in_headroom(ax)
+    assert_readable(fig, tmp_path / f"{scale}.png")
