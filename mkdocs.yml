@@ -105,5 +105,5 @@ nav:
       - Baselines: api/baselines.md
       - Evaluation: api/evaluation.md
       - Benchmark: api/bench.md
-      - Export, rendering, pretrained: api/export-render.md
+      - Export, rendering, charts, pretrained: api/export-render.md
       - Integrations (BenchMARL): api/integrations.md
