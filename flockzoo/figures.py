@@ -74,12 +74,19 @@ def fit_labels(fig: Figure) -> None:
     with lines of `_MIN_WRAP` characters gets a smaller font. Run it
     after everything is drawn on the axes and before saving (it lays the figure out once).
     """
-    fig.draw_without_rendering()
+    _lay_out(fig)
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
     for ax in fig.axes:
         box = ax.get_window_extent(renderer)
         _fit(ax.xaxis.label, box.width, renderer, vertical=False)
         _fit(ax.yaxis.label, box.height, renderer, vertical=True)
+
+
+def _lay_out(fig: Figure) -> None:
+    """Place the axes as saving will (the layout engine alone: no artist is drawn)."""
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
 
 
 def _fit(text: Text, room: float, renderer: Any, vertical: bool) -> None:
@@ -142,7 +149,7 @@ def legend_in_headroom(
     if handles is None:
         handles = ax.get_legend_handles_labels()[0]
     handles = list(handles)
-    fig.draw_without_rendering()
+    _lay_out(fig)
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
     box = ax.get_window_extent(renderer)
     for ncol in range(max(1, len(handles)), 0, -1):
