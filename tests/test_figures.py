@@ -242,3 +242,23 @@ def test_the_legend_headroom_is_measured_in_the_axis_scale(tmp_path, scale):
     ax.set_yscale(scale)
     legend_in_headroom(ax)
     assert_readable(fig, tmp_path / f"{scale}.png")
+
+
+def test_a_chart_with_no_finite_bar_marks_every_cell_na_inside_its_axes(tmp_path):
+    import warnings
+
+    from flockzoo.evaluation.plots import bar_chart
+
+    table = sweep_table([0.0, 0.2])
+    for row in table.rows:
+        row["navigation_time"] = row["navigation_time_ci95"] = math.nan  # no episode arrived
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a collapsed layout warns
+        fig = bar_chart(table, "navigation_time", ["boids", "field"], [("corridor", 9)])
+        assert_readable(fig, tmp_path / "navigation_time.png")
+    ax = fig.axes[0]
+    marks = [t for t in ax.texts if t.get_text() == "n/a"]
+    assert len(marks) == 2
+    box = ax.get_window_extent()
+    assert all(_inside(t.get_window_extent(), box) for t in marks)
+    assert ax.get_ylim()[0] == 0.0

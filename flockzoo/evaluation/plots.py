@@ -92,6 +92,9 @@ def bar_chart(
             ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=7, color=color,
                     rotation=90)  # fmt: skip
     ax.set_xticks(x, [f"{s}\nn={n}" for s, n in cells])
+    ax.set_xlim(-0.5, len(cells) - 0.5)  # without any bar, autoscaling would crop the n/a marks
+    if not ax.patches:  # no finite mean: an empty scale from the metric's floor, not around 0
+        ax.set_ylim(max(0.0, low), 1.0)
     ax.set_title(metric)
     ax.set_ylabel(AXIS_LABELS.get(metric, metric))
     ax.grid(axis="y", alpha=0.3)
