@@ -40,6 +40,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from flockzoo.coldstart import ready
+
 __all__ = [
     "FlockMetrics",
     "alignment",
@@ -211,7 +213,7 @@ def min_pairwise_distance(pos: Tensor) -> Tensor:
     _check_pos("pos", pos)
     if pos.device.type != "cpu":
         return _min_pairwise_distance_torch(pos)
-    return _from_host(min_distances(_to_host(pos)), pos)  # (B,)
+    return _from_host(_min_distances(_to_host(pos)), pos)  # (B,)
 
 
 def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
@@ -222,6 +224,20 @@ def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
     d2 = torch.addcmul(dx * dx, dy, dy)  # (B, n, n)
     d2.diagonal(dim1=1, dim2=2).fill_(float("inf"))
     return torch.sqrt(d2.flatten(1).amin(dim=1))  # (B,)
+
+
+def _min_distances(pts: np.ndarray) -> np.ndarray:
+    """`min_distances`, or while it is not compiled (`flockzoo.coldstart`) its numpy twin:
+    the same float64 squared distances, so the same minimum, bit for bit."""
+    if ready((min_distances,)):
+        return min_distances(pts)
+    n = pts.shape[1]
+    if n < 2:
+        return np.full(pts.shape[0], np.inf)
+    i, j = np.triu_indices(n, 1)
+    dx = pts[:, j, 0] - pts[:, i, 0]  # (B, pairs)
+    dy = pts[:, j, 1] - pts[:, i, 1]  # (B, pairs)
+    return np.sqrt((dx * dx + dy * dy).min(axis=1))  # (B,)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -315,6 +331,47 @@ def hull_areas(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     return out
 
 
+def _hull_areas(pts: np.ndarray) -> np.ndarray:
+    """`hull_areas`, or while it is not compiled (`flockzoo.coldstart`) the same loops in
+    Python: the same float64 operations in the same order, so the same areas, bit for bit
+    (slow at large n: it runs only until the background build is done)."""
+    if ready((hull_areas,)):
+        return hull_areas(pts)
+    return np.array([_hull_area(world.tolist()) for world in pts])  # (B,)
+
+
+def _hull_area(points: list[list[float]]) -> float:
+    """One world of `hull_areas` in Python: `points` n [x, y] pairs."""
+    n = len(points)
+    if n < 3:
+        return 0.0
+    xs = [p[0] for p in points]
+    ys = [p[1] for p in points]
+    # (x, y) order; points equal in both are interchangeable for the hull
+    order = sorted(range(n), key=lambda i: (xs[i], ys[i]))
+    hull: list[tuple[float, float]] = [(0.0, 0.0)] * (2 * n)
+    k = 0
+    for step in range(2):  # 0: lower chain left to right, 1: upper chain right to left
+        base = k
+        for t in range(n):
+            i = order[t] if step == 0 else order[n - 1 - t]
+            px, py = xs[i], ys[i]
+            while k >= base + 2:
+                ox, oy = hull[k - 2]
+                cross = (hull[k - 1][0] - ox) * (py - oy) - (hull[k - 1][1] - oy) * (px - ox)
+                if cross > 0.0:
+                    break
+                k -= 1
+            hull[k] = (px, py)
+            k += 1
+        k -= 1  # the chain's last point starts the next chain (or closes the hull)
+    area2 = 0.0
+    for i in range(k):
+        j = i + 1 if i + 1 < k else 0
+        area2 += hull[i][0] * hull[j][1] - hull[j][0] * hull[i][1]
+    return 0.5 * abs(area2)
+
+
 def group_area(pos: Tensor) -> Tensor:
     """Group area: area of the convex hull of the robot positions (SPEC section 6).
 
@@ -333,7 +390,7 @@ def group_area(pos: Tensor) -> Tensor:
         `(B,)` area [m^2].
     """
     _check_pos("pos", pos)
-    return _from_host(hull_areas(_to_host(pos)), pos)  # (B,)
+    return _from_host(_hull_areas(_to_host(pos)), pos)  # (B,)
 
 
 # --------------------------------------------------------------------------------------------
@@ -376,13 +433,13 @@ def flock_metrics(pos: Tensor, theta: Tensor, path_angle: Tensor) -> FlockMetric
         )
     pts = _to_host(pos)  # one host copy shared by both compiled kernels
     if pos.device.type == "cpu":
-        min_distance = _from_host(min_distances(pts), pos)
+        min_distance = _from_host(_min_distances(pts), pos)
     else:
         min_distance = _min_pairwise_distance_torch(pos)
     return FlockMetrics(
         alignment=alignment(theta, path_angle),
         polarization=polarization(theta),
         cohesion=cohesion(pos),
-        group_area=_from_host(hull_areas(pts), pos),
+        group_area=_from_host(_hull_areas(pts), pos),
         min_distance=min_distance,
     )
