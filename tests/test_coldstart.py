@@ -84,7 +84,7 @@ def test_a_cold_world_runs_on_torch_then_moves_to_numba_within_the_step_toleranc
     results = [env.reset(seed=3) for env in (cold, torch_world, numba_world)]
     assert torch.equal(results[0], results[1])
     gen = torch.Generator().manual_seed(0)
-    for step in range(20):
+    for _ in range(20):
         action = torch.rand((num_envs, N, 2), generator=gen, dtype=torch.float64) * 2 - 1
         c, t, n = (env.step(action) for env in (cold, torch_world, numba_world))
         if cold.world.backend == "torch":
@@ -103,10 +103,13 @@ def test_a_cold_world_pickles_and_its_copy_moves_once_the_cache_is_warm(monkeypa
     monkeypatch.setattr(batched, "ready", lambda kernels: False)
     monkeypatch.setattr(batched, "Build", lambda world: coldstart.Build.__new__(coldstart.Build))
     cold = BatchedFlock(num_envs=1, n_agents=N, backend="auto")
-    cold._build.__setstate__({"_process": None, "_next_check": 0.0})
+    cold._build.__dict__.update(_process=None, _next_check=0.0)  # no process
     copy = pickle.loads(pickle.dumps(cold))
     assert copy.world.backend == "torch" and copy._build is not None
-    monkeypatch.undo()  # the kernels are cached in the test session: the copy finds them
+    copy.reset(seed=0)
+    assert copy.world.backend == "torch"
+    monkeypatch.setattr(coldstart, "ready", lambda kernels: True)  # now cached
+    copy._build._next_check = 0.0
     copy.reset(seed=0)
     assert copy.world.backend == "numba"
 
