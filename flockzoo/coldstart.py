@@ -70,13 +70,11 @@ def ready(dispatchers: Iterable[Any]) -> bool:
     """Whether every numba dispatcher in `dispatchers` can run without compiling: it is
     compiled in this process, or its cache holds a build for this CPU (or this is the
     background build process, where everything is compiled on purpose)."""
-    if compile_everything():
-        return True
     for dispatcher in dispatchers:
         if id(dispatcher) in _ready:
             continue
         if not (dispatcher.overloads or _cached(dispatcher)):
-            return False
+            return compile_everything()
         _ready.add(id(dispatcher))
     return True
 

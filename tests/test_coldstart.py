@@ -101,6 +101,7 @@ def test_a_cold_world_runs_on_torch_then_moves_to_numba_within_the_step_toleranc
 
 def test_a_cold_world_pickles_and_its_copy_moves_once_the_cache_is_warm(monkeypatch):
     monkeypatch.setattr(batched, "ready", lambda kernels: False)
+    monkeypatch.setattr(coldstart, "ready", lambda kernels: False)  # not cached yet
     monkeypatch.setattr(batched, "Build", lambda world: coldstart.Build.__new__(coldstart.Build))
     cold = BatchedFlock(num_envs=1, n_agents=N, backend="auto")
     cold._build.__dict__.update(_process=None, _next_check=0.0)  # no process
