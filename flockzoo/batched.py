@@ -31,7 +31,6 @@ import numpy as np
 import torch
 
 from flockzoo import _field_task_kernels, _step_kernel, _task_kernels, metrics, scenarios, task
-from flockzoo.coldstart import Build, ready
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.geometry.field import NavigationField, build_field
@@ -41,7 +40,7 @@ from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
 from flockzoo.sim.field import sample_torch
 from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table, scans_in_parallel
-from flockzoo.sim.path import PathGeometry, project_points
+from flockzoo.sim.path import PathGeometry
 from flockzoo.sim.world import World
 
 INFO_KEYS = (
@@ -177,13 +176,6 @@ class BatchedFlock:
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)
-        # backend="auto" on the CPU with the kernels not cached yet: torch until a background
-        # process has built them (flockzoo.coldstart), then numba
-        cold = (
-            backend == "auto"
-            and self.device.type == "cpu"
-            and not ready(self._kernels(num_envs, self.config.version))
-        )
         self.world = World(
             np.zeros((0, 4)),
             num_envs,
@@ -191,9 +183,8 @@ class BatchedFlock:
             self.config,
             device=self.device,
             dtype=dtype,
-            backend="torch" if cold else backend,
+            backend=backend,
         )
-        self._path_backend = "torch" if cold else "auto"
         self.layout = task.ObservationLayout.from_config(self.config)
         self.obs_dim = self.layout.size
         k = task.grid_size(n_agents)
@@ -221,48 +212,12 @@ class BatchedFlock:
         self._fast_buffers: tuple | None = None  # _step_arrays' outputs, made on first use
         self.set_scenario(scenario, scenario_seed)
         self._stale_poses = False  # (a first reset may leave worlds out, as it always could)
-        self._build: Build | None = None
-        if cold:
-            self._build = Build(self)
 
-    @staticmethod
-    def _kernels(num_envs: int, version: int) -> tuple[Any, ...]:
-        """The compiled kernels whose being cached says this world's step is (the background
-        build makes them together with everything else its steps call)."""
-        if num_envs == 1:
-            step = _step_kernel.step_serial_v1 if version == 1 else _step_kernel.step_serial
-        else:
-            kernels = _field_task_kernels if version == 1 else _task_kernels
-            step = kernels.task_step_serial
-        return (step, project_points, metrics.hull_areas, metrics.min_distances)
-
-    def use_compiled(self) -> None:
-        """Move this CPU world to the numba backend from its next step on: the state stays as
-        it is (`flockzoo.coldstart`; results agree with the torch step's to its tolerance)."""
-        if self.device.type != "cpu":
-            raise ValueError(f"the numba backend runs on the CPU only, not on {self.device}")
-        self._build = None
-        world = self.world
-        if world.backend == "numba":
-            return
-        for name in ("pos", "theta", "v", "omega", "robot_contact", "wall_contact"):
-            setattr(world, name, getattr(world, name).contiguous())
-        for name in (
-            "steps", "travelled", "goal_reached", "centroid_arc",
-            "field_distance", "in_contact", "start_distance", "time_bound",
-        ):  # fmt: skip
-            setattr(self, name, getattr(self, name).contiguous())
-        world.backend = "numba"
-        world._arrays = None
-        self._path_backend = "auto"
-        self._compiled_views = self._make_compiled_views()
-        self._fast_buffers = None
-
-    def _poll_build(self) -> None:
-        """Take the numba backend once the background build is done (cold start only)."""
-        build = self._build
-        if build is not None and build.done(self._kernels(self.num_envs, self.config.version)):
-            self.use_compiled()
+    def _project(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`PathGeometry.project` on the world's backend: a torch world never calls a compiled
+        kernel, so a process with an empty numba cache runs it without compiling
+        (docs/performance.md, "Cold start")."""
+        return self.path.project(points, self.world.backend)
 
     # ------------------------------------------------------------------------------------------
     def set_scenario(
@@ -389,7 +344,6 @@ class BatchedFlock:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        state = {"_build": None, "_path_backend": "auto", **state}  # pickles of before them
         self.__dict__.update(unpack(state))
         self._compiled_views = self._make_compiled_views()
         self._fast_buffers = None
@@ -459,7 +413,6 @@ class BatchedFlock:
                 `mask` has the wrong shape or is not boolean; `scenario_seed` is given for
                 a scenario that is not seeded, or with a mask that leaves worlds out.
         """
-        self._poll_build()
         seed = check_seed(seed)
         scenario_seed = check_seed(scenario_seed, "scenario_seed")
         if seed is not None or self._np_rng is None:
@@ -511,7 +464,7 @@ class BatchedFlock:
             self.steps[worlds] = 0
             self.travelled[worlds] = 0.0
             self.goal_reached[worlds] = False
-            _, arc = self.path.project(self.world.pos[worlds].mean(1), self._path_backend)
+            _, arc = self._project(self.world.pos[worlds].mean(1))
             self.centroid_arc[worlds] = arc
             if self.config.version == 1:
                 pos = self.world.pos[worlds]
@@ -522,7 +475,7 @@ class BatchedFlock:
                 centre, _ = self.sample_field(pos.mean(1, keepdim=True))
                 self.time_bound[worlds] = centre[:, 0] / self.config.max_linear_speed
         world = self.world
-        path_angle, arc = self.path.project(world.pos, self._path_backend)
+        path_angle, arc = self._project(world.pos)
         if self.config.version == 1:
             _, field_angle = self.sample_field(world.pos)
             lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
@@ -624,7 +577,6 @@ class BatchedFlock:
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
-        self._poll_build()
         action = _action_tensor(action, self.device)
         expected = (self.num_envs, self.n_agents, 2)
         if tuple(action.shape) != expected:
@@ -674,9 +626,7 @@ class BatchedFlock:
         self.travelled += (world.pos - prev).norm(dim=-1)
         # one path query for every robot and, as point n, the flock centroid
         centroid = world.pos.mean(1, keepdim=True)  # (B, 1, 2)
-        angles, arcs = self.path.project(
-            torch.cat((world.pos, centroid), dim=1), self._path_backend
-        )
+        angles, arcs = self._project(torch.cat((world.pos, centroid), dim=1))
         path_angle = angles[:, :-1]
         self._obs = self._observe(lidar, path_angle, arcs[:, :-1])
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
@@ -715,7 +665,7 @@ class BatchedFlock:
         distance, field_angle = self.sample_field(world.pos)
         arc = path_angle = None
         if config.path_lookahead > 0:
-            path_angle, arc = self.path.project(world.pos, self._path_backend)
+            path_angle, arc = self._project(world.pos)
         self._obs = self._observe(lidar, field_angle, cast(torch.Tensor, arc), path_angle)
         aligned = torch.cos(world.theta - field_angle)  # (B, n)
         progress = task.field_progress(self.field_distance, distance, config)
@@ -794,9 +744,7 @@ class BatchedFlock:
             table = self._info_table_v1(field_angle, distance, inside, events)
             return dict(zip(INFO_KEYS_V1, table.unbind(1), strict=True))
         centroid = self.world.pos.mean(1, keepdim=True)
-        angles, arcs = self.path.project(
-            torch.cat((self.world.pos, centroid), dim=1), self._path_backend
-        )
+        angles, arcs = self._project(torch.cat((self.world.pos, centroid), dim=1))
         table = self._info_table(angles[:, :-1], arcs[:, -1])
         return dict(zip(INFO_KEYS, table.unbind(1), strict=True))
 

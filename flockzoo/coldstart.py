@@ -1,54 +1,33 @@
-"""Cold start: run on the torch backend while the compiled kernels are built in the background.
+"""Cold start: fill numba's on-disk cache ahead of time, and tell whether a kernel is ready.
 
-Why: the numba kernels of one step (dynamics, LiDAR, task, metrics) take 15-20 s to compile
-in a process whose numba cache is empty (a fresh CI runner, a new container), and a
-`cache=True` kernel's first call blocks until it is built. The torch backend computes the same
-step with no compilation. So `backend="auto"` on the CPU, when the kernels a world needs are
-not in the numba cache yet, starts on the torch backend and hands a copy of the world to a
-background process (`python -m flockzoo.coldstart FILE`), which steps it on the numba backend
-once: that compiles exactly the kernels (and signatures) this world uses and writes them to
-the numba cache. When that process has finished, the world moves to the numba backend at its
-next `step` or `reset`, loading the kernels from the cache (a fraction of a second); later
-processes find them cached and use numba from the start.
+Why: the numba kernels of one step (dynamics, LiDAR, task, metrics) are compiled on their
+first call in a process whose numba cache is empty (a fresh CI runner, a new container), and
+that first call blocks until they are built (docs/performance.md, "Cold start"). Two
+answers, both explicit, so that a seeded run never depends on how warm the cache is:
 
-What a user sees: the same observations, rewards and episode ends to within the tolerance of
-the compiled step against the torch step (`tests/test_batched.py`), not bit for bit, for the
-steps taken before the move. A run that must not depend on the cache's state names its
-backend (`backend="numba"` compiles in the foreground as before; `backend="torch"` never
-moves). The flock metrics (`flockzoo.metrics`) take their numpy twins while their kernels
-are not compiled; those give the compiled results bit for bit.
+- `backend="torch"` on the CPU calls no numba kernel on reset, step, observation, `state()`
+  or infos (the flock metrics take their numpy twins, below): nothing compiles;
+- `python -m flockzoo.coldstart` (or `warm_cache()`) compiles the default kernels into the
+  cache in the foreground, with a progress line per configuration, so a CI pipeline can run
+  it once in a cached setup step (cache the folder `NUMBA_CACHE_DIR` names) and every later
+  process loads them in a fraction of a second.
 
-Tried first: compiling with numba's optimisation off (`NUMBA_OPT=0`) does not shorten the
-build (most of it is numba's own typing and lowering, not LLVM's passes); a numba cache
-shipped with the package is keyed by the source files' modification times and by the
-CPU model, so it would miss on most installs.
+Not done on purpose: moving a live world from torch to numba once a background build is
+done. torch and numba steps agree only to about 1e-6 and trajectories diverge from there, so
+a seeded run would depend on when the build finished.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
-import pickle
-import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Iterable
-from typing import Any
-
-COMPILE_ENV = "FLOCKZOO_COMPILE"
-"""Set (to "1") in the background process: there every kernel compiles, none is skipped."""
-
-_RECHECK_S = 5.0
-"""How often a world whose background build is not its own (a copy, an unpickled world)
-looks at the numba cache again [s]."""
+from collections.abc import Iterable, Sequence
+from typing import Any, TextIO
 
 _ready: set[int] = set()
 """ids of the dispatchers known to be compiled or cached in this process (they stay so)."""
-
-
-def compile_everything() -> bool:
-    """True in the background build process (`COMPILE_ENV`)."""
-    return os.environ.get(COMPILE_ENV) == "1"
 
 
 def _cached(dispatcher: Any) -> bool:
@@ -68,84 +47,93 @@ def _cached(dispatcher: Any) -> bool:
 
 def ready(dispatchers: Iterable[Any]) -> bool:
     """Whether every numba dispatcher in `dispatchers` can run without compiling: it is
-    compiled in this process, or its cache holds a build for this CPU (or this is the
-    background build process, where everything is compiled on purpose)."""
+    compiled in this process, or its cache holds a build for this CPU. Callers with an
+    exact (bit for bit) uncompiled twin use the twin when this is False."""
     for dispatcher in dispatchers:
         if id(dispatcher) in _ready:
             continue
         if not (dispatcher.overloads or _cached(dispatcher)):
-            return compile_everything()
+            return False
         _ready.add(id(dispatcher))
     return True
 
 
-class Build:
-    """The background build of one world's kernels (module docstring).
+def _warm_one(version: int, num_envs: int, steps: int) -> None:
+    """Run one configuration on the numba backend: reset, `steps` steps, `state()` and infos,
+    which calls (so compiles, or loads) every kernel that configuration's steps use.
 
-    `done(kernels)` says whether the kernels are ready; it polls the process this object
-    started, or, for a copy (the process does not travel with it), looks at the cache every
-    few seconds.
+    num_envs 1 is the PettingZoo env (its one-call step); more is the batched tensor step
+    that the TorchRL env runs.
     """
-
-    def __init__(self, world: object) -> None:
-        self._process: subprocess.Popen[bytes] | None = None
-        self._next_check = 0.0
-        fd, path = tempfile.mkstemp(prefix="flockzoo-build-", suffix=".pkl")
-        with os.fdopen(fd, "wb") as file:
-            pickle.dump(world, file)
-        env = {**os.environ, COMPILE_ENV: "1"}
-        try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", "flockzoo.coldstart", path],
-                env=env,
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                start_new_session=True,  # a Ctrl-C of the parent does not cut a cache write
-            )
-        except OSError:
-            os.unlink(path)
-
-    def done(self, kernels: Iterable[Any]) -> bool:
-        """Whether `kernels` (and the rest of the world's) can now run without compiling."""
-        process = self._process
-        if process is not None:
-            if process.poll() is None:
-                return False
-            self._process = None
-            # a failed build (or one killed) leaves them to compile in the foreground
-            return True
-        now = time.monotonic()
-        if now < self._next_check:
-            return False
-        self._next_check = now + _RECHECK_S
-        return ready(kernels)
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {"_process": None, "_next_check": 0.0}
-
-
-def _build(path: str) -> None:
-    """The background process: step the pickled world on the numba backend (every path its
-    steps can take: the one-call PettingZoo step and the tensor step)."""
     import numpy as np
     import torch
 
-    try:
-        os.nice(10)  # the foreground process keeps the CPU first
-    except OSError:  # pragma: no cover - not allowed to lower its priority: no matter
-        pass
-    with open(path, "rb") as file:
-        core = pickle.load(file)
-    os.unlink(path)
-    core.use_compiled()
-    core.reset(seed=0)
-    action = np.zeros((core.num_envs, core.n_agents, 2), dtype=core.world.numpy_dtype)
-    if core.num_envs == 1:
-        core._step_arrays(action)
-    core.step(torch.from_numpy(action))
-    core.info_now()
+    from flockzoo import metrics
+    from flockzoo.batched import BatchedFlock
+    from flockzoo.envs.versions import module_functions
+
+    if num_envs == 1:
+        parallel_env, _, _ = module_functions(version)
+        env = parallel_env(backend="numba")
+        env.reset(seed=0)
+        for _ in range(steps):
+            env.step({agent: np.zeros(2, dtype=np.float32) for agent in env.agents})
+            env.state()
+        pos = env.core.world.pos
+    else:
+        core = BatchedFlock(num_envs=num_envs, backend="numba", version=version)
+        core.reset(seed=0)
+        for _ in range(steps):
+            core.step(torch.zeros((num_envs, core.n_agents, 2)))
+        core.info_now()
+        pos = core.world.pos
+    # the Python-level metric kernels (the step kernels hold their own copies)
+    points = pos.detach().double().numpy()
+    metrics.hull_areas(points)
+    metrics.min_distances(points)
+
+
+def warm_cache(
+    versions: Sequence[int] = (1,),
+    num_envs: Sequence[int] = (1,),
+    steps: int = 2,
+    out: TextIO | None = None,
+) -> dict[str, float]:
+    """Compile the kernels of each (version, num_envs) configuration into numba's cache, in
+    the foreground, printing one progress line per configuration to `out` (stderr).
+
+    The default, task version 1 with one world, is what `flockzoo.parallel_env()` runs.
+
+    Returns:
+        Seconds taken per configuration, keyed `"flock_v{version}, num_envs={n}"`.
+    """
+    out = sys.stderr if out is None else out
+    where = os.environ.get("NUMBA_CACHE_DIR") or "numba's default cache (next to the sources)"
+    timings: dict[str, float] = {}
+    for version in versions:
+        for n in num_envs:
+            label = f"flock_v{version}, num_envs={n}"
+            print(f"flockzoo: compiling {label} into {where} ...", end="", file=out, flush=True)
+            start = time.perf_counter()
+            _warm_one(version, n, steps)
+            timings[label] = time.perf_counter() - start
+            print(f" {timings[label]:.1f} s", file=out, flush=True)
+    return timings
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """`python -m flockzoo.coldstart [--versions 0 1] [--num-envs 1 16]`."""
+    parser = argparse.ArgumentParser(
+        prog="python -m flockzoo.coldstart",
+        description="Compile flockzoo's numba kernels into the cache (NUMBA_CACHE_DIR).",
+    )
+    parser.add_argument("--versions", type=int, nargs="+", default=[1], help="task versions")
+    parser.add_argument(
+        "--num-envs", type=int, nargs="+", default=[1], help="worlds per batch (1: PettingZoo)"
+    )
+    args = parser.parse_args(argv)
+    warm_cache(args.versions, args.num_envs)
 
 
 if __name__ == "__main__":
-    _build(sys.argv[1])
+    main()

@@ -334,7 +334,7 @@ def hull_areas(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
 def _hull_areas(pts: np.ndarray) -> np.ndarray:
     """`hull_areas`, or while it is not compiled (`flockzoo.coldstart`) the same loops in
     Python: the same float64 operations in the same order, so the same areas, bit for bit
-    (slow at large n: it runs only until the background build is done)."""
+    (slow at large n: a process that steps on numba compiles the kernel, or finds it cached)."""
     if ready((hull_areas,)):
         return hull_areas(pts)
     return np.array([_hull_area(world.tolist()) for world in pts])  # (B,)

@@ -1,15 +1,20 @@
-"""Cold start (`flockzoo.coldstart`): the torch path while the kernels build, then numba."""
+"""Cold start (`flockzoo.coldstart`): a torch world compiles nothing; the explicit cache warm-up;
+the metrics' uncompiled twins."""
 
 from __future__ import annotations
 
-import pickle
+import io
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
 import pytest
 import torch
 
-from flockzoo import batched, coldstart, metrics
+from flockzoo import coldstart, metrics
 from flockzoo.batched import BatchedFlock
 
 N = 9
@@ -48,79 +53,110 @@ def test_ready_sees_compiled_and_uncached_kernels():
     assert coldstart.ready((double,))
 
 
-class _FakeBuild:
-    """A background build that reports done after `steps` polls (no process)."""
+ROOT = Path(__file__).resolve().parent.parent
 
-    def __init__(self, world: object, steps: int = 5) -> None:
-        self.polls, self.steps = 0, steps
+TORCH_RUN = """
+import sys
+import numpy as np
+from numba.core.registry import CPUDispatcher
+import flockzoo
+from flockzoo import flock_v0
 
-    def done(self, kernels: object) -> bool:
-        self.polls += 1
-        return self.polls > self.steps
-
-
-@pytest.mark.parametrize("num_envs", [1, 3])
-def test_a_cold_world_runs_on_torch_then_moves_to_numba_within_the_step_tolerance(
-    num_envs, monkeypatch
+rng = np.random.default_rng(0)
+for make, kwargs in (
+    (flockzoo.parallel_env, {}),
+    (flockzoo.parallel_env, {"scenario": "corridor", "n_agents": 4}),
+    (flock_v0.parallel_env, {}),
 ):
-    """Cold: the first steps are the torch backend's bit for bit; after the build is done the
-    world is on numba and agrees with a world that was on numba from the start to the
-    tolerance of the compiled step against the torch step (float64 state)."""
-    monkeypatch.setattr(batched, "ready", lambda kernels: False)
-    monkeypatch.setattr(batched, "Build", _FakeBuild)
-
-    def make(backend: str) -> BatchedFlock:
-        return BatchedFlock(
-            num_envs=num_envs,
-            n_agents=N,
-            scenario="corridor",
-            backend=backend,
-            dtype=torch.float64,
-            max_cycles=50,
-        )
-
-    cold, torch_world, numba_world = make("auto"), make("torch"), make("numba")
-    assert cold.world.backend == "torch"
-    results = [env.reset(seed=3) for env in (cold, torch_world, numba_world)]
-    assert torch.equal(results[0], results[1])
-    gen = torch.Generator().manual_seed(0)
+    env = make(backend="torch", **kwargs)
+    assert env.core.world.backend == "torch"
+    env.reset(seed=0)
     for _ in range(20):
-        action = torch.rand((num_envs, N, 2), generator=gen, dtype=torch.float64) * 2 - 1
-        c, t, n = (env.step(action) for env in (cold, torch_world, numba_world))
-        if cold.world.backend == "torch":
-            assert torch.equal(c.obs, t.obs) and torch.equal(c.reward, t.reward)
-        torch.testing.assert_close(c.obs, n.obs, atol=1e-6, rtol=1e-6)
-        torch.testing.assert_close(c.reward, n.reward, atol=1e-6, rtol=1e-9)
-        torch.testing.assert_close(c.info_table, n.info_table, atol=1e-9, rtol=1e-9)
-        assert torch.equal(c.terminated, n.terminated)
-    assert cold.world.backend == "numba" and cold._build is None
-    if num_envs == 1:  # the PettingZoo env's one-call step runs on the moved world
-        action = np.zeros((1, N, 2))
-        assert np.isfinite(cold._step_arrays(action)[0]).all()
+        env.step({a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents})
+    env.state()
+compiled = sorted(
+    f"{name}.{attr}"
+    for name, module in list(sys.modules.items())
+    if name.startswith("flockzoo")
+    for attr, obj in vars(module).items()
+    if isinstance(obj, CPUDispatcher) and obj.signatures
+)
+print(compiled)
+"""
 
 
-def test_a_cold_world_pickles_and_its_copy_moves_once_the_cache_is_warm(monkeypatch):
-    monkeypatch.setattr(batched, "ready", lambda kernels: False)
-    monkeypatch.setattr(coldstart, "ready", lambda kernels: False)  # not cached yet
-    monkeypatch.setattr(batched, "Build", lambda world: coldstart.Build.__new__(coldstart.Build))
-    cold = BatchedFlock(num_envs=1, n_agents=N, backend="auto")
-    cold._build.__dict__.update(_process=None, _next_check=0.0)  # no process
-    copy = pickle.loads(pickle.dumps(cold))
-    assert copy.world.backend == "torch" and copy._build is not None
-    copy.reset(seed=0)
-    assert copy.world.backend == "torch"
-    monkeypatch.setattr(coldstart, "ready", lambda kernels: True)  # now cached
-    copy._build._next_check = 0.0
-    copy.reset(seed=0)
-    assert copy.world.backend == "numba"
+def test_a_torch_world_compiles_no_numba_kernel_in_a_fresh_process(tmp_path):
+    """Fresh process, empty numba cache: reset, steps, state() and infos on backend="torch"
+    call no numba kernel, so none is compiled and nothing is written to the cache."""
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    out = subprocess.run(
+        [sys.executable, "-c", TORCH_RUN],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
+    assert not [p for p in cache.rglob("*") if p.is_file()]
 
 
-def test_the_background_build_steps_a_pickled_world_on_numba(tmp_path, monkeypatch):
-    """What the background process runs, in this process (the kernels are cached here)."""
-    monkeypatch.setenv(coldstart.COMPILE_ENV, "1")
-    monkeypatch.setattr(coldstart.os, "nice", lambda increment: 0)
-    world = BatchedFlock(num_envs=1, n_agents=N, backend="torch")
-    path = tmp_path / "world.pkl"
-    path.write_bytes(pickle.dumps(world))
-    coldstart._build(str(path))
-    assert not path.exists()
+def test_backend_auto_is_numba_on_the_cpu():
+    """No cold-start switch: auto means the compiled kernels on the CPU, whatever the cache."""
+    assert BatchedFlock(n_agents=N, backend="auto").world.backend == "numba"
+
+
+def test_warm_cache_runs_each_configuration_with_a_progress_line(monkeypatch):
+    calls = []
+    monkeypatch.setattr(coldstart, "_warm_one", lambda *args: calls.append(args))
+    out = io.StringIO()
+    timings = coldstart.warm_cache(versions=(0, 1), num_envs=(1, 4), steps=3, out=out)
+    assert calls == [(0, 1, 3), (0, 4, 3), (1, 1, 3), (1, 4, 3)]
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 4 and all(line.startswith("flockzoo: compiling") for line in lines)
+    assert list(timings) == [f"flock_v{v}, num_envs={n}" for v in (0, 1) for n in (1, 4)]
+
+
+def test_the_command_line_defaults_to_what_parallel_env_runs(monkeypatch):
+    calls = []
+    monkeypatch.setattr(coldstart, "_warm_one", lambda *args: calls.append(args))
+    coldstart.main([])
+    assert calls == [(1, 1, 2)]
+    coldstart.main(["--versions", "0", "--num-envs", "1", "8"])
+    assert calls[1:] == [(0, 1, 2), (0, 8, 2)]
+
+
+class _Recorder:
+    """A stand-in env / batched core that records what the warm-up asks of it."""
+
+    def __init__(self, log: list, num_envs: int = 1, **kwargs: object) -> None:
+        self.log, self.num_envs, self.n_agents = log, num_envs, N
+        self.agents = [f"robot_{i}" for i in range(N)]
+        self.world = self.core = self
+        self.pos = torch.zeros((num_envs, N, 2))
+        log.append(("make", num_envs, kwargs))
+
+    def __getattr__(self, name: str) -> object:
+        return lambda *args, **kwargs: self.log.append(name)
+
+
+@pytest.mark.parametrize(("version", "num_envs"), [(1, 1), (0, 3)])
+def test_a_warm_up_runs_the_intended_configuration_on_numba(version, num_envs, monkeypatch):
+    """What `_warm_one` builds and calls (the envs are stand-ins: nothing compiles here)."""
+    log: list = []
+    monkeypatch.setattr(
+        "flockzoo.envs.versions.module_functions",
+        lambda v: (lambda **kw: _Recorder(log, version=v, **kw), None, None),
+    )
+    monkeypatch.setattr("flockzoo.batched.BatchedFlock", lambda **kw: _Recorder(log, **kw))
+    monkeypatch.setattr(metrics, "hull_areas", lambda pts: log.append("hull_areas"))
+    monkeypatch.setattr(metrics, "min_distances", lambda pts: log.append("min_distances"))
+    coldstart._warm_one(version, num_envs, steps=2)
+    assert log[0] == ("make", num_envs, {"version": version, "backend": "numba"})
+    expected = ["reset", "step", "state", "step", "state"]
+    if num_envs > 1:
+        expected = ["reset", "step", "step", "info_now"]
+    assert log[1:] == [*expected, "hull_areas", "min_distances"]
