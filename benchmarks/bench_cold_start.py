@@ -9,15 +9,15 @@ Each run is a fresh Python process (``sys.executable``) timing, with ``time.perf
 ``import`` of the simulator, building the env and its first reset, and 100 steps of random
 in-space actions. Cases, interleaved run by run so that load falls on all alike:
 
-- ``flockzoo cold``: ``flockzoo.parallel_env(n_agents=9)``, ``NUMBA_CACHE_DIR`` an empty
-  temporary folder (a fresh CI runner). The background build it starts
-  (``flockzoo.coldstart``) is waited for after the timed job, untimed, so that it does not
-  load the next run;
-- ``flockzoo warm``: the same with a folder the previous cold run filled;
+- ``auto cold``: ``flockzoo.parallel_env(n_agents=9)`` (backend auto: numba on the CPU),
+  ``NUMBA_CACHE_DIR`` an empty temporary folder (a fresh CI runner): every kernel compiles;
+- ``auto warm``: the same with the folder the cold run filled (a cached CI setup step, or
+  ``python -m flockzoo.coldstart`` run once);
+- ``torch cold``: ``backend="torch"`` with another empty cache folder: nothing compiles;
 - ``MPE2``: ``simple_spread`` (v4, or v3 on mpe2 < 1.2) with N = 9 through the same API.
 
-Reported: the median over runs of each part and of the total, the backend flockzoo's env was
-on after the 100 steps, and the load average before and after.
+Reported: the median over runs of each part and of the total, the backend flockzoo's env ran
+on, and the load average before and after.
 """
 
 from __future__ import annotations
@@ -29,7 +29,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,7 +39,7 @@ t0 = time.perf_counter()
 import numpy as np
 import flockzoo
 t1 = time.perf_counter()
-env = flockzoo.parallel_env(n_agents=9)
+env = flockzoo.parallel_env(n_agents=9, backend=BACKEND)
 env.reset(seed=0)
 t2 = time.perf_counter()
 rng = np.random.default_rng(0)
@@ -73,6 +72,11 @@ print(json.dumps({"import": t1 - t0, "build_reset": t2 - t1, "steps": t3 - t2, "
 """
 
 
+def flockzoo_job(backend: str) -> str:
+    """The flockzoo job on `backend`."""
+    return FLOCKZOO_JOB.replace("BACKEND", repr(backend))
+
+
 def run_job(code: str, cache_dir: str | None) -> dict[str, float | str]:
     """One fresh process: its timings (the job's last printed line)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -86,18 +90,6 @@ def run_job(code: str, cache_dir: str | None) -> dict[str, float | str]:
     return row
 
 
-def wait_for_builds(timeout_s: float = 600.0) -> None:
-    """Wait (untimed) until no background build of flockzoo.coldstart runs."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        found = subprocess.run(
-            ["pgrep", "-f", "flockzoo.coldstart"], capture_output=True, text=True
-        ).stdout.split()
-        if not [pid for pid in found if int(pid) != os.getpid()]:
-            return
-        time.sleep(0.5)
-
-
 def load() -> str:
     return " / ".join(Path("/proc/loadavg").read_text().split()[:3])
 
@@ -107,22 +99,23 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3, help="fresh processes per case")
     parser.add_argument("--out", type=Path, help="write the rows as JSON here")
     args = parser.parse_args()
-    rows: dict[str, list[dict[str, float | str]]] = {"flockzoo cold": [], "flockzoo warm": []}
-    rows["MPE2"] = []
+    rows: dict[str, list[dict[str, float | str]]] = {
+        case: [] for case in ("auto cold", "auto warm", "torch cold", "MPE2")
+    }
     start_load = load()
     for _ in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
-            rows["flockzoo cold"].append(run_job(FLOCKZOO_JOB, cache))
-            wait_for_builds()
-            rows["flockzoo warm"].append(run_job(FLOCKZOO_JOB, cache))
-            wait_for_builds()
+            rows["auto cold"].append(run_job(flockzoo_job("auto"), cache))
+            rows["auto warm"].append(run_job(flockzoo_job("auto"), cache))
+        with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+            rows["torch cold"].append(run_job(flockzoo_job("torch"), cache))
         try:
             rows["MPE2"].append(run_job(MPE2_JOB, None))
         except subprocess.CalledProcessError as error:
             print(f"MPE2 skipped: {error.stderr.strip().splitlines()[-1]}")
     print(f"load average (1/5/15 min) at start {start_load}, at end {load()}")
     print(f"median of {args.runs} fresh processes [s]; python {sys.version.split()[0]}\n")
-    print("| case | import | build + reset | 100 steps | total | backend after |")
+    print("| case | import | build + reset | 100 steps | total | backend |")
     print("|---|--:|--:|--:|--:|---|")
     mpe2 = statistics.median(float(r["total"]) for r in rows["MPE2"]) if rows["MPE2"] else None
     for case, runs in rows.items():
