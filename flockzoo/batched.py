@@ -213,6 +213,12 @@ class BatchedFlock:
         self.set_scenario(scenario, scenario_seed)
         self._stale_poses = False  # (a first reset may leave worlds out, as it always could)
 
+    def _project(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`PathGeometry.project` on the world's backend: a torch world never calls a compiled
+        kernel, so a process with an empty numba cache runs it without compiling
+        (docs/performance.md, "Cold start")."""
+        return self.path.project(points, self.world.backend)
+
     # ------------------------------------------------------------------------------------------
     def set_scenario(
         self, scenario: str | os.PathLike[str] | Scenario, scenario_seed: int = 0
@@ -458,7 +464,7 @@ class BatchedFlock:
             self.steps[worlds] = 0
             self.travelled[worlds] = 0.0
             self.goal_reached[worlds] = False
-            _, arc = self.path.project(self.world.pos[worlds].mean(1))
+            _, arc = self._project(self.world.pos[worlds].mean(1))
             self.centroid_arc[worlds] = arc
             if self.config.version == 1:
                 pos = self.world.pos[worlds]
@@ -469,7 +475,7 @@ class BatchedFlock:
                 centre, _ = self.sample_field(pos.mean(1, keepdim=True))
                 self.time_bound[worlds] = centre[:, 0] / self.config.max_linear_speed
         world = self.world
-        path_angle, arc = self.path.project(world.pos)
+        path_angle, arc = self._project(world.pos)
         if self.config.version == 1:
             _, field_angle = self.sample_field(world.pos)
             lidar = task.sensor_noise(world.lidar(), self.config, self._generator)
@@ -620,7 +626,7 @@ class BatchedFlock:
         self.travelled += (world.pos - prev).norm(dim=-1)
         # one path query for every robot and, as point n, the flock centroid
         centroid = world.pos.mean(1, keepdim=True)  # (B, 1, 2)
-        angles, arcs = self.path.project(torch.cat((world.pos, centroid), dim=1))
+        angles, arcs = self._project(torch.cat((world.pos, centroid), dim=1))
         path_angle = angles[:, :-1]
         self._obs = self._observe(lidar, path_angle, arcs[:, :-1])
         aligned = torch.cos(world.theta - path_angle)  # (B, n)
@@ -659,7 +665,7 @@ class BatchedFlock:
         distance, field_angle = self.sample_field(world.pos)
         arc = path_angle = None
         if config.path_lookahead > 0:
-            path_angle, arc = self.path.project(world.pos)
+            path_angle, arc = self._project(world.pos)
         self._obs = self._observe(lidar, field_angle, cast(torch.Tensor, arc), path_angle)
         aligned = torch.cos(world.theta - field_angle)  # (B, n)
         progress = task.field_progress(self.field_distance, distance, config)
@@ -738,7 +744,7 @@ class BatchedFlock:
             table = self._info_table_v1(field_angle, distance, inside, events)
             return dict(zip(INFO_KEYS_V1, table.unbind(1), strict=True))
         centroid = self.world.pos.mean(1, keepdim=True)
-        angles, arcs = self.path.project(torch.cat((self.world.pos, centroid), dim=1))
+        angles, arcs = self._project(torch.cat((self.world.pos, centroid), dim=1))
         table = self._info_table(angles[:, :-1], arcs[:, -1])
         return dict(zip(INFO_KEYS, table.unbind(1), strict=True))
 
