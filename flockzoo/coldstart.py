@@ -33,16 +33,13 @@ _ready: set[int] = set()
 def _cached(dispatcher: Any) -> bool:
     """Whether numba's cache holds a build of `dispatcher` for this CPU and this source (its
     index file is read: numba discards an index whose source file changed)."""
-    cache = getattr(dispatcher, "_cache", None)
-    cache_file = getattr(cache, "_cache_file", None)
-    if cache_file is None:
-        return False
-    try:
+    try:  # numba's private cache index: any surprise reads as "not cached" (the twins are exact)
+        cache_file = dispatcher._cache._cache_file
         index = cache_file._load_index()
-    except OSError:
+        magic = dispatcher.targetctx.codegen().magic_tuple()
+        return any(key[1] == magic for key in index)
+    except Exception:
         return False
-    magic = dispatcher.targetctx.codegen().magic_tuple()
-    return any(key[1] == magic for key in index)
 
 
 def ready(dispatchers: Iterable[Any]) -> bool:
