@@ -282,28 +282,28 @@ class FieldSpec:
         if self.kind is bool:
             if _is_bool(value):
                 return bool(value)
-            raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+            raise TypeError(f"{name} must be {self.allowed()}, got {shown(value)}")
         if self.kind is str:
             if not isinstance(value, str):
-                raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+                raise TypeError(f"{name} must be {self.allowed()}, got {shown(value)}")
             if value not in self.choices:
-                raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
+                raise ValueError(f"{name} must be {self.allowed()}, got {shown(value)}")
             return str(value)
         if _is_bool(value) or isinstance(value, str | bytes):
-            raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+            raise TypeError(f"{name} must be {self.allowed()}, got {shown(value)}")
         if self.kind is int:
             if not isinstance(value, numbers.Integral):
-                raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+                raise TypeError(f"{name} must be {self.allowed()}, got {shown(value)}")
             number: float = int(value)
         else:
             if not isinstance(value, numbers.Real):
-                raise TypeError(f"{name} must be {self.allowed()}, got {value!r}")
+                raise TypeError(f"{name} must be {self.allowed()}, got {shown(value)}")
             try:
                 number = float(value)
             except OverflowError:  # an int past float's range, e.g. 10**400
-                raise ValueError(f"{name} must be {self.allowed()}, got {value!r}") from None
+                raise ValueError(f"{name} must be {self.allowed()}, got {shown(value)}") from None
             if not math.isfinite(number):
-                raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
+                raise ValueError(f"{name} must be {self.allowed()}, got {shown(value)}")
         too_low = self.low is not None and (
             number <= self.low if self.low_open else number < self.low
         )
@@ -311,8 +311,18 @@ class FieldSpec:
             number >= self.high if self.high_open else number > self.high
         )
         if too_low or too_high:
-            raise ValueError(f"{name} must be {self.allowed()}, got {value!r}")
+            raise ValueError(f"{name} must be {self.allowed()}, got {shown(value)}")
         return number
+
+
+def shown(value: Any, limit: int = 60) -> str:
+    """`repr(value)` for an error message, cut to about `limit` characters: a 5000-digit
+    integer would fill the screen (and its repr alone raises past Python's digit limit)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**limit:
+        digits = len(str(abs(value))) if abs(value) < 10**4000 else "over 4000"
+        return f"an integer of {digits} digits"
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."
 
 
 def _is_bool(value: Any) -> bool:

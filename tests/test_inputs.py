@@ -438,3 +438,12 @@ def test_a_mistyped_env_option_suggests_the_nearest_name():
     with pytest.raises(TypeError) as info:
         flockzoo.parallel_env(zzz_unrelated=1)
     assert "did you mean" not in str(info.value)
+
+
+@pytest.mark.parametrize("value", [10**400, 10**5000, -(10**5000)], ids=["400", "5000", "-5000"])
+def test_a_huge_integer_option_is_a_short_clear_error(value):
+    from flockzoo import FlockConfig
+
+    with pytest.raises(ValueError, match=r"FlockConfig.dt must be a float in .*digits") as info:
+        FlockConfig(dt=value)
+    assert len(str(info.value)) < 200
