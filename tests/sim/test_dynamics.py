@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flockzoo.config import FlockConfig
+from flockzoo.sim import _dynamics_kernels
 from flockzoo.sim._dynamics_kernels import step_numba
 from flockzoo.sim.dynamics import DynamicsParams, step_torch
 from tests.sim.dynamics_oracle import step_reference
@@ -203,3 +204,56 @@ def test_neighbour_law_attracts_far_and_repels_close():
     pushed = step_reference(close, heading, zero, u, walls, PARAMS)
     assert pulled.omega[0, 0] < 0 < pulled.omega[0, 1]  # robot 0 turns right toward +x
     assert pushed.omega[0, 0] > 0 > pushed.omega[0, 1]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize(
+    ("n", "pitch", "spread"),
+    [(300, 0.45, 1.0), (1000, 0.3, 1.0), (400, 0.45, 30.0), (300, 2 * R + 0.001, 1.0)],
+    ids=["flock", "packed-1000", "scattered", "touching"],
+)
+def test_grid_neighbour_search_matches_every_pair_bit_for_bit(dtype, n, pitch, spread):
+    """Worlds of `GRID_MIN_ROBOTS` robots and more find neighbours through cells; the step
+    must equal the every-pair search exactly: a flock, a packed one of 1,000, robots
+    scattered far wider than the grid's cell cap, and touching robots (contact candidates)."""
+    rng = np.random.default_rng(n)
+    pos, theta, _ = dense_world(rng, 2, n, pitch)
+    pos = pos * spread
+    size = float(pos.max()) + 1.0
+    action = rng.uniform(-1, 1, (2, n, 2))
+    u = rng.uniform(0, 1, (2, n))
+    args = [x.astype(dtype) for x in (pos, theta, action, u, box_segments(size))]
+    prm = tuple(float(x) for x in PARAMS)
+    assert n >= _dynamics_kernels.GRID_MIN_ROBOTS
+    grid, every_pair = (
+        _dynamics_kernels.new_state(*args[:2]),
+        _dynamics_kernels.new_state(*args[:2]),
+    )
+    _dynamics_kernels.step_serial(*args, prm, *grid)
+    _dynamics_kernels.step_serial(*args, prm, *every_pair, 10**9)
+    for name, a, b in zip(grid._fields, grid, every_pair, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    if pitch < 2 * R + 0.01:  # the touching case does exercise the contact candidates
+        assert grid.robot_contact.any()
+
+
+def test_grid_neighbour_search_with_a_non_finite_pose_tests_every_pair():
+    """A non-finite position cannot be binned: the step falls back to the every-pair search
+    and gives its result (NaN stays where it was, the others are stepped as usual)."""
+    rng = np.random.default_rng(3)
+    n = _dynamics_kernels.GRID_MIN_ROBOTS
+    pos, theta, segments = dense_world(rng, 1, n, 0.45)
+    pos[0, 7] = np.nan
+    action = rng.uniform(-1, 1, (1, n, 2))
+    u = rng.uniform(0, 1, (1, n))
+    prm = tuple(float(x) for x in PARAMS)
+    args = (pos, theta, action, u, segments)
+    grid, every_pair = (
+        _dynamics_kernels.new_state(pos, theta),
+        _dynamics_kernels.new_state(pos, theta),
+    )
+    _dynamics_kernels.step_serial(*args, prm, *grid)
+    _dynamics_kernels.step_serial(*args, prm, *every_pair, 10**9)
+    for name, a, b in zip(grid._fields, grid, every_pair, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert np.isfinite(grid.pos[0, :7]).all()
