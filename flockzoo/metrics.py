@@ -224,9 +224,15 @@ def _min_pairwise_distance_torch(pos: Tensor) -> Tensor:
     return torch.sqrt(d2.flatten(1).amin(dim=1))  # (B,)
 
 
+SWEEP_MIN_ROBOTS = 64
+"""From this many robots `min_distances` sweeps the robots in x order instead of testing
+every pair (the sort costs more than the pairs it saves in small worlds)."""
+
+
 @numba.njit(cache=True, nogil=True)
-def min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """Closest centre distance per world. `pts`: float64 `(B, n, 2)` -> `(B,)`."""
+def min_distances_every_pair(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Closest centre distance per world, testing every pair: the reference of
+    `min_distances`. `pts`: float64 `(B, n, 2)` -> `(B,)`."""
     n_worlds, n = pts.shape[0], pts.shape[1]
     out = np.empty(n_worlds)
     for b in range(n_worlds):
@@ -237,6 +243,41 @@ def min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
             for j in range(i + 1, n):
                 dx = pts[b, j, 0] - xi
                 dy = pts[b, j, 1] - yi
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best = d2
+        out[b] = np.sqrt(best)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """Closest centre distance per world. `pts`: float64 `(B, n, 2)` -> `(B,)`.
+
+    Why a sweep: testing every pair is n^2 / 2 tests, half a million at n = 1,000. In x
+    order, the pairs of robot i end as soon as the x gap alone reaches the best distance so
+    far, so a flock costs about n log n. Every pair distance is computed as the pair loop
+    computes it (a difference squared does not depend on its sign), so the result equals
+    `min_distances_every_pair` exactly, non-finite positions included."""
+    n_worlds, n = pts.shape[0], pts.shape[1]
+    if n < SWEEP_MIN_ROBOTS:
+        return min_distances_every_pair(pts)
+    out = np.empty(n_worlds)
+    for b in range(n_worlds):
+        xs = pts[b, :, 0]
+        ys = pts[b, :, 1]
+        order = np.argsort(xs)  # NaN last
+        best = np.inf
+        for a in range(n - 1):
+            i = order[a]
+            xi = xs[i]
+            yi = ys[i]
+            for c in range(a + 1, n):
+                j = order[c]
+                dx = xs[j] - xi
+                if dx * dx >= best:
+                    break
+                dy = ys[j] - yi
                 d2 = dx * dx + dy * dy
                 if d2 < best:
                     best = d2

@@ -100,6 +100,20 @@ def test_torch_min_distance_path_matches_kernel() -> None:
         )
 
 
+@pytest.mark.parametrize("n", [metrics.SWEEP_MIN_ROBOTS, 300, 1000])
+def test_min_distance_sweep_equals_every_pair_exactly(n: int) -> None:
+    """The x-order sweep of large worlds gives the pair loop's minimum to the last bit: random
+    flocks, a lattice (many equal x and equal distances), and worlds with NaN and inf."""
+    pos, _, _ = _random(3, n, seed=n)
+    lattice = np.stack(np.meshgrid(np.arange(n), [0.0]), -1).reshape(-1, 2)[:n] * 0.3
+    broken = pos[0].numpy().copy()
+    broken[[1, 5], 0], broken[7, 1] = np.nan, np.inf
+    worlds = np.concatenate([pos.numpy(), lattice[None], broken[None]])
+    np.testing.assert_array_equal(
+        metrics.min_distances(worlds), metrics.min_distances_every_pair(worlds)
+    )
+
+
 _coord = st.one_of(
     st.integers(-3, 3).map(float),  # small grid: duplicates and collinear points are common
     st.floats(-50, 50, allow_nan=False, allow_infinity=False, width=64),
