@@ -35,13 +35,15 @@ flockzoo or a peer that fails to import is reported and skipped, so either half 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as dt
 import itertools
 import json
 import re
 import shlex
+import subprocess
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -183,11 +185,41 @@ TARGETS = (
     Target(case_key(FZ_BATCHED, 100, 64), case_key(VMAS, 100, 64), 100.0),
 )
 
+BUSY_TARGETS = (
+    Target(case_key(FZ_PZ, 9, 1), case_key(MPE2, 9, 1), 20.0),
+    Target(case_key(FZ_BATCHED, 100, 64), case_key(VMAS, 100, 64), 80.0),
+)
+"""The targets of a run with busy processes beside it (``--busy``)."""
+
+
+def targets(busy: int) -> tuple[Target, ...]:
+    """The targets a run with ``busy`` busy processes beside it is judged by."""
+    return TARGETS if busy == 0 else BUSY_TARGETS
+
+
+BUSY_LOOP = "while True: pass"
+"""What each ``--busy`` process runs: one core's worth of load, as a user's other job."""
+
+
+@contextlib.contextmanager
+def busy_processes(count: int) -> Iterator[None]:
+    """``count`` processes spinning beside the measurement, killed when it ends (also on an
+    error or Ctrl-C)."""
+    procs = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for proc in procs:
+            proc.kill()
+        for proc in procs:
+            proc.wait()
+
+
 RATIOS_ONLY = {case_key(FZ_BATCHED, 9, 1024): case_key(VMAS, 9, 1024)}
 """Pairs of the same run whose ratio the results table shows, without a target."""
 
 
-def format_targets(results: Sequence[Result]) -> str:
+def format_targets(results: Sequence[Result], busy: int = 0) -> str:
     """Markdown table of the target ratios; a side not measured shows as ``n/a``.
 
     A target is met on the ratio of medians; the ratio of best repeats is shown beside it,
@@ -198,7 +230,7 @@ def format_targets(results: Sequence[Result]) -> str:
         "| flockzoo case | baseline | ratio (median) | ratio (best) | target | met |",
         "|---|---|--:|--:|--:|:-:|",
     ]
-    for t in TARGETS:
+    for t in targets(busy):
         case, base = by_key.get(t.case), by_key.get(t.baseline)
         if case is None or base is None:
             ratio, best, met = "n/a", "n/a", "n/a"
@@ -255,6 +287,7 @@ def report(
 ) -> str:
     """The markdown block: provenance, the results table, the targets table, skips."""
     baselines = {t.case: t.baseline for t in TARGETS} | RATIOS_ONLY
+    busy = int(run.get("busy", 0))
     measured = {r.name for r in results}
     has_fz, has_peers = bool(measured & {FZ_PZ, FZ_BATCHED}), bool(measured & {MPE2, VMAS})
     scope = (
@@ -278,10 +311,11 @@ def report(
         f"- peers: mpe2 {run['peers']['mpe2']} (`{run['peers']['mpe2 spread env']}`), "
         f"vmas {run['peers']['vmas']}",
         f"- load average (1/5/15 min) at start {run['load_start']}, at end {run['load_end']}",
+        f"- busy processes beside the measurement (`--busy`): {busy}",
         "",
         format_table(results, baselines),
         "",
-        format_targets(results),
+        format_targets(results, busy),
     ]
     if skipped:
         lines += ["", "Skipped:", "", *(f"- {s}" for s in skipped)]
@@ -333,6 +367,14 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         metavar="TEXT",
         help="run only the cases whose key contains TEXT (repeatable; e.g. --case 'n=9 B=1')",
     )
+    p.add_argument(
+        "--busy",
+        type=int,
+        default=0,
+        metavar="K",
+        help=f"run K processes of `{BUSY_LOOP}` beside the timing (after the cases are built), "
+        "killed at the end; the targets are then the busy ones",
+    )
     p.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
     p.add_argument(
         "--write-docs",
@@ -361,7 +403,9 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     steppers, n_steps, skipped = build_cases(selected, target_s)
     bar = tqdm(total=repeats * len(steppers), unit="block", file=sys.stderr, desc="time")
-    results = measure_interleaved(steppers, n_steps, repeats, on_block=lambda _: bar.update())
+    with busy_processes(args.busy):
+        busy_load = load_average()
+        results = measure_interleaved(steppers, n_steps, repeats, on_block=lambda _: bar.update())
     bar.close()
 
     info = machine_info()
@@ -372,9 +416,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         "repeats": str(repeats),
         "target_s": f"{target_s:g}",
         "quick": "yes" if args.quick else "",
-        "load_start": load_start,
+        "load_start": load_start if not args.busy else busy_load,
         "load_end": load_average(),
         "peers": peer_versions(),
+        "busy": str(args.busy),
     }
     run["command"] = run["command"].strip()
     block = report(results, skipped, info, run)
@@ -386,7 +431,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             "machine": info,
             "skipped": list(skipped),
             "results": [asdict(r) | {"key": r.key} for r in results],
-            "targets": [asdict(t) for t in TARGETS],
+            "targets": [asdict(t) for t in targets(args.busy)],
         }
         args.out.write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
     if not results:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import itertools
+import math
 
 import numpy as np
 import torch
@@ -143,6 +144,30 @@ class MPE2SimpleSpread(ParallelEnvCase):
         self._actions = itertools.cycle(pool)
 
 
+VMAS_SPAWN_DISTANCE = 0.15
+"""[m] VMAS ``flocking``'s default least distance between spawned entities."""
+VMAS_SPAWN_FILL = 0.45
+"""Share of VMAS's 2 m x 2 m arena the spawn exclusion discs may cover (random sequential
+placement jams near 0.55)."""
+VMAS_DEFAULT_SPAWN_MAX = 100
+"""Agents up to which VMAS ``flocking`` runs with its own spawn distance (every case of
+``bench_env.py``)."""
+
+
+def vmas_spawn_options(n_agents: int) -> dict[str, float]:
+    """Keyword arguments that let VMAS ``flocking`` spawn ``n_agents``: none up to
+    ``VMAS_DEFAULT_SPAWN_MAX`` agents; beyond, a least distance shrunk so that the exclusion
+    discs cover ``VMAS_SPAWN_FILL`` of the arena. Why: VMAS places entities one by one by
+    rejection in a fixed 2 m x 2 m arena, and with its default distance of 0.15 m it cannot
+    place 400 (its loop never ends). Its bodies (radius 0.05 m) then overlap at spawn, as they
+    must: 1,000 of them cover 7.9 m^2."""
+    if n_agents <= VMAS_DEFAULT_SPAWN_MAX:
+        return {}
+    entities = n_agents + 6  # the agents, 5 obstacles and the target
+    distance = 2.0 * math.sqrt(VMAS_SPAWN_FILL * 4.0 / (math.pi * entities))
+    return {"min_dist_between_entities": min(VMAS_SPAWN_DISTANCE, distance)}
+
+
 class VMASFlocking:
     """VMAS ``flocking`` on CPU: n agents, one scripted target, 5 obstacles, 12-ray LiDAR."""
 
@@ -160,6 +185,7 @@ class VMASFlocking:
             continuous_actions=True,
             seed=seed,
             n_agents=n_agents,
+            **vmas_spawn_options(n_agents),
         )
         self.env.reset()
         # The target is an agent with a scripted action, so it is not among the policy agents.

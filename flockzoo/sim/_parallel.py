@@ -13,6 +13,14 @@ So a fork handler marks such children, and the kernels' dispatchers (`lidar.py`,
 `_dynamics_kernels.py`) then run their serial builds there: the same numbers, on one core.
 The handler also sets torch to one thread in those children: torch's CPU ops share that
 libgomp and can deadlock on the parent's threads too.
+How many threads, on a machine others share: as many as there are cores the other processes
+leave free (`free_cores`), at most numba's thread count. A parallel kernel splits its work
+statically among its threads and waits for the last; with a busy process beside it on a
+2-core machine, one of the two threads shares a core, so every kernel waits for a thread that
+runs half the time, and the idle one spins on a core the others need. The batched step at
+n = 100, B = 64 lost about 60 % of its throughput to one `while True: pass` beside it, where
+the serial kernels lose nothing (the one thread keeps its core): see docs/performance.md.
+
 The parent keeps its OpenMP threads. Why not switch numba to its fork-safe `workqueue`
 layer instead: the threading layer is a process-wide setting that belongs to the application
 (a library that changes it changes every other numba user in the process), and `workqueue`
@@ -25,6 +33,7 @@ never triggers.
 from __future__ import annotations
 
 import os
+import time
 import types
 from collections.abc import Callable
 from typing import Any
@@ -70,31 +79,123 @@ def parallel_allowed() -> bool:
 
 
 _pool_started = False
+_cap = 0
+"""numba's thread count as the process set it (numba's default or the user's
+`numba.set_num_threads`): the most threads `parallel_threads` gives."""
+_chosen = 0
+"""The count `parallel_threads` set last (0: none yet)."""
+
+SAMPLE_S = 0.5
+"""[s] How often `free_cores` looks at the machine again (between looks it answers from the
+last one: a look costs about 20 us, more than a small kernel)."""
+
+
+class _Sample:
+    """The last look at the machine: when, the allowed cores' busy CPU seconds, this
+    process's CPU seconds, and the free cores it gave."""
+
+    at = -1.0
+    busy = 0.0
+    own = 0.0
+    free = 0.0
+
+
+_sample = _Sample()
+
+
+def _allowed_cores() -> set[int]:
+    try:
+        return os.sched_getaffinity(0)
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return set(range(os.cpu_count() or 1))
+
+
+def _busy_seconds(cores: set[int]) -> float | None:
+    """CPU seconds the allowed cores spent not idle since boot (`/proc/stat`; steal time
+    counts as busy, since it is not ours either), or None where there is no `/proc/stat`."""
+    try:
+        with open("/proc/stat", "rb") as f:
+            lines = f.read().split(b"\n")
+    except OSError:  # pragma: no cover - not Linux
+        return None
+    busy = 0
+    for line in lines[1:]:
+        if not line.startswith(b"cpu"):
+            break
+        fields = line.split()
+        if int(fields[0][3:]) in cores:
+            values = [int(x) for x in fields[1:9]]
+            busy += sum(values) - values[3] - values[4]  # all but idle and iowait
+    return busy / os.sysconf("SC_CLK_TCK")
+
+
+def free_cores() -> float:
+    """Cores of this process's affinity set that other processes left free over the last
+    `SAMPLE_S` seconds or so: the allowed cores minus the CPU time others used on them.
+
+    Why measured this way: this process's own threads, spinning ones included, are not
+    load to avoid, so its CPU time (`os.times`) is taken off the cores' busy time. The load
+    average would count them, and lags by a minute. Until two looks are `SAMPLE_S` apart
+    (the first calls of a process), and where `/proc/stat` is missing, every allowed core
+    counts as free.
+    """
+    now = time.monotonic()
+    sample = _sample
+    if now - sample.at < SAMPLE_S:
+        return sample.free
+    cores = _allowed_cores()
+    busy = _busy_seconds(cores)
+    times = os.times()
+    own = times.user + times.system
+    free = float(len(cores))
+    if busy is not None and sample.at >= 0.0:
+        others = (busy - sample.busy) - (own - sample.own)
+        free = min(float(len(cores)), max(0.0, len(cores) - others / (now - sample.at)))
+    if busy is not None:
+        sample.at, sample.busy, sample.own, sample.free = now, busy, own, free
+    return free
+
+
+def _set_numba_threads(count: int) -> None:
+    """numba's thread count for the next parallel kernels, torch's left as it was (they share
+    libgomp's setting; `parallel_threads`)."""
+    global _chosen
+    before = torch.get_num_threads()
+    numba.set_num_threads(count)
+    if torch.get_num_threads() != before:
+        torch.set_num_threads(before)
+    _chosen = count
 
 
 def parallel_threads() -> int:
     """The threads a parallel kernel about to run may use: 1 where `parallel_allowed` says no,
-    else numba's thread count, starting numba's thread pool first if it is not running yet
-    without changing torch's intra-op thread count.
+    else as many as the cores other processes leave free (`free_cores`, module docstring), at
+    most numba's thread count; numba is set to that count. The dispatchers of the compiled
+    kernels (`lidar.py`, `_dynamics_kernels.py`, `_task_kernels.py`) call this before they
+    choose a parallel build, and run the serial one when it says 1.
 
+    The first call starts numba's thread pool without changing torch's intra-op thread count.
     Why: numba's OpenMP pool, when it starts, sets the OpenMP thread count of the calling
     thread, and torch's CPU ops on the same libgomp read that setting. A process that chose
     `torch.set_num_threads(1)` (the trainer's `--threads 1`) then ran torch on numba's thread
     count from its first parallel kernel on: measured, a one-world training process used 1.5
-    cores, its second thread spinning between torch ops. The dispatchers of the compiled
-    kernels (`lidar.py`, `_dynamics_kernels.py`, `_task_kernels.py`) call this before they
-    choose a parallel build.
+    cores, its second thread spinning between torch ops.
     """
-    global _pool_started
+    global _pool_started, _cap
     if not parallel_allowed():
         return 1
-    if _pool_started:
-        return numba.get_num_threads()
-    before = torch.get_num_threads()
-    count = numba.get_num_threads()  # starts the pool
-    if torch.get_num_threads() != before:
-        torch.set_num_threads(before)
-    _pool_started = True
+    if not _pool_started:
+        before = torch.get_num_threads()
+        numba.get_num_threads()  # starts the pool
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)
+        _pool_started = True
+    current = numba.get_num_threads()
+    if current != _chosen:  # numba's default, or the user set it since
+        _cap = current
+    count = max(1, min(_cap, int(free_cores() + 0.5)))
+    if count > 1 and count != current:
+        _set_numba_threads(count)
     return count
 
 
