@@ -129,6 +129,12 @@ def _busy_seconds(cores: set[int]) -> float | None:
     return busy / os.sysconf("SC_CLK_TCK")
 
 
+def _own_seconds() -> float:
+    """CPU seconds of this process, every thread (user and system)."""
+    times = os.times()
+    return times.user + times.system
+
+
 def free_cores() -> float:
     """Cores of this process's affinity set that other processes left free over the last
     `SAMPLE_S` seconds or so: the allowed cores minus the CPU time others used on them.
@@ -145,8 +151,7 @@ def free_cores() -> float:
         return sample.free
     cores = _allowed_cores()
     busy = _busy_seconds(cores)
-    times = os.times()
-    own = times.user + times.system
+    own = _own_seconds()
     free = float(len(cores))
     if busy is not None and sample.at >= 0.0:
         others = (busy - sample.busy) - (own - sample.own)

@@ -5,6 +5,12 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numba
+import pytest
+
+from flockzoo.sim import _parallel
+from flockzoo.sim.lidar import scans_in_parallel
+
 SCRIPT = """
 import torch
 torch.set_num_threads(1)
@@ -30,3 +36,31 @@ def test_parallel_kernels_keep_torch_on_the_threads_the_process_chose():
     torch_threads, numba_threads, _layer = done.stdout.split()
     assert torch_threads == "1", done.stdout
     assert int(numba_threads) >= 1
+
+
+def test_free_cores_counts_only_other_processes_cpu_time(monkeypatch):
+    """Free cores = allowed cores - (their busy CPU time - this process's own) / wall time:
+    this process's own threads, spinning ones included, are not load to avoid."""
+    clock = iter([10.0, 11.0, 12.0])
+    busy = iter([100.0, 101.5, 103.5])  # the two cores' busy seconds at each look
+    own = iter([50.0, 51.0, 53.0])  # this process's CPU seconds at each look
+    monkeypatch.setattr(_parallel, "_sample", _parallel._Sample())
+    monkeypatch.setattr(_parallel.time, "monotonic", lambda: next(clock))
+    monkeypatch.setattr(_parallel, "_allowed_cores", lambda: {0, 1})
+    monkeypatch.setattr(_parallel, "_busy_seconds", lambda cores: next(busy))
+    monkeypatch.setattr(_parallel, "_own_seconds", lambda: next(own))
+    assert _parallel.free_cores() == 2.0  # first look: nothing to compare with yet
+    assert _parallel.free_cores() == pytest.approx(1.5)  # others used half a core
+    assert _parallel.free_cores() == pytest.approx(2.0)  # all busy time was this process's
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
+def test_kernels_run_serially_when_no_second_core_is_free(monkeypatch):
+    """With one core free the dispatchers choose the serial builds; with all free, the
+    parallel ones, on at most numba's thread count."""
+    monkeypatch.setattr(_parallel, "free_cores", lambda: 1.2)
+    assert _parallel.parallel_threads() == 1
+    assert not scans_in_parallel(64, 100, 4)
+    monkeypatch.setattr(_parallel, "free_cores", lambda: 64.0)
+    assert _parallel.parallel_threads() == numba.get_num_threads() >= 2
+    assert scans_in_parallel(64, 100, 4)
