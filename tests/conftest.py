@@ -19,3 +19,15 @@ def local_ray():
     )
     yield ray
     ray.shutdown()
+
+
+@pytest.fixture(autouse=True)
+def _every_core_free(monkeypatch):
+    """Tests see every allowed core as free, so that the kernels' thread choice
+    (`flockzoo.sim._parallel.free_cores`) does not depend on what else the machine runs:
+    a test of the parallel builds must run them on a loaded CI machine too. The tests of
+    `free_cores` itself call the function they keep from import time."""
+    from flockzoo.sim import _parallel
+
+    cores = float(len(_parallel._allowed_cores()))
+    monkeypatch.setattr(_parallel, "free_cores", lambda: cores)

@@ -11,6 +11,9 @@ import pytest
 from flockzoo.sim import _parallel
 from flockzoo.sim.lidar import scans_in_parallel
 
+FREE_CORES = _parallel.free_cores
+"""The function itself (conftest.py replaces it in every test)."""
+
 SCRIPT = """
 import torch
 torch.set_num_threads(1)
@@ -49,9 +52,9 @@ def test_free_cores_counts_only_other_processes_cpu_time(monkeypatch):
     monkeypatch.setattr(_parallel, "_allowed_cores", lambda: {0, 1})
     monkeypatch.setattr(_parallel, "_busy_seconds", lambda cores: next(busy))
     monkeypatch.setattr(_parallel, "_own_seconds", lambda: next(own))
-    assert _parallel.free_cores() == 2.0  # first look: nothing to compare with yet
-    assert _parallel.free_cores() == pytest.approx(1.5)  # others used half a core
-    assert _parallel.free_cores() == pytest.approx(2.0)  # all busy time was this process's
+    assert FREE_CORES() == 2.0  # first look: nothing to compare with yet
+    assert FREE_CORES() == pytest.approx(1.5)  # others used half a core
+    assert FREE_CORES() == pytest.approx(2.0)  # all busy time was this process's
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs 2 numba threads")
