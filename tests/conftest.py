@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
+
+# The suite is deterministic: hypothesis draws the same examples on every run (a CI failure is
+# reproducible by rerunning it). HYPOTHESIS_PROFILE=explore draws fresh examples each run, for
+# a local search beyond the fixed ones.
+settings.register_profile("deterministic", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
 
 @pytest.fixture(scope="module")

@@ -371,12 +371,16 @@ def test_reward_stays_in_its_range_for_any_state(
         assert (base >= c.reward_r0 - c.reward_speed - 1e-9).all()
         assert (base <= c.reward_max + 1e-9).all()
         results.append(result)
-    # The backends agree on states the dynamics can reach. From overlapping robots (which no
-    # step ever leaves behind) the contact resolution may order a knife-edge contact
-    # differently, so the trajectories, and with them the rewards, may part.
-    centres = poses[0, :, :2]
-    gaps = torch.pdist(centres)
-    if bool((gaps > 2 * r + 1e-3).all()):
+    # The backends agree on states the dynamics can reach, away from two knife edges where
+    # rounding decides and the backends sum in different orders: overlapping robots (which no
+    # step ever leaves behind), whose contact resolution may order a contact differently; and
+    # a robot commanded straight backwards (a_y = 0, a_x < 0), which sits on the controller's
+    # turn-around point: atan2(+-0, -x) = +-pi, so the sign of a rounding residue in its
+    # neighbour pull picks the way it turns.
+    # (place_on_goal's block never overlaps.)
+    overlapping = not goal and not bool((torch.pdist(poses[0, :, :2]) > 2 * r + 1e-3).all())
+    reversing = any(ax < 0.0 and abs(ay) < 1e-9 for ax, ay in actions)
+    if not overlapping and not reversing:
         torch.testing.assert_close(results[0].reward, results[1].reward, atol=1e-6, rtol=1e-9)
 
 
