@@ -1,0 +1,334 @@
+"""The benchmark's leaderboard: a learner recipe trained on a task's training maps for several
+seeds, each run scored on the task's held-out maps and spawns -> JSON rows and a markdown table.
+
+    python benchmarks/leaderboard.py --recipe ddpg --tasks open bends generalization-9 \
+        --seeds 0 1 2 3 4 --runs /tmp/lb_runs [--jobs 2]
+    python benchmarks/leaderboard.py --docs docs/benchmark.md    # the table from --out
+
+A recipe trains through the command line (`python -m flockzoo.cli train ...`, a subprocess
+run from this checkout, so this checkout's code trains) and the run is scored through
+`python -m flockzoo.cli bench --checkpoint RUN`: what a reader reproducing a row runs. A
+procedural task trains with the env option `map_seeds="train"` (fresh training maps, seeds
+below the held-out ones); `open` has one map and trains on it (its scored spawns are held
+out). Every run is scored on the same episodes as the shipped references (references.json's
+episodes and evaluation seeds).
+
+Per task the row pools every seed's episodes: the mean score with its 95 % bootstrap interval,
+success, time to goal and contacts as `flockzoo.bench` computes them, plus the spread across
+training seeds (the lowest and highest per-seed mean score); across tasks, the IQM of the
+pooled episodes (stratified bootstrap). Each (task, seed) is cached as one JSON in --cache, so
+a rerun skips the done ones and several invocations can share a cache; the output records the
+command and the wall time of every run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from flockzoo.bench import TASKS, TaskResult, TaskSpec, aggregate, get_task, load_references
+from flockzoo.bench.report import finite_json
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "runs" / "leaderboard"
+"""Where the leaderboard's data lives: the rows and one small JSON per run (no checkpoints)."""
+REGION = "leaderboard"
+"""The marked region of the docs page: `<!-- begin leaderboard ... -->` to
+`<!-- end leaderboard -->`."""
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """A learner's training command for one task and seed, and the budget a row states."""
+
+    name: str
+    epochs: int
+    steps_per_epoch: int
+    budget: str
+    """One line: what the recipe runs (the row's budget)."""
+
+    def train_args(self, task: TaskSpec, seed: int, run: Path) -> list[str]:
+        """`flockzoo train`'s arguments: the task's map family, n, episode length and options,
+        on its training maps only."""
+        args = ["--agents", str(task.n_agents), "--epochs", str(self.epochs),
+                "--steps-per-epoch", str(self.steps_per_epoch), "--seed", str(seed),
+                "--scenario", task.scenario, "--max-cycles", str(task.max_cycles),
+                "--env-option", f"version={task.version}"]  # fmt: skip
+        for key, value in task.env_options.items():
+            args += ["--env-option", f"{key}={json.dumps(value)}"]
+        if task.seeded:
+            args += ["--env-option", "map_seeds=train"]
+        return [*args, "--no-progress", "--out", str(run)]
+
+
+RECIPES = {
+    "ddpg": Recipe(
+        name="ddpg",
+        epochs=4,
+        steps_per_epoch=1000,
+        budget="flockzoo train defaults (shared actor, local critic) at the README quickstart "
+        "budget: 4 epochs x 1,000 steps",
+    ),
+}
+
+
+def check_task(task: TaskSpec) -> None:
+    """Refuse a task whose training maps `map_seeds="train"` cannot draw (a route filter)."""
+    if task.min_route_ratio > 1.0:
+        raise SystemExit(
+            f"task {task.name!r} trains only on the maps meeting its route filter "
+            f"(min_route_ratio {task.min_route_ratio}); the env's map_seeds='train' does not "
+            "apply it, so this script does not train on it"
+        )
+
+
+def python_command(module_args: Sequence[str]) -> list[str]:
+    """`python -m flockzoo.cli ...` with this interpreter (run from ROOT: ROOT's code)."""
+    return [sys.executable, "-m", "flockzoo.cli", *module_args]
+
+
+def finished_epochs(run: Path) -> int:
+    """Epochs a run folder's metrics.csv records (0 without one)."""
+    path = run / "metrics.csv"
+    if not path.is_file():
+        return 0
+    with open(path, newline="") as handle:
+        return sum(1 for _ in csv.DictReader(handle))
+
+
+def run_logged(command: list[str], log: Path) -> float:
+    """Run `command` from ROOT with its output in `log`; its wall time [s]. A failure raises
+    with the log's tail."""
+    start = time.perf_counter()
+    with open(log, "w") as out:
+        done = subprocess.run(command, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+    if done.returncode:
+        tail = log.read_text()[-2000:]
+        raise RuntimeError(f"{shlex.join(command)} failed ({done.returncode}):\n{tail}")
+    return time.perf_counter() - start
+
+
+def train(recipe: Recipe, task: TaskSpec, seed: int, run: Path) -> dict[str, Any]:
+    """Train the run (or resume it, or find it done); its command, frames and wall time
+    (metrics.csv's `wall_time`, the trainer's own clock across sessions)."""
+    args = recipe.train_args(task, seed, run)
+    done = finished_epochs(run)
+    if done < recipe.epochs:
+        if done:  # an interrupted run goes on from its last checkpoint
+            command = python_command(["train", "--resume", str(run)])
+        else:
+            command = python_command(["train", *args])
+        run.mkdir(parents=True, exist_ok=True)
+        run_logged(command, run / "train.log")
+    with open(run / "metrics.csv", newline="") as handle:
+        last = list(csv.DictReader(handle))[-1]
+    return {
+        "command": "flockzoo train " + shlex.join(args),
+        "frames": int(float(last["frames"])),
+        "robot_steps": int(float(last["frames"])) * task.n_agents,
+        "wall_s": round(float(last["wall_time"]), 1),
+    }
+
+
+def bench(task: TaskSpec, run: Path, episodes: int, seeds: Sequence[int]) -> dict[str, Any]:
+    """Score the run's best checkpoint on the task's held-out maps and spawns; the command,
+    its wall time and the episode records."""
+    out = run / "bench"
+    args = ["--checkpoint", str(run), "--tasks", task.name, "--episodes", str(episodes),
+            "--seeds", *map(str, seeds), "--out", str(out), "--no-plots",
+            "--no-progress"]  # fmt: skip
+    wall = run_logged(python_command(["bench", *args]), run / "bench.log")
+    records = json.loads((out / "scores.json").read_text())["records"][task.name]
+    return {"command": "flockzoo bench " + shlex.join(args), "wall_s": round(wall, 1),
+            "records": records}  # fmt: skip
+
+
+def cell(recipe: Recipe, task: TaskSpec, seed: int, runs: Path, settings: dict[str, Any],
+         cache: Path) -> dict[str, Any]:  # fmt: skip
+    """One (task, seed): trained and scored, or read back from its cache file."""
+    path = cache / recipe.name / task.name / f"seed{seed}.json"
+    if path.is_file():
+        data = json.loads(path.read_text())
+        if data["settings"] == settings and data["task"] == task.to_dict():
+            return data
+    run = runs / recipe.name / task.name / f"seed{seed}"
+    trained = train(recipe, task, seed, run)
+    scored = bench(task, run, settings["episodes"], settings["seeds"])
+    data = {"recipe": recipe.name, "task": task.to_dict(), "seed": seed, "run": str(run),
+            "settings": settings, "train": trained, "bench": scored}  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(finite_json(data), indent=1, allow_nan=False))
+    tmp.replace(path)
+    return data
+
+
+def episodes_of(records: list[dict[str, Any]]) -> list[dict[str, float]]:
+    """Stored episode records with null read back as NaN."""
+    return [{k: math.nan if v is None else float(v) for k, v in r.items()} for r in records]
+
+
+def board(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The leaderboard from cached cells (any recipe, task and seed): one row per (recipe,
+    task) pooling its seeds' episodes, with the spread of the per-seed mean scores and the
+    runs' budgets, and one IQM row per recipe across its tasks."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for data in cells:
+        groups.setdefault((data["recipe"], data["task"]["name"]), []).append(data)
+    references = load_references().get("headroom", {})
+    rows: list[dict[str, Any]] = []
+    pooled: dict[str, list[TaskResult]] = {}
+    for (recipe, name), group in sorted(groups.items(), key=lambda g: _order(*g[0])):
+        group = sorted(group, key=lambda d: d["seed"])
+        per_seed = [TaskResult(name, episodes_of(d["bench"]["records"])) for d in group]
+        result = TaskResult(name, [e for r in per_seed for e in r.episodes])
+        pooled.setdefault(recipe, []).append(result)
+        seed_scores = [float(r.scores().mean()) for r in per_seed]
+        best = references.get(name)
+        rows.append({
+            "recipe": recipe, "task": name, "n_agents": group[0]["task"]["n_agents"],
+            "seeds": [d["seed"] for d in group], **result.summary(),
+            "seed_score_min": min(seed_scores), "seed_score_max": max(seed_scores),
+            "seed_scores": seed_scores,
+            "robot_steps": [d["train"]["robot_steps"] for d in group],
+            "train_wall_s": [d["train"]["wall_s"] for d in group],
+            "bench_wall_s": [d["bench"]["wall_s"] for d in group],
+            "train_command": group[0]["train"]["command"],
+            "bench_command": group[0]["bench"]["command"],
+            "best_scripted": None if best is None else best["best"],
+            "best_scripted_score": None if best is None else best["best_score"],
+        })  # fmt: skip
+    for recipe, results in pooled.items():
+        rows.append({"recipe": recipe, "task": "IQM", "tasks": [r.task for r in results],
+                     **aggregate(results)})  # fmt: skip
+    return {"rows": rows}
+
+
+def _order(recipe: str, task: str) -> tuple[str, int]:
+    names = list(TASKS)
+    return recipe, names.index(task) if task in names else len(names)
+
+
+def markdown(data: dict[str, Any]) -> str:
+    """The leaderboard table of docs/benchmark.md: one row per (recipe, task), then the IQM."""
+    lines = ["| recipe | task | n | training seeds | score [95 % CI] | per-seed score (min, max) "
+             "| success | time to goal [s] | contacts / robot-min | best scripted | "
+             "robot steps per run | training wall per run [s] |",
+             "|---|---|---:|---|---|---|---:|---:|---:|---|---:|---|"]  # fmt: skip
+    for row in data["rows"]:
+        ci = f"{row['score']:.3f} [{row['score_low']:.2f}, {row['score_high']:.2f}]"
+        if row["task"] == "IQM":
+            tasks = ", ".join(f"`{t}`" for t in row["tasks"])
+            lines.append(f"| {row['recipe']} | IQM over {tasks} | | | {ci} | | "
+                         f"{row['success']:.2f} | {_num(row['time_to_goal'])} | "
+                         f"{row['contacts_per_robot_min']:.1f} | | | |")  # fmt: skip
+            continue
+        best = ("-" if row["best_scripted"] is None
+                else f"{row['best_scripted']} {row['best_scripted_score']:.3f}")  # fmt: skip
+        walls = row["train_wall_s"]
+        lines.append(
+            f"| {row['recipe']} | `{row['task']}` | {row['n_agents']} | "
+            f"{' '.join(map(str, row['seeds']))} | {ci} | {row['seed_score_min']:.3f}, "
+            f"{row['seed_score_max']:.3f} | {row['success']:.2f} | {_num(row['time_to_goal'])} "
+            f"| {row['contacts_per_robot_min']:.1f} | {best} | {max(row['robot_steps']):,} | "
+            f"{min(walls):.0f} to {max(walls):.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def _num(value: float | None) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.1f}"
+
+
+def write_region(page: Path, body: str, name: str = REGION) -> None:
+    """Put `body` between the page's `<!-- begin NAME ... -->` line and `<!-- end NAME -->`."""
+    text = page.read_text()
+    begin = text.index(f"<!-- begin {name}")
+    begin = text.index("\n", begin) + 1
+    end = text.index(f"<!-- end {name} -->")
+    page.write_text(text[:begin] + body + "\n\n" + text[end:])
+    print(f"wrote the {name} table of {page}")
+
+
+def run_cells(jobs: list[Callable[[], dict[str, Any]]], workers: int) -> list[dict[str, Any]]:
+    """Run the cells, `workers` at a time (each cell's work is in subprocesses), with a
+    progress bar; a failed cell is reported and the others go on."""
+    done: list[dict[str, Any]] = []
+    with tqdm(total=len(jobs), desc="leaderboard", unit="run") as bar, ThreadPoolExecutor(
+        workers
+    ) as pool:  # fmt: skip
+        for future in [pool.submit(job) for job in jobs]:
+            try:
+                done.append(future.result())
+            except RuntimeError as error:
+                tqdm.write(f"a run failed: {error}")
+            bar.update(1)
+    return done
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--recipe", default="ddpg", choices=sorted(RECIPES))
+    parser.add_argument("--tasks", nargs="+", default=["open", "bends", "generalization-9"],
+                        choices=list(TASKS))  # fmt: skip
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
+                        help="training seeds")  # fmt: skip
+    refs = load_references()
+    parser.add_argument("--episodes", type=int, default=refs["episodes"],
+                        help="scored episodes per evaluation seed (the references')")  # fmt: skip
+    parser.add_argument("--eval-seeds", type=int, nargs="+", default=refs["seeds"],
+                        help="evaluation seeds (the references')")  # fmt: skip
+    parser.add_argument("--runs", type=Path, default=Path("/tmp/lb_runs"),
+                        help="run folders (checkpoints: outside the repository)")  # fmt: skip
+    parser.add_argument("--cache", type=Path, default=OUT / "cells", help="one JSON per run")
+    parser.add_argument("--out", type=Path, default=OUT / "leaderboard.json")
+    parser.add_argument("--jobs", type=int, default=1, help="runs trained side by side")
+    parser.add_argument("--docs", type=Path, help="rewrite the leaderboard table of this page "
+                        "from --out")  # fmt: skip
+    args = parser.parse_args(argv)
+    if args.docs:
+        write_region(args.docs, markdown(json.loads(args.out.read_text())))
+        return 0
+    recipe = RECIPES[args.recipe]
+    tasks = [get_task(name) for name in args.tasks]
+    for task in tasks:
+        check_task(task)
+    settings = {"episodes": args.episodes, "seeds": list(args.eval_seeds)}
+    jobs = [
+        (lambda t=task, s=seed: cell(recipe, t, s, args.runs, settings, args.cache))
+        for task in tasks
+        for seed in args.seeds
+    ]
+    start = time.perf_counter()
+    run_cells(jobs, args.jobs)
+    cells = [json.loads(p.read_text()) for p in sorted(args.cache.glob("*/*/seed*.json"))]
+    cells = [c for c in cells if c["settings"] == settings]
+    command = "python benchmarks/leaderboard.py " + shlex.join(
+        ["--recipe", args.recipe, "--tasks", *args.tasks, "--seeds", *map(str, args.seeds),
+         "--episodes", str(args.episodes), "--eval-seeds", *map(str, args.eval_seeds)]
+    )  # fmt: skip
+    result = {"command": command, "settings": settings,
+              "recipes": {name: r.budget for name, r in RECIPES.items()},
+              "wall_s": round(time.perf_counter() - start, 1), **board(cells)}  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(finite_json(result), indent=1, allow_nan=False) + "\n")
+    print(markdown(result))
+    print(f"wrote {args.out} ({len(cells)} runs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
