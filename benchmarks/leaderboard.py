@@ -131,8 +131,8 @@ def train(recipe: Recipe, task: TaskSpec, seed: int, run: Path) -> dict[str, Any
             command = python_command(["train", "--resume", str(run)])
         else:
             command = python_command(["train", *args])
-        run.mkdir(parents=True, exist_ok=True)
-        run_logged(command, run / "train.log")
+        run.parent.mkdir(parents=True, exist_ok=True)
+        run_logged(command, run.parent / f"{run.name}.train.log")
     with open(run / "metrics.csv", newline="") as handle:
         last = list(csv.DictReader(handle))[-1]
     return {
@@ -150,7 +150,7 @@ def bench(task: TaskSpec, run: Path, episodes: int, seeds: Sequence[int]) -> dic
     args = ["--checkpoint", str(run), "--tasks", task.name, "--episodes", str(episodes),
             "--seeds", *map(str, seeds), "--out", str(out), "--no-plots",
             "--no-progress"]  # fmt: skip
-    wall = run_logged(python_command(["bench", *args]), run / "bench.log")
+    wall = run_logged(python_command(["bench", *args]), run.parent / f"{run.name}.bench.log")
     records = json.loads((out / "scores.json").read_text())["records"][task.name]
     return {"command": "flockzoo bench " + shlex.join(args), "wall_s": round(wall, 1),
             "records": records}  # fmt: skip
@@ -309,13 +309,20 @@ def main(argv: list[str] | None = None) -> int:
     settings = {"episodes": args.episodes, "seeds": list(args.eval_seeds)}
     jobs = [
         (lambda t=task, s=seed: cell(recipe, t, s, args.runs, settings, args.cache))
+        for seed in args.seeds  # seed-major: a run cut short leaves whole seeds
         for task in tasks
-        for seed in args.seeds
     ]
     start = time.perf_counter()
     run_cells(jobs, args.jobs)
     cells = [json.loads(p.read_text()) for p in sorted(args.cache.glob("*/*/seed*.json"))]
-    cells = [c for c in cells if c["settings"] == settings]
+    cells = [
+        c
+        for c in cells
+        if c["recipe"] == args.recipe
+        and c["settings"] == settings
+        and c["task"]["name"] in args.tasks
+        and c["seed"] in args.seeds
+    ]
     command = "python benchmarks/leaderboard.py " + shlex.join(
         ["--recipe", args.recipe, "--tasks", *args.tasks, "--seeds", *map(str, args.seeds),
          "--episodes", str(args.episodes), "--eval-seeds", *map(str, args.eval_seeds)]

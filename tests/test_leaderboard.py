@@ -1,0 +1,156 @@
+"""benchmarks/leaderboard.py without training: its rows pool every seed's episodes as
+flockzoo.bench scores them, the per-seed spread is the seeds' own means, a cached run is read
+back instead of trained, and --docs rewrites only its marked region."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flockzoo.bench import TaskResult, aggregate, get_task
+
+pytest.importorskip("rliable", reason="the bench-stats extra")
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "leaderboard.py"
+
+
+@pytest.fixture
+def board(monkeypatch):
+    spec = importlib.util.spec_from_file_location("leaderboard", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "leaderboard", module)  # its dataclasses look it up
+    spec.loader.exec_module(module)
+    return module
+
+
+def episodes(rng: np.random.Generator, count: int, fail_every: int = 0) -> list[dict]:
+    """Synthetic episode records in flockzoo.bench's stored form (null for no arrival)."""
+    out = []
+    for i in range(count):
+        failed = bool(fail_every) and i % fail_every == 0
+        bound = float(rng.uniform(30, 40))
+        time = None if failed else bound + float(rng.uniform(2, 10))
+        out.append({
+            "score": 0.0 if failed else bound / time, "success": 0.0 if failed else 1.0,
+            "navigation_time": time, "time_bound": bound,
+            "contact_events_per_robot_minute": float(rng.uniform(0, 5)),
+            "seed": float(i % 2), "map_seed": None,
+        })  # fmt: skip
+    return out
+
+
+def cell(task: str, seed: int, records: list[dict], settings: dict) -> dict:
+    """One cached (task, seed) as the script writes it."""
+    return {
+        "recipe": "ddpg", "task": get_task(task).to_dict(), "seed": seed, "run": f"/r/{seed}",
+        "settings": settings,
+        "train": {"command": "flockzoo train --seed x", "frames": 4000,
+                  "robot_steps": 4000 * get_task(task).n_agents, "wall_s": 100.0 + seed},
+        "bench": {"command": "flockzoo bench --checkpoint x", "wall_s": 10.0, "records": records},
+    }  # fmt: skip
+
+
+SETTINGS = {"episodes": 8, "seeds": [0, 1]}
+
+
+def synthetic_cells() -> list[dict]:
+    rng = np.random.default_rng(0)
+    return [
+        cell(task, seed, episodes(rng, 16, fail_every=3 if task == "bends" else 0), SETTINGS)
+        for task in ("bends", "open")
+        for seed in (2, 0, 1)
+    ]
+
+
+def test_a_row_pools_every_seeds_episodes_as_bench_scores_them(board):
+    cells = synthetic_cells()
+    rows = {(r["recipe"], r["task"]): r for r in board.board(cells)["rows"]}
+    for task in ("open", "bends"):
+        mine = sorted((c for c in cells if c["task"]["name"] == task), key=lambda c: c["seed"])
+        pooled = TaskResult(
+            task, [e for c in mine for e in board.episodes_of(c["bench"]["records"])]
+        )
+        row = rows["ddpg", task]
+        expected = pooled.summary()
+        for key in ("score", "success", "time_to_goal", "contacts_per_robot_min"):
+            assert row[key] == pytest.approx(expected[key]), key
+        for key in ("score_low", "score_high"):  # a bootstrap: equal to within its noise
+            assert row[key] == pytest.approx(expected[key], abs=0.01), key
+        assert row["episodes"] == 48 and row["seeds"] == [0, 1, 2]
+        means = [np.mean([e["score"] for e in c["bench"]["records"]]) for c in mine]
+        assert row["seed_scores"] == pytest.approx(means)
+        assert (row["seed_score_min"], row["seed_score_max"]) == pytest.approx(
+            (min(means), max(means))
+        )
+        assert row["score_low"] <= row["score"] <= row["score_high"]
+        assert row["train_wall_s"] == [100.0, 101.0, 102.0]
+    assert rows["ddpg", "bends"]["success"] < 1.0 == rows["ddpg", "open"]["success"]
+    assert math.isfinite(rows["ddpg", "bends"]["time_to_goal"])  # failed episodes left out
+
+
+def test_the_iqm_row_is_bench_s_aggregate_over_the_pooled_tasks(board):
+    cells = synthetic_cells()
+    rows = board.board(cells)["rows"]
+    iqm = rows[-1]
+    assert iqm["task"] == "IQM" and iqm["tasks"] == ["open", "bends"]  # suite order
+    results = [
+        TaskResult(t, [e for c in cells if c["task"]["name"] == t
+                       for e in board.episodes_of(c["bench"]["records"])])
+        for t in ("open", "bends")
+    ]  # fmt: skip
+    assert iqm["score"] == pytest.approx(aggregate(results)["score"])
+
+
+def test_the_table_has_a_row_per_task_the_iqm_and_the_best_scripted(board):
+    text = board.markdown(board.board(synthetic_cells()))
+    lines = text.splitlines()
+    assert len(lines) == 2 + 2 + 1
+    assert lines[2].startswith("| ddpg | `open` | 9 | 0 1 2 |")
+    assert "boids 0.914" in lines[2]  # references.json's best scripted on open
+    assert "IQM over `open`, `bends`" in lines[-1]
+
+
+def test_a_cached_run_is_read_back_not_trained(board, tmp_path, monkeypatch):
+    task = get_task("open")
+    data = synthetic_cells()[3]
+    path = tmp_path / "ddpg" / "open" / f"seed{data['seed']}.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(data))
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a cached run was trained again")
+
+    monkeypatch.setattr(board, "train", no_training)
+    got = board.cell(board.RECIPES["ddpg"], task, data["seed"], tmp_path, SETTINGS, tmp_path)
+    assert got == data
+    with pytest.raises(AssertionError, match="trained again"):  # other settings: not reused
+        board.cell(board.RECIPES["ddpg"], task, data["seed"], tmp_path,
+                   {"episodes": 4, "seeds": [0]}, tmp_path)  # fmt: skip
+
+
+def test_a_procedural_task_trains_on_its_training_maps_only(board, tmp_path):
+    recipe = board.RECIPES["ddpg"]
+    bends = recipe.train_args(get_task("bends"), 3, tmp_path)
+    assert "map_seeds=train" in bends and bends[bends.index("--seed") + 1] == "3"
+    assert bends[bends.index("--scenario") + 1] == "procedural_corridor"
+    assert "map_seeds=train" not in recipe.train_args(get_task("open"), 0, tmp_path)
+    with pytest.raises(SystemExit, match="route filter"):  # map_seeds='train' cannot filter
+        board.check_task(get_task("u-turn"))
+
+
+def test_docs_rewrites_only_the_marked_region(board, tmp_path):
+    page = tmp_path / "page.md"
+    before = "# Title\n\ntext\n\n<!-- begin leaderboard: cmd -->\nold table\n\n"
+    after = "<!-- end leaderboard -->\n\nmore text\n"
+    page.write_text(before + after)
+    board.write_region(page, "| new | table |")
+    assert page.read_text() == before.replace("old table\n\n", "| new | table |\n\n") + after
+    board.write_region(page, "| new | table |")  # idempotent
+    assert page.read_text().count("| new | table |") == 1
