@@ -34,6 +34,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -308,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
         check_task(task)
     settings = {"episodes": args.episodes, "seeds": list(args.eval_seeds)}
     jobs = [
-        (lambda t=task, s=seed: cell(recipe, t, s, args.runs, settings, args.cache))
+        partial(cell, recipe, task, seed, args.runs, settings, args.cache)
         for seed in args.seeds  # seed-major: a run cut short leaves whole seeds
         for task in tasks
     ]
