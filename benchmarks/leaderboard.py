@@ -297,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=OUT / "cells", help="one JSON per run")
     parser.add_argument("--out", type=Path, default=OUT / "leaderboard.json")
     parser.add_argument("--jobs", type=int, default=1, help="runs trained side by side")
+    parser.add_argument("--assemble", action="store_true",
+                        help="train nothing: write --out from the cached runs")  # fmt: skip
     parser.add_argument("--docs", type=Path, help="rewrite the leaderboard table of this page "
                         "from --out")  # fmt: skip
     args = parser.parse_args(argv)
@@ -314,7 +316,8 @@ def main(argv: list[str] | None = None) -> int:
         for task in tasks
     ]
     start = time.perf_counter()
-    run_cells(jobs, args.jobs)
+    if not args.assemble:
+        run_cells(jobs, args.jobs)
     cells = [json.loads(p.read_text()) for p in sorted(args.cache.glob("*/*/seed*.json"))]
     cells = [
         c
