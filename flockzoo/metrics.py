@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from flockzoo.coldstart import ready
+from flockzoo.sim._jit import ready
 
 __all__ = [
     "FlockMetrics",
