@@ -26,7 +26,7 @@ torch runs with a fixed intra-op thread count (``--threads``, default 2) for all
 
 The ratios compare robot-steps/s (steps/s x B x n) of a flockzoo case with the peer case of
 the same n and B, measured in the same run: targets are >= 25x MPE2 at n = 9, >= 100x MPE2 at
-n = 100 and >= 100x VMAS at n = 100, B = 64 (issue 13; it was 30x before). The batched
+n = 100 and >= 100x VMAS at n = 100, B = 64 (docs/performance.md). The batched
 n = 9, B = 1024 case is compared with VMAS at the same n and B, without a target.
 
 flockzoo or a peer that fails to import is reported and skipped, so either half runs alone.

@@ -9,7 +9,7 @@ update) on a fixed replay batch of 32, and one step of the trainer's collector (
 actor + exploration noise). The paper's budget is 50,000 steps with one update each, so a
 run costs about ``50,000 * (updates_per_step * update + step)``.
 
-Whole process (issue 13 goal 3)::
+Whole process against a plain PyTorch loop (docs/performance.md)::
 
     python benchmarks/bench_train.py --whole [--epochs 3] [--steps-per-epoch 1000] [--repeats 3]
 

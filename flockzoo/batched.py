@@ -56,7 +56,7 @@ INFO_KEYS = (
     "goal_reached",
     "time",
 )
-"""Per-world metrics of every step (SPEC section 6). `robot_collisions` / `wall_collisions`
+"""Per-world metrics of every step (docs/environment.md). `robot_collisions` / `wall_collisions`
 count robots in contact in that step; `progress` is the flock centroid's arc length along the
 path over the path length; `distance_travelled` the mean distance per robot since reset [m];
 `time` the simulated time since reset [s]; `goal_reached` 1.0 once the centroid is in the

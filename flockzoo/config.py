@@ -68,7 +68,7 @@ class FlockConfig:
     neighbour_gain: float = 0.3
     """Gain k [1/s]: velocity contribution k * (d - d0) toward each neighbour, averaged."""
 
-    # --- reward (SPEC section 5; exact formula in docs/environment.md) ----------------------
+    # --- reward (exact formula in docs/environment.md) ---------------------------------------
     reward_r0: float = 100.0
     """Constant R0 of the reward, so that it stays away from low saturation."""
     reward_alpha: float = 5.0
@@ -117,7 +117,7 @@ class FlockConfig:
     the robots is inside the goal region; a goal region that cannot hold that many robots at
     the flock's spacing is refused when the env is built."""
     action_frame: str = "body"
-    """Frame of the action (vx, vy) / v_max: "body" (SPEC section 4: x along the robot's
+    """Frame of the action (vx, vy) / v_max: "body" (docs/environment.md: x along the robot's
     heading, y to its left) or "world" (x and y of the arena, as the paper's centralized CNN
     actor emits its velocity components). Either is turned into the same body-frame desired
     velocity before the controller, so the dynamics and the reward do not depend on it."""

@@ -1,4 +1,4 @@
-"""Flocking metrics of SPEC section 6, as pure batched functions.
+"""Flocking metrics (docs/environment.md, "Infos (metrics)"), as pure batched functions.
 
 One module serves the env `infos`, evaluation and the benchmarks, so every number that
 flockzoo reports about a flock is computed in exactly one place. Conventions:
@@ -11,7 +11,7 @@ flockzoo reports about a flock is computed in exactly one place. Conventions:
 * A flock of one robot is valid: its cohesion is 0, its group area 0 and its minimum
   inter-robot distance `+inf` (there is no other robot).
 
-Which SPEC section 6 metric lives where:
+Which metric lives where:
 
 | metric | where |
 |---|---|
@@ -105,7 +105,7 @@ def _from_host(values: np.ndarray, like: Tensor) -> Tensor:
 
 
 def alignment_per_robot(theta: Tensor, path_angle: Tensor) -> Tensor:
-    """Per-robot alignment `a_i = cos(theta_i - path_angle_i)` (SPEC sections 5 and 6).
+    """Per-robot alignment `a_i = cos(theta_i - path_angle_i)` (docs/environment.md).
 
     It measures how well each robot heads along the navigation path: 1 when it moves along
     the path tangent at its nearest path point, 0 across it, -1 backwards. The reward's
@@ -125,7 +125,7 @@ def alignment_per_robot(theta: Tensor, path_angle: Tensor) -> Tensor:
 
 
 def alignment(theta: Tensor, path_angle: Tensor) -> Tensor:
-    """Flock alignment `A = (1/n) sum_i cos(theta_i - path_angle_i)` (SPEC section 6).
+    """Flock alignment `A = (1/n) sum_i cos(theta_i - path_angle_i)` (docs/environment.md).
 
     The paper's alignment with the path, reference value `A_r = 1`: the reward's alignment
     term grows as `A_r - A` shrinks. Unlike [`polarization`][flockzoo.metrics.polarization], a flock
@@ -142,7 +142,7 @@ def alignment(theta: Tensor, path_angle: Tensor) -> Tensor:
 
 
 def polarization(theta: Tensor) -> Tensor:
-    """Polarization `P = || (1/n) sum_i (cos theta_i, sin theta_i) ||` (SPEC section 6).
+    """Polarization `P = || (1/n) sum_i (cos theta_i, sin theta_i) ||` (docs/environment.md).
 
     The classical order parameter of collective motion (Vicsek): 1 when all robots share
     one heading, whichever it is, and close to 0 for random or opposed headings. It measures
@@ -178,7 +178,7 @@ def centroid(pos: Tensor) -> Tensor:
 
 
 def cohesion(pos: Tensor) -> Tensor:
-    """Cohesion: mean distance of the robots to the flock centroid (SPEC section 6).
+    """Cohesion: mean distance of the robots to the flock centroid (docs/environment.md).
 
     Small values mean a compact flock; a flock that splits or strings out along a corridor
     grows it. 0 for a single robot.
@@ -194,7 +194,7 @@ def cohesion(pos: Tensor) -> Tensor:
 
 
 def min_pairwise_distance(pos: Tensor) -> Tensor:
-    """Minimum inter-robot distance, centre to centre (SPEC section 6).
+    """Minimum inter-robot distance, centre to centre (docs/environment.md).
 
     The safety margin of the flock: robots of radius `r` touch at `2 r`. `+inf` for a
     single robot, which has no neighbour.
@@ -302,7 +302,7 @@ def min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
 
 
 def step_length(prev_pos: Tensor, pos: Tensor) -> Tensor:
-    """Distance each robot moved in one step; summed over an episode it is the SPEC section 6
+    """Distance each robot moved in one step; summed over an episode it is the
     "distance travelled".
 
     Args:
@@ -414,7 +414,7 @@ def _hull_area(points: list[list[float]]) -> float:
 
 
 def group_area(pos: Tensor) -> Tensor:
-    """Group area: area of the convex hull of the robot positions (SPEC section 6).
+    """Group area: area of the convex hull of the robot positions (docs/environment.md).
 
     The flock's footprint: how much of the free space it sweeps at once and how much it
     must contract to pass a corridor. Degenerate hulls (fewer than 3 robots, all collinear or
@@ -440,7 +440,7 @@ def group_area(pos: Tensor) -> Tensor:
 
 
 class FlockMetrics(TypedDict):
-    """Per-world flock metrics of one step, each a `(B,)` tensor (SPEC section 6)."""
+    """Per-world flock metrics of one step, each a `(B,)` tensor (docs/environment.md)."""
 
     alignment: Tensor
     """Alignment A with the path, in [-1, 1]."""
@@ -455,7 +455,7 @@ class FlockMetrics(TypedDict):
 
 
 def flock_metrics(pos: Tensor, theta: Tensor, path_angle: Tensor) -> FlockMetrics:
-    """All per-step flock-shape metrics of SPEC section 6 in one call, for env `infos`.
+    """All per-step flock-shape metrics in one call, for env `infos`.
 
     Args:
         pos: `(B, n, 2)` robot positions [m].

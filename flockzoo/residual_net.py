@@ -26,7 +26,7 @@ The **mirror** option makes the correction left-right symmetric by construction:
 read clockwise instead of counter-clockwise, turn rate and heading-error sine negated) and
 `S = diag(1, -1)` the mirrored body-frame action. The tuned boids are symmetric already, so
 the whole policy then turns right in a world that bends right exactly as it turns left in
-its mirror image. Why: `res5`'s correction leaned left everywhere (mean lateral component
+its mirror image. Why: `flock_residual`'s correction leaned left everywhere (mean lateral component
 +0.1 of its 0.3 bound, on every map), which paid on the built-in corridor (it bends left)
 and cost time on held-out maps that bend right (docs/results.md); a symmetric correction can
 only learn what holds both ways (with the lookahead in the observation its sine is negated

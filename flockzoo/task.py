@@ -23,7 +23,7 @@ that nearest point to the path point `path_lookahead` metres of arc beyond it (t
 that is nearer; the tangent at the goal itself), so that a robot sees a bend before it is in
 it ([`lookahead_error`][flockzoo.task.lookahead_error]).
 
-Reward (SPEC section 5; the paper's eq. 3 with the sign read from its text, made so that it
+Reward (docs/environment.md; the paper's eq. 3 with the sign read from its text, made so that it
 cannot be won standing still; docs/environment.md has the derivation and the audit):
 `A = mean_i cos(theta_i - phi_i)`, `e = A_r - A` with `A_r = 1`, the flock's velocity
 made good along the path `s = mean_i clip(v_i cos(theta_i - phi_i) / v_max, -1, 1)` (v_i

@@ -27,7 +27,7 @@ METRICS = (
     "min_distance",
     "distance_travelled",
 )
-"""The metrics of a sweep cell (SPEC section 6, per episode as in
+"""The metrics of a sweep cell (docs/environment.md, "Infos (metrics)"; per episode as in
 `flockzoo.evaluation.episodes`)."""
 
 UNITS = {

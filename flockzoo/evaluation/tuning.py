@@ -426,9 +426,9 @@ def _case_spec(
 
 def suite_summary(table: SweepTable) -> list[dict[str, Any]]:
     """Per policy of a [`compare`][flockzoo.evaluation.tuning.compare] table, means over all its
-    cases: the suite-level numbers the issue's goal is about (mean navigation time over cases where
-        it is defined, mean
-    contacts, mean success, mean cost, and in how many cases the policy never succeeded)."""
+    cases: the suite-level numbers a learned policy is judged on (mean navigation time over
+    cases where it is defined, mean contacts, mean success, mean cost, and in how many cases the
+    policy never succeeded)."""
     out = []
     for policy in dict.fromkeys(r["policy"] for r in table.rows):
         cells = [r for r in table.rows if r["policy"] == policy]

@@ -8,9 +8,9 @@ F_r = (W - O) ⊖ r. The field gives, at any point x,
 * φ(x) = the direction of that shortest route, -∇D / |∇D|; inside the goal region it points to
   the goal centre.
 
-It is the reference direction and the progress potential of flock_v1 (SPEC section 5): unlike the
-tangent of the polyline path, it is defined everywhere, points round a corner from the inside of
-a bend as well as from the outside, and D telescopes as a potential.
+It is the reference direction and the progress potential of flock_v1 (docs/environment.md):
+unlike the tangent of the polyline path, it is defined everywhere, points round a corner from
+the inside of a bend as well as from the outside, and D telescopes as a potential.
 
 How it is built (`build_field`, cached). The bounding box of the arena, padded by one cell, is
 rasterized at cell side h (default `DEFAULT_CELL`; coarsened so that the raster never exceeds

@@ -3,7 +3,7 @@
 Why: ray casting and wall-contact tests run every step for every robot and beam; testing
 against a `(S, 4)` float array `[x0, y0, x1, y1]` vectorizes (numpy, torch, numba), while
 calling shapely per step would cost orders of magnitude more. Shapely stays for construction
-and validation only (SPEC section 2).
+and validation only (docs/scenarios.md).
 """
 
 from __future__ import annotations

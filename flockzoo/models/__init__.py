@@ -1,4 +1,4 @@
-"""Actors and critics for DDPG on the flocking env (SPEC section 7).
+"""Actors and critics for DDPG on the flocking env (docs/training.md).
 
 - [`make_shared_actor`][flockzoo.models.make_shared_actor]: `("robot", "observation")` ->
   `("robot", "action")`

@@ -1,7 +1,7 @@
 """Actors: the decentralized shared-parameter MLP (default) and the paper's centralized CNN.
 
 Both write `("robot", "action")` (..., n, 2) in [-1, 1], the body-frame desired velocity
-the env expects (SPEC section 7).
+the env expects (docs/training.md).
 
 * [`SharedActorNet`][flockzoo.models.SharedActorNet] /
   [`make_shared_actor`][flockzoo.models.make_shared_actor]: one MLP applied to every robot's local

@@ -1,7 +1,7 @@
 """The built-in scenarios: `open`, `corridor` (and its mirror `corridor_right`), `obstacles`,
 `warehouse`, `doorway`.
 
-Why they are sized this way (SPEC section 2): a TurtleBot3 moves at most 0.22 m/s, i.e.
+Why they are sized this way (docs/scenarios.md): a TurtleBot3 moves at most 0.22 m/s, i.e.
 0.022 m per 0.1 s step, so a well-aligned flock at full speed covers about 11 m in 500 steps.
 Every built-in path is `8 m + spawn_side / 2` long from the spawn centre (about 9 m at
 n = 9, 10.5 m at n = 100), so the flock centroid can reach the goal region in roughly half of

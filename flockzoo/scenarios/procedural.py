@@ -17,7 +17,7 @@ Kinds ([`KINDS`][flockzoo.scenarios.procedural.KINDS]):
   cross-aisles; the path runs down one aisle and usually turns through a cross-aisle into
   another.
 
-Sizing follows the built-ins (SPEC section 2, `flockzoo.scenarios.builtin`): the spawn
+Sizing follows the built-ins (docs/scenarios.md, `flockzoo.scenarios.builtin`): the spawn
 square has side [`spawn_side`][flockzoo.scenarios.spawn_side] (it grows with `ceil(sqrt(n))`), the
 goal radius is [`goal_radius`][flockzoo.scenarios.goal_radius], and the path is
 `uniform(8, 10.5) + spawn_side / 2` m long (an `aisles` turn may add up to 2.5 m), so a

@@ -4,7 +4,7 @@ With one worker, the trainer collected with `torchrl.collectors.Collector` over
 [`FlockingEnv`][flockzoo.envs.torchrl.FlockingEnv]. At n = 9 that cost about 2 ms per env
 step, of which the simulator is 0.07 ms and the actor 0.06 ms: the rest was TensorDict
 bookkeeping (building the step's output, `step_mdp`, the reset merge, the policy's key
-routing), about a sixth of a whole `flockzoo train` run (issue 13, docs/performance.md).
+routing), about a sixth of a whole `flockzoo train` run (docs/performance.md).
 
 [`InlineCollector`][flockzoo.training.collection.InlineCollector] does the same steps on
 plain tensors: the actor's network on the carried observation (or state grid), the

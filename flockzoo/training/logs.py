@@ -284,7 +284,8 @@ PLOT_INTERVAL_S = 30.0
 Drawing them costs about 0.1 s a figure, roughly twice that with the two layout passes that
 fit the labels and place the legend ([`flockzoo.figures`][flockzoo.figures]), and the first
 drawing of a process another 0.6 s for importing matplotlib: per epoch, that was 3 % of a
-short run (issue 13). `metrics.csv` is rewritten after every epoch, whatever the interval."""
+short run (docs/performance.md). `metrics.csv` is rewritten after every epoch, whatever the
+interval."""
 
 
 class RunLog:

@@ -12,7 +12,7 @@ value for the actor), computed by [`DirectDDPG`][flockzoo.training.update.Direct
 calls the four networks on the sample's tensors; the targets move as `SoftUpdate` moves them,
 in one foreach call. Why not `DDPGLoss.forward` and `SoftUpdate.step` themselves: they swap
 parameters into the modules, and select, copy and look up tensordicts, on every update, time
-the same arithmetic in plain torch does not spend (issue 13: the whole `flockzoo train`
+the same arithmetic in plain torch does not spend (docs/performance.md: the whole `flockzoo train`
 process is to cost at most 1.1x a plain PyTorch loop, `benchmarks/bench_train.py --whole`).
 The `DDPGLoss` and `SoftUpdate` objects are still built
 (`flockzoo.training.builders.make_loss`) and keep what they held: the loss owns
