@@ -5,8 +5,9 @@ site_description: >-
 docs_dir: docs
 # Build: pip install -e ".[docs]" && mkdocs build --strict   (serve: mkdocs serve)
 
-# Run folders hold binary checkpoints (and replay buffers when a run keeps them): not site
-# content. Their CSV, JSON, Markdown and PNG files stay, so pages can link to them.
+# Checkpoints (and replay buffers) are not site content; docs/runs keeps one, paper_n9's, which
+# examples/exported_policy_inference.py and the n = 100 curriculum configs load. Run folders'
+# CSV, JSON, Markdown and PNG files stay, so pages can link to them.
 exclude_docs: |
   *.pt
   runs/**/buffer/
