@@ -48,7 +48,6 @@ import time
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
@@ -70,6 +69,17 @@ TRAIN_OPTIONS = {"per_agent_reward": True}
 
 REFERENCES = ("boids", "field", "zero")
 """Shipped references printed beside the result (the same scored episodes)."""
+
+REPORT_KEYS = (
+    "score",
+    "score_low",
+    "score_high",
+    "success",
+    "time_to_goal",
+    "time_bound",
+    "contacts_per_robot_min",
+)
+"""Columns of a benchmark row printed per policy (score_low / score_high: its 95 % interval)."""
 
 OBS, ACTION, REWARD = (GROUP, "observation"), (GROUP, "action"), (GROUP, "reward")
 Q_VALUE, CRITIC_IN = (GROUP, "state_action_value"), (GROUP, "critic_input")
@@ -191,9 +201,9 @@ def as_policy(actor: TensorDictModule) -> Policy:
 
 def report(name: str, row: dict[str, float]) -> None:
     """One ``key=value`` line of a benchmark row (JSON null read as NaN)."""
-    keys = ("score", "success", "time_to_goal", "time_bound", "contacts_per_robot_min")
-    values = (math.nan if row[k] is None else float(row[k]) for k in keys)
-    print(f"policy={name} " + " ".join(f"{k}={v:.4g}" for k, v in zip(keys, values, strict=True)))
+    values = (math.nan if row[k] is None else float(row[k]) for k in REPORT_KEYS)
+    pairs = zip(REPORT_KEYS, values, strict=True)
+    print(f"policy={name} " + " ".join(f"{k}={v:.4g}" for k, v in pairs))
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -218,13 +228,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(1)  # 256-wide MLPs, batch 32: more threads only contend
+def train(
+    args: argparse.Namespace,
+    env: FlockingEnv,
+    actor: TensorDictModule,
+    critic: TensorDictSequential,
+    explore: TensorDictSequential,
+) -> list[dict[str, float]]:
+    """The sota loop: collect a batch -> extend the buffer -> as many updates as frames ->
+    Polyak step after each. Returns the logged rows (about every 1,000 frames, and the last).
 
-    env = make_env(args.num_envs, args.seed, max_cycles=50 if args.tiny else None)
-    actor, critic, explore = make_model(env, args.hidden, args.sigma, args.sigma_end, args.frames)
+    Updates start once ``--warmup`` frames are stored, as in ``flockzoo train``.
+    """
     loss, target_update = make_loss(actor, critic, args.gamma, args.tau)
     collector = make_collector(env, explore, args.frames, args.frames_per_batch)
     buffer = make_replay_buffer(args.frames, args.batch_size)
@@ -232,9 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     optim_critic = torch.optim.Adam(loss.value_network_params.values(True, True), lr=args.lr)
     noise = explore[-1]
 
-    started = time.perf_counter()
+    rows: list[dict[str, float]] = []
     frames, updates, owed = 0, 0, 0.0
-    out: TensorDictBase | None = None
+    last: dict[str, float] = {}
     bar = tqdm(total=args.frames, unit="frame", mininterval=2.0)
     for batch in collector:  # (num_envs, T) world steps, the robots in the group
         batch = batch.reshape(-1)
@@ -256,29 +271,37 @@ def main(argv: list[str] | None = None) -> int:
                 optim_actor.step()
                 target_update.step()
                 updates += 1
-        reward = batch.get(("next", *REWARD)).mean().item()
-        arrived = batch.get(("next", "terminated")).sum().item()
+            last = {
+                "q_value": out["pred_value"].mean().item(),
+                "critic_loss": out["loss_value"].item(),
+                "actor_loss": out["loss_actor"].item(),
+            }
+        row = {
+            "frames": float(frames),
+            "updates": float(updates),
+            "reward": batch.get(("next", *REWARD)).mean().item(),  # per robot and step
+            "arrived": float(batch.get(("next", "terminated")).sum().item()),
+            **last,
+        }
         bar.update(batch.numel())
-        if out is not None:
-            bar.set_postfix(
-                reward=f"{reward:.3f}",
-                q=f"{out['pred_value'].mean().item():.2f}",
-                critic=f"{out['loss_value'].item():.3g}",
-                arrived=arrived,
-            )
+        bar.set_postfix({k: f"{v:.3g}" for k, v in row.items() if k not in ("frames", "updates")})
         if frames % 1000 < batch.numel() or frames >= args.frames:
-            tqdm.write(
-                f"frames={frames} updates={updates} reward={reward:.4f} "
-                + (
-                    f"q_value={out['pred_value'].mean().item():.4f} "
-                    f"critic_loss={out['loss_value'].item():.4g} "
-                    f"actor_loss={out['loss_actor'].item():.4g}"
-                    if out is not None
-                    else "q_value=nan"
-                )
-            )
+            rows.append(row)
+            tqdm.write(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
     bar.close()
     collector.shutdown()
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(1)  # 256-wide MLPs, batch 32: more threads only contend
+
+    env = make_env(args.num_envs, args.seed, max_cycles=50 if args.tiny else None)
+    actor, critic, explore = make_model(env, args.hidden, args.sigma, args.sigma_end, args.frames)
+    started = time.perf_counter()
+    train(args, env, actor, critic, explore)
     print(f"train_wall_s={time.perf_counter() - started:.1f}")
 
     out_dir = Path(args.out)
@@ -293,6 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     references = bench.reference_rows(TASK)
     for name in REFERENCES:
         report(name, references[name])
+    env.close()
     return 0
 
 
