@@ -36,6 +36,7 @@ OPTIONAL_DEPENDENCY = {
     "agilerl_maddpg.py": ("agilerl",),
     "sb3_ppo.py": ("stable_baselines3", "supersuit", "rliable"),  # the sb3 extra
     "cleanrl_ppo.py": ("rliable",),  # the bench-stats extra (flockzoo.bench.score)
+    "torchrl_ddpg.py": ("rliable",),  # the bench-stats extra (flockzoo.bench.score)
 }
 """Examples that need packages flockzoo does not require: skipped when one is missing."""
 
@@ -87,6 +88,10 @@ EXPECT = {
     "sb3_ppo.py": Expect(files=("sb3_ppo.zip",), metrics=("score", "success", "time_bound")),
     "cleanrl_ppo.py": Expect(
         files=("cleanrl_ppo.pt",), metrics=("score", "success", "time_bound", "value_loss")
+    ),
+    "torchrl_ddpg.py": Expect(
+        files=("torchrl_ddpg_actor.pt",),
+        metrics=("score", "success", "time_bound", "critic_loss", "actor_loss", "q_value"),
     ),
     "exported_policy_inference.py": Expect(
         files=("actor.pt2",), metrics=("mean_alignment", "us_per_step")
