@@ -81,6 +81,10 @@ REPORT_KEYS = (
 )
 """Columns of a benchmark row printed per policy (score_low / score_high: its 95 % interval)."""
 
+SELECT_SEED = 1
+"""Seed of the selection episodes: training spawns (1000 x seed + index, via
+``bench.run_task(..., training_maps=1)``), never the scored ones (from 2,000,000,000)."""
+
 OBS, ACTION, REWARD = (GROUP, "observation"), (GROUP, "action"), (GROUP, "reward")
 Q_VALUE, CRITIC_IN = (GROUP, "state_action_value"), (GROUP, "critic_input")
 
@@ -199,6 +203,28 @@ def as_policy(actor: TensorDictModule) -> Policy:
     return policy
 
 
+def evaluate(actor: TensorDictModule, episodes: int) -> dict[str, float]:
+    """The actor, noise-free, on ``episodes`` of the task's *training* spawns: success, time
+    to goal and contacts, for choosing which weights to keep (the scored spawns stay unseen)."""
+    result = bench.run_task(
+        TASK, lambda config, seed: as_policy(actor), episodes, (SELECT_SEED,), training_maps=1
+    )
+    summary = result.summary()
+    keys = ("score", "success", "time_to_goal", "contacts_per_robot_min")
+    return {f"eval_{k}": summary[k] for k in keys}
+
+
+def rank(row: dict[str, float]) -> tuple[float, float, float]:
+    """Higher is better: success, then a shorter time to goal (none: the slowest), then
+    fewer contacts; ``flockzoo train``'s order for its best checkpoint."""
+    time_to_goal = row["eval_time_to_goal"]
+    return (
+        row["eval_success"],
+        -time_to_goal if math.isfinite(time_to_goal) else -math.inf,
+        -row["eval_contacts_per_robot_min"],
+    )
+
+
 def report(name: str, row: dict[str, float]) -> None:
     """One ``key=value`` line of a benchmark row (JSON null read as NaN)."""
     values = (math.nan if row[k] is None else float(row[k]) for k in REPORT_KEYS)
@@ -220,11 +246,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--tau", type=float, default=0.005, help="Polyak factor of targets")
     parser.add_argument("--sigma", type=float, default=0.2, help="initial action noise")
     parser.add_argument("--sigma-end", type=float, default=0.05, help="final action noise")
+    parser.add_argument(
+        "--eval-every", type=int, default=None, help="frames between evaluations (0: none)"
+    )
+    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per one")
     parser.add_argument("--seed", type=int, default=0, help="seed of torch and the env")
     parser.add_argument("--tiny", action="store_true", help="200 frames, 1 scored episode")
     parser.add_argument("--out", default="runs/examples", help="folder for the actor weights")
     args = parser.parse_args(argv)
     args.frames = args.frames or (200 if args.tiny else 4_000)
+    if args.eval_every is None:
+        args.eval_every = 100 if args.tiny else 1000
+    args.eval_episodes = args.eval_episodes or (1 if args.tiny else 8)
     return args
 
 
@@ -236,9 +269,13 @@ def train(
     explore: TensorDictSequential,
 ) -> list[dict[str, float]]:
     """The sota loop: collect a batch -> extend the buffer -> as many updates as frames ->
-    Polyak step after each. Returns the logged rows (about every 1,000 frames, and the last).
+    Polyak step after each; every ``--eval-every`` frames a noise-free evaluation, and the
+    actor ends with the best evaluated weights. Returns the logged rows (one per evaluation,
+    or about every 1,000 frames without them, and the last).
 
-    Updates start once ``--warmup`` frames are stored, as in ``flockzoo train``.
+    Updates start once ``--warmup`` frames are stored, as in ``flockzoo train``. Keeping the
+    best weights is what ``flockzoo train`` does too (``checkpoints/best.pt``): DDPG's last
+    actor is not always its best (measured: docs/other-libraries.md).
     """
     loss, target_update = make_loss(actor, critic, args.gamma, args.tau)
     collector = make_collector(env, explore, args.frames, args.frames_per_batch)
@@ -250,6 +287,8 @@ def train(
     rows: list[dict[str, float]] = []
     frames, updates, owed = 0, 0, 0.0
     last: dict[str, float] = {}
+    best: tuple[tuple[float, float, float], dict[str, torch.Tensor]] | None = None
+    log_every = args.eval_every or 1000
     bar = tqdm(total=args.frames, unit="frame", mininterval=2.0)
     for batch in collector:  # (num_envs, T) world steps, the robots in the group
         batch = batch.reshape(-1)
@@ -285,11 +324,21 @@ def train(
         }
         bar.update(batch.numel())
         bar.set_postfix({k: f"{v:.3g}" for k, v in row.items() if k not in ("frames", "updates")})
-        if frames % 1000 < batch.numel() or frames >= args.frames:
+        if frames % log_every < batch.numel() or frames >= args.frames:
+            if args.eval_every and updates:
+                row.update(evaluate(actor, args.eval_episodes))
+                if best is None or rank(row) > best[0]:
+                    state = {k: v.detach().clone() for k, v in actor.module.state_dict().items()}
+                    best = (rank(row), state)
+                    row["best"] = 1.0
             rows.append(row)
             tqdm.write(" ".join(f"{k}={v:.4g}" for k, v in row.items()))
     bar.close()
     collector.shutdown()
+    if best is not None:
+        actor.module.load_state_dict(best[1])
+        chosen = next(r for r in reversed(rows) if r.get("best"))
+        tqdm.write(f"kept the actor of frames={chosen['frames']:.0f} (best evaluation)")
     return rows
 
 

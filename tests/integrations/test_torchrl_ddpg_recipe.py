@@ -90,6 +90,11 @@ def test_short_run_trains_the_actor_with_finite_losses(recipe) -> None:
         assert math.isfinite(last[key]), (key, last)
     after = actor.module.state_dict()
     assert any(not torch.equal(before[k], after[k]) for k in before), "actor did not change"
+    # --tiny evaluates every 100 frames (once updates began) and keeps the best actor
+    evaluated = [r for r in rows if "eval_success" in r]
+    assert [r["frames"] for r in evaluated] == [100, 200, 300]
+    assert all(0.0 <= r["eval_success"] <= 1.0 for r in evaluated)
+    assert sum(r.get("best", 0.0) for r in evaluated) >= 1
     # the exploring policy's actions are in the env's bounds too (noise projected on the spec)
     td = explore(env.reset())
     assert td.get(recipe.ACTION).abs().max() <= 1.0
