@@ -20,7 +20,10 @@ the shape of TorchRL's ``sota-implementations/ddpg``: ``make_env``, ``make_model
   same Q, one team value, and brings the 1/n credit problem back;
 * exploration: ``AdditiveGaussianModule``, sigma 0.2 -> 0.05 over the first half of the frames;
 * updates: one per world step, batch 32, Adam 3e-4, TD(0) with gamma 0.999, tau 0.005, the
-  settings of ``flockzoo train`` (so the two wall times compare like for like).
+  settings of ``flockzoo train`` (so the two wall times compare like for like);
+* selection: every ``--eval-every`` frames (1,000) the actor runs noise-free on 8 episodes of
+  the task's *training* spawns and the best weights are kept, as ``flockzoo train`` keeps
+  ``checkpoints/best.pt``: DDPG's last actor is not always its best.
 
 The trained actor is then scored by :func:`flockzoo.bench.score` on ``open``'s 16 held-out
 episodes (8 spawns x evaluation seeds 0 and 1), beside the shipped scripted references: the
