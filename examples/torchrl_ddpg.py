@@ -10,7 +10,8 @@ the shape of TorchRL's ``sota-implementations/ddpg``: ``make_env``, ``make_model
 * env: :class:`flockzoo.envs.torchrl.FlockingEnv` with the task's options (9 robots, 1,000
   steps) plus ``per_agent_reward=True``: each robot is paid its own share of the flock_v1
   cost (progress along the navigation field, alignment, contacts). Under the team reward a
-  robot's action moves its reward by 1/n of its effect (the credit-assignment failure in ``docs/results.md``);
+  robot's action moves its reward by 1/n of its effect (the credit-assignment failure in
+  ``docs/results.md``);
 * actor: :class:`flockzoo.actor_net.SharedActorNet` (256-256 ReLU, tanh output), the net of
   ``flockzoo train --actor shared``, so the saved weights are that net's;
 * critic: one Q per robot, MADDPG's centralized critic with parameters shared over robots
