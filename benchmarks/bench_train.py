@@ -14,7 +14,8 @@ Whole process against a plain PyTorch loop (docs/performance.md)::
     python benchmarks/bench_train.py --whole [--epochs 3] [--steps-per-epoch 1000] [--repeats 3]
 
 (``--marginal``: also one-epoch runs, for the ratio of what the epochs after the first cost;
-``--together``: the two processes of a pair at the same time, one core each)
+``--together``: the two processes of a pair at the same time, one core each; ``--with-eval``:
+``flockzoo train`` with its default per-epoch evaluation, the run as a user launches it)
 times, as separate processes run alternately, (a) ``flockzoo train --agents 9 --epochs E
 --steps-per-epoch S --eval-every 0`` (default recipe, no per-epoch evaluation: the reference
 has none) and (b) the reference: a plain eager-PyTorch DDPG loop in a fresh interpreter
@@ -195,16 +196,24 @@ def _run_together(cmds: dict[str, list[str]]) -> dict[str, tuple[float, float]]:
     return result
 
 
+def _train_flags(epochs: int, steps_per_epoch: int, threads: int, evaluate: bool) -> list[str]:
+    """`flockzoo train`'s flags of a timed run: the default recipe, without its per-epoch
+    evaluation unless `evaluate` (the user's default run)."""
+    flags = ["--agents", "9", "--epochs", str(epochs), "--steps-per-epoch", str(steps_per_epoch)]
+    if not evaluate:
+        flags += ["--eval-every", "0"]
+    return [*flags, "--threads", str(threads)]
+
+
 def _pair(
-    epochs: int, steps_per_epoch: int, threads: int, together: bool = False
+    epochs: int, steps_per_epoch: int, threads: int, together: bool = False, evaluate: bool = False
 ) -> dict[str, tuple[float, float]]:
     """One `flockzoo train` run and one reference run of the same length, back to back (or,
     `together`, at the same time): {name: (wall, cpu)}."""
     run_dir = tempfile.mkdtemp(prefix="bench_train_")
     train_cmd = [
-        sys.executable, "-m", "flockzoo.cli", "train", "--agents", "9",
-        "--epochs", str(epochs), "--steps-per-epoch", str(steps_per_epoch),
-        "--eval-every", "0", "--threads", str(threads), "--out", run_dir,
+        sys.executable, "-m", "flockzoo.cli", "train",
+        *_train_flags(epochs, steps_per_epoch, threads, evaluate), "--out", run_dir,
     ]  # fmt: skip
     ref_cmd = [
         sys.executable, __file__, "--reference-loop", "--agents", "9",
@@ -232,6 +241,7 @@ def time_whole(
     threads: int,
     marginal: bool = False,
     together: bool = False,
+    evaluate: bool = False,
 ) -> None:
     """Time `flockzoo train` and the reference loop as processes, alternately; print both.
 
@@ -242,19 +252,22 @@ def time_whole(
     (imports, first reset) both pay once. With `together` (and `threads` = 1 on a machine
     with two free cores) the two processes of a pair run at the same time, one core each,
     so that the host's speed changes, which on a shared VM move whole runs by 10-30 %,
-    slow both alike.
+    slow both alike. With `evaluate`, `flockzoo train` keeps its default per-epoch evaluation
+    (what a user's run pays; the reference loop still evaluates nothing), against the target
+    1.15x instead of 1.1x.
     """
     lengths = (1, epochs) if marginal else (epochs,)
     runs: dict[int, list[dict[str, tuple[float, float]]]] = {e: [] for e in lengths}
     load_start = os.getloadavg()
     for _ in range(repeats):
         for length in lengths:
-            runs[length].append(_pair(length, steps_per_epoch, threads, together))
+            runs[length].append(_pair(length, steps_per_epoch, threads, together, evaluate))
     load_end = os.getloadavg()
     date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     how = "pairs run side by side, one core each" if together else "alternating repeats"
-    print(f"`flockzoo train --agents 9 --epochs {epochs} --steps-per-epoch {steps_per_epoch} "
-          f"--eval-every 0 --threads {threads}` against the plain loop of as many steps and "
+    flags = " ".join(_train_flags(epochs, steps_per_epoch, threads, evaluate))
+    target = "1.15x" if evaluate else "1.1x"
+    print(f"`flockzoo train {flags}` against the plain loop of as many steps and "
           f"updates; {repeats} {how}, {date}, "
           f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end")  # fmt: skip
     print("")
@@ -270,7 +283,7 @@ def time_whole(
     for which, label in ((0, "wall"), (1, "CPU time")):
         whole = [_ratio(runs[epochs][i], which) for i in range(repeats)]
         print(f"ratio flockzoo train / plain loop, {epochs} epochs, {label}: "
-              f"{_median_of(whole)} (target <= 1.1x)")  # fmt: skip
+              f"{_median_of(whole)} (target <= {target})")  # fmt: skip
         if marginal:
             more = [_ratio(runs[epochs][i], which, runs[1][i]) for i in range(repeats)]
             print(f"marginal ratio (epochs 2-{epochs}), {label}: {_median_of(more)}")
@@ -314,6 +327,10 @@ def main() -> None:
     parser.add_argument(
         "--together", action="store_true", help="--whole: run each pair at once, a core each"
     )
+    parser.add_argument(
+        "--with-eval", action="store_true",
+        help="--whole: flockzoo train with its default per-epoch evaluation (target 1.15x)",
+    )  # fmt: skip
     parser.add_argument("--reference-loop", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=3000, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -330,6 +347,7 @@ def main() -> None:
             args.threads[0],
             marginal=args.marginal,
             together=args.together,
+            evaluate=args.with_eval,
         )
         return
     print(
