@@ -109,8 +109,8 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
 
     from torch import nn
 
-    from flockzoo.actor_net import SharedActorNet, mlp_layers
     from flockzoo.batched import BatchedFlock
+    from flockzoo.nets.actor import SharedActorNet, mlp_layers
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)

@@ -146,7 +146,7 @@ def measure(name: str, folder: Path, n: int, episodes: int, args, env: dict) -> 
 
 def with_crowd_gate(net: Any, radius: float, parser: argparse.ArgumentParser) -> Any:
     """The residual network `net` with the same weights and its crowd gate at `radius` m."""
-    from flockzoo.residual_net import ResidualBoidsNet
+    from flockzoo.nets.residual import ResidualBoidsNet
 
     if not isinstance(net, ResidualBoidsNet):
         parser.error(f"--crowd-radius needs a residual actor, got {type(net).__name__}")
@@ -172,8 +172,8 @@ def residual_output(net: Any) -> str:
 def actor_fields(net: Any) -> dict[str, Any]:
     """The card's `actor` sizes of a trained network (`SharedActorNet`, `ResidualBoidsNet`
     or `PaperActor`)."""
-    from flockzoo.paper_net import PaperActor
-    from flockzoo.residual_net import ResidualBoidsNet
+    from flockzoo.nets.paper import PaperActor
+    from flockzoo.nets.residual import ResidualBoidsNet
 
     if isinstance(net, ResidualBoidsNet):
         return {
@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         metavar="R",
         help="residual actors: ship the trained weights with the crowd gate set to R m "
-        "(flockzoo.residual_net; the card records that it was set at export, not trained)",
+        "(flockzoo.nets.residual; the card records that it was set at export, not trained)",
     )
     args = parser.parse_args(argv)
 

@@ -12,7 +12,7 @@ the shape of TorchRL's ``sota-implementations/ddpg``: ``make_env``, ``make_model
   cost (progress along the navigation field, alignment, contacts). Under the team reward a
   robot's action moves its reward by 1/n of its effect (the credit-assignment failure in
   ``docs/results.md``);
-* actor: :class:`flockzoo.actor_net.SharedActorNet` (256-256 ReLU, tanh output), the net of
+* actor: :class:`flockzoo.nets.actor.SharedActorNet` (256-256 ReLU, tanh output), the net of
   ``flockzoo train --actor shared``, so the saved weights are that net's;
 * critic: one Q per robot, MADDPG's centralized critic with parameters shared over robots
   (``MultiAgentMLP(centralized=False, share_params=True)`` over :class:`CriticInput`): robot
@@ -61,8 +61,8 @@ from torchrl.objectives import DDPGLoss, SoftUpdate, ValueEstimators
 from tqdm import tqdm
 
 from flockzoo import bench
-from flockzoo.actor_net import SharedActorNet
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
+from flockzoo.nets.actor import SharedActorNet
 from flockzoo.policy import Policy
 
 TASK = "open"

@@ -30,12 +30,13 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import torch
 
-from flockzoo import _field_task_kernels, _step_kernel, _task_kernels, metrics, scenarios, task
+from flockzoo import metrics, scenarios, task
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.geometry.field import NavigationField, build_field
 from flockzoo.scenarios.goal import fit_goal
 from flockzoo.scenarios.procedural import EVAL_SEED_START
+from flockzoo.sim import _field_task_kernels, _step_kernel, _task_kernels
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
 from flockzoo.sim.field import sample_torch
@@ -658,7 +659,7 @@ class BatchedFlock:
         self, prev: torch.Tensor, lidar: torch.Tensor, action: torch.Tensor
     ) -> FlockStep:
         """flock_v1's task step in torch (any device): the definition the compiled path
-        (`flockzoo._field_task_kernels`) must match."""
+        (`flockzoo.sim._field_task_kernels`) must match."""
         world = self.world
         config = self.config
         self.travelled += (world.pos - prev).norm(dim=-1)
@@ -811,7 +812,7 @@ class BatchedFlock:
         outputs: tuple[np.ndarray, ...],
     ) -> None:
         """`_step_arrays`' step into `obs` and `outputs` as one compiled call
-        (`flockzoo._step_kernel`), for one world
+        (`flockzoo.sim._step_kernel`), for one world
         whose kernels all run serially: the same kernels in the same order, so the same
         numbers bit for bit, without the Python calls between them (at n = 9 the kernels'
         part of a step took half the time, 19.5 against 38.5 us; docs/performance.md)."""

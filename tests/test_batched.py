@@ -123,7 +123,7 @@ def test_task_step_on_threads_matches_one_thread(monkeypatch):
     the results must be those of the serial kernel, bit for bit, world by world."""
     import numba
 
-    from flockzoo import _task_kernels
+    from flockzoo.sim import _task_kernels
 
     if numba.get_num_threads() < 2:
         pytest.skip("one numba thread: the parallel task kernel never runs")

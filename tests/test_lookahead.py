@@ -16,7 +16,7 @@ import flockzoo
 from flockzoo.baselines import TUNED_BOIDS, BoidsParams, Sensing, boids
 from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
-from flockzoo.residual_net import ResidualBoidsNet
+from flockzoo.nets.residual import ResidualBoidsNet
 from flockzoo.sim.path import PathGeometry
 from flockzoo.task import ObservationLayout, lookahead_error
 from flockzoo.training import TrainConfig, builders

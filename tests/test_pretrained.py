@@ -202,7 +202,7 @@ def test_the_loaded_network_is_the_trained_actors_own_module():
 
     net = pretrained.load_net(NAME)
     assert type(net) is SharedActorNet
-    assert SharedActorNet.__module__ == "flockzoo.actor_net"
+    assert SharedActorNet.__module__ == "flockzoo.nets.actor"
 
 
 def test_init_actor_accepts_a_pretrained_policy(tmp_path):
@@ -320,7 +320,7 @@ def test_export_script_turns_a_run_into_a_loadable_policy(tmp_path):
 
 def test_export_can_ship_a_residual_actor_with_its_crowd_gate_set(tmp_path):
     pytest.importorskip("torchrl")
-    from flockzoo.residual_net import ResidualBoidsNet
+    from flockzoo.nets.residual import ResidualBoidsNet
     from flockzoo.training import train
     from flockzoo.training.policy import load_actor
     from tests.training.tiny import tiny
@@ -404,13 +404,13 @@ def test_a_paper_card_records_the_centralized_actor(paper_zoo):
 
 
 def test_a_paper_policy_gives_the_trained_torchrl_actors_actions(paper_zoo):
-    from flockzoo.paper_net import PaperActor
+    from flockzoo.nets.paper import PaperActor
     from flockzoo.training.policy import as_policy, load_actor
 
     run, zoo = paper_zoo
     _, actor = load_actor(run)
     policy = pretrained.load(PAPER, zoo)
-    assert type(policy.net) is PaperActor and PaperActor.__module__ == "flockzoo.paper_net"
+    assert type(policy.net) is PaperActor and PaperActor.__module__ == "flockzoo.nets.paper"
     obs, state = _worlds(4)
     expected = as_policy(actor)(obs, state)
     actions = policy(obs, state)

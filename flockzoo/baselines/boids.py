@@ -126,7 +126,7 @@ TUNED_BOIDS = BoidsParams(
 """The best-overall hand-tuned setting (`c017` of the tuning study in `docs/results.md`: the
 lowest mean time-plus-contacts cost over 12 scenario x size cases, then confirmed on fresh
 seeds). It is the baseline a learned flock has to beat, and the base controller of the
-`residual` actor ([`flockzoo.residual_net`][flockzoo.residual_net])."""
+`residual` actor ([`flockzoo.nets.residual`][flockzoo.nets.residual])."""
 
 LOOKAHEAD_BOIDS = dataclasses.replace(TUNED_BOIDS, lookahead_weight=0.5)
 """[`TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS] steering half by the direction of the path

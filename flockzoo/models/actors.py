@@ -13,7 +13,7 @@ the env expects (docs/training.md).
   [`make_paper_actor`][flockzoo.models.make_paper_actor]: the paper's LeNet-like CNN over the global
   k x k x 3 state grid, producing all 2n actions at once (section 3). Faithful to the paper but
   centralized, so it needs n = k^2 and cannot run on a single robot. The network lives in the
-  torch-only `flockzoo.paper_net` (a shipped paper policy loads without
+  torch-only `flockzoo.nets.paper` (a shipped paper policy loads without
   TensorDict) and is re-exported here.
 """
 
@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 
 from flockzoo._extras import missing_train_extra
-from flockzoo.actor_net import ACTION_DIM, SharedActorNet
+from flockzoo.nets.actor import ACTION_DIM, SharedActorNet
 
 try:
     from tensordict.nn import TensorDictModule
@@ -31,8 +31,8 @@ except ImportError as error:  # the 'train' extra
 
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams
 from flockzoo.baselines.perception import Sensing
-from flockzoo.paper_net import PaperActor, square_side
-from flockzoo.residual_net import ResidualBoidsNet
+from flockzoo.nets.paper import PaperActor, square_side
+from flockzoo.nets.residual import ResidualBoidsNet
 
 GROUP = "robot"
 OBS_KEY = (GROUP, "observation")
@@ -92,7 +92,7 @@ def make_residual_actor(
 ) -> TensorDictModule:
     """The residual actor: `("robot", "observation")` -> `("robot", "action")`, the tuned
     boids plus a bounded learned correction
-    ([`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet]); `actor.module` is that net."""
+    ([`ResidualBoidsNet`][flockzoo.nets.residual.ResidualBoidsNet]); `actor.module` is that net."""
     net = ResidualBoidsNet(
         obs_dim, hidden, scale, base, sensing, safety_radius, crowd_radius, mirror
     )
@@ -100,7 +100,7 @@ def make_residual_actor(
 
 
 def residual_actor(net: ResidualBoidsNet, device: DeviceLike = None) -> TensorDictModule:
-    """A built [`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet] (e.g. a card's,
+    """A built [`ResidualBoidsNet`][flockzoo.nets.residual.ResidualBoidsNet] (e.g. a card's,
     every option as it was saved) as the TorchRL residual actor."""
     if device is not None:
         net = net.to(device)

@@ -19,7 +19,7 @@ except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.models", error) from error
 
 from flockzoo.models.actors import ACTION_DIM, ACTION_KEY, STATE_KEY, DeviceLike
-from flockzoo.paper_net import (
+from flockzoo.nets.paper import (
     CONV1_CHANNELS,
     CONV2_CHANNELS,
     DENSE,

@@ -1,11 +1,11 @@
 """The LeNet-like trunk of the paper's actor and critic: re-exported from
-`flockzoo.paper_net`, its torch-only home (so that the shipped paper actor
+`flockzoo.nets.paper`, its torch-only home (so that the shipped paper actor
 loads without TensorDict). Kept so `from flockzoo.models.lenet import LeNetTrunk` still works.
 """
 
 from __future__ import annotations
 
-from flockzoo.paper_net import (
+from flockzoo.nets.paper import (
     CONV1_CHANNELS,
     CONV2_CHANNELS,
     DENSE,

@@ -23,9 +23,9 @@ try:
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.models", error) from error
 
-from flockzoo.actor_net import ACTION_DIM, mlp_layers
 from flockzoo.models.actors import ACTION_KEY, OBS_KEY, DeviceLike
 from flockzoo.models.critics import ROBOT_VALUE_KEY, broadcast_lead
+from flockzoo.nets.actor import ACTION_DIM, mlp_layers
 
 
 class LocalCritic(nn.Module):

@@ -23,14 +23,14 @@ Every policy NAME is two files in this folder:
 Three actor types ([`ACTOR_TYPES`][flockzoo.pretrained.ACTOR_TYPES]):
 
 * `"shared"`: the decentralized MLP
-  [`flockzoo.actor_net.SharedActorNet`][flockzoo.models.SharedActorNet] (keys `mlp.0.weight`
+  [`flockzoo.nets.actor.SharedActorNet`][flockzoo.models.SharedActorNet] (keys `mlp.0.weight`
   ...; card: `hidden`, `obs_dim`, `action_dim`). Each robot acts on its own observation; any n.
 * `"paper"`: the paper's centralized CNN
-  [`flockzoo.paper_net.PaperActor`][flockzoo.models.PaperActor] (keys `trunk.layers.0.weight`,
+  [`flockzoo.nets.paper.PaperActor`][flockzoo.models.PaperActor] (keys `trunk.layers.0.weight`,
   `head.0.weight` ...; card: `n_agents`, `in_channels`, `grid_side`). It reads the state grid
   and acts for its fixed population n = `grid_side`^2 only.
 * `"residual"`: the tuned boids plus a learned, bounded correction,
-  [`flockzoo.residual_net.ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet] (keys
+  [`flockzoo.nets.residual.ResidualBoidsNet`][flockzoo.nets.residual.ResidualBoidsNet] (keys
   `mlp.0.weight` ...; card: `hidden`, `obs_dim`, `action_dim`, `scale`, the boids parameters
   `base` and the sensor facts `sensing`). Decentralized like `"shared"`; any n.
 
@@ -58,9 +58,9 @@ import numpy as np
 import torch
 
 from flockzoo._files import FileRefused, inside, read_bytes, read_text
-from flockzoo.actor_net import SharedActorNet
-from flockzoo.paper_net import PaperActor
-from flockzoo.residual_net import ResidualBoidsNet
+from flockzoo.nets.actor import SharedActorNet
+from flockzoo.nets.paper import PaperActor
+from flockzoo.nets.residual import ResidualBoidsNet
 from flockzoo.scenarios import fixed_map_options, held_out_map_options
 
 PREFIX = "pretrained:"

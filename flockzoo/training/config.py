@@ -22,7 +22,7 @@ from typing import Any
 
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams
 from flockzoo.config import FlockConfig
-from flockzoo.residual_net import check_residual_scale
+from flockzoo.nets.residual import check_residual_scale
 from flockzoo.specs import EnvOptions
 
 CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
@@ -104,7 +104,7 @@ class TrainConfig:
     """"shared": decentralized MLP, one parameter set for all robots; "paper": the paper's
     centralized CNN over the state grid (needs a square population); "residual": the tuned
     boids plus a learned, bounded correction from each robot's own observation (decentralized,
-    shared parameters, any n; it starts as the tuned boids, flockzoo.residual_net)."""
+    shared parameters, any n; it starts as the tuned boids, flockzoo.nets.residual)."""
     actor_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the shared actor (and of the residual actor's MLP)."""
     residual_scale: float = 0.5
@@ -120,7 +120,7 @@ class TrainConfig:
     residual_mirror: bool = False
     """Left-right symmetric residual correction: the MLP's output averaged with its mirror
     image's, so the policy cannot learn a turn it would not also make in the mirrored world
-    (flockzoo.residual_net)."""
+    (flockzoo.nets.residual)."""
     residual_lookahead_weight: float = 0.0
     """Share in [0, 1] of the lookahead direction in the residual actor's base boids
     (BoidsParams.lookahead_weight; needs env option path_lookahead > 0): the base then

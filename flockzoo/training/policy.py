@@ -20,9 +20,9 @@ except ImportError as error:  # the 'train' extra
 
 from flockzoo import pretrained
 from flockzoo.envs.torchrl import GROUP
-from flockzoo.paper_net import PaperActor
+from flockzoo.nets.paper import PaperActor
+from flockzoo.nets.residual import ResidualBoidsNet
 from flockzoo.policy import Policy
-from flockzoo.residual_net import ResidualBoidsNet
 from flockzoo.task import ObservationLayout
 from flockzoo.training import builders
 from flockzoo.training.checkpoint import CheckpointError, load_checkpoint, load_run_config

@@ -18,7 +18,7 @@ import torch
 
 pytest.importorskip("torchrl", reason='needs the train extra: pip install -e ".[train]"')
 
-from flockzoo.actor_net import SharedActorNet
+from flockzoo.nets.actor import SharedActorNet
 
 # slow: a few hundred frames of training and one scored episode (about 10 s of CPU)
 pytestmark = pytest.mark.slow

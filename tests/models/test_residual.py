@@ -1,4 +1,5 @@
-"""The residual actor: the tuned boids plus a bounded learned correction (flockzoo.residual_net)."""
+"""The residual actor: the tuned boids plus a bounded learned correction
+(flockzoo.nets.residual)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from torch import nn
 from flockzoo.baselines import TUNED_BOIDS, BoidsParams, Sensing, boids
 from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
-from flockzoo.residual_net import RESIDUAL_SCALE_MAX, ResidualBoidsNet
+from flockzoo.nets.residual import RESIDUAL_SCALE_MAX, ResidualBoidsNet
 from flockzoo.training import TrainConfig, builders
 from flockzoo.training.loop import train
 from flockzoo.training.policy import as_policy, load_actor

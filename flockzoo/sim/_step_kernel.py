@@ -10,7 +10,7 @@ allocations.
 The results are those of the three calls bit for bit: the same compiled functions (the
 serial builds `_dynamics_kernels.step_serial`, `lidar_serial`, `task_step_serial`) run in the
 same order on the same arrays. `step_serial` runs flock_v0's task kernel and
-`step_serial_v1` flock_v1's (`flockzoo._field_task_kernels`), both after the same
+`step_serial_v1` flock_v1's (`flockzoo.sim._field_task_kernels`), both after the same
 `physics_serial`. It is used only where the three dispatchers would have chosen their serial
 builds (one world, and a LiDAR below `flockzoo.sim.lidar.PARALLEL_MIN_WORK` or one thread).
 """
@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import numba as nb
 
-from flockzoo._field_task_kernels import task_step_serial as field_task_step_serial
-from flockzoo._task_kernels import task_step_serial
 from flockzoo.sim._dynamics_kernels import step_serial as dynamics_step_serial
+from flockzoo.sim._field_task_kernels import task_step_serial as field_task_step_serial
 from flockzoo.sim._lidar_kernels import lidar_serial
+from flockzoo.sim._task_kernels import task_step_serial
 
 
 @nb.njit(cache=True, nogil=True)

@@ -52,9 +52,9 @@ from typing import Any
 import torch
 from torch import nn
 
-from flockzoo.actor_net import ACTION_DIM, mlp_layers
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
 from flockzoo.baselines.perception import Sensing, ranges, repulsion
+from flockzoo.nets.actor import ACTION_DIM, mlp_layers
 
 RESIDUAL_SCALE_MAX = 2.0
 """Largest residual scale (units of v_max): the correction may at most flip a full-speed
@@ -65,7 +65,7 @@ def check_residual_scale(scale: float, name: str = "residual scale") -> float:
     """`scale` as a float when `0 < scale <= RESIDUAL_SCALE_MAX`, else a `ValueError` that
     names it as `name`.
 
-    The one check of [`ResidualBoidsNet`][flockzoo.residual_net.ResidualBoidsNet] and
+    The one check of [`ResidualBoidsNet`][flockzoo.nets.residual.ResidualBoidsNet] and
     [`TrainConfig.residual_scale`][flockzoo.training.TrainConfig.residual_scale], so that the
     two cannot disagree on the bound.
     """
@@ -82,7 +82,7 @@ class ResidualBoidsNet(nn.Module):
             lookahead); must match `sensing`'s layout.
         hidden: widths of the residual MLP's hidden layers.
         scale: largest correction per action component, in units of v_max (0 < scale <=
-            [`RESIDUAL_SCALE_MAX`][flockzoo.residual_net.RESIDUAL_SCALE_MAX]).
+            [`RESIDUAL_SCALE_MAX`][flockzoo.nets.residual.RESIDUAL_SCALE_MAX]).
         base: the boids parameters of the base controller (default: the tuned setting).
         sensing: the sensor facts the boids part reads the scan with (build them from the
             env's config, [`Sensing.from_config`][flockzoo.baselines.Sensing]).
@@ -220,7 +220,7 @@ class ResidualBoidsNet(nn.Module):
 
     @classmethod
     def from_description(cls, info: dict[str, Any]) -> ResidualBoidsNet:
-        """The untrained network [`describe`][flockzoo.residual_net.ResidualBoidsNet.describe]
+        """The untrained network [`describe`][flockzoo.nets.residual.ResidualBoidsNet.describe]
         wrote (`KeyError` / `TypeError` / `ValueError` on a description that does not fit)."""
         return cls(
             int(info["obs_dim"]),

@@ -4,7 +4,7 @@ The torch code (`BatchedFlock._finish_torch_v1`,
 [`flockzoo.task.reward_v1`][flockzoo.task.reward_v1], [`flockzoo.metrics`][flockzoo.metrics],
 `flockzoo.sim.field.sample_torch`) is the definition
 and the CUDA path; this kernel does the same arithmetic in one compiled loop (see
-`flockzoo._task_kernels` for why) and the tests check that both give the same numbers.
+`flockzoo.sim._task_kernels` for why) and the tests check that both give the same numbers.
 The field is read with `flockzoo.sim.field.sample_point`, the path only for the optional
 lookahead values. Output `info` columns follow
 [`flockzoo.batched.INFO_KEYS_V1`][flockzoo.batched.INFO_KEYS_V1].
@@ -19,7 +19,9 @@ from typing import TYPE_CHECKING, NamedTuple
 import numba as nb
 import numpy as np
 
-from flockzoo._task_kernels import (
+from flockzoo.metrics import hull_areas, min_distances
+from flockzoo.sim._parallel import named_copy, parallel_threads
+from flockzoo.sim._task_kernels import (
     ALIGNMENT,
     COHESION,
     GOAL_REACHED,
@@ -34,8 +36,6 @@ from flockzoo._task_kernels import (
     TRAVELLED,
     WALL_COLLISIONS,
 )
-from flockzoo.metrics import hull_areas, min_distances
-from flockzoo.sim._parallel import named_copy, parallel_threads
 from flockzoo.sim.field import sample_point
 from flockzoo.sim.path import point_at_arc, project_points
 from flockzoo.task import LOOKAHEAD_MIN_DISTANCE
@@ -152,7 +152,7 @@ def _task_worlds(
 ):
     """One flock_v1 task step for worlds first..last-1, every output written in place.
 
-    Inputs as `flockzoo._task_kernels._task_worlds` takes them, with flock_v1's persistent
+    Inputs as `flockzoo.sim._task_kernels._task_worlds` takes them, with flock_v1's persistent
     state instead of the centroid arc: field_distance (B, n) D after the previous step,
     in_contact (B, n) bool, start_distance (B,) mean D at reset, time_bound (B,) [s]
     (field_distance and in_contact are updated); the field's grids (H, W) and params (4,);
@@ -385,7 +385,7 @@ task_step_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
 
 def task_step(*arrays: object) -> None:
     """flock_v1's task step of every world (arguments as `_task_worlds` takes them after its
-    world range), threaded as `flockzoo._task_kernels.task_step` decides."""
+    world range), threaded as `flockzoo.sim._task_kernels.task_step` decides."""
     theta = arrays[2]
     assert isinstance(theta, np.ndarray)
     n_worlds, n = theta.shape

@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from flockzoo.actor_net import ACTION_DIM
+from flockzoo.nets.actor import ACTION_DIM
 from flockzoo.task import EMPTY_CELL
 
 MIN_GRID = 4
