@@ -27,6 +27,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import shlex
 import subprocess
 import sys
@@ -40,7 +41,15 @@ from typing import Any
 
 from tqdm import tqdm
 
-from flockzoo.bench import TASKS, TaskResult, TaskSpec, aggregate, get_task, load_references
+from flockzoo.bench import (
+    TASKS,
+    TaskResult,
+    TaskSpec,
+    aggregate,
+    get_task,
+    load_references,
+    score,
+)
 from flockzoo.bench.report import finite_json
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,6 +70,11 @@ class Recipe:
     budget: str
     """One line: what the recipe runs (the row's budget)."""
 
+    @property
+    def frames(self) -> int:
+        """Env steps of one world per run (a cached cell of another budget is not reused)."""
+        return self.epochs * self.steps_per_epoch
+
     def train_args(self, task: TaskSpec, seed: int, run: Path) -> list[str]:
         """`flockzoo train`'s arguments: the task's map family, n, episode length and options,
         on its training maps only."""
@@ -75,7 +89,96 @@ class Recipe:
         return [*args, "--no-progress", "--out", str(run)]
 
 
-RECIPES = {
+FRAMES = 4000
+"""Frames per run of every recipe: the ddpg row's 4 epochs x 1,000 env steps of one world."""
+GAMMA = 0.999
+"""The BenchMARL rows' discount: `flockzoo train`'s (the ddpg row's), a horizon of 1,000 steps,
+the tasks' episode length (docs/training.md, "The discount"); BenchMARL's 0.99 sees 100."""
+TRANSITIONS_PER_FRAME = 32
+"""Off-policy: sampled transitions per collected frame, as `flockzoo train` (1 update of 32 per
+step)."""
+
+
+@dataclass(frozen=True)
+class BenchmarlRecipe:
+    """A BenchMARL algorithm at the ddpg row's budget: BenchMARL's `Experiment`, default MLP
+    actor and critic and default algorithm config, on the task built from its TaskSpec.
+
+    One world per collector (frames = env steps, as the ddpg row, and a fresh training map
+    per episode: the worlds of one env share a map, docs/training.md), batches of
+    `frames_per_batch` frames so a run has several iterations.
+    """
+
+    name: str
+    algorithm: str
+    """A key of `flockzoo.integrations.benchmarl.ALGORITHMS`."""
+    frames: int = FRAMES
+    frames_per_batch: int = 500
+    worlds: int = 1
+
+    @property
+    def budget(self) -> str:
+        """One line: what the recipe runs (the row's budget)."""
+        return (
+            f"BenchMARL 1.5.2 {self.algorithm.upper()}, default MLPs and algorithm config: "
+            f"{self.frames:,} frames ({self.worlds} world x {self.frames // self.worlds:,} env "
+            f"steps), batches of {self.frames_per_batch}, gamma {GAMMA}, lr 3e-4"
+        )
+
+    def task_config(self, task: TaskSpec) -> dict[str, Any]:
+        """The BenchMARL task config (`FlockzooTaskConfig` fields) of the suite's task: its
+        n, scenario, episode length, version and options; a procedural task on its training
+        maps (`map_seeds="train"`); flock_v1's learning reward as it comes (offset 0, scale
+        1, what `flockzoo train` learns from)."""
+        options: dict[str, Any] = {"version": task.version, **task.env_options}
+        if task.seeded:
+            options["map_seeds"] = "train"
+        return {"n_agents": task.n_agents, "scenario": task.scenario,
+                "max_cycles": task.max_cycles, "reward_offset": 0.0, "reward_scale": 1.0,
+                "gamma": GAMMA, "env_options": options}  # fmt: skip
+
+    def overrides(self, folder: Path) -> dict[str, Any]:
+        """ExperimentConfig fields changed from BenchMARL's defaults, and why: the budget
+        (BenchMARL's batches of 6,000 frames from 10 worlds would be one iteration); gamma
+        (GAMMA) and lr 3e-4 (`flockzoo train`'s; BenchMARL's 5e-5 is meant for millions of
+        frames); off-policy TRANSITIONS_PER_FRAME sampled transitions per frame; on-policy
+        BenchMARL's own ratio, 3 passes over each batch in minibatches of a fifth (its
+        6,000 / 400 x 45); its evaluation, JSON and checkpoints off (`flockzoo.bench` scores
+        the final policy); CSV logs in `folder`."""
+        batch, minibatch = self.frames_per_batch, max(1, self.frames_per_batch // 5)
+        return {
+            "max_n_frames": self.frames, "gamma": GAMMA, "lr": 3e-4,
+            "off_policy_collected_frames_per_batch": batch,
+            "off_policy_n_envs_per_worker": self.worlds,
+            "off_policy_n_optimizer_steps": batch * TRANSITIONS_PER_FRAME // 128,
+            "off_policy_train_batch_size": 128,
+            "on_policy_collected_frames_per_batch": batch,
+            "on_policy_n_envs_per_worker": self.worlds,
+            "on_policy_minibatch_size": minibatch,
+            "on_policy_n_minibatch_iters": 3 * batch // minibatch,
+            "evaluation": False, "create_json": False, "checkpoint_at_end": False,
+            "save_folder": str(folder),
+        }  # fmt: skip
+
+    def cell_args(
+        self, task: TaskSpec, seed: int, runs: Path, settings: dict[str, Any]
+    ) -> list[str]:
+        """This script's arguments that run the one cell in a fresh process."""
+        args = ["--cell", "--recipe", self.name, "--tasks", task.name, "--seeds", str(seed),
+                "--episodes", str(settings["episodes"]),
+                "--eval-seeds", *map(str, settings["seeds"]), "--runs", str(runs)]  # fmt: skip
+        if self.frames != FRAMES:
+            args += ["--frames", str(self.frames)]
+        return args
+
+
+def benchmarl_recipe(algorithm: str, frames: int = FRAMES) -> BenchmarlRecipe:
+    """The recipe `benchmarl-ALGORITHM` at `frames` (batches of 500, or of half a run when
+    that is shorter: at least two iterations)."""
+    return BenchmarlRecipe(f"benchmarl-{algorithm}", algorithm, frames, min(500, frames // 2))
+
+
+RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     "ddpg": Recipe(
         name="ddpg",
         epochs=4,
@@ -83,6 +186,9 @@ RECIPES = {
         budget="flockzoo train defaults (shared actor, local critic) at the README quickstart "
         "budget: 4 epochs x 1,000 steps",
     ),
+    **{
+        f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")
+    },
 }
 
 
@@ -110,12 +216,12 @@ def finished_epochs(run: Path) -> int:
         return sum(1 for _ in csv.DictReader(handle))
 
 
-def run_logged(command: list[str], log: Path) -> float:
+def run_logged(command: list[str], log: Path, env: dict[str, str] | None = None) -> float:
     """Run `command` from ROOT with its output in `log`; its wall time [s]. A failure raises
     with the log's tail."""
     start = time.perf_counter()
     with open(log, "w") as out:
-        done = subprocess.run(command, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
+        done = subprocess.run(command, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, env=env)
     if done.returncode:
         tail = log.read_text()[-2000:]
         raise RuntimeError(f"{shlex.join(command)} failed ({done.returncode}):\n{tail}")
@@ -157,19 +263,87 @@ def bench(task: TaskSpec, run: Path, episodes: int, seeds: Sequence[int]) -> dic
             "records": records}  # fmt: skip
 
 
-def cell(recipe: Recipe, task: TaskSpec, seed: int, runs: Path, settings: dict[str, Any],
-         cache: Path) -> dict[str, Any]:  # fmt: skip
-    """One (task, seed): trained and scored, or read back from its cache file."""
+def benchmarl_cell(recipe: BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path,
+                   settings: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """Train and score one BenchMARL run in a fresh process (`--cell`): a crash, or the global
+    state BenchMARL and torchrl leave behind, cannot reach the next cell; its train and bench
+    records."""
+    run = runs / recipe.name / task.name / f"seed{seed}"
+    run.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, str(Path(__file__).resolve()), *recipe.cell_args(task, seed, runs,
+               settings)]  # fmt: skip
+    # this checkout's flockzoo, whichever one the interpreter has installed (a script's
+    # sys.path starts at benchmarks/, not at ROOT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT),
+           os.environ.get("PYTHONPATH")]))}  # fmt: skip
+    run_logged(command, run.parent / f"{run.name}.cell.log", env)
+    return json.loads((run / "cell.json").read_text())
+
+
+def run_benchmarl(recipe: BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path,
+                  settings: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """The `--cell` process: train with BenchMARL's runner, score the final deterministic policy
+    with `flockzoo.bench.score` on the held-out episodes, write run/cell.json."""
+    import torch
+
+    torch.set_num_threads(1)
+    from flockzoo.integrations import benchmarl as bm  # before benchmarl: its torchrl shim
+
+    run = runs / recipe.name / task.name / f"seed{seed}"
+    (run / "benchmarl").mkdir(parents=True, exist_ok=True)
+    spec = bm.FlockzooTask.FLOCKING.get_task(recipe.task_config(task))
+    config = bm.experiment_config(**recipe.overrides(run / "benchmarl"))
+    experiment = bm.make_experiment(recipe.algorithm, spec, seed=seed, config=config)
+    start = time.perf_counter()
+    experiment.run()
+    train_wall = time.perf_counter() - start
+    if experiment.total_frames != recipe.frames:
+        raise RuntimeError(f"{recipe.name} collected {experiment.total_frames} frames, "
+                           f"not {recipe.frames}")  # fmt: skip
+    start = time.perf_counter()
+    result = score(bm.as_policy(experiment), tasks=[task], episodes=settings["episodes"],
+                   seeds=settings["seeds"]).results[0]  # fmt: skip
+    data = {
+        "train": {"command": "python benchmarks/leaderboard.py "
+                  + shlex.join(recipe.cell_args(task, seed, runs, settings)),
+                  "frames": experiment.total_frames,
+                  "robot_steps": experiment.total_frames * task.n_agents,
+                  "wall_s": round(train_wall, 1), "iterations": experiment.n_iters_performed,
+                  "task_config": recipe.task_config(task),
+                  "experiment_overrides": recipe.overrides(run / "benchmarl")},
+        "bench": {"command": f"flockzoo.bench.score(as_policy(experiment), tasks=[{task.name!r}], "
+                  f"episodes={settings['episodes']}, seeds={list(settings['seeds'])})",
+                  "wall_s": round(time.perf_counter() - start, 1), "records": result.episodes},
+    }  # fmt: skip
+    (run / "cell.json").write_text(json.dumps(finite_json(data), indent=1, allow_nan=False))
+    return data
+
+
+def produce(recipe: Recipe | BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path,
+            settings: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """One run's train and bench records: `flockzoo train` + `flockzoo bench`, or a BenchMARL
+    cell process."""
+    if isinstance(recipe, BenchmarlRecipe):
+        return benchmarl_cell(recipe, task, seed, runs, settings)
+    run = runs / recipe.name / task.name / f"seed{seed}"
+    trained = train(recipe, task, seed, run)
+    return {"train": trained, "bench": bench(task, run, settings["episodes"], settings["seeds"])}
+
+
+def cell(recipe: Recipe | BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path,
+         settings: dict[str, Any], cache: Path) -> dict[str, Any]:  # fmt: skip
+    """One (task, seed): trained and scored, or read back from its cache file (same
+    settings, task and budget)."""
     path = cache / recipe.name / task.name / f"seed{seed}.json"
     if path.is_file():
         data = json.loads(path.read_text())
-        if data["settings"] == settings and data["task"] == task.to_dict():
+        if (data["settings"] == settings and data["task"] == task.to_dict()
+                and data["train"]["frames"] == recipe.frames):  # fmt: skip
             return data
+    done = produce(recipe, task, seed, runs, settings)
     run = runs / recipe.name / task.name / f"seed{seed}"
-    trained = train(recipe, task, seed, run)
-    scored = bench(task, run, settings["episodes"], settings["seeds"])
     data = {"recipe": recipe.name, "task": task.to_dict(), "seed": seed, "run": str(run),
-            "settings": settings, "train": trained, "bench": scored}  # fmt: skip
+            "settings": settings, **done}  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(finite_json(data), indent=1, allow_nan=False))
@@ -218,9 +392,10 @@ def board(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return {"rows": rows}
 
 
-def _order(recipe: str, task: str) -> tuple[str, int]:
-    names = list(TASKS)
-    return recipe, names.index(task) if task in names else len(names)
+def _order(recipe: str, task: str) -> tuple[int, str, int]:
+    recipes, names = list(RECIPES), list(TASKS)
+    known = recipes.index(recipe) if recipe in recipes else len(recipes)
+    return known, recipe, names.index(task) if task in names else len(names)
 
 
 def markdown(data: dict[str, Any]) -> str:
@@ -280,9 +455,20 @@ def run_cells(jobs: list[Callable[[], dict[str, Any]]], workers: int) -> list[di
     return done
 
 
+def chosen_recipes(names: Sequence[str], frames: int | None) -> list[Recipe | BenchmarlRecipe]:
+    """The recipes named (`all`: every one), the BenchMARL ones at `frames` when given."""
+    recipes = [RECIPES[n] for n in (list(RECIPES) if "all" in names else dict.fromkeys(names))]
+    if frames is None:
+        return recipes
+    if not all(isinstance(r, BenchmarlRecipe) for r in recipes):
+        raise SystemExit("--frames sets the budget of the BenchMARL recipes only")
+    return [benchmarl_recipe(r.algorithm, frames) for r in recipes]  # type: ignore[union-attr]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--recipe", default="ddpg", choices=sorted(RECIPES))
+    parser.add_argument("--recipe", nargs="+", default=["ddpg"], choices=[*RECIPES, "all"],
+                        help="recipes (all: every one)")  # fmt: skip
     parser.add_argument("--tasks", nargs="+", default=["open", "bends", "generalization-9"],
                         choices=list(TASKS))  # fmt: skip
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
@@ -297,6 +483,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=OUT / "cells", help="one JSON per run")
     parser.add_argument("--out", type=Path, default=OUT / "leaderboard.json")
     parser.add_argument("--jobs", type=int, default=1, help="runs trained side by side")
+    parser.add_argument("--frames", type=int, help=f"BenchMARL recipes' frames per run "
+                        f"(default {FRAMES:,}, the ddpg row's; less: tests, sizing)")  # fmt: skip
+    parser.add_argument("--cell", action="store_true", help="internal: train and score one "
+                        "BenchMARL run in this process (each cell's subprocess)")  # fmt: skip
     parser.add_argument("--assemble", action="store_true",
                         help="train nothing: write --out from the cached runs")  # fmt: skip
     parser.add_argument("--docs", type=Path, help="rewrite the leaderboard table of this page "
@@ -305,34 +495,42 @@ def main(argv: list[str] | None = None) -> int:
     if args.docs:
         write_region(args.docs, markdown(json.loads(args.out.read_text())))
         return 0
-    recipe = RECIPES[args.recipe]
+    recipes = chosen_recipes(args.recipe, args.frames)
     tasks = [get_task(name) for name in args.tasks]
     for task in tasks:
         check_task(task)
     settings = {"episodes": args.episodes, "seeds": list(args.eval_seeds)}
+    if args.cell:
+        (recipe,), (task,), (seed,) = recipes, tasks, args.seeds
+        assert isinstance(recipe, BenchmarlRecipe), "--cell runs a BenchMARL recipe"
+        run_benchmarl(recipe, task, seed, args.runs, settings)
+        return 0
     jobs = [
         partial(cell, recipe, task, seed, args.runs, settings, args.cache)
+        for recipe in recipes
         for seed in args.seeds  # seed-major: a run cut short leaves whole seeds
         for task in tasks
     ]
     start = time.perf_counter()
     if not args.assemble:
         run_cells(jobs, args.jobs)
+    frames = {r.name: r.frames for r in recipes}
     cells = [json.loads(p.read_text()) for p in sorted(args.cache.glob("*/*/seed*.json"))]
     cells = [
         c
         for c in cells
-        if c["recipe"] == args.recipe
+        if frames.get(c["recipe"]) == c["train"]["frames"]
         and c["settings"] == settings
         and c["task"]["name"] in args.tasks
         and c["seed"] in args.seeds
     ]
     command = "python benchmarks/leaderboard.py " + shlex.join(
-        ["--recipe", args.recipe, "--tasks", *args.tasks, "--seeds", *map(str, args.seeds),
+        ["--recipe", *args.recipe, "--tasks", *args.tasks, "--seeds", *map(str, args.seeds),
          "--episodes", str(args.episodes), "--eval-seeds", *map(str, args.eval_seeds)]
+        + ([] if args.frames is None else ["--frames", str(args.frames)])
     )  # fmt: skip
     result = {"command": command, "settings": settings,
-              "recipes": {name: r.budget for name, r in RECIPES.items()},
+              "recipes": {r.name: r.budget for r in recipes},
               "wall_s": round(time.perf_counter() - start, 1), **board(cells)}  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(finite_json(result), indent=1, allow_nan=False) + "\n")
