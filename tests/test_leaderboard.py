@@ -4,6 +4,7 @@ back instead of trained, and --docs rewrites only its marked region."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -154,3 +155,72 @@ def test_docs_rewrites_only_the_marked_region(board, tmp_path):
     assert page.read_text() == before.replace("old table\n\n", "| new | table |\n\n") + after
     board.write_region(page, "| new | table |")  # idempotent
     assert page.read_text().count("| new | table |") == 1
+
+
+def test_the_benchmarl_task_is_built_from_the_task_spec(board):
+    recipe = board.RECIPES["benchmarl-mappo"]
+    spec = dataclasses.replace(get_task("bottleneck"), env_options={"reward_beta": 0.2})
+    config = recipe.task_config(spec)
+    assert config == {
+        "n_agents": 25, "scenario": "procedural_doorways", "max_cycles": spec.max_cycles,
+        "reward_offset": 0.0, "reward_scale": 1.0, "gamma": board.GAMMA,
+        "env_options": {"version": 1, "reward_beta": 0.2, "map_seeds": "train"},
+    }  # fmt: skip
+    assert recipe.task_config(get_task("open"))["env_options"] == {"version": 1}  # one map
+    if importlib.util.find_spec("benchmarl") is not None:  # BenchMARL's own check of it
+        from flockzoo.integrations.benchmarl import FlockzooTaskConfig
+
+        assert (
+            FlockzooTaskConfig.from_dict(config).to_dict()["env_options"] == config["env_options"]
+        )
+
+
+def test_the_benchmarl_budget_is_the_ddpg_rows_in_several_iterations(board, tmp_path):
+    ddpg = board.RECIPES["ddpg"]
+    for name in ("benchmarl-ippo", "benchmarl-mappo", "benchmarl-maddpg", "benchmarl-masac",
+                 "benchmarl-iddpg"):  # fmt: skip
+        recipe = board.RECIPES[name]
+        fields = recipe.overrides(tmp_path)
+        assert recipe.frames == fields["max_n_frames"] == ddpg.frames == 4000
+        for kind in ("on", "off"):
+            assert fields[f"{kind}_policy_n_envs_per_worker"] == 1  # frames = env steps
+            assert 4000 // fields[f"{kind}_policy_collected_frames_per_batch"] == 8
+        assert fields["on_policy_minibatch_size"] * fields["on_policy_n_minibatch_iters"] == 1500
+        assert fields["evaluation"] is False and fields["gamma"] == board.GAMMA
+        args = recipe.cell_args(get_task("open"), 3, tmp_path, SETTINGS)
+        assert args[:3] == ["--cell", "--recipe", name] and "--frames" not in args
+    assert board.benchmarl_recipe("ippo", 200).frames_per_batch == 100  # two iterations
+
+
+@pytest.mark.slow
+def test_a_tiny_benchmarl_cell_runs_in_its_own_process_and_the_board_reads_it(
+    board, tmp_path, monkeypatch
+):
+    if importlib.util.find_spec("benchmarl") is None:
+        pytest.skip("BenchMARL is not installed (docs/benchmarl.md)")
+    args = ["--recipe", "benchmarl-iddpg", "--tasks", "open", "--seeds", "0", "--episodes", "1",
+            "--eval-seeds", "0", "--frames", "200", "--runs", str(tmp_path / "runs"),
+            "--cache", str(tmp_path / "cells"), "--out", str(tmp_path / "board.json")]  # fmt: skip
+    assert board.main(args) == 0
+    data = json.loads((tmp_path / "cells" / "benchmarl-iddpg" / "open" / "seed0.json").read_text())
+    assert data["recipe"] == "benchmarl-iddpg" and data["task"] == get_task("open").to_dict()
+    assert data["train"]["frames"] == 200 and data["train"]["robot_steps"] == 1800
+    assert data["train"]["iterations"] == 2 and data["train"]["wall_s"] > 0
+    assert "--frames 200" in data["train"]["command"]
+    assert len(data["bench"]["records"]) == 1 and 0.0 <= data["bench"]["records"][0]["score"]
+    (row, iqm) = json.loads((tmp_path / "board.json").read_text())["rows"]
+    assert (row["recipe"], row["task"], row["seeds"], row["episodes"]) == (
+        "benchmarl-iddpg",
+        "open",
+        [0],
+        1,
+    )
+    assert iqm["task"] == "IQM"
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a cached cell was trained again")
+
+    monkeypatch.setattr(board, "benchmarl_cell", no_training)
+    assert board.main(args) == 0  # read back from the cache
+    with pytest.raises(AssertionError, match="trained again"):  # another budget: not reused
+        board.main([*args[:-8], "--frames", "300", *args[-6:]])
