@@ -5,9 +5,18 @@ seeds, each run scored on the task's held-out maps and spawns -> JSON rows and a
         --seeds 0 1 2 3 4 --runs /tmp/lb_runs [--jobs 2]
     python benchmarks/leaderboard.py --docs docs/benchmark.md    # the table from --out
 
-A recipe trains through the command line (`python -m flockzoo.cli train ...`, a subprocess
-run from this checkout, so this checkout's code trains) and the run is scored through
-`python -m flockzoo.cli bench --checkpoint RUN`: what a reader reproducing a row runs. A
+    python benchmarks/leaderboard.py --recipe benchmarl-ippo benchmarl-mappo benchmarl-maddpg \
+        benchmarl-masac benchmarl-iddpg --tasks open      # BenchMARL's algorithms
+    python benchmarks/leaderboard.py --assemble --recipe all && \
+        python benchmarks/leaderboard.py --docs docs/benchmark.md    # every recipe's rows
+
+The `ddpg` recipe trains through the command line (`python -m flockzoo.cli train ...`, a
+subprocess run from this checkout, so this checkout's code trains) and the run is scored
+through `python -m flockzoo.cli bench --checkpoint RUN`: what a reader reproducing a row runs.
+A `benchmarl-ALGORITHM` recipe runs each cell as `python benchmarks/leaderboard.py --cell ...`
+in a fresh process (BenchMARL's `Experiment` on the task built from the TaskSpec, at the ddpg
+row's 4,000 frames; the final deterministic policy scored with `flockzoo.bench.score`), so a
+crash or BenchMARL's global state cannot reach the next cell. A
 procedural task trains with the env option `map_seeds="train"` (fresh training maps, seeds
 below the held-out ones); `open` has one map and trains on it (its scored spawns are held
 out). Every run is scored on the same episodes as the shipped references (references.json's
@@ -359,7 +368,7 @@ def episodes_of(records: list[dict[str, Any]]) -> list[dict[str, float]]:
 def board(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """The leaderboard from cached cells (any recipe, task and seed): one row per (recipe,
     task) pooling its seeds' episodes, with the spread of the per-seed mean scores and the
-    runs' budgets, and one IQM row per recipe across its tasks."""
+    runs' budgets, and after each recipe's rows its IQM row across its tasks."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for data in cells:
         groups.setdefault((data["recipe"], data["task"]["name"]), []).append(data)
@@ -386,10 +395,12 @@ def board(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "best_scripted": None if best is None else best["best"],
             "best_scripted_score": None if best is None else best["best_score"],
         })  # fmt: skip
-    for recipe, results in pooled.items():
-        rows.append({"recipe": recipe, "task": "IQM", "tasks": [r.task for r in results],
-                     **aggregate(results)})  # fmt: skip
-    return {"rows": rows}
+    out: list[dict[str, Any]] = []
+    for recipe, results in pooled.items():  # each recipe's rows, then its IQM
+        out += [row for row in rows if row["recipe"] == recipe]
+        out.append({"recipe": recipe, "task": "IQM", "tasks": [r.task for r in results],
+                    **aggregate(results)})  # fmt: skip
+    return {"rows": out}
 
 
 def _order(recipe: str, task: str) -> tuple[int, str, int]:
