@@ -300,7 +300,8 @@ def run_benchmarl(recipe: BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path
 
     run = runs / recipe.name / task.name / f"seed{seed}"
     (run / "benchmarl").mkdir(parents=True, exist_ok=True)
-    spec = bm.FlockzooTask.FLOCKING.get_task(recipe.task_config(task))
+    flocking: Any = bm.FlockzooTask.FLOCKING  # an enum member (mypy reads its `= None`)
+    spec = flocking.get_task(recipe.task_config(task))
     config = bm.experiment_config(**recipe.overrides(run / "benchmarl"))
     experiment = bm.make_experiment(recipe.algorithm, spec, seed=seed, config=config)
     start = time.perf_counter()
@@ -450,7 +451,7 @@ def write_region(page: Path, body: str, name: str = REGION) -> None:
     print(f"wrote the {name} table of {page}")
 
 
-def run_cells(jobs: list[Callable[[], dict[str, Any]]], workers: int) -> list[dict[str, Any]]:
+def run_cells(jobs: Sequence[Callable[[], dict[str, Any]]], workers: int) -> list[dict[str, Any]]:
     """Run the cells, `workers` at a time (each cell's work is in subprocesses), with a
     progress bar; a failed cell is reported and the others go on."""
     done: list[dict[str, Any]] = []
@@ -471,9 +472,11 @@ def chosen_recipes(names: Sequence[str], frames: int | None) -> list[Recipe | Be
     recipes = [RECIPES[n] for n in (list(RECIPES) if "all" in names else dict.fromkeys(names))]
     if frames is None:
         return recipes
-    if not all(isinstance(r, BenchmarlRecipe) for r in recipes):
+    benchmarl = [r for r in recipes if isinstance(r, BenchmarlRecipe)]
+    if len(benchmarl) < len(recipes):
         raise SystemExit("--frames sets the budget of the BenchMARL recipes only")
-    return [benchmarl_recipe(r.algorithm, frames) for r in recipes]  # type: ignore[union-attr]
+    out: list[Recipe | BenchmarlRecipe] = [benchmarl_recipe(r.algorithm, frames) for r in benchmarl]
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -512,9 +515,12 @@ def main(argv: list[str] | None = None) -> int:
         check_task(task)
     settings = {"episodes": args.episodes, "seeds": list(args.eval_seeds)}
     if args.cell:
-        (recipe,), (task,), (seed,) = recipes, tasks, args.seeds
-        assert isinstance(recipe, BenchmarlRecipe), "--cell runs a BenchMARL recipe"
-        run_benchmarl(recipe, task, seed, args.runs, settings)
+        recipe = recipes[0]
+        if len(recipes) != 1 or len(tasks) != 1 or len(args.seeds) != 1:
+            raise SystemExit("--cell runs one recipe, task and seed")
+        if not isinstance(recipe, BenchmarlRecipe):
+            raise SystemExit("--cell runs a BenchMARL recipe (ddpg runs flockzoo train)")
+        run_benchmarl(recipe, tasks[0], args.seeds[0], args.runs, settings)
         return 0
     jobs = [
         partial(cell, recipe, task, seed, args.runs, settings, args.cache)
