@@ -246,3 +246,27 @@ def test_shipped_references_cover_every_task_and_stay_below_the_bound():
             assert 0.0 <= row["score_low"] <= row["score"] <= row["score_high"] < 1.0, label
             assert len(row["scores"]) == refs["episodes"] * len(refs["seeds"])
         assert 0.0 < headroom(name) <= 1.0
+
+
+def test_score_intervals_do_not_depend_on_what_ran_before(monkeypatch):
+    """The bootstrap behind every interval is seeded (arch, under rliable, draws from numpy's
+    global generator), and the caller's global generator state is left as it was."""
+    import numpy as np
+
+    pytest.importorskip("rliable")
+    from flockzoo.bench import TaskResult, aggregate
+
+    rng = np.random.default_rng(3)
+    results = [
+        TaskResult(name, [{"score": float(s), "success": 1.0, "navigation_time": 40.0,
+                           "time_bound": 36.0, "contact_events_per_robot_minute": 1.0}
+                          for s in rng.random(16)])
+        for name in ("open", "bends")
+    ]  # fmt: skip
+    seen = []
+    for seed in (0, 1, 2):
+        np.random.seed(seed)  # noqa: NPY002 (the legacy global generator is what arch reads)
+        before = np.random.get_state()[1].copy()  # noqa: NPY002
+        seen.append((results[0].summary(), aggregate(results)))
+        assert (np.random.get_state()[1] == before).all()  # noqa: NPY002
+    assert seen[0] == seen[1] == seen[2]

@@ -13,9 +13,10 @@ and evaluation seeds); across tasks the interquartile mean (IQM) with a stratifi
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -66,13 +67,30 @@ def rliable() -> tuple[ModuleType, ModuleType]:
     return library, metrics
 
 
+@contextlib.contextmanager
+def _seeded_bootstrap() -> Iterator[None]:
+    """numpy's global generator seeded with BOOTSTRAP_SEED for the block, then put back.
+
+    Why: arch (under rliable) deprecates `random_state` and draws from numpy's global
+    generator (measured: an interval moved with `np.random.seed`), so without this the same
+    episodes gave other intervals depending on what ran before in the process. Also silences
+    arch's "random_state is deprecated" FutureWarning."""
+    saved = np.random.get_state()  # noqa: NPY002 (the legacy global generator is what arch reads)
+    np.random.seed(BOOTSTRAP_SEED)  # noqa: NPY002
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        np.random.set_state(saved)  # noqa: NPY002
+
+
 def _interval(
     matrix: np.ndarray, aggregate: Callable[[np.ndarray], float]
 ) -> tuple[float, float, float]:
     """(point, low, high) of `aggregate` over a (runs, tasks) matrix, stratified bootstrap."""
     library, _ = rliable()
-    with warnings.catch_warnings():  # arch: "random_state is deprecated" (rliable passes it)
-        warnings.simplefilter("ignore", FutureWarning)
+    with _seeded_bootstrap():
         point, interval = library.get_interval_estimates(
             {"x": matrix},
             lambda x: np.array([aggregate(x)]),
@@ -143,8 +161,7 @@ def performance_profile(
     """rliable's score distributions: for each label, the fraction of episodes (over all
     tasks) scoring above each tau, with 95 % intervals."""
     library, _ = rliable()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
+    with _seeded_bootstrap():
         return library.create_performance_profile(score_dict, taus, reps=BOOTSTRAP_REPS)
 
 
