@@ -237,6 +237,19 @@ def run_logged(command: list[str], log: Path, env: dict[str, str] | None = None)
     return time.perf_counter() - start
 
 
+def run_folder(runs: Path, recipe: Recipe | BenchmarlRecipe, task: TaskSpec, seed: int) -> Path:
+    """The run folder of one (recipe, task, seed) under `runs` (checkpoints, logs, cell.json)."""
+    return runs / recipe.name / task.name / f"seed{seed}"
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """`data` as strict JSON (NaN as null) at `path`, through a temporary file renamed into
+    place, so a reader never sees half a record."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(finite_json(data), indent=1, allow_nan=False))
+    tmp.replace(path)
+
+
 def train(recipe: Recipe, task: TaskSpec, seed: int, run: Path) -> dict[str, Any]:
     """Train the run (or resume it, or find it done); its command, frames and wall time
     (metrics.csv's `wall_time`, the trainer's own clock across sessions)."""
@@ -277,7 +290,7 @@ def benchmarl_cell(recipe: BenchmarlRecipe, task: TaskSpec, seed: int, runs: Pat
     """Train and score one BenchMARL run in a fresh process (`--cell`): a crash, or the global
     state BenchMARL and torchrl leave behind, cannot reach the next cell; its train and bench
     records."""
-    run = runs / recipe.name / task.name / f"seed{seed}"
+    run = run_folder(runs, recipe, task, seed)
     run.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, str(Path(__file__).resolve()), *recipe.cell_args(task, seed, runs,
                settings)]  # fmt: skip
@@ -298,11 +311,13 @@ def run_benchmarl(recipe: BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path
     torch.set_num_threads(1)
     from flockzoo.integrations import benchmarl as bm  # before benchmarl: its torchrl shim
 
-    run = runs / recipe.name / task.name / f"seed{seed}"
+    run = run_folder(runs, recipe, task, seed)
     (run / "benchmarl").mkdir(parents=True, exist_ok=True)
+    task_config = recipe.task_config(task)
+    overrides = recipe.overrides(run / "benchmarl")
     flocking: Any = bm.FlockzooTask.FLOCKING  # an enum member (mypy reads its `= None`)
-    spec = flocking.get_task(recipe.task_config(task))
-    config = bm.experiment_config(**recipe.overrides(run / "benchmarl"))
+    spec = flocking.get_task(task_config)
+    config = bm.experiment_config(**overrides)
     experiment = bm.make_experiment(recipe.algorithm, spec, seed=seed, config=config)
     start = time.perf_counter()
     experiment.run()
@@ -319,13 +334,12 @@ def run_benchmarl(recipe: BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path
                   "frames": experiment.total_frames,
                   "robot_steps": experiment.total_frames * task.n_agents,
                   "wall_s": round(train_wall, 1), "iterations": experiment.n_iters_performed,
-                  "task_config": recipe.task_config(task),
-                  "experiment_overrides": recipe.overrides(run / "benchmarl")},
+                  "task_config": task_config, "experiment_overrides": overrides},
         "bench": {"command": f"flockzoo.bench.score(as_policy(experiment), tasks=[{task.name!r}], "
                   f"episodes={settings['episodes']}, seeds={list(settings['seeds'])})",
                   "wall_s": round(time.perf_counter() - start, 1), "records": result.episodes},
     }  # fmt: skip
-    (run / "cell.json").write_text(json.dumps(finite_json(data), indent=1, allow_nan=False))
+    write_json(run / "cell.json", data)
     return data
 
 
@@ -335,7 +349,7 @@ def produce(recipe: Recipe | BenchmarlRecipe, task: TaskSpec, seed: int, runs: P
     cell process."""
     if isinstance(recipe, BenchmarlRecipe):
         return benchmarl_cell(recipe, task, seed, runs, settings)
-    run = runs / recipe.name / task.name / f"seed{seed}"
+    run = run_folder(runs, recipe, task, seed)
     trained = train(recipe, task, seed, run)
     return {"train": trained, "bench": bench(task, run, settings["episodes"], settings["seeds"])}
 
@@ -351,13 +365,11 @@ def cell(recipe: Recipe | BenchmarlRecipe, task: TaskSpec, seed: int, runs: Path
                 and data["train"]["frames"] == recipe.frames):  # fmt: skip
             return data
     done = produce(recipe, task, seed, runs, settings)
-    run = runs / recipe.name / task.name / f"seed{seed}"
-    data = {"recipe": recipe.name, "task": task.to_dict(), "seed": seed, "run": str(run),
-            "settings": settings, **done}  # fmt: skip
+    data = {"recipe": recipe.name, "task": task.to_dict(), "seed": seed,
+            "run": str(run_folder(runs, recipe, task, seed)), "settings": settings,
+            **done}  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(finite_json(data), indent=1, allow_nan=False))
-    tmp.replace(path)
+    write_json(path, data)
     return data
 
 
