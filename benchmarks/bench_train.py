@@ -1,7 +1,7 @@
 """Training throughput: one DDPG update and one collector step, at n = 9 and n = 100.
 
     python benchmarks/bench_train.py [--agents 9 100] [--threads 1 2] [--hidden 256,256 128,128]
-        [--critic team robot] [--updates-per-step 1 0.5]
+        [--critic team grid] [--updates-per-step 1 0.5]
 
 Times (medians of 5 repeats of 10 updates) one full update of the trainer
 (`Learner.update`: actor and critic losses, backward, both Adam steps, the Polyak target
@@ -102,46 +102,51 @@ def time_collector_step(agents: int, repeats: int = 5) -> float:
 
 def reference_loop(agents: int, steps: int, threads: int) -> None:
     """The plain eager-PyTorch DDPG run the whole-process comparison divides by (module
-    docstring): the trainer's default recipe (local critic, per-robot rewards, actor widths
-    (256, 256), batch 32, warm-up 100 steps, 50 steps then 50 updates, gamma 0.9, tau 0.005,
-    Adam 3e-4 with foreach=True, noise sigma 0.2), written out without TorchRL."""
+    docstring): the trainer's default recipe (the centralized critic over the state grid and
+    each robot's observation, per-robot rewards, actor widths (256, 256), batch 32, warm-up
+    100 steps, 50 steps then 50 updates, gamma 0.999, tau 0.005, Adam 3e-4 with foreach=True,
+    noise sigma 0.2), written out without TorchRL. The networks are flockzoo's own modules
+    (plain torch), so both sides compute the same thing."""
     import copy
 
-    from torch import nn
-
     from flockzoo.batched import BatchedFlock
-    from flockzoo.nets.actor import SharedActorNet, mlp_layers
+    from flockzoo.models.centralized_critic import CentralizedCritic
+    from flockzoo.nets.actor import SharedActorNet
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     env = BatchedFlock(1, agents, "open", per_agent_reward=True, seed=0)
     obs_dim, hidden = env.obs_dim, (256, 256)
     actor = SharedActorNet(obs_dim, hidden)
-    critic = nn.Sequential(*mlp_layers(obs_dim + 2, hidden, 1))
+    grid = env.state().shape[1:]
+    critic = CentralizedCritic(agents, obs_dim, grid[-1], hidden)
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     # foreach=True as the trainer's optimizers (the same numbers, less optimizer time on the
     # CPU, where torch's default is the per-tensor loop): the same update, the faster way
     optim_actor = torch.optim.Adam(actor.parameters(), lr=3e-4, foreach=True)
     optim_critic = torch.optim.Adam(critic.parameters(), lr=3e-4, foreach=True)
-    gamma, tau, batch, warmup, every = 0.9, 0.005, 32, 100, 50
+    gamma, tau, batch, warmup, every = 0.999, 0.005, 32, 100, 50
     o_buf = torch.empty((steps, agents, obs_dim))
+    s_buf = torch.empty((steps, *grid))
     a_buf = torch.empty((steps, agents, 2))
     r_buf = torch.empty((steps, agents, 1))
     o2_buf = torch.empty((steps, agents, obs_dim))
+    s2_buf = torch.empty((steps, *grid))
     d_buf = torch.empty((steps, 1, 1))
     pairs = list(zip(actor.parameters(), actor_target.parameters(), strict=True))
     pairs += list(zip(critic.parameters(), critic_target.parameters(), strict=True))
 
     def update() -> None:
         idx = torch.randint(0, filled, (batch,))
-        o, a, r, o2, d = o_buf[idx], a_buf[idx], r_buf[idx], o2_buf[idx], d_buf[idx]
+        o, s, a, r = o_buf[idx], s_buf[idx], a_buf[idx], r_buf[idx]
+        o2, s2, d = o2_buf[idx], s2_buf[idx], d_buf[idx]
         with torch.no_grad():
-            q2 = critic_target(torch.cat((o2, actor_target(o2)), -1))
+            q2 = critic_target(s2, o2, actor_target(o2))
             target = r + gamma * (1.0 - d) * q2
-        loss_value = (critic(torch.cat((o, a), -1)) - target).pow(2).mean()
+        loss_value = (critic(s, o, a) - target).pow(2).mean()
         for p in critic.parameters():
             p.requires_grad_(False)
-        loss_actor = -critic(torch.cat((o, actor(o)), -1)).mean()
+        loss_actor = -critic(s, o, actor(o)).mean()
         for p in critic.parameters():
             p.requires_grad_(True)
         optim_actor.zero_grad()
@@ -153,16 +158,18 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
             for p, t in pairs:
                 t.lerp_(p, tau)
 
-    obs = env.reset()[0]
+    obs, state = env.reset()[0], env.state()[0]
     filled = 0
     for t in range(steps):
         with torch.no_grad():
             action = (actor(obs) + 0.2 * torch.randn(agents, 2)).clamp(-1.0, 1.0)
         out = env.step(action.unsqueeze(0))
-        o_buf[t], a_buf[t], r_buf[t, :, 0], o2_buf[t] = obs, action, out.reward[0], out.obs[0]
+        o_buf[t], s_buf[t], a_buf[t], r_buf[t, :, 0] = obs, state, action, out.reward[0]
+        o2_buf[t], s2_buf[t] = out.obs[0], env.state()[0]
         d_buf[t] = float(out.terminated[0])
         done = bool(out.terminated[0] | out.truncated[0])
         obs = env.reset()[0] if done else out.obs[0]
+        state = env.state()[0]
         filled = t + 1
         if filled % every == 0 and filled >= warmup:
             for _ in range(every):
@@ -313,7 +320,12 @@ def main() -> None:
     parser.add_argument(
         "--hidden", nargs="+", default=["256,256"], help="shared-actor widths, comma separated"
     )
-    parser.add_argument("--critic", nargs="+", default=["team"], choices=["team", "robot", "local"])
+    parser.add_argument(
+        "--critic",
+        nargs="+",
+        default=["team"],
+        choices=["centralized", "decentralized", "grid", "team"],
+    )
     parser.add_argument(
         "--updates-per-step", nargs="+", type=float, default=[1.0], help="update-to-data ratios"
     )

@@ -78,6 +78,8 @@ class Recipe:
     steps_per_epoch: int
     budget: str
     """One line: what the recipe runs (the row's budget)."""
+    flags: tuple[str, ...] = ()
+    """More `flockzoo train` flags of the recipe (its models, when not the defaults)."""
 
     @property
     def frames(self) -> int:
@@ -95,7 +97,7 @@ class Recipe:
             args += ["--env-option", f"{key}={json.dumps(value)}"]
         if task.seeded:
             args += ["--env-option", "map_seeds=train"]
-        return [*args, "--no-progress", "--out", str(run)]
+        return [*args, *self.flags, "--no-progress", "--out", str(run)]
 
 
 FRAMES = 4000
@@ -192,8 +194,9 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
         name="ddpg",
         epochs=4,
         steps_per_epoch=1000,
-        budget="flockzoo train defaults (shared actor, local critic) at the README quickstart "
-        "budget: 4 epochs x 1,000 steps",
+        budget="flockzoo train with the shared actor and the decentralized critic at the README "
+        "quickstart budget: 4 epochs x 1,000 steps",
+        flags=("--critic", "decentralized"),
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")

@@ -103,7 +103,7 @@ def test_yaml_config_and_flags_beside_it(tmp_path):
 
 
 def test_a_run_config_json_is_a_train_config_file(tmp_path):
-    config = TrainConfig(agents=9, agents_mix=(16,), actor_hidden=(8,), critic="robot",
+    config = TrainConfig(agents=9, agents_mix=(16,), actor_hidden=(8,), critic="grid",
                          env_options={"reward_beta": 0.2})  # fmt: skip
     path = tmp_path / "config.json"
     path.write_text(config.to_json())

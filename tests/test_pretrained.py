@@ -72,7 +72,7 @@ def test_every_card_says_what_it_is_how_it_was_trained_and_what_it_scored(name):
 def test_flock_n9_card_records_its_run():
     info = pretrained.card(NAME)
     command = info["training"]["command"]
-    for flag in ("--agents 9", "--critic local", "--env-option per_agent_reward=true",
+    for flag in ("--agents 9", "--critic decentralized", "--env-option per_agent_reward=true",
                  "--epochs 6", "--seed 7"):  # fmt: skip
         assert flag in command
     assert info["env"]["env_options"] == {"per_agent_reward": True}
@@ -187,7 +187,7 @@ def test_actions_equal_the_torchrl_actors_from_the_same_weights():
     from flockzoo.training.policy import as_policy, load_actor
 
     config, actor = load_actor(f"pretrained:{NAME}")
-    assert config.agents == 9 and config.critic == "local"
+    assert config.agents == 9 and config.critic == "decentralized"
     dim = pretrained.card(NAME)["actor"]["obs_dim"]
     obs = torch.rand(4, 9, dim) * 2 - 1
     expected = as_policy(actor)(obs, torch.zeros(4, 3, 3, 3))
@@ -212,7 +212,7 @@ def test_init_actor_accepts_a_pretrained_policy(tmp_path):
 
     config = TrainConfig(agents=16, epochs=1, steps_per_epoch=20, update_every=20,
                          warmup_steps=10**6, max_cycles=20, progress=False, eval_every=0,
-                         init_actor=f"pretrained:{NAME}", critic="local",
+                         init_actor=f"pretrained:{NAME}", critic="decentralized",
                          out=str(tmp_path / "seeded"))  # fmt: skip
     _, seeded = load_actor(train(config).run)  # no update: the actor stays as initialised
     for key, value in pretrained.state_dict(NAME).items():

@@ -33,6 +33,7 @@ from flockzoo.models.actors import (
     make_shared_actor,
     residual_actor,
 )
+from flockzoo.models.centralized_critic import CentralizedCritic, make_centralized_critic
 from flockzoo.models.critics import (
     PAPER_CRITIC_PARAMETERS,
     ROBOT_VALUE_KEY,
@@ -53,12 +54,14 @@ __all__ = [
     "STATE_KEY",
     "VALUE_KEY",
     "CentralCritic",
+    "CentralizedCritic",
     "LocalCritic",
     "PaperActor",
     "PerRobotCritic",
     "ResidualBoidsNet",
     "SharedActorNet",
     "count_parameters",
+    "make_centralized_critic",
     "make_critic",
     "make_local_critic",
     "make_paper_actor",

@@ -25,6 +25,7 @@ from flockzoo.baselines.perception import Sensing
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.models import (
     ROBOT_VALUE_KEY,
+    make_centralized_critic,
     make_critic,
     make_local_critic,
     make_paper_actor,
@@ -35,6 +36,7 @@ from flockzoo.models import (
 from flockzoo.training.collection import InlineCollector
 from flockzoo.training.config import TrainConfig, worker_seed_offset
 from flockzoo.training.envs import make_env
+from flockzoo.training.nstep import NStepReturns
 from flockzoo.training.replay import TransitionReplay
 
 if TYPE_CHECKING:
@@ -44,7 +46,7 @@ ACTION = (GROUP, "action")
 
 # Keys a transition keeps in the replay buffer (observations are needed by the shared actor,
 # the state grid by the critic and the paper actor); the reward and done flags sit at the root
-# for the team critic and in the robot group for the per-robot critic.
+# for the team critic and in the robot group for the per-robot critics.
 _COMMON_KEYS = (
     (GROUP, "observation"),
     ACTION,
@@ -52,16 +54,18 @@ _COMMON_KEYS = (
     ("next", GROUP, "observation"),
     ("next", "state"),
 )
+_PER_ROBOT_KEYS = (
+    *_COMMON_KEYS,
+    ("next", GROUP, "reward"),
+    ("next", GROUP, "done"),
+    ("next", GROUP, "terminated"),
+)
 TRANSITION_KEYS = {
     "team": (*_COMMON_KEYS, ("next", "reward"), ("next", "done"), ("next", "terminated")),
-    "robot": (
-        *_COMMON_KEYS,
-        ("next", GROUP, "reward"),
-        ("next", GROUP, "done"),
-        ("next", GROUP, "terminated"),
-    ),
+    "centralized": _PER_ROBOT_KEYS,
+    "decentralized": _PER_ROBOT_KEYS,
+    "grid": _PER_ROBOT_KEYS,
 }
-TRANSITION_KEYS["local"] = TRANSITION_KEYS["robot"]  # per-robot rewards and flags too
 
 
 def uses_remote_collectors(config: TrainConfig) -> bool:
@@ -103,11 +107,15 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
 def make_critic_module(
     config: TrainConfig, state_channels: int, obs_dim: int | None = None
 ) -> TensorDictModule:
-    """Centralized CNN critic over the state grid and the joint action (team or per robot),
-    or the decentralized per-robot critic over each robot's observation (needs `obs_dim`)."""
-    if config.critic == "local":
+    """The critic `config.critic` names (TrainConfig.critic): the ones that read a robot's own
+    observation ("centralized", "decentralized") need `obs_dim`."""
+    if config.critic in ("centralized", "decentralized"):
         if obs_dim is None:
-            raise ValueError("the local critic needs obs_dim")
+            raise ValueError(f"the {config.critic} critic needs obs_dim")
+        if config.critic == "centralized":
+            return make_centralized_critic(
+                config.agents, obs_dim, state_channels, config.actor_hidden, device=config.device
+            )
         return make_local_critic(obs_dim, config.actor_hidden, device=config.device)
     build = make_critic if config.critic == "team" else make_per_robot_critic
     return build(config.agents, state_channels=state_channels, device=config.device)
@@ -154,6 +162,14 @@ def make_buffer(config: TrainConfig) -> TransitionReplay:
     return TransitionReplay(config.derived.buffer_size, config.batch_size, config.device)
 
 
+def make_returns(config: TrainConfig) -> NStepReturns | None:
+    """The n-step window of `n_step` > 1 ([`flockzoo.training.nstep`][flockzoo.training.nstep]),
+    None for one-step transitions."""
+    if config.n_step == 1:
+        return None
+    return NStepReturns(config.n_step, config.gamma, reward_key(config.critic))
+
+
 def make_collector(
     config: TrainConfig, env: FlockingEnv, policy: TensorDictSequential
 ) -> InlineCollector | MultiSyncCollector | RayCollection:
@@ -190,27 +206,48 @@ def team_transitions(
     *,
     goal_value: float = 0.0,
 ) -> TensorDictBase:
-    """Flatten a collector batch to transitions with the learning reward.
+    """Flatten a collector batch to transitions with the learning reward
+    ([`learning_steps`][flockzoo.training.builders.learning_steps], then one batch dim)."""
+    return learning_steps(
+        batch, reward_scale, reward_offset, critic, goal_value=goal_value
+    ).reshape(-1)
+
+
+def learning_steps(
+    batch: TensorDictBase,
+    reward_scale: float,
+    reward_offset: float = 0.0,
+    critic: str = "team",
+    *,
+    goal_value: float = 0.0,
+) -> TensorDictBase:
+    """A collector batch (its batch dims kept) with the learning reward, holding the keys a
+    transition keeps (TRANSITION_KEYS).
 
     The team critic values the whole flock, so its reward (at the root) is the mean of the
     robots' rewards (identical to each robot's under the default team reward); the per-robot
-    critic keeps each robot's reward in the group. Either is centred and scaled:
+    critics keep each robot's reward in the group. Either is centred and scaled:
     `(r - reward_offset) * reward_scale`, and a transition that ends its episode at the goal
     (`terminated`: no bootstrap in the TD target) adds `goal_value`, the discounted value
     of staying at the cap forever ([`goal_value`][flockzoo.training.Derived.goal_value]).
-    Without it every step's learning reward is >= 0, so ending the episode forfeits the
-    future ones and the best policy avoids the goal (docs/environment.md).
+    Without it every step's learning reward is >= 0 under flock_v0, so ending the episode
+    forfeits the future ones and the best policy avoids the goal (docs/environment.md).
     """
-    flat = batch.reshape(-1)
-    robot_reward = (flat.get(("next", GROUP, "reward")) - reward_offset) * reward_scale
+    steps = batch.select(*TRANSITION_KEYS["team"], *TRANSITION_KEYS["decentralized"], strict=False)
+    robot_reward = (steps.get(("next", GROUP, "reward")) - reward_offset) * reward_scale
     if goal_value:
-        arrived = flat.get(("next", GROUP, "terminated"))  # (N, n, 1), all robots at once
+        arrived = steps.get(("next", GROUP, "terminated"))  # (..., n, 1), all robots at once
         robot_reward = robot_reward + goal_value * arrived.to(robot_reward.dtype)
     if critic == "team":
-        flat.set(("next", "reward"), robot_reward.mean(-2))  # (N, 1)
+        steps.set(("next", "reward"), robot_reward.mean(-2))  # (..., 1)
     else:
-        flat.set(("next", GROUP, "reward"), robot_reward)  # (N, n, 1)
-    return flat.select(*TRANSITION_KEYS[critic])
+        steps.set(("next", GROUP, "reward"), robot_reward)  # (..., n, 1)
+    return steps.select(*TRANSITION_KEYS[critic])
+
+
+def reward_key(critic: str) -> tuple[str, ...]:
+    """The learning reward's key of a transition for `critic`."""
+    return ("next", "reward") if critic == "team" else ("next", GROUP, "reward")
 
 
 def exploration_policy(

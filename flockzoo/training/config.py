@@ -131,15 +131,17 @@ class TrainConfig:
     initialises this run's actor (same actor type and widths). The shared actor runs at any
     n, so a policy learned with 9 robots can seed a run with 100 (curriculum over population
     size)."""
-    critic: str = "local"
-    """"local" (default): a decentralized critic Q(own observation, own action) per robot,
-    shared parameters (independent DDPG, beyond the paper), learned from each robot's own
-    reward; "robot": a centralized, fully convolutional critic with one Q per robot, also
-    from each robot's own reward; "team": the paper's centralized CNN critic, one Q for the
-    flock from the team reward. The per-robot critics run with per_agent_reward=true unless
-    env_options says otherwise (see flock_options). Why local is the default: on the same
-    budget it reached the goal on every seed of the n = 9 study in docs/results.md, where
-    the team critic left the flock circling short of the goal."""
+    critic: str = "centralized"
+    """"centralized" (default): one Q per robot from the whole flock's state grid and joint
+    action (a convolutional encoder read at the robot's own cell, plus the grid mean) and the
+    robot's own observation and action, learned from each robot's own reward
+    (flockzoo.models.CentralizedCritic: MADDPG's per-agent centralized critic, parameters
+    shared over robots); "decentralized": Q(own observation, own action) per robot, shared
+    parameters (independent DDPG); "grid": one Q per robot from the grid and joint action
+    alone, fully convolutional (flockzoo.models.PerRobotCritic); "team": the paper's CNN
+    critic, one Q for the flock from the team reward. All but "team" run with
+    per_agent_reward=true unless env_options says otherwise (see flock_options). The
+    comparison of the four is in docs/results.md."""
 
     # --- DDPG -------------------------------------------------------------------------------
     lr_actor: float = 3e-4
@@ -155,6 +157,11 @@ class TrainConfig:
     audit (docs/environment.md) the discounted return from the start then orders scripted
     flocks by time to goal (rank correlation >= 0.9 on all 58 maps x sizes, the bootstrap at
     truncation counted) where 0.9 (1 s ahead) and 0.99 do not. flock_v0 runs used 0.9."""
+    n_step: int = 1
+    """Rewards summed into each stored transition before its TD target bootstraps (n-step
+    returns, flockzoo.training.nstep): with flock_v1's horizon a
+    one-step critic needs tens of thousands of updates before arriving sooner shows in its
+    value at the start; n steps move the value n times as fast (docs/training.md)."""
     tau: float = 0.005
     """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
     reward_offset: float = 0.0
@@ -256,6 +263,7 @@ class TrainConfig:
             "workers",
             "ray_collectors",
             "batch_size",
+            "n_step",
             "epochs",
             "steps_per_epoch",
             "update_every",
@@ -280,9 +288,16 @@ class TrainConfig:
                 "TrainConfig.residual_lookahead_weight > 0 needs env option path_lookahead > 0 "
                 "(the base boids read the lookahead direction from the observation)"
             )
-        if self.critic not in ("team", "robot", "local"):
+        if self.critic in _CRITIC_NAMES_BEFORE_SCHEMA_2:
             raise ValueError(
-                f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"
+                f"TrainConfig.critic {self.critic!r} is now "
+                f"{_CRITIC_NAMES_BEFORE_SCHEMA_2[self.critic]!r} (the critics are named for "
+                f"what they are; saved runs migrate by themselves)"
+            )
+        if self.critic not in CRITICS:
+            raise ValueError(
+                f"TrainConfig.critic must be one of {', '.join(map(repr, CRITICS))}, got "
+                f"{self.critic!r}"
             )
         if not _DEVICE.fullmatch(self.device):
             raise ValueError(
@@ -346,7 +361,7 @@ class TrainConfig:
         if self.actor == "paper" or self.critic == "team":
             raise ValueError(
                 "TrainConfig.agents_mix needs a decentralized actor ('shared' or 'residual') and "
-                "critic 'robot' or 'local' (the paper's "
+                "a per-robot critic ('centralized', 'decentralized' or 'grid'; the paper's "
                 f"CNN actor and the team critic are sized for one n), got actor={self.actor!r}, "
                 f"critic={self.critic!r}"
             )
@@ -509,11 +524,17 @@ class TrainConfig:
         return cls.from_json(Path(path).read_text())
 
 
-CONFIG_SCHEMA = 1
+CONFIG_SCHEMA = 2
 """Schema of saved run configs (`config.json`, checkpoints, pretrained cards). 0: written
 before configs carried a schema; such a config may lack fields whose default has changed since
 (see [`migrate_config`][flockzoo.training.config.migrate_config]). 1: every field written, the
-task version in `env_options`."""
+task version in `env_options`. 2: the critics named for what they are (schema 1's "local" is
+"decentralized", its "robot" is "grid") and "centralized" the default."""
+
+CRITICS = ("centralized", "decentralized", "grid", "team")
+"""The critic kinds of [`TrainConfig.critic`][flockzoo.training.TrainConfig.critic]."""
+
+_CRITIC_NAMES_BEFORE_SCHEMA_2 = {"local": "decentralized", "robot": "grid"}
 
 
 def migrate_config(data: Any) -> dict[str, Any]:
@@ -523,7 +544,8 @@ def migrate_config(data: Any) -> dict[str, Any]:
     default: no `critic` means the run predates the choice of critic, when the trainer ran the
     paper's centralized team critic; no task `version` in `env_options` means it predates
     flock_v1, so it trained on flock_v0. Every other field added since defaults to the behaviour
-    the trainer had before it existed.
+    the trainer had before it existed. Schemas 0 and 1 name the critics by their old names
+    ("local", "robot"), which read as today's ("decentralized", "grid").
 
     Raises:
         ValueError: `data` is not an object, or its schema is not a whole number this flockzoo
@@ -544,6 +566,11 @@ def migrate_config(data: Any) -> dict[str, Any]:
         data.setdefault("critic", "team")
         if isinstance(data.get("env_options"), dict):
             data["env_options"] = {"version": 0, **data["env_options"]}
+    if schema <= 1:
+        # schema 1's default was "local": a schema-1 config always names its critic
+        critic = data.get("critic")
+        if isinstance(critic, str):
+            data["critic"] = _CRITIC_NAMES_BEFORE_SCHEMA_2.get(critic, critic)
     return data
 
 

@@ -505,6 +505,9 @@ class _Trainer:
             if len(population.buffer) >= self.config.warmup_steps * self.derived.worlds:
                 self.update(stats)
             log.batch()
+        held = self.store_held(population)
+        if held is not None:
+            chunks.append(held)
         scores = self.evaluate(epoch)
         wall = self.wall_before + time.perf_counter() - self.started
         self.rows.append({**stats.row(epoch, self.learner.updates, self.total_frames, wall),
@@ -525,18 +528,33 @@ class _Trainer:
         return batch
 
     def store(self, population: Population, batch: TensorDictBase) -> TensorDictBase:
-        """Add the batch's team transitions (scaled rewards, the goal's value) to the
+        """Add the batch's transitions (scaled rewards, the goal's value; n-step ones with
+        `n_step` > 1, which hold a batch's last n - 1 steps until the next) to the
         population's replay buffer; returns them on the CPU for the epoch's replay chunk."""
         config = self.config
-        transitions = builders.team_transitions(
+        steps = builders.learning_steps(
             batch,
             config.reward_scale,
             config.reward_offset,
             config.critic,
             goal_value=self.derived.goal_value,
         )
+        self.total_frames += steps.numel()
+        if population.returns is not None:
+            steps = population.returns.push(steps.reshape(-1, steps.shape[-1]))
+        return self._keep(population, steps.reshape(-1))
+
+    def store_held(self, population: Population) -> TensorDictBase | None:
+        """The steps the n-step window still holds at the end of an epoch (where the
+        collector starts fresh episodes), as transitions cut at the last step held."""
+        if population.returns is None:
+            return None
+        held = population.returns.flush()
+        return None if held is None else self._keep(population, held.reshape(-1))
+
+    @staticmethod
+    def _keep(population: Population, transitions: TensorDictBase) -> TensorDictBase:
         population.buffer.extend(transitions)
-        self.total_frames += transitions.numel()
         return transitions.cpu()
 
     def update(self, stats: EpochStats) -> None:

@@ -47,7 +47,7 @@ def load_actor(
     The file is read as data (checksum, then a weights-only load): a corrupt, foreign or
     pickled file raises [`CheckpointError`][flockzoo.training.CheckpointError] naming it, and
     nothing in it is run. `report`, when given, is called with one line saying what was
-    loaded (`loaded RUN/checkpoints/best.pt: epoch 3, critic local`)."""
+    loaded (`loaded RUN/checkpoints/best.pt: epoch 3, critic decentralized`)."""
     name = pretrained.parse(path)
     if name is not None:
         return pretrained_actor(name, device)

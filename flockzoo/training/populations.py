@@ -27,6 +27,7 @@ except ImportError as error:  # the 'train' extra
 from flockzoo.envs.torchrl import FlockingEnv
 from flockzoo.training import builders
 from flockzoo.training.config import TrainConfig
+from flockzoo.training.nstep import NStepReturns
 from flockzoo.training.replay import TransitionReplay
 
 
@@ -34,7 +35,7 @@ from flockzoo.training.replay import TransitionReplay
 class Population:
     """One population's env, exploration noise, collector and replay buffer.
 
-    The shared actor and the per-robot and local critics do not depend on n, and no actor or
+    The shared actor and the per-robot critics do not depend on n, and no actor or
     critic depends on the map, so one set of networks serves every population
     ([`check_same_shapes`][flockzoo.training.populations.check_same_shapes]).
     """
@@ -48,6 +49,8 @@ class Population:
     remote: bool
     """Whether collection runs outside this process (then weights are pushed after updates
     and the env generators are not part of the checkpoint)."""
+    returns: NStepReturns | None = None
+    """The n-step window of this population's episodes (None: one-step transitions)."""
     _batches: Iterator[TensorDictBase] | None = None
 
     @classmethod
@@ -64,6 +67,7 @@ class Population:
             collector=builders.make_collector(config, env, policy),
             buffer=builders.make_buffer(config),
             remote=builders.uses_remote_collectors(config),
+            returns=builders.make_returns(config),
         )
 
     def next_batch(self) -> TensorDictBase:

@@ -47,6 +47,7 @@ except ImportError as error:  # the 'train' extra
 
 from flockzoo.training import builders
 from flockzoo.training.config import TrainConfig
+from flockzoo.training.nstep import discount_key
 
 Key = tuple[str, ...]
 """A (nested) tensordict key as a tuple of names."""
@@ -148,6 +149,7 @@ class DirectDDPG:
         keys = loss.tensor_keys
         self.reward = ("next", *_key(keys.reward))
         self.terminated = ("next", *_key(keys.terminated))
+        self.discount = discount_key(self.reward)  # n-step transitions only
         self._sources, self._targets = _polyak_pairs(loss)
 
     def move_targets(self, weight: float) -> None:
@@ -178,7 +180,11 @@ class DirectDDPG:
             next_action = self.actor_target(*(sample.get(("next", *k)) for k in self.actor_in))
             next_q = self._q(self.critic_target, sample, ("next",), next_action)
             not_terminated = (~sample.get(self.terminated)).int()
-            gamma = self.loss.value_estimator.gamma  # a buffer: the checkpoint's value
+            # n-step transitions carry their own gamma^m; one-step ones take the loss's gamma
+            # (a buffer: the checkpoint's value)
+            gamma = sample.get(self.discount, None)
+            if gamma is None:
+                gamma = self.loss.value_estimator.gamma
             return sample.get(self.reward) + gamma * not_terminated * next_q
 
     def __call__(self, sample: TensorDictBase, train_actor: bool = True) -> Losses:

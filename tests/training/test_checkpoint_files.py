@@ -723,4 +723,4 @@ def test_evaluate_says_which_checkpoint_epoch_and_critic_it_loaded(finished_run,
         code, out, _ = run_cli(["evaluate", "--checkpoint", source, "--episodes", "1",
                                 "--max-cycles", "5"], capsys)  # fmt: skip
         assert code == 0
-        assert out.splitlines()[0] == f"loaded {file}: epoch {epoch}, critic local", out
+        assert out.splitlines()[0] == f"loaded {file}: epoch {epoch}, critic centralized", out

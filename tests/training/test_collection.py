@@ -72,7 +72,7 @@ CASES = [
     pytest.param({}, False, id="shared-team"),
     pytest.param({}, True, id="shared-team-goals"),
     pytest.param({"actor": "paper"}, True, id="paper-actor-reads-state"),
-    pytest.param({"actor": "residual", "critic": "local",
+    pytest.param({"actor": "residual", "critic": "decentralized",
                   "env_options": {"per_agent_reward": True}}, True, id="residual-local"),
     pytest.param({"env_options": {"dtype": "float64"}}, True, id="float64-world"),
 ]  # fmt: skip

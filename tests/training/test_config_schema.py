@@ -13,7 +13,7 @@ PAPER_N9 = Path(__file__).resolve().parents[2] / "docs" / "runs" / "paper_n9" / 
 
 
 def test_written_configs_carry_the_schema_and_round_trip() -> None:
-    config = TrainConfig(agents=9, epochs=2, critic="robot")
+    config = TrainConfig(agents=9, epochs=2, critic="grid")
     data = json.loads(config.to_json())
     assert data["schema"] == CONFIG_SCHEMA
     assert TrainConfig.from_json(config.to_json()) == config
@@ -31,12 +31,38 @@ def test_schema_0_without_critic_reads_as_the_team_critic_it_trained() -> None:
 
 
 def test_schema_0_with_critic_keeps_it_and_names_the_task() -> None:
-    data = json.loads(TrainConfig(agents=9, critic="local").to_json())
+    data = json.loads(TrainConfig(agents=9, critic="decentralized").to_json())
     del data["schema"]
+    data["critic"] = "local"  # the name of the time
     data["env_options"] = {}  # written before flock_v1: no task version
     config = TrainConfig.from_json(json.dumps(data))
-    assert config.critic == "local"
+    assert config.critic == "decentralized"
     assert config.flock_config().version == 0
+
+
+@pytest.mark.parametrize(
+    ("old", "new"), [("local", "decentralized"), ("robot", "grid"), ("team", "team")]
+)
+def test_schema_1_critic_names_read_as_todays(old: str, new: str) -> None:
+    """Schema 1 named the decentralized critic "local" and the grid critic "robot"; a run
+    saved then loads as the critic it trained, whose weights its checkpoint holds."""
+    data = json.loads(TrainConfig(agents=9).to_json())
+    data["schema"], data["critic"] = 1, old
+    assert TrainConfig.from_json(json.dumps(data)).critic == new
+
+
+def test_the_old_critic_names_are_refused_in_new_configs_with_the_new_name() -> None:
+    with pytest.raises(ValueError, match="'local' is now 'decentralized'"):
+        TrainConfig(agents=9, critic="local")
+
+
+def test_shipped_cards_read_with_todays_critic_names() -> None:
+    """The shipped policies' cards were written under schema 1 ("local")."""
+    from flockzoo import pretrained
+    from flockzoo.training.resolve import source_config
+
+    for name in pretrained.names():
+        assert source_config(f"pretrained:{name}").critic in ("decentralized", "grid", "team")
 
 
 def test_schema_0_with_a_version_keeps_it() -> None:
@@ -81,7 +107,7 @@ def test_train_config_file_of_an_old_run_starts_the_run_it_was(tmp_path: Path) -
 
     old = _load_config(TrainConfig, str(PAPER_N9))
     assert old.critic == "team" and old.flock_config().version == 0
-    saved = TrainConfig(agents=9, critic="robot", epochs=3)
+    saved = TrainConfig(agents=9, critic="grid", epochs=3)
     path = tmp_path / "config.json"
     path.write_text(saved.to_json())
     assert _load_config(TrainConfig, str(path)) == saved

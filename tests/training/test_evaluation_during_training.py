@@ -261,7 +261,7 @@ def test_mixed_populations_evaluate_every_size(tmp_path, monkeypatch):
         return evaluate(policy, n_agents=n_agents, **kwargs)
 
     monkeypatch.setattr(episodes, "evaluate", spy)
-    config = tiny(tmp_path, "mix", epochs=1, agents=4, agents_mix=(9,), critic="robot",
+    config = tiny(tmp_path, "mix", epochs=1, agents=4, agents_mix=(9,), critic="grid",
                   env_options={"per_agent_reward": True})  # fmt: skip
     row = train(config).rows[0]
     assert sizes == [4, 9] and 0.0 <= row["eval_success"] <= 1.0

@@ -16,7 +16,7 @@ from tests.training.interrupt import comparable, train_until_killed
 MIX = dict(
     agents=9,
     agents_mix=(4,),
-    critic="robot",
+    critic="grid",
     env_options={"per_agent_reward": True},
     epochs=3,
     steps_per_epoch=40,
@@ -31,7 +31,7 @@ def mixed(tmp_path: Path, name: str) -> TrainConfig:
     return TrainConfig(**{**MIX, "out": str(tmp_path / name)})
 
 
-@pytest.mark.parametrize("critic", ["robot", "local"])
+@pytest.mark.parametrize("critic", ["grid", "decentralized", "centralized"])
 def test_epochs_take_the_sizes_in_turn(tmp_path, critic):
     rows = train(dataclasses.replace(mixed(tmp_path, "mix"), critic=critic)).rows
     assert [r["agents"] for r in rows] == [9, 4, 9]
@@ -71,7 +71,7 @@ def test_local_critic_depends_on_its_own_robot_only():
     [
         {"agents_mix": (0,)},
         {"agents_mix": (9,), "critic": "team"},
-        {"agents_mix": (9,), "critic": "robot", "actor": "paper"},
+        {"agents_mix": (9,), "critic": "grid", "actor": "paper"},
     ],
 )
 def test_bad_mix_raises(bad):

@@ -16,7 +16,7 @@ from flockzoo.training.populations import Population
 from tests.training.interrupt import comparable, train_until_killed
 from tests.training.tiny import tiny
 
-LOCAL = dict(critic="local", env_options={"per_agent_reward": True})
+LOCAL = dict(critic="decentralized", env_options={"per_agent_reward": True})
 
 
 @pytest.fixture
@@ -68,7 +68,7 @@ def test_epochs_take_the_scenarios_in_turn_and_every_buffer_fills(tmp_path, watc
 
 def test_scenarios_cross_the_population_sizes(tmp_path, watched):
     # the env's scenario_seed (one procedural map per run) reaches the evaluation too
-    config = tiny(tmp_path, "cross", epochs=1, agents=4, agents_mix=(9,), critic="local",
+    config = tiny(tmp_path, "cross", epochs=1, agents=4, agents_mix=(9,), critic="decentralized",
                   scenario_mix=("procedural",),
                   env_options={"per_agent_reward": True, "scenario_seed": 7})  # fmt: skip
     pairs = (("open", 4), ("procedural", 4), ("open", 9), ("procedural", 9))

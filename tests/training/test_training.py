@@ -180,7 +180,7 @@ def test_new_run_never_overwrites_an_existing_one(finished_run):
     assert folder_digest(finished_run) == before
 
 
-@pytest.mark.parametrize("critic", ["team", "robot", "local"])
+@pytest.mark.parametrize("critic", ["team", "grid", "decentralized", "centralized"])
 def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
     # the trainer's own update (Learner.update: DirectDDPG's losses, Adam, the Polyak step)
     torch.manual_seed(0)
@@ -341,7 +341,7 @@ def test_exported_policy_matches_the_trained_actor(tmp_path, finished_run):
 
 def test_per_robot_critic_trains_on_per_agent_rewards(tmp_path):
     config = tiny(
-        tmp_path, "robot_critic", epochs=1, critic="robot", env_options={"per_agent_reward": True}
+        tmp_path, "robot_critic", epochs=1, critic="grid", env_options={"per_agent_reward": True}
     )
     result = train(config)
     assert result.rows[0]["updates"] > 0 and np.isfinite(result.rows[0]["q_value"])
@@ -379,7 +379,7 @@ def test_actor_warmup_trains_only_the_critic(tmp_path, finished_run):
     assert np.isfinite(result.rows[0]["critic_loss"])  # the critic did learn meanwhile
 
 
-@pytest.mark.parametrize("critic", ["team", "robot"])
+@pytest.mark.parametrize("critic", ["team", "grid"])
 def test_reaching_the_goal_is_worth_staying_at_the_cap_forever(critic):
     """The trainer's env has no arrival bonus; a terminated (goal) transition's learning
     reward adds gamma / (1 - gamma) * (R_max - offset) * scale instead, so ending the episode

@@ -15,10 +15,11 @@ from tests.training.tiny import TINY
 # the team critic, and the residual actor
 CASES = [
     ("shared", "team"),
-    ("shared", "robot"),
-    ("shared", "local"),
+    ("shared", "grid"),
+    ("shared", "decentralized"),
+    ("shared", "centralized"),
     ("paper", "team"),
-    ("residual", "local"),
+    ("residual", "decentralized"),
     ("residual", "team"),
 ]
 

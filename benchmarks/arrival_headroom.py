@@ -1,0 +1,148 @@
+"""How much time a flock can still win on each task: the arrival bound against the best
+scripted flock, episode by episode.
+
+    python benchmarks/arrival_headroom.py [--tasks bends u-turn ...] [--docs docs/benchmark.md]
+
+The score's bound is the time D(spawn centre) / v_max of the flock's *centre*. Success needs
+ceil(0.9 n) robots in the goal region, so no flock can arrive before its ceil(0.9 n)-th
+robot could, each driving alone at v_max along its own shortest route from its spawn: the
+*arrival bound*, the ceil(0.9 n)-th smallest D(x_i) / v_max at the first step. It ignores
+the start from rest, turning, the other robots and every contact, so it is a lower bound on
+any flock's time, not a target. Against it, the best scripted reference's time (from the
+shipped references, flockzoo/bench/references.json: T = T_bound / score per episode, same
+maps and spawns) says how much of each episode is left for learning to win.
+
+Output: docs/runs/arrival_headroom.json (per task and episode) and, with --docs, the table
+between `<!-- begin headroom ... -->` and `<!-- end headroom -->` of the page.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from flockzoo.batched import BatchedFlock
+from flockzoo.bench import get_task, task_names
+from flockzoo.bench.references import load_references
+from flockzoo.bench.tasks import TaskSpec, deal
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "runs" / "arrival_headroom.json"
+
+
+def arrival_bounds(task: TaskSpec, seeds: tuple[int, ...], episodes: int) -> list[dict[str, float]]:
+    """(centre bound, arrival bound) of each scored episode, in the references' order (seed
+    by seed, maps dealt round-robin as `flockzoo.bench.run_task` deals them)."""
+    kwargs = task.env_kwargs()
+    plans = [deal(task.maps, episodes, k) for k in range(len(seeds))]
+    width = max(count for plan in plans for _, _, count in plan)
+    core = BatchedFlock(num_envs=width, scenario_seed=plans[0][0][1] or 0, **kwargs)
+    need = math.ceil(core.config.success_fraction * task.n_agents)
+    rows = []
+    for seed, plan in zip(seeds, plans, strict=True):
+        for index, map_seed, count in plan:
+            if map_seed is not None:
+                core.set_scenario(task.scenario, map_seed)
+            core.reset(seed=task.spawn_seed(seed, index))  # as evaluate_on's first round
+            distance, _ = core.sample_field(core.world.pos.double())
+            alone = (distance / core.config.max_linear_speed).sort(dim=-1).values
+            for world in range(count):
+                rows.append({
+                    "map_seed": math.nan if map_seed is None else float(map_seed),
+                    "centre_bound": float(core.time_bound[world]),
+                    "arrival_bound": float(alone[world, need - 1]),
+                })  # fmt: skip
+    return rows
+
+
+def best_reference(task: str, references: dict[str, Any]) -> tuple[str, list[float]]:
+    """The label and per-episode scores of the reference with the highest mean score."""
+    rows = {
+        label: ref["tasks"][task]
+        for label, ref in references["references"].items()
+        if task in ref.get("tasks", {}) and label != "bound"
+    }
+    label = max(rows, key=lambda k: rows[k]["score"])
+    return label, list(rows[label]["scores"])
+
+
+def headroom(task_name: str) -> dict[str, Any]:
+    references = load_references()
+    task = get_task(task_name)
+    seeds = tuple(references["seeds"])
+    rows = arrival_bounds(task, seeds, references["episodes"])
+    label, scores = best_reference(task_name, references)
+    if len(scores) != len(rows):
+        raise SystemExit(f"{task_name}: {len(scores)} reference episodes, {len(rows)} spawns")
+    for row, score in zip(rows, scores, strict=True):
+        row["reference_time"] = row["centre_bound"] / score if score > 0 else math.nan
+    times = np.array([r["reference_time"] for r in rows])
+    arrival = np.array([r["arrival_bound"] for r in rows])
+    centre = np.array([r["centre_bound"] for r in rows])
+    gap = times - arrival
+    return {
+        "task": task_name,
+        "n_agents": task.n_agents,
+        "reference": label,
+        "centre_bound": float(centre.mean()),
+        "arrival_bound": float(arrival.mean()),
+        "reference_time": float(np.nanmean(times)),
+        "gap_mean": float(np.nanmean(gap)),
+        "gap_min": float(np.nanmin(gap)),
+        "gap_max": float(np.nanmax(gap)),
+        "episodes": rows,
+    }
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    lines = [
+        "| task | n | centre bound [s] | arrival bound [s] | best scripted | its time [s] | "
+        "left to win [s]: mean (min, max) |",
+        "|---|---:|---:|---:|---|---:|---|",
+    ]
+    for r in results:
+        lines.append(
+            f"| `{r['task']}` | {r['n_agents']} | {r['centre_bound']:.1f} | "
+            f"{r['arrival_bound']:.1f} | {r['reference']} | {r['reference_time']:.1f} | "
+            f"{r['gap_mean']:.2f} ({r['gap_min']:.2f}, {r['gap_max']:.2f}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_docs(page: Path, results: list[dict[str, Any]]) -> None:
+    text = page.read_text()
+    begin = text.index("<!-- begin headroom")
+    begin = text.index("\n", begin) + 1
+    end = text.index("<!-- end headroom -->")
+    page.write_text(text[:begin] + table(results) + "\n" + text[end:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=task_names(), choices=task_names())
+    parser.add_argument("--docs", type=Path, help="rewrite the headroom table of this page")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    results = []
+    for name in args.tasks:
+        results.append(headroom(name))
+        r = results[-1]
+        print(f"{name}: arrival bound {r['arrival_bound']:.1f} s, {r['reference']} "
+              f"{r['reference_time']:.1f} s, left {r['gap_mean']:.2f} s", flush=True)  # fmt: skip
+    command = "python benchmarks/arrival_headroom.py " + shlex.join(sys.argv[1:])
+    OUT.write_text(json.dumps({"command": command.strip(), "tasks": results}, allow_nan=True))
+    if args.docs:
+        write_docs(args.docs, results)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
