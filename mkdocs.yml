@@ -5,8 +5,8 @@ site_description: >-
 docs_dir: docs
 # Build: pip install -e ".[docs]" && mkdocs build --strict   (serve: mkdocs serve)
 
-# Checkpoints (and replay buffers) are not site content; docs/runs keeps one, paper_n9's, which
-# examples/exported_policy_inference.py and the n = 100 curriculum configs load. Run folders'
+# Checkpoints (and replay buffers) are not site content, and docs/runs keeps none: shipped
+# policies live in the package (flockzoo/pretrained, loaded as pretrained:NAME). Run folders'
 # CSV, JSON, Markdown and PNG files stay, so pages can link to them.
 exclude_docs: |
   *.pt

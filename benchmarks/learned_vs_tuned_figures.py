@@ -2,8 +2,8 @@
 docs/results.md, from finished ``flockzoo sweep`` / ``flockzoo tune`` folders.
 
     python benchmarks/learned_vs_tuned_figures.py \
-        --sweeps docs/runs/generalization docs/runs/generalization_custom \
-        --tuning docs/runs/tuning --checkpoint docs/runs/paper_n9 --out docs/img
+        --sweeps runs/generalization runs/generalization_custom \
+        --tuning docs/runs/tuning --checkpoint pretrained:paper_n9 --out docs/img
 
 Writes ``tuning_regret.png`` (every searched boids setting's extra cost over the best of
 each case), ``generalization_success.png`` (one panel per policy: scenarios x population sizes,
@@ -128,7 +128,7 @@ def regret_strip(search: SweepTable, path: Path) -> Path:
     return path
 
 
-def trajectories(checkpoint: Path, cells: list[tuple[str, int]], path: Path) -> Path:
+def trajectories(checkpoint: str, cells: list[tuple[str, int]], path: Path) -> Path:
     """Learned (top) and default boids (bottom) trails on each cell, seed 0, one PNG."""
     import torch
     from PIL import Image
@@ -169,7 +169,7 @@ def main() -> None:
     )
     parser.add_argument("--sweeps", nargs="+", type=Path, required=True, help="sweep folders")
     parser.add_argument("--tuning", type=Path, default=None, help="flockzoo tune folder")
-    parser.add_argument("--checkpoint", type=Path, default=None, help="for the trajectories")
+    parser.add_argument("--checkpoint", default=None, help="for the trajectories")
     parser.add_argument(
         "--cells", nargs="+", type=parse_case,
         default=[("corridor", 9), ("open", 25), ("open", 100)],

@@ -11,9 +11,10 @@ and checked against the observations before the first step.
 
 Two steps, kept apart on purpose:
 
-1. export (only when ``--policy`` is not given): the actor of a run folder or checkpoint
-   (``--checkpoint``, default the committed ``docs/runs/paper_n9``, trained with 9 robots on
-   ``open``) is written to ``--out``/actor.pt2; this step imports ``flockzoo.training``;
+1. export (only when ``--policy`` is not given): a trained actor
+   (``--checkpoint``: a run folder, a checkpoint or a shipped ``pretrained:NAME``; default
+   ``pretrained:paper_n9``, the paper's n = 9 run, trained with 9 robots on ``open``) is
+   written to ``--out``/actor.pt2; this step imports ``flockzoo.training``;
 2. inference: an episode where every robot acts from its own observation through the loaded
    file. It never imports ``flockzoo.training``; the last printed line says whether anything
    did (``training_imported=0`` when ``--policy`` is given).
@@ -42,13 +43,13 @@ import torch
 
 from flockzoo import flock_v0
 
-REPO = Path(__file__).resolve().parent.parent
-DEFAULT_CHECKPOINT = REPO / "docs" / "runs" / "paper_n9"
+DEFAULT_CHECKPOINT = "pretrained:paper_n9"
+"""The policy exported by default: shipped in the package (``flockzoo.pretrained``)."""
 METADATA_FILE = "flockzoo_actor.json"
 """Name of the metadata entry flockzoo.export writes into the archive (its METADATA_FILE)."""
 
 
-def export_checkpoint(checkpoint: Path, path: Path) -> Path:
+def export_checkpoint(checkpoint: str, path: Path) -> Path:
     """Export the trained actor of ``checkpoint`` to a torch.export archive at ``path``.
 
     The only place this example touches flockzoo's training code, imported here rather than
@@ -104,9 +105,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--policy", type=Path, default=None, help="exported actor (.pt2)")
     parser.add_argument(
         "--checkpoint",
-        type=Path,
         default=DEFAULT_CHECKPOINT,
-        help="run folder or checkpoint to export when --policy is not given",
+        help="run folder, checkpoint or pretrained:NAME to export when --policy is not given",
     )
     parser.add_argument("--agents", type=int, default=9, help="robots (any n: shared actor)")
     parser.add_argument("--scenario", default="open", help="registered name or GeoJSON file")
