@@ -814,8 +814,8 @@ class BatchedFlock:
         """`_step_arrays`' step into `obs` and `outputs` as one compiled call
         (`flockzoo.sim._step_kernel`), for one world
         whose kernels all run serially: the same kernels in the same order, so the same
-        numbers bit for bit, without the Python calls between them (at n = 9 the kernels'
-        part of a step took half the time, 19.5 against 38.5 us; docs/performance.md)."""
+        numbers bit for bit, without the Python calls between them (docs/performance.md
+        gives the time it saves)."""
         world = self.world
         pos, theta = world.arrays()[:2]
         segments, dynamics, spec = world.kernel_inputs()

@@ -87,12 +87,12 @@ def console() -> int:
     at interpreter shutdown (`gc.freeze`).
 
     Why: shutdown runs several full collections over every tracked object. With torch,
-    TensorDict and TorchRL loaded (about 400,000 objects) they took 0.8-1.3 s of every
-    command that imports them, more than the whole rest of a short command's teardown
-    (docs/performance.md). Exit handlers still run, threads are still joined and objects
-    are still freed by reference counting; only cycles left at exit are not collected,
-    which the operating system's release of the memory makes moot. `main` itself does not
-    freeze: a caller in a longer-lived process (tests, notebooks) keeps its collector.
+    TensorDict and TorchRL loaded (hundreds of thousands of objects) they took longer than
+    the whole rest of a short command's teardown (docs/performance.md). Exit handlers still
+    run, threads are still joined and objects are still freed by reference counting; only
+    cycles left at exit are not collected, which the operating system's release of the
+    memory makes moot. `main` itself does not freeze: a caller in a longer-lived process
+    (tests, notebooks) keeps its collector.
     """
     code = main()
     gc.freeze()

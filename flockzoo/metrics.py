@@ -199,10 +199,10 @@ def min_pairwise_distance(pos: Tensor) -> Tensor:
     The safety margin of the flock: robots of radius `r` touch at `2 r`. `+inf` for a
     single robot, which has no neighbour.
 
-    CPU tensors go through a compiled float64 pair loop (about 0.5 ms at `n = 100, B = 64`,
-    several times faster than materialising the `(B, n, n)` distance matrix on CPU); other
-    devices use the broadcast distance matrix in torch. Both give the exact pair distance.
-    It is not differentiable on CPU.
+    CPU tensors go through a compiled float64 pair loop, which touches each pair once and
+    allocates nothing, where materialising the `(B, n, n)` distance matrix on CPU is far
+    slower (docs/performance.md); other devices use the broadcast distance matrix in torch.
+    Both give the exact pair distance. It is not differentiable on CPU.
 
     Args:
         pos: `(B, n, 2)` robot positions [m].

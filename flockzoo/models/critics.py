@@ -56,8 +56,9 @@ def scatter_actions(action: torch.Tensor, k: int) -> torch.Tensor:
 
 def broadcast_lead(a: torch.Size, b: torch.Size) -> torch.Size:
     """`torch.broadcast_shapes(a, b)` with a fast path for equal shapes, the case of every
-    training batch: `broadcast_shapes` itself costs about 70 us a call on the CPU (it goes
-    through torch's reference implementations), several per DDPG update."""
+    training batch: `broadcast_shapes` itself goes through torch's reference implementations,
+    slow on the CPU next to a tuple compare, and runs several times per DDPG update
+    (docs/performance.md)."""
     return a if a == b else torch.broadcast_shapes(a, b)
 
 

@@ -17,8 +17,8 @@ nearest beam; a scalar pass tests each on that beam alone (all a disc narrower t
 beam spacing can reach: most of a flock); the few wider discs, listed branch-free, are tested
 on the three beams around their centre (all a disc narrower than 1.5 spacings can reach) and
 only the nearest ones beam by beam. Mispredicted branches and variable-length loops per
-neighbour, not arithmetic, were what the one-loop kernel spent its time on: the passes take
-about half its time at n = 100 (see docs/performance.md).
+neighbour, not arithmetic, were what the one-loop kernel spent its time on, and the passes
+remove them (see docs/performance.md).
 
 In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
 (`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
@@ -528,7 +528,7 @@ def scan_dense(
     # Pass 2: every robot on its nearest beam (all a narrow disc can reach), then into the
     # readings. The beam-direction lookup is a gather LLVM does not vectorize, so it is a
     # scalar loop of its own into contiguous arrays, and the test itself (a square root per
-    # robot) runs in SIMD on them: 0.87-0.92x the CPU time of one scalar loop at n = 100-200.
+    # robot) runs in SIMD on them, which beats one scalar loop (docs/performance.md).
     for j in range(n):
         k = int(kf[j])
         gx[j] = dir_x[k]
@@ -624,7 +624,7 @@ def _scan_range(
     dir_x = np.empty(n_beams, dtype=np.float64)
     dir_y = np.empty(n_beams, dtype=np.float64)
     # The robot's readings are built in float64 and copied out once: with a float32 ``out``
-    # every read-compare-write of a reading would convert (measured ~15 % slower).
+    # every read-compare-write of a reading would convert between float32 and float64.
     row = np.empty(n_beams, dtype=np.float64)
     for idx in range(first, last):
         b = idx // n

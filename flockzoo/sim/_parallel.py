@@ -18,8 +18,8 @@ leave free (`free_cores`), at most numba's thread count. A parallel kernel split
 statically among its threads and waits for the last; with a busy process beside it on a
 2-core machine, one of the two threads shares a core, so every kernel waits for a thread that
 runs half the time, and the idle one spins on a core the others need. The batched step at
-n = 100, B = 64 lost about 60 % of its throughput to one `while True: pass` beside it, where
-the serial kernels lose nothing (the one thread keeps its core): see docs/performance.md.
+n = 100, B = 64 lost most of its throughput to one `while True: pass` beside it, where the
+serial kernels lose nothing (the one thread keeps its core): see docs/performance.md.
 
 The parent keeps its OpenMP threads. Why not switch numba to its fork-safe `workqueue`
 layer instead: the threading layer is a process-wide setting that belongs to the application
@@ -87,7 +87,7 @@ _chosen = 0
 
 SAMPLE_S = 0.5
 """[s] How often `free_cores` looks at the machine again (between looks it answers from the
-last one: a look costs about 20 us, more than a small kernel)."""
+last one: a look reads `/proc/stat`, which costs more than a small kernel)."""
 
 
 class _Sample:
@@ -183,8 +183,8 @@ def parallel_threads() -> int:
     Why: numba's OpenMP pool, when it starts, sets the OpenMP thread count of the calling
     thread, and torch's CPU ops on the same libgomp read that setting. A process that chose
     `torch.set_num_threads(1)` (the trainer's `--threads 1`) then ran torch on numba's thread
-    count from its first parallel kernel on: measured, a one-world training process used 1.5
-    cores, its second thread spinning between torch ops.
+    count from its first parallel kernel on: a one-world training process used more than its
+    one core, its second thread spinning between torch ops.
     """
     global _pool_started, _cap
     if not parallel_allowed():

@@ -1,11 +1,9 @@
 """A whole step of one world in one compiled call: dynamics, LiDAR and task, serially.
 
 Why: at B = 1 (the PettingZoo env's fast path, `BatchedFlock._step_arrays`) the three
-kernels' own work is small (n = 9: about 15 us), and calling them one by one from Python cost
-as much again: each call unboxes 12 to 25 arrays and scalars, and each wrapper checks its
-inputs and picks its serial or parallel build. Measured at n = 9 (one thread, same state):
-38.5 us for the three calls with their wrappers, 19.5 us for this one call with its array
-allocations.
+kernels' own work is small, and calling them one by one from Python cost as much again: each
+call unboxes 12 to 25 arrays and scalars, and each wrapper checks its inputs and picks its
+serial or parallel build. One call pays that once (the times: docs/performance.md).
 
 The results are those of the three calls bit for bit: the same compiled functions (the
 serial builds `_dynamics_kernels.step_serial`, `lidar_serial`, `task_step_serial`) run in the

@@ -131,10 +131,11 @@ def _task_worlds(
     (B, n, 2) clipped; contacts (B, n) bool; steps (B,) int64 after this step; travelled
     (B, n), goal_reached (B,) and centroid_arc (B,) updated in place. prm_values:
     `tuple(params)` of the core's `TaskParams`, rebuilt here from its own field order, so
-    fields are read by name (numba types a plain tuple several times faster than a 20-field
-    named tuple on every call). Outputs: obs (B, n, beams + 4, or + 6 with the lookahead)
-    float32, reward (B, n), info (B, 11) including the group-area and minimum-distance
-    columns (the float64 kernels of `flockzoo.metrics`), terminated / truncated (B,) bool.
+    fields are read by name (numba unboxes a plain tuple on every call at a fraction of a
+    20-field named tuple's cost; docs/performance.md). Outputs: obs (B, n, beams + 4, or + 6
+    with the lookahead) float32, reward (B, n), info (B, 11) including the group-area and
+    minimum-distance columns (the float64 kernels of `flockzoo.metrics`), terminated /
+    truncated (B,) bool.
     """
     prm = TaskParams(*prm_values)
     range_min = prm.range_min

@@ -87,9 +87,9 @@ class LidarSpec(NamedTuple):
 
 PARALLEL_MIN_WORK = 3000
 """`lidar_numba` runs its multi-threaded kernel when B * n * (n + S) reaches this many
-robot-object pairs (and numba has more than one thread). Below it, the 10-20 us cost of waking
-the thread pool exceeds the work: the measured break-even (36 beams, 2 threads) is near 1,500
-pairs, and 3,000 leaves margin for a busy machine, where a descheduled worker thread can stall
+robot-object pairs (and numba has more than one thread). Below it, waking the thread pool
+costs more than the work: the threshold sits at twice the break-even (36 beams, 2 threads;
+docs/performance.md), a margin for a busy machine, where a descheduled worker thread can stall
 the parallel kernel for a scheduler time slice. `benchmarks/bench_lidar.py` shows both."""
 
 CHUNKS_PER_THREAD = 4
@@ -102,10 +102,10 @@ GRID_MIN_ROBOTS = 256
 """`lidar_numba` bins the robots of a world into a uniform grid (cell lists) when it has at
 least this many, visits the cells nearest first around each robot and skips a cell whose every
 disc lies behind what its beams already read, or beyond range; smaller worlds go through the
-dense, branch-free passes of `_lidar_kernels.scan_dense`, which test every robot. Measured
-(CPU time, one thread, `open` scenario after 100 random steps): the dense scan takes about 0.55
-of the grid scan's time at n = 100 and 0.7 at n = 200, the same at n = 400, where a flock
-wider than the range lets the grid skip whole cells."""
+dense, branch-free passes of `_lidar_kernels.scan_dense`, which test every robot. Below it
+the dense scan is the faster (a flock no wider than the range leaves the grid few cells to
+skip); by n = 400, where a flock grows wider than the range and the grid skips whole cells,
+the two are even (docs/performance.md)."""
 
 GRID_OCCUPANCY = 10.0
 """Robots per grid cell the grid is sized for (on the robots' bounding box)."""
@@ -570,8 +570,9 @@ def cast_lidar(
 def _to_numpy(x: torch.Tensor) -> np.ndarray:
     """A numpy view of x, or a CPU copy when x lives on another device or requires grad.
 
-    Why the try: a torch call costs about a microsecond, a real share of a 9-robot scan, and
-    `.numpy()` already refuses exactly the cases that need a copy.
+    Why the try: checking the device and the grad flag first would be torch calls, each a
+    real share of a 9-robot scan, and `.numpy()` already refuses exactly the cases that need a
+    copy.
     """
     try:
         return x.numpy()

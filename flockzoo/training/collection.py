@@ -1,10 +1,10 @@
 """The trainer's one-process collector: TorchRL `Collector`'s batches without its per-step cost.
 
 With one worker, the trainer collected with `torchrl.collectors.Collector` over
-[`FlockingEnv`][flockzoo.envs.torchrl.FlockingEnv]. At n = 9 that cost about 2 ms per env
-step, of which the simulator is 0.07 ms and the actor 0.06 ms: the rest was TensorDict
-bookkeeping (building the step's output, `step_mdp`, the reset merge, the policy's key
-routing), about a sixth of a whole `flockzoo train` run (docs/performance.md).
+[`FlockingEnv`][flockzoo.envs.torchrl.FlockingEnv]. At n = 9 nearly all of its per-step
+cost was not the simulator or the actor but TensorDict bookkeeping (building the step's
+output, `step_mdp`, the reset merge, the policy's key routing), and it added up to a real
+share of a whole `flockzoo train` run (docs/performance.md).
 
 [`InlineCollector`][flockzoo.training.collection.InlineCollector] does the same steps on
 plain tensors: the actor's network on the carried observation (or state grid), the

@@ -178,7 +178,7 @@ class TrainConfig:
     follow each batch."""
     updates_per_step: float = 1.0
     """Gradient updates per env step (the update-to-data ratio; paper: 1, its Algorithm 1).
-    At n = 100 an update costs ~20x an env step, so 0.5 halves the run's wall time."""
+    At n = 100 updates, not env steps, take most of a run's time (docs/performance.md)."""
     buffer_size: int | None = None
     """Replay capacity in transitions; None keeps every transition of the run."""
 

@@ -281,10 +281,10 @@ class TensorBoardLog:
 
 PLOT_INTERVAL_S = 30.0
 """Seconds of wall time between two redraws of a run's plots (and at the session's end).
-Drawing them costs about 0.1 s a figure, roughly twice that with the two layout passes that
-fit the labels and place the legend ([`flockzoo.figures`][flockzoo.figures]), and the first
-drawing of a process another 0.6 s for importing matplotlib: per epoch, that was 3 % of a
-short run (docs/performance.md). `metrics.csv` is rewritten after every epoch, whatever the
+Drawing a figure, with the two layout passes that fit the labels and place the legend
+([`flockzoo.figures`][flockzoo.figures]), and the first drawing's import of matplotlib are
+slow next to an epoch of a short run, so redrawing after every epoch was a visible share of it
+(docs/performance.md). `metrics.csv` is rewritten after every epoch, whatever the
 interval."""
 
 

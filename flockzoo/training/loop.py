@@ -360,12 +360,13 @@ def _init_actor_from(actor: TensorDictModule, source: str) -> None:
 
 @contextlib.contextmanager
 def _long_lived_objects_frozen() -> Iterator[None]:
-    """Keep the objects that exist now (the imported libraries': about 400,000 after
-    importing torch, TensorDict and TorchRL) out of the garbage collector's full passes while
-    a run trains (`gc.freeze`), and hand them back after.
+    """Keep the objects that exist now (the imported libraries': hundreds of thousands
+    after importing torch, TensorDict and TorchRL) out of the garbage collector's full passes
+    while a run trains (`gc.freeze`), and hand them back after.
 
-    A full pass walks every tracked object: with those imports loaded one took 0.2-0.4 s
-    (`gc.callbacks`, docs/performance.md), and building a run's session set one off. Nothing
+    A full pass walks every tracked object, so with those imports loaded one costs as much
+    as many updates (`gc.callbacks`, docs/performance.md), and building a run's session set
+    one off. Nothing
     is leaked: `gc.unfreeze` returns the objects to the oldest generation. A caller that
     froze objects itself (`gc.get_freeze_count() > 0`, e.g. a pre-fork server) is left as it
     is.

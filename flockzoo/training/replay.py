@@ -2,9 +2,9 @@
 
 The trainer's replay was `ReplayBuffer(LazyTensorStorage(capacity), RandomSampler(),
 batch_size)`. Its `sample()` indexes the stored TensorDict (`TensorDictBase.__getitem__`
-over every key) behind the sampler, writer and transform layers: 0.13 ms a call in
-isolation and about 0.4 ms inside a run, once per update, where the update itself is 8-11 ms
-(py-spy of `flockzoo train`, docs/performance.md).
+over every key) behind the sampler, writer and transform layers, once per update: work the
+same draw on plain tensors does not do, and a visible share of an update's own time
+(docs/performance.md).
 
 [`TransitionReplay`][flockzoo.training.replay.TransitionReplay] keeps the same ring (rows
 written in order, the oldest overwritten once full) and draws the same indices the same way

@@ -244,7 +244,7 @@ class Learner:
             loss=loss,
             target_updater=target_updater,
             # foreach: one call per step for all tensors instead of one per tensor; the same
-            # numbers bit for bit on the CPU (checked), ~15 % less optimizer time
+            # numbers bit for bit on the CPU (checked), less optimizer time (docs/performance.md)
             optim_actor=torch.optim.Adam(
                 loss.actor_network_params.values(True, True), lr=config.lr_actor, foreach=True
             ),
