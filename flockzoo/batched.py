@@ -19,6 +19,11 @@ Every world runs on one map (the scenario's walls, obstacles, path, spawn region
 `set_scenario` and `reset(scenario_seed=k)` swap it, and with `FlockConfig.map_seeds` set to
 `"train"` or `"held_out"` every reset of all worlds draws a fresh map seed; the observation,
 action and state shapes do not depend on the map.
+
+Building a map and stepping on it are apart: `flockzoo.sim.build` turns a scenario source,
+its seed, the population and the config into an immutable map (the built scenario, walls,
+path, navigation field and the compiled kernels' parameters), and this module only adopts it
+(`BatchedFlock.map`) and steps the worlds on it; the builder never calls back here.
 """
 
 from __future__ import annotations
@@ -33,12 +38,12 @@ import torch
 from flockzoo import metrics, scenarios, task
 from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
-from flockzoo.geometry.field import NavigationField, build_field
-from flockzoo.scenarios.goal import fit_goal
+from flockzoo.geometry.field import NavigationField
 from flockzoo.scenarios.procedural import EVAL_SEED_START
 from flockzoo.sim import _field_task_kernels, _step_kernel, _task_kernels
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
+from flockzoo.sim.build import BuiltMap, ScenarioSource, build_map, describe
 from flockzoo.sim.field import sample_torch
 from flockzoo.sim.lidar import GRID_MIN_ROBOTS, GRID_OCCUPANCY, beam_table, scans_in_parallel
 from flockzoo.sim.path import PathGeometry
@@ -149,6 +154,10 @@ class BatchedFlock:
             `flockzoo.sim.world`).
         config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
             name.
+
+    The current map is `map`, a `flockzoo.sim.build.BuiltMap` (read-only; `set_scenario`
+    replaces it); `scenario`, `scenario_source`, `scenario_seed`, `path`, `field` and
+    `goal_radius` read it.
     """
 
     def __init__(
@@ -207,8 +216,6 @@ class BatchedFlock:
         self.start_distance = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self.time_bound = torch.zeros(num_envs, dtype=dtype, device=self.device)
         self.info_keys = INFO_KEYS_V1 if self.config.version == 1 else INFO_KEYS
-        self.field: NavigationField | None = None
-        self._field_tensors: tuple[torch.Tensor, ...] = ()
         self._obs: torch.Tensor | None = None
         self._fast_buffers: tuple | None = None  # _step_arrays' outputs, made on first use
         self.set_scenario(scenario, scenario_seed)
@@ -221,9 +228,7 @@ class BatchedFlock:
         return self.path.project(points, self.world.backend)
 
     # ------------------------------------------------------------------------------------------
-    def set_scenario(
-        self, scenario: str | os.PathLike[str] | Scenario, scenario_seed: int = 0
-    ) -> None:
+    def set_scenario(self, scenario: ScenarioSource, scenario_seed: int = 0) -> None:
         """Put every world on another map: walls, obstacles, path, spawn region and goal.
 
         The observation, action and state shapes stay the same; the robots' poses do not fit
@@ -239,83 +244,64 @@ class BatchedFlock:
                 unknown or invalid for this population; `FlockConfig.map_seeds` draws maps
                 but the scenario is not seeded.
         """
-        seed = check_seed(scenario_seed, "scenario_seed")
-        if seed is None:
-            raise TypeError("scenario_seed must be an int >= 0, got None")
-        seeded = scenarios.is_seeded(scenario)
-        if self.config.map_seeds != "fixed" and not seeded:
-            raise ValueError(
-                f"FlockConfig.map_seeds={self.config.map_seeds!r} draws a map per episode, but "
-                f"scenario {_describe(scenario)} is not seeded; seeded scenarios: "
-                f"{[name for name in scenarios.names() if scenarios.is_seeded(name)]}"
-            )
-        try:
-            built, field = self._build_map(scenario, seed)
-        except ValueError as error:
-            raise _from_file(scenario, error) from None
-        if field is not None:
-            self.field = field
-            distance, dir_x, dir_y, params = field.arrays()
-            self._field_arrays = (distance, dir_x, dir_y, params)
-            self._field_tensors = tuple(
-                torch.tensor(a, device=self.device) for a in (distance, dir_x, dir_y)
-            )
-        self.scenario = built
-        # what the map was built from (name, path or object; reset(scenario_seed=k) rebuilds
-        # it with another seed) and its seed (None for a scenario that is not seeded)
-        self.scenario_source = scenario
-        self.scenario_seed = seed if seeded else None
-        self.world.set_segments(built.wall_segments())
-        self.path = PathGeometry(built.path_points(), self.device, self.world.dtype)
-        self._goal_radius = float(built.goal_radius)
-        x0, y0, x1, y1 = (float(b) for b in built.bounds)
-        self._bounds = (x0, y0, x1, y1)
-        # a plain tuple of the TaskParams: what task_step takes (it rebuilds them by name)
-        self._kernel_values = tuple(
-            _task_kernels.TaskParams.from_config(
-                self.config,
-                self.path.goal.double().cpu().tolist(),
-                self._goal_radius,
-                self.path.length,
+        self._adopt(
+            build_map(
+                scenario, scenario_seed, self.n_agents, self.config, self.device, self.world.dtype
             )
         )
-        if self.config.version == 1:
-            self._field_values = tuple(
-                _field_task_kernels.FieldTaskParams.from_config(
-                    self.config,
-                    self.path.goal.double().cpu().tolist(),
-                    self._goal_radius,
-                    task.robots_needed(self.n_agents, self.config.success_fraction),
-                    self.path.length,
-                )
-            )
+
+    def _adopt(self, built: BuiltMap) -> None:
+        """Put every world on the map `built` (the worlds' poses then need a full reset)."""
+        self.map = built
+        self.world.set_segments(built.segments)
         self._compiled_views = self._make_compiled_views()
         self._obs = None  # the poses belong to the old map: reset every world before stepping
         self._stale_poses = True
 
     @property
+    def scenario(self) -> Scenario:
+        """The current map's [`Scenario`][flockzoo.geometry.Scenario], built for this
+        population."""
+        return self.map.scenario
+
+    @property
+    def scenario_source(self) -> ScenarioSource:
+        """What the current map was built from (name, path or object; `reset(scenario_seed=k)`
+        rebuilds it with another seed)."""
+        return self.map.source
+
+    @property
+    def scenario_seed(self) -> int | None:
+        """The current map's seed (None for a scenario that is not seeded)."""
+        return self.map.seed
+
+    @property
+    def path(self) -> PathGeometry:
+        """The current map's path (nearest-point queries on the core's device and dtype)."""
+        return self.map.path
+
+    @property
+    def field(self) -> NavigationField | None:
+        """The current map's navigation field (flock_v1; None in flock_v0)."""
+        return self.map.field
+
+    @property
     def goal_radius(self) -> float:
         """[m] Radius of the goal region of the current map (flock_v1 may have grown a built-in
         map's, `flockzoo.scenarios.goal`)."""
-        return self._goal_radius
+        return self.map.goal_radius
 
     def _make_compiled_views(self) -> _CompiledViews | None:
         """numpy views of the persistent tensors (all updated in place) for the task kernel
         (numba backend only; None otherwise)."""
         if self.world.backend != "numba":
             return None
-        path = self.path
         return _CompiledViews(
             self.steps.numpy(),
             self.travelled.numpy(),
             self.goal_reached.numpy(),
             self.centroid_arc.numpy(),
-            (
-                path.segments.numpy(),
-                path.tangent.numpy(),
-                path.seg_length.numpy(),
-                path.start_length.numpy(),
-            ),
+            self.map.path_arrays(),
             (
                 self.field_distance.numpy(),
                 self.in_contact.numpy(),
@@ -436,7 +422,7 @@ class BatchedFlock:
             if not scenarios.is_seeded(self.scenario_source):
                 raise ValueError(
                     f"scenario_seed={scenario_seed} given, but scenario "
-                    f"{_describe(self.scenario_source)} is not seeded: no seed changes its map"
+                    f"{describe(self.scenario_source)} is not seeded: no seed changes its map"
                 )
             if not every_world:
                 raise ValueError(
@@ -493,11 +479,12 @@ class BatchedFlock:
         Raises:
             RuntimeError: the core runs flock_v0, which has no field.
         """
-        if not self._field_tensors:
+        built = self.map
+        if not built.field_tensors:
             raise RuntimeError("flock_v0 has no navigation field (FlockConfig.version is 0)")
-        distance_t, dir_x_t, dir_y_t = self._field_tensors
+        distance_t, dir_x_t, dir_y_t = built.field_tensors
         flat = points.reshape(1, -1, 2).to(torch.float64)
-        distance, angle = sample_torch(distance_t, dir_x_t, dir_y_t, self._field_arrays[3], flat)
+        distance, angle = sample_torch(distance_t, dir_x_t, dir_y_t, built.field_arrays[3], flat)
         shape = points.shape[:-1]
         return distance.reshape(shape).to(points.dtype), angle.reshape(shape).to(points.dtype)
 
@@ -551,30 +538,9 @@ class BatchedFlock:
             return
         raise ValueError(
             f"FlockConfig.map_seeds={self.config.map_seeds!r}: no valid map of scenario "
-            f"{_describe(self.scenario_source)} for {self.n_agents} robots in {_MAP_DRAWS} "
+            f"{describe(self.scenario_source)} for {self.n_agents} robots in {_MAP_DRAWS} "
             f"draws; last reason: {error}"
         )
-
-    def _build_map(self, scenario: Any, seed: int) -> tuple[Scenario, Any]:
-        """The scenario built for this population, and its navigation field (flock_v1; else
-        None)."""
-        built = scenarios.make(
-            scenario, n_agents=self.n_agents, seed=seed, robot_radius=self.config.robot_radius
-        )
-        built.check_resolution(
-            self.config.max_linear_speed * self.config.dt, torch.finfo(self.world.dtype).eps
-        )
-        if self.config.version != 1:
-            return built, None
-        built = fit_goal(
-            built,
-            task.robots_needed(self.n_agents, self.config.success_fraction),
-            self.config.robot_radius,
-            self.config.neighbour_spacing,
-            _describe(scenario),
-            registered=isinstance(scenario, str) and scenario in scenarios.names(),
-        )
-        return built, build_field(built, self.config.robot_radius)
 
     def step(self, action: torch.Tensor) -> FlockStep:
         """Advance all worlds one step with actions (B, n, 2) in [-1, 1] (clipped)."""
@@ -645,7 +611,7 @@ class BatchedFlock:
             rew = rew - self.config.reward_contact * touching
         self.centroid_arc.copy_(arcs[:, -1])
 
-        at_goal = (centroid[:, 0] - self.path.goal).norm(dim=-1) <= self._goal_radius
+        at_goal = (centroid[:, 0] - self.path.goal).norm(dim=-1) <= self.map.goal_radius
         self.goal_reached |= at_goal
         if self.config.reward_goal:
             rew = rew + task.goal_bonus(at_goal, self.steps, self.config).to(rew).unsqueeze(-1)
@@ -675,7 +641,7 @@ class BatchedFlock:
         rew = task.reward_v1(aligned, action, progress, events, config)
         self.field_distance.copy_(distance)
         self.in_contact.copy_(contact)
-        inside = (world.pos - self.path.goal).norm(dim=-1) <= self._goal_radius  # (B, n)
+        inside = (world.pos - self.path.goal).norm(dim=-1) <= self.map.goal_radius  # (B, n)
         arrived = inside.sum(-1) >= task.robots_needed(self.n_agents, config.success_fraction)
         self.goal_reached |= arrived
         terminated = arrived
@@ -740,7 +706,7 @@ class BatchedFlock:
         if self.config.version == 1:
             world = self.world
             distance, field_angle = self.sample_field(world.pos)
-            inside = (world.pos - self.path.goal).norm(dim=-1) <= self._goal_radius
+            inside = (world.pos - self.path.goal).norm(dim=-1) <= self.map.goal_radius
             events = torch.zeros_like(inside)
             table = self._info_table_v1(field_angle, distance, inside, events)
             return dict(zip(INFO_KEYS_V1, table.unbind(1), strict=True))
@@ -847,8 +813,8 @@ class BatchedFlock:
                 *physics,
                 views.field_state,
                 views.path_arrays,
-                self._field_arrays,
-                self._field_values,
+                self.map.field_arrays,
+                self.map.field_values,
                 obs,
                 *outputs,
             )
@@ -857,7 +823,7 @@ class BatchedFlock:
                 *physics,
                 views.centroid_arc,
                 views.path_arrays,
-                self._kernel_values,
+                self.map.task_values,
                 obs,
                 *outputs,
             )
@@ -918,8 +884,8 @@ class BatchedFlock:
                 goal_reached,
                 *field_state,
                 *path_arrays,
-                *self._field_arrays,
-                self._field_values,
+                *self.map.field_arrays,
+                self.map.field_values,
                 obs,
                 rew,
                 table,
@@ -942,7 +908,7 @@ class BatchedFlock:
             goal_reached,
             centroid_arc,
             *path_arrays,
-            self._kernel_values,
+            self.map.task_values,
             obs,
             rew,
             table,
@@ -953,7 +919,7 @@ class BatchedFlock:
     def state(self) -> torch.Tensor:
         """(B, k, k, C) global state grid for centralized critics."""
         return task.state_grid(
-            self.world.pos, self.world.theta, self._bounds, self.config.state_occupancy
+            self.world.pos, self.world.theta, self.map.bounds, self.config.state_occupancy
         )
 
 
@@ -963,25 +929,6 @@ the goal region)."""
 
 _MAP_DRAWS = 16
 """Map seeds drawn per reset before `FlockConfig.map_seeds` gives up on a population."""
-
-
-def _describe(scenario: object) -> str:
-    """A scenario source in an error message: its name or path, or the object's name."""
-    if isinstance(scenario, Scenario):
-        return f"{scenario.name!r} (a Scenario object)"
-    return repr(os.fspath(scenario)) if isinstance(scenario, os.PathLike) else repr(scenario)
-
-
-def _from_file(scenario: object, error: ValueError) -> ValueError:
-    """`error` about a scenario built from a file, prefixed with the file's path unless it
-    names it already: the scenario's own name comes from the file's properties.name, which
-    can be anything, so it alone does not say which file is wrong."""
-    if isinstance(scenario, Scenario) or not isinstance(scenario, str | os.PathLike):
-        return error
-    path = os.fspath(scenario)
-    if not os.path.isfile(path) or path in str(error):
-        return error
-    return ValueError(f"{path}: {error}")
 
 
 def action_values(action: torch.Tensor) -> torch.Tensor:

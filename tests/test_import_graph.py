@@ -237,3 +237,20 @@ def test_the_private_name_check_sees_each_form():
         "uses flockzoo.sim.path._b",
         "uses flockzoo.sim.path._c",
     ]
+
+
+def test_building_a_map_never_reaches_the_stepping_core():
+    """`flockzoo.sim.build` makes the map a `BatchedFlock` steps on; nothing it imports,
+    directly or through others, leads back to `flockzoo.batched`."""
+    top, lazy = _edges(_modules())
+    graph: dict[str, set[str]] = {}
+    for a, b in top | lazy:
+        graph.setdefault(a, set()).add(b)
+    seen, todo = set(), ["flockzoo.sim.build"]
+    while todo:
+        for nxt in graph.get(todo.pop(), ()):
+            if nxt not in seen:
+                seen.add(nxt)
+                todo.append(nxt)
+    assert "flockzoo.batched" not in seen
+    assert "flockzoo.sim.build" in graph.get("flockzoo.batched", set())
