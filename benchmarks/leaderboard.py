@@ -199,6 +199,25 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
         flags=("--critic", "decentralized"),
     ),
     **{
+        f"ddpg-{critic}": Recipe(
+            name=f"ddpg-{critic}",
+            epochs=4,
+            steps_per_epoch=1000,
+            budget=f"flockzoo train with the shared actor and the {critic} critic at the README "
+            "quickstart budget: 4 epochs x 1,000 steps",
+            flags=("--critic", critic),
+        )
+        for critic in ("centralized", "grid", "team")
+    },
+    "ddpg-centralized-long": Recipe(
+        name="ddpg-centralized-long",
+        epochs=20,
+        steps_per_epoch=1000,
+        budget="flockzoo train with the shared actor and the centralized critic at five times "
+        "the quickstart budget: 20 epochs x 1,000 steps",
+        flags=("--critic", "centralized"),
+    ),
+    **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")
     },
 }

@@ -3,7 +3,8 @@
 What it shows: the Python API behind ``flockzoo train``. One frozen
 :class:`flockzoo.training.TrainConfig` holds every setting (its fields are the CLI flags;
 ``docs/training.md``), :func:`flockzoo.training.train` runs the loop (batched TorchRL env,
-shared MLP actor, centralized CNN critic, ``DDPGLoss`` + ``SoftUpdate``, replay buffer) and
+shared MLP actor, the centralized critic with one Q per robot, DDPG's losses and Polyak target
+update, replay buffer) and
 writes the run folder (``config.json``, ``metrics.csv``, ``reward.png``, ``q_value.png``, one
 checkpoint per epoch). The trained actor is then loaded back from the folder
 (``flockzoo.training.policy.load_actor``) and evaluated without exploration noise on fresh

@@ -1,9 +1,10 @@
 """Every setting of a DDPG run in one typed dataclass; `flockzoo train --help` is generated
 from it (the field docstrings are the help text, so they are plain text).
 
-Defaults are the paper's: Adam with lr 3e-4 for both networks, batch 32, 50 epochs of 1,000
-steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig] field), on the default
-scenario with the paper's 100 robots. Values derived from the settings (frames per epoch,
+Defaults are the paper's where it gives a value: Adam with lr 3e-4 for both networks, batch 32,
+50 epochs of 1,000 steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig]
+field), the paper's 100 robots on the default scenario. Where it gives none, or where its
+reading did not learn, the default is flockzoo's and its field says why (gamma, critic). Values derived from the settings (frames per epoch,
 updates per batch, buffer size) are computed in one place, [`Derived`][flockzoo.training.Derived],
 never stored twice.
 """
@@ -66,8 +67,8 @@ class TrainConfig:
     """Beyond the paper: more population sizes the same actor and critic train on, one epoch
     each in turn after agents (epoch e uses sizes[e % len(sizes)], sizes = (agents,
     *agents_mix)), each with its own env and replay buffer: a policy that only ever met one
-    flock size fails at others (docs/results.md). Needs the size-free pieces: the shared actor
-    and the per-robot critic."""
+    flock size fails at others (docs/results.md). Needs the size-free pieces: a decentralized
+    actor and a per-robot critic."""
     scenario: str = "open"
     """Registered scenario name or GeoJSON file."""
     scenario_mix: tuple[str, ...] = ()
