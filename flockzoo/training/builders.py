@@ -1,7 +1,8 @@
 """Builders of the DDPG pieces, each on its own so recipes can swap one (TorchRL style).
 
 `make_env` (from `flockzoo.training.envs`) -> `make_actor` / `make_critic` ->
-`make_exploration` -> `make_loss` -> `make_buffer` -> `make_collector`. The trainer in
+`make_exploration` -> `make_buffer` -> `make_collector`; the update's learner (networks,
+targets, optimizers) is built by `flockzoo.training.update.Learner.build`. The trainer in
 `flockzoo.training.loop` only wires them together.
 """
 
@@ -17,14 +18,12 @@ try:
     from tensordict.nn import TensorDictModule, TensorDictSequential
     from torchrl.collectors import MultiSyncCollector
     from torchrl.modules import AdditiveGaussianModule
-    from torchrl.objectives import DDPGLoss, SoftUpdate
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
 from flockzoo.baselines.perception import Sensing
 from flockzoo.envs.torchrl import GROUP, FlockingEnv
 from flockzoo.models import (
-    ROBOT_VALUE_KEY,
     make_centralized_critic,
     make_critic,
     make_local_critic,
@@ -133,28 +132,6 @@ def make_exploration(config: TrainConfig, env: FlockingEnv) -> AdditiveGaussianM
     )
 
 
-def make_loss(
-    config: TrainConfig, actor: TensorDictModule, critic: TensorDictModule
-) -> tuple[DDPGLoss, SoftUpdate]:
-    """DDPG loss with target networks and their Polyak update."""
-    loss = DDPGLoss(
-        actor_network=actor,
-        value_network=critic,
-        delay_actor=True,
-        delay_value=True,
-        loss_function="l2",
-    )
-    if config.critic != "team":  # one Q per robot, from each robot's reward
-        loss.set_keys(
-            state_action_value=ROBOT_VALUE_KEY,
-            reward=(GROUP, "reward"),
-            done=(GROUP, "done"),
-            terminated=(GROUP, "terminated"),
-        )
-    loss.make_value_estimator(gamma=config.gamma)
-    return loss, SoftUpdate(loss, tau=config.tau)
-
-
 def make_buffer(config: TrainConfig) -> TransitionReplay:
     """Uniform replay over every transition kept in memory: the ring and the draws of
     TorchRL's `ReplayBuffer(LazyTensorStorage, RandomSampler)`, sampled without its layers
@@ -248,6 +225,12 @@ def learning_steps(
 def reward_key(critic: str) -> tuple[str, ...]:
     """The learning reward's key of a transition for `critic`."""
     return ("next", "reward") if critic == "team" else ("next", GROUP, "reward")
+
+
+def terminated_key(critic: str) -> tuple[str, ...]:
+    """The key of a transition's `terminated` flag (no bootstrap) for `critic`: the root's for
+    the team critic, each robot's for the per-robot critics."""
+    return ("next", "terminated") if critic == "team" else ("next", GROUP, "terminated")
 
 
 def exploration_policy(

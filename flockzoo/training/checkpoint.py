@@ -78,6 +78,15 @@ MAX_RECORD_BYTES = {"checkpoint": 2**30, "replay-chunk": 8 * 2**30}
 generators; the paper's n = 100 run's is a few MB), 8 GiB for one epoch's replay chunk. A larger
 file (a sparse file, a wrong path) is refused before it is read."""
 MAX_CONFIG_BYTES = 2**20
+NETWORKS = ("actor", "critic", "actor_target", "critic_target")
+"""The networks a checkpoint's state holds, each under its own name
+([`Learner.state_dict`][flockzoo.training.update.Learner.state_dict])."""
+_LOSS_PREFIXES = {
+    "value_network_params": "critic",
+    "target_actor_network_params": "actor_target",
+    "target_value_network_params": "critic_target",
+}
+"""The networks in the `loss` entry of older checkpoints: DDPGLoss's name -> today's."""
 """Largest `config.json` read [bytes] (1 MiB; a run's is about 3 kB)."""
 _UPGRADE = "flockzoo upgrade-run RUN_DIR --trust-pickle"
 READ_HINT = (
@@ -237,6 +246,7 @@ def load_checkpoint(path: Path, config: TrainConfig | None = None) -> dict[str, 
         raise CheckpointError(f"checkpoint {path} lacks its epoch, config or state")
     if not isinstance(payload["state"], dict):
         raise CheckpointError(f"checkpoint {path} has a malformed state (not a dict)")
+    payload["state"] = migrate_state(payload["state"], path)
     try:
         saved = TrainConfig.from_json(payload["config"])
     except (ValueError, TypeError, KeyError, AttributeError, RecursionError) as error:
@@ -269,12 +279,11 @@ def _check_payload(path: Path, epoch: object, config: TrainConfig, state: dict) 
     match = _EPOCH_FILE.search(path.name)
     if match is not None and int(match.group(1)) != epoch:
         raise refuse(f"it holds epoch {epoch}, its file name says {int(match.group(1))}")
+    for name in NETWORKS:
+        weights = state.get(name)
+        if name in state and not _named_tensors(weights):
+            raise refuse(f"state.{name} is not a dict of named tensors")
     actor = state.get("actor")
-    if "actor" in state and not (
-        isinstance(actor, dict)
-        and all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in actor.items())
-    ):
-        raise refuse("state.actor is not a dict of named tensors")
     for key, tensor in (actor or {}).items():
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
             raise refuse(f"state.actor {key} holds NaN or inf weights")
@@ -296,6 +305,50 @@ def _check_payload(path: Path, epoch: object, config: TrainConfig, state: dict) 
                 raise refuse(f"state.rows[{index}] is not a row of numbers")
             if row.get("epoch") != index:
                 raise refuse(f"state.rows[{index}] is epoch {row.get('epoch')!r}, not {index}")
+
+
+def _named_tensors(value: object) -> bool:
+    return isinstance(value, dict) and all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in value.items()
+    )
+
+
+def migrate_state(state: dict[str, Any], path: Path) -> dict[str, Any]:
+    """`state` (a checkpoint's) in today's layout: one entry per network,
+    [`NETWORKS`][flockzoo.training.checkpoint.NETWORKS], each the state dict of its
+    `TensorDictModule` (keys `module.<parameter>`).
+
+    Checkpoints written while the trainer built TorchRL's `DDPGLoss` keep the critic and both
+    targets in one `loss` entry, that loss's state dict: `value_network_params.module.*` (the
+    critic), `target_actor_network_params.module.*`, `target_value_network_params.module.*`,
+    `actor_network_params.module.*` (the actor again, the same tensors as `actor`) and
+    `_value_estimator.gamma` (the config's gamma). The three networks are taken out under
+    their own names; the copy of the actor and gamma are dropped. A state without `loss` is
+    returned unchanged (the optimizers' states need no change: their parameters are the same
+    tensors in the same order).
+
+    Raises:
+        CheckpointError: the `loss` entry holds a key of neither kind (naming `path`).
+    """
+    if "loss" not in state:
+        return state
+    loss = state["loss"]
+    if not _named_tensors(loss):
+        raise CheckpointError(
+            f"checkpoint {path} is malformed: state.loss is not a dict of tensors"
+        )
+    networks: dict[str, dict[str, torch.Tensor]] = {name: {} for name in _LOSS_PREFIXES.values()}
+    for key, tensor in loss.items():
+        prefix, _, name = key.partition(".")
+        if prefix in _LOSS_PREFIXES:
+            networks[_LOSS_PREFIXES[prefix]][name] = tensor
+        elif prefix not in ("actor_network_params", "_value_estimator"):
+            raise CheckpointError(
+                f"checkpoint {path} is malformed: state.loss holds {key!r}, which is not a "
+                "network parameter of TorchRL's DDPGLoss"
+            )
+    migrated = {k: v for k, v in state.items() if k != "loss"}
+    return {**migrated, **networks}
 
 
 def _number(value: object) -> bool:

@@ -595,8 +595,7 @@ class _Trainer:
         chunk = tensordict.cat(chunks) if len(chunks) > 1 else chunks[0]
         save_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch, chunk)
         state: dict[str, Any] = {
-            "actor": self.actor.state_dict(),
-            **self.learner.state_dict(),  # loss, optim_actor, optim_critic
+            **self.learner.state_dict(),  # the four networks, optim_actor, optim_critic
             "noise": [p.noise.state_dict() for p in self.populations],
             "updates": self.learner.updates,
             "frames": self.total_frames,

@@ -1,27 +1,25 @@
-"""The DDPG update: one gradient step of the critic and the actor, then the target networks.
+"""The DDPG update: a critic step, an actor step against the updated critic, the targets.
 
 [`Learner`][flockzoo.training.update.Learner] holds what the update changes: the actor, the
-critic and their target copies, one Adam optimizer for each network and the count of updates
-made. Its [`update`][flockzoo.training.update.Learner.update] is the whole algorithm step, the
-counterpart of the `update(sampled_tensordict)` function of TorchRL's
-`sota-implementations/ddpg/ddpg.py`; the loop ([`flockzoo.training.loop`][flockzoo.training.loop])
-only decides which replay buffer each sample comes from and when.
+critic, their target copies, one Adam optimizer for each network, gamma, the Polyak rate
+and the count of updates made. Its [`update`][flockzoo.training.update.Learner.update] is
+the whole algorithm step, the counterpart of the `update(sampled_tensordict)` function of
+TorchRL's `sota-implementations/ddpg/ddpg.py` and of the update block of CleanRL's
+`ddpg_continuous_action.py`, in their order: the critic's TD(0) loss and its step, then the
+actor's loss through the *updated* critic and its step, then the Polyak update of both
+targets. The loop ([`flockzoo.training.loop`][flockzoo.training.loop]) only decides which
+replay buffer each sample comes from and when.
 
-The losses are TorchRL's `DDPGLoss` ones (TD(0) target, L2 critic loss, minus the critic's
-value for the actor), computed by [`DirectDDPG`][flockzoo.training.update.DirectDDPG], which
-calls the four networks on the sample's tensors; the targets move as `SoftUpdate` moves them,
-in one foreach call. Why not `DDPGLoss.forward` and `SoftUpdate.step` themselves: they swap
-parameters into the modules, and select, copy and look up tensordicts, on every update, time
-the same arithmetic in plain torch does not spend (docs/performance.md: the whole `flockzoo train`
-process is to cost at most 1.1x a plain PyTorch loop, `benchmarks/bench_train.py --whole`).
-The `DDPGLoss` and `SoftUpdate` objects are still built
-(`flockzoo.training.builders.make_loss`) and keep what they held: the loss owns
-the target parameters (the target networks here are bound to those tensors, so the Polyak
-step and checkpoint loads change them in place), gamma, the reward and done keys and the
-checkpoint layout (`loss`), so checkpoints written before load and resume unchanged; the
-updater holds the Polyak rate. `tests/training/test_update.py` checks that the losses,
-gradients and updated weights equal those of `DDPGLoss` and `SoftUpdate` for every actor and
-critic.
+The losses are TorchRL's `DDPGLoss` ones (TD(0) target from the target networks, L2 critic
+loss without a factor 1/2, minus the critic's value for the actor), written on the networks
+themselves, and the targets move as `SoftUpdate` moves them, in one foreach lerp. Why not
+`DDPGLoss` and `SoftUpdate`: they keep the networks' parameters in tensordicts and swap them
+into the modules, and select, copy and look up tensordicts, on every call, work that the
+same arithmetic on the networks does not need (the costs: docs/performance.md). So the
+learner owns the networks and their targets (plain deep copies), and no TorchRL loss object
+is built. `tests/training/test_update.py` checks the update against a written-out plain
+torch reference of these steps for every actor and critic, and its critic loss and TD target
+against `DDPGLoss`'s on the same networks.
 """
 
 from __future__ import annotations
@@ -41,7 +39,6 @@ from flockzoo._extras import missing_train_extra
 try:
     from tensordict import TensorDictBase
     from tensordict.nn import TensorDictModule
-    from torchrl.objectives import DDPGLoss, SoftUpdate
 except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.training (flockzoo train)", error) from error
 
@@ -63,35 +60,19 @@ def _single(keys: Sequence[str | Sequence[str]], what: str) -> Key:
     return _key(keys[0])
 
 
-def _bound_copy(module: TensorDictModule, params: TensorDictBase) -> nn.Module:
-    """A copy of `module`'s network whose weights *are* the tensors of `params` (the loss's
-    target parameters, same objects), so in-place updates of either are seen by both."""
+def target_copy(module: TensorDictModule) -> TensorDictModule:
+    """A target network: a deep copy of `module` that takes no gradient (it moves only by
+    the Polyak update and checkpoint loads)."""
     target = copy.deepcopy(module)
-    params.to_module(target, return_swap=False, preserve_module_state=False)
-    net = target.module
-    assert isinstance(net, nn.Module)
-    return net
-
-
-def _polyak_pairs(loss: DDPGLoss) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """The online tensors that take gradients and their target tensors, in matching order:
-    the pairs `SoftUpdate` moves (it leaves out what needs no gradient, such as buffers)."""
-    sources: list[torch.Tensor] = []
-    targets: list[torch.Tensor] = []
-    for name in ("actor_network", "value_network"):
-        online = getattr(loss, f"{name}_params")
-        target = getattr(loss, f"target_{name}_params")
-        for key, tensor in online.items(True, True):
-            if tensor.requires_grad:
-                sources.append(tensor)
-                targets.append(target.get(key))
-    return sources, targets
+    target.requires_grad_(False)
+    return target
 
 
 @contextmanager
 def _frozen(params: Sequence[nn.Parameter]) -> Iterator[None]:
-    """`params` take no gradient inside the block (as `DDPGLoss` detaches the critic's
-    parameters for the actor's loss), and their `requires_grad` flags are restored after."""
+    """`params` take no gradient inside the block (the critic's, under the actor's loss: its
+    backward pass needs the gradient with respect to the action only), and their
+    `requires_grad` flags are restored after."""
     flags = [p.requires_grad for p in params]
     for p in params:
         p.requires_grad_(False)
@@ -102,214 +83,203 @@ def _frozen(params: Sequence[nn.Parameter]) -> Iterator[None]:
             p.requires_grad_(flag)
 
 
-class Losses(NamedTuple):
-    """The two DDPG losses of one sample (in the graph) and the critic's estimates."""
-
-    value: torch.Tensor
-    """The critic's TD(0) L2 loss."""
-    actor: torch.Tensor
-    """The actor's loss; in the graph only when asked for with `train_actor`."""
-    pred_value: torch.Tensor
-    """The critic's Q of the sampled actions, detached."""
-
-
-class DirectDDPG:
-    """`DDPGLoss`'s losses computed on its networks directly, without its `forward`.
-
-    For a sample with `s` the actor's and critic's other inputs, `a` the stored action, `r`
-    and `terminated` the entries under `"next"` that `loss.tensor_keys` names (the root ones
-    for the team critic, the `("robot", ...)` ones, one per robot, for the per-robot
-    critics; see `flockzoo.training.builders.make_loss`):
-
-    - critic: `mean((Q(s, a) - y)^2)`, `y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))`
-      with the target networks `Q'`, `mu'` and no gradient through `y` (TorchRL's TD(0)
-      estimate and its `"l2"` distance, `F.mse_loss`, no factor 1/2);
-    - actor: `-mean(Q(s, mu(s)))`, with the critic's parameters taking no gradient from it.
-
-    Each Q is squeezed in its last dim, so the means run over the batch (team critic) or
-    the batch and the robots (per-robot critics), as in `DDPGLoss`. The critic's `done`
-    key plays no part: TD(0) reads `terminated`, the transitions always carry it.
-    """
-
-    def __init__(self, loss: DDPGLoss) -> None:
-        actor, critic = loss.actor_network, loss.value_network
-        self.loss = loss
-        self.actor: nn.Module = actor.module
-        self.critic: nn.Module = critic.module
-        self.actor_target = _bound_copy(actor, loss.target_actor_network_params)
-        self.critic_target = _bound_copy(critic, loss.target_value_network_params)
-        self.critic_params = list(self.critic.parameters())
-        self.actor_in = tuple(_key(k) for k in actor.in_keys)
-        self.action = _single(actor.out_keys, "actor")
-        self.critic_in = tuple(_key(k) for k in critic.in_keys)
-        if _single(critic.out_keys, "critic") != _key(loss.tensor_keys.state_action_value):
-            raise ValueError("the critic does not write the loss's state-action value key")
-        if self.action not in self.critic_in:
-            raise ValueError("the critic does not read the actor's action")
-        keys = loss.tensor_keys
-        self.reward = ("next", *_key(keys.reward))
-        self.terminated = ("next", *_key(keys.terminated))
-        self.discount = discount_key(self.reward)  # n-step transitions only
-        self._sources, self._targets = _polyak_pairs(loss)
-
-    def move_targets(self, weight: float) -> None:
-        """Polyak-average the targets towards the online networks: `target.lerp_(online,
-        weight)` for every trained tensor, what `SoftUpdate.step` does with `weight = 1 - eps`,
-        but in one foreach call on the same tensors (the updater walks tensordicts, a few
-        tenths of a millisecond of every update)."""
-        with torch.no_grad():
-            torch._foreach_lerp_(self._targets, self._sources, weight)
-
-    def _critic_inputs(
-        self, sample: TensorDictBase, root: Key, action: torch.Tensor
-    ) -> list[torch.Tensor]:
-        """The critic's inputs under `root` (`()` now, `("next",)` next), with `action`."""
-        return [
-            action if key == self.action else sample.get((*root, *key)) for key in self.critic_in
-        ]
-
-    def _q(
-        self, critic: nn.Module, sample: TensorDictBase, root: Key, action: torch.Tensor
-    ) -> torch.Tensor:
-        return critic(*self._critic_inputs(sample, root, action))
-
-    def target(self, sample: TensorDictBase) -> torch.Tensor:
-        """The TD(0) target `y`, without a graph (the order of TorchRL's
-        `td0_return_estimate`, so that the floats agree)."""
-        with torch.no_grad():
-            next_action = self.actor_target(*(sample.get(("next", *k)) for k in self.actor_in))
-            next_q = self._q(self.critic_target, sample, ("next",), next_action)
-            not_terminated = (~sample.get(self.terminated)).int()
-            # n-step transitions carry their own gamma^m; one-step ones take the loss's gamma
-            # (a buffer: the checkpoint's value)
-            gamma = sample.get(self.discount, None)
-            if gamma is None:
-                gamma = self.loss.value_estimator.gamma
-            return sample.get(self.reward) + gamma * not_terminated * next_q
-
-    def __call__(self, sample: TensorDictBase, train_actor: bool = True) -> Losses:
-        """Both losses on `sample`; the actor's without a graph unless `train_actor`."""
-        pred = self._q(self.critic, sample, (), sample.get(self.action)).squeeze(-1)
-        target = self.target(sample).squeeze(-1)
-        loss_value = F.mse_loss(pred, target, reduction="none").mean()
-        with torch.set_grad_enabled(train_actor), _frozen(self.critic_params):
-            action = self.actor(*(sample.get(k) for k in self.actor_in))
-            loss_actor = (-self._q(self.critic, sample, (), action).squeeze(-1)).mean()
-        return Losses(loss_value, loss_actor, pred.detach())
-
-
 class UpdateStats(NamedTuple):
     """What one update reports, as floats (detached from the graph)."""
 
     q_value: float
-    """Mean critic estimate over the sample, in the critic's (scaled reward) units."""
+    """Mean critic estimate of the sampled actions before the critic's step, in the critic's
+    (scaled reward) units."""
     critic_loss: float
-    """The TD(0) L2 loss of the critic."""
+    """The TD(0) L2 loss of the critic, before its step."""
     actor_loss: float
-    """The actor's loss (minus the critic's value of its actions), also while the actor is
-    still held back by `actor_warmup_updates`."""
+    """The actor's loss (minus the updated critic's value of its actions), also while the
+    actor is still held back by `actor_warmup_updates`."""
 
 
 @dataclass
 class Learner:
-    """The networks' training state: loss module, target updater, optimizers, update count.
+    """The networks' training state: online and target networks, optimizers, update count.
 
     The actor, critic and optimizers are shared by every population of a run (a mixed run
-    trains one actor on all of them), so a run has one learner. `loss` (TorchRL's
-    `DDPGLoss`) owns the networks, their target parameters and the keys, and is what the
-    checkpoint saves; `target_updater` gives the Polyak rate; the losses and the target step
-    come from `direct` ([`DirectDDPG`][flockzoo.training.update.DirectDDPG], built from
-    `loss`).
+    trains one actor on all of them), so a run has one learner. `actor` is the module the
+    collectors act with; `actor_target` and `critic_target` are deep copies moved by Polyak
+    averaging. For a sample with `s` the actor's and critic's other inputs, `a` the stored
+    action, `r` and `terminated` the entries under `"next"` named by `reward_key` and
+    `terminated_key` (the root ones for the team critic, the `("robot", ...)` ones, one per
+    robot, for the per-robot critics):
+
+    - critic: `mean((Q(s, a) - y)^2)`, `y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))`
+      with no gradient through `y`; an n-step transition carries its own discount
+      (`gamma^m`, [`flockzoo.training.nstep`][flockzoo.training.nstep]) in place of gamma;
+    - actor: `-mean(Q(s, mu(s)))` with the critic's parameters taking no gradient.
+
+    Each Q is squeezed in its last dim, so the means run over the batch (team critic) or
+    the batch and the robots (per-robot critics).
     """
 
-    loss: DDPGLoss
-    target_updater: SoftUpdate
+    actor: TensorDictModule
+    critic: TensorDictModule
+    actor_target: TensorDictModule
+    critic_target: TensorDictModule
     optim_actor: torch.optim.Adam
     optim_critic: torch.optim.Adam
+    gamma: float
+    """The discount of one-step transitions."""
+    tau: float
+    """The Polyak rate: each update moves the targets this fraction of the way to the
+    online networks."""
+    reward_key: Key
+    terminated_key: Key
     actor_warmup_updates: int = 0
     """Updates that train the critic alone before the actor starts to follow it."""
     updates: int = 0
     """Updates made so far in the run (saved in the checkpoint, so it counts across sessions)."""
-    direct: DirectDDPG = field(init=False, repr=False)
-    """The losses on the networks themselves, bound to `loss`'s target parameters."""
+    _polyak: tuple[list[torch.Tensor], list[torch.Tensor]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self.direct = DirectDDPG(self.loss)
+        self.actor_in = tuple(_key(k) for k in self.actor.in_keys)
+        self.action = _single(self.actor.out_keys, "actor")
+        self.critic_in = tuple(_key(k) for k in self.critic.in_keys)
+        _single(self.critic.out_keys, "critic")
+        if self.action not in self.critic_in:
+            raise ValueError("the critic does not read the actor's action")
+        self.discount_key = discount_key(self.reward_key)  # n-step transitions only
+        self._critic_params = list(self.critic.parameters())
+        online = [*self.actor.parameters(), *self.critic.parameters()]
+        targets = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        if [t.shape for t in online] != [t.shape for t in targets]:
+            raise ValueError("the target networks are not copies of the online networks")
+        self._polyak = (targets, online)
 
     @classmethod
     def build(
         cls, config: TrainConfig, actor: TensorDictModule, critic: TensorDictModule
     ) -> Learner:
-        """The loss over `actor` and `critic` and one Adam optimizer for each.
+        """The learner of `actor` and `critic`: their target copies and one Adam optimizer for
+        each.
 
-        The loss copies the actor into its target network, so any initial weights
-        (`init_actor`) must be in `actor` before this is called.
+        The targets start as copies of the networks, so any initial weights (`init_actor`)
+        must be in `actor` before this is called.
         """
-        loss, target_updater = builders.make_loss(config, actor, critic)
         return cls(
-            loss=loss,
-            target_updater=target_updater,
+            actor=actor,
+            critic=critic,
+            actor_target=target_copy(actor),
+            critic_target=target_copy(critic),
             # foreach: one call per step for all tensors instead of one per tensor; the same
             # numbers bit for bit on the CPU (checked), less optimizer time (docs/performance.md)
-            optim_actor=torch.optim.Adam(
-                loss.actor_network_params.values(True, True), lr=config.lr_actor, foreach=True
-            ),
-            optim_critic=torch.optim.Adam(
-                loss.value_network_params.values(True, True), lr=config.lr_critic, foreach=True
-            ),
+            optim_actor=torch.optim.Adam(actor.parameters(), lr=config.lr_actor, foreach=True),
+            optim_critic=torch.optim.Adam(critic.parameters(), lr=config.lr_critic, foreach=True),
+            gamma=config.gamma,
+            tau=config.tau,
+            reward_key=builders.reward_key(config.critic),
+            terminated_key=builders.terminated_key(config.critic),
             actor_warmup_updates=config.actor_warmup_updates,
         )
 
-    def update(self, sample: TensorDictBase) -> UpdateStats:
-        """One DDPG update on `sample` (a replay batch of team transitions).
+    # -- the losses ---------------------------------------------------------------------------
 
-        The critic always takes a step; the actor only after `actor_warmup_updates` updates
-        (its loss is then added to the critic's, one backward pass for both: the two losses
-        touch disjoint parameters, since the critic's loss uses the *target* actor and the
-        actor's loss leaves the critic's parameters out of its graph). The targets then move
-        by Polyak averaging.
+    def _act(self, actor: TensorDictModule, sample: TensorDictBase, root: Key) -> torch.Tensor:
+        """`actor`'s action from its inputs under `root` (`()` now, `("next",)` next)."""
+        return actor.module(*(sample.get((*root, *k)) for k in self.actor_in))
+
+    def _q(
+        self, critic: TensorDictModule, sample: TensorDictBase, root: Key, action: torch.Tensor
+    ) -> torch.Tensor:
+        """`critic`'s Q of `action` with its other inputs under `root`, squeezed in the last
+        dim: `(B,)` for the team critic, `(B, n)` for the per-robot ones."""
+        inputs = [
+            action if key == self.action else sample.get((*root, *key)) for key in self.critic_in
+        ]
+        return critic.module(*inputs).squeeze(-1)
+
+    def td_target(self, sample: TensorDictBase) -> torch.Tensor:
+        """The TD(0) target `y`, without a graph (the order of TorchRL's
+        `td0_return_estimate`, so that the floats agree)."""
+        with torch.no_grad():
+            next_action = self._act(self.actor_target, sample, ("next",))
+            next_q = self._q(self.critic_target, sample, ("next",), next_action)
+            not_terminated = (~sample.get(self.terminated_key)).int().squeeze(-1)
+            # n-step transitions carry their own gamma^m; one-step ones take gamma
+            gamma = sample.get(self.discount_key, None)
+            gamma = self.gamma if gamma is None else gamma.squeeze(-1)
+            return sample.get(self.reward_key).squeeze(-1) + gamma * not_terminated * next_q
+
+    def critic_loss(self, sample: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The critic's L2 TD(0) loss on `sample` (in the graph) and its Q of the sampled
+        actions (detached)."""
+        pred = self._q(self.critic, sample, (), sample.get(self.action))
+        loss = F.mse_loss(pred, self.td_target(sample), reduction="none").mean()
+        return loss, pred.detach()
+
+    def actor_loss(self, sample: TensorDictBase) -> torch.Tensor:
+        """Minus the critic's mean value of the actor's actions on `sample`; the graph reaches
+        the actor's parameters only (outside a `no_grad` block)."""
+        with _frozen(self._critic_params):
+            return -self._q(self.critic, sample, (), self._act(self.actor, sample, ())).mean()
+
+    # -- the update ---------------------------------------------------------------------------
+
+    def move_targets(self) -> None:
+        """Polyak-average the targets towards the online networks, `target += tau * (online
+        - target)` for every parameter (`SoftUpdate`'s step), in one foreach call."""
+        with torch.no_grad():
+            torch._foreach_lerp_(*self._polyak, self.tau)
+
+    def update(self, sample: TensorDictBase) -> UpdateStats:
+        """One DDPG update on `sample` (a replay batch of team transitions): the critic's
+        step, then, after `actor_warmup_updates` updates, the actor's step on its loss through
+        the updated critic, then the Polyak update of the targets.
 
         Returns:
             The sample's mean Q and the two losses, for the epoch's row.
         """
-        train_actor = self.updates >= self.actor_warmup_updates
-        losses = self.direct(sample, train_actor)
-        self.optim_actor.zero_grad()
+        loss_critic, pred = self.critic_loss(sample)
         self.optim_critic.zero_grad()
-        total = losses.value + losses.actor if train_actor else losses.value
-        total.backward()
+        loss_critic.backward()
         self.optim_critic.step()
-        if train_actor:
+        if self.updates >= self.actor_warmup_updates:
+            loss_actor = self.actor_loss(sample)
+            self.optim_actor.zero_grad()
+            loss_actor.backward()
             self.optim_actor.step()
-        self.direct.move_targets(1.0 - self.target_updater.eps)
+        else:  # the critic learns alone; the actor's loss is still reported
+            with torch.no_grad():
+                loss_actor = self.actor_loss(sample)
+        self.move_targets()
         self.updates += 1
         return UpdateStats(
-            q_value=float(losses.pred_value.mean()),
-            critic_loss=float(losses.value.detach()),
-            actor_loss=float(losses.actor.detach()),
+            q_value=float(pred.mean()),
+            critic_loss=float(loss_critic.detach()),
+            actor_loss=float(loss_actor.detach()),
         )
 
+    # -- checkpoints --------------------------------------------------------------------------
+
     def state_dict(self) -> dict[str, dict]:
-        """The loss's and optimizers' states under the checkpoint's keys (`loss`,
-        `optim_actor`, `optim_critic`); the update count is saved beside them as `updates`."""
+        """The four networks' and the optimizers' states under the checkpoint's keys
+        (`actor`, `critic`, `actor_target`, `critic_target`, `optim_actor`, `optim_critic`);
+        the update count is saved beside them as `updates`."""
         return {
-            "loss": self.loss.state_dict(),
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
             "optim_actor": self.optim_actor.state_dict(),
             "optim_critic": self.optim_critic.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
         """Load what [`state_dict`][flockzoo.training.update.Learner.state_dict] saved, and
-        `state["updates"]`.
-
-        The loss loads in place (`nn.Module.load_state_dict` copies into its tensors), so the
-        target networks of `direct` stay bound to the loaded target parameters.
+        `state["updates"]`. Every network loads in place (`nn.Module.load_state_dict` copies
+        into its tensors), so the collectors' actor and the Polyak pairs stay the same tensors.
 
         Raises:
             KeyError, TypeError, ValueError, RuntimeError: `state` lacks a key or does not fit
                 these networks (the caller names the checkpoint).
         """
-        self.loss.load_state_dict(state["loss"])
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            getattr(self, name).load_state_dict(state[name])
         self.optim_actor.load_state_dict(state["optim_actor"])
         self.optim_critic.load_state_dict(state["optim_critic"])
         self.updates = state["updates"]

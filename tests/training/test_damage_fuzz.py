@@ -16,6 +16,7 @@ from flockzoo import pretrained
 from flockzoo.pretrained import PretrainedError
 from flockzoo.training import CheckpointError
 from flockzoo.training.checkpoint import (
+    NETWORKS,
     epoch_file,
     load_checkpoint,
     load_chunk,
@@ -61,7 +62,7 @@ def _key_paths(value, prefix=()):
     yield list(prefix)
     if isinstance(value, dict):
         for key, item in value.items():
-            if key not in ("actor", "optim_actor", "optim_critic", "loss", "rng"):  # tensors
+            if key not in (*NETWORKS, "optim_actor", "optim_critic", "rng"):  # tensors
                 yield from _key_paths(item, (*prefix, key))
     elif isinstance(value, list):
         for index, item in enumerate(value[:3]):

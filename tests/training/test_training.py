@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from pathlib import Path
 
@@ -13,9 +14,10 @@ from flockzoo import cli
 from flockzoo.batched import BatchedFlock
 from flockzoo.config import FlockConfig
 from flockzoo.training import CheckpointError, TrainConfig, builders, train
-from flockzoo.training.checkpoint import epoch_file, load_checkpoint
+from flockzoo.training.checkpoint import epoch_file, load_checkpoint, read_record, write_record
 from flockzoo.training.policy import as_policy, load_actor
 from flockzoo.training.update import Learner
+from tests.training.anchor import ddpg_loss
 from tests.training.interrupt import comparable, train_until_killed
 from tests.training.tiny import TINY, folder_digest, tiny
 
@@ -136,9 +138,61 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, 
     resumed = train(TrainConfig(), resume=config.out)
     reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
     assert comparable(resumed.rows) == comparable(reference.rows)
-    a = load_checkpoint(epoch_file(Path(config.out) / "checkpoints", 1))["state"]["loss"]
-    b = load_checkpoint(epoch_file(reference.run / "checkpoints", 1))["state"]["loss"]
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a.keys())
+    a = load_checkpoint(epoch_file(Path(config.out) / "checkpoints", 1))["state"]
+    b = load_checkpoint(epoch_file(reference.run / "checkpoints", 1))["state"]
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        assert a[name].keys() == b[name].keys()
+        assert all(torch.equal(a[name][k], b[name][k]) for k in a[name])
+
+
+@pytest.mark.filterwarnings("ignore:No target network updater")
+def test_a_checkpoint_in_the_ddpg_loss_layout_resumes_exactly(tmp_path, monkeypatch):
+    """Checkpoints of the trainer that kept its critic and targets in TorchRL's `DDPGLoss`
+    hold them in one `loss` entry, that loss's state dict; they migrate on load, and the run
+    resumes to the uninterrupted one."""
+    config = tiny(tmp_path, "old_layout")
+    train_until_killed(config, 0, monkeypatch)
+    path = epoch_file(Path(config.out) / "checkpoints", 0)
+    payload = read_record(path, "checkpoint")
+    state = payload["state"]
+    env = builders.make_env(config)
+    nets = {
+        "actor": builders.make_actor(config, env.core.obs_dim),
+        "critic": builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim),
+    }
+    nets["actor_target"], nets["critic_target"] = (
+        copy.deepcopy(nets["actor"]),
+        copy.deepcopy(nets["critic"]),
+    )
+    for name, net in nets.items():
+        net.load_state_dict(state.pop(name))
+    loss = ddpg_loss(*nets.values(), config.critic, config.gamma)
+    state["actor"] = nets["actor"].state_dict()
+    state["loss"] = loss.state_dict()
+    assert any(k.startswith("target_value_network_params.module.") for k in state["loss"])
+    write_record(path, "checkpoint", payload)
+
+    migrated = load_checkpoint(path)["state"]
+    assert "loss" not in migrated
+    for name, net in nets.items():
+        assert migrated[name].keys() == net.state_dict().keys()
+        assert all(torch.equal(migrated[name][k], v) for k, v in net.state_dict().items())
+    resumed = train(TrainConfig(), resume=config.out)
+    reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
+    assert comparable(resumed.rows) == comparable(reference.rows)
+
+
+def test_a_checkpoint_loss_entry_of_unknown_keys_is_refused(tmp_path, finished_run):
+    import shutil
+
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    path = epoch_file(run / "checkpoints", 1)
+    payload = read_record(path, "checkpoint")
+    payload["state"]["loss"] = {"some_other_params.weight": torch.zeros(2)}
+    write_record(path, "checkpoint", payload)
+    with pytest.raises(CheckpointError, match=f"{path}.*some_other_params"):
+        load_checkpoint(path)
 
 
 def test_resuming_a_finished_run_says_so_and_changes_nothing(finished_run):
@@ -182,7 +236,7 @@ def test_new_run_never_overwrites_an_existing_one(finished_run):
 
 @pytest.mark.parametrize("critic", ["team", "grid", "decentralized", "centralized"])
 def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
-    # the trainer's own update (Learner.update: DirectDDPG's losses, Adam, the Polyak step)
+    # the trainer's own update (Learner.update: critic step, actor step, the Polyak step)
     torch.manual_seed(0)
     options = {"per_agent_reward": True} if critic != "team" else {}
     config = TrainConfig(**{**TINY, "lr_critic": 1e-3, "critic": critic, "env_options": options})
@@ -199,11 +253,11 @@ def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
         config.critic,
         goal_value=config.derived.goal_value,
     )
-    before = learner.direct(batch).value.item()
+    before = learner.critic_loss(batch)[0].item()
     stats = [learner.update(batch) for _ in range(5)]
     assert stats[0].critic_loss == pytest.approx(before)  # reported before its own step
     assert learner.updates == 5
-    assert learner.direct(batch).value.item() < before
+    assert learner.critic_loss(batch)[0].item() < before
 
 
 def test_checkpoint_round_trip_gives_the_same_actions(finished_run):

@@ -1,7 +1,10 @@
-"""The learner's direct losses (`DirectDDPG`) against TorchRL's `DDPGLoss` and `SoftUpdate`
-on the same sample and weights: the same losses, gradients and weights after full updates."""
+"""The learner's update against a written-out plain torch DDPG update (critic step, actor step
+through the updated critic, Polyak), for every actor and critic; its critic loss and TD
+target against TorchRL's `DDPGLoss` on the same networks (the anchor)."""
 
 from __future__ import annotations
+
+import copy
 
 import pytest
 import torch
@@ -9,27 +12,33 @@ from tensordict import TensorDictBase
 
 from flockzoo.training import TrainConfig, builders
 from flockzoo.training.update import Learner
+from tests.training.anchor import ddpg_loss
 from tests.training.tiny import TINY
 
 # (actor, critic): every critic under the shared actor, the paper actor (reads "state") under
-# the team critic, and the residual actor
+# the team and centralized critics, and the residual actor
 CASES = [
     ("shared", "team"),
     ("shared", "grid"),
     ("shared", "decentralized"),
     ("shared", "centralized"),
     ("paper", "team"),
+    ("paper", "centralized"),
     ("residual", "decentralized"),
     ("residual", "team"),
 ]
 
 
-def _learner_and_sample(actor_kind: str, critic: str) -> tuple[Learner, TensorDictBase]:
+def _learner_and_sample(
+    actor_kind: str, critic: str, **overrides
+) -> tuple[Learner, TensorDictBase]:
     """A learner with trained-looking (random, not initial) weights and targets that differ
     from them, and a replay sample in which some transitions end at the goal."""
     torch.manual_seed(0)
     options = {"per_agent_reward": True} if critic != "team" else {}
-    config = TrainConfig(**{**TINY, "actor": actor_kind, "critic": critic, "env_options": options})
+    config = TrainConfig(
+        **{**TINY, "actor": actor_kind, "critic": critic, "env_options": options, **overrides}
+    )
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
@@ -38,9 +47,7 @@ def _learner_and_sample(actor_kind: str, critic: str) -> tuple[Learner, TensorDi
             p.add_(0.05 * torch.randn_like(p))
     learner = Learner.build(config, actor, critic_module)
     with torch.no_grad():  # targets apart from the online networks
-        for t in learner.loss.target_actor_network_params.values(True, True):
-            t.add_(0.05 * torch.randn_like(t))
-        for t in learner.loss.target_value_network_params.values(True, True):
+        for t in [*learner.actor_target.parameters(), *learner.critic_target.parameters()]:
             t.add_(0.05 * torch.randn_like(t))
         batch = env.rollout(40, actor, break_when_any_done=False)
     batch = builders.team_transitions(
@@ -55,95 +62,170 @@ def _learner_and_sample(actor_kind: str, critic: str) -> tuple[Learner, TensorDi
     return learner, batch
 
 
-def _grads(learner: Learner) -> list[torch.Tensor]:
-    params = [*learner.direct.actor.parameters(), *learner.direct.critic.parameters()]
-    return [p.grad.clone() if p.grad is not None else torch.zeros_like(p) for p in params]
+def _nested(root: tuple, key: str | tuple) -> tuple:
+    return (*root, *((key,) if isinstance(key, str) else key))
+
+
+class Reference:
+    """DDPG written out in plain torch on copies of a learner's four networks, in the order
+    of TorchRL's sota DDPG and CleanRL: critic loss, critic step, actor loss through the
+    updated critic, actor step, Polyak update of both targets."""
+
+    def __init__(self, learner: Learner, config: TrainConfig) -> None:
+        self.actor, self.critic = learner.actor, learner.critic  # for the keys only
+        self.nets = {
+            name: copy.deepcopy(getattr(learner, name).module)
+            for name in ("actor", "critic", "actor_target", "critic_target")
+        }
+        self.optim_actor = torch.optim.Adam(self.nets["actor"].parameters(), lr=config.lr_actor)
+        self.optim_critic = torch.optim.Adam(self.nets["critic"].parameters(), lr=config.lr_critic)
+        self.gamma, self.tau = config.gamma, config.tau
+        group = () if config.critic == "team" else ("robot",)
+        self.reward, self.terminated = ("next", *group, "reward"), ("next", *group, "terminated")
+
+    def act(self, net: str, sample: TensorDictBase, root: tuple) -> torch.Tensor:
+        return self.nets[net](*(sample.get(_nested(root, k)) for k in self.actor.in_keys))
+
+    def q(self, net: str, sample: TensorDictBase, root: tuple, action) -> torch.Tensor:
+        inputs = [
+            action if k == self.actor.out_keys[0] else sample.get(_nested(root, k))
+            for k in self.critic.in_keys
+        ]
+        return self.nets[net](*inputs)
+
+    def update(self, sample: TensorDictBase, train_actor: bool = True) -> tuple[float, ...]:
+        with torch.no_grad():
+            next_q = self.q(
+                "critic_target", sample, ("next",), self.act("actor_target", sample, ("next",))
+            )
+            not_done = 1 - sample.get(self.terminated).int()
+            y = sample.get(self.reward) + self.gamma * not_done * next_q
+        q = self.q("critic", sample, (), sample.get(self.actor.out_keys[0]))
+        critic_loss = ((q - y) ** 2).mean()
+        self.optim_critic.zero_grad()
+        critic_loss.backward()
+        self.optim_critic.step()
+        actor_loss = -self.q("critic", sample, (), self.act("actor", sample, ())).mean()
+        if train_actor:
+            self.optim_actor.zero_grad()
+            actor_loss.backward()
+            self.optim_actor.step()
+        with torch.no_grad():
+            for online, target in (("actor", "actor_target"), ("critic", "critic_target")):
+                for p, t in zip(
+                    self.nets[online].parameters(), self.nets[target].parameters(), strict=True
+                ):
+                    t.mul_(1 - self.tau).add_(self.tau * p)
+        return q.mean().item(), critic_loss.item(), actor_loss.item()
 
 
 def _close(a: torch.Tensor, b: torch.Tensor) -> None:
-    torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def _config(actor_kind: str, critic: str) -> TrainConfig:
+    return TrainConfig(**{**TINY, "actor": actor_kind, "critic": critic})
 
 
 @pytest.mark.parametrize(("actor_kind", "critic"), CASES)
-def test_direct_losses_and_gradients_equal_ddpg_loss(actor_kind, critic):
+def test_updates_give_the_weights_of_the_written_out_ddpg_update(actor_kind, critic):
     learner, sample = _learner_and_sample(actor_kind, critic)
-    reference = learner.loss(sample.clone())
-    direct = learner.direct(sample)
-    _close(direct.value, reference["loss_value"])
-    _close(direct.actor, reference["loss_actor"])
-    _close(direct.pred_value, reference["pred_value"])
-    assert sample.get(learner.direct.terminated).any()  # the bootstrap mask was exercised
-
-    for total in [
-        lambda out: out["loss_value"] + out["loss_actor"],  # both losses, as in update
-        lambda out: out["loss_actor"],  # the actor's alone: no gradient on the critic
-    ]:
-        learner.optim_actor.zero_grad(set_to_none=False)
-        learner.optim_critic.zero_grad(set_to_none=False)
-        total(learner.loss(sample.clone())).backward()
-        expected = _grads(learner)
-        learner.optim_actor.zero_grad(set_to_none=False)
-        learner.optim_critic.zero_grad(set_to_none=False)
-        out = learner.direct(sample)
-        total({"loss_value": out.value, "loss_actor": out.actor}).backward()
-        got = _grads(learner)
-        assert any(g.abs().sum() > 0 for g in got)
-        for g, e in zip(got, expected, strict=True):
-            _close(g, e)
-    critic_grads = [p.grad for p in learner.direct.critic.parameters()]
-    assert all(g is not None and not g.any() for g in critic_grads)  # after the actor's alone
+    reference = Reference(learner, _config(actor_kind, critic))
+    assert sample.get(builders.terminated_key(critic)).any()  # the bootstrap mask is exercised
+    for _ in range(3):  # later steps see Adam's moments and moved targets
+        stats = learner.update(sample.clone())
+        expected = reference.update(sample.clone())
+        assert stats == pytest.approx(expected, rel=1e-5, abs=1e-6)
+    for name, net in reference.nets.items():
+        got = dict(getattr(learner, name).module.named_parameters())
+        for key, tensor in net.named_parameters():
+            _close(got[key], tensor)
+    assert learner.updates == 3
 
 
-def _torchrl_update(learner: Learner, sample: TensorDictBase) -> None:
-    """The update as it was before `DirectDDPG`: `DDPGLoss.forward`, both steps, Polyak."""
-    out = learner.loss(sample)
-    learner.optim_actor.zero_grad()
-    learner.optim_critic.zero_grad()
-    (out["loss_value"] + out["loss_actor"]).backward()
-    learner.optim_critic.step()
-    learner.optim_actor.step()
-    learner.target_updater.step()
+def test_the_actor_loss_reads_the_updated_critic():
+    """Not the pre-step critic (which a shared backward pass of both losses would use)."""
+    learner, sample = _learner_and_sample("shared", "centralized")
+    with torch.no_grad():
+        pre_step = learner.actor_loss(sample)
+    stats = learner.update(sample.clone())
+    fresh, _ = _learner_and_sample("shared", "centralized")
+    learner.actor.load_state_dict(fresh.actor.state_dict())  # back to the pre-step actor
+    with torch.no_grad():
+        post_step = learner.actor_loss(sample)  # the pre-step actor, the updated critic
+    assert stats.actor_loss == float(post_step) != float(pre_step)
 
 
+def test_warmup_updates_train_the_critic_alone_and_still_move_both_targets():
+    learner, sample = _learner_and_sample("shared", "centralized", actor_warmup_updates=2)
+    reference = Reference(learner, _config("shared", "centralized"))
+    actor_before = copy.deepcopy(learner.actor.state_dict())
+    target_before = copy.deepcopy(learner.actor_target.state_dict())
+    for step in range(3):
+        stats = learner.update(sample.clone())
+        expected = reference.update(sample.clone(), train_actor=step >= 2)
+        assert stats == pytest.approx(expected, rel=1e-5, abs=1e-6)
+        if step == 1:
+            assert all(
+                torch.equal(v, actor_before[k]) for k, v in learner.actor.state_dict().items()
+            )
+            moved = learner.actor_target.state_dict()
+            assert not all(torch.equal(v, target_before[k]) for k, v in moved.items())
+    assert not all(torch.equal(v, actor_before[k]) for k, v in learner.actor.state_dict().items())
+    for name, net in reference.nets.items():
+        got = dict(getattr(learner, name).module.named_parameters())
+        for key, tensor in net.named_parameters():
+            _close(got[key], tensor)
+
+
+@pytest.mark.parametrize("critic", ["team", "centralized"])
+def test_an_n_step_transition_bootstraps_with_its_own_discount(critic):
+    learner, sample = _learner_and_sample("shared", critic)
+    reference = Reference(learner, _config("shared", critic))
+    reward = sample.get(learner.reward_key)
+    discount = torch.rand_like(reward)
+    with_discount = sample.clone()
+    with_discount.set(learner.discount_key, discount)
+    with torch.no_grad():
+        next_q = reference.q(
+            "critic_target", sample, ("next",), reference.act("actor_target", sample, ("next",))
+        )
+        not_done = 1 - sample.get(learner.terminated_key).int()
+    _close(learner.td_target(with_discount), (reward + discount * not_done * next_q).squeeze(-1))
+    _close(learner.td_target(sample), (reward + learner.gamma * not_done * next_q).squeeze(-1))
+
+
+@pytest.mark.filterwarnings("ignore:No target network updater")  # the anchor takes no step
 @pytest.mark.parametrize(("actor_kind", "critic"), CASES)
-def test_one_update_gives_the_weights_of_the_ddpg_loss_update(actor_kind, critic):
+def test_critic_loss_and_td_target_equal_torchrl_ddpg_loss(actor_kind, critic):
     learner, sample = _learner_and_sample(actor_kind, critic)
-    reference, same = _learner_and_sample(actor_kind, critic)  # not a deepcopy: that unties
-    assert (same == sample).all()  # the loss's parameters from its networks and optimizers
-    for _ in range(2):  # the second step sees Adam's moments and moved targets
-        _torchrl_update(reference, sample.clone())
-        learner.update(sample.clone())
-    got, expected = learner.loss.state_dict(), reference.loss.state_dict()
-    assert got.keys() == expected.keys()
-    for key in got:
-        _close(got[key], expected[key])
-    # the target networks the direct losses call are the loss's moved target parameters
-    for name in _tensor_names(learner.loss.target_actor_network_params):
-        bound = _tensor(learner.direct.actor_target, name)
-        _close(bound, got[f"target_actor_network_params.module.{name}"])
+    loss = ddpg_loss(
+        learner.actor,
+        learner.critic,
+        learner.actor_target,
+        learner.critic_target,
+        critic,
+        learner.gamma,
+    )
+    value_loss, metadata = loss.loss_value(sample.clone())
+    critic_loss, pred = learner.critic_loss(sample)
+    _close(critic_loss, value_loss)
+    _close(learner.td_target(sample), metadata["target_value"])
+    _close(pred, metadata["pred_value"])
+    actor_loss, _ = loss.loss_actor(sample.clone())
+    _close(learner.actor_loss(sample), actor_loss)
 
 
-def _tensor_names(params: TensorDictBase) -> list[str]:
-    """The module paths (`mlp.0.weight`) of a loss's parameters (keys under "module")."""
-    return [".".join(key[1:]) for key in params.keys(True, True)]
-
-
-def _tensor(module: torch.nn.Module, name: str) -> torch.Tensor:
-    for part in name.split("."):
-        module = getattr(module, part)
-    assert isinstance(module, torch.Tensor)
-    return module
-
-
-def test_load_state_dict_keeps_the_target_networks_bound():
+def test_load_state_dict_restores_every_network_in_place():
     learner, sample = _learner_and_sample("shared", "team")
     other, _ = _learner_and_sample("shared", "team")
     other.update(sample)
-    learner.load_state_dict({**other.state_dict(), "updates": other.updates})
-    params = learner.loss.target_value_network_params
-    for name in _tensor_names(params):
-        bound = _tensor(learner.direct.critic_target, name)
-        assert bound is params.get(("module", *name.split(".")))
-        _close(bound, other.loss.target_value_network_params.get(("module", *name.split("."))))
+    actor_params = list(learner.actor.parameters())
+    # a copy, as a checkpoint file gives: the optimizers load their moments without copying
+    learner.load_state_dict(copy.deepcopy({**other.state_dict(), "updates": other.updates}))
+    assert all(a is b for a, b in zip(actor_params, learner.actor.parameters(), strict=True))
+    for name in ("actor", "critic", "actor_target", "critic_target"):
+        mine, theirs = getattr(learner, name).state_dict(), getattr(other, name).state_dict()
+        assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
     a, b = learner.update(sample.clone()), other.update(sample.clone())
     assert a == b
