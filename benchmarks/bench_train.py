@@ -4,10 +4,19 @@
         [--critic team grid] [--updates-per-step 1 0.5]
 
 Times (medians of 5 repeats of 10 updates) one full update of the trainer
-(`Learner.update`: actor and critic losses, backward, both Adam steps, the Polyak target
+(`Learner.update`: the critic's loss and step, the actor's loss and step, the Polyak target
 update) on a fixed replay batch of 32, and one step of the trainer's collector (batched env +
 actor + exploration noise). The paper's budget is 50,000 steps with one update each, so a
 run costs about ``50,000 * (updates_per_step * update + step)``.
+
+flockzoo's update, replay and collector against TorchRL's own (docs/training.md)::
+
+    python benchmarks/bench_train.py --against-torchrl [--agents 9] [--critic centralized]
+
+times, interleaved, the same update through `DDPGLoss.loss_value` / `loss_actor` and
+`SoftUpdate` on the same networks and batch (the order of TorchRL's sota DDPG script), a
+sample of 32 from `ReplayBuffer(LazyTensorStorage, RandomSampler)` against `TransitionReplay`,
+and an env step of `Collector` against `InlineCollector`.
 
 Whole process against a plain PyTorch loop (docs/performance.md)::
 
@@ -22,8 +31,9 @@ has none) and (b) the reference: a plain eager-PyTorch DDPG loop in a fresh inte
 (``--reference-loop``) that does the same work with the same networks and nothing else: it
 imports torch and the simulator core (no TorchRL), steps one `BatchedFlock` world E x S
 times with the shared actor plus Gaussian noise, keeps the transitions in preallocated
-tensors, and after the same warm-up does the same number of updates (batch 32, the local
-critic's TD(0) target with target networks, both Adam steps, the Polyak update). It reports
+tensors, and after the same warm-up does the same number of updates (batch 32, the
+centralized critic's TD(0) target with target networks, the critic's step, the actor's step
+through the updated critic, the Polyak update). It reports
 the median of each and the median of the pairs' ratios (a) / (b).
 """
 
@@ -46,25 +56,8 @@ def time_update(
     agents: int, hidden: tuple[int, ...], critic: str = "team", repeats: int = 5
 ) -> float:
     """Median seconds of one DDPG update."""
-    from flockzoo.training import TrainConfig, builders
-    from flockzoo.training.update import Learner
-
-    options = {"per_agent_reward": True} if critic != "team" else {}
-    config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
-    env = builders.make_env(config)
-    actor = builders.make_actor(config, env.core.obs_dim)
-    critic = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
-    learner = Learner.build(config, actor, critic)
-    learner.actor_warmup_updates = 0  # every timed update trains both networks
-    with torch.no_grad():
-        batch = env.rollout(40, actor, break_when_any_done=False)
-    batch = builders.team_transitions(
-        batch,
-        config.reward_scale,
-        config.reward_offset,
-        config.critic,
-        goal_value=config.derived.goal_value,
-    )[:32]
+    _, _, learner, batch = _learner_and_batch(agents, hidden, critic)
+    batch = batch[:32]
 
     def update() -> None:
         learner.update(batch)
@@ -78,6 +71,129 @@ def time_update(
             update()
         times.append((time.perf_counter() - start) / 10)
     return statistics.median(times)
+
+
+def _learner_and_batch(agents: int, hidden: tuple[int, ...], critic: str):
+    """A learner of the default recipe at `agents` robots with `critic`, and a replay batch
+    of 32 from a rollout."""
+    from flockzoo.training import TrainConfig, builders
+    from flockzoo.training.update import Learner
+
+    options = {"per_agent_reward": True} if critic != "team" else {}
+    config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
+    env = builders.make_env(config)
+    actor = builders.make_actor(config, env.core.obs_dim)
+    critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
+    learner = Learner.build(config, actor, critic_module)
+    learner.actor_warmup_updates = 0  # every timed update trains both networks
+    with torch.no_grad():
+        batch = env.rollout(40, actor, break_when_any_done=False)
+    batch = builders.team_transitions(
+        batch,
+        config.reward_scale,
+        config.reward_offset,
+        config.critic,
+        goal_value=config.derived.goal_value,
+    )
+    return config, env, learner, batch
+
+
+def _interleaved(calls: dict, repeats: int = 7, inner: int = 10) -> dict[str, float]:
+    """Median seconds of one call of each, the repeats of all interleaved (so a change of
+    the machine's speed moves both alike), after 3 warm-up calls each."""
+    for call in calls.values():
+        for _ in range(3):
+            call()
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            for _ in range(inner):
+                call()
+            times[name].append((time.perf_counter() - start) / inner)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def against_torchrl(agents: int, hidden: tuple[int, ...], critic: str) -> None:
+    """Print flockzoo's update, replay sample and collector step against TorchRL's own."""
+    import warnings
+
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import RandomSampler
+    from torchrl.objectives import DDPGLoss, SoftUpdate
+
+    from flockzoo.models import ROBOT_VALUE_KEY
+    from flockzoo.training import builders
+    from flockzoo.training.collection import InlineCollector
+    from flockzoo.training.replay import TransitionReplay
+
+    config, env, learner, batch = _learner_and_batch(agents, hidden, critic)
+    loss = DDPGLoss(learner.actor, learner.critic, delay_actor=True, delay_value=True)
+    if critic != "team":
+        loss.set_keys(
+            state_action_value=ROBOT_VALUE_KEY,
+            reward=("robot", "reward"),
+            done=("robot", "done"),
+            terminated=("robot", "terminated"),
+        )
+    loss.make_value_estimator(gamma=config.gamma)
+    updater = SoftUpdate(loss, tau=config.tau)
+    optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), foreach=True)
+    optim_critic = torch.optim.Adam(loss.value_network_params.values(True, True), foreach=True)
+    sample = batch[:32]
+
+    def torchrl_update() -> None:  # sota-implementations/ddpg/ddpg.py's update()
+        value_loss, _ = loss.loss_value(sample)
+        value_loss.backward()
+        optim_critic.step()
+        optim_critic.zero_grad(set_to_none=True)
+        actor_loss, _ = loss.loss_actor(sample)
+        actor_loss.backward()
+        optim_actor.step()
+        optim_actor.zero_grad(set_to_none=True)
+        updater.step()
+
+    ours = TransitionReplay(10_000, 32)
+    theirs = ReplayBuffer(storage=LazyTensorStorage(10_000), sampler=RandomSampler(), batch_size=32)
+    for _ in range(20):
+        ours.extend(batch)
+        theirs.extend(batch)
+
+    policy = builders.exploration_policy(learner.actor, builders.make_exploration(config, env))
+    frames = config.derived.frames_per_batch
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        collectors = {
+            "flockzoo": iter(InlineCollector(env, policy, frames)),
+            "TorchRL": iter(
+                Collector(
+                    builders.make_env(config),  # an env of its own, the same seed
+                    policy,
+                    frames_per_batch=frames,
+                    total_frames=-1,
+                    auto_register_policy_transforms=False,
+                )
+            ),
+        }
+        update = _interleaved({"flockzoo": lambda: learner.update(sample),
+                               "TorchRL": torchrl_update})  # fmt: skip
+    replay = _interleaved({"flockzoo": ours.sample, "TorchRL": theirs.sample}, inner=100)
+    batch_time = _interleaved(
+        {name: (lambda it=it: next(it)) for name, it in collectors.items()}, repeats=5, inner=1
+    )
+    steps = config.update_every
+    print(f"| n = {agents}, {critic} critic, hidden {hidden} | flockzoo [ms] | TorchRL [ms] "
+          "| TorchRL / flockzoo |")  # fmt: skip
+    print("|---|--:|--:|--:|")
+    for what, times, per in (
+        ("update (critic step, actor step, Polyak)", update, 1),
+        ("replay sample of 32", replay, 1),
+        ("collector, one env step", batch_time, steps),
+    ):
+        a, b = times["flockzoo"] / per * 1e3, times["TorchRL"] / per * 1e3
+        print(f"| {what} | {a:.3f} | {b:.3f} | {b / a:.2f}x |")
+    print(f"\nload average {os.getloadavg()[0]:.2f}, {torch.get_num_threads()} thread(s)")
 
 
 def time_collector_step(agents: int, repeats: int = 5) -> float:
@@ -144,15 +260,16 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
             q2 = critic_target(s2, o2, actor_target(o2))
             target = r + gamma * (1.0 - d) * q2
         loss_value = (critic(s, o, a) - target).pow(2).mean()
-        for p in critic.parameters():
+        optim_critic.zero_grad()
+        loss_value.backward()
+        optim_critic.step()
+        for p in critic.parameters():  # the actor's loss through the updated critic
             p.requires_grad_(False)
         loss_actor = -critic(s, o, actor(o)).mean()
         for p in critic.parameters():
             p.requires_grad_(True)
         optim_actor.zero_grad()
-        optim_critic.zero_grad()
-        (loss_value + loss_actor).backward()
-        optim_critic.step()
+        loss_actor.backward()
         optim_actor.step()
         with torch.no_grad():
             for p, t in pairs:
@@ -329,6 +446,11 @@ def main() -> None:
     parser.add_argument(
         "--updates-per-step", nargs="+", type=float, default=[1.0], help="update-to-data ratios"
     )
+    parser.add_argument(
+        "--against-torchrl", action="store_true",
+        help="update, replay and collector against TorchRL's DDPGLoss/SoftUpdate, ReplayBuffer, "
+        "Collector",
+    )  # fmt: skip
     parser.add_argument("--whole", action="store_true", help="whole-process comparison")
     parser.add_argument("--epochs", type=int, default=3, help="--whole: epochs (default 3)")
     parser.add_argument("--steps-per-epoch", type=int, default=1000, help="--whole: steps")
@@ -348,6 +470,14 @@ def main() -> None:
     args = parser.parse_args()
     if args.reference_loop:
         reference_loop(args.agents[0], args.steps, args.threads[0])
+        return
+    if args.against_torchrl:
+        for agents in args.agents:
+            torch.set_num_threads(args.threads[0])
+            for hidden_text in args.hidden:
+                hidden = tuple(int(h) for h in hidden_text.split(","))
+                for critic in args.critic:
+                    against_torchrl(agents, hidden, critic)
         return
     if args.whole:
         if args.marginal and args.epochs < 2:

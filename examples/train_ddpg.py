@@ -3,9 +3,9 @@
 What it shows: the Python API behind ``flockzoo train``. One frozen
 :class:`flockzoo.training.TrainConfig` holds every setting (its fields are the CLI flags;
 ``docs/training.md``), :func:`flockzoo.training.train` runs the loop (batched TorchRL env,
-shared MLP actor, centralized CNN critic, ``DDPGLoss`` + ``SoftUpdate``, replay buffer) and
-writes the run folder (``config.json``, ``metrics.csv``, ``reward.png``, ``q_value.png``, one
-checkpoint per epoch). The trained actor is then loaded back from the folder
+shared MLP actor, centralized per-robot critic, flockzoo's DDPG update with target networks,
+replay buffer) and writes the run folder (``config.json``, ``metrics.csv``, ``reward.png``,
+``q_value.png``, one checkpoint per epoch). The trained actor is then loaded back from the folder
 (``flockzoo.training.policy.load_actor``) and evaluated without exploration noise on fresh
 seeds, next to the zero-action (wild motion) baseline.
 

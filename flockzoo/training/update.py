@@ -145,8 +145,11 @@ class Learner:
             raise ValueError("the critic does not read the actor's action")
         self.discount_key = discount_key(self.reward_key)  # n-step transitions only
         self._critic_params = list(self.critic.parameters())
-        online = [*self.actor.parameters(), *self.critic.parameters()]
-        targets = [*self.actor_target.parameters(), *self.critic_target.parameters()]
+        online: list[torch.Tensor] = [*self.actor.parameters(), *self.critic.parameters()]
+        targets: list[torch.Tensor] = [
+            *self.actor_target.parameters(),
+            *self.critic_target.parameters(),
+        ]
         if [t.shape for t in online] != [t.shape for t in targets]:
             raise ValueError("the target networks are not copies of the online networks")
         self._polyak = (targets, online)
