@@ -110,7 +110,7 @@ class Learner:
 
     - critic: `mean((Q(s, a) - y)^2)`, `y = r + gamma * (1 - terminated) * Q'(s', mu'(s'))`
       with no gradient through `y`; an n-step transition carries its own discount
-      (`gamma^m`, [`flockzoo.training.nstep`][flockzoo.training.nstep]) in place of gamma;
+      (`gamma^m`, `flockzoo.training.nstep`) in place of gamma;
     - actor: `-mean(Q(s, mu(s)))` with the critic's parameters taking no gradient.
 
     Each Q is squeezed in its last dim, so the means run over the batch (team critic) or
