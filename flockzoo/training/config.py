@@ -4,9 +4,9 @@ from it (the field docstrings are the help text, so they are plain text).
 Defaults are the paper's where it gives a value: Adam with lr 3e-4 for both networks, batch 32,
 50 epochs of 1,000 steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig]
 field), the paper's 100 robots on the default scenario. Where it gives none, or where its
-reading did not learn, the default is flockzoo's and its field says why (gamma, critic). Values derived from the settings (frames per epoch,
-updates per batch, buffer size) are computed in one place, [`Derived`][flockzoo.training.Derived],
-never stored twice.
+reading did not learn, the default is flockzoo's and its field says why (gamma, critic).
+Values derived from the settings (frames per epoch, updates per batch, buffer size) are
+computed in one place, [`Derived`][flockzoo.training.Derived], never stored twice.
 """
 
 from __future__ import annotations
