@@ -31,6 +31,9 @@ line) shows the full traceback of an error; --version prints flockzoo's version.
 RESUME_FLAGS = ("epochs", "progress")
 """TrainConfig flags a resumed run accepts (the rest come from the run's config.json)."""
 
+OPTION_FLAGS = {"env_option": "env_options", "actor_option": "actor_options"}
+"""TrainConfig's repeatable KEY=VALUE flags (underscored) and the fields they fill."""
+
 
 @dataclass(frozen=True)
 class UpgradeRun:
@@ -349,16 +352,16 @@ def _train(config: Any, wiring: dict[str, Any]) -> int:
 
     names = {f.name for f in fields(TrainConfig)}
     given = wiring["given"] & names
-    # "env_option" is the flag of env_options, "checkpoint" etc. are not TrainConfig fields
-    if "env_option" in wiring["given"]:
-        given.add("env_options")
+    # "env_option" is the flag of env_options (and so on), "checkpoint" etc. are not fields
+    given |= {name for flag, name in OPTION_FLAGS.items() if flag in wiring["given"]}
     printer = EpochPrinter()
     run = wiring.get("resume")
     try:
         if run:
             other = sorted(given - set(RESUME_FLAGS))
             if other:
-                flags = ", ".join("--" + k.replace("_", "-") for k in other)
+                spelled = {name: flag for flag, name in OPTION_FLAGS.items()}
+                flags = ", ".join("--" + spelled.get(k, k).replace("_", "-") for k in other)
                 raise ValueError(
                     f"--resume continues {run} with its saved config.json; {flags} "
                     "cannot be changed (only --epochs N, to extend the run, and --[no-]progress)"

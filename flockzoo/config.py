@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -404,11 +405,18 @@ _ENV_ARGUMENTS = ("n_agents", "num_envs", "scenario", "seed", "scenario_seed", "
 """What the env constructors take beside the options: suggested for a near miss too."""
 
 
-def _did_you_mean(unknown: list[str], known: set[str]) -> str:
-    """` (did you mean 'lidar_beams'?)` for the unknown names with a near valid one."""
+def did_you_mean(unknown: Iterable[str], known: Iterable[str]) -> str:
+    """` (did you mean 'lidar_beams'?)` for the unknown names with a near valid one among
+    `known`, or an empty string: the hint of every refused option name (env options, actor
+    options)."""
     import difflib
 
-    names = sorted(known | set(_ENV_ARGUMENTS))
+    names = sorted(known)
     pairs = [(u, difflib.get_close_matches(u, names, n=1, cutoff=0.6)) for u in unknown]
     hints = [f"{near[0]!r} for {u!r}" for u, near in pairs if near]
     return f" (did you mean {', '.join(hints)}?)" if hints else ""
+
+
+def _did_you_mean(unknown: list[str], known: set[str]) -> str:
+    """`did_you_mean` over the env's options and constructor arguments."""
+    return did_you_mean(unknown, known | set(_ENV_ARGUMENTS))

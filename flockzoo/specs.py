@@ -18,6 +18,7 @@ is generated from them with tyro; the library runs them:
   [`flockzoo.training.train`][flockzoo.training.train] (`flockzoo train`).
 
 The option types below ([`EnvOptions`][flockzoo.specs.EnvOptions],
+[`ActorOptions`][flockzoo.specs.ActorOptions],
 [`Checkpoints`][flockzoo.specs.Checkpoints], ...) carry how a field is spelled on the command line
 (`--env-option KEY=VALUE`, repeatable); to Python they are plain dicts and tuples.
 [`spec_from_dict`][flockzoo.specs.spec_from_dict] builds a spec from a JSON or YAML mapping (what
@@ -27,6 +28,7 @@ The option types below ([`EnvOptions`][flockzoo.specs.EnvOptions],
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import typing
 from collections.abc import Callable, Mapping
@@ -169,6 +171,15 @@ EnvOptions = Annotated[
     tyro.conf.arg(name="env-option"),
 ]  # fmt: skip
 """FlockConfig fields (and scenario_seed, backend, device, dtype): `--env-option KEY=VALUE`,
+repeatable, VALUE read as JSON."""
+
+ActorOptions = Annotated[
+    dict[str, Any],
+    _repeated("KEY=VALUE", functools.partial(parse_option, flag="--actor-option"),
+              lambda d: [f"{k}={json.dumps(v)}" for k, v in d.items()], dict, dict),
+    tyro.conf.arg(name="actor-option"),
+]  # fmt: skip
+"""Options of the chosen actor (e.g. the residual actor's scale): `--actor-option KEY=VALUE`,
 repeatable, VALUE read as JSON."""
 
 Checkpoints = Annotated[

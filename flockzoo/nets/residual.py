@@ -33,7 +33,7 @@ only learn what holds both ways (with the lookahead in the observation its sine 
 too).
 The base need not be the tuned boids as they are: with the env's `path_lookahead` the base
 may steer by the direction of the path ahead (`BoidsParams.lookahead_weight`,
-`--residual-lookahead-weight`), and the MLP sees that direction either way.
+`--actor-option lookahead_weight=W`), and the MLP sees that direction either way.
 The MLP's output layer starts at zero, so an untrained residual actor *is* the tuned boids
 ([`flockzoo.baselines.TUNED_BOIDS`][flockzoo.baselines.TUNED_BOIDS]); DDPG then learns only the
 correction, bounded by `scale` per action component. The boids part has no parameters and no
@@ -66,7 +66,8 @@ def check_residual_scale(scale: float, name: str = "residual scale") -> float:
     names it as `name`.
 
     The one check of [`ResidualBoidsNet`][flockzoo.nets.residual.ResidualBoidsNet] and
-    [`TrainConfig.residual_scale`][flockzoo.training.TrainConfig.residual_scale], so that the
+    the residual actor's option `scale`
+    ([`TrainConfig.actor_options`][flockzoo.training.TrainConfig.actor_options]), so that the
     two cannot disagree on the bound.
     """
     if not 0.0 < scale <= RESIDUAL_SCALE_MAX:

@@ -87,15 +87,16 @@ def make_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
     if config.actor == "shared":
         return make_shared_actor(obs_dim, config.agents, config.actor_hidden, device=config.device)
     if config.actor == "residual":
+        options = config.actor_options
         return make_residual_actor(
             obs_dim,
             Sensing.from_config(config.flock_config()),
             config.actor_hidden,
-            config.residual_scale,
+            options["scale"],
             base=config.residual_base(),
-            safety_radius=config.residual_safety_radius,
-            crowd_radius=config.residual_crowd_radius,
-            mirror=config.residual_mirror,
+            safety_radius=options["safety_radius"],
+            crowd_radius=options["crowd_radius"],
+            mirror=options["mirror"],
             device=config.device,
         )
     # the state grid's channels: 3, and a fourth with the occupancy option

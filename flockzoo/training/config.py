@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams
-from flockzoo.config import FlockConfig
+from flockzoo.config import FlockConfig, did_you_mean
 from flockzoo.nets.residual import check_residual_scale
-from flockzoo.specs import EnvOptions
+from flockzoo.specs import ActorOptions, EnvOptions
 
 CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
 """env_options keys that go to the simulator core, not to
@@ -32,6 +32,23 @@ CORE_OPTIONS = ("scenario_seed", "backend", "dtype")
 
 ACTORS = ("shared", "paper", "residual")
 """Actor kinds of [`TrainConfig.actor`][flockzoo.training.TrainConfig.actor]."""
+
+RESIDUAL_OPTIONS: dict[str, Any] = {
+    "scale": 0.5,
+    "safety_radius": 0.0,
+    "crowd_radius": 0.0,
+    "mirror": False,
+    "lookahead_weight": 0.0,
+}
+"""The residual actor's options and their defaults
+([`TrainConfig.actor_options`][flockzoo.training.TrainConfig.actor_options])."""
+
+ACTOR_OPTIONS: dict[str, dict[str, Any]] = {
+    "shared": {},
+    "paper": {},
+    "residual": RESIDUAL_OPTIONS,
+}
+"""The options each actor kind reads, with their defaults."""
 
 WORKER_SEED_STRIDE = 1000
 """Collector worker k's env (and, on Ray, noise) seed is `seed + worker_seed_offset(k)`,
@@ -108,25 +125,19 @@ class TrainConfig:
     shared parameters, any n; it starts as the tuned boids, flockzoo.nets.residual)."""
     actor_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the shared actor (and of the residual actor's MLP)."""
-    residual_scale: float = 0.5
-    """Largest correction the residual actor adds to each boids action component, in units
-    of v_max (0 < scale <= 2)."""
-    residual_safety_radius: float = 0.0
-    """Safety filter of the residual actor [m]: its correction may not point toward LiDAR
-    returns closer than this (surface distance); 0 (default) turns the filter off."""
-    residual_crowd_radius: float = 0.0
-    """Crowd gate of the residual actor [m]: its correction fades out as a robot's nearest
-    LiDAR return comes closer than this, so a packed robot acts as the tuned boids; 0
-    (default) turns the gate off, else it must exceed the LiDAR's range_min."""
-    residual_mirror: bool = False
-    """Left-right symmetric residual correction: the MLP's output averaged with its mirror
-    image's, so the policy cannot learn a turn it would not also make in the mirrored world
-    (flockzoo.nets.residual)."""
-    residual_lookahead_weight: float = 0.0
-    """Share in [0, 1] of the lookahead direction in the residual actor's base boids
-    (BoidsParams.lookahead_weight; needs env option path_lookahead > 0): the base then
-    steers toward the path point ahead instead of along the local tangent. 0 (default):
-    the tuned boids as they are."""
+    actor_options: ActorOptions = field(default_factory=dict)
+    """Options of the chosen actor (--actor-option KEY=VALUE, repeatable), each checked
+    against what that actor reads; a saved config holds every option of its actor. The
+    residual actor reads scale (largest correction added to each boids action component, in
+    units of v_max, 0 < scale <= 2, default 0.5); safety_radius (m: the correction may not
+    point toward LiDAR returns closer than this, surface distance; default 0, off);
+    crowd_radius (m: the correction fades out as a robot's nearest LiDAR return comes closer
+    than this, so a packed robot acts as the tuned boids; default 0, off, else above the
+    LiDAR's range_min); mirror (true: the MLP's output averaged with its mirror image's, so
+    the policy cannot learn a turn it would not also make in the mirrored world; default
+    false); lookahead_weight (share in [0, 1] of the lookahead direction in the base boids,
+    BoidsParams.lookahead_weight, needing env option path_lookahead > 0; default 0, the tuned
+    boids as they are). The shared and paper actors read none (flockzoo.nets.residual)."""
     init_actor: str | None = None
     """Run folder, checkpoint or pretrained:NAME (a shipped policy) whose trained actor
     initialises this run's actor (same actor type and widths). The shared actor runs at any
@@ -239,8 +250,9 @@ class TrainConfig:
 
     def residual_base(self) -> BoidsParams:
         """The base controller of the residual actor: the tuned boids, steering by the
-        lookahead as much as `residual_lookahead_weight` says."""
-        return dataclasses.replace(TUNED_BOIDS, lookahead_weight=self.residual_lookahead_weight)
+        lookahead as much as its actor option `lookahead_weight` says."""
+        weight = self.actor_options.get("lookahead_weight", RESIDUAL_OPTIONS["lookahead_weight"])
+        return dataclasses.replace(TUNED_BOIDS, lookahead_weight=weight)
 
     def eval_flock_options(self) -> dict[str, Any]:
         """The FlockConfig options of the envs that score this run's actor (the in-training
@@ -276,19 +288,7 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be an int >= 1, got {value!r}")
         if self.actor not in ACTORS:
             raise ValueError(f"TrainConfig.actor must be one of {ACTORS}, got {self.actor!r}")
-        for name in ("residual_safety_radius", "residual_crowd_radius"):
-            if not 0.0 <= getattr(self, name):
-                raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)!r}")
-        check_residual_scale(self.residual_scale, "TrainConfig.residual_scale")
-        try:
-            self.residual_base()  # BoidsParams holds the rule for lookahead_weight
-        except ValueError as error:
-            raise ValueError(f"TrainConfig.residual_lookahead_weight: {error}") from error
-        if self.residual_lookahead_weight > 0 and not self.env_options.get("path_lookahead"):
-            raise ValueError(
-                "TrainConfig.residual_lookahead_weight > 0 needs env option path_lookahead > 0 "
-                "(the base boids read the lookahead direction from the observation)"
-            )
+        self._check_actor_options()
         if self.critic in _CRITIC_NAMES_BEFORE_SCHEMA_2:
             raise ValueError(
                 f"TrainConfig.critic {self.critic!r} is now "
@@ -351,6 +351,46 @@ class TrainConfig:
         self._check_eval()
         self._check_map_seeds()
         object.__setattr__(self, "actor_hidden", tuple(int(h) for h in self.actor_hidden))
+
+    def _check_actor_options(self) -> None:
+        """Refuse an option the chosen actor does not read (an unknown name with a
+        did-you-mean, another actor's option naming that actor) or a bad value (naming the
+        option); then hold every option of the actor, its defaults filled in, so a saved
+        config says what the actor did."""
+        reads = ACTOR_OPTIONS[self.actor]
+        options = dict(self.actor_options)
+        every = {name for names in ACTOR_OPTIONS.values() for name in names}
+        unknown = sorted(set(options) - every)
+        if unknown:
+            raise ValueError(
+                f"unknown actor option(s) {unknown}{did_you_mean(unknown, every)}; the "
+                f"{self.actor} actor reads {_listed(reads)}"
+            )
+        foreign = sorted(set(options) - set(reads))
+        if foreign:
+            owners = [a for a in ACTORS if set(foreign) <= set(ACTOR_OPTIONS[a])]
+            owner = f"the {owners[0]} actor's (--actor {owners[0]})" if owners else "other actors'"
+            raise ValueError(
+                f"actor option(s) {foreign} are {owner}: the {self.actor} actor does not "
+                f"read them (it reads {_listed(reads)})"
+            )
+        options = {**reads, **{k: _check_actor_option(k, v, reads[k]) for k, v in options.items()}}
+        object.__setattr__(self, "actor_options", options)
+        if self.actor != "residual":
+            return
+        for name in ("safety_radius", "crowd_radius"):
+            if not 0.0 <= options[name]:
+                raise ValueError(f"actor option {name} must be >= 0, got {options[name]!r}")
+        check_residual_scale(options["scale"], "actor option scale")
+        try:
+            self.residual_base()  # BoidsParams holds the rule for lookahead_weight
+        except ValueError as error:
+            raise ValueError(f"actor option lookahead_weight: {error}") from error
+        if options["lookahead_weight"] > 0 and not self.env_options.get("path_lookahead"):
+            raise ValueError(
+                "actor option lookahead_weight > 0 needs env option path_lookahead > 0 (the "
+                "base boids read the lookahead direction from the observation)"
+            )
 
     def _check_mix(self) -> None:
         mix = tuple(self.agents_mix)
@@ -525,17 +565,21 @@ class TrainConfig:
         return cls.from_json(Path(path).read_text())
 
 
-CONFIG_SCHEMA = 2
+CONFIG_SCHEMA = 3
 """Schema of saved run configs (`config.json`, checkpoints, pretrained cards). 0: written
 before configs carried a schema; such a config may lack fields whose default has changed since
 (see [`migrate_config`][flockzoo.training.config.migrate_config]). 1: every field written, the
 task version in `env_options`. 2: the critics named for what they are (schema 1's "local" is
-"decentralized", its "robot" is "grid") and "centralized" the default."""
+"decentralized", its "robot" is "grid") and "centralized" the default. 3: the residual actor's
+five `residual_*` fields are the keys of `actor_options`."""
 
 CRITICS = ("centralized", "decentralized", "grid", "team")
 """The critic kinds of [`TrainConfig.critic`][flockzoo.training.TrainConfig.critic]."""
 
 _CRITIC_NAMES_BEFORE_SCHEMA_2 = {"local": "decentralized", "robot": "grid"}
+
+_RESIDUAL_FIELDS_BEFORE_SCHEMA_3 = {f"residual_{name}": name for name in RESIDUAL_OPTIONS}
+"""The residual actor's fields up to schema 2 and the actor options they are now."""
 
 
 def migrate_config(data: Any) -> dict[str, Any]:
@@ -546,7 +590,11 @@ def migrate_config(data: Any) -> dict[str, Any]:
     paper's centralized team critic; no task `version` in `env_options` means it predates
     flock_v1, so it trained on flock_v0. Every other field added since defaults to the behaviour
     the trainer had before it existed. Schemas 0 and 1 name the critics by their old names
-    ("local", "robot"), which read as today's ("decentralized", "grid").
+    ("local", "robot"), which read as today's ("decentralized", "grid"). Up to schema 2 the
+    residual actor's options were fields of their own (`residual_scale`, ...): a residual run's
+    become its `actor_options` (every one the config names; one it does not name is the
+    default, what the actor did before the option existed), and another actor's, which it
+    never read, are dropped.
 
     Raises:
         ValueError: `data` is not an object, or its schema is not a whole number this flockzoo
@@ -572,6 +620,14 @@ def migrate_config(data: Any) -> dict[str, Any]:
         critic = data.get("critic")
         if isinstance(critic, str):
             data["critic"] = _CRITIC_NAMES_BEFORE_SCHEMA_2.get(critic, critic)
+    if schema <= 2:
+        moved = {
+            option: data.pop(name)
+            for name, option in _RESIDUAL_FIELDS_BEFORE_SCHEMA_3.items()
+            if name in data
+        }
+        if data.get("actor") == "residual" and moved:
+            data["actor_options"] = moved
     return data
 
 
@@ -597,6 +653,22 @@ def migrate_config_file(data: dict[str, Any]) -> dict[str, Any]:
 
 _DEVICE = re.compile(r"cpu|cuda(:[0-9]{1,4})?", re.ASCII)
 """TrainConfig.device: cpu, cuda or cuda:N."""
+
+
+def _listed(names: dict[str, Any]) -> str:
+    return ", ".join(names) if names else "none"
+
+
+def _check_actor_option(name: str, value: Any, default: Any) -> Any:
+    """`value` when it has its default's type (an int is a number: JSON writes 1.0 as 1),
+    else a `ValueError` naming the option."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"actor option {name} must be true or false, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+        raise ValueError(f"actor option {name} must be a number, got {value!r}")
+    return value
 
 
 _PLURALS = {int: "whole numbers", str: "strings"}
