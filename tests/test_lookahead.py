@@ -105,13 +105,15 @@ def test_a_mirror_residual_with_the_lookahead_is_mirror_equivariant():
 
 def test_the_residual_base_can_steer_by_the_lookahead():
     with pytest.raises(ValueError, match="path_lookahead"):
-        TrainConfig(actor="residual", residual_lookahead_weight=1.0)
-    with pytest.raises(ValueError, match="residual_lookahead_weight"):
+        TrainConfig(actor="residual", actor_options={"lookahead_weight": 1.0})
+    with pytest.raises(ValueError, match="actor option lookahead_weight"):
         TrainConfig(
-            actor="residual", residual_lookahead_weight=2.0, env_options={"path_lookahead": 3.0}
+            actor="residual",
+            actor_options={"lookahead_weight": 2.0},
+            env_options={"path_lookahead": 3.0},
         )
     config = TrainConfig(
-        actor="residual", residual_lookahead_weight=0.5, env_options={"path_lookahead": 3.0}
+        actor="residual", actor_options={"lookahead_weight": 0.5}, env_options={"path_lookahead": 3.0}
     )
     net = builders.make_actor(config, 42).module
     assert isinstance(net, ResidualBoidsNet)

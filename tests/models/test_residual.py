@@ -80,20 +80,21 @@ def test_sizes_that_do_not_fit_are_refused():
         ResidualBoidsNet(40, scale=0.0)
     with pytest.raises(ValueError, match="observation must end in obs_dim=40"):
         ResidualBoidsNet(40)(torch.zeros(3, 41))
-    with pytest.raises(ValueError, match="residual_scale must be in"):
-        TrainConfig(actor="residual", residual_scale=3.0)
+    with pytest.raises(ValueError, match=r"actor option scale must be in \(0, 2\], got 3$"):
+        TrainConfig(actor="residual", actor_options={"scale": 3})
     with pytest.raises(ValueError, match="actor must be one of"):
         TrainConfig(actor="boids")
 
 
 def test_the_network_and_the_config_share_one_scale_bound():
     assert ResidualBoidsNet(40, hidden=(4,), scale=RESIDUAL_SCALE_MAX).scale == RESIDUAL_SCALE_MAX
-    assert TrainConfig(actor="residual", residual_scale=RESIDUAL_SCALE_MAX).residual_scale == 2
+    config = TrainConfig(actor="residual", actor_options={"scale": RESIDUAL_SCALE_MAX})
+    assert config.actor_options["scale"] == 2
     above = RESIDUAL_SCALE_MAX + 1e-6
     with pytest.raises(ValueError, match=r"^residual scale must be in \(0, 2\], got"):
         ResidualBoidsNet(40, scale=above)
-    with pytest.raises(ValueError, match=r"^TrainConfig.residual_scale must be in \(0, 2\], got"):
-        TrainConfig(actor="residual", residual_scale=above)
+    with pytest.raises(ValueError, match=r"^actor option scale must be in \(0, 2\], got"):
+        TrainConfig(actor="residual", actor_options={"scale": above})
 
 
 def test_the_description_rebuilds_the_same_network():
@@ -166,7 +167,9 @@ def test_the_safety_filter_travels_with_the_description():
     assert ResidualBoidsNet.from_description(net.describe()).safety_radius == 0.25
     with pytest.raises(ValueError, match="safety_radius"):
         ResidualBoidsNet(40, safety_radius=-1.0)
-    config = TrainConfig(actor="residual", agents=9, residual_safety_radius=0.3)
+    with pytest.raises(ValueError, match="actor option safety_radius must be >= 0"):
+        TrainConfig(actor="residual", actor_options={"safety_radius": -1.0})
+    config = TrainConfig(actor="residual", agents=9, actor_options={"safety_radius": 0.3})
     built = builders.make_actor(config, 40).module
     assert isinstance(built, ResidualBoidsNet) and built.safety_radius == 0.3
 
@@ -220,9 +223,9 @@ def test_the_crowd_gate_travels_with_the_description_and_the_config():
     for bad in (-0.5, 0.05, Sensing().range_min, 10.0, float("nan")):
         with pytest.raises(ValueError, match="crowd_radius"):
             ResidualBoidsNet(40, crowd_radius=bad)
-    with pytest.raises(ValueError, match="residual_crowd_radius"):
-        TrainConfig(actor="residual", residual_crowd_radius=-1.0)
-    config = TrainConfig(actor="residual", agents=9, residual_crowd_radius=0.7)
+    with pytest.raises(ValueError, match="actor option crowd_radius must be >= 0"):
+        TrainConfig(actor="residual", actor_options={"crowd_radius": -1.0})
+    config = TrainConfig(actor="residual", agents=9, actor_options={"crowd_radius": 0.7})
     built = builders.make_actor(config, 40).module
     assert isinstance(built, ResidualBoidsNet) and built.crowd_radius == 0.7
 
@@ -261,5 +264,6 @@ def test_an_untrained_mirror_residual_is_the_tuned_boids_and_the_flag_travels():
     assert ResidualBoidsNet.from_description(old).mirror is False  # cards before the option
     assert set(net.state_dict()) == set(ResidualBoidsNet(40, (8,)).state_dict())
     assert list(net.buffers()) == []  # TorchRL's target copies would take (and perturb) them
-    built = builders.make_actor(TrainConfig(actor="residual", residual_mirror=True), 40).module
+    config = TrainConfig(actor="residual", actor_options={"mirror": True})
+    built = builders.make_actor(config, 40).module
     assert isinstance(built, ResidualBoidsNet) and built.mirror

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from flockzoo.training.config import CONFIG_SCHEMA, TrainConfig
+from flockzoo import cli
+from flockzoo.training.config import CONFIG_SCHEMA, RESIDUAL_OPTIONS, TrainConfig
 
 PAPER_N9 = Path(__file__).resolve().parents[2] / "docs" / "runs" / "paper_n9" / "config.json"
 
@@ -130,3 +131,113 @@ def test_a_config_file_from_a_newer_flockzoo_names_the_file(tmp_path: Path) -> N
     path.write_text(json.dumps({"schema": CONFIG_SCHEMA + 1, "agents": 9}))
     with pytest.raises(ValueError, match=rf"--config {path}.*upgrade flockzoo"):
         _load_config(TrainConfig, str(path))
+
+
+RESIDUAL_FIELDS = {"residual_scale": 0.3, "residual_safety_radius": 0.3,
+                   "residual_crowd_radius": 0.7, "residual_mirror": True,
+                   "residual_lookahead_weight": 0.5}  # fmt: skip
+"""Schema <= 2's fields of the residual actor, as the `flock` run set them."""
+
+
+def _schema_2(**fields: object) -> dict[str, object]:
+    """A config as schema 2 wrote it: every field, the residual actor's as fields of their own."""
+    data = json.loads(TrainConfig(agents=9).to_json())
+    del data["actor_options"]
+    data.update({"schema": 2, "residual_scale": 0.5, "residual_safety_radius": 0.0,
+                 "residual_crowd_radius": 0.0, "residual_mirror": False,
+                 "residual_lookahead_weight": 0.0}, **fields)  # fmt: skip
+    return data
+
+
+@pytest.mark.parametrize("schema", [0, 1, 2])
+def test_the_residual_fields_of_schemas_before_3_become_actor_options(schema: int) -> None:
+    data = _schema_2(actor="residual", env_options={"version": 1, "path_lookahead": 4.0},
+                     **RESIDUAL_FIELDS)  # fmt: skip
+    if schema:
+        data["schema"] = schema
+    else:
+        del data["schema"]
+    config = TrainConfig.from_json(json.dumps(data))
+    assert config.actor_options == {name.removeprefix("residual_"): value
+                                    for name, value in RESIDUAL_FIELDS.items()}  # fmt: skip
+    assert config.residual_base().lookahead_weight == 0.5
+
+
+def test_a_residual_field_a_config_does_not_name_is_the_default() -> None:
+    """Configs written before an option existed (res5 predates the crowd gate, the mirror and
+    the lookahead) ran the actor without it, which is the option's default."""
+    data = _schema_2(actor="residual", residual_scale=0.3)
+    for name in ("residual_crowd_radius", "residual_mirror", "residual_lookahead_weight"):
+        del data[name]
+    options = TrainConfig.from_json(json.dumps(data)).actor_options
+    assert options == {"scale": 0.3, "safety_radius": 0.0, "crowd_radius": 0.0,
+                       "mirror": False, "lookahead_weight": 0.0}  # fmt: skip
+
+
+def test_the_residual_fields_of_another_actor_are_dropped() -> None:
+    """Every schema-2 config names the five fields; the shared and paper actors never read
+    them, so they are dropped, whatever they held."""
+    data = _schema_2(actor="shared", residual_scale=0.3)
+    config = TrainConfig.from_json(json.dumps(data))
+    assert config.actor_options == {}
+    assert not any(key.startswith("residual_") for key in json.loads(config.to_json()))
+
+
+RUN_CONFIGS = sorted((PAPER_N9.parents[1]).rglob("config.json"))
+
+
+@pytest.mark.parametrize("path", RUN_CONFIGS, ids=lambda p: str(p.parent.name))
+def test_every_saved_run_config_in_the_docs_loads(path: Path) -> None:
+    data = json.loads(path.read_text())
+    config = TrainConfig.load(path)
+    assert config.actor == data.get("actor", "shared")
+    for name, option in {f"residual_{k}": k for k in RESIDUAL_OPTIONS}.items():
+        if config.actor == "residual" and name in data:
+            assert config.actor_options[option] == data[name], (path, name)
+
+
+def test_the_shipped_residual_cards_load_with_their_residual_settings() -> None:
+    from flockzoo.training.resolve import source_config
+
+    flock = source_config("pretrained:flock")
+    assert flock.actor == "residual"
+    assert flock.actor_options == {"scale": 0.3, "safety_radius": 0.3, "crowd_radius": 0.7,
+                                   "mirror": True, "lookahead_weight": 0.5}  # fmt: skip
+    for name in ("flock_residual", "flock_residual_gated"):
+        options = source_config(f"pretrained:{name}").actor_options
+        assert (options["scale"], options["safety_radius"]) == (0.3, 0.3)
+        assert (options["crowd_radius"], options["mirror"]) == (0.0, False)  # gated at export
+
+
+def test_a_shipped_residual_card_builds_the_actor_it_ships() -> None:
+    """The actor its migrated run config builds is the card's network, options and all, but
+    for a crowd gate the card records as set at export rather than trained."""
+    from flockzoo import pretrained
+    from flockzoo.training import builders
+    from flockzoo.training.resolve import source_config
+
+    for name in pretrained.names():
+        info = pretrained.card(name)
+        if info["actor"]["type"] != "residual":
+            continue
+        built = builders.make_actor(source_config(f"pretrained:{name}"), info["actor"]["obs_dim"])
+        shipped = pretrained.build_net(info).describe()
+        if info["training"].get("crowd_radius_set_at_export") is not None:
+            shipped["crowd_radius"] = 0.0
+        assert built.module.describe() == shipped, name
+
+
+def test_the_shipped_cards_commands_run_their_configs_actor(monkeypatch) -> None:
+    """Each card's training.command is today's flags (`--actor-option scale=0.3`, not schema
+    2's `--residual-scale 0.3`) and parses to the card's actor and actor options."""
+    from flockzoo import pretrained
+    from flockzoo.training.resolve import source_config
+
+    seen: list[TrainConfig] = []
+    monkeypatch.setattr(cli, "_train", lambda config, wiring: seen.append(config) or 0)
+    for name in pretrained.names():
+        command = pretrained.card(name)["training"]["command"].split()
+        assert command[:2] == ["flockzoo", "train"], name
+        assert cli.main(command[1:]) == 0, name
+        card = source_config(f"pretrained:{name}")
+        assert (seen[-1].actor, seen[-1].actor_options) == (card.actor, card.actor_options), name
