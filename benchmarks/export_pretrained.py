@@ -66,7 +66,7 @@ SKIP_FIELDS = ("out", "progress", "tensorboard")
 
 def train_command(config: Any) -> str:
     """``flockzoo train`` with every field of ``config`` that differs from the defaults."""
-    from flockzoo.training.config import TrainConfig
+    from flockzoo.training.config import ACTOR_OPTIONS, TrainConfig
 
     default = TrainConfig()
     parts = ["flockzoo", "train"]
@@ -74,10 +74,15 @@ def train_command(config: Any) -> str:
         value, base = getattr(config, field.name), getattr(default, field.name)
         if field.name in SKIP_FIELDS or value == base:
             continue
-        if field.name == "env_options":
-            for key, option in sorted(value.items()):
+        if field.name in ("env_options", "actor_options"):
+            flag = "--" + field.name.removesuffix("s").replace("_", "-")
+            defaults = ACTOR_OPTIONS[config.actor] if field.name == "actor_options" else {}
+            items = value.items() if defaults else sorted(value.items())
+            for key, option in items:
+                if key in defaults and option == defaults[key]:
+                    continue
                 text = json.dumps(option) if not isinstance(option, str) else option
-                parts += ["--env-option", f"{key}={text}"]
+                parts += [flag, f"{key}={text}"]
             continue
         flag = "--" + field.name.replace("_", "-")
         if isinstance(value, bool):

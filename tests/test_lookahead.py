@@ -113,7 +113,9 @@ def test_the_residual_base_can_steer_by_the_lookahead():
             env_options={"path_lookahead": 3.0},
         )
     config = TrainConfig(
-        actor="residual", actor_options={"lookahead_weight": 0.5}, env_options={"path_lookahead": 3.0}
+        actor="residual",
+        actor_options={"lookahead_weight": 0.5},
+        env_options={"path_lookahead": 3.0},
     )
     net = builders.make_actor(config, 42).module
     assert isinstance(net, ResidualBoidsNet)

@@ -340,8 +340,10 @@ def test_cli_errors_are_one_line_unless_traceback_is_asked(tmp_path, capsys):
 
 
 def test_resume_refuses_flags_it_would_ignore(copy, capsys):
-    code, _, err = run_cli(["train", "--resume", str(copy), "--agents", "4", "--seed", "3"], capsys)
-    assert code == 2 and "--agents, --seed cannot be changed" in err
+    argv = ["train", "--resume", str(copy), "--agents", "4", "--seed", "3",
+            "--env-option", "reward_beta=0.2"]  # fmt: skip
+    code, _, err = run_cli(argv, capsys)
+    assert code == 2 and "--agents, --env-option, --seed cannot be changed" in err
 
 
 def test_resuming_a_finished_run_says_how_to_extend_it(copy, capsys):
