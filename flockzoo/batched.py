@@ -36,7 +36,7 @@ from flockzoo.geometry import Scenario
 from flockzoo.geometry.field import NavigationField, build_field
 from flockzoo.scenarios.goal import fit_goal
 from flockzoo.scenarios.procedural import EVAL_SEED_START
-from flockzoo.sim import _field_task_kernels, _step_kernel, _task_kernels
+from flockzoo.sim import _field_task_kernels, _step_kernel, _task_kernels, _warm
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
 from flockzoo.sim.field import sample_torch
@@ -145,8 +145,9 @@ class BatchedFlock:
         device: where the state lives.
         dtype: the precision of the state: `torch.float32` or `torch.float64` (or their
             names, "float32" / "float64", as env options from the command line give them).
-        backend: `"auto"`, `"numba"` or `"torch"` (see
-            `flockzoo.sim.world`).
+        backend: `"auto"`, `"numba"` or `"torch"` (see `flockzoo.sim.world`); on the CPU
+            `"auto"` is numba once numba's cache holds the kernels, torch before
+            (`flockzoo.sim._warm`). `world.backend` says which was chosen.
         config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
             name.
     """
@@ -177,6 +178,8 @@ class BatchedFlock:
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)
+        # "auto" on a cold numba cache: the compile-free torch step (flockzoo.sim._warm)
+        backend = _warm.auto_backend(backend, self.device, self.config.version, dtype)
         self.world = World(
             np.zeros((0, 4)),
             num_envs,

@@ -14,6 +14,12 @@ settings.register_profile("deterministic", derandomize=True)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
+# backend="auto" is numba whatever numba's cache holds (compiling in the foreground where it is
+# cold), so that a test runs the same backend on a fresh CI runner and on a warm machine, and
+# no test, nor a process a test starts, launches a background cache warm-up
+# (flockzoo.sim._warm); the tests of that behaviour set the mode they test.
+os.environ["FLOCKZOO_COLD_START"] = "compile"
+
 
 @pytest.fixture(scope="module")
 def local_ray():

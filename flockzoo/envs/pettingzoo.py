@@ -241,6 +241,12 @@ class FlockParallelEnv(ParallelEnv):
         """Every setting of this env (frozen)."""
         return self.core.config
 
+    @property
+    def backend(self) -> str:
+        """The simulation backend this env steps on, `"numba"` or `"torch"`: what `"auto"`
+        chose when the env was built (torch while numba's cache is cold), kept for its life."""
+        return self.core.world.backend
+
 
 RESET_OPTIONS: tuple[str, ...] = ("scenario_seed",)
 """Keys `reset(options=...)` understands. `"scenario_seed"`: an int >= 0, the map of a
