@@ -1,5 +1,5 @@
-"""Cold start (`flockzoo.coldstart`): a torch world compiles nothing; the explicit cache warm-up;
-the metrics' uncompiled twins."""
+"""Cold start (`flockzoo.coldstart`): a torch world compiles nothing; the cache warm-up, in the
+foreground and in the background (its marker, its lock); the metrics' uncompiled twins."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import torch
 
 from flockzoo import coldstart, metrics
 from flockzoo.batched import BatchedFlock
+from flockzoo.sim import _warm
 
 N = 9
 
@@ -104,29 +105,137 @@ def test_a_torch_world_compiles_no_numba_kernel_in_a_fresh_process(tmp_path):
     assert not [p for p in cache.rglob("*") if p.is_file()]
 
 
-def test_backend_auto_is_numba_on_the_cpu():
-    """No cold-start switch: auto means the compiled kernels on the CPU, whatever the cache."""
+def test_backend_auto_is_numba_in_the_suites_compile_mode():
+    """tests/conftest.py sets FLOCKZOO_COLD_START=compile: auto is the compiled kernels on the
+    CPU whatever the cache holds, so a test runs the same backend on every machine."""
+    assert os.environ["FLOCKZOO_COLD_START"] == "compile"
     assert BatchedFlock(n_agents=N, backend="auto").world.backend == "numba"
 
 
-def test_warm_cache_runs_each_configuration_with_a_progress_line(monkeypatch):
+def test_warm_cache_runs_each_version_and_dtype_with_a_progress_line(monkeypatch):
     calls = []
-    monkeypatch.setattr(coldstart, "_warm_one", lambda *args: calls.append(args))
+    monkeypatch.setattr(coldstart, "warm_kernels", lambda *args: calls.append(args))
     out = io.StringIO()
-    timings = coldstart.warm_cache(versions=(0, 1), num_envs=(1, 4), steps=3, out=out)
-    assert calls == [(0, 1, 3), (0, 4, 3), (1, 1, 3), (1, 4, 3)]
+    timings = coldstart.warm_cache(versions=(0, 1), dtypes=("float32", "float64"), steps=3, out=out)
+    pairs = [(v, d) for v in (0, 1) for d in ("float32", "float64")]
+    assert calls == [(v, d, 3) for v, d in pairs]
     lines = out.getvalue().splitlines()
     assert len(lines) == 4 and all(line.startswith("flockzoo: compiling") for line in lines)
-    assert list(timings) == [f"flock_v{v}, num_envs={n}" for v in (0, 1) for n in (1, 4)]
+    assert list(timings) == [f"flock_v{v}, {d}" for v, d in pairs]
 
 
 def test_the_command_line_defaults_to_what_parallel_env_runs(monkeypatch):
     calls = []
-    monkeypatch.setattr(coldstart, "_warm_one", lambda *args: calls.append(args))
+    monkeypatch.setattr(coldstart, "warm_kernels", lambda *args: calls.append(args))
     coldstart.main([])
-    assert calls == [(1, 1, 2)]
-    coldstart.main(["--versions", "0", "--num-envs", "1", "8"])
-    assert calls[1:] == [(0, 1, 2), (0, 8, 2)]
+    assert calls == [(1, "float32", 2)]
+    coldstart.main(["--versions", "0", "--dtypes", "float32", "float64"])
+    assert calls[1:] == [(0, "float32", 2), (0, "float64", 2)]
+
+
+@pytest.fixture
+def cache_folder(tmp_path, monkeypatch):
+    """flockzoo's cache folder is an empty temporary one (the markers and the lock go there)."""
+    monkeypatch.setattr(_warm, "cache_dir", lambda: tmp_path)
+    return tmp_path
+
+
+def test_warm_kernels_runs_the_small_and_the_large_builds_then_writes_the_marker(
+    cache_folder, monkeypatch
+):
+    from flockzoo.sim import _parallel
+
+    calls = []
+
+    def run(version, num_envs, steps, n_agents, dtype):
+        assert _warm.marker(version, dtype) is not None
+        assert not _warm.marker(version, dtype).exists()  # written after every run
+        calls.append((num_envs, n_agents, _parallel.free_cores()))
+
+    monkeypatch.setattr(coldstart, "_warm_one", run)
+    coldstart.warm_kernels(1, "float64")
+    cores = float(len(_parallel._allowed_cores()))
+    assert calls == [(1, 9, 1.0), (2, 9, 1.0), (1, 100, cores), (64, 100, cores)]
+    assert _warm.marker(1, "float64").is_file()
+    assert not _warm.marker(1, "float32").exists()
+
+
+def test_the_background_warm_up_writes_the_marker_and_releases_the_lock(cache_folder, monkeypatch):
+    calls = []
+    monkeypatch.setattr(coldstart, "_warm_one", lambda *args: calls.append(args))
+    monkeypatch.setattr(_warm, "ready", lambda dispatchers: True)
+    coldstart.background_main(["1", "float32"])
+    assert len(calls) == len(coldstart.WARM_RUNS)
+    assert _warm.is_warm(1, "float32")
+    coldstart.background_main(["1", "float32"])  # warm already: nothing runs
+    assert len(calls) == len(coldstart.WARM_RUNS)
+    with _warm.warm_up_lock() as free:
+        assert free
+
+
+def test_a_background_warm_up_does_nothing_while_another_runs(cache_folder, monkeypatch):
+    calls = []
+    monkeypatch.setattr(coldstart, "_warm_one", lambda *args: calls.append(args))
+    with _warm.warm_up_lock() as held:
+        assert held
+        coldstart.background_main(["1", "float32"])
+    assert calls == []
+    assert not _warm.marker(1, "float32").exists()
+
+
+def test_a_failed_background_warm_up_leaves_its_traceback(cache_folder, monkeypatch):
+    def fail(*args):
+        raise RuntimeError("no LLVM today")
+
+    monkeypatch.setattr(coldstart, "_warm_one", fail)
+    with pytest.raises(RuntimeError):
+        coldstart.background_main(["1", "float32"])
+    assert "no LLVM today" in _warm.marker(1, "float32", ".failed").read_text()
+    assert not _warm.marker(1, "float32").exists()
+
+
+COLD_THEN_WARM = """
+import numpy as np
+import flockzoo
+env = flockzoo.parallel_env(n_agents=9)
+env.reset(seed=0)
+for _ in range(5):
+    env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+print(env.backend)
+"""
+
+
+@pytest.mark.slow
+def test_a_cold_process_runs_torch_and_the_next_runs_numba_after_the_warm_up(tmp_path):
+    """End to end in fresh processes with an empty numba cache, in the default mode: the first
+    runs torch and starts the background warm-up; once that has finished (its marker is
+    there), a second process runs numba and compiles nothing in the foreground."""
+    import time
+
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
+    env.pop("FLOCKZOO_COLD_START")
+
+    def run() -> str:
+        out = subprocess.run(
+            [sys.executable, "-c", COLD_THEN_WARM],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert out.returncode == 0, out.stderr
+        return out.stdout.strip().splitlines()[-1]
+
+    assert run() == "torch"
+    deadline = time.monotonic() + 600
+    while not list(cache.rglob("flockzoo-warm-*.json")):
+        assert not list(cache.rglob("flockzoo-warm-*.failed")), "the warm-up failed"
+        assert time.monotonic() < deadline, "the warm-up did not finish in 10 minutes"
+        time.sleep(1.0)
+    assert run() == "numba"
 
 
 class _Recorder:
@@ -155,7 +264,8 @@ def test_a_warm_up_runs_the_intended_configuration_on_numba(version, num_envs, m
     monkeypatch.setattr(metrics, "hull_areas", lambda pts: log.append("hull_areas"))
     monkeypatch.setattr(metrics, "min_distances", lambda pts: log.append("min_distances"))
     coldstart._warm_one(version, num_envs, steps=2)
-    assert log[0] == ("make", num_envs, {"version": version, "backend": "numba"})
+    kwargs = {"version": version, "backend": "numba", "dtype": "float32", "n_agents": N}
+    assert log[0] == ("make", num_envs, kwargs)
     expected = ["reset", "step", "state", "step", "state"]
     if num_envs > 1:
         expected = ["reset", "step", "step", "info_now"]
