@@ -146,11 +146,16 @@ class BatchedFlock:
         dtype: the precision of the state: `torch.float32` or `torch.float64` (or their
             names, "float32" / "float64", as env options from the command line give them).
         backend: `"auto"`, `"numba"` or `"torch"` (see `flockzoo.sim.world`); on the CPU
-            `"auto"` is numba once numba's cache holds the kernels, torch before
-            (`flockzoo.sim._warm`). `world.backend` says which was chosen.
+            `"auto"` is numba, except for one world while numba's cache is cold: torch until
+            its first reset after a background warm-up filled the cache
+            (`flockzoo.sim._warm`). `world.backend` says which one runs.
         config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
             name.
     """
+
+    _torch_until_warm = False
+    """Whether `"auto"` chose torch because numba's cache was cold: `_numba_once_warm` then
+    moves the worlds to numba at a reset of all of them (False in pickles made before it)."""
 
     def __init__(
         self,
@@ -178,8 +183,11 @@ class BatchedFlock:
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)
-        # "auto" on a cold numba cache: the compile-free torch step (flockzoo.sim._warm)
-        backend = _warm.auto_backend(backend, self.device, self.config.version, dtype)
+        # "auto" for one world on a cold numba cache: the compile-free torch step until the
+        # background warm-up is done (flockzoo.sim._warm, _numba_once_warm)
+        chosen = _warm.auto_backend(backend, self.device, self.config.version, dtype, num_envs)
+        self._torch_until_warm = backend == "auto" and chosen == "torch"
+        backend = chosen
         self.world = World(
             np.zeros((0, 4)),
             num_envs,
@@ -337,6 +345,22 @@ class BatchedFlock:
             )
         return views
 
+    def _numba_once_warm(self) -> None:
+        """Move worlds that `"auto"` started on torch, numba's cache being cold, to the compiled
+        kernels once the background warm-up has filled the cache (`flockzoo.sim._warm`).
+        Called at a reset of every world, so that each episode runs on one backend."""
+        version, dtype = self.config.version, _warm.dtype_name(self.world.dtype)
+        if not _warm.is_warm(version, dtype):
+            return
+        self._torch_until_warm = False
+        world = self.world
+        for name in ("pos", "theta", "v", "omega", "robot_contact", "wall_contact"):
+            setattr(world, name, getattr(world, name).contiguous())  # the kernels' layout
+        world.backend = "numba"
+        world._arrays = None
+        self._compiled_views = self._make_compiled_views()
+        self._fast_buffers = None
+
     # copies and pickles: tensors and the generator go by value (flockzoo/sim/_copies.py), and
     # the numpy views are dropped and rebuilt on the new tensors: a view copied or unpickled
     # beside its tensor becomes a separate array (the kernel would advance the copy's views
@@ -435,6 +459,8 @@ class BatchedFlock:
                 )
             worlds = mask.nonzero().flatten()
         every_world = len(worlds) == self.num_envs
+        if every_world and self._torch_until_warm:
+            self._numba_once_warm()
         if scenario_seed is not None:
             if not scenarios.is_seeded(self.scenario_source):
                 raise ValueError(

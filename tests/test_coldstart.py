@@ -195,47 +195,59 @@ def test_a_failed_background_warm_up_leaves_its_traceback(cache_folder, monkeypa
 
 
 COLD_THEN_WARM = """
+import sys
+import time
 import numpy as np
+from numba.core.registry import CPUDispatcher
 import flockzoo
 env = flockzoo.parallel_env(n_agents=9)
-env.reset(seed=0)
-for _ in range(5):
-    env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
-print(env.backend)
+seen = []
+deadline = time.monotonic() + float(sys.argv[1])
+while True:
+    env.reset(seed=0)
+    seen.append(env.backend)
+    for _ in range(5):
+        env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+    if env.backend == "numba" or time.monotonic() > deadline:
+        break
+    time.sleep(0.5)
+compiled = sorted(
+    f"{name}.{attr}"
+    for name, module in list(sys.modules.items())
+    if name.startswith("flockzoo")
+    for attr, obj in vars(module).items()
+    if isinstance(obj, CPUDispatcher) and sum(obj.stats.cache_misses.values())
+)
+print(seen[0], seen[-1], compiled)
 """
 
 
 @pytest.mark.slow
-def test_a_cold_process_runs_torch_and_the_next_runs_numba_after_the_warm_up(tmp_path):
+def test_a_cold_process_starts_on_torch_and_moves_to_numba_after_the_warm_up(tmp_path):
     """End to end in fresh processes with an empty numba cache, in the default mode: the first
-    runs torch and starts the background warm-up; once that has finished (its marker is
-    there), a second process runs numba and compiles nothing in the foreground."""
-    import time
-
+    starts on torch and the background warm-up; once that has finished, its next reset moves
+    it to numba, which compiles nothing in the foreground; a second process runs numba from
+    its first reset."""
     cache = tmp_path / "numba-cache"
     cache.mkdir()
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": str(ROOT)}
     env.pop("FLOCKZOO_COLD_START")
 
-    def run() -> str:
+    def run(wait_s: float) -> str:
         out = subprocess.run(
-            [sys.executable, "-c", COLD_THEN_WARM],
+            [sys.executable, "-c", COLD_THEN_WARM, str(wait_s)],
             env=env,
             capture_output=True,
             text=True,
-            timeout=300,
+            timeout=wait_s + 300,
             cwd=ROOT,
         )
         assert out.returncode == 0, out.stderr
         return out.stdout.strip().splitlines()[-1]
 
-    assert run() == "torch"
-    deadline = time.monotonic() + 600
-    while not list(cache.rglob("flockzoo-warm-*.json")):
-        assert not list(cache.rglob("flockzoo-warm-*.failed")), "the warm-up failed"
-        assert time.monotonic() < deadline, "the warm-up did not finish in 10 minutes"
-        time.sleep(1.0)
-    assert run() == "numba"
+    assert run(600.0) == "torch numba []", list(cache.rglob("flockzoo-warm*"))
+    assert list(cache.rglob("flockzoo-warm-*.json"))
+    assert run(0.0) == "numba numba []"
 
 
 class _Recorder:

@@ -243,8 +243,9 @@ class FlockParallelEnv(ParallelEnv):
 
     @property
     def backend(self) -> str:
-        """The simulation backend this env steps on, `"numba"` or `"torch"`: what `"auto"`
-        chose when the env was built (torch while numba's cache is cold), kept for its life."""
+        """The simulation backend this env steps on, `"numba"` or `"torch"`. `"auto"` on a
+        cold numba cache starts on torch and moves to numba at the first reset after the
+        background warm-up filled the cache (`flockzoo.sim._warm`)."""
         return self.core.world.backend
 
 

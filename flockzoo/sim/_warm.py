@@ -1,14 +1,21 @@
-"""What `backend="auto"` means on the CPU: the numba kernels when their cache is warm, else the
-compile-free torch step while a background process fills the cache.
+"""What `backend="auto"` means on the CPU: the numba kernels when their cache is warm; for a
+one-world env on a cold cache, the compile-free torch step until a background process has
+filled the cache.
 
 Why: in a process whose numba cache is empty (a fresh CI runner, a new container) the first
 reset and steps compile the kernels for seconds (docs/performance.md, "Cold start"), where the
 torch step compiles nothing and is as correct (the tests hold the two backends to one
-tolerance). So `"auto"` runs torch on a cold cache, starts one detached, low-priority process
-that compiles the kernels into the cache (`flockzoo.coldstart.background_main`), and a later
-process finds the cache warm and runs numba. The backend is chosen once, when an env is built,
-and kept for its life (its copies and pickles too): a world never moves between backends,
-whose steps agree only to about 1e-6, mid-run.
+tolerance). So a one-world env (the PettingZoo env, a TorchRL env of one world) runs torch on
+a cold cache and starts one detached, low-priority process that compiles the kernels into the
+cache (`flockzoo.coldstart.background_main`); at its first reset after that process finished,
+the env moves to numba (`BatchedFlock._numba_once_warm`), and a later process finds the cache
+warm and runs numba from the start. Each episode runs on one backend: a world never moves
+between backends, whose steps agree only to about 1e-6, mid-episode.
+
+Not for a batch of several worlds: the torch step costs hundreds of times numba's there (and
+more with n: a batch of 64 worlds of 100 robots steps in seconds), so a few steps repay the
+compilation, and a batch seldom resets every world at once, the moment a move could happen. A
+batch compiles in the foreground, as `backend="numba"` does.
 
 How warm is told without compiling: the warm-up, after it ran every kernel a task version
 uses (one world and a batch, small and large, serial and parallel builds), writes a marker
@@ -177,16 +184,24 @@ def launch(version: int, dtype: str) -> bool:
     return True
 
 
-def auto_backend(backend: str, device: torch.device, version: int, dtype: torch.dtype) -> str:
+def auto_backend(
+    backend: str, device: torch.device, version: int, dtype: torch.dtype, num_worlds: int
+) -> str:
     """`backend`, with `"auto"` on the CPU resolved by the cache's state (module docstring):
-    `"numba"` if warm (or in `compile` mode), else `"torch"`, starting the background warm-up
-    in `background` mode. Other names and devices are returned as they are."""
+    `"numba"` if warm, for a batch of several worlds, or in `compile` mode; else `"torch"`,
+    starting the background warm-up in `background` mode. Other names and devices are
+    returned as they are."""
     if backend != "auto" or device.type != "cpu":
         return backend
     current = mode()
-    name = str(dtype).removeprefix("torch.")
-    if current == "compile" or is_warm(version, name):
+    name = dtype_name(dtype)
+    if current == "compile" or num_worlds > 1 or is_warm(version, name):
         return "numba"
     if current == "background":
         launch(version, name)
     return "torch"
+
+
+def dtype_name(dtype: torch.dtype) -> str:
+    """ "float32" for `torch.float32`: the dtype as the markers and the warm-up name it."""
+    return str(dtype).removeprefix("torch.")

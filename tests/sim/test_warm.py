@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import pickle
 
+import numpy as np
 import pytest
 import torch
 
@@ -109,7 +110,7 @@ def test_compile_mode_and_an_explicit_numba_compile_in_the_foreground(cold, monk
 def test_an_explicit_torch_backend_and_other_devices_start_no_warm_up(cold):
     _, starts = cold
     assert BatchedFlock(n_agents=N, backend="torch").world.backend == "torch"
-    assert _warm.auto_backend("auto", torch.device("meta"), 1, torch.float32) == "auto"
+    assert _warm.auto_backend("auto", torch.device("meta"), 1, torch.float32, 1) == "auto"
     assert starts.calls == []
 
 
@@ -153,15 +154,63 @@ def test_a_failed_warm_up_is_not_started_again(cold):
     assert starts.calls == []
 
 
-def test_a_world_keeps_its_backend_through_pickles_and_copies(cold, monkeypatch):
-    """The choice is made once: a copy built from a pickle after the cache became warm still
-    steps on torch, as its original does, and their episodes are the same."""
-    core = BatchedFlock(num_envs=2, n_agents=N, seed=3)
-    core.reset()
+def test_a_batch_of_several_worlds_compiles_in_the_foreground(cold):
+    _, starts = cold
+    assert BatchedFlock(num_envs=2, n_agents=N).world.backend == "numba"
+    assert starts.calls == []
+
+
+def _episode(core: BatchedFlock, seed: int, steps: int = 15) -> list[torch.Tensor]:
+    """Observations, rewards and infos of one seeded episode under fixed actions."""
+    out = [core.reset(seed=seed)]
+    action = torch.linspace(-1.0, 1.0, 2 * N).reshape(1, N, 2)
+    for _ in range(steps):
+        result = core.step(action)
+        out += [result.obs, result.reward, result.info_table]
+    return out
+
+
+def test_a_one_world_env_moves_to_numba_at_its_first_reset_after_the_warm_up(cold, monkeypatch):
+    """Once the marker is there, the next reset moves the world to numba, and the episode it
+    starts is the one a numba world gives for that seed, bit for bit."""
+    core = BatchedFlock(n_agents=N)
+    _episode(core, seed=1)
+    assert core.world.backend == "torch"
+    core.step(torch.zeros((1, N, 2)))  # mid-episode: no move, even once warm
     _mark_warm(monkeypatch)
+    core.step(torch.zeros((1, N, 2)))
+    assert core.world.backend == "torch"
+    moved = _episode(core, seed=2)
+    assert core.world.backend == "numba"
+    fresh = _episode(BatchedFlock(n_agents=N, backend="numba"), seed=2)
+    for a, b in zip(moved, fresh, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_the_pettingzoo_env_reports_the_move(cold, monkeypatch):
+    env = flockzoo.parallel_env(n_agents=N)
+    env.reset(seed=0)
+    assert env.backend == "torch"
+    _mark_warm(monkeypatch)
+    assert env.backend == "torch"
+    observations, _ = env.reset(seed=0)
+    assert env.backend == "numba"
+    for _ in range(3):
+        observations, *_ = env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+    assert all(np.isfinite(o).all() for o in observations.values())
+
+
+def test_a_copy_keeps_its_backend_until_its_own_reset(cold, monkeypatch):
+    """A pickled one-world env started on torch steps as its original does; it moves to numba
+    at its own first reset once warm, as the original would."""
+    core = BatchedFlock(n_agents=N, seed=3)
+    core.reset()
     copy = pickle.loads(pickle.dumps(core))
-    assert copy.world.backend == core.world.backend == "torch"
-    action = torch.full((2, N, 2), 0.5)
+    assert copy.world.backend == "torch"
+    action = torch.full((1, N, 2), 0.5)
     for _ in range(3):
         a, b = core.step(action), copy.step(action)
         assert torch.equal(a.obs, b.obs) and torch.equal(a.reward, b.reward)
+    _mark_warm(monkeypatch)
+    copy.reset(seed=4)
+    assert copy.world.backend == "numba" and core.world.backend == "torch"
