@@ -96,7 +96,7 @@ def _cores_free(parallel: bool) -> Iterator[None]:
     from flockzoo.sim import _parallel
 
     saved = _parallel.free_cores
-    cores = float(len(_parallel._allowed_cores())) if parallel else 1.0
+    cores = float(os.cpu_count() or 1) if parallel else 1.0  # capped at numba's threads
     _parallel.free_cores = lambda: cores
     try:
         yield

@@ -154,7 +154,7 @@ def test_warm_kernels_runs_the_small_and_the_large_builds_then_writes_the_marker
 
     monkeypatch.setattr(coldstart, "_warm_one", run)
     coldstart.warm_kernels(1, "float64")
-    cores = float(len(_parallel._allowed_cores()))
+    cores = float(os.cpu_count() or 1)
     assert calls == [(1, 9, 1.0), (2, 9, 1.0), (1, 100, cores), (64, 100, cores)]
     assert _warm.marker(1, "float64").is_file()
     assert not _warm.marker(1, "float32").exists()
