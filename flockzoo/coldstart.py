@@ -153,13 +153,14 @@ def warm_cache(
     return timings
 
 
-def background_main(argv: Sequence[str]) -> None:
+def background_main(argv: Sequence[str], locked: bool = False) -> None:
     """The background warm-up `backend="auto"` starts: `[version, dtype]`. Takes the warm-up
-    lock or returns (one runs elsewhere), returns if the cache is warm already, and otherwise
-    runs [`warm_kernels`][flockzoo.coldstart.warm_kernels]; a failure leaves a `.failed` file
-    with the traceback, so that later processes do not start it again."""
+    lock (unless the caller holds it: `locked`) or returns (one runs elsewhere), returns if the
+    cache is warm already, and otherwise runs [`warm_kernels`][flockzoo.coldstart.warm_kernels];
+    a failure leaves a `.failed` file with the traceback, so that later processes do not start
+    it again."""
     version, dtype = int(argv[0]), str(argv[1])
-    with _warm.warm_up_lock() as free:
+    with contextlib.nullcontext(True) if locked else _warm.warm_up_lock() as free:
         if not free or _warm.is_warm(version, dtype):
             return
         start = time.perf_counter()

@@ -12,10 +12,10 @@ the env moves to numba (`BatchedFlock._numba_once_warm`), and a later process fi
 warm and runs numba from the start. Each episode runs on one backend: a world never moves
 between backends, whose steps agree only to about 1e-6, mid-episode.
 
-Not for a batch of several worlds: the torch step costs hundreds of times numba's there (and
-more with n: a batch of 64 worlds of 100 robots steps in seconds), so a few steps repay the
-compilation, and a batch seldom resets every world at once, the moment a move could happen. A
-batch compiles in the foreground, as `backend="numba"` does.
+Not for a batch of several worlds: the torch step costs hundreds of times numba's there
+(docs/performance.md), so a few steps repay the compilation, and a batch seldom resets every
+world at once, the moment a move could happen. A batch compiles in the foreground, as
+`backend="numba"` does.
 
 How warm is told without compiling: the warm-up, after it ran every kernel a task version
 uses (one world and a batch, small and large, serial and parallel builds), writes a marker
@@ -26,7 +26,7 @@ source reads as cold). numba's own index of the fused step must also hold a buil
 as cold too. A configuration that calls a kernel the warm-up did not run compiles it in the
 foreground, as any numba call does.
 
-`FLOCKZOO_COLD_START` picks what a cold cache does:
+`FLOCKZOO_COLD_START` picks what a cold cache does for one world:
 
 - `background` (the default): torch now, the cache filled in a background process;
 - `torch`: torch now, no background process (fill the cache with `python -m
@@ -35,9 +35,9 @@ foreground, as any numba call does.
   The test suite runs so, so that `"auto"` is the same backend whatever the cache holds.
 
 The background process never runs twice at once (an exclusive `flock` on a lock file beside
-the marker, tried before it is started and taken by it), runs at `os.nice(19)`, and is not
-started where the cache folder is not writable or `fcntl` is missing (Windows), nor again for
-a key whose warm-up failed (its `.failed` file and the log name the error).
+the marker, tried before it is started and taken first thing by it), runs at `os.nice(19)`,
+and is not started where the cache folder is not writable or `fcntl` is missing (Windows),
+nor again for a key whose warm-up failed (its `.failed` file and the log name the error).
 """
 
 from __future__ import annotations
@@ -62,14 +62,27 @@ ENV_VAR = "FLOCKZOO_COLD_START"
 LOCK_NAME = "flockzoo-warm.lock"
 LOG_NAME = "flockzoo-warm.log"
 
-_CHILD = (
-    "import os, sys; os.nice(19); "
-    "from flockzoo.coldstart import background_main; background_main(sys.argv[1:])"
-)
-"""The background process: lowered in priority before anything heavy is imported."""
+_CHILD = """
+import fcntl, os, sys
+os.nice(19)
+lock = os.open(sys.argv[3], os.O_RDWR | os.O_CREAT, 0o644)
+try:
+    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+except OSError:
+    sys.exit(0)
+from flockzoo.coldstart import background_main
+background_main(sys.argv[1:3], locked=True)
+"""
+"""The background process, `[version, dtype, lock file]`: lowered in priority and holding the
+lock before anything heavy is imported, so that processes that start at once (a worker pool)
+leave one warm-up running and the others exit within milliseconds."""
 
 _launched: set[str] = set()
 """Keys whose warm-up this process has started (one start per key and process)."""
+
+_children: list[subprocess.Popen] = []
+"""The warm-ups started here, kept so that a running one is never garbage-collected (which
+would warn) while this process lives."""
 
 
 def mode() -> str:
@@ -169,8 +182,8 @@ def launch(version: int, dtype: str) -> bool:
             return False
     try:
         with open(directory / LOG_NAME, "w") as log:
-            subprocess.Popen(
-                [sys.executable, "-c", _CHILD, str(version), dtype],
+            child = subprocess.Popen(
+                [sys.executable, "-c", _CHILD, str(version), dtype, str(directory / LOCK_NAME)],
                 stdin=subprocess.DEVNULL,
                 stdout=log,
                 stderr=subprocess.STDOUT,
@@ -180,6 +193,7 @@ def launch(version: int, dtype: str) -> bool:
             )
     except OSError:
         return False
+    _children.append(child)
     _launched.add(name)
     return True
 

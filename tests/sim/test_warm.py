@@ -8,7 +8,10 @@ compiles into an empty cache is in tests/test_coldstart.py, marked slow.
 
 from __future__ import annotations
 
+import os
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -57,7 +60,7 @@ def test_auto_runs_torch_and_starts_one_warm_up_while_the_cache_is_cold(cold):
     assert flockzoo.parallel_env(n_agents=N).backend == "torch"
     assert len(starts.calls) == 1  # one start per key and process
     args, kwargs = starts.calls[0]
-    assert args[-2:] == ["1", "float32"]
+    assert args[-3:] == ["1", "float32", str(folder / _warm.LOCK_NAME)]
     assert kwargs["env"][_warm.ENV_VAR] == "compile"  # the warm-up's own envs never recurse
     assert kwargs["start_new_session"]
     assert (folder / _warm.LOG_NAME).is_file()
@@ -67,7 +70,7 @@ def test_each_task_version_and_dtype_has_its_own_warm_up(cold):
     _, starts = cold
     BatchedFlock(n_agents=N, version=0)
     BatchedFlock(n_agents=N, dtype=torch.float64)
-    assert [args[-2:] for args, _ in starts.calls] == [["0", "float32"], ["1", "float64"]]
+    assert [args[-3:-1] for args, _ in starts.calls] == [["0", "float32"], ["1", "float64"]]
 
 
 def test_auto_runs_numba_once_the_warm_up_marked_the_cache(cold, monkeypatch):
@@ -76,7 +79,7 @@ def test_auto_runs_numba_once_the_warm_up_marked_the_cache(cold, monkeypatch):
     assert BatchedFlock(n_agents=N).world.backend == "numba"
     assert flockzoo.parallel_env(n_agents=N).backend == "numba"
     assert BatchedFlock(n_agents=N, version=0).world.backend == "torch"  # not marked
-    assert [args[-2:] for args, _ in starts.calls] == [["0", "float32"]]
+    assert [args[-3:-1] for args, _ in starts.calls] == [["0", "float32"]]
 
 
 def test_a_marker_without_a_numba_build_for_this_cpu_reads_as_cold(cold, monkeypatch):
@@ -129,6 +132,24 @@ def test_no_warm_up_starts_while_another_holds_the_lock(cold):
         assert not _warm.launch(1, "float32")
     assert starts.calls == []
     assert _warm.launch(1, "float32")  # released with the block
+
+
+def test_a_started_warm_up_exits_at_once_while_another_holds_the_lock(tmp_path, monkeypatch):
+    """The background process takes the lock before it imports flockzoo: one that finds it
+    held (workers of a pool started together) exits 0 without importing anything heavy."""
+    folder = tmp_path
+    monkeypatch.setattr(_warm, "cache_dir", lambda: folder)
+    with _warm.warm_up_lock() as held:
+        assert held
+        out = subprocess.run(
+            [sys.executable, "-c", _warm._CHILD, "1", "float32", str(folder / _warm.LOCK_NAME)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == out.stderr == ""
 
 
 def test_an_unwritable_cache_folder_starts_nothing_and_breaks_nothing(tmp_path, monkeypatch):
