@@ -60,6 +60,19 @@ def _gnu_openmp_started() -> bool:
     return getattr(omppool, "openmp_vendor", "GNU") == "GNU"
 
 
+_torch_cpu_world = False
+"""Whether this process built a torch-backend world on the CPU (`note_torch_cpu_world`): its ops
+start torch's own OpenMP threads, GNU's libgomp in torch's Linux wheels."""
+
+
+def note_torch_cpu_world() -> None:
+    """Record that a torch-backend world runs on the CPU here, so that a forked child runs torch
+    on one thread (`backend="auto"` picks torch for one world on a cold numba cache, and a
+    PettingZoo env is often built in the parent of a forked vector env)."""
+    global _torch_cpu_world
+    _torch_cpu_world = True
+
+
 def _after_fork_in_child() -> None:
     global _forked_from_gnu_openmp
     if _gnu_openmp_started():
@@ -67,6 +80,10 @@ def _after_fork_in_child() -> None:
         # torch's CPU ops use the same libgomp: one that enters a parallel region in the
         # child deadlocks on the parent's OpenMP team (seen after a TorchRL collector ran in
         # the parent), so the child's torch runs on one thread, as DataLoader workers do
+        torch.set_num_threads(1)
+    elif _torch_cpu_world:
+        # the parent's torch steps started torch's libgomp team: the same deadlock (seen in the
+        # path projection of a child's first reset)
         torch.set_num_threads(1)
 
 

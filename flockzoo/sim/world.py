@@ -26,6 +26,7 @@ import torch
 
 from flockzoo.config import FlockConfig
 from flockzoo.sim._copies import pack, unpack
+from flockzoo.sim._parallel import note_torch_cpu_world
 from flockzoo.sim.dynamics import DynamicsParams, step_torch
 from flockzoo.sim.lidar import LidarSpec, cast_lidar, lidar_numba_unchecked
 
@@ -70,6 +71,8 @@ class World:
         self.device = torch.device(device)
         self.dtype = dtype
         self.backend = resolve_backend(backend, self.device)
+        if self.backend == "torch" and self.device.type == "cpu":
+            note_torch_cpu_world()  # forked children then run torch on one thread
         self.config = config
         self.params = DynamicsParams.from_config(config)
         self._params_values = tuple(float(x) for x in self.params)  # what the kernel takes

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -67,3 +68,49 @@ def test_kernels_run_serially_when_no_second_core_is_free(monkeypatch):
     monkeypatch.setattr(_parallel, "free_cores", lambda: 64.0)
     assert _parallel.parallel_threads() == numba.get_num_threads() >= 2
     assert scans_in_parallel(64, 100, 4)
+
+
+FORK_AFTER_TORCH = """
+import multiprocessing as mp
+import sys
+
+import torch
+
+from flockzoo.batched import BatchedFlock
+from flockzoo.sim import _parallel
+
+
+def reset(_):
+    core = BatchedFlock(n_agents=9, backend="torch")
+    core.reset(seed=0)
+    core.step(torch.zeros((1, 9, 2)))
+    return torch.get_num_threads()
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(2)
+    core = BatchedFlock(n_agents=9, backend="torch")
+    core.reset(seed=0)
+    for _ in range(3):
+        core.step(torch.zeros((1, 9, 2)))
+    if sys.argv[1] == "unguarded":
+        _parallel._torch_cpu_world = False
+    with mp.get_context("fork").Pool(1) as pool:
+        print(pool.map(reset, [0]))
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="fork and GNU OpenMP: Linux")
+def test_a_forked_child_of_a_torch_world_steps_torch_on_one_thread():
+    """A parent that stepped a torch-backend world (the default for one world on a cold numba
+    cache) has started torch's libgomp team; its forked child runs torch on one thread, where
+    the first parallel op of its reset would otherwise wait forever."""
+    out = subprocess.run(
+        [sys.executable, "-c", FORK_AFTER_TORCH, "guarded"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[1]"
