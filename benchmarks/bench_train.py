@@ -1,13 +1,22 @@
 """Training throughput: one DDPG update and one collector step, at n = 9 and n = 100.
 
     python benchmarks/bench_train.py [--agents 9 100] [--threads 1 2] [--hidden 256,256 128,128]
-        [--critic team robot] [--updates-per-step 1 0.5]
+        [--critic team grid] [--updates-per-step 1 0.5]
 
 Times (medians of 5 repeats of 10 updates) one full update of the trainer
-(`Learner.update`: actor and critic losses, backward, both Adam steps, the Polyak target
+(`Learner.update`: the critic's loss and step, the actor's loss and step, the Polyak target
 update) on a fixed replay batch of 32, and one step of the trainer's collector (batched env +
 actor + exploration noise). The paper's budget is 50,000 steps with one update each, so a
 run costs about ``50,000 * (updates_per_step * update + step)``.
+
+flockzoo's update, replay and collector against TorchRL's own (docs/training.md)::
+
+    python benchmarks/bench_train.py --against-torchrl [--agents 9] [--critic centralized]
+
+times, interleaved, the same update through `DDPGLoss.loss_value` / `loss_actor` and
+`SoftUpdate` on the same networks and batch (the order of TorchRL's sota DDPG script), a
+sample of 32 from `ReplayBuffer(LazyTensorStorage, RandomSampler)` against `TransitionReplay`,
+and an env step of `Collector` against `InlineCollector`.
 
 Whole process against a plain PyTorch loop (docs/performance.md)::
 
@@ -22,8 +31,9 @@ has none) and (b) the reference: a plain eager-PyTorch DDPG loop in a fresh inte
 (``--reference-loop``) that does the same work with the same networks and nothing else: it
 imports torch and the simulator core (no TorchRL), steps one `BatchedFlock` world E x S
 times with the shared actor plus Gaussian noise, keeps the transitions in preallocated
-tensors, and after the same warm-up does the same number of updates (batch 32, the local
-critic's TD(0) target with target networks, both Adam steps, the Polyak update). It reports
+tensors, and after the same warm-up does the same number of updates (batch 32, the
+centralized critic's TD(0) target with target networks, the critic's step, the actor's step
+through the updated critic, the Polyak update). It reports
 the median of each and the median of the pairs' ratios (a) / (b).
 """
 
@@ -46,25 +56,8 @@ def time_update(
     agents: int, hidden: tuple[int, ...], critic: str = "team", repeats: int = 5
 ) -> float:
     """Median seconds of one DDPG update."""
-    from flockzoo.training import TrainConfig, builders
-    from flockzoo.training.update import Learner
-
-    options = {"per_agent_reward": True} if critic != "team" else {}
-    config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
-    env = builders.make_env(config)
-    actor = builders.make_actor(config, env.core.obs_dim)
-    critic = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
-    learner = Learner.build(config, actor, critic)
-    learner.actor_warmup_updates = 0  # every timed update trains both networks
-    with torch.no_grad():
-        batch = env.rollout(40, actor, break_when_any_done=False)
-    batch = builders.team_transitions(
-        batch,
-        config.reward_scale,
-        config.reward_offset,
-        config.critic,
-        goal_value=config.derived.goal_value,
-    )[:32]
+    _, _, learner, batch = _learner_and_batch(agents, hidden, critic)
+    batch = batch[:32]
 
     def update() -> None:
         learner.update(batch)
@@ -78,6 +71,129 @@ def time_update(
             update()
         times.append((time.perf_counter() - start) / 10)
     return statistics.median(times)
+
+
+def _learner_and_batch(agents: int, hidden: tuple[int, ...], critic: str):
+    """A learner of the default recipe at `agents` robots with `critic`, and a replay batch
+    of 32 from a rollout."""
+    from flockzoo.training import TrainConfig, builders
+    from flockzoo.training.update import Learner
+
+    options = {"per_agent_reward": True} if critic != "team" else {}
+    config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
+    env = builders.make_env(config)
+    actor = builders.make_actor(config, env.core.obs_dim)
+    critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
+    learner = Learner.build(config, actor, critic_module)
+    learner.actor_warmup_updates = 0  # every timed update trains both networks
+    with torch.no_grad():
+        batch = env.rollout(40, actor, break_when_any_done=False)
+    batch = builders.team_transitions(
+        batch,
+        config.reward_scale,
+        config.reward_offset,
+        config.critic,
+        goal_value=config.derived.goal_value,
+    )
+    return config, env, learner, batch
+
+
+def _interleaved(calls: dict, repeats: int = 7, inner: int = 10) -> dict[str, float]:
+    """Median seconds of one call of each, the repeats of all interleaved (so a change of
+    the machine's speed moves both alike), after 3 warm-up calls each."""
+    for call in calls.values():
+        for _ in range(3):
+            call()
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            for _ in range(inner):
+                call()
+            times[name].append((time.perf_counter() - start) / inner)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def against_torchrl(agents: int, hidden: tuple[int, ...], critic: str) -> None:
+    """Print flockzoo's update, replay sample and collector step against TorchRL's own."""
+    import warnings
+
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import RandomSampler
+    from torchrl.objectives import DDPGLoss, SoftUpdate
+
+    from flockzoo.models import ROBOT_VALUE_KEY
+    from flockzoo.training import builders
+    from flockzoo.training.collection import InlineCollector
+    from flockzoo.training.replay import TransitionReplay
+
+    config, env, learner, batch = _learner_and_batch(agents, hidden, critic)
+    loss = DDPGLoss(learner.actor, learner.critic, delay_actor=True, delay_value=True)
+    if critic != "team":
+        loss.set_keys(
+            state_action_value=ROBOT_VALUE_KEY,
+            reward=("robot", "reward"),
+            done=("robot", "done"),
+            terminated=("robot", "terminated"),
+        )
+    loss.make_value_estimator(gamma=config.gamma)
+    updater = SoftUpdate(loss, tau=config.tau)
+    optim_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), foreach=True)
+    optim_critic = torch.optim.Adam(loss.value_network_params.values(True, True), foreach=True)
+    sample = batch[:32]
+
+    def torchrl_update() -> None:  # sota-implementations/ddpg/ddpg.py's update()
+        value_loss, _ = loss.loss_value(sample)
+        value_loss.backward()
+        optim_critic.step()
+        optim_critic.zero_grad(set_to_none=True)
+        actor_loss, _ = loss.loss_actor(sample)
+        actor_loss.backward()
+        optim_actor.step()
+        optim_actor.zero_grad(set_to_none=True)
+        updater.step()
+
+    ours = TransitionReplay(10_000, 32)
+    theirs = ReplayBuffer(storage=LazyTensorStorage(10_000), sampler=RandomSampler(), batch_size=32)
+    for _ in range(20):
+        ours.extend(batch)
+        theirs.extend(batch)
+
+    policy = builders.exploration_policy(learner.actor, builders.make_exploration(config, env))
+    frames = config.derived.frames_per_batch
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        collectors = {
+            "flockzoo": iter(InlineCollector(env, policy, frames)),
+            "TorchRL": iter(
+                Collector(
+                    builders.make_env(config),  # an env of its own, the same seed
+                    policy,
+                    frames_per_batch=frames,
+                    total_frames=-1,
+                    auto_register_policy_transforms=False,
+                )
+            ),
+        }
+        update = _interleaved({"flockzoo": lambda: learner.update(sample),
+                               "TorchRL": torchrl_update})  # fmt: skip
+    replay = _interleaved({"flockzoo": ours.sample, "TorchRL": theirs.sample}, inner=100)
+    batch_time = _interleaved(
+        {name: (lambda it=it: next(it)) for name, it in collectors.items()}, repeats=5, inner=1
+    )
+    steps = config.update_every
+    print(f"| n = {agents}, {critic} critic, hidden {hidden} | flockzoo [ms] | TorchRL [ms] "
+          "| TorchRL / flockzoo |")  # fmt: skip
+    print("|---|--:|--:|--:|")
+    for what, times, per in (
+        ("update (critic step, actor step, Polyak)", update, 1),
+        ("replay sample of 32", replay, 1),
+        ("collector, one env step", batch_time, steps),
+    ):
+        a, b = times["flockzoo"] / per * 1e3, times["TorchRL"] / per * 1e3
+        print(f"| {what} | {a:.3f} | {b:.3f} | {b / a:.2f}x |")
+    print(f"\nload average {os.getloadavg()[0]:.2f}, {torch.get_num_threads()} thread(s)")
 
 
 def time_collector_step(agents: int, repeats: int = 5) -> float:
@@ -102,67 +218,75 @@ def time_collector_step(agents: int, repeats: int = 5) -> float:
 
 def reference_loop(agents: int, steps: int, threads: int) -> None:
     """The plain eager-PyTorch DDPG run the whole-process comparison divides by (module
-    docstring): the trainer's default recipe (local critic, per-robot rewards, actor widths
-    (256, 256), batch 32, warm-up 100 steps, 50 steps then 50 updates, gamma 0.9, tau 0.005,
-    Adam 3e-4 with foreach=True, noise sigma 0.2), written out without TorchRL."""
+    docstring): the trainer's default recipe (the centralized critic over the state grid and
+    each robot's observation, per-robot rewards, actor widths (256, 256), batch 32, warm-up
+    100 steps, 50 steps then 50 updates, gamma 0.999, tau 0.005, Adam 3e-4 with foreach=True,
+    noise sigma 0.2), written out without TorchRL. The networks are flockzoo's own modules
+    (plain torch), so both sides compute the same thing."""
     import copy
 
-    from torch import nn
-
     from flockzoo.batched import BatchedFlock
-    from flockzoo.nets.actor import SharedActorNet, mlp_layers
+    from flockzoo.models.centralized_critic import CentralizedCritic
+    from flockzoo.nets.actor import SharedActorNet
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     env = BatchedFlock(1, agents, "open", per_agent_reward=True, seed=0)
     obs_dim, hidden = env.obs_dim, (256, 256)
     actor = SharedActorNet(obs_dim, hidden)
-    critic = nn.Sequential(*mlp_layers(obs_dim + 2, hidden, 1))
+    grid = env.state().shape[1:]
+    critic = CentralizedCritic(agents, obs_dim, grid[-1], hidden)
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     # foreach=True as the trainer's optimizers (the same numbers, less optimizer time on the
     # CPU, where torch's default is the per-tensor loop): the same update, the faster way
     optim_actor = torch.optim.Adam(actor.parameters(), lr=3e-4, foreach=True)
     optim_critic = torch.optim.Adam(critic.parameters(), lr=3e-4, foreach=True)
-    gamma, tau, batch, warmup, every = 0.9, 0.005, 32, 100, 50
+    gamma, tau, batch, warmup, every = 0.999, 0.005, 32, 100, 50
     o_buf = torch.empty((steps, agents, obs_dim))
+    s_buf = torch.empty((steps, *grid))
     a_buf = torch.empty((steps, agents, 2))
     r_buf = torch.empty((steps, agents, 1))
     o2_buf = torch.empty((steps, agents, obs_dim))
+    s2_buf = torch.empty((steps, *grid))
     d_buf = torch.empty((steps, 1, 1))
     pairs = list(zip(actor.parameters(), actor_target.parameters(), strict=True))
     pairs += list(zip(critic.parameters(), critic_target.parameters(), strict=True))
 
     def update() -> None:
         idx = torch.randint(0, filled, (batch,))
-        o, a, r, o2, d = o_buf[idx], a_buf[idx], r_buf[idx], o2_buf[idx], d_buf[idx]
+        o, s, a, r = o_buf[idx], s_buf[idx], a_buf[idx], r_buf[idx]
+        o2, s2, d = o2_buf[idx], s2_buf[idx], d_buf[idx]
         with torch.no_grad():
-            q2 = critic_target(torch.cat((o2, actor_target(o2)), -1))
+            q2 = critic_target(s2, o2, actor_target(o2))
             target = r + gamma * (1.0 - d) * q2
-        loss_value = (critic(torch.cat((o, a), -1)) - target).pow(2).mean()
-        for p in critic.parameters():
+        loss_value = (critic(s, o, a) - target).pow(2).mean()
+        optim_critic.zero_grad()
+        loss_value.backward()
+        optim_critic.step()
+        for p in critic.parameters():  # the actor's loss through the updated critic
             p.requires_grad_(False)
-        loss_actor = -critic(torch.cat((o, actor(o)), -1)).mean()
+        loss_actor = -critic(s, o, actor(o)).mean()
         for p in critic.parameters():
             p.requires_grad_(True)
         optim_actor.zero_grad()
-        optim_critic.zero_grad()
-        (loss_value + loss_actor).backward()
-        optim_critic.step()
+        loss_actor.backward()
         optim_actor.step()
         with torch.no_grad():
             for p, t in pairs:
                 t.lerp_(p, tau)
 
-    obs = env.reset()[0]
+    obs, state = env.reset()[0], env.state()[0]
     filled = 0
     for t in range(steps):
         with torch.no_grad():
             action = (actor(obs) + 0.2 * torch.randn(agents, 2)).clamp(-1.0, 1.0)
         out = env.step(action.unsqueeze(0))
-        o_buf[t], a_buf[t], r_buf[t, :, 0], o2_buf[t] = obs, action, out.reward[0], out.obs[0]
+        o_buf[t], s_buf[t], a_buf[t], r_buf[t, :, 0] = obs, state, action, out.reward[0]
+        o2_buf[t], s2_buf[t] = out.obs[0], env.state()[0]
         d_buf[t] = float(out.terminated[0])
         done = bool(out.terminated[0] | out.truncated[0])
         obs = env.reset()[0] if done else out.obs[0]
+        state = env.state()[0]
         filled = t + 1
         if filled % every == 0 and filled >= warmup:
             for _ in range(every):
@@ -313,10 +437,20 @@ def main() -> None:
     parser.add_argument(
         "--hidden", nargs="+", default=["256,256"], help="shared-actor widths, comma separated"
     )
-    parser.add_argument("--critic", nargs="+", default=["team"], choices=["team", "robot", "local"])
+    parser.add_argument(
+        "--critic",
+        nargs="+",
+        default=["team"],
+        choices=["centralized", "decentralized", "grid", "team"],
+    )
     parser.add_argument(
         "--updates-per-step", nargs="+", type=float, default=[1.0], help="update-to-data ratios"
     )
+    parser.add_argument(
+        "--against-torchrl", action="store_true",
+        help="update, replay and collector against TorchRL's DDPGLoss/SoftUpdate, ReplayBuffer, "
+        "Collector",
+    )  # fmt: skip
     parser.add_argument("--whole", action="store_true", help="whole-process comparison")
     parser.add_argument("--epochs", type=int, default=3, help="--whole: epochs (default 3)")
     parser.add_argument("--steps-per-epoch", type=int, default=1000, help="--whole: steps")
@@ -336,6 +470,14 @@ def main() -> None:
     args = parser.parse_args()
     if args.reference_loop:
         reference_loop(args.agents[0], args.steps, args.threads[0])
+        return
+    if args.against_torchrl:
+        for agents in args.agents:
+            torch.set_num_threads(args.threads[0])
+            for hidden_text in args.hidden:
+                hidden = tuple(int(h) for h in hidden_text.split(","))
+                for critic in args.critic:
+                    against_torchrl(agents, hidden, critic)
         return
     if args.whole:
         if args.marginal and args.epochs < 2:

@@ -1,11 +1,12 @@
 """Every setting of a DDPG run in one typed dataclass; `flockzoo train --help` is generated
 from it (the field docstrings are the help text, so they are plain text).
 
-Defaults are the paper's: Adam with lr 3e-4 for both networks, batch 32, 50 epochs of 1,000
-steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig] field), on the default
-scenario with the paper's 100 robots. Values derived from the settings (frames per epoch,
-updates per batch, buffer size) are computed in one place, [`Derived`][flockzoo.training.Derived],
-never stored twice.
+Defaults are the paper's where it gives a value: Adam with lr 3e-4 for both networks, batch 32,
+50 epochs of 1,000 steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig]
+field), the paper's 100 robots on the default scenario. Where it gives none, or where its
+reading did not learn, the default is flockzoo's and its field says why (gamma, critic).
+Values derived from the settings (frames per epoch, updates per batch, buffer size) are
+computed in one place, [`Derived`][flockzoo.training.Derived], never stored twice.
 """
 
 from __future__ import annotations
@@ -66,8 +67,8 @@ class TrainConfig:
     """Beyond the paper: more population sizes the same actor and critic train on, one epoch
     each in turn after agents (epoch e uses sizes[e % len(sizes)], sizes = (agents,
     *agents_mix)), each with its own env and replay buffer: a policy that only ever met one
-    flock size fails at others (docs/results.md). Needs the size-free pieces: the shared actor
-    and the per-robot critic."""
+    flock size fails at others (docs/results.md). Needs the size-free pieces: a decentralized
+    actor and a per-robot critic."""
     scenario: str = "open"
     """Registered scenario name or GeoJSON file."""
     scenario_mix: tuple[str, ...] = ()
@@ -131,15 +132,17 @@ class TrainConfig:
     initialises this run's actor (same actor type and widths). The shared actor runs at any
     n, so a policy learned with 9 robots can seed a run with 100 (curriculum over population
     size)."""
-    critic: str = "local"
-    """"local" (default): a decentralized critic Q(own observation, own action) per robot,
-    shared parameters (independent DDPG, beyond the paper), learned from each robot's own
-    reward; "robot": a centralized, fully convolutional critic with one Q per robot, also
-    from each robot's own reward; "team": the paper's centralized CNN critic, one Q for the
-    flock from the team reward. The per-robot critics run with per_agent_reward=true unless
-    env_options says otherwise (see flock_options). Why local is the default: on the same
-    budget it reached the goal on every seed of the n = 9 study in docs/results.md, where
-    the team critic left the flock circling short of the goal."""
+    critic: str = "centralized"
+    """"centralized" (default): one Q per robot from the whole flock's state grid and joint
+    action (a convolutional encoder read at the robot's own cell, plus the grid mean) and the
+    robot's own observation and action, learned from each robot's own reward
+    (flockzoo.models.CentralizedCritic: MADDPG's per-agent centralized critic, parameters
+    shared over robots); "decentralized": Q(own observation, own action) per robot, shared
+    parameters (independent DDPG); "grid": one Q per robot from the grid and joint action
+    alone, fully convolutional (flockzoo.models.PerRobotCritic); "team": the paper's CNN
+    critic, one Q for the flock from the team reward. All but "team" run with
+    per_agent_reward=true unless env_options says otherwise (see flock_options). The
+    comparison of the four is in docs/results.md."""
 
     # --- DDPG -------------------------------------------------------------------------------
     lr_actor: float = 3e-4
@@ -155,6 +158,11 @@ class TrainConfig:
     audit (docs/environment.md) the discounted return from the start then orders scripted
     flocks by time to goal (rank correlation >= 0.9 on all 58 maps x sizes, the bootstrap at
     truncation counted) where 0.9 (1 s ahead) and 0.99 do not. flock_v0 runs used 0.9."""
+    n_step: int = 1
+    """Rewards summed into each stored transition before its TD target bootstraps (n-step
+    returns, flockzoo.training.nstep): with flock_v1's horizon a
+    one-step critic needs tens of thousands of updates before arriving sooner shows in its
+    value at the start; n steps move the value n times as fast (docs/training.md)."""
     tau: float = 0.005
     """Polyak factor of the target networks: target <- (1 - tau) target + tau online."""
     reward_offset: float = 0.0
@@ -178,7 +186,7 @@ class TrainConfig:
     follow each batch."""
     updates_per_step: float = 1.0
     """Gradient updates per env step (the update-to-data ratio; paper: 1, its Algorithm 1).
-    At n = 100 an update costs ~20x an env step, so 0.5 halves the run's wall time."""
+    At n = 100 updates, not env steps, take most of a run's time (docs/performance.md)."""
     buffer_size: int | None = None
     """Replay capacity in transitions; None keeps every transition of the run."""
 
@@ -256,6 +264,7 @@ class TrainConfig:
             "workers",
             "ray_collectors",
             "batch_size",
+            "n_step",
             "epochs",
             "steps_per_epoch",
             "update_every",
@@ -280,9 +289,16 @@ class TrainConfig:
                 "TrainConfig.residual_lookahead_weight > 0 needs env option path_lookahead > 0 "
                 "(the base boids read the lookahead direction from the observation)"
             )
-        if self.critic not in ("team", "robot", "local"):
+        if self.critic in _CRITIC_NAMES_BEFORE_SCHEMA_2:
             raise ValueError(
-                f"TrainConfig.critic must be 'team', 'robot' or 'local', got {self.critic!r}"
+                f"TrainConfig.critic {self.critic!r} is now "
+                f"{_CRITIC_NAMES_BEFORE_SCHEMA_2[self.critic]!r} (the critics are named for "
+                f"what they are; saved runs migrate by themselves)"
+            )
+        if self.critic not in CRITICS:
+            raise ValueError(
+                f"TrainConfig.critic must be one of {', '.join(map(repr, CRITICS))}, got "
+                f"{self.critic!r}"
             )
         if not _DEVICE.fullmatch(self.device):
             raise ValueError(
@@ -346,7 +362,7 @@ class TrainConfig:
         if self.actor == "paper" or self.critic == "team":
             raise ValueError(
                 "TrainConfig.agents_mix needs a decentralized actor ('shared' or 'residual') and "
-                "critic 'robot' or 'local' (the paper's "
+                "a per-robot critic ('centralized', 'decentralized' or 'grid'; the paper's "
                 f"CNN actor and the team critic are sized for one n), got actor={self.actor!r}, "
                 f"critic={self.critic!r}"
             )
@@ -509,11 +525,17 @@ class TrainConfig:
         return cls.from_json(Path(path).read_text())
 
 
-CONFIG_SCHEMA = 1
+CONFIG_SCHEMA = 2
 """Schema of saved run configs (`config.json`, checkpoints, pretrained cards). 0: written
 before configs carried a schema; such a config may lack fields whose default has changed since
 (see [`migrate_config`][flockzoo.training.config.migrate_config]). 1: every field written, the
-task version in `env_options`."""
+task version in `env_options`. 2: the critics named for what they are (schema 1's "local" is
+"decentralized", its "robot" is "grid") and "centralized" the default."""
+
+CRITICS = ("centralized", "decentralized", "grid", "team")
+"""The critic kinds of [`TrainConfig.critic`][flockzoo.training.TrainConfig.critic]."""
+
+_CRITIC_NAMES_BEFORE_SCHEMA_2 = {"local": "decentralized", "robot": "grid"}
 
 
 def migrate_config(data: Any) -> dict[str, Any]:
@@ -523,7 +545,8 @@ def migrate_config(data: Any) -> dict[str, Any]:
     default: no `critic` means the run predates the choice of critic, when the trainer ran the
     paper's centralized team critic; no task `version` in `env_options` means it predates
     flock_v1, so it trained on flock_v0. Every other field added since defaults to the behaviour
-    the trainer had before it existed.
+    the trainer had before it existed. Schemas 0 and 1 name the critics by their old names
+    ("local", "robot"), which read as today's ("decentralized", "grid").
 
     Raises:
         ValueError: `data` is not an object, or its schema is not a whole number this flockzoo
@@ -544,6 +567,11 @@ def migrate_config(data: Any) -> dict[str, Any]:
         data.setdefault("critic", "team")
         if isinstance(data.get("env_options"), dict):
             data["env_options"] = {"version": 0, **data["env_options"]}
+    if schema <= 1:
+        # schema 1's default was "local": a schema-1 config always names its critic
+        critic = data.get("critic")
+        if isinstance(critic, str):
+            data["critic"] = _CRITIC_NAMES_BEFORE_SCHEMA_2.get(critic, critic)
     return data
 
 

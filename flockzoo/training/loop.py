@@ -360,12 +360,13 @@ def _init_actor_from(actor: TensorDictModule, source: str) -> None:
 
 @contextlib.contextmanager
 def _long_lived_objects_frozen() -> Iterator[None]:
-    """Keep the objects that exist now (the imported libraries': about 400,000 after
-    importing torch, TensorDict and TorchRL) out of the garbage collector's full passes while
-    a run trains (`gc.freeze`), and hand them back after.
+    """Keep the objects that exist now (the imported libraries': hundreds of thousands
+    after importing torch, TensorDict and TorchRL) out of the garbage collector's full passes
+    while a run trains (`gc.freeze`), and hand them back after.
 
-    A full pass walks every tracked object: with those imports loaded one took 0.2-0.4 s
-    (`gc.callbacks`, docs/performance.md), and building a run's session set one off. Nothing
+    A full pass walks every tracked object, so with those imports loaded one costs as much
+    as many updates (`gc.callbacks`, docs/performance.md), and building a run's session set
+    one off. Nothing
     is leaked: `gc.unfreeze` returns the objects to the oldest generation. A caller that
     froze objects itself (`gc.get_freeze_count() > 0`, e.g. a pre-fork server) is left as it
     is.
@@ -505,6 +506,9 @@ class _Trainer:
             if len(population.buffer) >= self.config.warmup_steps * self.derived.worlds:
                 self.update(stats)
             log.batch()
+        held = self.store_held(population)
+        if held is not None:
+            chunks.append(held)
         scores = self.evaluate(epoch)
         wall = self.wall_before + time.perf_counter() - self.started
         self.rows.append({**stats.row(epoch, self.learner.updates, self.total_frames, wall),
@@ -525,18 +529,33 @@ class _Trainer:
         return batch
 
     def store(self, population: Population, batch: TensorDictBase) -> TensorDictBase:
-        """Add the batch's team transitions (scaled rewards, the goal's value) to the
+        """Add the batch's transitions (scaled rewards, the goal's value; n-step ones with
+        `n_step` > 1, which hold a batch's last n - 1 steps until the next) to the
         population's replay buffer; returns them on the CPU for the epoch's replay chunk."""
         config = self.config
-        transitions = builders.team_transitions(
+        steps = builders.learning_steps(
             batch,
             config.reward_scale,
             config.reward_offset,
             config.critic,
             goal_value=self.derived.goal_value,
         )
+        self.total_frames += steps.numel()
+        if population.returns is not None:
+            steps = population.returns.push(steps.reshape(-1, steps.shape[-1]))
+        return self._keep(population, steps.reshape(-1))
+
+    def store_held(self, population: Population) -> TensorDictBase | None:
+        """The steps the n-step window still holds at the end of an epoch (where the
+        collector starts fresh episodes), as transitions cut at the last step held."""
+        if population.returns is None:
+            return None
+        held = population.returns.flush()
+        return None if held is None else self._keep(population, held.reshape(-1))
+
+    @staticmethod
+    def _keep(population: Population, transitions: TensorDictBase) -> TensorDictBase:
         population.buffer.extend(transitions)
-        self.total_frames += transitions.numel()
         return transitions.cpu()
 
     def update(self, stats: EpochStats) -> None:
@@ -576,8 +595,7 @@ class _Trainer:
         chunk = tensordict.cat(chunks) if len(chunks) > 1 else chunks[0]
         save_chunk(epoch_file(self.run_dir / "buffer", epoch), epoch, chunk)
         state: dict[str, Any] = {
-            "actor": self.actor.state_dict(),
-            **self.learner.state_dict(),  # loss, optim_actor, optim_critic
+            **self.learner.state_dict(),  # the four networks, optim_actor, optim_critic
             "noise": [p.noise.state_dict() for p in self.populations],
             "updates": self.learner.updates,
             "frames": self.total_frames,
