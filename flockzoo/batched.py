@@ -40,7 +40,7 @@ from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.geometry.field import NavigationField
 from flockzoo.scenarios.procedural import EVAL_SEED_START
-from flockzoo.sim import _field_task_kernels, _step_kernel, _task_kernels
+from flockzoo.sim import _field_task_kernels, _step_kernel, _task_kernels, _warm
 from flockzoo.sim._copies import pack, unpack
 from flockzoo.sim._dynamics_kernels import new_state as new_world_state
 from flockzoo.sim.build import BuiltMap, ScenarioSource, build_map, describe
@@ -150,8 +150,10 @@ class BatchedFlock:
         device: where the state lives.
         dtype: the precision of the state: `torch.float32` or `torch.float64` (or their
             names, "float32" / "float64", as env options from the command line give them).
-        backend: `"auto"`, `"numba"` or `"torch"` (see
-            `flockzoo.sim.world`).
+        backend: `"auto"`, `"numba"` or `"torch"` (see `flockzoo.sim.world`); on the CPU
+            `"auto"` is numba, except for one world while numba's cache is cold: torch until
+            its first reset after a background warm-up filled the cache
+            (`flockzoo.sim._warm`). `world.backend` says which one runs.
         config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
             name.
 
@@ -159,6 +161,10 @@ class BatchedFlock:
     replaces it); `scenario`, `scenario_source`, `scenario_seed`, `path`, `field` and
     `goal_radius` read it.
     """
+
+    _torch_until_warm = False
+    """Whether `"auto"` chose torch because numba's cache was cold: `_numba_once_warm` then
+    moves the worlds to numba at a reset of all of them (False in pickles made before it)."""
 
     def __init__(
         self,
@@ -186,6 +192,11 @@ class BatchedFlock:
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)
+        # "auto" for one world on a cold numba cache: the compile-free torch step until the
+        # background warm-up is done (flockzoo.sim._warm, _numba_once_warm)
+        chosen = _warm.auto_backend(backend, self.device, self.config.version, dtype, num_envs)
+        self._torch_until_warm = backend == "auto" and chosen == "torch"
+        backend = chosen
         self.world = World(
             np.zeros((0, 4)),
             num_envs,
@@ -320,6 +331,22 @@ class BatchedFlock:
             )
         return views
 
+    def _numba_once_warm(self) -> None:
+        """Move worlds that `"auto"` started on torch, numba's cache being cold, to the compiled
+        kernels once the background warm-up has filled the cache (`flockzoo.sim._warm`).
+        Called at a reset of every world, so that each episode runs on one backend."""
+        version, dtype = self.config.version, _warm.dtype_name(self.world.dtype)
+        if not _warm.is_warm(version, dtype):
+            return
+        self._torch_until_warm = False
+        world = self.world
+        for name in ("pos", "theta", "v", "omega", "robot_contact", "wall_contact"):
+            setattr(world, name, getattr(world, name).contiguous())  # the kernels' layout
+        world.backend = "numba"
+        world._arrays = None
+        self._compiled_views = self._make_compiled_views()
+        self._fast_buffers = None
+
     # copies and pickles: tensors and the generator go by value (flockzoo/sim/_copies.py), and
     # the numpy views are dropped and rebuilt on the new tensors: a view copied or unpickled
     # beside its tensor becomes a separate array (the kernel would advance the copy's views
@@ -418,6 +445,8 @@ class BatchedFlock:
                 )
             worlds = mask.nonzero().flatten()
         every_world = len(worlds) == self.num_envs
+        if every_world and self._torch_until_warm:
+            self._numba_once_warm()
         if scenario_seed is not None:
             if not scenarios.is_seeded(self.scenario_source):
                 raise ValueError(

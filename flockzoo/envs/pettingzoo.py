@@ -241,6 +241,13 @@ class FlockParallelEnv(ParallelEnv):
         """Every setting of this env (frozen)."""
         return self.core.config
 
+    @property
+    def backend(self) -> str:
+        """The simulation backend this env steps on, `"numba"` or `"torch"`. `"auto"` on a
+        cold numba cache starts on torch and moves to numba at the first reset after the
+        background warm-up filled the cache (`flockzoo.sim._warm`)."""
+        return self.core.world.backend
+
 
 RESET_OPTIONS: tuple[str, ...] = ("scenario_seed",)
 """Keys `reset(options=...)` understands. `"scenario_seed"`: an int >= 0, the map of a
