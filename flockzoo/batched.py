@@ -151,11 +151,15 @@ class BatchedFlock:
         dtype: the precision of the state: `torch.float32` or `torch.float64` (or their
             names, "float32" / "float64", as env options from the command line give them).
         backend: `"auto"`, `"numba"` or `"torch"` (see `flockzoo.sim.world`); on the CPU
-            `"auto"` is numba, except for one world while numba's cache is cold: torch until
-            its first reset after a background warm-up filled the cache
-            (`flockzoo.sim._warm`). `world.backend` says which one runs.
+            `"auto"` is numba. `world.backend` says which one runs.
         config: a [`FlockConfig`][flockzoo.config.FlockConfig]; `**options` override its fields by
             name.
+        cold_start: with `"auto"`, one world and numba's cache cold, step on torch (it compiles
+            nothing) until the first reset after a background warm-up filled the cache
+            (`flockzoo.sim._warm`). The PettingZoo env asks for it: a short script or CI job
+            that builds one then starts in seconds. flockzoo's own long jobs (training,
+            evaluation, the benchmark) do not: they compile in the foreground once per
+            machine, so that a seed gives the same episodes whatever the cache holds.
 
     The current map is `map`, a `flockzoo.sim.build.BuiltMap` (read-only; `set_scenario`
     replaces it); `scenario`, `scenario_source`, `scenario_seed`, `path`, `field` and
@@ -179,6 +183,7 @@ class BatchedFlock:
         dtype: torch.dtype | str = torch.float32,
         backend: str = "auto",
         config: FlockConfig | None = None,
+        cold_start: bool = False,
         **options: Any,
     ) -> None:
         dtype = _state_dtype(dtype)
@@ -192,11 +197,12 @@ class BatchedFlock:
         self.num_envs = num_envs
         self.n_agents = n_agents
         self.device = torch.device(device)
-        # "auto" for one world on a cold numba cache: the compile-free torch step until the
-        # background warm-up is done (flockzoo.sim._warm, _numba_once_warm)
-        chosen = _warm.auto_backend(backend, self.device, self.config.version, dtype, num_envs)
-        self._torch_until_warm = backend == "auto" and chosen == "torch"
-        backend = chosen
+        # with cold_start, "auto" for one world on a cold numba cache: the compile-free torch
+        # step until the background warm-up is done (flockzoo.sim._warm, _numba_once_warm)
+        if cold_start:
+            chosen = _warm.auto_backend(backend, self.device, self.config.version, dtype, num_envs)
+            self._torch_until_warm = backend == "auto" and chosen == "torch"
+            backend = chosen
         self.world = World(
             np.zeros((0, 4)),
             num_envs,

@@ -58,7 +58,12 @@ class FlockParallelEnv(ParallelEnv):
             )
         self.render_mode = render_mode
         self.core = BatchedFlock(
-            num_envs=1, n_agents=n_agents, scenario=scenario, max_cycles=max_cycles, **options
+            num_envs=1,
+            n_agents=n_agents,
+            scenario=scenario,
+            max_cycles=max_cycles,
+            cold_start=True,  # a cold cache steps on torch while numba compiles (batched.py)
+            **options,
         )
         # the versioned module's name (PettingZoo's metadata["name"]), per instance
         self.metadata = {  # type: ignore[misc]  # PettingZoo reads it from the instance

@@ -56,7 +56,7 @@ def _mark_warm(monkeypatch, version: int = 1, dtype: str = "float32") -> None:
 
 def test_auto_runs_torch_and_starts_one_warm_up_while_the_cache_is_cold(cold):
     folder, starts = cold
-    assert BatchedFlock(n_agents=N).world.backend == "torch"
+    assert BatchedFlock(cold_start=True, n_agents=N).world.backend == "torch"
     assert flockzoo.parallel_env(n_agents=N).backend == "torch"
     assert len(starts.calls) == 1  # one start per key and process
     args, kwargs = starts.calls[0]
@@ -68,24 +68,26 @@ def test_auto_runs_torch_and_starts_one_warm_up_while_the_cache_is_cold(cold):
 
 def test_each_task_version_and_dtype_has_its_own_warm_up(cold):
     _, starts = cold
-    BatchedFlock(n_agents=N, version=0)
-    BatchedFlock(n_agents=N, dtype=torch.float64)
+    BatchedFlock(cold_start=True, n_agents=N, version=0)
+    BatchedFlock(cold_start=True, n_agents=N, dtype=torch.float64)
     assert [args[-3:-1] for args, _ in starts.calls] == [["0", "float32"], ["1", "float64"]]
 
 
 def test_auto_runs_numba_once_the_warm_up_marked_the_cache(cold, monkeypatch):
     _, starts = cold
     _mark_warm(monkeypatch)
-    assert BatchedFlock(n_agents=N).world.backend == "numba"
+    assert BatchedFlock(cold_start=True, n_agents=N).world.backend == "numba"
     assert flockzoo.parallel_env(n_agents=N).backend == "numba"
-    assert BatchedFlock(n_agents=N, version=0).world.backend == "torch"  # not marked
+    assert (
+        BatchedFlock(cold_start=True, n_agents=N, version=0).world.backend == "torch"
+    )  # not marked
     assert [args[-3:-1] for args, _ in starts.calls] == [["0", "float32"]]
 
 
 def test_a_marker_without_a_numba_build_for_this_cpu_reads_as_cold(cold, monkeypatch):
     _mark_warm(monkeypatch)
     monkeypatch.setattr(_warm, "ready", lambda dispatchers: False)  # a cache from elsewhere
-    assert BatchedFlock(n_agents=N).world.backend == "torch"
+    assert BatchedFlock(cold_start=True, n_agents=N).world.backend == "torch"
 
 
 def test_the_marker_key_changes_with_the_sources(monkeypatch):
@@ -98,21 +100,21 @@ def test_the_marker_key_changes_with_the_sources(monkeypatch):
 def test_torch_mode_starts_no_warm_up(cold, monkeypatch):
     _, starts = cold
     monkeypatch.setenv(_warm.ENV_VAR, "torch")
-    assert BatchedFlock(n_agents=N).world.backend == "torch"
+    assert BatchedFlock(cold_start=True, n_agents=N).world.backend == "torch"
     assert starts.calls == []
 
 
 def test_compile_mode_and_an_explicit_numba_compile_in_the_foreground(cold, monkeypatch):
     _, starts = cold
-    assert BatchedFlock(n_agents=N, backend="numba").world.backend == "numba"
+    assert BatchedFlock(cold_start=True, n_agents=N, backend="numba").world.backend == "numba"
     monkeypatch.setenv(_warm.ENV_VAR, "compile")
-    assert BatchedFlock(n_agents=N).world.backend == "numba"
+    assert BatchedFlock(cold_start=True, n_agents=N).world.backend == "numba"
     assert starts.calls == []
 
 
 def test_an_explicit_torch_backend_and_other_devices_start_no_warm_up(cold):
     _, starts = cold
-    assert BatchedFlock(n_agents=N, backend="torch").world.backend == "torch"
+    assert BatchedFlock(cold_start=True, n_agents=N, backend="torch").world.backend == "torch"
     assert _warm.auto_backend("auto", torch.device("meta"), 1, torch.float32, 1) == "auto"
     assert starts.calls == []
 
@@ -120,7 +122,7 @@ def test_an_explicit_torch_backend_and_other_devices_start_no_warm_up(cold):
 def test_an_unknown_mode_is_refused(monkeypatch):
     monkeypatch.setenv(_warm.ENV_VAR, "later")
     with pytest.raises(ValueError, match="FLOCKZOO_COLD_START='later' is not one of"):
-        BatchedFlock(n_agents=N)
+        BatchedFlock(cold_start=True, n_agents=N)
 
 
 def test_no_warm_up_starts_while_another_holds_the_lock(cold):
@@ -162,7 +164,7 @@ def test_an_unwritable_cache_folder_starts_nothing_and_breaks_nothing(tmp_path, 
     with _warm.warm_up_lock() as held:
         assert not held
     assert not _warm.launch(1, "float32")
-    assert BatchedFlock(n_agents=N).world.backend == "torch"
+    assert BatchedFlock(cold_start=True, n_agents=N).world.backend == "torch"
     assert starts.calls == []
 
 
@@ -177,7 +179,7 @@ def test_a_failed_warm_up_is_not_started_again(cold):
 
 def test_a_batch_of_several_worlds_compiles_in_the_foreground(cold):
     _, starts = cold
-    assert BatchedFlock(num_envs=2, n_agents=N).world.backend == "numba"
+    assert BatchedFlock(num_envs=2, n_agents=N, cold_start=True).world.backend == "numba"
     assert starts.calls == []
 
 
@@ -194,7 +196,7 @@ def _episode(core: BatchedFlock, seed: int, steps: int = 15) -> list[torch.Tenso
 def test_a_one_world_env_moves_to_numba_at_its_first_reset_after_the_warm_up(cold, monkeypatch):
     """Once the marker is there, the next reset moves the world to numba, and the episode it
     starts is the one a numba world gives for that seed, bit for bit."""
-    core = BatchedFlock(n_agents=N)
+    core = BatchedFlock(cold_start=True, n_agents=N)
     _episode(core, seed=1)
     assert core.world.backend == "torch"
     core.step(torch.zeros((1, N, 2)))  # mid-episode: no move, even once warm
@@ -203,7 +205,7 @@ def test_a_one_world_env_moves_to_numba_at_its_first_reset_after_the_warm_up(col
     assert core.world.backend == "torch"
     moved = _episode(core, seed=2)
     assert core.world.backend == "numba"
-    fresh = _episode(BatchedFlock(n_agents=N, backend="numba"), seed=2)
+    fresh = _episode(BatchedFlock(cold_start=True, n_agents=N, backend="numba"), seed=2)
     for a, b in zip(moved, fresh, strict=True):
         assert torch.equal(a, b)
 
@@ -224,7 +226,7 @@ def test_the_pettingzoo_env_reports_the_move(cold, monkeypatch):
 def test_a_copy_keeps_its_backend_until_its_own_reset(cold, monkeypatch):
     """A pickled one-world env started on torch steps as its original does; it moves to numba
     at its own first reset once warm, as the original would."""
-    core = BatchedFlock(n_agents=N, seed=3)
+    core = BatchedFlock(cold_start=True, n_agents=N, seed=3)
     core.reset()
     copy = pickle.loads(pickle.dumps(core))
     assert copy.world.backend == "torch"
@@ -235,3 +237,13 @@ def test_a_copy_keeps_its_backend_until_its_own_reset(cold, monkeypatch):
     _mark_warm(monkeypatch)
     copy.reset(seed=4)
     assert copy.world.backend == "numba" and core.world.backend == "torch"
+
+
+def test_without_cold_start_auto_compiles_so_long_jobs_repeat_whatever_the_cache(cold):
+    """Training, evaluation and the benchmark build their cores without `cold_start`: on a
+    cold cache they still run numba (compiling in the foreground), so a seed gives the same
+    episodes on a fresh machine as on a warm one; only the PettingZoo env steps on torch."""
+    _, starts = cold
+    assert BatchedFlock(n_agents=N).world.backend == "numba"  # what FlockingEnv builds
+    assert not starts.calls
+    assert flockzoo.parallel_env(n_agents=N).backend == "torch"
