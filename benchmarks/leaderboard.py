@@ -189,33 +189,25 @@ def benchmarl_recipe(algorithm: str, frames: int = FRAMES) -> BenchmarlRecipe:
     return BenchmarlRecipe(f"benchmarl-{algorithm}", algorithm, frames, min(500, frames // 2))
 
 
+def ddpg_recipe(
+    name: str, critic: str, epochs: int = 4, budget: str = "the README quickstart budget"
+) -> Recipe:
+    """`flockzoo train` with the shared actor and `critic`, `epochs` epochs of 1,000 steps."""
+    return Recipe(
+        name=name,
+        epochs=epochs,
+        steps_per_epoch=1000,
+        budget=f"flockzoo train with the shared actor and the {critic} critic at {budget}: "
+        f"{epochs} epochs x 1,000 steps",
+        flags=("--critic", critic),
+    )
+
+
 RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
-    "ddpg": Recipe(
-        name="ddpg",
-        epochs=4,
-        steps_per_epoch=1000,
-        budget="flockzoo train with the shared actor and the decentralized critic at the README "
-        "quickstart budget: 4 epochs x 1,000 steps",
-        flags=("--critic", "decentralized"),
-    ),
-    **{
-        f"ddpg-{critic}": Recipe(
-            name=f"ddpg-{critic}",
-            epochs=4,
-            steps_per_epoch=1000,
-            budget=f"flockzoo train with the shared actor and the {critic} critic at the README "
-            "quickstart budget: 4 epochs x 1,000 steps",
-            flags=("--critic", critic),
-        )
-        for critic in ("centralized", "grid", "team")
-    },
-    "ddpg-centralized-long": Recipe(
-        name="ddpg-centralized-long",
-        epochs=20,
-        steps_per_epoch=1000,
-        budget="flockzoo train with the shared actor and the centralized critic at five times "
-        "the quickstart budget: 20 epochs x 1,000 steps",
-        flags=("--critic", "centralized"),
+    "ddpg": ddpg_recipe("ddpg", "decentralized"),
+    **{f"ddpg-{c}": ddpg_recipe(f"ddpg-{c}", c) for c in ("centralized", "grid", "team")},
+    "ddpg-centralized-long": ddpg_recipe(
+        "ddpg-centralized-long", "centralized", 20, "five times the quickstart budget"
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")

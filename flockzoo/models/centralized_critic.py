@@ -33,9 +33,14 @@ except ImportError as error:  # the 'train' extra
     raise missing_train_extra("flockzoo.models", error) from error
 
 from flockzoo.models.actors import ACTION_KEY, OBS_KEY, STATE_KEY, DeviceLike
-from flockzoo.models.critics import ROBOT_VALUE_KEY, broadcast_lead, state_action_grids
+from flockzoo.models.critics import (
+    ROBOT_VALUE_KEY,
+    broadcast_lead,
+    cell_encoder,
+    state_action_grids,
+)
 from flockzoo.nets.actor import ACTION_DIM, mlp_layers
-from flockzoo.nets.paper import CONV1_CHANNELS, CONV2_CHANNELS, KERNEL
+from flockzoo.nets.paper import CONV2_CHANNELS
 from flockzoo.task import grid_size
 
 
@@ -72,13 +77,7 @@ class CentralizedCritic(nn.Module):
         self.n_agents = n_agents
         self.obs_dim = obs_dim
         self.state_channels = state_channels
-        pad = KERNEL // 2
-        self.encoder = nn.Sequential(
-            nn.Conv2d(state_channels + ACTION_DIM, CONV1_CHANNELS, KERNEL, padding=pad),
-            nn.ReLU(),
-            nn.Conv2d(CONV1_CHANNELS, CONV2_CHANNELS, KERNEL, padding=pad),
-            nn.ReLU(),
-        )
+        self.encoder = cell_encoder(state_channels)
         self.head = nn.Sequential(
             *mlp_layers(2 * CONV2_CHANNELS + obs_dim + ACTION_DIM, tuple(hidden), 1)
         )

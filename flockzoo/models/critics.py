@@ -147,6 +147,19 @@ def make_critic(
 ROBOT_VALUE_KEY = ("robot", VALUE_KEY)
 
 
+def cell_encoder(state_channels: int) -> nn.Sequential:
+    """The per-robot critics' encoder of the state grid with the joint action on it (C + 2
+    channels): the paper's two 5x5 convolutions (20, 50 channels), 'same' padding and no
+    pooling, so every cell keeps its own feature vector (robot i's at cell i)."""
+    pad = KERNEL // 2
+    return nn.Sequential(
+        nn.Conv2d(state_channels + ACTION_DIM, CONV1_CHANNELS, KERNEL, padding=pad),
+        nn.ReLU(),
+        nn.Conv2d(CONV1_CHANNELS, CONV2_CHANNELS, KERNEL, padding=pad),
+        nn.ReLU(),
+    )
+
+
 class PerRobotCritic(nn.Module):
     """One Q per robot from the whole flock: (..., k, k, C), (..., n, 2) -> (..., n, 1).
 
@@ -167,13 +180,7 @@ class PerRobotCritic(nn.Module):
         self.n_agents = n_agents
         self.k = grid_size(n_agents)
         self.state_channels = state_channels
-        pad = KERNEL // 2
-        self.features = nn.Sequential(
-            nn.Conv2d(state_channels + ACTION_DIM, CONV1_CHANNELS, KERNEL, padding=pad),
-            nn.ReLU(),
-            nn.Conv2d(CONV1_CHANNELS, CONV2_CHANNELS, KERNEL, padding=pad),
-            nn.ReLU(),
-        )
+        self.features = cell_encoder(state_channels)
         self.head = nn.Sequential(
             nn.Conv2d(2 * CONV2_CHANNELS, hidden, 1),
             nn.ReLU(),

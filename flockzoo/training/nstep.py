@@ -113,9 +113,9 @@ class NStepReturns:
             used = used + take.long()
             last = torch.where(take, index.expand_as(last), last)
             open_ = take & ~done[:, index]
-        out = steps[:, :count].clone()
+        out = steps[:, :count].exclude("next").clone()  # "next" comes from the window's end
         rows = torch.arange(steps.shape[0], device=reward.device).unsqueeze(1).expand_as(last)
-        out.set("next", steps.get("next")[rows, last])  # the window's last step's next entries
+        out.set("next", steps.get("next")[rows, last])  # indexing copies
         out.set(self.reward_key, total)
         discount = torch.full_like(total, self.gamma) ** used.to(total.dtype).reshape(
             *used.shape, *extra
