@@ -29,37 +29,31 @@ from typing import Any
 import numpy as np
 import torch
 
-from flockzoo.batched import BatchedFlock
 from flockzoo.bench import get_task, task_names
 from flockzoo.bench.references import load_references
-from flockzoo.bench.tasks import TaskSpec, deal
+from flockzoo.bench.scoring import scored_rounds
+from flockzoo.bench.tasks import TaskSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "runs" / "arrival_headroom.json"
 
 
 def arrival_bounds(task: TaskSpec, seeds: tuple[int, ...], episodes: int) -> list[dict[str, float]]:
-    """(centre bound, arrival bound) of each scored episode, in the references' order (seed
-    by seed, maps dealt round-robin as `flockzoo.bench.run_task` deals them)."""
-    kwargs = task.env_kwargs()
-    plans = [deal(task.maps, episodes, k) for k in range(len(seeds))]
-    width = max(count for plan in plans for _, _, count in plan)
-    core = BatchedFlock(num_envs=width, scenario_seed=plans[0][0][1] or 0, **kwargs)
-    need = math.ceil(core.config.success_fraction * task.n_agents)
+    """(centre bound, arrival bound) of each scored episode, in the references' order: the
+    rounds `flockzoo.bench.run_task` scores (`scored_rounds`), each reset with its spawn seed
+    as `evaluate_on`'s first round resets it."""
     rows = []
-    for seed, plan in zip(seeds, plans, strict=True):
-        for index, map_seed, count in plan:
-            if map_seed is not None:
-                core.set_scenario(task.scenario, map_seed)
-            core.reset(seed=task.spawn_seed(seed, index))  # as evaluate_on's first round
-            distance, _ = core.sample_field(core.world.pos.double())
-            alone = (distance / core.config.max_linear_speed).sort(dim=-1).values
-            for world in range(count):
-                rows.append({
-                    "map_seed": math.nan if map_seed is None else float(map_seed),
-                    "centre_bound": float(core.time_bound[world]),
-                    "arrival_bound": float(alone[world, need - 1]),
-                })  # fmt: skip
+    for core, _, map_seed, count, spawn in scored_rounds(task, episodes, seeds):
+        need = math.ceil(core.config.success_fraction * task.n_agents)
+        core.reset(seed=spawn)
+        distance, _ = core.sample_field(core.world.pos.double())
+        alone = (distance / core.config.max_linear_speed).sort(dim=-1).values
+        for world in range(count):
+            rows.append({
+                "map_seed": math.nan if map_seed is None else float(map_seed),
+                "centre_bound": float(core.time_bound[world]),
+                "arrival_bound": float(alone[world, need - 1]),
+            })  # fmt: skip
     return rows
 
 

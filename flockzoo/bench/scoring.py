@@ -165,6 +165,47 @@ def performance_profile(
         return library.create_performance_profile(score_dict, taus, reps=BOOTSTRAP_REPS)
 
 
+def scored_rounds(
+    task: TaskSpec,
+    episodes: int,
+    seeds: Sequence[int],
+    interface: dict[str, Any] | None = None,
+    training_maps: int = 0,
+) -> Iterator[tuple[Any, int, int | None, int, int]]:
+    """Where a task's scored episodes run, in the order [`run_task`][flockzoo.bench.run_task]
+    runs them: one core, as wide as the most episodes dealt to one map, put on each map in turn;
+    yields (core, evaluation seed, map seed, episodes on the map, spawn seed), the core already
+    on that map (`evaluate_on(core, policy, episodes, spawn seed)` resets it). Anything that
+    must see the same spawns as the scores (the arrival bound of
+    `benchmarks/arrival_headroom.py`) walks these rounds instead of dealing them again.
+
+    With `training_maps` > 0 the rounds are the task's first `training_maps` training maps
+    (those meeting its route filter) with training spawns (seeds `1000 seed + map index`).
+    """
+    from flockzoo.batched import BatchedFlock
+
+    maps = task.maps
+    spawn: Callable[[int, int], int] = task.spawn_seed
+    if training_maps:
+        maps = tuple(first_training_maps(task, training_maps))
+
+        def training_spawn(seed: int, index: int) -> int:
+            return 1000 * seed + index
+
+        spawn = training_spawn
+
+    plans = [deal(maps, episodes, k) for k in range(len(seeds))]
+    width = max(count for plan in plans for _, _, count in plan)
+    core = BatchedFlock(
+        num_envs=width, scenario_seed=plans[0][0][1] or 0, **task.env_kwargs(**(interface or {}))
+    )
+    for seed, plan in zip(seeds, plans, strict=True):
+        for index, map_seed, count in plan:
+            if map_seed is not None:
+                core.set_scenario(task.scenario, map_seed)
+            yield core, seed, map_seed, count, spawn(seed, index)
+
+
 def run_task(
     task: TaskSpec | str,
     factory: PolicyFactory,
@@ -191,7 +232,6 @@ def run_task(
             `path_lookahead`), added to the task's env.
         progress: called with the number of episodes finished after each map.
     """
-    from flockzoo.batched import BatchedFlock
     from flockzoo.evaluation import evaluate_on
 
     task = get_task(task)
@@ -203,33 +243,22 @@ def run_task(
     config = FlockConfig.from_options(
         {k: v for k, v in kwargs.items() if k in FlockConfig.field_names()}
     )
-    maps = task.maps
-    spawn: Callable[[int, int], int] = task.spawn_seed
-    if training_maps:
-        maps = tuple(first_training_maps(task, training_maps))
-
-        def training_spawn(seed: int, index: int) -> int:
-            return 1000 * seed + index
-
-        spawn = training_spawn
-
-    plans = [deal(maps, episodes, k) for k in range(len(seeds))]
-    width = max(count for plan in plans for _, _, count in plan)
-    core = BatchedFlock(num_envs=width, scenario_seed=plans[0][0][1] or 0, **kwargs)
     records: list[dict[str, float]] = []
-    for seed, plan in zip(seeds, plans, strict=True):
-        policy = factory(config, seed)
-        for index, map_seed, count in plan:
-            if map_seed is not None:
-                core.set_scenario(task.scenario, map_seed)
-            result = evaluate_on(core, policy, count, spawn(seed, index))
-            for record in result.records:
-                row = {k: float(record[k]) for k in EPISODE_KEYS}
-                row["seed"] = float(seed)
-                row["map_seed"] = math.nan if map_seed is None else float(map_seed)
-                records.append(row)
-            if progress is not None:
-                progress(count)
+    policy: Policy | None = None
+    policy_seed: int | None = None
+    for core, seed, map_seed, count, spawn in scored_rounds(
+        task, episodes, seeds, interface, training_maps
+    ):
+        if policy is None or seed != policy_seed:
+            policy, policy_seed = factory(config, seed), seed
+        result = evaluate_on(core, policy, count, spawn)
+        for record in result.records:
+            row = {k: float(record[k]) for k in EPISODE_KEYS}
+            row["seed"] = float(seed)
+            row["map_seed"] = math.nan if map_seed is None else float(map_seed)
+            records.append(row)
+        if progress is not None:
+            progress(count)
     return TaskResult(task.name, records)
 
 
