@@ -1,0 +1,273 @@
+"""What the default recipe learns from, and what learning adds to boids: two ablations on `bends`.
+
+    python benchmarks/ablations.py --variant gains --seeds 0 1 2 --runs runs/ablations \
+        [--out docs/runs/ablations.json]
+    python benchmarks/ablations.py --variant gains-nstep --seeds 0 1 2 --runs runs/ablations
+    python benchmarks/ablations.py --variant blind-field --seeds 0 1 2 --runs runs/ablations
+
+Each variant trains `flockzoo train`'s default recipe (the centralized critic, γ = 0.999, the
+README quickstart budget of 4 epochs x 1,000 steps at n = 9 on the task's training maps) with
+one thing changed, and scores the run's best and last checkpoints on the benchmark's held-out
+`bends` episodes (8 episodes x evaluation seeds 0 and 1, those of the references), beside boids
+at its defaults, the strongest scripted reference there, on the same episodes.
+
+* **gains**: the paper's framing, "each agent's action as a linear function dynamically
+  adjusting the motion". The actor is boids at its defaults whose five gains (separation weight
+  and radius, cohesion, alignment and path weights) each robot sets from its own observation,
+  every step: `gain = default * span ** tanh(MLP(o))`, bounded within a factor `span` (2) of
+  the default. The MLP's last layer starts at zero, so the untrained actor *is* boids; DDPG's
+  gradient reaches the gains through the boids law (differentiable in the gains). If learning
+  adds anything to the law, it shows as a faster flock than the law's own defaults.
+* **gains-nstep**: the same actor with 50-step returns and 2,000 critic-only updates first, so
+  the critic has the return's scale (the time to goal) before the actor follows it (`--n-step
+  50 --actor-warmup-updates 2000`, 6 epochs).
+* **blind-field**: the default actor and critic with the navigation field's heading error
+  (the observation's `heading_error_sin`, `heading_error_cos`) set to 0 in every observation
+  they read: the robots see their LiDAR and their own speed only, and the centralized critic
+  keeps the state grid. What the field in the observation is worth.
+
+The actors of this script are experiments, not part of the package: they replace
+`flockzoo.training.builders.make_actor` (and, for blind-field, `make_critic_module`) in this
+process only, so the run folders train, checkpoint and load with the package's own code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from flockzoo.baselines import policy_factory
+from flockzoo.baselines.boids import BoidsParams
+from flockzoo.baselines.perception import (
+    Sensing,
+    clip_norm,
+    neighbour_centroid,
+    path_tangent,
+    ranges,
+    repulsion,
+)
+from flockzoo.bench import run_task
+from flockzoo.bench.scoring import as_factory
+from flockzoo.bench.tasks import get_task
+from flockzoo.models import ACTION_KEY, OBS_KEY
+from flockzoo.nets.actor import mlp_layers
+from flockzoo.policy import PolicyFactory
+from flockzoo.task import ObservationLayout
+from flockzoo.training import builders
+from flockzoo.training.config import TrainConfig
+from flockzoo.training.loop import train
+from flockzoo.training.policy import as_policy, load_actor
+
+GAINS = ("separation_weight", "separation_radius", "cohesion_weight", "alignment_weight",
+         "path_weight")  # fmt: skip
+"""The boids gains the gains actor sets per robot (the radius of cohesion stays fixed: it only
+selects neighbours, and has no gradient)."""
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "gains": {"actor": "gains", "epochs": 4, "config": {}},
+    "gains-nstep": {
+        "actor": "gains",
+        "epochs": 6,
+        "config": {"n_step": 50, "actor_warmup_updates": 2000},
+    },
+    "blind-field": {"actor": "blind", "epochs": 4, "config": {}},
+}
+"""Each variant: the actor change and the TrainConfig fields beside the default recipe."""
+
+
+class GainsBoidsNet(nn.Module):
+    """Boids at `base` with five gains set per robot by an MLP of its observation (module
+    docstring): `gain = base * span ** tanh(MLP(o))`."""
+
+    base_gains: torch.Tensor
+
+    def __init__(
+        self,
+        obs_dim: int,
+        hidden: Sequence[int] = (256, 256),
+        span: float = 2.0,
+        base: BoidsParams | None = None,
+        sensing: Sensing | None = None,
+    ) -> None:
+        super().__init__()
+        self.sensing = sensing or Sensing()
+        self.base = base or BoidsParams()
+        self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, len(GAINS)), nn.Tanh())
+        last = self.mlp[-2]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)  # the untrained actor is boids at `base`
+        nn.init.zeros_(last.bias)
+        self.log_span = math.log(span)
+        gains = torch.tensor([getattr(self.base, g) for g in GAINS])
+        self.register_buffer("base_gains", gains, persistent=False)
+
+    def gains(self, rows: torch.Tensor) -> torch.Tensor:
+        """(N, obs_dim) -> (N, 5) gains, in the order of GAINS."""
+        return self.base_gains.to(rows) * torch.exp(self.log_span * self.mlp(rows))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., obs_dim) -> (..., 2): boids' action with this robot's gains."""
+        rows = obs.reshape(-1, obs.shape[-1])
+        g = self.gains(rows)
+        with torch.no_grad():  # what the robot perceives takes no gradient; only the gains do
+            r = ranges(rows, self.sensing)
+            tangent = path_tangent(rows, self.sensing)
+            centroid, count = neighbour_centroid(
+                r, self.sensing, self.base.cohesion_radius, self.base.neighbour_jump
+            )
+            share = (count / (count + 1.0)).unsqueeze(-1)
+        steer = (
+            g[:, 0:1] * repulsion(r, self.sensing, g[:, 1:2])
+            + g[:, 2:3] * centroid / self.base.cohesion_radius
+            + g[:, 3:4] * share * tangent
+            + g[:, 4:5] * tangent
+        )
+        return clip_norm(steer, self.base.max_action).reshape(*obs.shape[:-1], 2)
+
+
+class FieldBlind(nn.Module):
+    """`inner` with the heading error entries of its observation inputs set to 0."""
+
+    def __init__(self, inner: nn.Module, obs_positions: Sequence[int], drop: Sequence[int]):
+        super().__init__()
+        self.inner = inner
+        self.obs_positions = tuple(obs_positions)
+        self.drop = list(drop)
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """The inner module on the inputs, the observation ones blinded."""
+        args = list(inputs)
+        for i in self.obs_positions:
+            blinded = args[i].clone()
+            blinded[..., self.drop] = 0.0
+            args[i] = blinded
+        return self.inner(*args)
+
+
+def field_blind(module: TensorDictModule, layout: ObservationLayout) -> TensorDictModule:
+    """`module` reading observations without the field's heading error (FieldBlind)."""
+    keys = [(k,) if isinstance(k, str) else tuple(k) for k in module.in_keys]
+    positions = [i for i, k in enumerate(keys) if k == OBS_KEY]
+    drop = [layout.heading_error_sin.start, layout.heading_error_cos.start]
+    net = FieldBlind(module.module, positions, drop)
+    return TensorDictModule(net, in_keys=module.in_keys, out_keys=module.out_keys)
+
+
+def install(actor: str) -> None:
+    """Make this process's trainer and checkpoint loader build the variant's networks."""
+    make_actor = builders.make_actor
+    make_critic = builders.make_critic_module
+
+    def layout(config: TrainConfig) -> ObservationLayout:
+        return ObservationLayout.from_config(config.flock_config())
+
+    def gains_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
+        sensing = Sensing.from_config(config.flock_config())
+        net = GainsBoidsNet(obs_dim, tuple(config.actor_hidden), sensing=sensing)
+        return TensorDictModule(net, in_keys=[OBS_KEY], out_keys=[ACTION_KEY])
+
+    def blind_actor(config: TrainConfig, obs_dim: int) -> TensorDictModule:
+        return field_blind(make_actor(config, obs_dim), layout(config))
+
+    def blind_critic(config: TrainConfig, *args: Any, **kwargs: Any) -> TensorDictModule:
+        return field_blind(make_critic(config, *args, **kwargs), layout(config))
+
+    if actor == "gains":
+        builders.make_actor = gains_actor
+    else:
+        builders.make_actor = blind_actor
+        builders.make_critic_module = blind_critic
+
+
+def scored(factory: PolicyFactory, task: str) -> dict[str, Any]:
+    """Score, success, time to goal, contacts and the per-episode scores of the policy
+    `factory(config, seed)` builds on `task`'s held-out episodes (the references' 8 x
+    evaluation seeds 0 and 1)."""
+    result = run_task(task, factory, episodes=8, seeds=(0, 1))
+    summary = {k: float(v) for k, v in result.summary().items()}
+    summary["episode_scores"] = [float(e["score"]) for e in result.episodes]
+    return summary
+
+
+def paired(a: Sequence[float], b: Sequence[float], reps: int = 2000) -> list[float]:
+    """Mean of a - b per episode and its 95 % bootstrap interval (seeded)."""
+    diff = np.asarray(a) - np.asarray(b)
+    rng = np.random.default_rng(0)
+    means = rng.choice(diff, size=(reps, diff.size)).mean(axis=1)
+    return [float(diff.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))]
+
+
+def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any]) -> dict:
+    """Train the variant's seed into RUNS/VARIANT/seedK and score its best and last epochs."""
+    spec = VARIANTS[variant]
+    run = runs / variant / f"seed{seed}"
+    t = get_task(task)
+    config = TrainConfig(
+        agents=t.n_agents,
+        scenario=t.scenario,
+        max_cycles=t.max_cycles,
+        env_options={"version": t.version, "map_seeds": "train"},
+        epochs=spec["epochs"],
+        steps_per_epoch=1000,
+        seed=seed,
+        out=str(run),
+        progress=False,
+        **spec["config"],
+    )
+    start = time.perf_counter()
+    train(config, resume=run if (run / "config.json").is_file() else None)
+    out: dict[str, Any] = {"seed": seed, "wall_s": time.perf_counter() - start}
+    last = sorted(glob.glob(str(run / "checkpoints" / "epoch_*.pt")))[-1]
+    for which, path in (("best", str(run / "checkpoints" / "best.pt")), ("last", last)):
+        _, actor = load_actor(path)
+        row = scored(as_factory(as_policy(actor)), task)
+        row["vs_boids"] = paired(row["episode_scores"], base["episode_scores"])
+        out[which] = row
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variant", choices=sorted(VARIANTS), required=True)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--task", default="bends")
+    parser.add_argument("--runs", type=Path, default=Path("runs/ablations"))
+    parser.add_argument("--out", type=Path, help="JSON file to add this variant's rows to")
+    args = parser.parse_args(argv)
+    install(VARIANTS[args.variant]["actor"])
+    base = scored(policy_factory("boids"), args.task)
+    rows = [one_seed(args.variant, s, args.runs, args.task, base) for s in args.seeds]
+    print(f"boids (defaults): score {base['score']:.3f}, time {base['time_to_goal']:.1f} s")
+    print(
+        "| variant | seed | epoch | score | time [s] | contacts | vs boids [95 % CI] | wall [s] |"
+    )
+    print("|---|--:|---|--:|--:|--:|---|--:|")
+    for row in rows:
+        for which in ("best", "last"):
+            r = row[which]
+            d = r["vs_boids"]
+            print(f"| {args.variant} | {row['seed']} | {which} | {r['score']:.3f} | "
+                  f"{r['time_to_goal']:.1f} | {r['contacts_per_robot_min']:.2f} | "
+                  f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}] | {row['wall_s']:.0f} |")  # fmt: skip
+    if args.out is not None:
+        data = json.loads(args.out.read_text()) if args.out.is_file() else {}
+        data["boids"] = base
+        data[args.variant] = {"command": f"python benchmarks/ablations.py --variant "
+                              f"{args.variant} --seeds {' '.join(map(str, args.seeds))}",
+                              "rows": rows}  # fmt: skip
+        args.out.write_text(json.dumps(data, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
