@@ -190,16 +190,24 @@ def benchmarl_recipe(algorithm: str, frames: int = FRAMES) -> BenchmarlRecipe:
 
 
 def ddpg_recipe(
-    name: str, critic: str, epochs: int = 4, budget: str = "the README quickstart budget"
+    name: str,
+    critic: str,
+    epochs: int = 4,
+    budget: str = "the README quickstart budget",
+    algorithm: str = "ddpg",
 ) -> Recipe:
-    """`flockzoo train` with the shared actor and `critic`, `epochs` epochs of 1,000 steps."""
+    """`flockzoo train` with the shared actor and `critic`, `epochs` epochs of 1,000 steps
+    (`algorithm` "td3": `--algorithm td3`)."""
+    flags: tuple[str, ...] = ("--critic", critic)
+    if algorithm != "ddpg":
+        flags += ("--algorithm", algorithm)
     return Recipe(
         name=name,
         epochs=epochs,
         steps_per_epoch=1000,
-        budget=f"flockzoo train with the shared actor and the {critic} critic at {budget}: "
-        f"{epochs} epochs x 1,000 steps",
-        flags=("--critic", critic),
+        budget=f"flockzoo train with the shared actor and the {critic} critic"
+        f"{' under TD3' if algorithm == 'td3' else ''} at {budget}: {epochs} epochs x 1,000 steps",
+        flags=flags,
     )
 
 
@@ -208,6 +216,10 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     **{f"ddpg-{c}": ddpg_recipe(f"ddpg-{c}", c) for c in ("centralized", "grid", "team")},
     "ddpg-centralized-long": ddpg_recipe(
         "ddpg-centralized-long", "centralized", 20, "five times the quickstart budget"
+    ),
+    "td3-centralized": ddpg_recipe("td3-centralized", "centralized", algorithm="td3"),
+    "td3-centralized-long": ddpg_recipe(
+        "td3-centralized-long", "centralized", 20, "five times the quickstart budget", "td3"
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")

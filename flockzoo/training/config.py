@@ -156,6 +156,11 @@ class TrainConfig:
     comparison of the four is in docs/results.md."""
 
     # --- DDPG -------------------------------------------------------------------------------
+    algorithm: str = "ddpg"
+    """"ddpg" (default), or "td3": DDPG with TD3's three changes (Fujimoto et al. 2018), a
+    second critic whose smaller target value is the TD target (clipped double-Q), clipped
+    noise on the target action, and the actor and targets updated on every second critic
+    step (flockzoo.training.update). Its measured effect: docs/training.md."""
     lr_actor: float = 3e-4
     """Adam learning rate of the actor (paper)."""
     lr_critic: float = 3e-4
@@ -294,6 +299,11 @@ class TrainConfig:
                 f"TrainConfig.critic {self.critic!r} is now "
                 f"{_CRITIC_NAMES_BEFORE_SCHEMA_2[self.critic]!r} (the critics are named for "
                 f"what they are; saved runs migrate by themselves)"
+            )
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(
+                f"TrainConfig.algorithm must be one of {', '.join(map(repr, ALGORITHMS))}, got "
+                f"{self.algorithm!r}"
             )
         if self.critic not in CRITICS:
             raise ValueError(
@@ -574,6 +584,8 @@ task version in `env_options`. 2: the critics named for what they are (schema 1'
 five `residual_*` fields are the keys of `actor_options`."""
 
 CRITICS = ("centralized", "decentralized", "grid", "team")
+ALGORITHMS = ("ddpg", "td3")
+"""TrainConfig.algorithm's choices."""
 """The critic kinds of [`TrainConfig.critic`][flockzoo.training.TrainConfig.critic]."""
 
 _CRITIC_NAMES_BEFORE_SCHEMA_2 = {"local": "decentralized", "robot": "grid"}

@@ -405,10 +405,13 @@ class _Trainer:
         self.actor = builders.make_actor(config, self.env.core.obs_dim)
         if config.init_actor is not None and fresh:
             _init_actor_from(self.actor, config.init_actor)
-        critic = builders.make_critic_module(
-            config, self.env.core.state_shape[-1], self.env.core.obs_dim
-        )
-        self.learner = Learner.build(config, self.actor, critic)
+        critics = [
+            builders.make_critic_module(
+                config, self.env.core.state_shape[-1], self.env.core.obs_dim
+            )
+            for _ in range(2 if config.algorithm == "td3" else 1)
+        ]
+        self.learner = Learner.build(config, self.actor, *critics)
         self.populations = [
             Population.build(piece, e, self.actor) for piece, e in zip(pieces, envs, strict=True)
         ]

@@ -20,6 +20,12 @@ learner owns the networks and their targets (plain deep copies), and no TorchRL 
 is built. `tests/training/test_update.py` checks the update against a written-out plain
 torch reference of these steps for every actor and critic, and its critic loss and TD target
 against `DDPGLoss`'s on the same networks.
+
+`TrainConfig.algorithm` "td3" makes the same learner TD3 (Fujimoto, van Hoof and Meger 2018,
+"Addressing Function Approximation Error in Actor-Critic Methods"): a second critic trained on
+the same target, the target taking the smaller of the two target critics' values (clipped
+double-Q, against the overestimation a greedy actor exploits), clipped noise on the target
+action (smoothing), and the actor and targets moving on every second critic step only.
 """
 
 from __future__ import annotations
@@ -48,6 +54,14 @@ from flockzoo.training.nstep import discount_key
 
 Key = tuple[str, ...]
 """A (nested) tensordict key as a tuple of names."""
+
+TD3_TARGET_NOISE = 0.2
+"""TD3's target-policy smoothing: std of the Gaussian noise on the target action (Fujimoto et
+al. 2018, their default, in units of the action bound 1)."""
+TD3_NOISE_CLIP = 0.5
+"""TD3's bound on that noise, per action component."""
+TD3_POLICY_DELAY = 2
+"""TD3's delay: the actor and the targets move once every this many critic steps."""
 
 
 def _key(key: str | Sequence[str]) -> Key:
@@ -134,6 +148,16 @@ class Learner:
     """Updates that train the critic alone before the actor starts to follow it."""
     updates: int = 0
     """Updates made so far in the run (saved in the checkpoint, so it counts across sessions)."""
+    critic2: TensorDictModule | None = None
+    """TD3's second critic (None for DDPG): trained on the same target as `critic`, whose
+    target network's smaller estimate the target takes. The actor follows `critic` alone."""
+    critic2_target: TensorDictModule | None = None
+    target_noise: float = 0.0
+    """Std of the clipped Gaussian noise on the target action (TD3's smoothing; 0: none)."""
+    noise_clip: float = 0.0
+    """Bound of that noise, per action component."""
+    policy_delay: int = 1
+    """Critic steps per actor step and Polyak update (TD3: 2; DDPG: 1)."""
     _polyak: tuple[list[torch.Tensor], list[torch.Tensor]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -144,26 +168,45 @@ class Learner:
         if self.action not in self.critic_in:
             raise ValueError("the critic does not read the actor's action")
         self.discount_key = discount_key(self.reward_key)  # n-step transitions only
+        if (self.critic2 is None) != (self.critic2_target is None):
+            raise ValueError("a second critic needs its target network, and only then")
+        if self.policy_delay < 1:
+            raise ValueError(f"policy_delay must be >= 1, got {self.policy_delay}")
         self._critic_params = list(self.critic.parameters())
-        online: list[torch.Tensor] = [*self.actor.parameters(), *self.critic.parameters()]
-        targets: list[torch.Tensor] = [
-            *self.actor_target.parameters(),
-            *self.critic_target.parameters(),
-        ]
+        critics = [self.critic] if self.critic2 is None else [self.critic, self.critic2]
+        critic_targets = [self.critic_target]
+        if self.critic2_target is not None:
+            critic_targets.append(self.critic2_target)
+        online: list[torch.Tensor] = [*self.actor.parameters()]
+        targets: list[torch.Tensor] = [*self.actor_target.parameters()]
+        for net, target in zip(critics, critic_targets, strict=True):
+            online += list(net.parameters())
+            targets += list(target.parameters())
         if [t.shape for t in online] != [t.shape for t in targets]:
             raise ValueError("the target networks are not copies of the online networks")
         self._polyak = (targets, online)
 
     @classmethod
     def build(
-        cls, config: TrainConfig, actor: TensorDictModule, critic: TensorDictModule
+        cls,
+        config: TrainConfig,
+        actor: TensorDictModule,
+        critic: TensorDictModule,
+        critic2: TensorDictModule | None = None,
     ) -> Learner:
-        """The learner of `actor` and `critic`: their target copies and one Adam optimizer for
-        each.
+        """The learner of `actor` and `critic` (and TD3's `critic2`, which `config.algorithm`
+        "td3" needs): their target copies and one Adam optimizer for the actor and one for
+        the critics.
 
         The targets start as copies of the networks, so any initial weights (`init_actor`)
         must be in `actor` before this is called.
         """
+        td3 = config.algorithm == "td3"
+        if td3 != (critic2 is not None):
+            raise ValueError(
+                f"algorithm {config.algorithm!r} takes {'two critics' if td3 else 'one critic'}"
+            )
+        critic_params = [*critic.parameters(), *(critic2.parameters() if critic2 else ())]
         return cls(
             actor=actor,
             critic=critic,
@@ -172,12 +215,18 @@ class Learner:
             # foreach: one call per step for all tensors instead of one per tensor; the same
             # numbers bit for bit on the CPU (checked), less optimizer time (docs/performance.md)
             optim_actor=torch.optim.Adam(actor.parameters(), lr=config.lr_actor, foreach=True),
-            optim_critic=torch.optim.Adam(critic.parameters(), lr=config.lr_critic, foreach=True),
+            # TD3: one optimizer over both critics (disjoint parameters: the same steps as two)
+            optim_critic=torch.optim.Adam(critic_params, lr=config.lr_critic, foreach=True),
             gamma=config.gamma,
             tau=config.tau,
             reward_key=builders.reward_key(config.critic),
             terminated_key=builders.terminated_key(config.critic),
             actor_warmup_updates=config.actor_warmup_updates,
+            critic2=critic2,
+            critic2_target=target_copy(critic2) if critic2 is not None else None,
+            target_noise=TD3_TARGET_NOISE if td3 else 0.0,
+            noise_clip=TD3_NOISE_CLIP if td3 else 0.0,
+            policy_delay=TD3_POLICY_DELAY if td3 else 1,
         )
 
     # -- the losses ---------------------------------------------------------------------------
@@ -198,10 +247,19 @@ class Learner:
 
     def td_target(self, sample: TensorDictBase) -> torch.Tensor:
         """The TD(0) target `y`, without a graph (the order of TorchRL's
-        `td0_return_estimate`, so that the floats agree)."""
+        `td0_return_estimate`, so that the floats agree). With TD3's second critic the next
+        action carries clipped noise and `Q'` is the smaller of the two target critics'."""
         with torch.no_grad():
             next_action = self._act(self.actor_target, sample, ("next",))
+            if self.target_noise > 0.0:
+                noise = torch.randn_like(next_action) * self.target_noise
+                noise = noise.clamp(-self.noise_clip, self.noise_clip)
+                next_action = (next_action + noise).clamp(-1.0, 1.0)
             next_q = self._q(self.critic_target, sample, ("next",), next_action)
+            if self.critic2_target is not None:
+                next_q = torch.minimum(
+                    next_q, self._q(self.critic2_target, sample, ("next",), next_action)
+                )
             not_terminated = (~sample.get(self.terminated_key)).int().squeeze(-1)
             # n-step transitions carry their own gamma^m; one-step ones take gamma
             gamma = sample.get(self.discount_key, None)
@@ -209,10 +267,16 @@ class Learner:
             return sample.get(self.reward_key).squeeze(-1) + gamma * not_terminated * next_q
 
     def critic_loss(self, sample: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """The critic's L2 TD(0) loss on `sample` (in the graph) and its Q of the sampled
-        actions (detached)."""
-        pred = self._q(self.critic, sample, (), sample.get(self.action))
-        loss = F.mse_loss(pred, self.td_target(sample), reduction="none").mean()
+        """The critic's L2 TD(0) loss on `sample` (in the graph; with TD3 the sum of both
+        critics' losses on the one target) and the first critic's Q of the sampled actions
+        (detached)."""
+        action = sample.get(self.action)
+        pred = self._q(self.critic, sample, (), action)
+        target = self.td_target(sample)
+        loss = F.mse_loss(pred, target, reduction="none").mean()
+        if self.critic2 is not None:
+            pred2 = self._q(self.critic2, sample, (), action)
+            loss = loss + F.mse_loss(pred2, target, reduction="none").mean()
         return loss, pred.detach()
 
     def actor_loss(self, sample: TensorDictBase) -> torch.Tensor:
@@ -232,7 +296,8 @@ class Learner:
     def update(self, sample: TensorDictBase) -> UpdateStats:
         """One DDPG update on `sample` (a replay batch of team transitions): the critic's
         step, then, after `actor_warmup_updates` updates, the actor's step on its loss through
-        the updated critic, then the Polyak update of the targets.
+        the updated critic, then the Polyak update of the targets. With TD3's `policy_delay`
+        the actor's step and the Polyak update come on every `policy_delay`-th update only.
 
         Returns:
             The sample's mean Q and the two losses, for the epoch's row.
@@ -241,7 +306,8 @@ class Learner:
         self.optim_critic.zero_grad()
         loss_critic.backward()
         self.optim_critic.step()
-        if self.updates >= self.actor_warmup_updates:
+        delayed = self.updates % self.policy_delay != 0
+        if self.updates >= self.actor_warmup_updates and not delayed:
             loss_actor = self.actor_loss(sample)
             self.optim_actor.zero_grad()
             loss_actor.backward()
@@ -249,7 +315,8 @@ class Learner:
         else:  # the critic learns alone; the actor's loss is still reported
             with torch.no_grad():
                 loss_actor = self.actor_loss(sample)
-        self.move_targets()
+        if not delayed:
+            self.move_targets()
         self.updates += 1
         return UpdateStats(
             q_value=float(pred.mean()),
@@ -261,9 +328,10 @@ class Learner:
 
     def state_dict(self) -> dict[str, dict]:
         """The four networks' and the optimizers' states under the checkpoint's keys
-        (`actor`, `critic`, `actor_target`, `critic_target`, `optim_actor`, `optim_critic`);
+        (`actor`, `critic`, `actor_target`, `critic_target`, `optim_actor`, `optim_critic`,
+        and TD3's `critic2`, `critic2_target`);
         the update count is saved beside them as `updates`."""
-        return {
+        state = {
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
             "actor_target": self.actor_target.state_dict(),
@@ -271,6 +339,10 @@ class Learner:
             "optim_actor": self.optim_actor.state_dict(),
             "optim_critic": self.optim_critic.state_dict(),
         }
+        if self.critic2 is not None and self.critic2_target is not None:
+            state["critic2"] = self.critic2.state_dict()
+            state["critic2_target"] = self.critic2_target.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         """Load what [`state_dict`][flockzoo.training.update.Learner.state_dict] saved, and
@@ -281,7 +353,10 @@ class Learner:
             KeyError, TypeError, ValueError, RuntimeError: `state` lacks a key or does not fit
                 these networks (the caller names the checkpoint).
         """
-        for name in ("actor", "critic", "actor_target", "critic_target"):
+        names = ["actor", "critic", "actor_target", "critic_target"]
+        if self.critic2 is not None:
+            names += ["critic2", "critic2_target"]
+        for name in names:
             getattr(self, name).load_state_dict(state[name])
         self.optim_actor.load_state_dict(state["optim_actor"])
         self.optim_critic.load_state_dict(state["optim_critic"])

@@ -145,6 +145,20 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, 
         assert all(torch.equal(a[name][k], b[name][k]) for k in a[name])
 
 
+def test_a_td3_run_resumes_exactly_with_both_critics(tmp_path, monkeypatch):
+    config = tiny(tmp_path, "td3", algorithm="td3")
+    train_until_killed(config, 0, monkeypatch)
+    resumed = train(TrainConfig(), resume=config.out)
+    reference = train(dataclasses.replace(config, out=str(tmp_path / "td3_reference")))
+    assert comparable(resumed.rows) == comparable(reference.rows)
+    a = load_checkpoint(epoch_file(Path(config.out) / "checkpoints", 1))["state"]
+    b = load_checkpoint(epoch_file(reference.run / "checkpoints", 1))["state"]
+    for name in ("actor", "critic", "critic2", "actor_target", "critic_target", "critic2_target"):
+        assert a[name].keys() == b[name].keys()
+        assert all(torch.equal(a[name][k], b[name][k]) for k in a[name])
+    assert not all(torch.equal(a["critic"][k], a["critic2"][k]) for k in a["critic"])
+
+
 @pytest.mark.filterwarnings("ignore:No target network updater")
 def test_a_checkpoint_in_the_ddpg_loss_layout_resumes_exactly(tmp_path, monkeypatch):
     """Checkpoints of the trainer that kept its critic and targets in TorchRL's `DDPGLoss`

@@ -45,7 +45,10 @@ def _learner_and_sample(
     with torch.no_grad():  # the residual MLP starts at zero: give every weight a gradient path
         for p in [*actor.parameters(), *critic_module.parameters()]:
             p.add_(0.05 * torch.randn_like(p))
-    learner = Learner.build(config, actor, critic_module)
+    critic2 = None
+    if config.algorithm == "td3":
+        critic2 = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
+    learner = Learner.build(config, actor, critic_module, critic2)
     with torch.no_grad():  # targets apart from the online networks
         for t in [*learner.actor_target.parameters(), *learner.critic_target.parameters()]:
             t.add_(0.05 * torch.randn_like(t))
@@ -229,3 +232,93 @@ def test_load_state_dict_restores_every_network_in_place():
         assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
     a, b = learner.update(sample.clone()), other.update(sample.clone())
     assert a == b
+
+
+class TD3Reference(Reference):
+    """TD3 written out on copies of a TD3 learner's six networks: both critics regress on one
+    target, the smaller target critic's value of the smoothed target action; the actor (through
+    the first critic) and the Polyak update of all targets on every second step."""
+
+    def __init__(self, learner: Learner, config: TrainConfig) -> None:
+        super().__init__(learner, config)
+        for name in ("critic2", "critic2_target"):
+            self.nets[name] = copy.deepcopy(getattr(learner, name).module)
+        both = [*self.nets["critic"].parameters(), *self.nets["critic2"].parameters()]
+        self.optim_critic = torch.optim.Adam(both, lr=config.lr_critic)
+        self.steps = 0
+
+    def update(self, sample: TensorDictBase, train_actor: bool = True) -> tuple[float, ...]:
+        with torch.no_grad():
+            next_action = self.act("actor_target", sample, ("next",))
+            noise = (torch.randn_like(next_action) * 0.2).clamp(-0.5, 0.5)
+            next_action = (next_action + noise).clamp(-1, 1)
+            next_q = torch.minimum(
+                self.q("critic_target", sample, ("next",), next_action),
+                self.q("critic2_target", sample, ("next",), next_action),
+            )
+            not_done = 1 - sample.get(self.terminated).int()
+            y = sample.get(self.reward) + self.gamma * not_done * next_q
+        action = sample.get(self.actor.out_keys[0])
+        q = self.q("critic", sample, (), action)
+        critic_loss = ((q - y) ** 2).mean() + (
+            (self.q("critic2", sample, (), action) - y) ** 2
+        ).mean()
+        self.optim_critic.zero_grad()
+        critic_loss.backward()
+        self.optim_critic.step()
+        actor_loss = -self.q("critic", sample, (), self.act("actor", sample, ())).mean()
+        if self.steps % 2 == 0:
+            self.optim_actor.zero_grad()
+            actor_loss.backward()
+            self.optim_actor.step()
+            with torch.no_grad():
+                for online in ("actor", "critic", "critic2"):
+                    for p, t in zip(
+                        self.nets[online].parameters(),
+                        self.nets[f"{online}_target"].parameters(),
+                        strict=True,
+                    ):
+                        t.mul_(1 - self.tau).add_(self.tau * p)
+        self.steps += 1
+        return q.mean().item(), critic_loss.item(), actor_loss.item()
+
+
+@pytest.mark.parametrize(("actor_kind", "critic"), [("shared", "centralized"), ("paper", "team")])
+def test_td3_updates_give_the_weights_of_the_written_out_td3_update(actor_kind, critic):
+    learner, sample = _learner_and_sample(actor_kind, critic, algorithm="td3")
+    config = TrainConfig(**{**TINY, "actor": actor_kind, "critic": critic, "algorithm": "td3"})
+    with torch.no_grad():  # the second critic apart from the first (they are built apart)
+        assert learner.critic2 is not None and learner.critic2_target is not None
+        for p in learner.critic2.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    reference = TD3Reference(learner, config)
+    frozen_actor = [p.clone() for p in learner.actor.parameters()]
+    for step in range(4):  # steps 1 and 3 move neither the actor nor the targets
+        torch.manual_seed(100 + step)  # the same target noise on both sides
+        stats = learner.update(sample.clone())
+        torch.manual_seed(100 + step)
+        expected = reference.update(sample.clone())
+        assert stats == pytest.approx(expected, rel=1e-5, abs=1e-6)
+        if step == 0:
+            moved = [
+                not torch.equal(a, b)
+                for a, b in zip(frozen_actor, learner.actor.parameters(), strict=True)
+            ]
+            assert any(moved)
+    for name, net in reference.nets.items():
+        got = dict(getattr(learner, name).module.named_parameters())
+        for key, tensor in net.named_parameters():
+            _close(got[key], tensor)
+
+
+def test_td3_takes_two_critics_and_ddpg_one():
+    learner, _ = _learner_and_sample("shared", "decentralized")
+    config = TrainConfig(**{**TINY, "critic": "decentralized", "algorithm": "td3"})
+    with pytest.raises(ValueError, match="two critics"):
+        Learner.build(config, learner.actor, learner.critic)
+    with pytest.raises(ValueError, match="one critic"):
+        Learner.build(
+            _config("shared", "decentralized"), learner.actor, learner.critic, learner.critic
+        )
+    with pytest.raises(ValueError, match="algorithm must be one of 'ddpg', 'td3'"):
+        TrainConfig(**{**TINY, "algorithm": "sac"})
