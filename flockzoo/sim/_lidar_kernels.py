@@ -65,6 +65,9 @@ ATAN_TOL = 1e-5
 GRID_MAX_SIDE = 64
 """Most grid cells along either axis of `build_grid`."""
 SQRT_HALF = math.sqrt(0.5)
+SIMD_PAD = 8
+"""The dense scan's per-neighbour arrays are padded to a multiple of this many (8 float64:
+one AVX-512 register) with NaN robots, which no beam sees."""
 ON_SEGMENT_EPS = 1e-12
 """Distance [m] from a ray origin to a segment below which every beam is tested against it
 (the angular interval degenerates when the origin lies on the segment)."""
@@ -249,14 +252,13 @@ def _floor_readings(row, range_min):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
+def start_scan(px, py, th, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
     """Start the scan of a robot at (px, py) with heading th: every reading of `row` to
-    range_max, (dir_x, dir_y) to its beams' unit vectors, then the wall / obstacle segments
-    (S, 4) into `row`. Returns (finite, th_red, scale, inv_n, margin): whether the pose is
-    finite (if not, `row` reads NaN and the scan is over), the heading reduced to [0, 2*pi),
-    radians -> beam units, 1 / n_beams and the culling margin [beam units]."""
+    range_max, (dir_x, dir_y) to its beams' unit vectors. Returns (finite, th_red, scale,
+    inv_n, margin): whether the pose is finite (if not, `row` reads NaN and the scan is over),
+    the heading reduced to [0, 2*pi), radians -> beam units, 1 / n_beams and the culling
+    margin [beam units]."""
     n_beams = row.shape[0]
-    n_seg = segments.shape[0]
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
         _fill(row, np.nan)
         return False, 0.0, 0.0, 0.0, 0.0
@@ -270,8 +272,52 @@ def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, di
     inv_n = 1.0 / n_beams
     th_red = th - TWO_PI * math.floor(th / TWO_PI)  # keeps beam units bounded for any theta
     margin = ATAN_TOL * scale + BEAM_EPS  # [beam units]
+    return True, th_red, scale, inv_n, margin
 
-    # --- wall / obstacle segments --------------------------------------------------------
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _segment_hit(ax, ay, bx, by, ex, ey, dx, dy):
+    """Distance along the unit beam (dx, dy) from the origin to the segment a-b (relative to
+    the origin; e = b - a), inf on a miss. A segment on the beam's line is hit at its
+    nearest point. Selects only, no branch, so that a loop over beams vectorizes: the
+    branches of one test per beam mispredicted and cost more than the division of the
+    parallel case's discarded lane. The one ray-segment test of every numba path."""
+    denom = dx * ey - dy * ex
+    cr_ad = ax * dy - ay * dx
+    par = abs(denom) <= PARALLEL_EPS
+    safe = 1.0 if par else denom
+    t = (ax * ey - ay * ex) / safe
+    sp = cr_ad / safe
+    miss = (t < 0.0) | (sp < -SEGMENT_EPS) | (sp > 1.0 + SEGMENT_EPS)
+    # Parallel: a hit only if the segment lies on the beam's line, at its nearest point.
+    t0 = ax * dx + ay * dy
+    t1 = bx * dx + by * dy
+    on_line = ~(abs(cr_ad) > PARALLEL_EPS) & ~(max(t0, t1) < 0.0)
+    t_par = max(min(t0, t1), 0.0) if on_line else math.inf
+    return t_par if par else (math.inf if miss else t)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _segment_run(k0, k1, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y):
+    """Beams k0..k1-1 of `row` against one segment (`_segment_hit`'s arguments), a beam
+    already reading no more than the segment's nearest point `near` left as it is
+    (occluded); selects only, so the run vectorizes."""
+    for k in range(k0, k1):
+        t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
+        r = row[k]
+        row[k] = t if (t < r) & ~(r <= near) else r
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y):
+    """Lower the readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
+    `start_scan` set them) to the wall / obstacle segments (S, 4) they hit.
+
+    The order among segments and discs does not change a reading (each is a minimum), only
+    how many beams the occlusion test skips: a beam already reading no more than a segment's
+    nearest point is not tested against it."""
+    n_beams = row.shape[0]
+    n_seg = segments.shape[0]
     rmax2 = range_max * range_max
     for s in range(n_seg):
         ax = np.float64(segments[s, 0]) - px
@@ -310,35 +356,11 @@ def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, di
             k, count = _beam_range(
                 u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams, inv_n
             )
-        k -= 1
-        for _ in range(count):
-            k += 1
-            if k == n_beams:
-                k = 0
-            if row[k] <= near:  # occluded
-                continue
-            dx = dir_x[k]
-            dy = dir_y[k]
-            denom = dx * ey - dy * ex
-            cr_ad = ax * dy - ay * dx
-            if abs(denom) <= PARALLEL_EPS:
-                # Parallel: a hit only if the segment lies on the beam's line.
-                if abs(cr_ad) > PARALLEL_EPS:
-                    continue
-                t0 = ax * dx + ay * dy
-                t1 = bx * dx + by * dy
-                if max(t0, t1) < 0.0:
-                    continue
-                t = max(min(t0, t1), 0.0)
-            else:
-                t = (ax * ey - ay * ex) / denom
-                sp = cr_ad / denom
-                if t < 0.0 or sp < -SEGMENT_EPS or sp > 1.0 + SEGMENT_EPS:
-                    continue
-            if t < row[k]:
-                row[k] = t
-
-    return True, th_red, scale, inv_n, margin
+        # the beams k .. k + count - 1 modulo n_beams, in at most two runs
+        end = k + count
+        _segment_run(k, min(end, n_beams), near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+        if end > n_beams:
+            _segment_run(0, end - n_beams, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -396,10 +418,12 @@ def scan_robot(
     px = np.float64(pos[b, i, 0])
     py = np.float64(pos[b, i, 1])
     finite, th_red, scale, inv_n, margin = start_scan(
-        px, py, np.float64(theta[b, i]), segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+        px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
     )
     if not finite:
         return
+    # The walls first: the readings they leave let `_cell_hidden` skip the cells behind them.
+    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
 
     # --- other robots' discs -------------------------------------------------------------
     r2 = radius * radius
@@ -504,7 +528,7 @@ def scan_dense(
     px = xs[i]
     py = ys[i]
     finite, th_red, scale, inv_n, margin = start_scan(
-        px, py, np.float64(theta[b, i]), segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+        px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
     )
     if not finite:
         return
@@ -573,6 +597,9 @@ def scan_dense(
         _wide_disc(
             xs[j] - px, ys[j] - py, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n
         )
+    # The walls last: in a flock most beams already read a nearer disc, and the occlusion
+    # test skips them without the division of a ray-segment test.
+    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
     _floor_readings(row, range_min)
 
 
@@ -604,8 +631,9 @@ def _scan_range(
     grid_f = np.zeros(4, dtype=np.float64)
     grid_i = np.ones(2, dtype=np.int64)
     m = 0 if use_grid else n  # the dense scan's scratch (scan_dense's docstring)
-    xs = np.empty(m, dtype=np.float64)
-    ys = np.empty(m, dtype=np.float64)
+    m = -(-m // SIMD_PAD) * SIMD_PAD
+    xs = np.full(m, np.nan)
+    ys = np.full(m, np.nan)
     scratch = (
         xs,
         ys,
