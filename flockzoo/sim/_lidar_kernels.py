@@ -65,6 +65,9 @@ ATAN_TOL = 1e-5
 GRID_MAX_SIDE = 64
 """Most grid cells along either axis of `build_grid`."""
 SQRT_HALF = math.sqrt(0.5)
+WINDOW_HALF = 3
+"""The dense scan tests a disc narrower than WINDOW_HALF + 1/2 beam spacings (and wider than
+1.5) on the 2 * WINDOW_HALF + 1 beams around its centre, all of them: a fixed count."""
 SIMD_PAD = 8
 """The dense scan's per-neighbour arrays are padded to a multiple of this many (8 float64:
 one AVX-512 register) with NaN robots, which no beam sees."""
@@ -364,17 +367,24 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n):
-    """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, centre direction u [beam units], on
-    each beam of its angular interval. tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d):
-    a wider, cheaper half-angle. Branch-free per beam (an occlusion test per beam was
-    measured slower: it mispredicts, and the interval is a few beams)."""
+def _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y):
+    """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, on the beams k, k + 1, ... (count of
+    them, count <= n_beams) modulo n_beams. Branch-free per beam (an occlusion test per beam
+    was measured slower: it mispredicts, and the interval is a few beams)."""
     n_beams = row.shape[0]
-    w = radius / math.sqrt(cc) * scale + margin
-    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
     for _ in range(count):
         row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
         k = k + 1 if k + 1 < n_beams else 0
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n):
+    """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, centre direction u [beam units], on
+    each beam of its angular interval. tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d):
+    a wider, cheaper half-angle."""
+    w = radius / math.sqrt(cc) * scale + margin
+    k, count = _beam_range(u - w, u + w, row.shape[0], inv_n)
+    _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -537,6 +547,9 @@ def scan_dense(
     reach2 = reach * reach
     cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
     cc_mid = _narrow_bound(radius, scale, margin, 1.5)
+    # (the window needs at least its 7 beams)
+    window = n_beams > 2 * WINDOW_HALF
+    cc_window = _narrow_bound(radius, scale, margin, WINDOW_HALF + 0.5) if window else math.inf
     nf = float(n_beams)
     inf = math.inf
     # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
@@ -561,15 +574,11 @@ def scan_dense(
         cc = ccs[j]
         t = _disc_hit(xs[j] - px, ys[j] - py, gx[j], gy[j], cc)
         t0[j] = t if cc < inf else inf
-    for j in range(n):
-        k = int(kf[j])
-        row[k] = min(row[k], t0[j])
-    # Pass 3: list the wide discs, branch-free: those narrower than 1.5 spacings (most of
-    # them) can reach only the beams kc - 1 and kc + 1 besides kc; the rest (very near, or
-    # overlapping the robot) are tested beam by beam.
     m_mid = 0
     m_near = 0
     for j in range(n):
+        k = int(kf[j])
+        row[k] = min(row[k], t0[j])
         cc = ccs[j]
         wide = cc <= cc_narrow
         mid = wide & (cc > cc_mid)
@@ -577,6 +586,12 @@ def scan_dense(
         m_mid += mid
         listed2[m_near] = j
         m_near += wide & ~mid
+    # Pass 3, the wide discs listed above, branch-free: those narrower than 1.5 spacings
+    # (most of them) can reach only the beams kc - 1 and kc + 1 besides kc; those narrower
+    # than 3.5 spacings (nearer, down to touching at 36 beams) only the 7 beams kc - 3 ..
+    # kc + 3, tested all, a fixed count; the rest (overlapping the robot, or many beams)
+    # beam by beam over their interval. Loops of a count that varies from disc to disc end
+    # in a mispredicted branch each, which the fixed windows avoid.
     for q in range(m_mid):
         j = listed[q]
         qx = xs[j] - px
@@ -594,9 +609,18 @@ def scan_dense(
             # Origin inside (or on) disc j: every ray hits at distance 0.
             _fill(row, range_min)
             return
-        _wide_disc(
-            xs[j] - px, ys[j] - py, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n
-        )
+        qx = xs[j] - px
+        qy = ys[j] - py
+        if cc > cc_window:
+            k0 = int(kf[j]) - WINDOW_HALF
+            for o in range(2 * WINDOW_HALF + 1):
+                # each index on its own (not k + 1 from the last): no chain between them
+                k = k0 + o
+                k = k + n_beams if k < 0 else k
+                k = k - n_beams if k >= n_beams else k
+                row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+        else:
+            _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
     # The walls last: in a flock most beams already read a nearer disc, and the occlusion
     # test skips them without the division of a ray-segment test.
     scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
