@@ -65,6 +65,9 @@ ATAN_TOL = 1e-5
 GRID_MAX_SIDE = 64
 """Most grid cells along either axis of `build_grid`."""
 SQRT_HALF = math.sqrt(0.5)
+SEGMENT_ALL_BEAMS = 64
+"""Up to this many beams a segment is tested on every beam, those outside its interval
+masked (5 SIMD steps at 36 beams); beyond, on its interval's runs only."""
 WINDOW_HALF = 3
 """The dense scan tests a disc narrower than WINDOW_HALF + 1/2 beam spacings (and wider than
 1.5) on the 2 * WINDOW_HALF + 1 beams around its centre, all of them: a fixed count."""
@@ -301,14 +304,21 @@ def _segment_hit(ax, ay, bx, by, ex, ey, dx, dy):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _segment_reading(r, t, near, inside):
+    """A beam's reading r after a segment hit at t (`_segment_hit`) whose nearest point is
+    `near` away: left as it is where the beam is occluded (r <= near) or not `inside` the
+    segment's interval; a select, no branch."""
+    return t if (t < r) & ~(r <= near) & inside else r
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _segment_run(k0, k1, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y):
     """Beams k0..k1-1 of `row` against one segment (`_segment_hit`'s arguments), a beam
     already reading no more than the segment's nearest point `near` left as it is
     (occluded); selects only, so the run vectorizes."""
     for k in range(k0, k1):
         t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
-        r = row[k]
-        row[k] = t if (t < r) & ~(r <= near) else r
+        row[k] = _segment_reading(row[k], t, near, True)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -359,11 +369,20 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
             k, count = _beam_range(
                 u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams, inv_n
             )
-        # the beams k .. k + count - 1 modulo n_beams, in at most two runs
-        end = k + count
-        _segment_run(k, min(end, n_beams), near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
-        if end > n_beams:
-            _segment_run(0, end - n_beams, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+        if n_beams <= SEGMENT_ALL_BEAMS:
+            # every beam, those outside k .. k + count - 1 (modulo n_beams) masked: no loop
+            # of a count that varies from segment to segment (its exits mispredict)
+            for kk in range(n_beams):
+                d = kk - k
+                inside = (d + n_beams if d < 0 else d) < count
+                t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[kk], dir_y[kk])
+                row[kk] = _segment_reading(row[kk], t, near, inside)
+        else:
+            # the beams k .. k + count - 1 modulo n_beams, in at most two runs
+            end = k + count
+            _segment_run(k, min(end, n_beams), near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+            if end > n_beams:
+                _segment_run(0, end - n_beams, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
