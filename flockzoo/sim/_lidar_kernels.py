@@ -527,7 +527,7 @@ def scan_robot(
     _floor_readings(row, range_min)
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def scan_dense(
     theta,
     segments,
@@ -545,6 +545,9 @@ def scan_dense(
 ):
     """Readings of robot i of world b, written into `row` (n_beams,), every other robot of
     the world tested (small and mid-sized worlds), in passes without data-dependent branches.
+    Inlined into its caller's loop over robots: as a call it passed its dozen arguments and
+    the scratch tuple's ten arrays member by member for every robot, 7 % of the scan at
+    n = 100.
 
     theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab (n_beams,) as in
     `scan_robot`; scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y
