@@ -32,6 +32,9 @@ GRID_MIN_ROBOTS = 256
 """Worlds of at least this many robots search neighbours through a grid of cells
 (`_grid_sums`); smaller ones test every pair (`_dense_sums`), whose SIMD pass costs less than
 binning below a few hundred robots."""
+SIMD_PAD = 8
+"""The dense neighbour pass runs over a multiple of this many robots (8 float64: one AVX-512
+register), the last NaN."""
 _CELL_SLACK = 1e-5
 """Relative slack of a cell's side over the search reach, so that float rounding of the cell
 index never puts a robot within reach two cells away."""
@@ -380,12 +383,15 @@ def _step_batch(
         tested = np.empty(n, dtype=np.bool_)
         cand = np.empty((n, CONTACT_CANDIDATES + 1), dtype=np.int64)
         cand_count = np.empty(n, dtype=np.int64)
-        xs = np.empty(n, dtype=pos.dtype)
-        ys = np.empty(n, dtype=pos.dtype)
-        pull_x = np.empty(n, dtype=np.float64)
-        pull_y = np.empty(n, dtype=np.float64)
-        pulled = np.empty(n, dtype=np.int64)
-        near = np.empty(n, dtype=np.int64)
+        # the dense pass's arrays padded to a multiple of SIMD_PAD with NaN robots, which
+        # pull nobody and touch nobody: its SIMD loop then has no scalar remainder
+        m = n if n >= grid_min else -(-n // SIMD_PAD) * SIMD_PAD
+        xs = np.full(m, np.nan, dtype=pos.dtype)
+        ys = np.full(m, np.nan, dtype=pos.dtype)
+        pull_x = np.empty(m, dtype=np.float64)
+        pull_y = np.empty(m, dtype=np.float64)
+        pulled = np.empty(m, dtype=np.int64)
+        near = np.empty(m, dtype=np.int64)
         _step_world(
             pos[b],
             theta[b],
