@@ -3,22 +3,26 @@
 Why a kernel: testing every beam against every robot and every segment costs
 B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot these kernels
 
-1. drop every segment farther than `range_max` (point-segment distance) and every robot
-   whose disc starts beyond `range_max`;
+1. drop every segment farther than `range_max` (point-segment distance, `segment_near`) and
+   every robot whose disc starts beyond `range_max`;
 2. test a surviving object only on the beams inside the angular interval it subtends (the
-   arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
-3. skip the exact test of a beam whose current reading is already nearer than a segment's
-   nearest point (occlusion).
+   arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi.
+
+Every reading is then the minimum over the exact ray tests of the objects that can reach its
+beam, whatever their order: the readings equal those of testing every beam against every
+object in range, bit for bit (`tests/sim/lidar_exact.py` is that judge).
 
 Worlds of fewer than `grid_min` robots (`flockzoo.sim.lidar.GRID_MIN_ROBOTS`, the common
 case) go through `scan_dense`, which splits a robot's neighbours into passes without
 data-dependent branches: one SIMD pass computes every neighbour's distance, angle and
 nearest beam; a scalar pass tests each on that beam alone (all a disc narrower than half a
 beam spacing can reach: most of a flock); the few wider discs, listed branch-free, are tested
-on the three beams around their centre (all a disc narrower than 1.5 spacings can reach) and
-only the nearest ones beam by beam. Mispredicted branches and variable-length loops per
-neighbour, not arithmetic, were what the one-loop kernel spent its time on, and the passes
-remove them (see docs/performance.md).
+on the three beams around their centre (all a disc narrower than 1.5 spacings can reach), the
+nearer ones on the seven (up to 3.5 spacings), and only discs wider still beam by beam.
+Mispredicted branches and loops of a count that varies per object, not arithmetic, were what
+the one-loop kernel spent its time on, and the passes and fixed windows remove them (see
+docs/performance.md). The walls come last there, each on every beam with those outside its
+interval masked (a fixed count again, in SIMD).
 
 In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
 (`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
@@ -31,7 +35,12 @@ first (a counting sort into distance buckets: the saved ray tests cost less than
 occlusion tests on the beams of a disc (they mispredict); the one-beam test in SIMD with the
 beam direction from a polynomial sine/cosine instead of the table (LLVM does not vectorize the
 table lookup, a gather; the vector square roots and polynomials cost more than the scalar
-gathers); the three-beam test of every neighbour instead of the listed wide ones.
+gathers); the three-beam test of every neighbour instead of the listed wide ones; a third
+list (discs needing only one of the beams beside their nearest, the other culled): each list
+costs a store and a count in the loop over every neighbour, more than the tests it saves;
+the beam arrays padded to whole SIMD registers (the views over them cost more than the
+scalar remainders); the walls skipped where every reading is nearer (almost every robot of a
+flock has a beam open to range_max).
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
@@ -304,21 +313,41 @@ def _segment_hit(ax, ay, bx, by, ex, ey, dx, dy):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _segment_reading(r, t, near, inside):
-    """A beam's reading r after a segment hit at t (`_segment_hit`) whose nearest point is
-    `near` away: left as it is where the beam is occluded (r <= near) or not `inside` the
-    segment's interval; a select, no branch."""
-    return t if (t < r) & ~(r <= near) & inside else r
+def _segment_reading(r, t, inside):
+    """A beam's reading r after a segment hit at t (`_segment_hit`): the nearer of the two
+    where the beam is `inside` the segment's interval; a select, no branch."""
+    return t if (t < r) & inside else r
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _segment_run(k0, k1, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y):
-    """Beams k0..k1-1 of `row` against one segment (`_segment_hit`'s arguments), a beam
-    already reading no more than the segment's nearest point `near` left as it is
-    (occluded); selects only, so the run vectorizes."""
+def _segment_run(k0, k1, ax, ay, bx, by, ex, ey, row, dir_x, dir_y):
+    """Beams k0..k1-1 of `row` against one segment (`_segment_hit`'s arguments); selects
+    only, so the run vectorizes."""
     for k in range(k0, k1):
         t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
-        row[k] = _segment_reading(row[k], t, near, True)
+        row[k] = _segment_reading(row[k], t, True)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def segment_near(ax, ay, bx, by, rmax2):
+    """Distance [m] from the origin to the segment a-b (relative to the origin), inf where
+    it lies beyond range (squared distance over rmax2) or is not finite. The bounding box's
+    distance first: it rejects most far segments before any division. The scan's one range
+    rule for segments (the tests' exact judge applies it too)."""
+    gx = max(min(ax, bx), -max(ax, bx), 0.0)
+    gy = max(min(ay, by), -max(ay, by), 0.0)
+    if not (gx * gx + gy * gy <= rmax2):  # also NaN segments
+        return math.inf
+    ex = bx - ax
+    ey = by - ay
+    l2 = ex * ex + ey * ey
+    f = 0.0
+    if l2 > 0.0:
+        f = min(max(-(ax * ex + ay * ey) / l2, 0.0), 1.0)
+    cx = ax + f * ex
+    cy = ay + f * ey
+    dist2 = cx * cx + cy * cy
+    return math.sqrt(dist2) if dist2 <= rmax2 else math.inf
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -326,9 +355,10 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
     """Lower the readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
     `start_scan` set them) to the wall / obstacle segments (S, 4) they hit.
 
-    The order among segments and discs does not change a reading (each is a minimum), only
-    how many beams the occlusion test skips: a beam already reading no more than a segment's
-    nearest point is not tested against it."""
+    Each segment in range lowers each beam of its angular interval to its hit, a minimum:
+    the order among segments and discs does not change a reading. (No occlusion test: in
+    the vectorized loops it would save no work, and its rounding made a reading depend on
+    that order where a beam's hit came out an ulp below the segment's nearest distance.)"""
     n_beams = row.shape[0]
     n_seg = segments.shape[0]
     rmax2 = range_max * range_max
@@ -337,23 +367,11 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
         ay = np.float64(segments[s, 1]) - py
         bx = np.float64(segments[s, 2]) - px
         by = np.float64(segments[s, 3]) - py
-        # Bounding-box distance first: rejects most far segments before any division.
-        gx = max(min(ax, bx), -max(ax, bx), 0.0)
-        gy = max(min(ay, by), -max(ay, by), 0.0)
-        if not (gx * gx + gy * gy <= rmax2):  # also skips NaN segments
+        near = segment_near(ax, ay, bx, by, rmax2)
+        if near == math.inf:
             continue
         ex = bx - ax
         ey = by - ay
-        l2 = ex * ex + ey * ey
-        f = 0.0
-        if l2 > 0.0:
-            f = min(max(-(ax * ex + ay * ey) / l2, 0.0), 1.0)
-        cx = ax + f * ex
-        cy = ay + f * ey
-        dist2 = cx * cx + cy * cy
-        if not (dist2 <= rmax2):  # also skips NaN segments
-            continue
-        near = math.sqrt(dist2)
         if near <= ON_SEGMENT_EPS:
             k = 0
             count = n_beams
@@ -376,13 +394,13 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
                 d = kk - k
                 inside = (d + n_beams if d < 0 else d) < count
                 t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[kk], dir_y[kk])
-                row[kk] = _segment_reading(row[kk], t, near, inside)
+                row[kk] = _segment_reading(row[kk], t, inside)
         else:
             # the beams k .. k + count - 1 modulo n_beams, in at most two runs
             end = k + count
-            _segment_run(k, min(end, n_beams), near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+            _segment_run(k, min(end, n_beams), ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
             if end > n_beams:
-                _segment_run(0, end - n_beams, near, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+                _segment_run(0, end - n_beams, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -643,8 +661,7 @@ def scan_dense(
                 row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
         else:
             _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
-    # The walls last: in a flock most beams already read a nearer disc, and the occlusion
-    # test skips them without the division of a ray-segment test.
+    # The walls last (a minimum, so the order does not matter).
     scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
     _floor_readings(row, range_min)
 

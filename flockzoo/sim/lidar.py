@@ -425,8 +425,9 @@ def lidar_numba(
         given).
 
     Why: per robot the kernel drops segments and robots out of range, tests each remaining
-    object only on the beams its angular extent covers, and skips beams already hit nearer;
-    that is far less work than the dense B * n * n_beams * (n + S) tests of `lidar_torch`.
+    object only on the beams its angular extent covers, and in large worlds skips the grid
+    cells hidden behind nearer hits; that is far less work than the dense
+    B * n * n_beams * (n + S) tests of `lidar_torch`.
     """
     pos = np.asarray(pos)
     _check_inputs(pos, theta, segments, radius, n_beams, range_min, range_max)

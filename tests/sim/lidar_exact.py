@@ -4,10 +4,13 @@ kernels' own arithmetic.
 `lidar_reference` is the judge of the semantics (plain Python, its own formulas, compared to
 a tolerance). This one is the judge of the culling: it runs the very ray tests the kernels
 run (`_lidar_kernels._disc_hit`, `_segment_hit`, the beam directions of `start_scan`) on
-every (beam, object) pair, so that whatever the kernels skip (objects out of range, beams
-outside an object's interval, discs on beams their angle rules out, cells of the grid) must
-not change a reading: the kernels' readings must equal these bit for bit. It lives with the
-tests because nothing in the package runs it.
+every (beam, object) pair, so that whatever the kernels skip (beams outside an object's
+interval, discs on beams their angle rules out, cells of the grid) must not change a
+reading: the kernels' readings must equal these bit for bit. Only their two range rules are
+the kernels' own: a disc whose centre lies range_max + r or farther is out of range, and a
+segment beyond range by `segment_near` (an exact hit there reads at least range_max, but
+rounding may put it an ulp below). It lives with the tests because nothing in the package
+runs it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ def _unculled(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_t
     dir_x = np.empty(n_beams)
     dir_y = np.empty(n_beams)
     r2 = radius * radius
+    reach = range_max + radius
+    reach2 = reach * reach
+    rmax2 = range_max * range_max
     for b in range(n_worlds):
         for i in range(n):
             px = np.float64(pos[b, i, 0])
@@ -40,8 +46,9 @@ def _unculled(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_t
                 for j in range(n):
                     qx = np.float64(pos[b, j, 0]) - px
                     qy = np.float64(pos[b, j, 1]) - py
-                    cc = qx * qx + qy * qy - r2
-                    if j == i or not math.isfinite(cc):
+                    d2 = qx * qx + qy * qy
+                    cc = d2 - r2
+                    if j == i or not (d2 < reach2):  # out of range, or not finite
                         continue
                     if cc <= 0.0:
                         inside = True
@@ -53,6 +60,8 @@ def _unculled(pos, theta, segments, radius, range_min, range_max, cos_tab, sin_t
                     ay = np.float64(segments[s, 1]) - py
                     bx = np.float64(segments[s, 2]) - px
                     by = np.float64(segments[s, 3]) - py
+                    if _k.segment_near(ax, ay, bx, by, rmax2) == math.inf:
+                        continue
                     for k in range(n_beams):
                         t = _k._segment_hit(ax, ay, bx, by, bx - ax, by - ay, dir_x[k], dir_y[k])
                         if t < row[k]:

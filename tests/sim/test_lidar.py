@@ -25,6 +25,7 @@ from flockzoo.sim.lidar import (
     lidar_reference,
     lidar_torch,
 )
+from tests.sim.lidar_exact import lidar_unculled
 
 R = 0.105
 RMIN, RMAX = 0.12, 3.5
@@ -466,6 +467,119 @@ def test_fast_atan2_error_is_within_the_culling_margin():
             err = abs(math.remainder(got - math.atan2(y, x), 2 * math.pi))
             worst = max(worst, err)
     assert worst < 2e-6 < _lidar_kernels.ATAN_TOL
+
+
+# ---------------------------------------------------------------------------------------------
+# culling is exact: the kernels equal the unculled judge bit for bit
+# ---------------------------------------------------------------------------------------------
+
+
+def assert_culling_exact(pos, theta, seg, radius, n_beams, rmin, rmax):
+    """lidar_numba, dense and grid scan, serial and parallel, float64 and float32, equals
+    `lidar_unculled` (every beam against every object, the kernels' arithmetic) exactly."""
+    from flockzoo.sim import lidar
+
+    seg = np.asarray(seg, dtype=np.float64).reshape(-1, 4)
+    for dtype in (np.float64, np.float32):
+        p, t, s = (np.asarray(x).astype(dtype) for x in (pos, theta, seg))
+        want = lidar_unculled(p, t, s, radius, n_beams, rmin, rmax)
+        for grid_min in (lidar.GRID_MIN_ROBOTS, 1):
+            with pytest.MonkeyPatch.context() as patch:
+                patch.setattr(lidar, "GRID_MIN_ROBOTS", grid_min)
+                for parallel in (False, True):
+                    got = lidar_numba(p, t, s, radius, n_beams, rmin, rmax, parallel=parallel)
+                    assert np.array_equal(got, want, equal_nan=True), (dtype, grid_min, parallel)
+
+
+def _boundary_distances(radius, n_beams):
+    """Centre distances [m] at which a disc's culling interval is 0.5, 1.5 and 3.5 beam
+    spacings wide (where the dense scan switches between its one-beam, three-beam, window
+    and interval tests), each just inside, on and just outside."""
+    scale = n_beams / (2 * math.pi)
+    margin = _lidar_kernels.ATAN_TOL * scale + _lidar_kernels.BEAM_EPS
+    out = []
+    for half in (0.5, 1.5, _lidar_kernels.WINDOW_HALF + 0.5):
+        d = math.sqrt((radius * scale / (half - margin)) ** 2 + radius**2)
+        out += [d * (1 - 1e-12), d, d * (1 + 1e-12)]
+    return out
+
+
+@pytest.mark.parametrize("n_beams", [1, 6, 7, 8, 36, 64, 65, 360])
+def test_culling_is_exact_at_every_class_boundary(n_beams):
+    """Discs at each width boundary of the dense scan, at angles on, between and half-way
+    between beams, beside robots touching (2r, 2r +- 1e-12) and overlapping, and discs just
+    at and inside range_max + r."""
+    spacing = 2 * math.pi / n_beams
+    rings = [d for d in _boundary_distances(R, n_beams) if d < RMAX + R]
+    rings += [2 * R, 2 * R * (1 + 1e-12), 2 * R * (1 - 1e-12), 1.5 * R, RMAX + R, RMAX]
+    worlds = []
+    for d in rings:
+        angles = [(k + f) * spacing for k in range(min(n_beams, 3)) for f in (0, 0.25, 0.5)]
+        worlds.append([[0.0, 0.0]] + [[d * math.cos(a), d * math.sin(a)] for a in angles])
+    size = max(len(w) for w in worlds)
+    pos = np.array([w + [[50.0 + 5 * k, 50.0] for k in range(size - len(w))] for w in worlds])
+    theta = np.zeros(pos.shape[:2])
+    theta[:, 0] = [0.0, 1e-9, -1e-9, spacing / 2, 3.0, -7.0] * (len(worlds) // 6) + [0.0] * (
+        len(worlds) % 6
+    )
+    assert_culling_exact(pos, theta, np.zeros((0, 4)), R, n_beams, RMIN, RMAX)
+
+
+@pytest.mark.parametrize("n_beams", [7, 36, 64, 65])
+def test_culling_is_exact_for_grazing_beams_and_walls_at_range(n_beams):
+    """Beams grazing discs (a centre r +- 1e-12 off a beam's line), walls at range_max and a
+    hair either side of it, parallel to a beam, through a corner, of zero length, and a
+    robot on a wall."""
+    spacing = 2 * math.pi / n_beams
+    grazing = []
+    for d in (0.4, 1.0, 2.5):
+        for off in (R * (1 - 1e-12), R, R * (1 + 1e-12)):
+            a = math.asin(off / d)
+            grazing.append([d * math.cos(a + spacing), d * math.sin(a + spacing)])
+    pos = np.array([[[0.0, 0.0], *grazing]])
+    theta = np.zeros(pos.shape[:2])
+    segments = []
+    for d in (RMAX * (1 - 1e-12), RMAX, RMAX * (1 + 1e-12)):
+        segments += [[d, -1.0, d, 1.0], [-1.0, -d, 1.0, -d]]
+    segments += [
+        [0.5, 0.0, 3.0, 0.0],  # on beam 0's line
+        [-2.0, 0.5, -2.0, 0.5],  # zero length
+        [-1.0, 1.0, -1.0, 2.0],  # meets the next one in a corner
+        [-1.0, 2.0, 0.0, 2.0],
+        [-3.0, -3.0, 3.0, 3.0 + 1e-12],  # through the robot
+    ]
+    assert_culling_exact(pos, theta, segments, R, n_beams, RMIN, RMAX)
+
+
+@st.composite
+def crowded_worlds(draw):
+    """A world of up to 40 robots jittered on a grid whose pitch may be below 2r (touching and
+    overlapping robots), headings anywhere in [-4 pi, 4 pi], box walls and random segments,
+    a NaN robot now and then."""
+    n_beams = draw(st.sampled_from([1, 5, 7, 12, 36, 64, 90]))
+    side = draw(st.integers(2, 7))
+    n = side * side - draw(st.integers(0, side))
+    radius = draw(st.floats(0.02, 0.3))
+    pitch = draw(st.floats(1.6 * radius, 8 * radius))
+    range_max = draw(st.floats(0.3, 6.0))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n]
+    pos = pitch * grid + rng.uniform(-0.3, 0.3, size=(2, n, 2)) * pitch
+    if draw(st.booleans()):
+        pos[1, rng.integers(n)] = np.nan
+    theta = rng.uniform(-4 * math.pi, 4 * math.pi, size=(2, n))
+    extent = pitch * side
+    seg = np.concatenate(
+        [box(-pitch, -pitch, extent, extent), rng.uniform(-pitch, extent, size=(3, 4))]
+    )
+    return pos, theta, seg, radius, n_beams, 0.1 * radius, range_max
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(crowded_worlds())
+def test_culling_is_exact_on_crowded_worlds(world):
+    assert_culling_exact(*world)
 
 
 # ---------------------------------------------------------------------------------------------
