@@ -6,7 +6,8 @@ B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot these 
 1. drop every segment farther than `range_max` (point-segment distance, `segment_near`) and
    every robot whose disc starts beyond `range_max`;
 2. test a surviving object only on the beams inside the angular interval it subtends (the
-   arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi.
+   arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
+   a segment on every beam where there are at most `SEGMENT_ALL_BEAMS`.
 
 Every reading is then the minimum over the exact ray tests of the objects that can reach its
 beam, whatever their order: the readings equal those of testing every beam against every
@@ -21,8 +22,8 @@ on the three beams around their centre (all a disc narrower than 1.5 spacings ca
 nearer ones on the seven (up to 3.5 spacings), and only discs wider still beam by beam.
 Mispredicted branches and loops of a count that varies per object, not arithmetic, were what
 the one-loop kernel spent its time on, and the passes and fixed windows remove them (see
-docs/performance.md). The walls come last there, each on every beam with those outside its
-interval masked (a fixed count again, in SIMD).
+docs/performance.md). The walls come last there, each in range on every beam (a fixed count
+again, in SIMD; computing its interval cost more than the tests it saved at 36 beams).
 
 In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
 (`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
@@ -75,8 +76,8 @@ GRID_MAX_SIDE = 64
 """Most grid cells along either axis of `build_grid`."""
 SQRT_HALF = math.sqrt(0.5)
 SEGMENT_ALL_BEAMS = 64
-"""Up to this many beams a segment is tested on every beam, those outside its interval
-masked (5 SIMD steps at 36 beams); beyond, on its interval's runs only."""
+"""Up to this many beams a segment in range is tested on every beam (5 SIMD steps at 36
+beams), without the angular interval; beyond, on its interval's runs only."""
 WINDOW_HALF = 3
 """The dense scan tests a disc narrower than WINDOW_HALF + 1/2 beam spacings (and wider than
 1.5) on the 2 * WINDOW_HALF + 1 beams around its centre, all of them: a fixed count."""
@@ -355,8 +356,9 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
     """Lower the readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
     `start_scan` set them) to the wall / obstacle segments (S, 4) they hit.
 
-    Each segment in range lowers each beam of its angular interval to its hit, a minimum:
-    the order among segments and discs does not change a reading. (No occlusion test: in
+    Each segment in range lowers each beam of its angular interval (every beam, up to
+    `SEGMENT_ALL_BEAMS`) to its hit, a minimum: the order among segments and discs does
+    not change a reading. (No occlusion test: in
     the vectorized loops it would save no work, and its rounding made a reading depend on
     that order where a beam's hit came out an ulp below the segment's nearest distance.)"""
     n_beams = row.shape[0]
@@ -372,6 +374,13 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
             continue
         ex = bx - ax
         ey = by - ay
+        if n_beams <= SEGMENT_ALL_BEAMS:
+            # every beam, no interval: a fixed count (a loop whose count varies from segment
+            # to segment mispredicts its exits), and the test rejects the beams that miss
+            for k in range(n_beams):
+                t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
+                row[k] = _segment_reading(row[k], t, True)
+            continue
         if near <= ON_SEGMENT_EPS:
             k = 0
             count = n_beams
@@ -387,20 +396,11 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
             k, count = _beam_range(
                 u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams, inv_n
             )
-        if n_beams <= SEGMENT_ALL_BEAMS:
-            # every beam, those outside k .. k + count - 1 (modulo n_beams) masked: no loop
-            # of a count that varies from segment to segment (its exits mispredict)
-            for kk in range(n_beams):
-                d = kk - k
-                inside = (d + n_beams if d < 0 else d) < count
-                t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[kk], dir_y[kk])
-                row[kk] = _segment_reading(row[kk], t, inside)
-        else:
-            # the beams k .. k + count - 1 modulo n_beams, in at most two runs
-            end = k + count
-            _segment_run(k, min(end, n_beams), ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
-            if end > n_beams:
-                _segment_run(0, end - n_beams, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+        # the beams k .. k + count - 1 modulo n_beams, in at most two runs
+        end = k + count
+        _segment_run(k, min(end, n_beams), ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+        if end > n_beams:
+            _segment_run(0, end - n_beams, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
