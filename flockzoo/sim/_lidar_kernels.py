@@ -3,22 +3,27 @@
 Why a kernel: testing every beam against every robot and every segment costs
 B * n * n_beams * (n + S) ray tests, almost all of them misses. Per robot these kernels
 
-1. drop every segment farther than `range_max` (point-segment distance) and every robot
-   whose disc starts beyond `range_max`;
+1. drop every segment farther than `range_max` (point-segment distance, `segment_near`) and
+   every robot whose disc starts beyond `range_max`;
 2. test a surviving object only on the beams inside the angular interval it subtends (the
    arc between a segment's endpoints; phi +- asin(r/d) for a disc), wrapping around 2*pi;
-3. skip the exact test of a beam whose current reading is already nearer than a segment's
-   nearest point (occlusion).
+   a segment on every beam where there are at most `SEGMENT_ALL_BEAMS`.
+
+Every reading is then the minimum over the exact ray tests of the objects that can reach its
+beam, whatever their order: the readings equal those of testing every beam against every
+object in range, bit for bit (`tests/sim/lidar_exact.py` is that judge).
 
 Worlds of fewer than `grid_min` robots (`flockzoo.sim.lidar.GRID_MIN_ROBOTS`, the common
 case) go through `scan_dense`, which splits a robot's neighbours into passes without
 data-dependent branches: one SIMD pass computes every neighbour's distance, angle and
 nearest beam; a scalar pass tests each on that beam alone (all a disc narrower than half a
 beam spacing can reach: most of a flock); the few wider discs, listed branch-free, are tested
-on the three beams around their centre (all a disc narrower than 1.5 spacings can reach) and
-only the nearest ones beam by beam. Mispredicted branches and variable-length loops per
-neighbour, not arithmetic, were what the one-loop kernel spent its time on, and the passes
-remove them (see docs/performance.md).
+on the three beams around their centre (all a disc narrower than 1.5 spacings can reach), the
+nearer ones on the seven (up to 3.5 spacings), and only discs wider still beam by beam.
+Mispredicted branches and loops of a count that varies per object, not arithmetic, were what
+the one-loop kernel spent its time on, and the passes and fixed windows remove them (see
+docs/performance.md). The walls come last there, each in range on every beam (a fixed count
+again, in SIMD; computing its interval cost more than the tests it saved at 36 beams).
 
 In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
 (`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
@@ -31,7 +36,12 @@ first (a counting sort into distance buckets: the saved ray tests cost less than
 occlusion tests on the beams of a disc (they mispredict); the one-beam test in SIMD with the
 beam direction from a polynomial sine/cosine instead of the table (LLVM does not vectorize the
 table lookup, a gather; the vector square roots and polynomials cost more than the scalar
-gathers); the three-beam test of every neighbour instead of the listed wide ones.
+gathers); the three-beam test of every neighbour instead of the listed wide ones; a third
+list (discs needing only one of the beams beside their nearest, the other culled): each list
+costs a store and a count in the loop over every neighbour, more than the tests it saves;
+the beam arrays padded to whole SIMD registers (the views over them cost more than the
+scalar remainders); the walls skipped where every reading is nearer (almost every robot of a
+flock has a beam open to range_max).
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
@@ -65,6 +75,15 @@ ATAN_TOL = 1e-5
 GRID_MAX_SIDE = 64
 """Most grid cells along either axis of `build_grid`."""
 SQRT_HALF = math.sqrt(0.5)
+SEGMENT_ALL_BEAMS = 64
+"""Up to this many beams a segment in range is tested on every beam (5 SIMD steps at 36
+beams), without the angular interval; beyond, on its interval's runs only."""
+WINDOW_HALF = 3
+"""The dense scan tests a disc narrower than WINDOW_HALF + 1/2 beam spacings (and wider than
+1.5) on the 2 * WINDOW_HALF + 1 beams around its centre, all of them: a fixed count."""
+SIMD_PAD = 8
+"""The dense scan's per-neighbour arrays are padded to a multiple of this many (8 float64:
+one AVX-512 register) with NaN robots, which no beam sees."""
 ON_SEGMENT_EPS = 1e-12
 """Distance [m] from a ray origin to a segment below which every beam is tested against it
 (the angular interval degenerates when the origin lies on the segment)."""
@@ -249,14 +268,13 @@ def _floor_readings(row, range_min):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
+def start_scan(px, py, th, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
     """Start the scan of a robot at (px, py) with heading th: every reading of `row` to
-    range_max, (dir_x, dir_y) to its beams' unit vectors, then the wall / obstacle segments
-    (S, 4) into `row`. Returns (finite, th_red, scale, inv_n, margin): whether the pose is
-    finite (if not, `row` reads NaN and the scan is over), the heading reduced to [0, 2*pi),
-    radians -> beam units, 1 / n_beams and the culling margin [beam units]."""
+    range_max, (dir_x, dir_y) to its beams' unit vectors. Returns (finite, th_red, scale,
+    inv_n, margin): whether the pose is finite (if not, `row` reads NaN and the scan is over),
+    the heading reduced to [0, 2*pi), radians -> beam units, 1 / n_beams and the culling
+    margin [beam units]."""
     n_beams = row.shape[0]
-    n_seg = segments.shape[0]
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
         _fill(row, np.nan)
         return False, 0.0, 0.0, 0.0, 0.0
@@ -270,31 +288,99 @@ def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, di
     inv_n = 1.0 / n_beams
     th_red = th - TWO_PI * math.floor(th / TWO_PI)  # keeps beam units bounded for any theta
     margin = ATAN_TOL * scale + BEAM_EPS  # [beam units]
+    return True, th_red, scale, inv_n, margin
 
-    # --- wall / obstacle segments --------------------------------------------------------
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _segment_hit(ax, ay, bx, by, ex, ey, dx, dy):
+    """Distance along the unit beam (dx, dy) from the origin to the segment a-b (relative to
+    the origin; e = b - a), inf on a miss. A segment on the beam's line is hit at its
+    nearest point. Selects only, no branch, so that a loop over beams vectorizes: the
+    branches of one test per beam mispredicted and cost more than the division of the
+    parallel case's discarded lane. The one ray-segment test of every numba path."""
+    denom = dx * ey - dy * ex
+    cr_ad = ax * dy - ay * dx
+    par = abs(denom) <= PARALLEL_EPS
+    safe = 1.0 if par else denom
+    t = (ax * ey - ay * ex) / safe
+    sp = cr_ad / safe
+    miss = (t < 0.0) | (sp < -SEGMENT_EPS) | (sp > 1.0 + SEGMENT_EPS)
+    # Parallel: a hit only if the segment lies on the beam's line, at its nearest point.
+    t0 = ax * dx + ay * dy
+    t1 = bx * dx + by * dy
+    on_line = ~(abs(cr_ad) > PARALLEL_EPS) & ~(max(t0, t1) < 0.0)
+    t_par = max(min(t0, t1), 0.0) if on_line else math.inf
+    return t_par if par else (math.inf if miss else t)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _segment_reading(r, t, inside):
+    """A beam's reading r after a segment hit at t (`_segment_hit`): the nearer of the two
+    where the beam is `inside` the segment's interval; a select, no branch."""
+    return t if (t < r) & inside else r
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _segment_run(k0, k1, ax, ay, bx, by, ex, ey, row, dir_x, dir_y):
+    """Beams k0..k1-1 of `row` against one segment (`_segment_hit`'s arguments); selects
+    only, so the run vectorizes."""
+    for k in range(k0, k1):
+        t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
+        row[k] = _segment_reading(row[k], t, True)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def segment_near(ax, ay, bx, by, rmax2):
+    """Distance [m] from the origin to the segment a-b (relative to the origin), inf where
+    it lies beyond range (squared distance over rmax2) or is not finite. The bounding box's
+    distance first: it rejects most far segments before any division. The scan's one range
+    rule for segments (the tests' exact judge applies it too)."""
+    gx = max(min(ax, bx), -max(ax, bx), 0.0)
+    gy = max(min(ay, by), -max(ay, by), 0.0)
+    if not (gx * gx + gy * gy <= rmax2):  # also NaN segments
+        return math.inf
+    ex = bx - ax
+    ey = by - ay
+    l2 = ex * ex + ey * ey
+    f = 0.0
+    if l2 > 0.0:
+        f = min(max(-(ax * ex + ay * ey) / l2, 0.0), 1.0)
+    cx = ax + f * ex
+    cy = ay + f * ey
+    dist2 = cx * cx + cy * cy
+    return math.sqrt(dist2) if dist2 <= rmax2 else math.inf
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y):
+    """Lower the readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
+    `start_scan` set them) to the wall / obstacle segments (S, 4) they hit.
+
+    Each segment in range lowers each beam of its angular interval (every beam, up to
+    `SEGMENT_ALL_BEAMS`) to its hit, a minimum: the order among segments and discs does
+    not change a reading. (No occlusion test: in
+    the vectorized loops it would save no work, and its rounding made a reading depend on
+    that order where a beam's hit came out an ulp below the segment's nearest distance.)"""
+    n_beams = row.shape[0]
+    n_seg = segments.shape[0]
     rmax2 = range_max * range_max
     for s in range(n_seg):
         ax = np.float64(segments[s, 0]) - px
         ay = np.float64(segments[s, 1]) - py
         bx = np.float64(segments[s, 2]) - px
         by = np.float64(segments[s, 3]) - py
-        # Bounding-box distance first: rejects most far segments before any division.
-        gx = max(min(ax, bx), -max(ax, bx), 0.0)
-        gy = max(min(ay, by), -max(ay, by), 0.0)
-        if not (gx * gx + gy * gy <= rmax2):  # also skips NaN segments
+        near = segment_near(ax, ay, bx, by, rmax2)
+        if near == math.inf:
             continue
         ex = bx - ax
         ey = by - ay
-        l2 = ex * ex + ey * ey
-        f = 0.0
-        if l2 > 0.0:
-            f = min(max(-(ax * ex + ay * ey) / l2, 0.0), 1.0)
-        cx = ax + f * ex
-        cy = ay + f * ey
-        dist2 = cx * cx + cy * cy
-        if not (dist2 <= rmax2):  # also skips NaN segments
+        if n_beams <= SEGMENT_ALL_BEAMS:
+            # every beam, no interval: a fixed count (a loop whose count varies from segment
+            # to segment mispredicts its exits), and the test rejects the beams that miss
+            for k in range(n_beams):
+                t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
+                row[k] = _segment_reading(row[k], t, True)
             continue
-        near = math.sqrt(dist2)
         if near <= ON_SEGMENT_EPS:
             k = 0
             count = n_beams
@@ -310,49 +396,32 @@ def start_scan(px, py, th, segments, range_max, cos_tab, sin_tab, row, dir_x, di
             k, count = _beam_range(
                 u_lo - margin, u_lo + abs(delta) * scale + margin, n_beams, inv_n
             )
-        k -= 1
-        for _ in range(count):
-            k += 1
-            if k == n_beams:
-                k = 0
-            if row[k] <= near:  # occluded
-                continue
-            dx = dir_x[k]
-            dy = dir_y[k]
-            denom = dx * ey - dy * ex
-            cr_ad = ax * dy - ay * dx
-            if abs(denom) <= PARALLEL_EPS:
-                # Parallel: a hit only if the segment lies on the beam's line.
-                if abs(cr_ad) > PARALLEL_EPS:
-                    continue
-                t0 = ax * dx + ay * dy
-                t1 = bx * dx + by * dy
-                if max(t0, t1) < 0.0:
-                    continue
-                t = max(min(t0, t1), 0.0)
-            else:
-                t = (ax * ey - ay * ex) / denom
-                sp = cr_ad / denom
-                if t < 0.0 or sp < -SEGMENT_EPS or sp > 1.0 + SEGMENT_EPS:
-                    continue
-            if t < row[k]:
-                row[k] = t
+        # the beams k .. k + count - 1 modulo n_beams, in at most two runs
+        end = k + count
+        _segment_run(k, min(end, n_beams), ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
+        if end > n_beams:
+            _segment_run(0, end - n_beams, ax, ay, bx, by, ex, ey, row, dir_x, dir_y)
 
-    return True, th_red, scale, inv_n, margin
+
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
+def _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y):
+    """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, on the beams k, k + 1, ... (count of
+    them, count <= n_beams) modulo n_beams. Branch-free per beam (an occlusion test per beam
+    was measured slower: it mispredicts, and the interval is a few beams)."""
+    n_beams = row.shape[0]
+    for _ in range(count):
+        row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+        k = k + 1 if k + 1 < n_beams else 0
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n):
     """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, centre direction u [beam units], on
     each beam of its angular interval. tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d):
-    a wider, cheaper half-angle. Branch-free per beam (an occlusion test per beam was
-    measured slower: it mispredicts, and the interval is a few beams)."""
-    n_beams = row.shape[0]
+    a wider, cheaper half-angle."""
     w = radius / math.sqrt(cc) * scale + margin
-    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
-    for _ in range(count):
-        row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
-        k = k + 1 if k + 1 < n_beams else 0
+    k, count = _beam_range(u - w, u + w, row.shape[0], inv_n)
+    _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -396,10 +465,12 @@ def scan_robot(
     px = np.float64(pos[b, i, 0])
     py = np.float64(pos[b, i, 1])
     finite, th_red, scale, inv_n, margin = start_scan(
-        px, py, np.float64(theta[b, i]), segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+        px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
     )
     if not finite:
         return
+    # The walls first: the readings they leave let `_cell_hidden` skip the cells behind them.
+    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
 
     # --- other robots' discs -------------------------------------------------------------
     r2 = radius * radius
@@ -474,7 +545,7 @@ def scan_robot(
     _floor_readings(row, range_min)
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+@nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def scan_dense(
     theta,
     segments,
@@ -492,6 +563,9 @@ def scan_dense(
 ):
     """Readings of robot i of world b, written into `row` (n_beams,), every other robot of
     the world tested (small and mid-sized worlds), in passes without data-dependent branches.
+    Inlined into its caller's loop over robots: as a call it passed its dozen arguments and
+    the scratch tuple's ten arrays member by member for every robot, 7 % of the scan at
+    n = 100.
 
     theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab (n_beams,) as in
     `scan_robot`; scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y
@@ -504,7 +578,7 @@ def scan_dense(
     px = xs[i]
     py = ys[i]
     finite, th_red, scale, inv_n, margin = start_scan(
-        px, py, np.float64(theta[b, i]), segments, range_max, cos_tab, sin_tab, row, dir_x, dir_y
+        px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
     )
     if not finite:
         return
@@ -513,6 +587,9 @@ def scan_dense(
     reach2 = reach * reach
     cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
     cc_mid = _narrow_bound(radius, scale, margin, 1.5)
+    # (the window needs at least its 7 beams)
+    window = n_beams > 2 * WINDOW_HALF
+    cc_window = _narrow_bound(radius, scale, margin, WINDOW_HALF + 0.5) if window else math.inf
     nf = float(n_beams)
     inf = math.inf
     # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
@@ -537,15 +614,11 @@ def scan_dense(
         cc = ccs[j]
         t = _disc_hit(xs[j] - px, ys[j] - py, gx[j], gy[j], cc)
         t0[j] = t if cc < inf else inf
-    for j in range(n):
-        k = int(kf[j])
-        row[k] = min(row[k], t0[j])
-    # Pass 3: list the wide discs, branch-free: those narrower than 1.5 spacings (most of
-    # them) can reach only the beams kc - 1 and kc + 1 besides kc; the rest (very near, or
-    # overlapping the robot) are tested beam by beam.
     m_mid = 0
     m_near = 0
     for j in range(n):
+        k = int(kf[j])
+        row[k] = min(row[k], t0[j])
         cc = ccs[j]
         wide = cc <= cc_narrow
         mid = wide & (cc > cc_mid)
@@ -553,6 +626,12 @@ def scan_dense(
         m_mid += mid
         listed2[m_near] = j
         m_near += wide & ~mid
+    # Pass 3, the wide discs listed above, branch-free: those narrower than 1.5 spacings
+    # (most of them) can reach only the beams kc - 1 and kc + 1 besides kc; those narrower
+    # than 3.5 spacings (nearer, down to touching at 36 beams) only the 7 beams kc - 3 ..
+    # kc + 3, tested all, a fixed count; the rest (overlapping the robot, or many beams)
+    # beam by beam over their interval. Loops of a count that varies from disc to disc end
+    # in a mispredicted branch each, which the fixed windows avoid.
     for q in range(m_mid):
         j = listed[q]
         qx = xs[j] - px
@@ -570,9 +649,20 @@ def scan_dense(
             # Origin inside (or on) disc j: every ray hits at distance 0.
             _fill(row, range_min)
             return
-        _wide_disc(
-            xs[j] - px, ys[j] - py, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n
-        )
+        qx = xs[j] - px
+        qy = ys[j] - py
+        if cc > cc_window:
+            k0 = int(kf[j]) - WINDOW_HALF
+            for o in range(2 * WINDOW_HALF + 1):
+                # each index on its own (not k + 1 from the last): no chain between them
+                k = k0 + o
+                k = k + n_beams if k < 0 else k
+                k = k - n_beams if k >= n_beams else k
+                row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+        else:
+            _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
+    # The walls last (a minimum, so the order does not matter).
+    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
     _floor_readings(row, range_min)
 
 
@@ -604,8 +694,9 @@ def _scan_range(
     grid_f = np.zeros(4, dtype=np.float64)
     grid_i = np.ones(2, dtype=np.int64)
     m = 0 if use_grid else n  # the dense scan's scratch (scan_dense's docstring)
-    xs = np.empty(m, dtype=np.float64)
-    ys = np.empty(m, dtype=np.float64)
+    m = -(-m // SIMD_PAD) * SIMD_PAD
+    xs = np.full(m, np.nan)
+    ys = np.full(m, np.nan)
     scratch = (
         xs,
         ys,
