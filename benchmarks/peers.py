@@ -33,10 +33,17 @@ import importlib
 import importlib.metadata
 import itertools
 import math
+import os
 
 import numpy as np
 import torch
 from _timing import Result, measure
+
+# Time the compiled kernels, never the torch fallback a cold numba cache gives the PettingZoo
+# env (flockzoo.sim._warm): after any kernel edit the cache is cold until recompiled, and the
+# PettingZoo cases would otherwise time torch without saying so. bench_cold_start.py, which
+# measures that fallback, does not import this module.
+os.environ.setdefault("FLOCKZOO_COLD_START", "compile")
 
 ACTION_POOL = 32
 """Pre-drawn action sets each benchmark cycles through."""
