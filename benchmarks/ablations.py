@@ -37,7 +37,6 @@ import argparse
 import glob
 import json
 import math
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -47,6 +46,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from flockzoo import flock_v1
 from flockzoo.baselines import policy_factory
 from flockzoo.baselines.boids import BoidsParams
 from flockzoo.baselines.perception import (
@@ -200,6 +200,28 @@ def scored(factory: PolicyFactory, task: str) -> dict[str, Any]:
     return summary
 
 
+@torch.no_grad()
+def mean_gains(net: GainsBoidsNet, task: str, steps: int = 300) -> list[float]:
+    """Each gain's mean over the robots and the first `steps` steps of the first scored
+    episode (the task's first held-out map, its first spawn), as a multiple of its default
+    (1: the law as it is)."""
+    t = get_task(task)
+    kwargs = t.env_kwargs()
+    if t.maps[0] is not None:
+        kwargs["scenario_seed"] = t.maps[0]
+    env = flock_v1.parallel_env(**kwargs)
+    observations, _ = env.reset(seed=t.spawn_seed(0, 0))
+    ratios = []
+    for _ in range(steps):
+        if not env.agents:
+            break
+        obs = torch.as_tensor(np.stack([observations[a] for a in env.agents]))
+        ratios.append(net.gains(obs) / net.base_gains)
+        action = net(obs).numpy()
+        observations, *_ = env.step(dict(zip(env.agents, action, strict=True)))
+    return [float(x) for x in torch.cat(ratios).mean(0)]
+
+
 def paired(a: Sequence[float], b: Sequence[float], reps: int = 2000) -> list[float]:
     """Mean of a - b per episode and its 95 % bootstrap interval (seeded)."""
     diff = np.asarray(a) - np.asarray(b)
@@ -225,14 +247,16 @@ def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any
         progress=False,
         **spec["config"],
     )
-    start = time.perf_counter()
-    train(config, resume=run if (run / "config.json").is_file() else None)
-    out: dict[str, Any] = {"seed": seed, "wall_s": time.perf_counter() - start}
+    # a finished run folder is read back, not trained again (its wall time is its own)
+    result = train(config, resume=run if (run / "config.json").is_file() else None)
+    out: dict[str, Any] = {"seed": seed, "wall_s": float(result.rows[-1]["wall_time"])}
     last = sorted(glob.glob(str(run / "checkpoints" / "epoch_*.pt")))[-1]
     for which, path in (("best", str(run / "checkpoints" / "best.pt")), ("last", last)):
         _, actor = load_actor(path)
         row = scored(as_factory(as_policy(actor)), task)
         row["vs_boids"] = paired(row["episode_scores"], base["episode_scores"])
+        if isinstance(actor.module, GainsBoidsNet):
+            row["mean_gains"] = dict(zip(GAINS, mean_gains(actor.module, task), strict=True))
         out[which] = row
     return out
 
@@ -245,6 +269,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--runs", type=Path, default=Path("runs/ablations"))
     parser.add_argument("--out", type=Path, help="JSON file to add this variant's rows to")
     args = parser.parse_args(argv)
+    # one torch thread, as the trainer runs: the actors' float sums (and so the chaotic
+    # episodes they steer) depend on the thread count, and a run read back is scored anew
+    torch.set_num_threads(1)
     install(VARIANTS[args.variant]["actor"])
     base = scored(policy_factory("boids"), args.task)
     rows = [one_seed(args.variant, s, args.runs, args.task, base) for s in args.seeds]
