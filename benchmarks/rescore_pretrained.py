@@ -115,7 +115,7 @@ def write_card(name: str, result: dict[str, Any]) -> None:
     path = Path(pretrained.__file__).parent / f"{name}.json"
     card = json.loads(path.read_text())
     card["benchmark_v1"] = result
-    path.write_text(json.dumps(card, indent=1) + "\n")
+    path.write_text(json.dumps(card, indent=2, ensure_ascii=False) + "\n")
 
 
 def table(results: dict[str, dict[str, Any]]) -> str:
