@@ -57,7 +57,7 @@ from flockzoo.baselines.perception import (
     ranges,
     repulsion,
 )
-from flockzoo.bench import run_task
+from flockzoo.bench import paired_difference, run_task
 from flockzoo.bench.scoring import as_factory
 from flockzoo.bench.tasks import get_task
 from flockzoo.models import ACTION_KEY, OBS_KEY
@@ -222,14 +222,6 @@ def mean_gains(net: GainsBoidsNet, task: str, steps: int = 300) -> list[float]:
     return [float(x) for x in torch.cat(ratios).mean(0)]
 
 
-def paired(a: Sequence[float], b: Sequence[float], reps: int = 2000) -> list[float]:
-    """Mean of a - b per episode and its 95 % bootstrap interval (seeded)."""
-    diff = np.asarray(a) - np.asarray(b)
-    rng = np.random.default_rng(0)
-    means = rng.choice(diff, size=(reps, diff.size)).mean(axis=1)
-    return [float(diff.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))]
-
-
 def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any]) -> dict:
     """Train the variant's seed into RUNS/VARIANT/seedK and score its best and last epochs."""
     spec = VARIANTS[variant]
@@ -254,7 +246,9 @@ def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any
     for which, path in (("best", str(run / "checkpoints" / "best.pt")), ("last", last)):
         _, actor = load_actor(path)
         row = scored(as_factory(as_policy(actor)), task)
-        row["vs_boids"] = paired(row["episode_scores"], base["episode_scores"])
+        row["vs_boids"] = list(
+            paired_difference({task: row["episode_scores"]}, {task: base["episode_scores"]})
+        )
         if isinstance(actor.module, GainsBoidsNet):
             row["mean_gains"] = dict(zip(GAINS, mean_gains(actor.module, task), strict=True))
         out[which] = row

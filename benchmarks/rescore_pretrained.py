@@ -30,7 +30,7 @@ import numpy as np
 from flockzoo import pretrained
 from flockzoo.bench.references import reference_scores
 from flockzoo.bench.report import run_bench
-from flockzoo.bench.scoring import BOOTSTRAP_REPS, BOOTSTRAP_SEED, aggregate, rliable
+from flockzoo.bench.scoring import aggregate, paired_difference, rliable
 from flockzoo.bench.tasks import get_task, task_names
 from flockzoo.specs import BenchSpec
 
@@ -47,18 +47,6 @@ def tasks_for(name: str) -> list[str]:
         return task_names()
     n = int(card["env"]["agents"])
     return [t for t in task_names() if get_task(t).n_agents == n]
-
-
-def paired(policy: dict[str, np.ndarray], reference: dict[str, np.ndarray]) -> list[float]:
-    """Mean per-episode score difference (policy - reference) over all tasks' episodes, and
-    its 95 % bootstrap interval, episodes resampled within each task (seeded)."""
-    diffs = [policy[t] - reference[t] for t in policy]
-    rng = np.random.default_rng(BOOTSTRAP_SEED)
-    means = np.empty(BOOTSTRAP_REPS)
-    for k in range(BOOTSTRAP_REPS):
-        means[k] = np.concatenate([d[rng.integers(0, d.size, d.size)] for d in diffs]).mean()
-    point = float(np.concatenate(diffs).mean())
-    return [point, float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))]
 
 
 def iqm(scores: dict[str, np.ndarray]) -> float:
@@ -97,7 +85,7 @@ def rescore(name: str, out: Path, progress: bool) -> dict[str, Any]:
         for t in tasks:
             if refs[ref][t].shape != mine[t].shape:
                 raise SystemExit(f"{name} on {t}: episodes do not pair with {ref}'s")
-    diffs = {ref: paired(mine, refs[ref]) for ref in REFERENCES}
+    diffs = {ref: list(paired_difference(mine, refs[ref])) for ref in REFERENCES}
     rows = {r["task"]: r for r in report.rows}
     return {
         "command": f"python benchmarks/rescore_pretrained.py --names {name}",

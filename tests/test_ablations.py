@@ -124,15 +124,19 @@ def test_field_blind_networks_never_see_the_heading_error(ablations):
 
 
 def test_paired_difference_and_its_interval(rescore):
+    from flockzoo.bench import paired_difference
+
     rng = np.random.default_rng(3)
     reference = {"a": rng.uniform(0.7, 0.9, 16), "b": rng.uniform(0.5, 0.6, 16)}
     better = {t: s + 0.05 for t, s in reference.items()}
-    mean, low, high = rescore.paired(better, reference)
+    mean, low, high = paired_difference(better, reference)
     assert mean == pytest.approx(0.05) and low == pytest.approx(0.05)
     assert high == pytest.approx(0.05)
     noisy = {t: s + rng.normal(0, 0.1, s.size) for t, s in reference.items()}
-    mean, low, high = rescore.paired(noisy, reference)
+    mean, low, high = paired_difference(noisy, reference)
     assert low < mean < high
+    with pytest.raises(ValueError, match="tasks differ"):
+        paired_difference({"a": [0.5]}, {"b": [0.5]})
     assert "below boids" in rescore.verdict({"boids": [-0.1, -0.2, -0.05]})
     assert "level with field" in rescore.verdict({"field": [0.01, -0.02, 0.04]})
 

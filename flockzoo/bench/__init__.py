@@ -20,7 +20,14 @@ from __future__ import annotations
 
 from flockzoo.bench.references import headroom, load_references, needs_learning, reference_rows
 from flockzoo.bench.report import BenchReport, list_tasks, run_bench
-from flockzoo.bench.scoring import Scores, TaskResult, aggregate, run_task, score
+from flockzoo.bench.scoring import (
+    Scores,
+    TaskResult,
+    aggregate,
+    paired_difference,
+    run_task,
+    score,
+)
 from flockzoo.bench.tasks import (
     EVAL_SPAWN_START,
     NO_LEARNING_HEADROOM,
@@ -46,6 +53,7 @@ __all__ = [
     "list_tasks",
     "load_references",
     "needs_learning",
+    "paired_difference",
     "reference_rows",
     "run_bench",
     "run_task",

@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import math
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -153,6 +153,30 @@ def aggregate(results: Sequence[TaskResult]) -> dict[str, float]:
         out[key] = _nanmean(s[key] for s in summaries)
     out["episodes"] = float(sum(s["episodes"] for s in summaries))
     return out
+
+
+def paired_difference(
+    scores: Mapping[str, Sequence[float]], reference: Mapping[str, Sequence[float]]
+) -> tuple[float, float, float]:
+    """Mean per-episode score difference (policy minus reference) over every task's episodes,
+    and its 95 % bootstrap interval with the episodes resampled within each task
+    (BOOTSTRAP_REPS resamples, seed BOOTSTRAP_SEED, so the same episodes give the same
+    interval).
+
+    `scores` and `reference` map the same tasks to episode scores in the same order: a policy
+    and a reference scored on the same maps and spawns, so that the pairing takes out what
+    the episodes themselves vary by.
+    """
+    if set(scores) != set(reference):
+        raise ValueError(f"tasks differ: {sorted(scores)} against {sorted(reference)}")
+    diffs = [np.asarray(scores[t], dtype=float) - np.asarray(reference[t], dtype=float)
+             for t in scores]  # fmt: skip
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    means = np.empty(BOOTSTRAP_REPS)
+    for k in range(BOOTSTRAP_REPS):
+        means[k] = np.concatenate([d[rng.integers(0, d.size, d.size)] for d in diffs]).mean()
+    point = float(np.concatenate(diffs).mean())
+    return point, float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
 def performance_profile(
