@@ -61,7 +61,7 @@ from flockzoo.bench import paired_difference, run_task
 from flockzoo.bench.scoring import as_factory
 from flockzoo.bench.tasks import get_task
 from flockzoo.models import ACTION_KEY, OBS_KEY
-from flockzoo.nets.actor import mlp_layers
+from flockzoo.nets.actor import zero_output_mlp
 from flockzoo.policy import PolicyFactory
 from flockzoo.task import ObservationLayout
 from flockzoo.training import builders
@@ -103,11 +103,7 @@ class GainsBoidsNet(nn.Module):
         super().__init__()
         self.sensing = sensing or Sensing()
         self.base = base or BoidsParams()
-        self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, len(GAINS)), nn.Tanh())
-        last = self.mlp[-2]
-        assert isinstance(last, nn.Linear)
-        nn.init.zeros_(last.weight)  # the untrained actor is boids at `base`
-        nn.init.zeros_(last.bias)
+        self.mlp = zero_output_mlp(obs_dim, hidden, len(GAINS))  # untrained: boids at `base`
         self.log_span = math.log(span)
         gains = torch.tensor([getattr(self.base, g) for g in GAINS])
         self.register_buffer("base_gains", gains, persistent=False)

@@ -27,6 +27,18 @@ def mlp_layers(width_in: int, hidden: Sequence[int], width_out: int) -> list[nn.
     return [*layers, nn.Linear(width, width_out)]
 
 
+def zero_output_mlp(width_in: int, hidden: Sequence[int], width_out: int) -> nn.Sequential:
+    """`mlp_layers` then tanh, with the output layer's weights and bias at zero: it outputs 0
+    for every input until trained, so a learned correction of (or gain on) a scripted law
+    starts as the law itself, and the hidden layers keep their random initialisation."""
+    net = nn.Sequential(*mlp_layers(width_in, hidden, width_out), nn.Tanh())
+    last = net[-2]
+    assert isinstance(last, nn.Linear)
+    nn.init.zeros_(last.weight)
+    nn.init.zeros_(last.bias)
+    return net
+
+
 class SharedActorNet(nn.Module):
     """One robot's policy: observation (..., obs_dim) -> action (..., 2) in [-1, 1].
 

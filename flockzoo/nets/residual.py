@@ -54,7 +54,7 @@ from torch import nn
 
 from flockzoo.baselines.boids import TUNED_BOIDS, BoidsParams, boids
 from flockzoo.baselines.perception import Sensing, ranges, repulsion
-from flockzoo.nets.actor import ACTION_DIM, mlp_layers
+from flockzoo.nets.actor import ACTION_DIM, zero_output_mlp
 
 RESIDUAL_SCALE_MAX = 2.0
 """Largest residual scale (units of v_max): the correction may at most flip a full-speed
@@ -129,11 +129,8 @@ class ResidualBoidsNet(nn.Module):
                 f"crowd_radius must be 0 (off) or in (range_min={sensing.range_min}, "
                 f"range_max={sensing.range_max}], got {crowd_radius}"
             )
-        self.mlp = nn.Sequential(*mlp_layers(obs_dim, hidden, ACTION_DIM), nn.Tanh())
-        last = self.mlp[-2]
-        assert isinstance(last, nn.Linear)
-        nn.init.zeros_(last.weight)  # an untrained residual actor acts exactly like its base
-        nn.init.zeros_(last.bias)
+        # an untrained residual actor acts exactly like its base
+        self.mlp = zero_output_mlp(obs_dim, hidden, ACTION_DIM)
         self.obs_dim = obs_dim
         self.action_dim = ACTION_DIM
         self.hidden = tuple(int(h) for h in hidden)
