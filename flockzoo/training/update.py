@@ -173,15 +173,9 @@ class Learner:
         if self.policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got {self.policy_delay}")
         self._critic_params = list(self.critic.parameters())
-        critics = [self.critic] if self.critic2 is None else [self.critic, self.critic2]
-        critic_targets = [self.critic_target]
-        if self.critic2_target is not None:
-            critic_targets.append(self.critic2_target)
-        online: list[torch.Tensor] = [*self.actor.parameters()]
-        targets: list[torch.Tensor] = [*self.actor_target.parameters()]
-        for net, target in zip(critics, critic_targets, strict=True):
-            online += list(net.parameters())
-            targets += list(target.parameters())
+        moving = ("actor", "critic") if self.critic2 is None else ("actor", "critic", "critic2")
+        online = [p for name in moving for p in getattr(self, name).parameters()]
+        targets = [p for name in moving for p in getattr(self, f"{name}_target").parameters()]
         if [t.shape for t in online] != [t.shape for t in targets]:
             raise ValueError("the target networks are not copies of the online networks")
         self._polyak = (targets, online)
@@ -326,22 +320,19 @@ class Learner:
 
     # -- checkpoints --------------------------------------------------------------------------
 
+    def _networks(self) -> tuple[str, ...]:
+        """The networks a checkpoint holds, by attribute name (TD3's two more after DDPG's)."""
+        names = ("actor", "critic", "actor_target", "critic_target")
+        return names if self.critic2 is None else (*names, "critic2", "critic2_target")
+
     def state_dict(self) -> dict[str, dict]:
         """The four networks' and the optimizers' states under the checkpoint's keys
         (`actor`, `critic`, `actor_target`, `critic_target`, `optim_actor`, `optim_critic`,
         and TD3's `critic2`, `critic2_target`);
         the update count is saved beside them as `updates`."""
-        state = {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "optim_actor": self.optim_actor.state_dict(),
-            "optim_critic": self.optim_critic.state_dict(),
-        }
-        if self.critic2 is not None and self.critic2_target is not None:
-            state["critic2"] = self.critic2.state_dict()
-            state["critic2_target"] = self.critic2_target.state_dict()
+        state = {name: getattr(self, name).state_dict() for name in self._networks()}
+        state["optim_actor"] = self.optim_actor.state_dict()
+        state["optim_critic"] = self.optim_critic.state_dict()
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -353,10 +344,7 @@ class Learner:
             KeyError, TypeError, ValueError, RuntimeError: `state` lacks a key or does not fit
                 these networks (the caller names the checkpoint).
         """
-        names = ["actor", "critic", "actor_target", "critic_target"]
-        if self.critic2 is not None:
-            names += ["critic2", "critic2_target"]
-        for name in names:
+        for name in self._networks():
             getattr(self, name).load_state_dict(state[name])
         self.optim_actor.load_state_dict(state["optim_actor"])
         self.optim_critic.load_state_dict(state["optim_critic"])
