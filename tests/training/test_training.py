@@ -132,30 +132,33 @@ def test_run_folder_outputs(finished_run):
     assert rows[0].startswith("epoch,agents,reward,q_value") and len(rows) == 3
 
 
-def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, monkeypatch):
-    config = tiny(tmp_path, "interrupted")
+def _resumed_against_uninterrupted(
+    tmp_path: Path, monkeypatch, name: str, networks: tuple[str, ...], **overrides
+) -> dict:
+    """Train a tiny run killed after epoch 0, resume it, train the same config uninterrupted,
+    and check both give the same rows and, at epoch 1, the same `networks`; the resumed
+    run's epoch-1 state."""
+    config = tiny(tmp_path, name, **overrides)
     train_until_killed(config, 0, monkeypatch)
     resumed = train(TrainConfig(), resume=config.out)
-    reference = train(dataclasses.replace(config, out=str(tmp_path / "reference")))
+    reference = train(dataclasses.replace(config, out=str(tmp_path / f"{name}_reference")))
     assert comparable(resumed.rows) == comparable(reference.rows)
     a = load_checkpoint(epoch_file(Path(config.out) / "checkpoints", 1))["state"]
     b = load_checkpoint(epoch_file(reference.run / "checkpoints", 1))["state"]
-    for name in ("actor", "critic", "actor_target", "critic_target"):
-        assert a[name].keys() == b[name].keys()
-        assert all(torch.equal(a[name][k], b[name][k]) for k in a[name])
+    for net in networks:
+        assert a[net].keys() == b[net].keys()
+        assert all(torch.equal(a[net][k], b[net][k]) for k in a[net])
+    return a
+
+
+def test_resume_after_interruption_equals_uninterrupted(tmp_path, finished_run, monkeypatch):
+    networks = ("actor", "critic", "actor_target", "critic_target")
+    _resumed_against_uninterrupted(tmp_path, monkeypatch, "interrupted", networks)
 
 
 def test_a_td3_run_resumes_exactly_with_both_critics(tmp_path, monkeypatch):
-    config = tiny(tmp_path, "td3", algorithm="td3")
-    train_until_killed(config, 0, monkeypatch)
-    resumed = train(TrainConfig(), resume=config.out)
-    reference = train(dataclasses.replace(config, out=str(tmp_path / "td3_reference")))
-    assert comparable(resumed.rows) == comparable(reference.rows)
-    a = load_checkpoint(epoch_file(Path(config.out) / "checkpoints", 1))["state"]
-    b = load_checkpoint(epoch_file(reference.run / "checkpoints", 1))["state"]
-    for name in ("actor", "critic", "critic2", "actor_target", "critic_target", "critic2_target"):
-        assert a[name].keys() == b[name].keys()
-        assert all(torch.equal(a[name][k], b[name][k]) for k in a[name])
+    networks = ("actor", "critic", "critic2", "actor_target", "critic_target", "critic2_target")
+    a = _resumed_against_uninterrupted(tmp_path, monkeypatch, "td3", networks, algorithm="td3")
     assert not all(torch.equal(a["critic"][k], a["critic2"][k]) for k in a["critic"])
 
 
