@@ -34,7 +34,6 @@ process only, so the run folders train, checkpoint and load with the package's o
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import math
 from collections.abc import Sequence
@@ -238,9 +237,8 @@ def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any
     # a finished run folder is read back, not trained again (its wall time is its own)
     result = train(config, resume=run if (run / "config.json").is_file() else None)
     out: dict[str, Any] = {"seed": seed, "wall_s": float(result.rows[-1]["wall_time"])}
-    last = sorted(glob.glob(str(run / "checkpoints" / "epoch_*.pt")))[-1]
-    for which, path in (("best", str(run / "checkpoints" / "best.pt")), ("last", last)):
-        _, actor = load_actor(path)
+    for which in ("best", "last"):
+        _, actor = load_actor(f"{run}:{which}")  # the package's RUN:best / RUN:last
         row = scored(as_factory(as_policy(actor)), task)
         row["vs_boids"] = list(
             paired_difference({task: row["episode_scores"]}, {task: base["episode_scores"]})
