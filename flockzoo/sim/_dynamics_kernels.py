@@ -22,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from flockzoo.sim._parallel import named_copy, parallel_threads
+from flockzoo.sim._simd import simd_padded
 from flockzoo.sim.dynamics import DynamicsParams, StepArrays
 
 _TWO_PI = 2.0 * math.pi
@@ -32,9 +33,6 @@ GRID_MIN_ROBOTS = 256
 """Worlds of at least this many robots search neighbours through a grid of cells
 (`_grid_sums`); smaller ones test every pair (`_dense_sums`), whose SIMD pass costs less than
 binning below a few hundred robots."""
-SIMD_PAD = 8
-"""The dense neighbour pass runs over a multiple of this many robots (8 float64: one AVX-512
-register), the last NaN."""
 _CELL_SLACK = 1e-5
 """Relative slack of a cell's side over the search reach, so that float rounding of the cell
 index never puts a robot within reach two cells away."""
@@ -383,9 +381,9 @@ def _step_batch(
         tested = np.empty(n, dtype=np.bool_)
         cand = np.empty((n, CONTACT_CANDIDATES + 1), dtype=np.int64)
         cand_count = np.empty(n, dtype=np.int64)
-        # the dense pass's arrays padded to a multiple of SIMD_PAD with NaN robots, which
+        # the dense pass's arrays padded (flockzoo.sim._simd) with NaN robots, which
         # pull nobody and touch nobody: its SIMD loop then has no scalar remainder
-        m = n if n >= grid_min else -(-n // SIMD_PAD) * SIMD_PAD
+        m = n if n >= grid_min else simd_padded(n)
         xs = np.full(m, np.nan, dtype=pos.dtype)
         ys = np.full(m, np.nan, dtype=pos.dtype)
         pull_x = np.empty(m, dtype=np.float64)

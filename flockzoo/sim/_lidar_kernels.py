@@ -61,6 +61,8 @@ import math
 import numba as nb
 import numpy as np
 
+from flockzoo.sim._simd import simd_padded
+
 TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
 PARALLEL_EPS = 1e-12
@@ -81,9 +83,6 @@ beams), without the angular interval; beyond, on its interval's runs only."""
 WINDOW_HALF = 3
 """The dense scan tests a disc narrower than WINDOW_HALF + 1/2 beam spacings (and wider than
 1.5) on the 2 * WINDOW_HALF + 1 beams around its centre, all of them: a fixed count."""
-SIMD_PAD = 8
-"""The dense scan's per-neighbour arrays are padded to a multiple of this many (8 float64:
-one AVX-512 register) with NaN robots, which no beam sees."""
 ON_SEGMENT_EPS = 1e-12
 """Distance [m] from a ray origin to a segment below which every beam is tested against it
 (the angular interval degenerates when the origin lies on the segment)."""
@@ -694,7 +693,7 @@ def _scan_range(
     grid_f = np.zeros(4, dtype=np.float64)
     grid_i = np.ones(2, dtype=np.int64)
     m = 0 if use_grid else n  # the dense scan's scratch (scan_dense's docstring)
-    m = -(-m // SIMD_PAD) * SIMD_PAD
+    m = simd_padded(m)  # NaN robots, which no beam sees
     xs = np.full(m, np.nan)
     ys = np.full(m, np.nan)
     scratch = (
