@@ -137,6 +137,8 @@ def train_ddpg(seed: int, frames: int, max_cycles: int, out: Path, tiny: bool) -
         # and no best-epoch selection (both would spend frames the others do not see)
         "--eval-every",
         "0",
+        "--algorithm",
+        "ddpg",
     ]
     if main(argv) != 0:
         raise RuntimeError(f"flockzoo {' '.join(argv)} failed")

@@ -27,13 +27,15 @@ Whole process against a plain PyTorch loop (docs/performance.md)::
 ``flockzoo train`` with its default per-epoch evaluation, the run as a user launches it)
 times, as separate processes run alternately, (a) ``flockzoo train --agents 9 --epochs E
 --steps-per-epoch S --eval-every 0`` (default recipe, no per-epoch evaluation: the reference
-has none) and (b) the reference: a plain eager-PyTorch DDPG loop in a fresh interpreter
+has none) and (b) the reference: a plain eager-PyTorch loop of the same algorithm
+(``--algorithm``, default td3 as ``flockzoo train``'s; ddpg) in a fresh interpreter
 (``--reference-loop``) that does the same work with the same networks and nothing else: it
 imports torch and the simulator core (no TorchRL), steps one `BatchedFlock` world E x S
 times with the shared actor plus Gaussian noise, keeps the transitions in preallocated
 tensors, and after the same warm-up does the same number of updates (batch 32, the
 centralized critic's TD(0) target with target networks, the critic's step, the actor's step
-through the updated critic, the Polyak update). It reports
+through the updated critic, the Polyak update; TD3's twin critic, target smoothing and delay
+with td3). It reports
 the median of each and the median of the pairs' ratios (a) / (b).
 """
 
@@ -80,7 +82,9 @@ def _learner_and_batch(agents: int, hidden: tuple[int, ...], critic: str):
     from flockzoo.training.update import Learner
 
     options = {"per_agent_reward": True} if critic != "team" else {}
-    config = TrainConfig(agents=agents, actor_hidden=hidden, critic=critic, env_options=options)
+    config = TrainConfig(
+        agents=agents, actor_hidden=hidden, critic=critic, env_options=options, algorithm="ddpg"
+    )
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)
@@ -200,7 +204,7 @@ def time_collector_step(agents: int, repeats: int = 5) -> float:
     """Median seconds of one collector step (one env step of one world)."""
     from flockzoo.training import TrainConfig, builders
 
-    config = TrainConfig(agents=agents)
+    config = TrainConfig(agents=agents, algorithm="ddpg")
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     policy = builders.exploration_policy(actor, builders.make_exploration(config, env))
@@ -216,13 +220,16 @@ def time_collector_step(agents: int, repeats: int = 5) -> float:
     return statistics.median(times)
 
 
-def reference_loop(agents: int, steps: int, threads: int) -> None:
-    """The plain eager-PyTorch DDPG run the whole-process comparison divides by (module
+def reference_loop(agents: int, steps: int, threads: int, algorithm: str = "td3") -> None:
+    """The plain eager-PyTorch run the whole-process comparison divides by (module
     docstring): the trainer's default recipe (the centralized critic over the state grid and
     each robot's observation, per-robot rewards, actor widths (256, 256), batch 32, warm-up
     100 steps, 50 steps then 50 updates, gamma 0.999, tau 0.005, Adam 3e-4 with foreach=True,
-    noise sigma 0.2), written out without TorchRL. The networks are flockzoo's own modules
-    (plain torch), so both sides compute the same thing."""
+    noise sigma 0.2) under `algorithm`, written out without TorchRL: DDPG's update, or TD3's
+    (a second critic in the critics' one Adam, the smaller target critic's value of the target
+    action plus noise 0.2 clipped at 0.5, the actor's step and the targets' on every second
+    update). The networks are flockzoo's own modules (plain torch), so both sides compute the
+    same thing."""
     import copy
 
     from flockzoo.batched import BatchedFlock
@@ -237,10 +244,16 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
     grid = env.state().shape[1:]
     critic = CentralizedCritic(agents, obs_dim, grid[-1], hidden)
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
+    critics = [critic]
+    if algorithm == "td3":
+        critics.append(CentralizedCritic(agents, obs_dim, grid[-1], hidden))
+    targets = [critic_target, *(copy.deepcopy(c) for c in critics[1:])]
+    delay = 2 if algorithm == "td3" else 1
     # foreach=True as the trainer's optimizers (the same numbers, less optimizer time on the
     # CPU, where torch's default is the per-tensor loop): the same update, the faster way
     optim_actor = torch.optim.Adam(actor.parameters(), lr=3e-4, foreach=True)
-    optim_critic = torch.optim.Adam(critic.parameters(), lr=3e-4, foreach=True)
+    critic_params = [p for c in critics for p in c.parameters()]
+    optim_critic = torch.optim.Adam(critic_params, lr=3e-4, foreach=True)
     gamma, tau, batch, warmup, every = 0.999, 0.005, 32, 100, 50
     o_buf = torch.empty((steps, agents, obs_dim))
     s_buf = torch.empty((steps, *grid))
@@ -250,19 +263,25 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
     s2_buf = torch.empty((steps, *grid))
     d_buf = torch.empty((steps, 1, 1))
     pairs = list(zip(actor.parameters(), actor_target.parameters(), strict=True))
-    pairs += list(zip(critic.parameters(), critic_target.parameters(), strict=True))
+    for c, t in zip(critics, targets, strict=True):
+        pairs += list(zip(c.parameters(), t.parameters(), strict=True))
 
-    def update() -> None:
+    def update(k: int) -> None:
         idx = torch.randint(0, filled, (batch,))
         o, s, a, r = o_buf[idx], s_buf[idx], a_buf[idx], r_buf[idx]
         o2, s2, d = o2_buf[idx], s2_buf[idx], d_buf[idx]
         with torch.no_grad():
-            q2 = critic_target(s2, o2, actor_target(o2))
+            a2 = actor_target(o2)
+            if algorithm == "td3":
+                a2 = (a2 + (0.2 * torch.randn_like(a2)).clamp(-0.5, 0.5)).clamp(-1.0, 1.0)
+            q2 = torch.stack([t(s2, o2, a2) for t in targets]).amin(0)
             target = r + gamma * (1.0 - d) * q2
-        loss_value = (critic(s, o, a) - target).pow(2).mean()
+        loss_value = sum((c(s, o, a) - target).pow(2).mean() for c in critics)
         optim_critic.zero_grad()
         loss_value.backward()
         optim_critic.step()
+        if k % delay:
+            return
         for p in critic.parameters():  # the actor's loss through the updated critic
             p.requires_grad_(False)
         loss_actor = -critic(s, o, actor(o)).mean()
@@ -276,7 +295,7 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
                 t.lerp_(p, tau)
 
     obs, state = env.reset()[0], env.state()[0]
-    filled = 0
+    filled = updates = 0
     for t in range(steps):
         with torch.no_grad():
             action = (actor(obs) + 0.2 * torch.randn(agents, 2)).clamp(-1.0, 1.0)
@@ -290,7 +309,8 @@ def reference_loop(agents: int, steps: int, threads: int) -> None:
         filled = t + 1
         if filled % every == 0 and filled >= warmup:
             for _ in range(every):
-                update()
+                update(updates)
+                updates += 1
 
 
 def _run(cmd: list[str]) -> tuple[float, float]:
@@ -320,28 +340,37 @@ def _run_together(cmds: dict[str, list[str]]) -> dict[str, tuple[float, float]]:
     return result
 
 
-def _train_flags(epochs: int, steps_per_epoch: int, threads: int, evaluate: bool) -> list[str]:
-    """`flockzoo train`'s flags of a timed run: the default recipe, without its per-epoch
-    evaluation unless `evaluate` (the user's default run)."""
+def _train_flags(
+    epochs: int, steps_per_epoch: int, threads: int, evaluate: bool, algorithm: str
+) -> list[str]:
+    """`flockzoo train`'s flags of a timed run: the default recipe under `algorithm`, without
+    its per-epoch evaluation unless `evaluate` (the user's default run)."""
     flags = ["--agents", "9", "--epochs", str(epochs), "--steps-per-epoch", str(steps_per_epoch)]
+    flags += ["--algorithm", algorithm]
     if not evaluate:
         flags += ["--eval-every", "0"]
     return [*flags, "--threads", str(threads)]
 
 
 def _pair(
-    epochs: int, steps_per_epoch: int, threads: int, together: bool = False, evaluate: bool = False
+    epochs: int,
+    steps_per_epoch: int,
+    threads: int,
+    together: bool = False,
+    evaluate: bool = False,
+    algorithm: str = "td3",
 ) -> dict[str, tuple[float, float]]:
     """One `flockzoo train` run and one reference run of the same length, back to back (or,
     `together`, at the same time): {name: (wall, cpu)}."""
     run_dir = tempfile.mkdtemp(prefix="bench_train_")
     train_cmd = [
         sys.executable, "-m", "flockzoo.cli", "train",
-        *_train_flags(epochs, steps_per_epoch, threads, evaluate), "--out", run_dir,
+        *_train_flags(epochs, steps_per_epoch, threads, evaluate, algorithm), "--out", run_dir,
     ]  # fmt: skip
     ref_cmd = [
         sys.executable, __file__, "--reference-loop", "--agents", "9",
         "--steps", str(epochs * steps_per_epoch), "--threads", str(threads),
+        "--algorithm", algorithm,
     ]  # fmt: skip
     try:
         if together:
@@ -366,6 +395,7 @@ def time_whole(
     marginal: bool = False,
     together: bool = False,
     evaluate: bool = False,
+    algorithm: str = "td3",
 ) -> None:
     """Time `flockzoo train` and the reference loop as processes, alternately; print both.
 
@@ -385,11 +415,13 @@ def time_whole(
     load_start = os.getloadavg()
     for _ in range(repeats):
         for length in lengths:
-            runs[length].append(_pair(length, steps_per_epoch, threads, together, evaluate))
+            runs[length].append(
+                _pair(length, steps_per_epoch, threads, together, evaluate, algorithm)
+            )
     load_end = os.getloadavg()
     date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     how = "pairs run side by side, one core each" if together else "alternating repeats"
-    flags = " ".join(_train_flags(epochs, steps_per_epoch, threads, evaluate))
+    flags = " ".join(_train_flags(epochs, steps_per_epoch, threads, evaluate, algorithm))
     target = "1.15x" if evaluate else "1.1x"
     print(f"`flockzoo train {flags}` against the plain loop of as many steps and "
           f"updates; {repeats} {how}, {date}, "
@@ -465,11 +497,17 @@ def main() -> None:
         "--with-eval", action="store_true",
         help="--whole: flockzoo train with its default per-epoch evaluation (target 1.15x)",
     )  # fmt: skip
+    parser.add_argument(
+        "--algorithm",
+        choices=("td3", "ddpg"),
+        default="td3",
+        help="--whole: the algorithm of both processes (default td3, flockzoo train's default)",
+    )
     parser.add_argument("--reference-loop", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, default=3000, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.reference_loop:
-        reference_loop(args.agents[0], args.steps, args.threads[0])
+        reference_loop(args.agents[0], args.steps, args.threads[0], args.algorithm)
         return
     if args.against_torchrl:
         for agents in args.agents:
@@ -490,6 +528,7 @@ def main() -> None:
             marginal=args.marginal,
             together=args.together,
             evaluate=args.with_eval,
+            algorithm=args.algorithm,
         )
         return
     print(

@@ -189,36 +189,35 @@ def benchmarl_recipe(algorithm: str, frames: int = FRAMES) -> BenchmarlRecipe:
     return BenchmarlRecipe(f"benchmarl-{algorithm}", algorithm, frames, min(500, frames // 2))
 
 
-def ddpg_recipe(
+def train_recipe(
     name: str,
     critic: str,
     epochs: int = 4,
     budget: str = "the README quickstart budget",
     algorithm: str = "ddpg",
 ) -> Recipe:
-    """`flockzoo train` with the shared actor and `critic`, `epochs` epochs of 1,000 steps
-    (`algorithm` "td3": `--algorithm td3`)."""
-    flags: tuple[str, ...] = ("--critic", critic)
-    if algorithm != "ddpg":
-        flags += ("--algorithm", algorithm)
+    """`flockzoo train` with the shared actor, `critic` and `algorithm` (named even where it is
+    the default, so a recipe means the same run under any default), `epochs` epochs of 1,000
+    steps."""
+    flags: tuple[str, ...] = ("--critic", critic, "--algorithm", algorithm)
     return Recipe(
         name=name,
         epochs=epochs,
         steps_per_epoch=1000,
         budget=f"flockzoo train with the shared actor and the {critic} critic"
-        f"{' under TD3' if algorithm == 'td3' else ''} at {budget}: {epochs} epochs x 1,000 steps",
+        f" under {algorithm.upper()} at {budget}: {epochs} epochs x 1,000 steps",
         flags=flags,
     )
 
 
 RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
-    "ddpg": ddpg_recipe("ddpg", "decentralized"),
-    **{f"ddpg-{c}": ddpg_recipe(f"ddpg-{c}", c) for c in ("centralized", "grid", "team")},
-    "ddpg-centralized-long": ddpg_recipe(
+    "ddpg": train_recipe("ddpg", "decentralized"),
+    **{f"ddpg-{c}": train_recipe(f"ddpg-{c}", c) for c in ("centralized", "grid", "team")},
+    "ddpg-centralized-long": train_recipe(
         "ddpg-centralized-long", "centralized", 20, "five times the quickstart budget"
     ),
-    "td3-centralized": ddpg_recipe("td3-centralized", "centralized", algorithm="td3"),
-    "td3-centralized-long": ddpg_recipe(
+    "td3-centralized": train_recipe("td3-centralized", "centralized", algorithm="td3"),
+    "td3-centralized-long": train_recipe(
         "td3-centralized-long", "centralized", 20, "five times the quickstart budget", "td3"
     ),
     **{

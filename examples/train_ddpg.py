@@ -1,13 +1,15 @@
-"""flockzoo's own DDPG from Python: configure, train, read the per-epoch rows, evaluate.
+"""flockzoo's own DDPG-family trainer from Python: configure, train, read the per-epoch rows,
+evaluate.
 
 What it shows: the Python API behind ``flockzoo train``. One frozen
 :class:`flockzoo.training.TrainConfig` holds every setting (its fields are the CLI flags;
 ``docs/training.md``), :func:`flockzoo.training.train` runs the loop (batched TorchRL env,
-shared MLP actor, centralized per-robot critic, flockzoo's DDPG update with target networks,
-replay buffer) and writes the run folder (``config.json``, ``metrics.csv``, ``reward.png``,
-``q_value.png``, one checkpoint per epoch). The trained actor is then loaded back from the folder
-(``flockzoo.training.policy.load_actor``) and evaluated without exploration noise on fresh
-seeds, next to the zero-action (wild motion) baseline.
+shared MLP actor, centralized per-robot critic, flockzoo's TD3 update (DDPG with twin critics,
+target smoothing and delayed actor steps; ``algorithm="ddpg"`` for the paper's plain DDPG)
+with target networks, replay buffer) and writes the run folder (``config.json``,
+``metrics.csv``, ``reward.png``, ``q_value.png``, one checkpoint per epoch). The trained actor
+is then loaded back from the folder (``flockzoo.training.policy.load_actor``) and evaluated
+without exploration noise on fresh seeds, next to the zero-action (wild motion) baseline.
 
 Run it::
 

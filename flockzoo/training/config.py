@@ -75,7 +75,7 @@ def worker_seed_offset(worker: int) -> int:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """A DDPG run: environment, models, algorithm, budget and outputs."""
+    """A training run (TD3 or DDPG): environment, models, algorithm, budget and outputs."""
 
     # --- environment ------------------------------------------------------------------------
     agents: int = 100
@@ -156,11 +156,14 @@ class TrainConfig:
     comparison of the four is in docs/results.md."""
 
     # --- DDPG -------------------------------------------------------------------------------
-    algorithm: str = "ddpg"
-    """"ddpg" (default), or "td3": DDPG with TD3's three changes (Fujimoto et al. 2018), a
-    second critic whose smaller target value is the TD target (clipped double-Q), clipped
-    noise on the target action, and the actor and targets updated on every second critic
-    step (flockzoo.training.update). Its measured effect: docs/training.md."""
+    algorithm: str = "td3"
+    """"td3" (default): DDPG with TD3's three changes (Fujimoto et al. 2018), a second critic
+    whose smaller target value is the TD target (clipped double-Q), clipped noise on the target
+    action, and the actor and targets updated on every second critic step
+    (flockzoo.training.update); or "ddpg", the paper's algorithm. TD3 is the default because it
+    is the stable one: on 10 training seeds at the README quickstart's budget the last epoch
+    keeps the best epoch's held-out success on all 10 under TD3, on 8 under DDPG
+    (docs/training.md). Configs saved before schema 4 read as "ddpg", what they ran."""
     lr_actor: float = 3e-4
     """Adam learning rate of the actor (paper)."""
     lr_critic: float = 3e-4
@@ -575,18 +578,19 @@ class TrainConfig:
         return cls.from_json(Path(path).read_text())
 
 
-CONFIG_SCHEMA = 3
+CONFIG_SCHEMA = 4
 """Schema of saved run configs (`config.json`, checkpoints, pretrained cards). 0: written
 before configs carried a schema; such a config may lack fields whose default has changed since
 (see [`migrate_config`][flockzoo.training.config.migrate_config]). 1: every field written, the
 task version in `env_options`. 2: the critics named for what they are (schema 1's "local" is
 "decentralized", its "robot" is "grid") and "centralized" the default. 3: the residual actor's
-five `residual_*` fields are the keys of `actor_options`."""
+five `residual_*` fields are the keys of `actor_options`. 4: "td3" the default algorithm (a
+config of an older schema that does not name its algorithm ran DDPG)."""
 
 CRITICS = ("centralized", "decentralized", "grid", "team")
-ALGORITHMS = ("ddpg", "td3")
-"""TrainConfig.algorithm's choices."""
 """The critic kinds of [`TrainConfig.critic`][flockzoo.training.TrainConfig.critic]."""
+ALGORITHMS = ("td3", "ddpg")
+"""The choices of [`TrainConfig.algorithm`][flockzoo.training.TrainConfig.algorithm]."""
 
 _CRITIC_NAMES_BEFORE_SCHEMA_2 = {"local": "decentralized", "robot": "grid"}
 
@@ -606,7 +610,8 @@ def migrate_config(data: Any) -> dict[str, Any]:
     residual actor's options were fields of their own (`residual_scale`, ...): a residual run's
     become its `actor_options` (every one the config names; one it does not name is the
     default, what the actor did before the option existed), and another actor's, which it
-    never read, are dropped.
+    never read, are dropped. Up to schema 3 the default algorithm was DDPG: a config that does
+    not name one ran DDPG.
 
     Raises:
         ValueError: `data` is not an object, or its schema is not a whole number this flockzoo
@@ -640,6 +645,8 @@ def migrate_config(data: Any) -> dict[str, Any]:
         }
         if data.get("actor") == "residual" and moved:
             data["actor_options"] = moved
+    if schema <= 3:
+        data.setdefault("algorithm", "ddpg")
     return data
 
 

@@ -28,6 +28,7 @@ def test_schema_0_without_critic_reads_as_the_team_critic_it_trained() -> None:
     config = TrainConfig.from_json(PAPER_N9.read_text())
     assert config.critic == "team"
     assert config.flock_config().version == 0
+    assert config.algorithm == "ddpg"
     assert config.gamma == data["gamma"]
 
 
@@ -71,6 +72,25 @@ def test_schema_0_with_a_version_keeps_it() -> None:
     data = json.loads(TrainConfig(agents=9).to_json())
     del data["schema"]
     assert TrainConfig.from_json(json.dumps(data)).flock_config().version == 1
+
+
+@pytest.mark.parametrize("schema", [0, 1, 2, 3])
+def test_configs_before_schema_4_without_an_algorithm_ran_ddpg(schema: int) -> None:
+    """DDPG was the default up to schema 3: a saved run that does not name its algorithm
+    resumes and re-trains as the DDPG it was, not as today's TD3."""
+    data = json.loads(TrainConfig(agents=9, env_options={"version": 1}).to_json())
+    del data["algorithm"]
+    data["schema"] = schema
+    if schema < 3:
+        del data["actor_options"]
+    assert TrainConfig.from_json(json.dumps(data)).algorithm == "ddpg"
+    assert TrainConfig().algorithm == "td3"
+
+
+def test_a_schema_3_config_naming_td3_keeps_it() -> None:
+    data = json.loads(TrainConfig(agents=9, algorithm="td3").to_json())
+    data["schema"] = 3
+    assert TrainConfig.from_json(json.dumps(data)).algorithm == "td3"
 
 
 def test_current_schema_does_not_apply_old_defaults() -> None:
@@ -142,7 +162,7 @@ RESIDUAL_FIELDS = {"residual_scale": 0.3, "residual_safety_radius": 0.3,
 def _schema_2(**fields: object) -> dict[str, object]:
     """A config as schema 2 wrote it: every field, the residual actor's as fields of their own."""
     data = json.loads(TrainConfig(agents=9).to_json())
-    del data["actor_options"]
+    del data["actor_options"], data["algorithm"]
     data.update({"schema": 2, "residual_scale": 0.5, "residual_safety_radius": 0.0,
                  "residual_crowd_radius": 0.0, "residual_mirror": False,
                  "residual_lookahead_weight": 0.0}, **fields)  # fmt: skip
@@ -229,7 +249,9 @@ def test_a_shipped_residual_card_builds_the_actor_it_ships() -> None:
 
 def test_the_shipped_cards_commands_run_their_configs_actor(monkeypatch) -> None:
     """Each card's training.command is today's flags (`--actor-option scale=0.3`, not schema
-    2's `--residual-scale 0.3`) and parses to the card's actor and actor options."""
+    2's `--residual-scale 0.3`) and parses to the card's actor and actor options, task version
+    and algorithm (DDPG and flock_v0 were defaults when the shipped policies were trained, and
+    are not now)."""
     from flockzoo import pretrained
     from flockzoo.training.resolve import source_config
 
@@ -241,3 +263,5 @@ def test_the_shipped_cards_commands_run_their_configs_actor(monkeypatch) -> None
         assert cli.main(command[1:]) == 0, name
         card = source_config(f"pretrained:{name}")
         assert (seen[-1].actor, seen[-1].actor_options) == (card.actor, card.actor_options), name
+        assert seen[-1].algorithm == card.algorithm == "ddpg", name
+        assert seen[-1].env_options.get("version") == card.env_options["version"], name

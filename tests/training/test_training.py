@@ -256,7 +256,9 @@ def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
     # the trainer's own update (Learner.update: critic step, actor step, the Polyak step)
     torch.manual_seed(0)
     options = {"per_agent_reward": True} if critic != "team" else {}
-    config = TrainConfig(**{**TINY, "lr_critic": 1e-3, "critic": critic, "env_options": options})
+    config = TrainConfig(
+        **{**TINY, "algorithm": "ddpg", "lr_critic": 1e-3, "critic": critic, "env_options": options}
+    )
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
     critic_module = builders.make_critic_module(config, env.core.state_shape[-1], env.core.obs_dim)

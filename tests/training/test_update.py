@@ -32,12 +32,20 @@ CASES = [
 def _learner_and_sample(
     actor_kind: str, critic: str, **overrides
 ) -> tuple[Learner, TensorDictBase]:
-    """A learner with trained-looking (random, not initial) weights and targets that differ
-    from them, and a replay sample in which some transitions end at the goal."""
+    """A learner (DDPG unless `overrides` names the algorithm) with trained-looking (random,
+    not initial) weights and targets that differ from them, and a replay sample in which some
+    transitions end at the goal."""
     torch.manual_seed(0)
     options = {"per_agent_reward": True} if critic != "team" else {}
     config = TrainConfig(
-        **{**TINY, "actor": actor_kind, "critic": critic, "env_options": options, **overrides}
+        **{
+            **TINY,
+            "algorithm": "ddpg",
+            "actor": actor_kind,
+            "critic": critic,
+            "env_options": options,
+            **overrides,
+        }
     )
     env = builders.make_env(config)
     actor = builders.make_actor(config, env.core.obs_dim)
@@ -127,7 +135,8 @@ def _close(a: torch.Tensor, b: torch.Tensor) -> None:
 
 
 def _config(actor_kind: str, critic: str) -> TrainConfig:
-    return TrainConfig(**{**TINY, "actor": actor_kind, "critic": critic})
+    """The DDPG config of the written-out DDPG reference."""
+    return TrainConfig(**{**TINY, "algorithm": "ddpg", "actor": actor_kind, "critic": critic})
 
 
 @pytest.mark.parametrize(("actor_kind", "critic"), CASES)
@@ -320,5 +329,5 @@ def test_td3_takes_two_critics_and_ddpg_one():
         Learner.build(
             _config("shared", "decentralized"), learner.actor, learner.critic, learner.critic
         )
-    with pytest.raises(ValueError, match="algorithm must be one of 'ddpg', 'td3'"):
+    with pytest.raises(ValueError, match="algorithm must be one of 'td3', 'ddpg'"):
         TrainConfig(**{**TINY, "algorithm": "sac"})
