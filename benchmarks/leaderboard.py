@@ -195,17 +195,22 @@ def train_recipe(
     epochs: int = 4,
     budget: str = "the README quickstart budget",
     algorithm: str = "ddpg",
+    lr_actor: float | None = None,
 ) -> Recipe:
     """`flockzoo train` with the shared actor, `critic` and `algorithm` (named even where it is
     the default, so a recipe means the same run under any default), `epochs` epochs of 1,000
-    steps."""
+    steps; `lr_actor`, when given, the actor's learning rate."""
     flags: tuple[str, ...] = ("--critic", critic, "--algorithm", algorithm)
+    lr = ""
+    if lr_actor is not None:
+        flags += ("--lr-actor", repr(lr_actor))
+        lr = f" with actor learning rate {lr_actor:g}"
     return Recipe(
         name=name,
         epochs=epochs,
         steps_per_epoch=1000,
         budget=f"flockzoo train with the shared actor and the {critic} critic"
-        f" under {algorithm.upper()} at {budget}: {epochs} epochs x 1,000 steps",
+        f" under {algorithm.upper()}{lr} at {budget}: {epochs} epochs x 1,000 steps",
         flags=flags,
     )
 
@@ -219,6 +224,17 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     "td3-centralized": train_recipe("td3-centralized", "centralized", algorithm="td3"),
     "td3-centralized-long": train_recipe(
         "td3-centralized-long", "centralized", 20, "five times the quickstart budget", "td3"
+    ),
+    "td3-centralized-lr1e-4": train_recipe(
+        "td3-centralized-lr1e-4", "centralized", algorithm="td3", lr_actor=1e-4
+    ),
+    "td3-centralized-lr1e-4-long": train_recipe(
+        "td3-centralized-lr1e-4-long",
+        "centralized",
+        20,
+        "five times the quickstart budget",
+        "td3",
+        1e-4,
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")
