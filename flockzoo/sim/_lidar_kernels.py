@@ -554,115 +554,133 @@ def scan_dense(
     cos_tab,
     sin_tab,
     b,
-    i,
+    first,
+    last,
+    out,
     row,
     dir_x,
     dir_y,
     scratch,
 ):
-    """Readings of robot i of world b, written into `row` (n_beams,), every other robot of
-    the world tested (small and mid-sized worlds), in passes without data-dependent branches.
-    Inlined into its caller's loop over robots: as a call it passed its dozen arguments and
-    the scratch tuple's ten arrays member by member for every robot, 7 % of the scan at
-    n = 100.
+    """Readings of robots first..last-1 of world b, written into out[b, first:last], every
+    other robot of the world tested (small and mid-sized worlds), in passes without
+    data-dependent branches; each robot's readings are built in `row` (n_beams,) first.
+
+    Why the loop over a world's robots is in here: numba inlines a function (here into
+    `_scan_range`) by binding its arguments to new variables, and every array so bound, and
+    every member of the scratch tuple unpacked, takes and drops a reference count, an atomic
+    add each that LLVM does not prune. Called once per robot, those were some forty atomics a
+    robot, a fifth of the scan at n = 100; once per world they cost nothing. (As a call
+    instead, it passed its dozen arguments and the tuple's ten arrays member by member for
+    every robot, 7 % of the scan.)
 
     theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab (n_beams,) as in
-    `scan_robot`; scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y
-    (float64) already holding world b's robot positions, then t0, kf, u, cc (float64), two
-    index lists (int64) and the x, y of each robot's nearest beam (float64), overwritten here.
+    `scan_robot`, out (B, n, n_beams); row, dir_x, dir_y (n_beams,) float64 scratch;
+    scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y (float64)
+    already holding world b's robot positions, then t0, kf, u, cc (float64), two index lists
+    (int64) and the x, y of each robot's nearest beam (float64), overwritten here.
     """
     xs, ys, t0, kf, us, ccs, listed, listed2, gx, gy = scratch
     n_beams = row.shape[0]
     n = xs.shape[0]
-    px = xs[i]
-    py = ys[i]
-    finite, th_red, scale, inv_n, margin = start_scan(
-        px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
-    )
-    if not finite:
-        return
-    r2 = radius * radius
-    reach = range_max + radius
-    reach2 = reach * reach
-    cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
-    cc_mid = _narrow_bound(radius, scale, margin, 1.5)
-    # (the window needs at least its 7 beams)
-    window = n_beams > 2 * WINDOW_HALF
-    cc_window = _narrow_bound(radius, scale, margin, WINDOW_HALF + 0.5) if window else math.inf
-    nf = float(n_beams)
-    inf = math.inf
-    # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
-    # finite), centre direction u [beam units] and nearest beam.
-    for j in range(n):
-        qx = xs[j] - px
-        qy = ys[j] - py
-        d2 = qx * qx + qy * qy
-        u = (fast_atan2(qy, qx) - th_red) * scale
-        kf[j] = _nearest_beam(u, nf, inv_n)
-        us[j] = u
-        ccs[j] = d2 - r2 if (d2 < reach2) & (j != i) else inf
-    # Pass 2: every robot on its nearest beam (all a narrow disc can reach), then into the
-    # readings. The beam-direction lookup is a gather LLVM does not vectorize, so it is a
-    # scalar loop of its own into contiguous arrays, and the test itself (a square root per
-    # robot) runs in SIMD on them, which beats one scalar loop (docs/performance.md).
-    for j in range(n):
-        k = int(kf[j])
-        gx[j] = dir_x[k]
-        gy[j] = dir_y[k]
-    for j in range(n):
-        cc = ccs[j]
-        t = _disc_hit(xs[j] - px, ys[j] - py, gx[j], gy[j], cc)
-        t0[j] = t if cc < inf else inf
-    m_mid = 0
-    m_near = 0
-    for j in range(n):
-        k = int(kf[j])
-        row[k] = min(row[k], t0[j])
-        cc = ccs[j]
-        wide = cc <= cc_narrow
-        mid = wide & (cc > cc_mid)
-        listed[m_mid] = j
-        m_mid += mid
-        listed2[m_near] = j
-        m_near += wide & ~mid
-    # Pass 3, the wide discs listed above, branch-free: those narrower than 1.5 spacings
-    # (most of them) can reach only the beams kc - 1 and kc + 1 besides kc; those narrower
-    # than 3.5 spacings (nearer, down to touching at 36 beams) only the 7 beams kc - 3 ..
-    # kc + 3, tested all, a fixed count; the rest (overlapping the robot, or many beams)
-    # beam by beam over their interval. Loops of a count that varies from disc to disc end
-    # in a mispredicted branch each, which the fixed windows avoid.
-    for q in range(m_mid):
-        j = listed[q]
-        qx = xs[j] - px
-        qy = ys[j] - py
-        cc = ccs[j]
-        k = int(kf[j])
-        k_lo = k - 1 if k > 0 else n_beams - 1
-        k_hi = k + 1 if k + 1 < n_beams else 0
-        row[k_lo] = min(row[k_lo], _disc_hit(qx, qy, dir_x[k_lo], dir_y[k_lo], cc))
-        row[k_hi] = min(row[k_hi], _disc_hit(qx, qy, dir_x[k_hi], dir_y[k_hi], cc))
-    for q in range(m_near):
-        j = listed2[q]
-        cc = ccs[j]
-        if cc <= 0.0:
-            # Origin inside (or on) disc j: every ray hits at distance 0.
-            _fill(row, range_min)
-            return
-        qx = xs[j] - px
-        qy = ys[j] - py
-        if cc > cc_window:
-            k0 = int(kf[j]) - WINDOW_HALF
-            for o in range(2 * WINDOW_HALF + 1):
-                # each index on its own (not k + 1 from the last): no chain between them
-                k = k0 + o
-                k = k + n_beams if k < 0 else k
-                k = k - n_beams if k >= n_beams else k
-                row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
-        else:
-            _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
-    # The walls last (a minimum, so the order does not matter).
-    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
-    _floor_readings(row, range_min)
+    for i in range(first, last):
+        px = xs[i]
+        py = ys[i]
+        finite, th_red, scale, inv_n, margin = start_scan(
+            px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
+        )
+        if finite:
+            r2 = radius * radius
+            reach = range_max + radius
+            reach2 = reach * reach
+            cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
+            cc_mid = _narrow_bound(radius, scale, margin, 1.5)
+            # (the window needs at least its 7 beams)
+            window = n_beams > 2 * WINDOW_HALF
+            cc_window = (
+                _narrow_bound(radius, scale, margin, WINDOW_HALF + 0.5) if window else math.inf
+            )
+            nf = float(n_beams)
+            inf = math.inf
+            # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
+            # finite), centre direction u [beam units] and nearest beam.
+            for j in range(n):
+                qx = xs[j] - px
+                qy = ys[j] - py
+                d2 = qx * qx + qy * qy
+                u = (fast_atan2(qy, qx) - th_red) * scale
+                kf[j] = _nearest_beam(u, nf, inv_n)
+                us[j] = u
+                ccs[j] = d2 - r2 if (d2 < reach2) & (j != i) else inf
+            # Pass 2: every robot on its nearest beam (all a narrow disc can reach), then into the
+            # readings. The beam-direction lookup is a gather LLVM does not vectorize, so it is a
+            # scalar loop of its own into contiguous arrays, and the test itself (a square root per
+            # robot) runs in SIMD on them, which beats one scalar loop (docs/performance.md).
+            for j in range(n):
+                k = int(kf[j])
+                gx[j] = dir_x[k]
+                gy[j] = dir_y[k]
+            for j in range(n):
+                cc = ccs[j]
+                t = _disc_hit(xs[j] - px, ys[j] - py, gx[j], gy[j], cc)
+                t0[j] = t if cc < inf else inf
+            m_mid = 0
+            m_near = 0
+            for j in range(n):
+                k = int(kf[j])
+                row[k] = min(row[k], t0[j])
+                cc = ccs[j]
+                wide = cc <= cc_narrow
+                mid = wide & (cc > cc_mid)
+                listed[m_mid] = j
+                m_mid += mid
+                listed2[m_near] = j
+                m_near += wide & ~mid
+            # Pass 3, the wide discs listed above, branch-free: those narrower than 1.5 spacings
+            # (most of them) can reach only the beams kc - 1 and kc + 1 besides kc; those narrower
+            # than 3.5 spacings (nearer, down to touching at 36 beams) only the 7 beams kc - 3 ..
+            # kc + 3, tested all, a fixed count; the rest (overlapping the robot, or many beams)
+            # beam by beam over their interval. Loops of a count that varies from disc to disc end
+            # in a mispredicted branch each, which the fixed windows avoid.
+            for q in range(m_mid):
+                j = listed[q]
+                qx = xs[j] - px
+                qy = ys[j] - py
+                cc = ccs[j]
+                k = int(kf[j])
+                k_lo = k - 1 if k > 0 else n_beams - 1
+                k_hi = k + 1 if k + 1 < n_beams else 0
+                row[k_lo] = min(row[k_lo], _disc_hit(qx, qy, dir_x[k_lo], dir_y[k_lo], cc))
+                row[k_hi] = min(row[k_hi], _disc_hit(qx, qy, dir_x[k_hi], dir_y[k_hi], cc))
+            inside = False
+            for q in range(m_near):
+                j = listed2[q]
+                cc = ccs[j]
+                if cc <= 0.0:
+                    inside = True  # the ray origin in (or on) disc j: every ray hits at 0
+                    break
+                qx = xs[j] - px
+                qy = ys[j] - py
+                if cc > cc_window:
+                    k0 = int(kf[j]) - WINDOW_HALF
+                    for o in range(2 * WINDOW_HALF + 1):
+                        # each index on its own (not k + 1 from the last): no chain between them
+                        k = k0 + o
+                        k = k + n_beams if k < 0 else k
+                        k = k - n_beams if k >= n_beams else k
+                        row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+                else:
+                    _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
+            if inside:
+                _fill(row, range_min)
+            else:
+                # The walls last (a minimum, so the order does not matter).
+                scan_segments(
+                    px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y
+                )
+                _floor_readings(row, range_min)
+        for k in range(n_beams):
+            out[b, i, k] = row[k]
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -709,25 +727,39 @@ def _scan_range(
         np.empty(m, dtype=np.float64),
     )
     items = np.empty(n, dtype=np.int64)
-    world = -1
     n_beams = out.shape[2]
     dir_x = np.empty(n_beams, dtype=np.float64)
     dir_y = np.empty(n_beams, dtype=np.float64)
     # The robot's readings are built in float64 and copied out once: with a float32 ``out``
     # every read-compare-write of a reading would convert between float32 and float64.
     row = np.empty(n_beams, dtype=np.float64)
-    for idx in range(first, last):
-        b = idx // n
-        i = idx - b * n
-        if b != world:
-            if use_grid:
-                build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
-            else:
-                for j in range(n):
-                    xs[j] = pos[b, j, 0]
-                    ys[j] = pos[b, j, 1]
-            world = b
-        if use_grid:
+    for b in range(first // n, -(-last // n)):  # the worlds the range touches
+        i0 = max(first - b * n, 0)
+        i1 = min(last - b * n, n)
+        if not use_grid:
+            for j in range(n):
+                xs[j] = pos[b, j, 0]
+                ys[j] = pos[b, j, 1]
+            scan_dense(
+                theta,
+                segments,
+                radius,
+                range_min,
+                range_max,
+                cos_tab,
+                sin_tab,
+                b,
+                i0,
+                i1,
+                out,
+                row,
+                dir_x,
+                dir_y,
+                scratch,
+            )
+            continue
+        build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
+        for i in range(i0, i1):
             scan_robot(
                 pos,
                 theta,
@@ -747,25 +779,8 @@ def _scan_range(
                 grid_f,
                 grid_i,
             )
-        else:
-            scan_dense(
-                theta,
-                segments,
-                radius,
-                range_min,
-                range_max,
-                cos_tab,
-                sin_tab,
-                b,
-                i,
-                row,
-                dir_x,
-                dir_y,
-                scratch,
-            )
-        dest = out[b, i]
-        for k in range(n_beams):
-            dest[k] = row[k]
+            for k in range(n_beams):
+                out[b, i, k] = row[k]
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
