@@ -282,23 +282,30 @@ def min_distances(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     for b in range(n_worlds):
         xs = pts[b, :, 0]
         ys = pts[b, :, 1]
-        order = np.argsort(xs)  # NaN last
-        best = np.inf
-        for a in range(n - 1):
-            i = order[a]
-            xi = xs[i]
-            yi = ys[i]
-            for c in range(a + 1, n):
-                j = order[c]
-                dx = xs[j] - xi
-                if dx * dx >= best:
-                    break
-                dy = ys[j] - yi
-                d2 = dx * dx + dy * dy
-                if d2 < best:
-                    best = d2
-        out[b] = np.sqrt(best)
+        out[b] = np.sqrt(_swept_min_d2(xs, ys, np.argsort(xs)))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _swept_min_d2(xs: np.ndarray, ys: np.ndarray, order: np.ndarray) -> float:  # pragma: no cover
+    """The smallest squared centre distance of one world's n points (xs, ys), swept in the x
+    order `order` (`np.argsort(xs)`: NaN last), as `min_distances` explains."""
+    n = xs.shape[0]
+    best = np.inf
+    for a in range(n - 1):
+        i = order[a]
+        xi = xs[i]
+        yi = ys[i]
+        for c in range(a + 1, n):
+            j = order[c]
+            dx = xs[j] - xi
+            if dx * dx >= best:
+                break
+            dy = ys[j] - yi
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+    return best
 
 
 def step_length(prev_pos: Tensor, pos: Tensor) -> Tensor:
@@ -339,37 +346,69 @@ def hull_areas(pts: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     for b in range(n_worlds):
         xs = pts[b, :, 0]
         ys = pts[b, :, 1]
-        order = np.argsort(xs)
-        # argsort orders by x only; restore (x, y) order inside runs of equal x.
-        for i in range(1, n):
-            j = i
-            while j > 0 and xs[order[j]] == xs[order[j - 1]] and ys[order[j]] < ys[order[j - 1]]:
-                order[j], order[j - 1] = order[j - 1], order[j]
-                j -= 1
-        k = 0
-        for step in range(2):  # 0: lower chain left to right, 1: upper chain right to left
-            base = k
-            for t in range(n):
-                i = order[t] if step == 0 else order[n - 1 - t]
-                px = xs[i]
-                py = ys[i]
-                while k >= base + 2:
-                    ox = hull[k - 2, 0]
-                    oy = hull[k - 2, 1]
-                    cross = (hull[k - 1, 0] - ox) * (py - oy) - (hull[k - 1, 1] - oy) * (px - ox)
-                    if cross > 0.0:
-                        break
-                    k -= 1
-                hull[k, 0] = px
-                hull[k, 1] = py
-                k += 1
-            k -= 1  # the chain's last point starts the next chain (or closes the hull)
-        area2 = 0.0
-        for i in range(k):
-            j = i + 1 if i + 1 < k else 0
-            area2 += hull[i, 0] * hull[j, 1] - hull[j, 0] * hull[i, 1]
-        out[b] = 0.5 * abs(area2)
+        out[b] = _chain_area(xs, ys, np.argsort(xs), hull)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _chain_area(
+    xs: np.ndarray, ys: np.ndarray, order: np.ndarray, hull: np.ndarray
+) -> float:  # pragma: no cover
+    """The convex hull area of one world's n >= 3 points (xs, ys), `hull_areas`' monotone
+    chain, from `order` = `np.argsort(xs)`, which is put into (x, y) order in place; hull
+    (2 n, 2) scratch."""
+    n = xs.shape[0]
+    # argsort orders by x only; restore (x, y) order inside runs of equal x.
+    for i in range(1, n):
+        j = i
+        while j > 0 and xs[order[j]] == xs[order[j - 1]] and ys[order[j]] < ys[order[j - 1]]:
+            order[j], order[j - 1] = order[j - 1], order[j]
+            j -= 1
+    k = 0
+    for step in range(2):  # 0: lower chain left to right, 1: upper chain right to left
+        base = k
+        for t in range(n):
+            i = order[t] if step == 0 else order[n - 1 - t]
+            px = xs[i]
+            py = ys[i]
+            while k >= base + 2:
+                ox = hull[k - 2, 0]
+                oy = hull[k - 2, 1]
+                cross = (hull[k - 1, 0] - ox) * (py - oy) - (hull[k - 1, 1] - oy) * (px - ox)
+                if cross > 0.0:
+                    break
+                k -= 1
+            hull[k, 0] = px
+            hull[k, 1] = py
+            k += 1
+        k -= 1  # the chain's last point starts the next chain (or closes the hull)
+    area2 = 0.0
+    for i in range(k):
+        j = i + 1 if i + 1 < k else 0
+        area2 += hull[i, 0] * hull[j, 1] - hull[j, 0] * hull[i, 1]
+    return 0.5 * abs(area2)
+
+
+@numba.njit(cache=True, nogil=True)
+def hull_areas_and_min_distances(
+    pts: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """`hull_areas(pts)` and `min_distances(pts)`, the same numbers bit for bit, with one
+    sort of each world's x coordinates for both (the compiled task steps' metrics: the two
+    sorts were a tenth of the task step at n = 100). `pts`: float64 `(B, n, 2)`."""
+    n_worlds, n = pts.shape[0], pts.shape[1]
+    if n < SWEEP_MIN_ROBOTS:  # min_distances sorts nothing there
+        return hull_areas(pts), min_distances_every_pair(pts)
+    areas = np.empty(n_worlds)
+    closest = np.empty(n_worlds)
+    hull = np.empty((2 * n, 2))
+    for b in range(n_worlds):
+        xs = pts[b, :, 0]
+        ys = pts[b, :, 1]
+        order = np.argsort(xs)
+        closest[b] = np.sqrt(_swept_min_d2(xs, ys, order))  # before the (x, y) reorder
+        areas[b] = _chain_area(xs, ys, order, hull)
+    return areas, closest
 
 
 def _hull_areas(pts: np.ndarray) -> np.ndarray:

@@ -114,6 +114,24 @@ def test_min_distance_sweep_equals_every_pair_exactly(n: int) -> None:
     )
 
 
+@pytest.mark.parametrize("n", [3, 9, metrics.SWEEP_MIN_ROBOTS, 100, 300])
+def test_one_sort_for_area_and_min_distance_gives_both_kernels_numbers_exactly(n: int) -> None:
+    """`hull_areas_and_min_distances` (the task steps' one sort per world) equals
+    `hull_areas` and the every-pair minimum to the last bit: random flocks, a lattice (equal
+    x in runs, collinear rows, equal distances), duplicates, and worlds with NaN and inf."""
+    pos, _, _ = _random(3, n, seed=n)
+    side = math.ceil(math.sqrt(n))
+    lattice = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 0.3
+    doubled = pos[1].numpy().copy()
+    doubled[n // 2 :] = doubled[: n - n // 2]  # every point twice (or nearly)
+    broken = pos[0].numpy().copy()
+    broken[[1, 2], 0], broken[0, 1] = np.nan, np.inf
+    worlds = np.concatenate([pos.numpy(), lattice[None], doubled[None], broken[None]])
+    areas, closest = metrics.hull_areas_and_min_distances(worlds)
+    np.testing.assert_array_equal(areas, metrics.hull_areas(worlds))
+    np.testing.assert_array_equal(closest, metrics.min_distances_every_pair(worlds))
+
+
 _coord = st.one_of(
     st.integers(-3, 3).map(float),  # small grid: duplicates and collinear points are common
     st.floats(-50, 50, allow_nan=False, allow_infinity=False, width=64),

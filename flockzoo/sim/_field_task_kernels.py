@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numba as nb
 import numpy as np
 
-from flockzoo.metrics import hull_areas, min_distances
+from flockzoo.metrics import hull_areas_and_min_distances
 from flockzoo.sim._parallel import named_copy, parallel_threads
 from flockzoo.sim._task_kernels import (
     ALIGNMENT,
@@ -296,8 +296,7 @@ def _task_worlds(
         info[b, DISTANCE_TO_GOAL] = mean_distance
         info[b, TIME_BOUND] = time_bound[b]
     points64 = pos[first:last].astype(np.float64)
-    areas = hull_areas(points64)
-    closest = min_distances(points64)
+    areas, closest = hull_areas_and_min_distances(points64)
     for b in range(first, last):
         info[b, GROUP_AREA] = areas[b - first]
         info[b, MIN_DISTANCE] = closest[b - first]

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numba as nb
 import numpy as np
 
-from flockzoo.metrics import hull_areas, min_distances
+from flockzoo.metrics import hull_areas_and_min_distances
 from flockzoo.sim._parallel import named_copy, parallel_threads
 from flockzoo.sim.path import point_at_arc, project_points
 from flockzoo.task import LOOKAHEAD_MIN_DISTANCE
@@ -268,8 +268,7 @@ def _task_worlds(
         info[b, GOAL_REACHED] = 1.0 if goal_reached[b] else 0.0
         info[b, TIME] = steps[b] * dt
     points64 = pos[first:last].astype(np.float64)
-    areas = hull_areas(points64)
-    closest = min_distances(points64)
+    areas, closest = hull_areas_and_min_distances(points64)
     for b in range(first, last):
         info[b, GROUP_AREA] = areas[b - first]
         info[b, MIN_DISTANCE] = closest[b - first]
