@@ -156,12 +156,11 @@ def _beam_range(u_lo, u_hi, n_beams, inv_n):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _cell_hidden(qx, qy, half_diag, row, radius, range_max, th_red, scale, inv_n, margin):
+def _cell_hidden(qx, qy, half_diag, row, n_beams, radius, range_max, th_red, scale, inv_n, margin):
     """True when no disc centred in the grid cell of centre (qx, qy) (relative to the ray
-    origin) and half-diagonal `half_diag` can lower any reading of `row`: either the
-    cell lies beyond range, or every beam that can reach it already reads no more than the
-    nearest possible hit, (distance to the cell) - half_diag - radius."""
-    n_beams = row.shape[0]
+    origin) and half-diagonal `half_diag` can lower any of the n_beams readings of `row`:
+    either the cell lies beyond range, or every beam that can reach it already reads no more
+    than the nearest possible hit, (distance to the cell) - half_diag - radius."""
     dc2 = qx * qx + qy * qy
     dc = math.sqrt(dc2)
     lim = dc - half_diag - radius
@@ -253,7 +252,7 @@ def build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i):
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _fill(row, value):
     """Every reading of `row` to `value` (NaN for a non-finite pose, range_min for a ray
-    origin inside another robot's disc)."""
+    origin inside another robot's disc), its padding included."""
     for k in range(row.shape[0]):
         row[k] = value
 
@@ -268,12 +267,13 @@ def _floor_readings(row, range_min):
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def start_scan(px, py, th, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
-    """Start the scan of a robot at (px, py) with heading th: every reading of `row` to
-    range_max, (dir_x, dir_y) to its beams' unit vectors. Returns (finite, th_red, scale,
+    """Start the scan of a robot at (px, py) with heading th: the first n_beams =
+    len(cos_tab) readings of `row` to range_max, (dir_x, dir_y) to those beams' unit vectors
+    (the three arrays may be longer: `_scan_range` pads them). Returns (finite, th_red, scale,
     inv_n, margin): whether the pose is finite (if not, `row` reads NaN and the scan is over),
     the heading reduced to [0, 2*pi), radians -> beam units, 1 / n_beams and the culling
     margin [beam units]."""
-    n_beams = row.shape[0]
+    n_beams = cos_tab.shape[0]
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
         _fill(row, np.nan)
         return False, 0.0, 0.0, 0.0, 0.0
@@ -351,16 +351,21 @@ def segment_near(ax, ay, bx, by, rmax2):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y):
-    """Lower the readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
+def scan_segments(
+    px, py, segments, range_max, th_red, scale, inv_n, margin, row, n_beams, dir_x, dir_y
+):
+    """Lower the n_beams readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
     `start_scan` set them) to the wall / obstacle segments (S, 4) they hit.
 
     Each segment in range lowers each beam of its angular interval (every beam, up to
     `SEGMENT_ALL_BEAMS`) to its hit, a minimum: the order among segments and discs does
     not change a reading. (No occlusion test: in
     the vectorized loops it would save no work, and its rounding made a reading depend on
-    that order where a beam's hit came out an ulp below the segment's nearest distance.)"""
-    n_beams = row.shape[0]
+    that order where a beam's hit came out an ulp below the segment's nearest distance.)
+
+    Up to `SEGMENT_ALL_BEAMS` beams, the loop runs over the whole of `row`: where the arrays
+    are padded to whole SIMD registers with NaN beam directions (which hit nothing), it has
+    no scalar remainder (36 beams: 4 of them cost 3x the other 32)."""
     n_seg = segments.shape[0]
     rmax2 = range_max * range_max
     for s in range(n_seg):
@@ -376,7 +381,7 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
         if n_beams <= SEGMENT_ALL_BEAMS:
             # every beam, no interval: a fixed count (a loop whose count varies from segment
             # to segment mispredicts its exits), and the test rejects the beams that miss
-            for k in range(n_beams):
+            for k in range(row.shape[0]):
                 t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
                 row[k] = _segment_reading(row[k], t, True)
             continue
@@ -403,24 +408,23 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y):
+def _disc_beams(qx, qy, cc, k, count, row, n_beams, dir_x, dir_y):
     """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, on the beams k, k + 1, ... (count of
     them, count <= n_beams) modulo n_beams. Branch-free per beam (an occlusion test per beam
     was measured slower: it mispredicts, and the interval is a few beams)."""
-    n_beams = row.shape[0]
     for _ in range(count):
         row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
         k = k + 1 if k + 1 < n_beams else 0
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n):
+def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, n_beams, dir_x, dir_y, inv_n):
     """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, centre direction u [beam units], on
     each beam of its angular interval. tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d):
     a wider, cheaper half-angle."""
     w = radius / math.sqrt(cc) * scale + margin
-    k, count = _beam_range(u - w, u + w, row.shape[0], inv_n)
-    _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y)
+    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
+    _disc_beams(qx, qy, cc, k, count, row, n_beams, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -460,7 +464,7 @@ def scan_robot(
     (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors;
     cell_start, items, grid_f, grid_i: world b's grid from `build_grid`.
     """
-    n_beams = row.shape[0]
+    n_beams = cos_tab.shape[0]
     px = np.float64(pos[b, i, 0])
     py = np.float64(pos[b, i, 1])
     finite, th_red, scale, inv_n, margin = start_scan(
@@ -469,7 +473,9 @@ def scan_robot(
     if not finite:
         return
     # The walls first: the readings they leave let `_cell_hidden` skip the cells behind them.
-    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
+    scan_segments(
+        px, py, segments, range_max, th_red, scale, inv_n, margin, row, n_beams, dir_x, dir_y
+    )
 
     # --- other robots' discs -------------------------------------------------------------
     r2 = radius * radius
@@ -511,6 +517,7 @@ def scan_robot(
                     y0 + (gy + 0.5) * h - py,
                     half_diag,
                     row,
+                    n_beams,
                     radius,
                     range_max,
                     th_red,
@@ -539,7 +546,9 @@ def scan_robot(
                         k = int(_nearest_beam(u, nf, inv_n))
                         row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
                     else:
-                        _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n)
+                        _wide_disc(
+                            qx, qy, cc, u, radius, scale, margin, row, n_beams, dir_x, dir_y, inv_n
+                        )
 
     _floor_readings(row, range_min)
 
@@ -581,7 +590,7 @@ def scan_dense(
     (int64) and the x, y of each robot's nearest beam (float64), overwritten here.
     """
     xs, ys, t0, kf, us, ccs, listed, listed2, gx, gy = scratch
-    n_beams = row.shape[0]
+    n_beams = cos_tab.shape[0]
     n = xs.shape[0]
     for i in range(first, last):
         px = xs[i]
@@ -670,13 +679,26 @@ def scan_dense(
                         k = k - n_beams if k >= n_beams else k
                         row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
                 else:
-                    _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
+                    _wide_disc(
+                        qx, qy, cc, us[j], radius, scale, margin, row, n_beams, dir_x, dir_y, inv_n
+                    )
             if inside:
                 _fill(row, range_min)
             else:
                 # The walls last (a minimum, so the order does not matter).
                 scan_segments(
-                    px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y
+                    px,
+                    py,
+                    segments,
+                    range_max,
+                    th_red,
+                    scale,
+                    inv_n,
+                    margin,
+                    row,
+                    n_beams,
+                    dir_x,
+                    dir_y,
                 )
                 _floor_readings(row, range_min)
         for k in range(n_beams):
@@ -728,11 +750,14 @@ def _scan_range(
     )
     items = np.empty(n, dtype=np.int64)
     n_beams = out.shape[2]
-    dir_x = np.empty(n_beams, dtype=np.float64)
-    dir_y = np.empty(n_beams, dtype=np.float64)
     # The robot's readings are built in float64 and copied out once: with a float32 ``out``
-    # every read-compare-write of a reading would convert between float32 and float64.
-    row = np.empty(n_beams, dtype=np.float64)
+    # every read-compare-write of a reading would convert between float32 and float64. The
+    # three beam arrays are padded to whole SIMD registers, the padding's directions NaN
+    # (no hit), so the walls' loop over every beam has no scalar remainder.
+    padded = simd_padded(n_beams)
+    dir_x = np.full(padded, np.nan)
+    dir_y = np.full(padded, np.nan)
+    row = np.full(padded, range_max)
     for b in range(first // n, -(-last // n)):  # the worlds the range touches
         i0 = max(first - b * n, 0)
         i1 = min(last - b * n, n)
