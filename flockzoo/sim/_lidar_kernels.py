@@ -23,7 +23,8 @@ nearer ones on the seven (up to 3.5 spacings), and only discs wider still beam b
 Mispredicted branches and loops of a count that varies per object, not arithmetic, were what
 the one-loop kernel spent its time on, and the passes and fixed windows remove them (see
 docs/performance.md). The walls come last there, each in range on every beam (a fixed count
-again, in SIMD; computing its interval cost more than the tests it saved at 36 beams).
+again, in SIMD over beam arrays padded to whole registers; computing its interval cost more
+than the tests it saved at 36 beams).
 
 In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
 (`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
@@ -39,9 +40,11 @@ table lookup, a gather; the vector square roots and polynomials cost more than t
 gathers); the three-beam test of every neighbour instead of the listed wide ones; a third
 list (discs needing only one of the beams beside their nearest, the other culled): each list
 costs a store and a count in the loop over every neighbour, more than the tests it saves;
-the beam arrays padded to whole SIMD registers (the views over them cost more than the
-scalar remainders); the walls skipped where every reading is nearer (almost every robot of a
-flock has a beam open to range_max).
+the three-beam discs' side beams gathered and tested in SIMD like pass 2 (7 % slower: the
+gathers' stores cost more than the scalar tests); the walls skipped where every reading is
+nearer (almost every robot of a flock has a beam open to range_max). Array-taking helpers
+as plain (not numba-inlined) calls, to let LLVM inline them and prune their reference
+counts: 1-7 % slower (LLVM leaves the larger ones as calls).
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
