@@ -23,7 +23,8 @@ nearer ones on the seven (up to 3.5 spacings), and only discs wider still beam b
 Mispredicted branches and loops of a count that varies per object, not arithmetic, were what
 the one-loop kernel spent its time on, and the passes and fixed windows remove them (see
 docs/performance.md). The walls come last there, each in range on every beam (a fixed count
-again, in SIMD; computing its interval cost more than the tests it saved at 36 beams).
+again, in SIMD over beam arrays padded to whole registers; computing its interval cost more
+than the tests it saved at 36 beams).
 
 In larger worlds the robots are binned into a uniform grid (`build_grid`): each robot
 (`scan_robot`) visits the cells in rings nearest first and skips, from the second ring on, a
@@ -39,9 +40,11 @@ table lookup, a gather; the vector square roots and polynomials cost more than t
 gathers); the three-beam test of every neighbour instead of the listed wide ones; a third
 list (discs needing only one of the beams beside their nearest, the other culled): each list
 costs a store and a count in the loop over every neighbour, more than the tests it saves;
-the beam arrays padded to whole SIMD registers (the views over them cost more than the
-scalar remainders); the walls skipped where every reading is nearer (almost every robot of a
-flock has a beam open to range_max).
+the three-beam discs' side beams gathered and tested in SIMD like pass 2 (7 % slower: the
+gathers' stores cost more than the scalar tests); the walls skipped where every reading is
+nearer (almost every robot of a flock has a beam open to range_max). Array-taking helpers
+as plain (not numba-inlined) calls, to let LLVM inline them and prune their reference
+counts: 1-7 % slower (LLVM leaves the larger ones as calls).
 
 Culling intervals are conservative (a slightly wider bound than asin, a polynomial atan2 with
 its error added as margin): they may admit a beam that misses, which the exact ray test then
@@ -156,12 +159,11 @@ def _beam_range(u_lo, u_hi, n_beams, inv_n):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _cell_hidden(qx, qy, half_diag, row, radius, range_max, th_red, scale, inv_n, margin):
+def _cell_hidden(qx, qy, half_diag, row, n_beams, radius, range_max, th_red, scale, inv_n, margin):
     """True when no disc centred in the grid cell of centre (qx, qy) (relative to the ray
-    origin) and half-diagonal `half_diag` can lower any reading of `row`: either the
-    cell lies beyond range, or every beam that can reach it already reads no more than the
-    nearest possible hit, (distance to the cell) - half_diag - radius."""
-    n_beams = row.shape[0]
+    origin) and half-diagonal `half_diag` can lower any of the n_beams readings of `row`:
+    either the cell lies beyond range, or every beam that can reach it already reads no more
+    than the nearest possible hit, (distance to the cell) - half_diag - radius."""
     dc2 = qx * qx + qy * qy
     dc = math.sqrt(dc2)
     lim = dc - half_diag - radius
@@ -253,7 +255,7 @@ def build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i):
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def _fill(row, value):
     """Every reading of `row` to `value` (NaN for a non-finite pose, range_min for a ray
-    origin inside another robot's disc)."""
+    origin inside another robot's disc), its padding included."""
     for k in range(row.shape[0]):
         row[k] = value
 
@@ -268,12 +270,13 @@ def _floor_readings(row, range_min):
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
 def start_scan(px, py, th, range_max, cos_tab, sin_tab, row, dir_x, dir_y):
-    """Start the scan of a robot at (px, py) with heading th: every reading of `row` to
-    range_max, (dir_x, dir_y) to its beams' unit vectors. Returns (finite, th_red, scale,
+    """Start the scan of a robot at (px, py) with heading th: the first n_beams =
+    len(cos_tab) readings of `row` to range_max, (dir_x, dir_y) to those beams' unit vectors
+    (the three arrays may be longer: `_scan_range` pads them). Returns (finite, th_red, scale,
     inv_n, margin): whether the pose is finite (if not, `row` reads NaN and the scan is over),
     the heading reduced to [0, 2*pi), radians -> beam units, 1 / n_beams and the culling
     margin [beam units]."""
-    n_beams = row.shape[0]
+    n_beams = cos_tab.shape[0]
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(th)):
         _fill(row, np.nan)
         return False, 0.0, 0.0, 0.0, 0.0
@@ -351,16 +354,21 @@ def segment_near(ax, ay, bx, by, rmax2):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y):
-    """Lower the readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
+def scan_segments(
+    px, py, segments, range_max, th_red, scale, inv_n, margin, row, n_beams, dir_x, dir_y
+):
+    """Lower the n_beams readings of `row` (beams `dir_x`, `dir_y` of a robot at (px, py), as
     `start_scan` set them) to the wall / obstacle segments (S, 4) they hit.
 
     Each segment in range lowers each beam of its angular interval (every beam, up to
     `SEGMENT_ALL_BEAMS`) to its hit, a minimum: the order among segments and discs does
     not change a reading. (No occlusion test: in
     the vectorized loops it would save no work, and its rounding made a reading depend on
-    that order where a beam's hit came out an ulp below the segment's nearest distance.)"""
-    n_beams = row.shape[0]
+    that order where a beam's hit came out an ulp below the segment's nearest distance.)
+
+    Up to `SEGMENT_ALL_BEAMS` beams, the loop runs over the whole of `row`: where the arrays
+    are padded to whole SIMD registers with NaN beam directions (which hit nothing), it has
+    no scalar remainder (36 beams: 4 of them cost 3x the other 32)."""
     n_seg = segments.shape[0]
     rmax2 = range_max * range_max
     for s in range(n_seg):
@@ -376,7 +384,7 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
         if n_beams <= SEGMENT_ALL_BEAMS:
             # every beam, no interval: a fixed count (a loop whose count varies from segment
             # to segment mispredicts its exits), and the test rejects the beams that miss
-            for k in range(n_beams):
+            for k in range(row.shape[0]):
                 t = _segment_hit(ax, ay, bx, by, ex, ey, dir_x[k], dir_y[k])
                 row[k] = _segment_reading(row[k], t, True)
             continue
@@ -403,24 +411,23 @@ def scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y):
+def _disc_beams(qx, qy, cc, k, count, row, n_beams, dir_x, dir_y):
     """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, on the beams k, k + 1, ... (count of
     them, count <= n_beams) modulo n_beams. Branch-free per beam (an occlusion test per beam
     was measured slower: it mispredicts, and the interval is a few beams)."""
-    n_beams = row.shape[0]
     for _ in range(count):
         row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
         k = k + 1 if k + 1 < n_beams else 0
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
-def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n):
+def _wide_disc(qx, qy, cc, u, radius, scale, margin, row, n_beams, dir_x, dir_y, inv_n):
     """Disc of centre (qx, qy), cc = |q|^2 - r^2 > 0, centre direction u [beam units], on
     each beam of its angular interval. tan(asin(r/d)) = r / sqrt(d^2 - r^2) >= asin(r/d):
     a wider, cheaper half-angle."""
     w = radius / math.sqrt(cc) * scale + margin
-    k, count = _beam_range(u - w, u + w, row.shape[0], inv_n)
-    _disc_beams(qx, qy, cc, k, count, row, dir_x, dir_y)
+    k, count = _beam_range(u - w, u + w, n_beams, inv_n)
+    _disc_beams(qx, qy, cc, k, count, row, n_beams, dir_x, dir_y)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy", inline="always")
@@ -460,7 +467,7 @@ def scan_robot(
     (n_beams,) float64 scratch, overwritten with this robot's beam unit vectors;
     cell_start, items, grid_f, grid_i: world b's grid from `build_grid`.
     """
-    n_beams = row.shape[0]
+    n_beams = cos_tab.shape[0]
     px = np.float64(pos[b, i, 0])
     py = np.float64(pos[b, i, 1])
     finite, th_red, scale, inv_n, margin = start_scan(
@@ -469,7 +476,9 @@ def scan_robot(
     if not finite:
         return
     # The walls first: the readings they leave let `_cell_hidden` skip the cells behind them.
-    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
+    scan_segments(
+        px, py, segments, range_max, th_red, scale, inv_n, margin, row, n_beams, dir_x, dir_y
+    )
 
     # --- other robots' discs -------------------------------------------------------------
     r2 = radius * radius
@@ -511,6 +520,7 @@ def scan_robot(
                     y0 + (gy + 0.5) * h - py,
                     half_diag,
                     row,
+                    n_beams,
                     radius,
                     range_max,
                     th_red,
@@ -539,7 +549,9 @@ def scan_robot(
                         k = int(_nearest_beam(u, nf, inv_n))
                         row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
                     else:
-                        _wide_disc(qx, qy, cc, u, radius, scale, margin, row, dir_x, dir_y, inv_n)
+                        _wide_disc(
+                            qx, qy, cc, u, radius, scale, margin, row, n_beams, dir_x, dir_y, inv_n
+                        )
 
     _floor_readings(row, range_min)
 
@@ -554,115 +566,146 @@ def scan_dense(
     cos_tab,
     sin_tab,
     b,
-    i,
+    first,
+    last,
+    out,
     row,
     dir_x,
     dir_y,
     scratch,
 ):
-    """Readings of robot i of world b, written into `row` (n_beams,), every other robot of
-    the world tested (small and mid-sized worlds), in passes without data-dependent branches.
-    Inlined into its caller's loop over robots: as a call it passed its dozen arguments and
-    the scratch tuple's ten arrays member by member for every robot, 7 % of the scan at
-    n = 100.
+    """Readings of robots first..last-1 of world b, written into out[b, first:last], every
+    other robot of the world tested (small and mid-sized worlds), in passes without
+    data-dependent branches; each robot's readings are built in `row` (n_beams,) first.
+
+    Why the loop over a world's robots is in here: numba inlines a function (here into
+    `_scan_range`) by binding its arguments to new variables, and every array so bound, and
+    every member of the scratch tuple unpacked, takes and drops a reference count, an atomic
+    add each that LLVM does not prune. Called once per robot, those were some forty atomics a
+    robot, a fifth of the scan at n = 100; once per world they cost nothing. (As a call
+    instead, it passed its dozen arguments and the tuple's ten arrays member by member for
+    every robot, 7 % of the scan.)
 
     theta (B, n) [rad], segments (S, 4) [m], cos_tab / sin_tab (n_beams,) as in
-    `scan_robot`; scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y
-    (float64) already holding world b's robot positions, then t0, kf, u, cc (float64), two
-    index lists (int64) and the x, y of each robot's nearest beam (float64), overwritten here.
+    `scan_robot`, out (B, n, n_beams); row, dir_x, dir_y (n_beams,) float64 scratch;
+    scratch: the (n,) arrays `_scan_range` allocates once per chunk, x and y (float64)
+    already holding world b's robot positions, then t0, kf, u, cc (float64), two index lists
+    (int64) and the x, y of each robot's nearest beam (float64), overwritten here.
     """
     xs, ys, t0, kf, us, ccs, listed, listed2, gx, gy = scratch
-    n_beams = row.shape[0]
+    n_beams = cos_tab.shape[0]
     n = xs.shape[0]
-    px = xs[i]
-    py = ys[i]
-    finite, th_red, scale, inv_n, margin = start_scan(
-        px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
-    )
-    if not finite:
-        return
-    r2 = radius * radius
-    reach = range_max + radius
-    reach2 = reach * reach
-    cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
-    cc_mid = _narrow_bound(radius, scale, margin, 1.5)
-    # (the window needs at least its 7 beams)
-    window = n_beams > 2 * WINDOW_HALF
-    cc_window = _narrow_bound(radius, scale, margin, WINDOW_HALF + 0.5) if window else math.inf
-    nf = float(n_beams)
-    inf = math.inf
-    # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
-    # finite), centre direction u [beam units] and nearest beam.
-    for j in range(n):
-        qx = xs[j] - px
-        qy = ys[j] - py
-        d2 = qx * qx + qy * qy
-        u = (fast_atan2(qy, qx) - th_red) * scale
-        kf[j] = _nearest_beam(u, nf, inv_n)
-        us[j] = u
-        ccs[j] = d2 - r2 if (d2 < reach2) & (j != i) else inf
-    # Pass 2: every robot on its nearest beam (all a narrow disc can reach), then into the
-    # readings. The beam-direction lookup is a gather LLVM does not vectorize, so it is a
-    # scalar loop of its own into contiguous arrays, and the test itself (a square root per
-    # robot) runs in SIMD on them, which beats one scalar loop (docs/performance.md).
-    for j in range(n):
-        k = int(kf[j])
-        gx[j] = dir_x[k]
-        gy[j] = dir_y[k]
-    for j in range(n):
-        cc = ccs[j]
-        t = _disc_hit(xs[j] - px, ys[j] - py, gx[j], gy[j], cc)
-        t0[j] = t if cc < inf else inf
-    m_mid = 0
-    m_near = 0
-    for j in range(n):
-        k = int(kf[j])
-        row[k] = min(row[k], t0[j])
-        cc = ccs[j]
-        wide = cc <= cc_narrow
-        mid = wide & (cc > cc_mid)
-        listed[m_mid] = j
-        m_mid += mid
-        listed2[m_near] = j
-        m_near += wide & ~mid
-    # Pass 3, the wide discs listed above, branch-free: those narrower than 1.5 spacings
-    # (most of them) can reach only the beams kc - 1 and kc + 1 besides kc; those narrower
-    # than 3.5 spacings (nearer, down to touching at 36 beams) only the 7 beams kc - 3 ..
-    # kc + 3, tested all, a fixed count; the rest (overlapping the robot, or many beams)
-    # beam by beam over their interval. Loops of a count that varies from disc to disc end
-    # in a mispredicted branch each, which the fixed windows avoid.
-    for q in range(m_mid):
-        j = listed[q]
-        qx = xs[j] - px
-        qy = ys[j] - py
-        cc = ccs[j]
-        k = int(kf[j])
-        k_lo = k - 1 if k > 0 else n_beams - 1
-        k_hi = k + 1 if k + 1 < n_beams else 0
-        row[k_lo] = min(row[k_lo], _disc_hit(qx, qy, dir_x[k_lo], dir_y[k_lo], cc))
-        row[k_hi] = min(row[k_hi], _disc_hit(qx, qy, dir_x[k_hi], dir_y[k_hi], cc))
-    for q in range(m_near):
-        j = listed2[q]
-        cc = ccs[j]
-        if cc <= 0.0:
-            # Origin inside (or on) disc j: every ray hits at distance 0.
-            _fill(row, range_min)
-            return
-        qx = xs[j] - px
-        qy = ys[j] - py
-        if cc > cc_window:
-            k0 = int(kf[j]) - WINDOW_HALF
-            for o in range(2 * WINDOW_HALF + 1):
-                # each index on its own (not k + 1 from the last): no chain between them
-                k = k0 + o
-                k = k + n_beams if k < 0 else k
-                k = k - n_beams if k >= n_beams else k
-                row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
-        else:
-            _wide_disc(qx, qy, cc, us[j], radius, scale, margin, row, dir_x, dir_y, inv_n)
-    # The walls last (a minimum, so the order does not matter).
-    scan_segments(px, py, segments, range_max, th_red, scale, inv_n, margin, row, dir_x, dir_y)
-    _floor_readings(row, range_min)
+    for i in range(first, last):
+        px = xs[i]
+        py = ys[i]
+        finite, th_red, scale, inv_n, margin = start_scan(
+            px, py, np.float64(theta[b, i]), range_max, cos_tab, sin_tab, row, dir_x, dir_y
+        )
+        if finite:
+            r2 = radius * radius
+            reach = range_max + radius
+            reach2 = reach * reach
+            cc_narrow = _narrow_bound(radius, scale, margin, 0.5)
+            cc_mid = _narrow_bound(radius, scale, margin, 1.5)
+            # (the window needs at least its 7 beams)
+            window = n_beams > 2 * WINDOW_HALF
+            cc_window = (
+                _narrow_bound(radius, scale, margin, WINDOW_HALF + 0.5) if window else math.inf
+            )
+            nf = float(n_beams)
+            inf = math.inf
+            # Pass 1 (SIMD): every robot's cc = d^2 - r^2 (inf if itself, out of reach or not
+            # finite), centre direction u [beam units] and nearest beam.
+            for j in range(n):
+                qx = xs[j] - px
+                qy = ys[j] - py
+                d2 = qx * qx + qy * qy
+                u = (fast_atan2(qy, qx) - th_red) * scale
+                kf[j] = _nearest_beam(u, nf, inv_n)
+                us[j] = u
+                ccs[j] = d2 - r2 if (d2 < reach2) & (j != i) else inf
+            # Pass 2: every robot on its nearest beam (all a narrow disc can reach), then into the
+            # readings. The beam-direction lookup is a gather LLVM does not vectorize, so it is a
+            # scalar loop of its own into contiguous arrays, and the test itself (a square root per
+            # robot) runs in SIMD on them, which beats one scalar loop (docs/performance.md).
+            for j in range(n):
+                k = int(kf[j])
+                gx[j] = dir_x[k]
+                gy[j] = dir_y[k]
+            for j in range(n):
+                cc = ccs[j]
+                t = _disc_hit(xs[j] - px, ys[j] - py, gx[j], gy[j], cc)
+                t0[j] = t if cc < inf else inf
+            m_mid = 0
+            m_near = 0
+            for j in range(n):
+                k = int(kf[j])
+                row[k] = min(row[k], t0[j])
+                cc = ccs[j]
+                wide = cc <= cc_narrow
+                mid = wide & (cc > cc_mid)
+                listed[m_mid] = j
+                m_mid += mid
+                listed2[m_near] = j
+                m_near += wide & ~mid
+            # Pass 3, the wide discs listed above, branch-free: those narrower than 1.5 spacings
+            # (most of them) can reach only the beams kc - 1 and kc + 1 besides kc; those narrower
+            # than 3.5 spacings (nearer, down to touching at 36 beams) only the 7 beams kc - 3 ..
+            # kc + 3, tested all, a fixed count; the rest (overlapping the robot, or many beams)
+            # beam by beam over their interval. Loops of a count that varies from disc to disc end
+            # in a mispredicted branch each, which the fixed windows avoid.
+            for q in range(m_mid):
+                j = listed[q]
+                qx = xs[j] - px
+                qy = ys[j] - py
+                cc = ccs[j]
+                k = int(kf[j])
+                k_lo = k - 1 if k > 0 else n_beams - 1
+                k_hi = k + 1 if k + 1 < n_beams else 0
+                row[k_lo] = min(row[k_lo], _disc_hit(qx, qy, dir_x[k_lo], dir_y[k_lo], cc))
+                row[k_hi] = min(row[k_hi], _disc_hit(qx, qy, dir_x[k_hi], dir_y[k_hi], cc))
+            inside = False
+            for q in range(m_near):
+                j = listed2[q]
+                cc = ccs[j]
+                if cc <= 0.0:
+                    inside = True  # the ray origin in (or on) disc j: every ray hits at 0
+                    break
+                qx = xs[j] - px
+                qy = ys[j] - py
+                if cc > cc_window:
+                    k0 = int(kf[j]) - WINDOW_HALF
+                    for o in range(2 * WINDOW_HALF + 1):
+                        # each index on its own (not k + 1 from the last): no chain between them
+                        k = k0 + o
+                        k = k + n_beams if k < 0 else k
+                        k = k - n_beams if k >= n_beams else k
+                        row[k] = min(row[k], _disc_hit(qx, qy, dir_x[k], dir_y[k], cc))
+                else:
+                    _wide_disc(
+                        qx, qy, cc, us[j], radius, scale, margin, row, n_beams, dir_x, dir_y, inv_n
+                    )
+            if inside:
+                _fill(row, range_min)
+            else:
+                # The walls last (a minimum, so the order does not matter).
+                scan_segments(
+                    px,
+                    py,
+                    segments,
+                    range_max,
+                    th_red,
+                    scale,
+                    inv_n,
+                    margin,
+                    row,
+                    n_beams,
+                    dir_x,
+                    dir_y,
+                )
+                _floor_readings(row, range_min)
+        for k in range(n_beams):
+            out[b, i, k] = row[k]
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
@@ -709,25 +752,42 @@ def _scan_range(
         np.empty(m, dtype=np.float64),
     )
     items = np.empty(n, dtype=np.int64)
-    world = -1
     n_beams = out.shape[2]
-    dir_x = np.empty(n_beams, dtype=np.float64)
-    dir_y = np.empty(n_beams, dtype=np.float64)
     # The robot's readings are built in float64 and copied out once: with a float32 ``out``
-    # every read-compare-write of a reading would convert between float32 and float64.
-    row = np.empty(n_beams, dtype=np.float64)
-    for idx in range(first, last):
-        b = idx // n
-        i = idx - b * n
-        if b != world:
-            if use_grid:
-                build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
-            else:
-                for j in range(n):
-                    xs[j] = pos[b, j, 0]
-                    ys[j] = pos[b, j, 1]
-            world = b
-        if use_grid:
+    # every read-compare-write of a reading would convert between float32 and float64. The
+    # three beam arrays are padded to whole SIMD registers, the padding's directions NaN
+    # (no hit), so the walls' loop over every beam has no scalar remainder.
+    padded = simd_padded(n_beams)
+    dir_x = np.full(padded, np.nan)
+    dir_y = np.full(padded, np.nan)
+    row = np.full(padded, range_max)
+    for b in range(first // n, -(-last // n)):  # the worlds the range touches
+        i0 = max(first - b * n, 0)
+        i1 = min(last - b * n, n)
+        if not use_grid:
+            for j in range(n):
+                xs[j] = pos[b, j, 0]
+                ys[j] = pos[b, j, 1]
+            scan_dense(
+                theta,
+                segments,
+                radius,
+                range_min,
+                range_max,
+                cos_tab,
+                sin_tab,
+                b,
+                i0,
+                i1,
+                out,
+                row,
+                dir_x,
+                dir_y,
+                scratch,
+            )
+            continue
+        build_grid(pos, b, occupancy, cell_start, cursor, items, grid_f, grid_i)
+        for i in range(i0, i1):
             scan_robot(
                 pos,
                 theta,
@@ -747,25 +807,8 @@ def _scan_range(
                 grid_f,
                 grid_i,
             )
-        else:
-            scan_dense(
-                theta,
-                segments,
-                radius,
-                range_min,
-                range_max,
-                cos_tab,
-                sin_tab,
-                b,
-                i,
-                row,
-                dir_x,
-                dir_y,
-                scratch,
-            )
-        dest = out[b, i]
-        for k in range(n_beams):
-            dest[k] = row[k]
+            for k in range(n_beams):
+                out[b, i, k] = row[k]
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
