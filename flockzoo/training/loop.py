@@ -127,10 +127,12 @@ class EpochStats:
         self.frames += worlds_steps
 
     def add_update(self, update: UpdateStats) -> None:
-        """Add one update's Q estimate and losses."""
+        """Add one update's Q estimate and losses (the actor's where it was computed: not on
+        TD3's delayed updates)."""
         self.q_values.append(update.q_value)
         self.critic_losses.append(update.critic_loss)
-        self.actor_losses.append(update.actor_loss)
+        if not math.isnan(update.actor_loss):
+            self.actor_losses.append(update.actor_loss)
 
     def row(self, epoch: int, updates: int, total_frames: int, wall: float) -> dict[str, float]:
         """The epoch's training columns of `metrics.csv` (means over its steps and updates;

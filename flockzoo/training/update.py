@@ -31,6 +31,7 @@ action (smoothing), and the actor and targets moving on every second critic step
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -107,7 +108,9 @@ class UpdateStats(NamedTuple):
     """The TD(0) L2 loss of the critic, before its step."""
     actor_loss: float
     """The actor's loss (minus the updated critic's value of its actions), also while the
-    actor is still held back by `actor_warmup_updates`."""
+    actor is still held back by `actor_warmup_updates`; NaN on TD3's delayed updates, where
+    the actor does not step (computing it there only for the log cost a forward pass of
+    actor and critic on every second update: an epoch's row averages the others)."""
 
 
 @dataclass
@@ -301,21 +304,25 @@ class Learner:
         loss_critic.backward()
         self.optim_critic.step()
         delayed = self.updates % self.policy_delay != 0
-        if self.updates >= self.actor_warmup_updates and not delayed:
+        actor_loss = math.nan
+        if delayed:  # TD3: the critics step alone; the actor and the targets wait
+            pass
+        elif self.updates >= self.actor_warmup_updates:
             loss_actor = self.actor_loss(sample)
             self.optim_actor.zero_grad()
             loss_actor.backward()
             self.optim_actor.step()
+            actor_loss = float(loss_actor.detach())
         else:  # the critic learns alone; the actor's loss is still reported
             with torch.no_grad():
-                loss_actor = self.actor_loss(sample)
+                actor_loss = float(self.actor_loss(sample))
         if not delayed:
             self.move_targets()
         self.updates += 1
         return UpdateStats(
             q_value=float(pred.mean()),
             critic_loss=float(loss_critic.detach()),
-            actor_loss=float(loss_actor.detach()),
+            actor_loss=actor_loss,
         )
 
     # -- checkpoints --------------------------------------------------------------------------

@@ -5,6 +5,7 @@ target against TorchRL's `DDPGLoss` on the same networks (the anchor)."""
 from __future__ import annotations
 
 import copy
+import math
 
 import pytest
 import torch
@@ -275,8 +276,9 @@ class TD3Reference(Reference):
         self.optim_critic.zero_grad()
         critic_loss.backward()
         self.optim_critic.step()
-        actor_loss = -self.q("critic", sample, (), self.act("actor", sample, ())).mean()
+        actor_loss = torch.tensor(math.nan)  # the delayed step computes no actor loss
         if self.steps % 2 == 0:
+            actor_loss = -self.q("critic", sample, (), self.act("actor", sample, ())).mean()
             self.optim_actor.zero_grad()
             actor_loss.backward()
             self.optim_actor.step()
@@ -307,7 +309,7 @@ def test_td3_updates_give_the_weights_of_the_written_out_td3_update(actor_kind, 
         stats = learner.update(sample.clone())
         torch.manual_seed(100 + step)
         expected = reference.update(sample.clone())
-        assert stats == pytest.approx(expected, rel=1e-5, abs=1e-6)
+        assert stats == pytest.approx(expected, rel=1e-5, abs=1e-6, nan_ok=True)
         if step == 0:
             moved = [
                 not torch.equal(a, b)
