@@ -233,6 +233,7 @@ def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any
         out=str(run),
         progress=False,
         algorithm="ddpg",  # the recipe its results were measured under
+        lr_actor=3e-4,
         **spec["config"],
     )
     # a finished run folder is read back, not trained again (its wall time is its own)

@@ -139,6 +139,8 @@ def train_ddpg(seed: int, frames: int, max_cycles: int, out: Path, tiny: bool) -
         "0",
         "--algorithm",
         "ddpg",
+        "--lr-actor",
+        "0.0003",
     ]
     if main(argv) != 0:
         raise RuntimeError(f"flockzoo {' '.join(argv)} failed")

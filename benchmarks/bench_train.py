@@ -224,12 +224,12 @@ def reference_loop(agents: int, steps: int, threads: int, algorithm: str = "td3"
     """The plain eager-PyTorch run the whole-process comparison divides by (module
     docstring): the trainer's default recipe (the centralized critic over the state grid and
     each robot's observation, per-robot rewards, actor widths (256, 256), batch 32, warm-up
-    100 steps, 50 steps then 50 updates, gamma 0.999, tau 0.005, Adam 3e-4 with foreach=True,
-    noise sigma 0.2) under `algorithm`, written out without TorchRL: DDPG's update, or TD3's
-    (a second critic in the critics' one Adam, the smaller target critic's value of the target
-    action plus noise 0.2 clipped at 0.5, the actor's step and the targets' on every second
-    update). The networks are flockzoo's own modules (plain torch), so both sides compute the
-    same thing."""
+    100 steps, 50 steps then 50 updates, gamma 0.999, tau 0.005, Adam (actor 1e-4, critic 3e-4)
+    with foreach=True, noise sigma 0.2) under `algorithm`, written out without TorchRL: DDPG's
+    update, or TD3's (a second critic in the critics' one Adam, the smaller target critic's
+    value of the target action plus noise 0.2 clipped at 0.5, the actor's step and the
+    targets' on every second update). The networks are flockzoo's own modules (plain torch),
+    so both sides compute the same thing."""
     import copy
 
     from flockzoo.batched import BatchedFlock
@@ -251,7 +251,7 @@ def reference_loop(agents: int, steps: int, threads: int, algorithm: str = "td3"
     delay = 2 if algorithm == "td3" else 1
     # foreach=True as the trainer's optimizers (the same numbers, less optimizer time on the
     # CPU, where torch's default is the per-tensor loop): the same update, the faster way
-    optim_actor = torch.optim.Adam(actor.parameters(), lr=3e-4, foreach=True)
+    optim_actor = torch.optim.Adam(actor.parameters(), lr=1e-4, foreach=True)
     critic_params = [p for c in critics for p in c.parameters()]
     optim_critic = torch.optim.Adam(critic_params, lr=3e-4, foreach=True)
     gamma, tau, batch, warmup, every = 0.999, 0.005, 32, 100, 50

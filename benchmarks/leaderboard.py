@@ -195,16 +195,14 @@ def train_recipe(
     epochs: int = 4,
     budget: str = "the README quickstart budget",
     algorithm: str = "ddpg",
-    lr_actor: float | None = None,
+    *,
+    lr_actor: float,
 ) -> Recipe:
     """`flockzoo train` with the shared actor, `critic` and `algorithm` (named even where it is
     the default, so a recipe means the same run under any default), `epochs` epochs of 1,000
-    steps; `lr_actor`, when given, the actor's learning rate."""
-    flags: tuple[str, ...] = ("--critic", critic, "--algorithm", algorithm)
-    lr = ""
-    if lr_actor is not None:
-        flags += ("--lr-actor", repr(lr_actor))
-        lr = f" with actor learning rate {lr_actor:g}"
+    steps, the actor's learning rate `lr_actor` (named, like the algorithm)."""
+    flags = ("--critic", critic, "--algorithm", algorithm, "--lr-actor", repr(lr_actor))
+    lr = f" with actor learning rate {lr_actor:g}"
     return Recipe(
         name=name,
         epochs=epochs,
@@ -216,14 +214,30 @@ def train_recipe(
 
 
 RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
-    "ddpg": train_recipe("ddpg", "decentralized"),
-    **{f"ddpg-{c}": train_recipe(f"ddpg-{c}", c) for c in ("centralized", "grid", "team")},
+    # every recipe names its algorithm and the actor's learning rate, so that it means the same
+    # runs whatever the trainer's defaults (DDPG at 3e-4 until config schema 4)
+    "ddpg": train_recipe("ddpg", "decentralized", lr_actor=3e-4),
+    **{
+        f"ddpg-{c}": train_recipe(f"ddpg-{c}", c, lr_actor=3e-4)
+        for c in ("centralized", "grid", "team")
+    },
     "ddpg-centralized-long": train_recipe(
-        "ddpg-centralized-long", "centralized", 20, "five times the quickstart budget"
+        "ddpg-centralized-long",
+        "centralized",
+        20,
+        "five times the quickstart budget",
+        lr_actor=3e-4,
     ),
-    "td3-centralized": train_recipe("td3-centralized", "centralized", algorithm="td3"),
+    "td3-centralized": train_recipe(
+        "td3-centralized", "centralized", algorithm="td3", lr_actor=3e-4
+    ),
     "td3-centralized-long": train_recipe(
-        "td3-centralized-long", "centralized", 20, "five times the quickstart budget", "td3"
+        "td3-centralized-long",
+        "centralized",
+        20,
+        "five times the quickstart budget",
+        "td3",
+        lr_actor=3e-4,
     ),
     "td3-centralized-lr1e-4": train_recipe(
         "td3-centralized-lr1e-4", "centralized", algorithm="td3", lr_actor=1e-4
@@ -234,7 +248,7 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
         20,
         "five times the quickstart budget",
         "td3",
-        1e-4,
+        lr_actor=1e-4,
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")

@@ -47,7 +47,11 @@ def score(run: Path, which: str, episodes: int, seed: int) -> dict[str, float]:
 
 def run_seed(seed: int, out: Path, epochs: int, episodes: int, test_seed: int) -> dict:
     run = out / f"seed_{seed}"
-    train(TrainConfig(agents=9, epochs=epochs, seed=seed, out=str(run), algorithm="ddpg"))
+    train(
+        TrainConfig(
+            agents=9, epochs=epochs, seed=seed, out=str(run), algorithm="ddpg", lr_actor=3e-4
+        )
+    )
     return rescore(run, episodes, test_seed)
 
 

@@ -1,10 +1,11 @@
-"""Every setting of a DDPG run in one typed dataclass; `flockzoo train --help` is generated
-from it (the field docstrings are the help text, so they are plain text).
+"""Every setting of a training run (TD3 or DDPG) in one typed dataclass; `flockzoo train
+--help` is generated from it (the field docstrings are the help text, so they are plain text).
 
-Defaults are the paper's where it gives a value: Adam with lr 3e-4 for both networks, batch 32,
+Defaults are the paper's where it gives a value: Adam with lr 3e-4 for the critic, batch 32,
 50 epochs of 1,000 steps, reward beta = 0.1 (a [`FlockConfig`][flockzoo.config.FlockConfig]
 field), the paper's 100 robots on the default scenario. Where it gives none, or where its
-reading did not learn, the default is flockzoo's and its field says why (gamma, critic).
+reading did not learn or did not hold what it learned, the default is flockzoo's and its field
+says why (gamma, critic, algorithm, the actor's learning rate).
 Values derived from the settings (frames per epoch, updates per batch, buffer size) are
 computed in one place, [`Derived`][flockzoo.training.Derived], never stored twice.
 """
@@ -164,8 +165,11 @@ class TrainConfig:
     is the stable one: on 10 training seeds at the README quickstart's budget the last epoch
     keeps the best epoch's held-out success on all 10 under TD3, on 8 under DDPG
     (docs/training.md). Configs saved before schema 4 read as "ddpg", what they ran."""
-    lr_actor: float = 3e-4
-    """Adam learning rate of the actor (paper)."""
+    lr_actor: float = 1e-4
+    """Adam learning rate of the actor (the paper's 3e-4 until config schema 4). At 3e-4 the
+    default recipe's flock drifts away from what it learned in longer runs: at 20 epochs on
+    held-out bends the last epoch kept the best epoch's success on 1 of 2 training seeds; at
+    1e-4 on every seed measured, with the same success at 4 epochs (docs/training.md)."""
     lr_critic: float = 3e-4
     """Adam learning rate of the critic (paper)."""
     batch_size: int = 32
@@ -584,8 +588,9 @@ before configs carried a schema; such a config may lack fields whose default has
 (see [`migrate_config`][flockzoo.training.config.migrate_config]). 1: every field written, the
 task version in `env_options`. 2: the critics named for what they are (schema 1's "local" is
 "decentralized", its "robot" is "grid") and "centralized" the default. 3: the residual actor's
-five `residual_*` fields are the keys of `actor_options`. 4: "td3" the default algorithm (a
-config of an older schema that does not name its algorithm ran DDPG)."""
+five `residual_*` fields are the keys of `actor_options`. 4: "td3" the default algorithm and
+1e-4 the actor's learning rate (a config of an older schema that does not name them ran DDPG
+at 3e-4)."""
 
 CRITICS = ("centralized", "decentralized", "grid", "team")
 """The critic kinds of [`TrainConfig.critic`][flockzoo.training.TrainConfig.critic]."""
@@ -611,7 +616,7 @@ def migrate_config(data: Any) -> dict[str, Any]:
     become its `actor_options` (every one the config names; one it does not name is the
     default, what the actor did before the option existed), and another actor's, which it
     never read, are dropped. Up to schema 3 the default algorithm was DDPG: a config that does
-    not name one ran DDPG.
+    not name one ran DDPG, and one that does not name the actor's learning rate ran 3e-4.
 
     Raises:
         ValueError: `data` is not an object, or its schema is not a whole number this flockzoo
@@ -647,6 +652,7 @@ def migrate_config(data: Any) -> dict[str, Any]:
             data["actor_options"] = moved
     if schema <= 3:
         data.setdefault("algorithm", "ddpg")
+        data.setdefault("lr_actor", 3e-4)
     return data
 
 

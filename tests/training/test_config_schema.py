@@ -76,15 +76,16 @@ def test_schema_0_with_a_version_keeps_it() -> None:
 
 @pytest.mark.parametrize("schema", [0, 1, 2, 3])
 def test_configs_before_schema_4_without_an_algorithm_ran_ddpg(schema: int) -> None:
-    """DDPG was the default up to schema 3: a saved run that does not name its algorithm
-    resumes and re-trains as the DDPG it was, not as today's TD3."""
+    """DDPG with the actor at lr 3e-4 was the default up to schema 3: a saved run that does not
+    name them resumes and re-trains as the run it was, not as today's TD3 at 1e-4."""
     data = json.loads(TrainConfig(agents=9, env_options={"version": 1}).to_json())
-    del data["algorithm"]
+    del data["algorithm"], data["lr_actor"]
     data["schema"] = schema
     if schema < 3:
         del data["actor_options"]
-    assert TrainConfig.from_json(json.dumps(data)).algorithm == "ddpg"
-    assert TrainConfig().algorithm == "td3"
+    loaded = TrainConfig.from_json(json.dumps(data))
+    assert (loaded.algorithm, loaded.lr_actor) == ("ddpg", 3e-4)
+    assert (TrainConfig().algorithm, TrainConfig().lr_actor) == ("td3", 1e-4)
 
 
 def test_a_schema_3_config_naming_td3_keeps_it() -> None:
@@ -163,6 +164,7 @@ def _schema_2(**fields: object) -> dict[str, object]:
     """A config as schema 2 wrote it: every field, the residual actor's as fields of their own."""
     data = json.loads(TrainConfig(agents=9).to_json())
     del data["actor_options"], data["algorithm"]
+    data["lr_actor"] = 3e-4
     data.update({"schema": 2, "residual_scale": 0.5, "residual_safety_radius": 0.0,
                  "residual_crowd_radius": 0.0, "residual_mirror": False,
                  "residual_lookahead_weight": 0.0}, **fields)  # fmt: skip
@@ -250,8 +252,8 @@ def test_a_shipped_residual_card_builds_the_actor_it_ships() -> None:
 def test_the_shipped_cards_commands_run_their_configs_actor(monkeypatch) -> None:
     """Each card's training.command is today's flags (`--actor-option scale=0.3`, not schema
     2's `--residual-scale 0.3`) and parses to the card's actor and actor options, task version
-    and algorithm (DDPG and flock_v0 were defaults when the shipped policies were trained, and
-    are not now)."""
+    algorithm and actor learning rate (DDPG, flock_v0 and 3e-4 were defaults when the shipped
+    policies were trained, and are not now)."""
     from flockzoo import pretrained
     from flockzoo.training.resolve import source_config
 
@@ -264,4 +266,5 @@ def test_the_shipped_cards_commands_run_their_configs_actor(monkeypatch) -> None
         card = source_config(f"pretrained:{name}")
         assert (seen[-1].actor, seen[-1].actor_options) == (card.actor, card.actor_options), name
         assert seen[-1].algorithm == card.algorithm == "ddpg", name
+        assert seen[-1].lr_actor == card.lr_actor, name
         assert seen[-1].env_options.get("version") == card.env_options["version"], name

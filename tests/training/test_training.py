@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,11 @@ from tests.training.tiny import TINY, folder_digest, tiny
 
 
 def test_config_defaults_are_the_papers():
+    """The paper's values, but for the actor's learning rate (3e-4 drifted in longer runs) and
+    the algorithm (TD3: DDPG did not hold what it learned)."""
     c = TrainConfig()
-    assert (c.lr_actor, c.lr_critic, c.batch_size, c.epochs, c.steps_per_epoch) == (
-        3e-4,
+    assert (c.lr_actor, c.algorithm) == (1e-4, "td3")
+    assert (c.lr_critic, c.batch_size, c.epochs, c.steps_per_epoch) == (
         3e-4,
         32,
         50,
@@ -280,8 +283,10 @@ def test_one_ddpg_update_on_a_fixed_batch_lowers_the_critic_loss(critic):
 
 
 def test_checkpoint_round_trip_gives_the_same_actions(finished_run):
+    """The folder loads its best epoch's checkpoint (best.json names it), weights unchanged."""
     _, actor = load_actor(finished_run)
-    saved = load_checkpoint(epoch_file(finished_run / "checkpoints", 1))["state"]["actor"]
+    best = json.loads((finished_run / "best.json").read_text())["epoch"]
+    saved = load_checkpoint(epoch_file(finished_run / "checkpoints", best))["state"]["actor"]
     assert all(torch.equal(actor.state_dict()[k], v) for k, v in saved.items())
     obs = torch.rand(2, 9, 40)
     state = torch.rand(2, 3, 3, 3)
