@@ -197,12 +197,18 @@ def train_recipe(
     algorithm: str = "ddpg",
     *,
     lr_actor: float,
+    noise_sigma_end: float | None = None,
 ) -> Recipe:
     """`flockzoo train` with the shared actor, `critic` and `algorithm` (named even where it is
     the default, so a recipe means the same run under any default), `epochs` epochs of 1,000
-    steps, the actor's learning rate `lr_actor` (named, like the algorithm)."""
+    steps, the actor's learning rate `lr_actor` (named, like the algorithm); with
+    `noise_sigma_end`, the exploration noise's final std (that value for the whole run when it
+    equals the start's, 0.2: no annealing)."""
     flags = ("--critic", critic, "--algorithm", algorithm, "--lr-actor", repr(lr_actor))
     lr = f" with actor learning rate {lr_actor:g}"
+    if noise_sigma_end is not None:
+        flags += ("--noise-sigma-end", repr(noise_sigma_end))
+        lr += f" and exploration noise ending at {noise_sigma_end:g}"
     return Recipe(
         name=name,
         epochs=epochs,
@@ -249,6 +255,15 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
         "five times the quickstart budget",
         "td3",
         lr_actor=1e-4,
+    ),
+    "td3-centralized-lr1e-4-noise-long": train_recipe(
+        "td3-centralized-lr1e-4-noise-long",
+        "centralized",
+        20,
+        "five times the quickstart budget",
+        "td3",
+        lr_actor=1e-4,
+        noise_sigma_end=0.2,
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")
