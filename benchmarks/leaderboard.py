@@ -219,6 +219,17 @@ def train_recipe(
     )
 
 
+def long_recipe(
+    name: str, algorithm: str, *, lr_actor: float, noise_sigma_end: float | None = None
+) -> Recipe:
+    """`train_recipe` with the default centralized critic at five times the quickstart budget
+    (20 epochs), where a recipe shows whether it holds what it learned."""
+    return train_recipe(
+        name, "centralized", 20, "five times the quickstart budget", algorithm,
+        lr_actor=lr_actor, noise_sigma_end=noise_sigma_end,
+    )  # fmt: skip
+
+
 RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     # every recipe names its algorithm and the actor's learning rate, so that it means the same
     # runs whatever the trainer's defaults (DDPG at 3e-4 until config schema 4)
@@ -227,43 +238,17 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
         f"ddpg-{c}": train_recipe(f"ddpg-{c}", c, lr_actor=3e-4)
         for c in ("centralized", "grid", "team")
     },
-    "ddpg-centralized-long": train_recipe(
-        "ddpg-centralized-long",
-        "centralized",
-        20,
-        "five times the quickstart budget",
-        lr_actor=3e-4,
-    ),
+    "ddpg-centralized-long": long_recipe("ddpg-centralized-long", "ddpg", lr_actor=3e-4),
     "td3-centralized": train_recipe(
         "td3-centralized", "centralized", algorithm="td3", lr_actor=3e-4
     ),
-    "td3-centralized-long": train_recipe(
-        "td3-centralized-long",
-        "centralized",
-        20,
-        "five times the quickstart budget",
-        "td3",
-        lr_actor=3e-4,
-    ),
+    "td3-centralized-long": long_recipe("td3-centralized-long", "td3", lr_actor=3e-4),
     "td3-centralized-lr1e-4": train_recipe(
         "td3-centralized-lr1e-4", "centralized", algorithm="td3", lr_actor=1e-4
     ),
-    "td3-centralized-lr1e-4-long": train_recipe(
-        "td3-centralized-lr1e-4-long",
-        "centralized",
-        20,
-        "five times the quickstart budget",
-        "td3",
-        lr_actor=1e-4,
-    ),
-    "td3-centralized-lr1e-4-noise-long": train_recipe(
-        "td3-centralized-lr1e-4-noise-long",
-        "centralized",
-        20,
-        "five times the quickstart budget",
-        "td3",
-        lr_actor=1e-4,
-        noise_sigma_end=0.2,
+    "td3-centralized-lr1e-4-long": long_recipe("td3-centralized-lr1e-4-long", "td3", lr_actor=1e-4),
+    "td3-centralized-lr1e-4-noise-long": long_recipe(
+        "td3-centralized-lr1e-4-noise-long", "td3", lr_actor=1e-4, noise_sigma_end=0.2
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")

@@ -176,7 +176,7 @@ class Learner:
         if self.policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got {self.policy_delay}")
         self._critic_params = list(self.critic.parameters())
-        moving = ("actor", "critic") if self.critic2 is None else ("actor", "critic", "critic2")
+        moving = [name for name in self._networks() if not name.endswith("_target")]
         online = [p for name in moving for p in getattr(self, name).parameters()]
         targets = [p for name in moving for p in getattr(self, f"{name}_target").parameters()]
         if [t.shape for t in online] != [t.shape for t in targets]:
@@ -303,20 +303,17 @@ class Learner:
         self.optim_critic.zero_grad()
         loss_critic.backward()
         self.optim_critic.step()
-        delayed = self.updates % self.policy_delay != 0
-        actor_loss = math.nan
-        if delayed:  # TD3: the critics step alone; the actor and the targets wait
-            pass
-        elif self.updates >= self.actor_warmup_updates:
-            loss_actor = self.actor_loss(sample)
-            self.optim_actor.zero_grad()
-            loss_actor.backward()
-            self.optim_actor.step()
-            actor_loss = float(loss_actor.detach())
-        else:  # the critic learns alone; the actor's loss is still reported
-            with torch.no_grad():
-                actor_loss = float(self.actor_loss(sample))
-        if not delayed:
+        actor_loss = math.nan  # TD3's delayed updates: the critics step alone
+        if self.updates % self.policy_delay == 0:
+            if self.updates >= self.actor_warmup_updates:
+                loss_actor = self.actor_loss(sample)
+                self.optim_actor.zero_grad()
+                loss_actor.backward()
+                self.optim_actor.step()
+                actor_loss = float(loss_actor.detach())
+            else:  # the critic learns alone; the actor's loss is still reported
+                with torch.no_grad():
+                    actor_loss = float(self.actor_loss(sample))
             self.move_targets()
         self.updates += 1
         return UpdateStats(
