@@ -37,6 +37,8 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import tyro
 
+from flockzoo._threads import SCORING_THREADS
+
 ScriptedName = Literal[
     "path",
     "field",
@@ -417,10 +419,13 @@ class EvalSpec(EpisodeSpec):
     """Episodes (parallel worlds)."""
     out: str | None = None
     """CSV file for the per-episode records (default: none)."""
+    threads: int = SCORING_THREADS
+    """torch threads while the policy acts: a learned policy's episodes depend on the count,
+    and 1 is the trainer's (its in-training evaluation scores at 1 too)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _positive(self, "episodes")
+        _positive(self, "episodes", "threads")
 
 
 @dataclass(frozen=True)
@@ -473,6 +478,9 @@ class BenchSpec:
     """scores.png: score per task with intervals, the references beside."""
     progress: bool = True
     """Show a progress bar."""
+    threads: int = SCORING_THREADS
+    """torch threads while the policy acts: a learned policy's episodes depend on the count,
+    and 1 is the trainer's, so a checkpoint scores here as its in-training evaluation did."""
 
     def __post_init__(self) -> None:
         if self.policy is not None and self.checkpoint is not None:
@@ -483,7 +491,7 @@ class BenchSpec:
         if self.policy is not None and self.policy not in NAMED:
             raise ValueError(f"BenchSpec.policy must be one of {list(NAMED)}, got "
                              f"{self.policy!r}")  # fmt: skip
-        _positive(self, "episodes")
+        _positive(self, "episodes", "threads")
         if not self.seeds:
             raise ValueError("BenchSpec.seeds needs at least one seed")
         _distinct(self, "seeds")

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from flockzoo._threads import SCORING_THREADS, torch_threads
 from flockzoo.bench.references import headroom, load_references, reference_rows
 from flockzoo.bench.references import reference_scores as stored_reference_scores
 from flockzoo.bench.scoring import TaskResult, run_task, score_matrix
@@ -138,7 +139,14 @@ def _identity(
         "interface": interface,
         "episodes": spec.episodes,
         "seeds": list(spec.seeds),
+        "threads": spec.threads,
     }
+
+
+ADDED_LATER = {"threads": SCORING_THREADS}
+"""Identity fields newer than some stored results, and the value those results read as (the
+thread count was not pinned before: such results were scored at torch's own count and are
+read as scored at the default one)."""
 
 
 def _stored(path: Path, identity: dict[str, Any]) -> TaskResult | None:
@@ -146,7 +154,7 @@ def _stored(path: Path, identity: dict[str, Any]) -> TaskResult | None:
     if not path.is_file():
         return None
     data = json.loads(path.read_text())
-    saved = {k: data.get(k) for k in identity}
+    saved = {k: data.get(k, ADDED_LATER.get(k)) for k in identity}
     if json.loads(json.dumps(identity)) != saved:
         differ = sorted(k for k in identity if json.loads(json.dumps(identity[k])) != saved[k])
         raise ValueError(
@@ -219,7 +227,8 @@ def run_bench(spec: BenchSpec) -> BenchReport:
                 results.append(TaskResult(name, _records(data)))
                 continue
             bar.set_postfix_str(name)
-            result = run_task(name, factory, spec.episodes, spec.seeds, interface, bar.update)
+            with torch_threads(spec.threads):
+                result = run_task(name, factory, spec.episodes, spec.seeds, interface, bar.update)
             payload = finite_json({**identity, "records": result.episodes})
             _write_atomic(path, json.dumps(payload, allow_nan=False))
             results.append(result)

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from flockzoo._threads import torch_threads
 from flockzoo.evaluation.episodes import EvalResult, evaluate, format_table
 from flockzoo.policy import Policy
 from flockzoo.scenarios import fixed_map_options
@@ -131,9 +132,10 @@ def run_evaluation(spec: EvalSpec) -> EvalReport:
     known = FlockConfig.field_names()
     config = FlockConfig.from_options({k: v for k, v in args.items() if k in known})
     name, policy = spec_policy(spec, config, loaded)
-    result = evaluate(
-        policy, episodes=spec.episodes, seed=spec.seed, max_cycles=spec.max_cycles, **args
-    )
+    with torch_threads(spec.threads):
+        result = evaluate(
+            policy, episodes=spec.episodes, seed=spec.seed, max_cycles=spec.max_cycles, **args
+        )
     report = EvalReport(name, args, result, loaded=said)
     if spec.out:
         out = Path(spec.out)
