@@ -12,6 +12,14 @@ any flock's time, not a target. Against it, the best scripted reference's time (
 shipped references, flockzoo/bench/references.json: T = T_bound / score per episode, same
 maps and spawns) says how much of each episode is left for learning to win.
 
+*Alone* is the same ceil(0.9 n)-th time with the start from rest and the turns counted: each
+robot driven alone (the others removed, on the round's own map) from its spawn pose by the
+field follower, full speed along the field's shortest-route direction, until it enters the
+goal region (`solo_times`). Other robots can only stop or deflect a robot, so the last
+column, the reference's time minus this, is about what any flock can still win (less a lone
+robot's gain from a better route than the field follower's: tenths of a second, by the
+arrival bound's column).
+
 Output: docs/runs/arrival_headroom.json (per task and episode) and, with --docs, the table
 between `<!-- begin headroom ... -->` and `<!-- end headroom -->` of the page.
 """
@@ -39,22 +47,54 @@ OUT = ROOT / "docs" / "runs" / "arrival_headroom.json"
 
 
 def arrival_bounds(task: TaskSpec, seeds: tuple[int, ...], episodes: int) -> list[dict[str, float]]:
-    """(centre bound, arrival bound) of each scored episode, in the references' order: the
-    rounds `flockzoo.bench.run_task` scores (`scored_rounds`), each reset with its spawn seed
-    as `evaluate_on`'s first round resets it."""
+    """(centre bound, arrival bound, solo time) of each scored episode, in the references'
+    order: the rounds `flockzoo.bench.run_task` scores (`scored_rounds`), each reset with its
+    spawn seed as `evaluate_on`'s first round resets it."""
     rows = []
     for core, _, map_seed, count, spawn in scored_rounds(task, episodes, seeds):
         need = math.ceil(core.config.success_fraction * task.n_agents)
         core.reset(seed=spawn)
         distance, _ = core.sample_field(core.world.pos.double())
         alone = (distance / core.config.max_linear_speed).sort(dim=-1).values
+        solo = solo_times(task, core, count).sort(dim=-1).values
         for world in range(count):
             rows.append({
                 "map_seed": math.nan if map_seed is None else float(map_seed),
                 "centre_bound": float(core.time_bound[world]),
                 "arrival_bound": float(alone[world, need - 1]),
+                "solo_time": float(solo[world, need - 1]),
             })  # fmt: skip
     return rows
+
+
+def solo_times(task: TaskSpec, core: Any, count: int) -> torch.Tensor:
+    """(count, n) time [s] each robot of the core's first `count` worlds takes to enter the
+    goal region *alone* (the other robots removed) from its spawn pose, driving the field
+    follower: full speed along the field's direction phi(x), turning as the differential
+    drive allows (inf if not within max_cycles). No flock can arrive before its ceil(0.9 n)-th
+    robot would alone, if lone robots drive the field's shortest routes near-optimally: the
+    other robots only ever stop or deflect one."""
+    from flockzoo.batched import BatchedFlock
+
+    n = task.n_agents
+    # the round's own built map (a procedural map drawn for one robot would be another one)
+    kwargs = {**task.env_kwargs(), "n_agents": 1, "scenario": core.scenario}
+    lone = BatchedFlock(num_envs=count * n, **kwargs)
+    lone.reset(seed=0)
+    world = core.world
+    poses = torch.cat([world.pos[:count], world.theta[:count].unsqueeze(-1)], dim=-1)
+    lone.world.set_poses(poses.reshape(count * n, 1, 3))
+    goal, radius = core.path.goal.to(lone.world.pos), core.goal_radius
+    arrival = torch.full((count * n,), math.inf, dtype=torch.float64)
+    for step in range(1, task.max_cycles + 1):
+        _, phi = lone.sample_field(lone.world.pos)
+        error = lone.world.theta - phi
+        lone.step(torch.stack([error.cos(), -error.sin()], dim=-1))
+        inside = ((lone.world.pos[:, 0] - goal).norm(dim=-1) <= radius) & arrival.isinf()
+        arrival[inside] = step * core.config.dt
+        if not arrival.isinf().any():
+            break
+    return arrival.reshape(count, n)
 
 
 def best_reference(task: str, references: dict[str, Any]) -> tuple[str, list[float]]:
@@ -81,6 +121,7 @@ def headroom(task_name: str) -> dict[str, Any]:
     times = np.array([r["reference_time"] for r in rows])
     arrival = np.array([r["arrival_bound"] for r in rows])
     centre = np.array([r["centre_bound"] for r in rows])
+    solo = np.array([r["solo_time"] for r in rows])
     gap = times - arrival
     return {
         "task": task_name,
@@ -88,25 +129,29 @@ def headroom(task_name: str) -> dict[str, Any]:
         "reference": label,
         "centre_bound": float(centre.mean()),
         "arrival_bound": float(arrival.mean()),
+        "solo_time": float(np.mean(solo)),
         "reference_time": float(np.nanmean(times)),
         "gap_mean": float(np.nanmean(gap)),
         "gap_min": float(np.nanmin(gap)),
         "gap_max": float(np.nanmax(gap)),
+        "solo_gap_mean": float(np.nanmean(times - solo)),
         "episodes": rows,
     }
 
 
 def table(results: list[dict[str, Any]]) -> str:
     lines = [
-        "| task | n | centre bound [s] | arrival bound [s] | best scripted | its time [s] | "
-        "left to win [s]: mean (min, max) |",
-        "|---|---:|---:|---:|---|---:|---|",
+        "| task | n | centre bound [s] | arrival bound [s] | alone [s] | best scripted | "
+        "its time [s] | left to win [s]: mean (min, max) | left against alone [s] |",
+        "|---|---:|---:|---:|---:|---|---:|---|---:|",
     ]
     for r in results:
         lines.append(
             f"| `{r['task']}` | {r['n_agents']} | {r['centre_bound']:.1f} | "
-            f"{r['arrival_bound']:.1f} | {r['reference']} | {r['reference_time']:.1f} | "
-            f"{r['gap_mean']:.2f} ({r['gap_min']:.2f}, {r['gap_max']:.2f}) |"
+            f"{r['arrival_bound']:.1f} | {r['solo_time']:.1f} | {r['reference']} | "
+            f"{r['reference_time']:.1f} | "
+            f"{r['gap_mean']:.2f} ({r['gap_min']:.2f}, {r['gap_max']:.2f}) | "
+            f"{r['solo_gap_mean']:.2f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -129,8 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.tasks:
         results.append(headroom(name))
         r = results[-1]
-        print(f"{name}: arrival bound {r['arrival_bound']:.1f} s, {r['reference']} "
-              f"{r['reference_time']:.1f} s, left {r['gap_mean']:.2f} s", flush=True)  # fmt: skip
+        print(f"{name}: arrival bound {r['arrival_bound']:.1f} s, alone {r['solo_time']:.1f} s, "
+              f"{r['reference']} {r['reference_time']:.1f} s, left {r['gap_mean']:.2f} s "
+              f"({r['solo_gap_mean']:.2f} s against alone)", flush=True)  # fmt: skip
     command = "python benchmarks/arrival_headroom.py " + shlex.join(sys.argv[1:])
     OUT.write_text(json.dumps({"command": command.strip(), "tasks": results}, allow_nan=True))
     if args.docs:
