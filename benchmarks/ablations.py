@@ -1,15 +1,26 @@
-"""What the default recipe learns from, and what learning adds to boids: two ablations on `bends`.
+"""What the default recipe learns from, and what learning adds to boids: ablations on `bends`.
 
     python benchmarks/ablations.py --variant gains --seeds 0 1 2 --runs runs/ablations \
-        [--out docs/runs/ablations.json]
-    python benchmarks/ablations.py --variant gains-nstep --seeds 0 1 2 --runs runs/ablations
-    python benchmarks/ablations.py --variant blind-field --seeds 0 1 2 --runs runs/ablations
+        [--out docs/runs/ablations_td3.json]
+    python benchmarks/ablations.py --variant default --seeds 0 1 2 --runs runs/ablations
+    python benchmarks/ablations.py --variant blind-field --seeds 0 1 2 --task u-turn
+    python benchmarks/ablations.py --variant gains --algorithm ddpg --lr-actor 3e-4 \
+        --out docs/runs/ablations.json   # the rows measured under the paper's DDPG
 
-Each variant trains `flockzoo train`'s default recipe (the centralized critic, γ = 0.999, the
-README quickstart budget of 4 epochs x 1,000 steps at n = 9 on the task's training maps) with
-one thing changed, and scores the run's best and last checkpoints on the benchmark's held-out
-`bends` episodes (8 episodes x evaluation seeds 0 and 1, those of the references), beside boids
-at its defaults, the strongest scripted reference there, on the same episodes.
+Each variant trains `flockzoo train`'s default recipe (TD3 with the actor's lr at 1e-4, the
+centralized critic, γ = 0.999, the README quickstart budget of 4 epochs x 1,000 steps at n = 9
+on the task's training maps) with one thing changed, and scores the run's best and last
+checkpoints on the benchmark's held-out episodes of the task (8 episodes x evaluation seeds 0
+and 1, those of the references), beside boids at its defaults, the strongest scripted reference
+on `bends` and `u-turn`, on the same episodes. `--algorithm` and `--lr-actor` change the recipe
+every variant is measured under (`docs/runs/ablations.json` holds the rows of DDPG at 3e-4,
+measured before TD3 was the default, under the variants' own names).
+
+* **default**: the default recipe unchanged: the row the others are read against, trained on
+  the same seeds.
+* **decentralized**, **team**: the default recipe with `--critic decentralized` (each robot's
+  own observation and action, no state grid) or `--critic team` (the paper's one Q for the
+  flock, from the team reward): what the centralized critic's grid and per-robot credit add.
 
 * **gains**: the paper's framing, "each agent's action as a linear function dynamically
   adjusting the motion". The actor is boids at its defaults whose five gains (separation weight
@@ -36,6 +47,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -74,6 +86,9 @@ GAINS = ("separation_weight", "separation_radius", "cohesion_weight", "alignment
 selects neighbours, and has no gradient)."""
 
 VARIANTS: dict[str, dict[str, Any]] = {
+    "default": {"actor": None, "epochs": 4, "config": {}},
+    "decentralized": {"actor": None, "epochs": 4, "config": {"critic": "decentralized"}},
+    "team": {"actor": None, "epochs": 4, "config": {"critic": "team"}},
     "gains": {"actor": "gains", "epochs": 4, "config": {}},
     "gains-nstep": {
         "actor": "gains",
@@ -82,7 +97,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     },
     "blind-field": {"actor": "blind", "epochs": 4, "config": {}},
 }
-"""Each variant: the actor change and the TrainConfig fields beside the default recipe."""
+"""Each variant: the actor change (None: the package's own networks) and the TrainConfig fields
+beside the default recipe."""
 
 
 class GainsBoidsNet(nn.Module):
@@ -159,8 +175,11 @@ def field_blind(module: TensorDictModule, layout: ObservationLayout) -> TensorDi
     return TensorDictModule(net, in_keys=module.in_keys, out_keys=module.out_keys)
 
 
-def install(actor: str) -> None:
-    """Make this process's trainer and checkpoint loader build the variant's networks."""
+def install(actor: str | None) -> None:
+    """Make this process's trainer and checkpoint loader build the variant's networks (None:
+    leave the package's own)."""
+    if actor is None:
+        return
     make_actor = builders.make_actor
     make_critic = builders.make_critic_module
 
@@ -217,10 +236,51 @@ def mean_gains(net: GainsBoidsNet, task: str, steps: int = 300) -> list[float]:
     return [float(x) for x in torch.cat(ratios).mean(0)]
 
 
-def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any]) -> dict:
-    """Train the variant's seed into RUNS/VARIANT/seedK and score its best and last epochs."""
+DEFAULT = TrainConfig()
+"""The default recipe's algorithm and the actor's learning rate."""
+
+
+def run_name(variant: str, task: str, algorithm: str, lr_actor: float) -> str:
+    """The run folder's name under --runs (and the JSON key) of a variant measured under a
+    recipe: the variant's own name for the default recipe on `bends`, the variant, the task,
+    the algorithm and learning rate otherwise (cached folders keep their meaning)."""
+    parts = [variant]
+    if task != "bends":
+        parts.append(task)
+    if (algorithm, lr_actor) != (DEFAULT.algorithm, DEFAULT.lr_actor):
+        parts.append(f"{algorithm}-lr{lr_actor:g}")
+    return "-".join(parts)
+
+
+RECIPE_FIELDS = ("algorithm", "lr_actor", "critic", "epochs", "n_step", "actor_warmup_updates")
+"""The TrainConfig fields a cached run folder must share with the variant to be read back."""
+
+
+def check_same_recipe(saved: dict[str, Any], config: TrainConfig, run: Path) -> None:
+    """Refuse to read back a run folder trained with another recipe than `config`'s (e.g. one
+    of the rows measured under DDPG, in a folder of the same name)."""
+    differ = [f for f in RECIPE_FIELDS if f in saved and saved[f] != getattr(config, f)]
+    if differ:
+        found = ", ".join(f"{f}={saved[f]!r} (wanted {getattr(config, f)!r})" for f in differ)
+        raise SystemExit(f"{run} was trained with another recipe: {found}; move it or use --runs")
+
+
+def one_seed(
+    variant: str,
+    seed: int,
+    runs: Path,
+    task: str,
+    base: dict[str, Any],
+    algorithm: str = DEFAULT.algorithm,
+    lr_actor: float = DEFAULT.lr_actor,
+    also: dict[str, dict[str, Any]] | None = None,
+) -> dict:
+    """Train the variant's seed into RUNS/NAME/seedK (NAME: run_name) and score its best and
+    last epochs on `task`, and on each task of `also` (task -> boids' scores there), held-out
+    tasks of the same map family the run never trained for (`u-turn`: the U-turns among the
+    held-out corridors)."""
     spec = VARIANTS[variant]
-    run = runs / variant / f"seed{seed}"
+    run = runs / run_name(variant, task, algorithm, lr_actor) / f"seed{seed}"
     t = get_task(task)
     config = TrainConfig(
         agents=t.n_agents,
@@ -232,57 +292,80 @@ def one_seed(variant: str, seed: int, runs: Path, task: str, base: dict[str, Any
         seed=seed,
         out=str(run),
         progress=False,
-        algorithm="ddpg",  # the recipe its results were measured under
-        lr_actor=3e-4,
+        algorithm=algorithm,
+        lr_actor=lr_actor,
         **spec["config"],
     )
-    # a finished run folder is read back, not trained again (its wall time is its own)
-    result = train(config, resume=run if (run / "config.json").is_file() else None)
+    # a finished run folder is read back, not trained again (its wall time is its own), but
+    # only if it was trained with this recipe: a folder of another one is refused
+    saved = run / "config.json"
+    if saved.is_file():
+        check_same_recipe(json.loads(saved.read_text()), config, run)
+    result = train(config, resume=run if saved.is_file() else None)
     out: dict[str, Any] = {"seed": seed, "wall_s": float(result.rows[-1]["wall_time"])}
     for which in ("best", "last"):
         _, actor = load_actor(f"{run}:{which}")  # the package's RUN:best / RUN:last
-        row = scored(as_factory(as_policy(actor)), task)
-        row["vs_boids"] = list(
-            paired_difference({task: row["episode_scores"]}, {task: base["episode_scores"]})
-        )
+        row = against_boids(actor, task, base)
         if isinstance(actor.module, GainsBoidsNet):
             row["mean_gains"] = dict(zip(GAINS, mean_gains(actor.module, task), strict=True))
+        if also:
+            row["other_tasks"] = {k: against_boids(actor, k, b) for k, b in also.items()}
         out[which] = row
     return out
+
+
+def against_boids(actor: TensorDictModule, task: str, base: dict[str, Any]) -> dict[str, Any]:
+    """`actor`'s scores on `task` (scored) with its paired difference from boids' `base`."""
+    row = scored(as_factory(as_policy(actor)), task)
+    row["vs_boids"] = list(
+        paired_difference({task: row["episode_scores"]}, {task: base["episode_scores"]})
+    )
+    return row
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", choices=sorted(VARIANTS), required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--task", default="bends")
+    parser.add_argument("--task", default="bends", help="the task whose training maps it trains on")
+    parser.add_argument("--score-on", nargs="*", default=[], metavar="TASK",
+                        help="more held-out tasks to score the runs on (e.g. u-turn)")  # fmt: skip
     parser.add_argument("--runs", type=Path, default=Path("runs/ablations"))
+    parser.add_argument("--algorithm", choices=("td3", "ddpg"), default=DEFAULT.algorithm)
+    parser.add_argument("--lr-actor", type=float, default=DEFAULT.lr_actor)
     parser.add_argument("--out", type=Path, help="JSON file to add this variant's rows to")
     args = parser.parse_args(argv)
+    name = run_name(args.variant, args.task, args.algorithm, args.lr_actor)
     # one torch thread, as the trainer runs: the actors' float sums (and so the chaotic
     # episodes they steer) depend on the thread count, and a run read back is scored anew
     torch.set_num_threads(1)
     install(VARIANTS[args.variant]["actor"])
     base = scored(policy_factory("boids"), args.task)
-    rows = [one_seed(args.variant, s, args.runs, args.task, base) for s in args.seeds]
+    also = {k: scored(policy_factory("boids"), k) for k in args.score_on if k != args.task}
+    rows = [
+        one_seed(args.variant, s, args.runs, args.task, base, args.algorithm, args.lr_actor, also)
+        for s in args.seeds
+    ]
     print(f"boids (defaults): score {base['score']:.3f}, time {base['time_to_goal']:.1f} s")
     print(
         "| variant | seed | epoch | score | time [s] | contacts | vs boids [95 % CI] | wall [s] |"
     )
     print("|---|--:|---|--:|--:|--:|---|--:|")
-    for row in rows:
-        for which in ("best", "last"):
-            r = row[which]
-            d = r["vs_boids"]
-            print(f"| {args.variant} | {row['seed']} | {which} | {r['score']:.3f} | "
-                  f"{r['time_to_goal']:.1f} | {r['contacts_per_robot_min']:.2f} | "
-                  f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}] | {row['wall_s']:.0f} |")  # fmt: skip
+    for task in (args.task, *also):
+        for row in rows:
+            for which in ("best", "last"):
+                r = row[which] if task == args.task else row[which]["other_tasks"][task]
+                d, wall = r["vs_boids"], row["wall_s"]
+                print(f"| {name} ({task}) | {row['seed']} | {which} | {r['score']:.3f} | "
+                      f"{r['time_to_goal']:.1f} | {r['contacts_per_robot_min']:.2f} | "
+                      f"{d[0]:+.3f} [{d[1]:+.3f}, {d[2]:+.3f}] | {wall:.0f} |")  # fmt: skip
     if args.out is not None:
         data = json.loads(args.out.read_text()) if args.out.is_file() else {}
-        data["boids"] = base
-        data[args.variant] = {"command": f"python benchmarks/ablations.py --variant "
-                              f"{args.variant} --seeds {' '.join(map(str, args.seeds))}",
-                              "rows": rows}  # fmt: skip
+        command = " ".join(["python benchmarks/ablations.py", *(argv or sys.argv[1:])])
+        for task, b in {args.task: base, **also}.items():
+            data["boids" if task == "bends" else f"boids-{task}"] = b
+        data[name] = {"command": command, "task": args.task, "algorithm": args.algorithm,
+                      "lr_actor": args.lr_actor, "rows": rows}  # fmt: skip
         args.out.write_text(json.dumps(data, indent=1) + "\n")
 
 

@@ -153,3 +153,19 @@ def test_each_shipped_policy_is_scored_where_it_can_act(rescore):
             assert tasks and all(get_task(t).n_agents == n for t in tasks)
         else:
             assert tasks == task_names()
+
+
+def test_a_cached_run_of_another_recipe_is_refused_not_read_back(ablations, tmp_path):
+    from flockzoo.training.config import TrainConfig
+
+    config = TrainConfig(agents=9, epochs=4, algorithm="td3", lr_actor=1e-4)
+    same = {"algorithm": "td3", "lr_actor": 0.0001, "critic": "centralized", "epochs": 4}
+    ablations.check_same_recipe(same, config, tmp_path)  # the same recipe: read back
+    with pytest.raises(SystemExit, match=r"algorithm='ddpg' \(wanted 'td3'\)"):
+        ablations.check_same_recipe({**same, "algorithm": "ddpg"}, config, tmp_path)
+
+
+def test_run_names_keep_the_default_recipe_s_folders_and_name_every_other(ablations):
+    default = ablations.DEFAULT
+    assert ablations.run_name("gains", "bends", default.algorithm, default.lr_actor) == "gains"
+    assert ablations.run_name("team", "u-turn", "ddpg", 3e-4) == "team-u-turn-ddpg-lr0.0003"
