@@ -198,21 +198,17 @@ def train_recipe(
     *,
     lr_actor: float,
     noise_sigma_end: float | None = None,
-    tau: float | None = None,
 ) -> Recipe:
     """`flockzoo train` with the shared actor, `critic` and `algorithm` (named even where it is
     the default, so a recipe means the same run under any default), `epochs` epochs of 1,000
     steps, the actor's learning rate `lr_actor` (named, like the algorithm); with
     `noise_sigma_end`, the exploration noise's final std (that value for the whole run when it
-    equals the start's, 0.2: no annealing); with `tau`, the targets' Polyak factor."""
+    equals the start's, 0.2: no annealing)."""
     flags = ("--critic", critic, "--algorithm", algorithm, "--lr-actor", repr(lr_actor))
     lr = f" with actor learning rate {lr_actor:g}"
     if noise_sigma_end is not None:
         flags += ("--noise-sigma-end", repr(noise_sigma_end))
         lr += f" and exploration noise ending at {noise_sigma_end:g}"
-    if tau is not None:
-        flags += ("--tau", repr(tau))
-        lr += f" and target networks' Polyak factor {tau:g}"
     return Recipe(
         name=name,
         epochs=epochs,
@@ -224,18 +220,13 @@ def train_recipe(
 
 
 def long_recipe(
-    name: str,
-    algorithm: str,
-    *,
-    lr_actor: float,
-    noise_sigma_end: float | None = None,
-    tau: float | None = None,
+    name: str, algorithm: str, *, lr_actor: float, noise_sigma_end: float | None = None
 ) -> Recipe:
     """`train_recipe` with the default centralized critic at five times the quickstart budget
     (20 epochs), where a recipe shows whether it holds what it learned."""
     return train_recipe(
         name, "centralized", 20, "five times the quickstart budget", algorithm,
-        lr_actor=lr_actor, noise_sigma_end=noise_sigma_end, tau=tau,
+        lr_actor=lr_actor, noise_sigma_end=noise_sigma_end,
     )  # fmt: skip
 
 
@@ -258,14 +249,6 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     "td3-centralized-lr1e-4-long": long_recipe("td3-centralized-lr1e-4-long", "td3", lr_actor=1e-4),
     "td3-centralized-lr1e-4-noise-long": long_recipe(
         "td3-centralized-lr1e-4-noise-long", "td3", lr_actor=1e-4, noise_sigma_end=0.2
-    ),
-    # the targets' Polyak factor 10x the default's 0.005: the critic's value reaches arrival
-    # (a few hundred steps away) in a few epochs instead of a hundred (docs/training.md)
-    "td3-centralized-lr1e-4-tau0.05": train_recipe(
-        "td3-centralized-lr1e-4-tau0.05", "centralized", algorithm="td3", lr_actor=1e-4, tau=0.05
-    ),
-    "td3-centralized-lr1e-4-tau0.05-long": long_recipe(
-        "td3-centralized-lr1e-4-tau0.05-long", "td3", lr_actor=1e-4, tau=0.05
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")
