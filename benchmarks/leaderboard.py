@@ -198,17 +198,22 @@ def train_recipe(
     *,
     lr_actor: float,
     noise_sigma_end: float | None = None,
+    horizon: tuple[float, float] | None = None,
 ) -> Recipe:
     """`flockzoo train` with the shared actor, `critic` and `algorithm` (named even where it is
     the default, so a recipe means the same run under any default), `epochs` epochs of 1,000
     steps, the actor's learning rate `lr_actor` (named, like the algorithm); with
     `noise_sigma_end`, the exploration noise's final std (that value for the whole run when it
-    equals the start's, 0.2: no annealing)."""
+    equals the start's, 0.2: no annealing); with `horizon` = (gamma, tau), the discount and the
+    targets' Polyak factor (the critic's horizon, docs/training.md)."""
     flags = ("--critic", critic, "--algorithm", algorithm, "--lr-actor", repr(lr_actor))
     lr = f" with actor learning rate {lr_actor:g}"
     if noise_sigma_end is not None:
         flags += ("--noise-sigma-end", repr(noise_sigma_end))
         lr += f" and exploration noise ending at {noise_sigma_end:g}"
+    if horizon is not None:
+        flags += ("--gamma", repr(horizon[0]), "--tau", repr(horizon[1]))
+        lr += f", discount {horizon[0]:g} and Polyak factor {horizon[1]:g}"
     return Recipe(
         name=name,
         epochs=epochs,
@@ -220,13 +225,18 @@ def train_recipe(
 
 
 def long_recipe(
-    name: str, algorithm: str, *, lr_actor: float, noise_sigma_end: float | None = None
+    name: str,
+    algorithm: str,
+    *,
+    lr_actor: float,
+    noise_sigma_end: float | None = None,
+    horizon: tuple[float, float] | None = None,
 ) -> Recipe:
     """`train_recipe` with the default centralized critic at five times the quickstart budget
     (20 epochs), where a recipe shows whether it holds what it learned."""
     return train_recipe(
         name, "centralized", 20, "five times the quickstart budget", algorithm,
-        lr_actor=lr_actor, noise_sigma_end=noise_sigma_end,
+        lr_actor=lr_actor, noise_sigma_end=noise_sigma_end, horizon=horizon,
     )  # fmt: skip
 
 
@@ -249,6 +259,11 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     "td3-centralized-lr1e-4-long": long_recipe("td3-centralized-lr1e-4-long", "td3", lr_actor=1e-4),
     "td3-centralized-lr1e-4-noise-long": long_recipe(
         "td3-centralized-lr1e-4-noise-long", "td3", lr_actor=1e-4, noise_sigma_end=0.2
+    ),
+    # the critic's horizon held at 20 steps (gamma 0.95) and reached by the sixth epoch (tau
+    # 0.02) instead of growing through the run (docs/training.md)
+    "td3-centralized-lr1e-4-g0.95-long": long_recipe(
+        "td3-centralized-lr1e-4-g0.95-long", "td3", lr_actor=1e-4, horizon=(0.95, 0.02)
     ),
     **{
         f"benchmarl-{a}": benchmarl_recipe(a) for a in ("ippo", "mappo", "maddpg", "masac", "iddpg")
