@@ -36,17 +36,23 @@ def test_a_bad_thread_count_is_refused_naming_the_field(spec, bad):
         spec(policy="boids", threads=bad)
 
 
-def test_bench_scores_at_the_pinned_count(tmp_path, monkeypatch, caller_threads):
-    import flockzoo.bench.report as report
-
-    seen = []
-    real = report.run_task
+def threads_seen(monkeypatch, module, name: str) -> list[int]:
+    """The torch thread count at each call of `module.name` (which still runs)."""
+    seen: list[int] = []
+    real = getattr(module, name)
 
     def recording(*args, **kwargs):
         seen.append(torch.get_num_threads())
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(report, "run_task", recording)
+    monkeypatch.setattr(module, name, recording)
+    return seen
+
+
+def test_bench_scores_at_the_pinned_count(tmp_path, monkeypatch, caller_threads):
+    import flockzoo.bench.report as report
+
+    seen = threads_seen(monkeypatch, report, "run_task")
     args = ["bench", "--policy", "field", "--tasks", "open", "--episodes", "1", "--seeds", "0",
             "--no-progress", "--no-plots"]  # fmt: skip
     assert cli.main([*args, "--out", str(tmp_path / "a")]) == 0
@@ -60,14 +66,7 @@ def test_bench_scores_at_the_pinned_count(tmp_path, monkeypatch, caller_threads)
 def test_evaluate_scores_at_the_pinned_count(monkeypatch, caller_threads, capsys):
     import flockzoo.evaluation.runners as runners
 
-    seen = []
-    real = runners.evaluate
-
-    def recording(*args, **kwargs):
-        seen.append(torch.get_num_threads())
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(runners, "evaluate", recording)
+    seen = threads_seen(monkeypatch, runners, "evaluate")
     args = ["evaluate", "--policy", "field", "--agents", "4", "--episodes", "1",
             "--max-cycles", "5"]  # fmt: skip
     assert cli.main(args) == 0
