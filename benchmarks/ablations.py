@@ -32,6 +32,9 @@ measured before TD3 was the default, under the variants' own names).
 * **gains-nstep**: the same actor with 50-step returns and 2,000 critic-only updates first, so
   the critic has the return's scale (the time to goal) before the actor follows it (`--n-step
   50 --actor-warmup-updates 2000`, 6 epochs).
+* **gains-gamma0.95**: the gains actor with the critic's horizon held at 20 steps (γ 0.95)
+  and reached early (τ 0.02), 6 epochs: whether a critic that has converged on the next two
+  seconds still moves the law away from boids.
 * **blind-field**: the default actor and critic with the navigation field's heading error
   (the observation's `heading_error_sin`, `heading_error_cos`) set to 0 in every observation
   they read: the robots see their LiDAR and their own speed only, and the centralized critic
@@ -96,6 +99,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
         "config": {"n_step": 50, "actor_warmup_updates": 2000},
     },
     "blind-field": {"actor": "blind", "epochs": 4, "config": {}},
+    "gains-gamma0.95": {"actor": "gains", "epochs": 6, "config": {"gamma": 0.95, "tau": 0.02}},
 }
 """Each variant: the actor change (None: the package's own networks) and the TrainConfig fields
 beside the default recipe."""
@@ -252,7 +256,8 @@ def run_name(variant: str, task: str, algorithm: str, lr_actor: float) -> str:
     return "-".join(parts)
 
 
-RECIPE_FIELDS = ("algorithm", "lr_actor", "critic", "epochs", "n_step", "actor_warmup_updates")
+RECIPE_FIELDS = ("algorithm", "lr_actor", "critic", "epochs", "n_step", "actor_warmup_updates",
+                 "gamma", "tau")  # fmt: skip
 """The TrainConfig fields a cached run folder must share with the variant to be read back."""
 
 
