@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from flockzoo._threads import SCORING_THREADS, torch_threads
 from flockzoo.bench import score
 from flockzoo.bench.report import policy_source
 from flockzoo.specs import BenchSpec
@@ -85,7 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     runs = sorted(p for p in args.runs.glob("seed*") if p.is_dir())
     if not runs:
         raise SystemExit(f"no seed* run folders in {args.runs}")
-    results = [one_run(run, args.task) for run in runs]
+    # the trainer's and `flockzoo bench`'s one thread: a learned flock's episodes depend on it
+    # (files written before this line held torch's own count, 2 on the 2-core machine)
+    with torch_threads(SCORING_THREADS):
+        results = [one_run(run, args.task) for run in runs]
     print(table(results))
     if args.out:
         args.out.write_text(json.dumps({"task": args.task, "runs": results}, indent=1))
