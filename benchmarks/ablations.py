@@ -3,7 +3,7 @@
     python benchmarks/ablations.py --variant gains --seeds 0 1 2 --runs runs/ablations \
         [--out docs/runs/ablations_td3.json]
     python benchmarks/ablations.py --variant default --seeds 0 1 2 --runs runs/ablations
-    python benchmarks/ablations.py --variant blind-field --seeds 0 1 2 --task u-turn
+    python benchmarks/ablations.py --variant blind-field --seeds 0 1 2 --score-on u-turn
     python benchmarks/ablations.py --variant gains --algorithm ddpg --lr-actor 3e-4 \
         --out docs/runs/ablations.json   # the rows measured under the paper's DDPG
 
@@ -340,6 +340,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--lr-actor", type=float, default=DEFAULT.lr_actor)
     parser.add_argument("--out", type=Path, help="JSON file to add this variant's rows to")
     args = parser.parse_args(argv)
+    if get_task(args.task).min_route_ratio > 1.0:  # as benchmarks/leaderboard.py's check_task
+        raise SystemExit(f"--task {args.task}: its training maps are filtered by route, which "
+                         "map_seeds='train' does not apply; train on the family's own task "
+                         f"(e.g. bends) and --score-on {args.task}")  # fmt: skip
     name = run_name(args.variant, args.task, args.algorithm, args.lr_actor)
     # one torch thread, as the trainer runs: the actors' float sums (and so the chaotic
     # episodes they steer) depend on the thread count, and a run read back is scored anew

@@ -169,3 +169,8 @@ def test_run_names_keep_the_default_recipe_s_folders_and_name_every_other(ablati
     default = ablations.DEFAULT
     assert ablations.run_name("gains", "bends", default.algorithm, default.lr_actor) == "gains"
     assert ablations.run_name("team", "u-turn", "ddpg", 3e-4) == "team-u-turn-ddpg-lr0.0003"
+
+
+def test_a_route_filtered_task_is_refused_as_the_training_task(ablations):
+    with pytest.raises(SystemExit, match="--score-on u-turn"):
+        ablations.main(["--variant", "default", "--task", "u-turn"])
