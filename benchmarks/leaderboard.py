@@ -256,6 +256,10 @@ RECIPES: dict[str, Recipe | BenchmarlRecipe] = {
     "td3-centralized-lr1e-4": train_recipe(
         "td3-centralized-lr1e-4", "centralized", algorithm="td3", lr_actor=1e-4
     ),
+    # the default recipe with the decentralized critic: what the centralized critic's grid adds
+    "td3-decentralized-lr1e-4": train_recipe(
+        "td3-decentralized-lr1e-4", "decentralized", algorithm="td3", lr_actor=1e-4
+    ),
     "td3-centralized-lr1e-4-long": long_recipe("td3-centralized-lr1e-4-long", "td3", lr_actor=1e-4),
     "td3-centralized-lr1e-4-noise-long": long_recipe(
         "td3-centralized-lr1e-4-noise-long", "td3", lr_actor=1e-4, noise_sigma_end=0.2
