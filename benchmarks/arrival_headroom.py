@@ -55,13 +55,13 @@ def arrival_bounds(task: TaskSpec, seeds: tuple[int, ...], episodes: int) -> lis
         need = math.ceil(core.config.success_fraction * task.n_agents)
         core.reset(seed=spawn)
         distance, _ = core.sample_field(core.world.pos.double())
-        alone = (distance / core.config.max_linear_speed).sort(dim=-1).values
+        at_full_speed = (distance / core.config.max_linear_speed).sort(dim=-1).values
         solo = solo_times(task, core, count).sort(dim=-1).values
         for world in range(count):
             rows.append({
                 "map_seed": math.nan if map_seed is None else float(map_seed),
                 "centre_bound": float(core.time_bound[world]),
-                "arrival_bound": float(alone[world, need - 1]),
+                "arrival_bound": float(at_full_speed[world, need - 1]),
                 "solo_time": float(solo[world, need - 1]),
             })  # fmt: skip
     return rows
