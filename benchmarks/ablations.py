@@ -61,6 +61,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from flockzoo import flock_v1
+from flockzoo._threads import SCORING_THREADS
 from flockzoo.baselines import policy_factory
 from flockzoo.baselines.boids import BoidsParams
 from flockzoo.baselines.perception import (
@@ -347,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     name = run_name(args.variant, args.task, args.algorithm, args.lr_actor)
     # one torch thread, as the trainer runs: the actors' float sums (and so the chaotic
     # episodes they steer) depend on the thread count, and a run read back is scored anew
-    torch.set_num_threads(1)
+    torch.set_num_threads(SCORING_THREADS)
     install(VARIANTS[args.variant]["actor"])
     base = scored(policy_factory("boids"), args.task)
     also = {k: scored(policy_factory("boids"), k) for k in args.score_on if k != args.task}

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from flockzoo._threads import SCORING_THREADS
 from flockzoo.bench import get_task, task_names
 from flockzoo.bench.references import load_references
 from flockzoo.bench.scoring import scored_rounds
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tasks", nargs="+", default=task_names(), choices=task_names())
     parser.add_argument("--docs", type=Path, help="rewrite the headroom table of this page")
     args = parser.parse_args(argv)
-    torch.set_num_threads(1)
+    torch.set_num_threads(SCORING_THREADS)
     results = []
     for name in args.tasks:
         results.append(headroom(name))

@@ -2,8 +2,8 @@
 seeds, each run scored on the task's held-out maps and spawns -> JSON rows and a markdown table.
 
     python benchmarks/leaderboard.py --recipe ddpg --tasks open bends generalization-9 \
-        --seeds 0 1 2 3 4 --runs /tmp/lb_runs [--jobs 2]
-    python benchmarks/leaderboard.py --docs docs/benchmark.md    # the table from --out
+        --seeds 0 1 2 3 4 --runs /tmp/lb_runs [--jobs 2]   # its table: RUNS/leaderboard.json
+    python benchmarks/leaderboard.py --docs docs/benchmark.md    # the full table from --out
 
     python benchmarks/leaderboard.py --recipe benchmarl-ippo benchmarl-mappo benchmarl-maddpg \
         benchmarl-masac benchmarl-iddpg --tasks open      # BenchMARL's algorithms
@@ -207,19 +207,19 @@ def train_recipe(
     equals the start's, 0.2: no annealing); with `horizon` = (gamma, tau), the discount and the
     targets' Polyak factor (the critic's horizon, docs/training.md)."""
     flags = ("--critic", critic, "--algorithm", algorithm, "--lr-actor", repr(lr_actor))
-    lr = f" with actor learning rate {lr_actor:g}"
+    settings = f" with actor learning rate {lr_actor:g}"
     if noise_sigma_end is not None:
         flags += ("--noise-sigma-end", repr(noise_sigma_end))
-        lr += f" and exploration noise ending at {noise_sigma_end:g}"
+        settings += f" and exploration noise ending at {noise_sigma_end:g}"
     if horizon is not None:
         flags += ("--gamma", repr(horizon[0]), "--tau", repr(horizon[1]))
-        lr += f", discount {horizon[0]:g} and Polyak factor {horizon[1]:g}"
+        settings += f", discount {horizon[0]:g} and Polyak factor {horizon[1]:g}"
     return Recipe(
         name=name,
         epochs=epochs,
         steps_per_epoch=1000,
         budget=f"flockzoo train with the shared actor and the {critic} critic"
-        f" under {algorithm.upper()}{lr} at {budget}: {epochs} epochs x 1,000 steps",
+        f" under {algorithm.upper()}{settings} at {budget}: {epochs} epochs x 1,000 steps",
         flags=flags,
     )
 
@@ -581,7 +581,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=Path, default=Path("/tmp/lb_runs"),
                         help="run folders (checkpoints: outside the repository)")  # fmt: skip
     parser.add_argument("--cache", type=Path, default=OUT / "cells", help="one JSON per run")
-    parser.add_argument("--out", type=Path, default=OUT / "leaderboard.json")
+    parser.add_argument("--out", type=Path, help="the table's JSON (default: "
+                        f"{OUT.relative_to(ROOT)}/leaderboard.json for --recipe all, the full "
+                        "table; RUNS/leaderboard.json for a selection, so a partial table "
+                        "never replaces it)")  # fmt: skip
     parser.add_argument("--jobs", type=int, default=1, help="runs trained side by side")
     parser.add_argument("--frames", type=int, help=f"BenchMARL recipes' frames per run "
                         f"(default {FRAMES:,}, the ddpg row's; less: tests, sizing)")  # fmt: skip
@@ -592,6 +595,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--docs", type=Path, help="rewrite the leaderboard table of this page "
                         "from --out")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.out is None:
+        full = "all" in args.recipe or args.docs
+        args.out = OUT / "leaderboard.json" if full else args.runs / "leaderboard.json"
     if args.docs:
         write_region(args.docs, markdown(json.loads(args.out.read_text())))
         return 0

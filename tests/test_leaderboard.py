@@ -224,3 +224,15 @@ def test_a_tiny_benchmarl_cell_runs_in_its_own_process_and_the_board_reads_it(
     assert board.main(args) == 0  # read back from the cache
     with pytest.raises(AssertionError, match="trained again"):  # another budget: not reused
         board.main([*args[:-8], "--frames", "300", *args[-6:]])
+
+
+def test_a_selection_of_recipes_writes_its_table_beside_its_runs_not_over_the_full_one(
+    board, tmp_path
+):
+    full = board.OUT / "leaderboard.json"
+    before = full.read_bytes()
+    args = ["--assemble", "--recipe", "ddpg", "--tasks", "open", "--seeds", "0",
+            "--runs", str(tmp_path / "runs"), "--cache", str(tmp_path / "cells")]  # fmt: skip
+    assert board.main(args) == 0
+    assert json.loads((tmp_path / "runs" / "leaderboard.json").read_text())["rows"] == []
+    assert full.read_bytes() == before
