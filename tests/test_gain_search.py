@@ -1,0 +1,102 @@
+"""benchmarks/gain_search.py: the untrained law is boids, each law moves only its own
+parameters, the ES step climbs, and a tiny search writes its paired held-out scores."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from flockzoo.baselines.boids import boids
+from flockzoo.baselines.perception import Sensing
+from flockzoo.config import FlockConfig
+from flockzoo.task import ObservationLayout
+
+pytest.importorskip("tensordict", reason="the train extra")
+
+ROOT = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture
+def gs(monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT))
+    spec = importlib.util.spec_from_file_location("gain_search", ROOT / "gain_search.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "gain_search", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def observations(config: FlockConfig, rows: int = 64) -> torch.Tensor:
+    size = ObservationLayout.from_config(config).size
+    obs = torch.rand(rows, size, generator=torch.Generator().manual_seed(3))
+    layout = ObservationLayout.from_config(config)
+    angle = torch.rand(rows) * 6.28
+    obs[:, layout.heading_error_cos] = angle.cos().unsqueeze(-1)
+    obs[:, layout.heading_error_sin] = angle.sin().unsqueeze(-1)
+    return obs
+
+
+def test_the_untrained_law_is_boids_at_its_defaults(gs):
+    config = FlockConfig()
+    net = gs.make_net(config)
+    theta = torch.nn.utils.parameters_to_vector(net.mlp.parameters()).detach().numpy()
+    assert not theta.any()  # the output layer starts at zero
+    obs = observations(config)
+    law = gs.GainLaw(theta, config)
+    expected = boids(obs, Sensing.from_config(config))
+    assert torch.allclose(law(obs), expected, atol=1e-6)
+    assert np.allclose(law(obs.numpy()), expected.numpy(), atol=1e-6)  # numpy in, numpy out
+
+
+def test_the_constant_law_moves_only_the_five_biases_and_the_linear_law_everything(gs):
+    net = gs.make_net(FlockConfig())
+    size = sum(p.numel() for p in net.mlp.parameters())
+    assert gs.free_mask(net, "constant").sum() == 5
+    assert gs.free_mask(net, "linear").sum() == size
+    with pytest.raises(ValueError, match="unknown law"):
+        gs.free_mask(net, "quadratic")
+
+
+def test_a_constant_law_acts_alike_on_every_observation_and_scales_the_gains(gs):
+    config = FlockConfig()
+    net = gs.make_net(config)
+    theta = np.zeros(sum(p.numel() for p in net.mlp.parameters()))
+    theta[-5:] = 10.0  # tanh saturates: every gain at twice its default
+    law = gs.GainLaw(theta, config)
+    gains = law.net.gains(observations(config))
+    assert torch.allclose(gains, 2.0 * law.net.base_gains.expand_as(gains), rtol=1e-5)
+
+
+def test_the_es_step_points_up_the_fitness(gs):
+    rng = np.random.default_rng(0)
+    eps = rng.standard_normal((16, 3))
+    target = np.array([1.0, -2.0, 0.5])
+    plus, minus = eps @ target, -(eps @ target)  # fitness linear along target
+    grad = gs.es_step(np.zeros(3), eps, plus, minus, sigma=0.1)
+    cosine = grad @ target / (np.linalg.norm(grad) * np.linalg.norm(target))
+    assert cosine > 0.8
+    adam = gs.Adam(3, lr=0.05)
+    assert np.allclose(np.abs(adam.step(grad)), 0.05)  # Adam's first step: lr per coordinate
+
+
+@pytest.mark.slow
+def test_a_tiny_search_records_its_generations_and_paired_held_out_scores(gs, tmp_path):
+    out = tmp_path / "search.json"
+    args = ["--law", "linear", "--task", "bends", "--score-on", "open", "--generations", "1",
+            "--pairs", "1", "--episodes", "1", "--maps", "1", "--out", str(out)]  # fmt: skip
+    assert gs.main(args) == 0
+    data = json.loads(out.read_text())
+    (gen,) = data["generations"]
+    assert gen["law_minus_boids"] == 0.0  # the untrained law is boids, on the same episodes
+    row = data["held_out"]["open"]
+    assert row["boids"]["episodes"] == 16 and row["law"]["episodes"] == 16
+    d = row["law_minus_boids"]
+    assert d["low"] <= d["mean"] <= d["high"]
+    assert len(data["theta"]) == 5 * (ObservationLayout.from_config(FlockConfig()).size + 1)
