@@ -6,7 +6,6 @@ scored on the tasks it can act in."""
 from __future__ import annotations
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,30 +17,22 @@ from hypothesis import strategies as st
 from flockzoo.baselines.boids import BoidsParams, boids
 from flockzoo.baselines.perception import Sensing
 from flockzoo.task import ObservationLayout
+from tests.helpers import load_benchmark
 
 pytest.importorskip("tensordict", reason="the train extra")
 
 ROOT = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def load(name: str, monkeypatch: pytest.MonkeyPatch):
-    spec = importlib.util.spec_from_file_location(name, ROOT / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, name, module)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture
 def ablations(monkeypatch):
-    return load("ablations", monkeypatch)
+    return load_benchmark("ablations", monkeypatch)
 
 
 @pytest.fixture
 def rescore(monkeypatch):
     pytest.importorskip("rliable", reason="the bench-stats extra")
-    return load("rescore_pretrained", monkeypatch)
+    return load_benchmark("rescore_pretrained", monkeypatch)
 
 
 def observations(seed: int, shape: tuple[int, ...], sensing: Sensing) -> torch.Tensor:

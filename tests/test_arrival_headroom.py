@@ -4,28 +4,19 @@ the scored round's own map arrives, no sooner than its shortest route at full sp
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import pytest
 import torch
 
 from flockzoo.bench import get_task
 from flockzoo.bench.scoring import scored_rounds
-
-ROOT = Path(__file__).resolve().parents[1] / "benchmarks"
+from tests.helpers import load_benchmark
 
 
 @pytest.fixture
 def headroom(monkeypatch):
-    spec = importlib.util.spec_from_file_location("arrival_headroom", ROOT / "arrival_headroom.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "arrival_headroom", module)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("arrival_headroom", monkeypatch)
 
 
 @pytest.mark.parametrize("name", ["bends", "open"])

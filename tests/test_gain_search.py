@@ -3,10 +3,7 @@ parameters, the ES step climbs, and a tiny search writes its paired held-out sco
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,21 +13,14 @@ from flockzoo.baselines.boids import boids
 from flockzoo.baselines.perception import Sensing
 from flockzoo.config import FlockConfig
 from flockzoo.task import ObservationLayout
+from tests.helpers import load_benchmark
 
 pytest.importorskip("tensordict", reason="the train extra")
-
-ROOT = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 @pytest.fixture
 def gs(monkeypatch):
-    monkeypatch.syspath_prepend(str(ROOT))
-    spec = importlib.util.spec_from_file_location("gain_search", ROOT / "gain_search.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "gain_search", module)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("gain_search", monkeypatch)
 
 
 def observations(config: FlockConfig, rows: int = 64) -> torch.Tensor:

@@ -8,27 +8,19 @@ import dataclasses
 import importlib.util
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from flockzoo.bench import TaskResult, aggregate, get_task
+from tests.helpers import load_benchmark
 
 pytest.importorskip("rliable", reason="the bench-stats extra")
-
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "leaderboard.py"
 
 
 @pytest.fixture
 def board(monkeypatch):
-    spec = importlib.util.spec_from_file_location("leaderboard", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "leaderboard", module)  # its dataclasses look it up
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("leaderboard", monkeypatch)
 
 
 def episodes(rng: np.random.Generator, count: int, fail_every: int = 0) -> list[dict]:

@@ -6,9 +6,6 @@ flock that faces the goal without moving pays clearly more per step than one tha
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -19,6 +16,7 @@ from flockzoo import task
 from flockzoo.baselines import make_policy
 from flockzoo.config import FlockConfig
 from flockzoo.evaluation import evaluate
+from tests.helpers import load_benchmark
 
 CFG = FlockConfig()
 LOW, HIGH = task.reward_v1_range(CFG)
@@ -163,11 +161,7 @@ def test_facing_the_goal_standing_still_pays_clearly_less_than_flocking_there(sc
 def test_the_audit_script_runs_a_tiny_audit(tmp_path, capsys, monkeypatch):
     """benchmarks/reward_audit.py end to end on one map, two behaviours, 60 steps; its CSV
     summarizes to the same table."""
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "reward_audit.py"
-    spec = importlib.util.spec_from_file_location("reward_audit", path)
-    module = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "reward_audit", module)  # its dataclasses look it up
-    spec.loader.exec_module(module)
+    module = load_benchmark("reward_audit", monkeypatch)
     rows = tmp_path / "rows.csv"
     argv = "--maps open --procedural 0 --agents 9 --episodes 2 --max-cycles 60".split()
     argv += ["--behaviours", "tuned_boids", "zero", "--csv", str(rows)]
