@@ -1,9 +1,11 @@
 """How much a boids gain law can win at all: its gains searched directly on training rollouts.
 
-    python benchmarks/gain_search.py --law constant --task bends --score-on bends u-turn \
+    python benchmarks/gain_search.py --law constant --task bends --score-on bends u-turn generalization-9 \
         --out docs/runs/gain_search/bends_constant.json
-    python benchmarks/gain_search.py --law linear --task bends --score-on bends u-turn \
+    python benchmarks/gain_search.py --law linear --task bends --score-on bends u-turn generalization-9 \
         --out docs/runs/gain_search/bends_linear.json
+    python benchmarks/gain_search.py --law linear --init docs/runs/gain_search/bends_constant.json \
+        --sigma 0.03 --lr 0.01 --out docs/runs/gain_search/bends_linear_from_constant.json
 
 Why this exists: the `gains` actor of `benchmarks/ablations.py` (boids whose five gains each
 robot sets from its own observation, within a factor 2 of the defaults) comes out of the
@@ -26,6 +28,8 @@ Laws (both `GainsBoidsNet` of the ablations, boids at its defaults when untraine
   bias moves): boids tuned on the training maps, the law's best constant parameters.
 * **linear**: the gains a linear function of the robot's own observation (no hidden layer):
   the paper's "each agent's action as a linear function dynamically adjusting the motion".
+  With `--init` it starts from another search's law (the constant law's result: what a
+  state-dependent law adds to the law's best constants).
 
 At the end the law is scored on the held-out episodes of each `--score-on` task (8 episodes x
 evaluation seeds 0 and 1, the references'), paired with boids on the same episodes.
@@ -54,6 +58,7 @@ from ablations import GainsBoidsNet
 from flockzoo._threads import SCORING_THREADS
 from flockzoo.baselines import Sensing, policy_factory
 from flockzoo.bench import get_task, paired_difference, run_task
+from flockzoo.bench.tasks import training_maps
 from flockzoo.config import FlockConfig
 from flockzoo.task import ObservationLayout
 
@@ -151,6 +156,13 @@ def search(args: argparse.Namespace, pool: Any) -> tuple[np.ndarray, list[dict]]
     )
     net = make_net(config)
     theta = parameters_to_vector(net.mlp.parameters()).detach().double().numpy()
+    if args.init is not None:
+        start = np.asarray(json.loads(args.init.read_text())["theta"], dtype=float)
+        if start.shape != theta.shape:
+            raise SystemExit(
+                f"--init {args.init}: {start.size} parameters, the law has {theta.size}"
+            )
+        theta = start
     mask = free_mask(net, args.law)
     rng = np.random.default_rng(args.seed)
     adam = Adam(theta.size, args.lr)
@@ -197,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=16, help="training episodes per candidate")
     parser.add_argument("--maps", type=int, default=64, help="training maps walked through")
     parser.add_argument("--seed", type=int, default=0, help="the search's own seed")
+    parser.add_argument("--init", type=Path, help="start from this search's result (its JSON; "
+                        "e.g. the linear law from the constant law's best constants)")  # fmt: skip
     parser.add_argument("--workers", type=int, default=1, help="candidates scored side by side")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
@@ -204,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.score_on:
         get_task(name)
     start = time.perf_counter()
+    training_maps(get_task(args.task), args.maps)  # the route filter's answers, forked along
     with mp.get_context("fork").Pool(args.workers) as pool:
         theta, log = search(args, pool)
     scores = held_out(theta, args.score_on)
