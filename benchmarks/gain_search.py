@@ -1,11 +1,11 @@
 """How much a boids gain law can win at all: its gains searched directly on training rollouts.
 
-    python benchmarks/gain_search.py --law constant --task bends --score-on bends u-turn generalization-9 \
-        --out docs/runs/gain_search/bends_constant.json
-    python benchmarks/gain_search.py --law linear --task bends --score-on bends u-turn generalization-9 \
-        --out docs/runs/gain_search/bends_linear.json
-    python benchmarks/gain_search.py --law linear --init docs/runs/gain_search/bends_constant.json \
-        --sigma 0.03 --lr 0.01 --out docs/runs/gain_search/bends_linear_from_constant.json
+    S="--task bends --score-on bends u-turn generalization-9"; D=docs/runs/gain_search
+    python benchmarks/gain_search.py --law constant $S --out $D/bends_constant.json
+    python benchmarks/gain_search.py --law constant $S --seed 1 --out $D/bends_constant_seed1.json
+    python benchmarks/gain_search.py --law linear $S --out $D/bends_linear.json
+    python benchmarks/gain_search.py --law linear $S --sigma 0.03 --lr 0.01 \
+        --init $D/bends_constant.json --out $D/bends_linear_from_constant.json
 
 Why this exists: the `gains` actor of `benchmarks/ablations.py` (boids whose five gains each
 robot sets from its own observation, within a factor 2 of the defaults) comes out of the
