@@ -90,3 +90,13 @@ def test_a_tiny_search_records_its_generations_and_paired_held_out_scores(gs, tm
     d = row["law_minus_boids"]
     assert d["low"] <= d["mean"] <= d["high"]
     assert len(data["theta"]) == 5 * (ObservationLayout.from_config(FlockConfig()).size + 1)
+
+
+def test_an_init_of_another_law_size_is_refused_by_name(gs, tmp_path):
+    bad = tmp_path / "other.json"
+    bad.write_text(json.dumps({"theta": [0.0, 1.0]}))
+    args = ["--law", "linear", "--init", str(bad), "--generations", "1", "--out",
+            str(tmp_path / "out.json")]  # fmt: skip
+    with pytest.raises(SystemExit, match="2 parameters, the law has"):
+        gs.main(args)
+    assert not (tmp_path / "out.json").exists()
