@@ -184,17 +184,41 @@ def search(args: argparse.Namespace, pool: Any) -> tuple[np.ndarray, list[dict]]
     return theta, log
 
 
-def held_out(theta: np.ndarray, tasks: Sequence[str]) -> dict[str, Any]:
-    """The law and boids on each task's held-out episodes (the references'), paired."""
+def held_out(
+    theta: np.ndarray, tasks: Sequence[str], reference: np.ndarray | None = None
+) -> dict[str, Any]:
+    """The law and a reference (boids at its defaults, or the law at `reference`'s
+    parameters) on each task's held-out episodes (the references'), paired."""
     torch.set_num_threads(SCORING_THREADS)
+    label = "boids" if reference is None else "reference"
+    against = policy_factory("boids") if reference is None else law_factory(reference)
     out: dict[str, Any] = {}
     for name in tasks:
         law = run_task(name, law_factory(theta), 8, (0, 1))
-        boids = run_task(name, policy_factory("boids"), 8, (0, 1))
-        diff = paired_difference({name: law.scores()}, {name: boids.scores()})
+        other = run_task(name, against, 8, (0, 1))
+        diff = paired_difference({name: law.scores()}, {name: other.scores()})
         paired = {"mean": diff[0], "low": diff[1], "high": diff[2]}
-        out[name] = {"law": law.summary(), "boids": boids.summary(), "law_minus_boids": paired}
+        scores = {"law": list(law.scores()), label: list(other.scores())}
+        out[name] = {"law": law.summary(), label: other.summary(),
+                     f"law_minus_{label}": paired, "scores": scores}  # fmt: skip
     return out
+
+
+def compare(law: Path, reference: Path, tasks: Sequence[str], out: Path) -> int:
+    """`--compare LAW REFERENCE`: two searches' laws on the held-out episodes, paired."""
+    thetas = [np.asarray(json.loads(p.read_text())["theta"], dtype=float) for p in (law, reference)]
+    scores = held_out(thetas[0], tasks, thetas[1])
+    result = {"command": "python benchmarks/gain_search.py " + " ".join(sys.argv[1:]),
+              "law": str(law), "reference": str(reference), "held_out": scores}  # fmt: skip
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1) + "\n")
+    for name, row in scores.items():
+        d = row["law_minus_reference"]
+        print(f"{name}: {law.name} {row['law']['score']:.4f}, {reference.name} "
+              f"{row['reference']['score']:.4f}, paired {d['mean']:+.4f} "
+              f"[{d['low']:+.4f}, {d['high']:+.4f}]")  # fmt: skip
+    print(f"wrote {out}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,7 +237,12 @@ def main(argv: list[str] | None = None) -> int:
                         "e.g. the linear law from the constant law's best constants)")  # fmt: skip
     parser.add_argument("--workers", type=int, default=1, help="candidates scored side by side")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--compare", nargs=2, type=Path, metavar=("LAW", "REFERENCE"),
+                        help="search nothing: score two searches' laws on the held-out "
+                        "episodes of --score-on, paired (LAW minus REFERENCE)")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.compare:
+        return compare(*args.compare, args.score_on, args.out)
     get_task(args.task)
     for name in args.score_on:
         get_task(name)

@@ -100,3 +100,17 @@ def test_an_init_of_another_law_size_is_refused_by_name(gs, tmp_path):
     with pytest.raises(SystemExit, match="2 parameters, the law has"):
         gs.main(args)
     assert not (tmp_path / "out.json").exists()
+
+
+@pytest.mark.slow
+def test_compare_pairs_two_searches_laws_on_the_held_out_episodes(gs, tmp_path):
+    net = gs.make_net(FlockConfig())
+    size = sum(p.numel() for p in net.mlp.parameters())
+    boids_law = tmp_path / "boids.json"
+    boids_law.write_text(json.dumps({"theta": [0.0] * size}))
+    out = tmp_path / "compare.json"
+    args = ["--compare", str(boids_law), str(boids_law), "--score-on", "open", "--out", str(out)]
+    assert gs.main(args) == 0
+    row = json.loads(out.read_text())["held_out"]["open"]
+    assert row["law_minus_reference"] == {"mean": 0.0, "low": 0.0, "high": 0.0}  # the same law
+    assert row["scores"]["law"] == row["scores"]["reference"] and len(row["scores"]["law"]) == 16
