@@ -6,6 +6,11 @@
     python benchmarks/gain_search.py --law linear $S --out $D/bends_linear.json
     python benchmarks/gain_search.py --law linear $S --sigma 0.03 --lr 0.01 \
         --init $D/bends_constant.json --out $D/bends_linear_from_constant.json
+    python benchmarks/gain_search.py --compare $D/bends_linear_from_constant.json \
+        $D/bends_constant.json --score-on bends u-turn generalization-9 \
+        --out $D/linear_from_constant_vs_constant.json
+    python benchmarks/gain_search.py --law constant --task u-turn --score-on u-turn bends \
+        --out $D/u-turn_constant.json
 
 Why this exists: the `gains` actor of `benchmarks/ablations.py` (boids whose five gains each
 robot sets from its own observation, within a factor 2 of the defaults) comes out of the
