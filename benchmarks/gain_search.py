@@ -58,7 +58,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ablations import GainsBoidsNet
+from ablations import GainsBoidsNet, scored
 
 from flockzoo._threads import SCORING_THREADS
 from flockzoo.baselines import Sensing, policy_factory
@@ -193,36 +193,39 @@ def held_out(
     theta: np.ndarray, tasks: Sequence[str], reference: np.ndarray | None = None
 ) -> dict[str, Any]:
     """The law and a reference (boids at its defaults, or the law at `reference`'s
-    parameters) on each task's held-out episodes (the references'), paired."""
+    parameters) on each task's held-out episodes (the references', `ablations.scored`),
+    paired."""
     torch.set_num_threads(SCORING_THREADS)
     label = "boids" if reference is None else "reference"
     against = policy_factory("boids") if reference is None else law_factory(reference)
     out: dict[str, Any] = {}
     for name in tasks:
-        law = run_task(name, law_factory(theta), 8, (0, 1))
-        other = run_task(name, against, 8, (0, 1))
-        diff = paired_difference({name: law.scores()}, {name: other.scores()})
+        law, other = scored(law_factory(theta), name), scored(against, name)
+        scores = {"law": law.pop("episode_scores"), label: other.pop("episode_scores")}
+        diff = paired_difference({name: scores["law"]}, {name: scores[label]})
         paired = {"mean": diff[0], "low": diff[1], "high": diff[2]}
-        scores = {"law": list(law.scores()), label: list(other.scores())}
-        out[name] = {"law": law.summary(), label: other.summary(),
-                     f"law_minus_{label}": paired, "scores": scores}  # fmt: skip
+        out[name] = {"law": law, label: other, f"law_minus_{label}": paired, "scores": scores}
     return out
 
 
-def compare(law: Path, reference: Path, tasks: Sequence[str], out: Path) -> int:
-    """`--compare LAW REFERENCE`: two searches' laws on the held-out episodes, paired."""
-    thetas = [np.asarray(json.loads(p.read_text())["theta"], dtype=float) for p in (law, reference)]
-    scores = held_out(thetas[0], tasks, thetas[1])
-    result = {"command": "python benchmarks/gain_search.py " + " ".join(sys.argv[1:]),
-              "law": str(law), "reference": str(reference), "held_out": scores}  # fmt: skip
+def report(result: dict[str, Any], label: str, out: Path) -> None:
+    """Write the result's JSON to `out` and print each held-out task's paired row."""
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1) + "\n")
-    for name, row in scores.items():
-        d = row["law_minus_reference"]
-        print(f"{name}: {law.name} {row['law']['score']:.4f}, {reference.name} "
-              f"{row['reference']['score']:.4f}, paired {d['mean']:+.4f} "
-              f"[{d['low']:+.4f}, {d['high']:+.4f}]")  # fmt: skip
+    for name, row in result["held_out"].items():
+        d = row[f"law_minus_{label}"]
+        print(f"{name}: law {row['law']['score']:.4f} ({row['law']['time_to_goal']:.1f} s), "
+              f"{label} {row[label]['score']:.4f} ({row[label]['time_to_goal']:.1f} s), "
+              f"paired {d['mean']:+.4f} [{d['low']:+.4f}, {d['high']:+.4f}]")  # fmt: skip
     print(f"wrote {out}")
+
+
+def compare(law: Path, reference: Path, tasks: Sequence[str], out: Path, command: str) -> int:
+    """`--compare LAW REFERENCE`: two searches' laws on the held-out episodes, paired."""
+    thetas = [np.asarray(json.loads(p.read_text())["theta"], dtype=float) for p in (law, reference)]
+    result = {"command": command, "law": str(law), "reference": str(reference),
+              "held_out": held_out(thetas[0], tasks, thetas[1])}  # fmt: skip
+    report(result, "reference", out)
     return 0
 
 
@@ -246,29 +249,21 @@ def main(argv: list[str] | None = None) -> int:
                         help="search nothing: score two searches' laws on the held-out "
                         "episodes of --score-on, paired (LAW minus REFERENCE)")  # fmt: skip
     args = parser.parse_args(argv)
+    command = "python benchmarks/gain_search.py " + " ".join(sys.argv[1:] if argv is None else argv)
     if args.compare:
-        return compare(*args.compare, args.score_on, args.out)
-    get_task(args.task)
+        return compare(*args.compare, args.score_on, args.out, command)
+    task = get_task(args.task)
     for name in args.score_on:
         get_task(name)
     start = time.perf_counter()
-    training_maps(get_task(args.task), args.maps)  # the route filter's answers, forked along
+    training_maps(task, args.maps)  # the route filter's answers, forked along
     with mp.get_context("fork").Pool(args.workers) as pool:
         theta, log = search(args, pool)
-    scores = held_out(theta, args.score_on)
-    command = "python benchmarks/gain_search.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result = {"command": command, "args": {k: str(v) if isinstance(v, Path) else v
                                            for k, v in vars(args).items()},
-              "generations": log, "held_out": scores, "theta": theta.tolist(),
-              "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    for name, row in scores.items():
-        d = row["law_minus_boids"]
-        print(f"{name}: law {row['law']['score']:.3f} ({row['law']['time_to_goal']:.1f} s), "
-              f"boids {row['boids']['score']:.3f} ({row['boids']['time_to_goal']:.1f} s), "
-              f"paired {d['mean']:+.4f} [{d['low']:+.4f}, {d['high']:+.4f}]")  # fmt: skip
-    print(f"wrote {args.out}")
+              "generations": log, "held_out": held_out(theta, args.score_on),
+              "theta": theta.tolist(), "wall_s": round(time.perf_counter() - start, 1)}  # fmt: skip
+    report(result, "boids", args.out)
     return 0
 
 

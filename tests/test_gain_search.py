@@ -111,6 +111,8 @@ def test_compare_pairs_two_searches_laws_on_the_held_out_episodes(gs, tmp_path):
     out = tmp_path / "compare.json"
     args = ["--compare", str(boids_law), str(boids_law), "--score-on", "open", "--out", str(out)]
     assert gs.main(args) == 0
-    row = json.loads(out.read_text())["held_out"]["open"]
+    data = json.loads(out.read_text())
+    assert data["command"] == "python benchmarks/gain_search.py " + " ".join(args)
+    row = data["held_out"]["open"]
     assert row["law_minus_reference"] == {"mean": 0.0, "low": 0.0, "high": 0.0}  # the same law
     assert row["scores"]["law"] == row["scores"]["reference"] and len(row["scores"]["law"]) == 16
