@@ -2,12 +2,21 @@
 
     python benchmarks/bench_references.py [--tasks open bends ...] [--episodes 8] [--seeds 0 1]
 
+    python benchmarks/bench_references.py --add-searched [--tasks bends u-turn ...]
+
 Scores, on every task's held-out maps and spawns (flockzoo.bench.run_task): random, zero,
 boids, tuned_boids, lookahead_boids at its defaults (weight 0.5, path_lookahead 4 m),
 lookahead_boids with its weight and lookahead distance chosen per task, and the field
 follower. The choice is a grid search (weight x distance, WEIGHTS x DISTANCES) scored on the
 task's *training* maps and spawns only (`run_task(..., training_maps=k)`); the held-out maps
 never inform it. The bound scores 1 by definition and is not run.
+
+`boids_searched` is boids with its five gains searched on the task's training maps by
+`benchmarks/gain_search.py --law constant` (evolution strategies, thousands of training
+episodes: the strongest tuned boids we have), read from `--searched`/`<task>_constant.json`
+for the tasks that have one. A full run scores it with the others; `--add-searched` scores
+only it, into the existing --out (on that file's episodes and seeds), and updates the headroom,
+so a new search does not rerun every reference.
 
 Each task's result is cached in --cache (one JSON per task, rerun-safe: a cached task is not
 run again), so the script resumes after an interruption and several invocations with
@@ -26,15 +35,19 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
-from flockzoo.baselines import make_policy
+from flockzoo.baselines import BoidsParams, make_policy
 from flockzoo.bench import SUITE_VERSION, TASKS, get_task, run_task, task_names
 from flockzoo.bench.report import finite_json
 from flockzoo.bench.scoring import BOOTSTRAP_REPS
+from flockzoo.bench.tasks import NO_LEARNING_HEADROOM
+from flockzoo.config import FlockConfig
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))  # gain_search, a sibling script
 WEIGHTS = (0.25, 0.5, 0.75, 1.0)
 """lookahead_boids weights searched."""
 DISTANCES = (2.0, 4.0, 6.0)
@@ -43,6 +56,8 @@ REFERENCES = ("random", "zero", "boids", "tuned_boids", "lookahead_boids", "fiel
 """The scripted references at their defaults (lookahead_boids with path_lookahead 4 m)."""
 TUNED = "lookahead_boids_tuned"
 """The label of lookahead_boids with the searched weight and distance."""
+SEARCHED = "boids_searched"
+"""The label of boids at the gains gain_search.py found on the task's training maps."""
 
 
 def factory(name: str, params: dict[str, Any]) -> Any:
@@ -81,12 +96,32 @@ def search(task: str, args: Any, bar: tqdm) -> dict[str, Any]:
             "training_score": best["score"]}  # fmt: skip
 
 
+def searched(task: str, directory: Path) -> dict[str, Any] | None:
+    """The boids parameters gain_search.py's constant law found on `task`'s training maps
+    (`directory/<task>_constant.json`), with where they came from; None without a search."""
+    path = directory / f"{task}_constant.json"
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    if data["args"]["law"] != "constant" or data["args"]["task"] != task:
+        raise SystemExit(f"{path}: a {data['args']['law']} law searched on "
+                         f"{data['args']['task']!r}, not the constant law on {task!r}")  # fmt: skip
+    from gain_search import boids_params  # imported here: it brings the trainer's modules
+
+    config = FlockConfig.from_options(
+        {k: v for k, v in TASKS[task].env_kwargs().items() if k in FlockConfig.field_names()}
+    )
+    source = path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path
+    return {"params": boids_params(np.asarray(data["theta"]), config),
+            "source": str(source), "command": data["command"]}  # fmt: skip
+
+
 def run(task: str, args: Any) -> dict[str, Any]:
     spec = TASKS[task]
     maps = args.search_maps if spec.n_agents < 100 else max(1, args.search_maps // 2)
-    total = len(WEIGHTS) * len(DISTANCES) * maps + (len(REFERENCES) + 1) * args.episodes * len(
-        args.seeds
-    )
+    gains = searched(task, args.searched)
+    rows = len(REFERENCES) + 1 + (gains is not None)
+    total = len(WEIGHTS) * len(DISTANCES) * maps + rows * args.episodes * len(args.seeds)
     start = time.perf_counter()
     out: dict[str, Any] = {"task": spec.to_dict(), "references": {}}
     with tqdm(total=total, desc=f"{task} (n={spec.n_agents})", unit="ep") as bar:
@@ -100,6 +135,9 @@ def run(task: str, args: Any) -> dict[str, Any]:
             task, "lookahead_boids", {"lookahead_weight": chosen["weight"]},
             {"path_lookahead": chosen["distance"]}, args, bar,
         )  # fmt: skip
+        if gains is not None:
+            out["searched"] = gains
+            out["references"][SEARCHED] = scored(task, "boids", gains["params"], {}, args, bar)
     out["wall_s"] = time.perf_counter() - start
     return out
 
@@ -113,6 +151,7 @@ def assemble(cache: Path, args: Any, command: str) -> dict[str, Any]:
             tasks[name] = json.loads(path.read_text())
     labels = [*REFERENCES, TUNED]
     references: dict[str, Any] = {}
+    found = {name: data["searched"] for name, data in tasks.items() if "searched" in data}
     for label in labels:
         entry: dict[str, Any] = {
             "policy": "lookahead_boids" if label == TUNED else label,
@@ -129,12 +168,11 @@ def assemble(cache: Path, args: Any, command: str) -> dict[str, Any]:
         for name, data in tasks.items():
             entry["tasks"][name] = data["references"][label]
         references[label] = entry
-    headroom = {}
-    for name, data in tasks.items():
-        best_label = max(data["references"], key=lambda k: data["references"][k]["score"])
-        best = data["references"][best_label]["score"]
-        headroom[name] = {"best": best_label, "best_score": best, "headroom": 1.0 - best,
-                          "needs_learning": 1.0 - best >= 0.05}  # fmt: skip
+    if found:
+        references[SEARCHED] = {
+            "policy": "boids", "params": found,
+            "tasks": {name: tasks[name]["references"][SEARCHED] for name in found},
+        }  # fmt: skip
     return {
         "command": command,
         "suite_version": SUITE_VERSION,
@@ -147,10 +185,53 @@ def assemble(cache: Path, args: Any, command: str) -> dict[str, Any]:
         f"python {platform.python_version()}, torch {torch.__version__}",
         "wall_s": {name: round(data["wall_s"], 1) for name, data in tasks.items()},
         "tasks": {name: data["task"] for name, data in tasks.items()},
-        "headroom": headroom,
+        "headroom": headrooms(references),
         "lookahead_search": {name: data["lookahead_search"] for name, data in tasks.items()},
         "references": references,
     }
+
+
+def headrooms(references: dict[str, Any]) -> dict[str, Any]:
+    """Per task: the best reference (highest mean score), its score, 1 - it (the headroom)
+    and whether that is NO_LEARNING_HEADROOM or more."""
+    best: dict[str, tuple[str, float]] = {}
+    for label, ref in references.items():
+        for name, row in ref["tasks"].items():
+            if name not in best or row["score"] > best[name][1]:
+                best[name] = (label, row["score"])
+    return {name: {"best": label, "best_score": score, "headroom": 1.0 - score,
+                   "needs_learning": 1.0 - score >= NO_LEARNING_HEADROOM}
+            for name, (label, score) in best.items()}  # fmt: skip
+
+
+def add_searched(args: Any, command: str) -> int:
+    """`--add-searched`: boids at each of --tasks' searched gains into --out (its episodes and
+    seeds), the headroom updated; the other references stay as they are."""
+    refs = json.loads(args.out.read_text())
+    args.episodes, args.seeds = refs["episodes"], refs["seeds"]
+    entry = refs["references"].setdefault(SEARCHED, {"policy": "boids", "params": {}, "tasks": {}})
+    tasks = [t for t in args.tasks if t in refs["tasks"] and searched(t, args.searched)]
+    if not tasks:
+        raise SystemExit(f"no task of {args.tasks} has both a row in {args.out} and a search in "
+                         f"{args.searched}")  # fmt: skip
+    with tqdm(total=len(tasks) * args.episodes * len(args.seeds), desc=SEARCHED, unit="ep") as bar:
+        for task in tasks:
+            gains = searched(task, args.searched)
+            assert gains is not None
+            entry["params"][task] = gains
+            entry["tasks"][task] = scored(task, "boids", gains["params"], {}, args, bar)
+    entry["command"] = command
+    order = list(refs["tasks"])
+    entry["params"] = {t: entry["params"][t] for t in order if t in entry["params"]}
+    entry["tasks"] = {t: entry["tasks"][t] for t in order if t in entry["tasks"]}
+    refs["headroom"] = headrooms(refs["references"])
+    args.out.write_text(json.dumps(finite_json(refs), indent=1, allow_nan=False) + "\n")
+    for task in tasks:
+        row, room = entry["tasks"][task], refs["headroom"][task]
+        print(f"{task}: {SEARCHED} {row['score']:.3f} ({_num(row['time_to_goal'])} s); "
+              f"best {room['best']} {room['best_score']:.3f}")  # fmt: skip
+    print(f"wrote {args.out}")
+    return 0
 
 
 def markdown(refs: dict[str, Any]) -> str:
@@ -180,7 +261,10 @@ def markdown(refs: dict[str, Any]) -> str:
     for label, ref in refs["references"].items():
         cells = []
         for name in names:
-            row = ref["tasks"][name]
+            row = ref["tasks"].get(name)
+            if row is None:
+                cells.append("-")
+                continue
             cells.append(f"{row['score']:.3f} [{row['score_low']:.2f}, {row['score_high']:.2f}]")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines.append("| bound | " + " | ".join("1" for _ in names) + " |")
@@ -191,6 +275,19 @@ def markdown(refs: dict[str, Any]) -> str:
         chosen = found["chosen"]
         lines.append(f"| `{name}` | {chosen['weight']} | {chosen['distance']:g} | "
                      f"{found['training_score']:.3f} |")  # fmt: skip
+    if SEARCHED in refs["references"]:
+        found = refs["references"][SEARCHED]["params"]
+        gains = list(next(iter(found.values()))["params"]) if found else []
+        defaults = BoidsParams()
+        lines += ["", "The boids gains searched on the training maps (`boids_searched`; boids' "
+                  "defaults in the first row):", "",
+                  "| task | " + " | ".join(f"`{g}`" for g in gains) + " |",
+                  "|---|" + "---:|" * len(gains),
+                  "| (defaults) | " + " | ".join(f"{getattr(defaults, g):.2f}" for g in gains)
+                  + " |"]  # fmt: skip
+        for name, row in found.items():
+            values = " | ".join(f"{row['params'][g]:.2f}" for g in gains)
+            lines.append(f"| `{name}` | {values} |")
     lines += ["", "Beside the score: the field follower, then the tuned lookahead boids, in each "
               "cell:", "",
               "| task | success | time to goal [s] | bound [s] | "
@@ -235,6 +332,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cache", type=Path, default=ROOT / "runs" / "bench_references")
     parser.add_argument("--out", type=Path, default=ROOT / "flockzoo" / "bench" / "references.json")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--searched", type=Path, default=ROOT / "docs" / "runs" / "gain_search",
+                        help="gain_search.py's results (<task>_constant.json)")  # fmt: skip
+    parser.add_argument(
+        "--add-searched",
+        action="store_true",
+        help=f"score only {SEARCHED} (of --tasks) into the existing --out",
+    )
     parser.add_argument(
         "--markdown", action="store_true", help="print docs/benchmark.md's tables from --out"
     )
@@ -247,6 +351,9 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown(json.loads(args.out.read_text())))
         return 0
     torch.set_num_threads(args.threads)
+    if args.add_searched:
+        return add_searched(args, "python benchmarks/bench_references.py " + shlex.join(
+            sys.argv[1:] if argv is None else argv))  # fmt: skip
     args.cache.mkdir(parents=True, exist_ok=True)
     settings = {"episodes": args.episodes, "seeds": list(args.seeds),
                 "search_maps": args.search_maps, "suite_version": SUITE_VERSION}  # fmt: skip

@@ -58,7 +58,7 @@ from torch.nn.utils import parameters_to_vector, vector_to_parameters
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ablations import GainsBoidsNet, scored
+from ablations import GAINS, GainsBoidsNet, scored
 
 from flockzoo._threads import SCORING_THREADS
 from flockzoo.baselines import Sensing, policy_factory
@@ -101,6 +101,19 @@ class GainLaw:
             rows = torch.as_tensor(obs)
             action = self.net(rows.float()).to(rows.dtype)
         return action if isinstance(obs, torch.Tensor) else action.numpy()
+
+
+def boids_params(theta: np.ndarray, config: FlockConfig) -> dict[str, float]:
+    """The constant law at theta as boids' own parameters (`make_policy("boids", config,
+    **params)` acts as the law does): how a search's result becomes a scripted reference that
+    needs neither this script nor torch modules to run."""
+    net = GainLaw(theta, config).net
+    weight = net.mlp[-2].weight
+    if weight.abs().max() > 0:
+        raise ValueError("the law at theta depends on the observation: not a constant law")
+    with torch.no_grad():
+        gains = net.gains(torch.zeros(1, weight.shape[1]))[0]
+    return {name: float(g) for name, g in zip(GAINS, gains, strict=True)}
 
 
 def law_factory(theta: np.ndarray) -> Any:

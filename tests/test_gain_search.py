@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from flockzoo.baselines import make_policy
 from flockzoo.baselines.boids import boids
 from flockzoo.baselines.perception import Sensing
 from flockzoo.config import FlockConfig
@@ -62,6 +63,21 @@ def test_a_constant_law_acts_alike_on_every_observation_and_scales_the_gains(gs)
     law = gs.GainLaw(theta, config)
     gains = law.net.gains(observations(config))
     assert torch.allclose(gains, 2.0 * law.net.base_gains.expand_as(gains), rtol=1e-5)
+
+
+def test_the_constant_law_is_boids_at_its_boids_params_and_a_linear_law_has_none(gs):
+    config = FlockConfig()
+    net = gs.make_net(config)
+    theta = np.zeros(sum(p.numel() for p in net.mlp.parameters()))
+    theta[-5:] = np.random.default_rng(1).uniform(-2.0, 2.0, 5)
+    params = gs.boids_params(theta, config)
+    assert set(params) == set(gs.GAINS)
+    obs = observations(config)
+    scripted = make_policy("boids", config, **params)
+    assert torch.allclose(torch.as_tensor(scripted(obs)), gs.GainLaw(theta, config)(obs), atol=1e-6)
+    theta[0] = 0.1  # one weight on the observation: the gains are no longer constants
+    with pytest.raises(ValueError, match="not a constant law"):
+        gs.boids_params(theta, config)
 
 
 def test_the_es_step_points_up_the_fitness(gs):

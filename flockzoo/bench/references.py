@@ -2,8 +2,10 @@
 
 `benchmarks/bench_references.py` makes the file (its command line is stored in it): random,
 zero, boids, tuned boids, lookahead boids (its default, and its weight and lookahead distance
-chosen per task on training maps), the field follower, each on every task's held-out maps;
-the bound scores 1 by definition and is not run. A task's headroom is 1 minus the best
+chosen per task on training maps), the field follower, each on every task's held-out maps,
+and, on the tasks searched so far, `boids_searched`: boids with its five gains searched on the
+task's training maps (`benchmarks/gain_search.py`); the bound scores 1 by definition and is
+not run. A task's headroom is 1 minus the best
 scripted reference's mean score.
 """
 
