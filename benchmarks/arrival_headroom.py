@@ -2,6 +2,7 @@
 scripted flock, episode by episode.
 
     python benchmarks/arrival_headroom.py [--tasks bends u-turn ...] [--docs docs/benchmark.md]
+    python benchmarks/arrival_headroom.py --reuse-bounds --docs docs/benchmark.md
 
 The score's bound is the time D(spawn centre) / v_max of the flock's *centre*. Success needs
 ceil(0.9 n) robots in the goal region, so no flock can arrive before its ceil(0.9 n)-th
@@ -19,6 +20,10 @@ goal region (`solo_times`). Other robots can only stop or deflect a robot, so th
 column, the reference's time minus this, is about what any flock can still win (less a lone
 robot's gain from a better route than the field follower's: tenths of a second, by the
 arrival bound's column).
+
+The bounds and the alone times depend on the task's maps and spawns only, not on the
+references: after a new reference, `--reuse-bounds` takes them from the last output's episodes
+(the n = 100 task's lone robots take minutes) and recomputes the reference's columns.
 
 Output: docs/runs/arrival_headroom.json (per task and episode) and, with --docs, the table
 between `<!-- begin headroom ... -->` and `<!-- end headroom -->` of the page.
@@ -109,11 +114,17 @@ def best_reference(task: str, references: dict[str, Any]) -> tuple[str, list[flo
     return label, list(rows[label]["scores"])
 
 
-def headroom(task_name: str) -> dict[str, Any]:
+def headroom(task_name: str, bounds: list[dict[str, float]] | None = None) -> dict[str, Any]:
+    """The task's row of the table, with its per-episode rows; `bounds`: those rows' bounds
+    from an earlier output (recomputed when None)."""
     references = load_references()
     task = get_task(task_name)
     seeds = tuple(references["seeds"])
-    rows = arrival_bounds(task, seeds, references["episodes"])
+    keys = ("map_seed", "centre_bound", "arrival_bound", "solo_time")
+    if bounds is None:
+        rows = arrival_bounds(task, seeds, references["episodes"])
+    else:
+        rows = [{k: row[k] for k in keys} for row in bounds]
     label, scores = best_reference(task_name, references)
     if len(scores) != len(rows):
         raise SystemExit(f"{task_name}: {len(scores)} reference episodes, {len(rows)} spawns")
@@ -169,17 +180,33 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=task_names(), choices=task_names())
     parser.add_argument("--docs", type=Path, help="rewrite the headroom table of this page")
+    parser.add_argument(
+        "--reuse-bounds", action="store_true",
+        help=f"take the bounds and alone times from {OUT.name}'s episodes",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     torch.set_num_threads(SCORING_THREADS)
+    earlier: dict[str, Any] = {}
+    provenance: dict[str, str] = {}
+    if args.reuse_bounds:
+        if not OUT.is_file():
+            raise SystemExit(f"--reuse-bounds: no earlier output at {OUT}")
+        last = json.loads(OUT.read_text())
+        earlier = {r["task"]: r["episodes"] for r in last["tasks"]}
+        provenance = {"bounds_command": last.get("bounds_command", last["command"])}
+        missing = [name for name in args.tasks if name not in earlier]
+        if missing:
+            raise SystemExit(f"--reuse-bounds: {OUT} has no bounds for {missing}")
     results = []
     for name in args.tasks:
-        results.append(headroom(name))
+        results.append(headroom(name, earlier.get(name)))
         r = results[-1]
         print(f"{name}: arrival bound {r['arrival_bound']:.1f} s, alone {r['solo_time']:.1f} s, "
               f"{r['reference']} {r['reference_time']:.1f} s, left {r['gap_mean']:.2f} s "
               f"({r['solo_gap_mean']:.2f} s against alone)", flush=True)  # fmt: skip
     command = "python benchmarks/arrival_headroom.py " + shlex.join(sys.argv[1:])
-    OUT.write_text(json.dumps({"command": command.strip(), "tasks": results}, allow_nan=True))
+    out = {"command": command.strip(), **provenance, "tasks": results}
+    OUT.write_text(json.dumps(out, allow_nan=True))
     if args.docs:
         write_docs(args.docs, results)
     return 0

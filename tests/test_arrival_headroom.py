@@ -4,6 +4,7 @@ the scored round's own map arrives, no sooner than its shortest route at full sp
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -43,3 +44,28 @@ def test_the_rows_hold_the_solo_time_of_the_needed_robot(headroom):
     for row in rows:
         assert math.isfinite(row["solo_time"])
         assert row["arrival_bound"] - 0.3 <= row["solo_time"] <= row["arrival_bound"] + 3.0
+
+
+def test_reuse_bounds_recomputes_the_reference_columns_from_the_last_outputs_bounds(
+    headroom, monkeypatch, tmp_path
+):
+    out = tmp_path / "arrival_headroom.json"
+    monkeypatch.setattr(headroom, "OUT", out)
+    label, scores = headroom.best_reference("open", headroom.load_references())
+    bounds = [
+        {"map_seed": math.nan, "centre_bound": 30.0 + i, "arrival_bound": 31.0 + i,
+         "solo_time": 32.0 + i, "reference_time": 0.0}
+        for i in range(len(scores))
+    ]  # fmt: skip
+    out.write_text(json.dumps({"command": "the first run", "tasks": [
+        {"task": "open", "episodes": bounds}]}))  # fmt: skip
+    with pytest.raises(SystemExit, match=r"no bounds for \['bends'\]"):
+        headroom.main(["--tasks", "open", "bends", "--reuse-bounds"])
+    assert headroom.main(["--tasks", "open", "--reuse-bounds"]) == 0
+    data = json.loads(out.read_text())
+    assert data["bounds_command"] == "the first run"
+    (row,) = data["tasks"]
+    assert row["reference"] == label and row["solo_time"] == pytest.approx(32.0 + 7.5)
+    times = [b["centre_bound"] / s for b, s in zip(bounds, scores, strict=True)]
+    assert [e["reference_time"] for e in row["episodes"]] == pytest.approx(times)
+    assert row["solo_gap_mean"] == pytest.approx(sum(times) / 16 - (32.0 + 7.5))
