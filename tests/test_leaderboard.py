@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from flockzoo.bench import TaskResult, aggregate, get_task
+from flockzoo.bench import TaskResult, aggregate, get_task, load_references
 from tests.helpers import load_benchmark
 
 pytest.importorskip("rliable", reason="the bench-stats extra")
@@ -106,7 +106,8 @@ def test_the_table_has_a_row_per_task_the_iqm_and_the_best_scripted(board):
     lines = text.splitlines()
     assert len(lines) == 2 + 2 + 1
     assert lines[2].startswith("| ddpg | `open` | 9 | 0 1 2 |")
-    assert "boids 0.914" in lines[2]  # references.json's best scripted on open
+    best = load_references()["headroom"]["open"]  # references.json's best scripted on open
+    assert f"{best['best']} {best['best_score']:.3f}" in lines[2]
     assert "IQM over `open`, `bends`" in lines[-1]
 
 
