@@ -11,6 +11,18 @@
         --out $D/linear_from_constant_vs_constant.json
     python benchmarks/gain_search.py --law constant --task u-turn --score-on u-turn bends \
         --out $D/u-turn_constant.json
+    for T in open bottleneck clutter generalization-25; do   # --episodes 12 at n = 25
+        python benchmarks/gain_search.py --law constant --task $T --score-on $T \
+            --episodes 12 --out $D/${T}_constant.json; done
+    python benchmarks/gain_search.py --law linear --task bottleneck --score-on bottleneck \
+        --episodes 12 --generations 15 --sigma 0.03 --lr 0.01 \
+        --init $D/bottleneck_constant.json --out $D/bottleneck_linear_from_constant.json
+    python benchmarks/gain_search.py --compare $D/bottleneck_linear_from_constant.json \
+        $D/bottleneck_constant.json --score-on bottleneck \
+        --out $D/bottleneck_linear_from_constant_vs_constant.json
+
+`<task>_constant.json` is what `bench_references.py` turns into the task's `boids_searched`
+reference (`boids_params`: the law as boids' own parameters).
 
 Why this exists: the `gains` actor of `benchmarks/ablations.py` (boids whose five gains each
 robot sets from its own observation, within a factor 2 of the defaults) comes out of the
