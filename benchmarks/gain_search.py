@@ -11,7 +11,9 @@
         --out $D/linear_from_constant_vs_constant.json
     python benchmarks/gain_search.py --law constant --task u-turn --score-on u-turn bends \
         --out $D/u-turn_constant.json
-    for T in open bottleneck clutter generalization-25; do   # --episodes 12 at n = 25
+    python benchmarks/gain_search.py --law constant --task open --score-on open \
+        --out $D/open_constant.json
+    for T in bottleneck clutter generalization-25; do   # n = 25: 12 episodes a candidate
         python benchmarks/gain_search.py --law constant --task $T --score-on $T \
             --episodes 12 --out $D/${T}_constant.json; done
     python benchmarks/gain_search.py --law linear --task bottleneck --score-on bottleneck \
