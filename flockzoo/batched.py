@@ -849,7 +849,7 @@ class BatchedFlock:
                 views.field_state,
                 views.path_arrays,
                 self.map.field_arrays,
-                self.map.task_values,
+                self.map.field_values,
                 obs,
                 *outputs,
             )
@@ -900,19 +900,56 @@ class BatchedFlock:
     ) -> None:
         """The compiled task step and metrics, written into the given output arrays: prev
         (B, n, 2) positions before the step, lidar (B, n, beams) ranges after any noise."""
-        pos, theta, v, omega, robot_contact, wall_contact = self.world.arrays()
+        world = self.world
+        pos, theta, v, omega, robot_contact, wall_contact = world.arrays()
         steps, travelled, goal_reached, centroid_arc, path_arrays, field_state = self._numba_views()
-        robots = (pos, prev, theta, v, omega, lidar, action, robot_contact, wall_contact)
-        episode = (steps, travelled, goal_reached)
-        outputs = (obs, rew, table, terminated, truncated)
-        values = self.map.task_values
         if self.config.version == 1:
-            grids = self.map.field_arrays
             _field_task_kernels.task_step(
-                values, *robots, *episode, *field_state, *path_arrays, *grids, *outputs
+                pos,
+                prev,
+                theta,
+                v,
+                omega,
+                lidar,
+                action,
+                robot_contact,
+                wall_contact,
+                steps,
+                travelled,
+                goal_reached,
+                *field_state,
+                *path_arrays,
+                *self.map.field_arrays,
+                self.map.field_values,
+                obs,
+                rew,
+                table,
+                terminated,
+                truncated,
             )
-        else:
-            _task_kernels.task_step(values, *robots, *episode, centroid_arc, *path_arrays, *outputs)
+            return
+        _task_kernels.task_step(
+            pos,
+            prev,
+            theta,
+            v,
+            omega,
+            lidar,
+            action,
+            robot_contact,
+            wall_contact,
+            steps,
+            travelled,
+            goal_reached,
+            centroid_arc,
+            *path_arrays,
+            self.map.task_values,
+            obs,
+            rew,
+            table,
+            terminated,
+            truncated,
+        )
 
     def state(self) -> torch.Tensor:
         """(B, k, k, C) global state grid for centralized critics."""

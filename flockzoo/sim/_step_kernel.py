@@ -6,7 +6,7 @@ call unboxes 12 to 25 arrays and scalars, and each wrapper checks its inputs and
 serial or parallel build. One call pays that once (the times: docs/performance.md).
 
 The results are those of the three calls bit for bit: the same compiled functions (the
-serial builds `_dynamics_kernels.step_serial`, `lidar_serial`, `task_worlds`) run in the
+serial builds `_dynamics_kernels.step_serial`, `lidar_serial`, `task_step_serial`) run in the
 same order on the same arrays. `step_serial` runs flock_v0's task kernel and
 `step_serial_v1` flock_v1's (`flockzoo.sim._field_task_kernels`), both after the same
 `physics_serial`. It is used only where the three dispatchers would have chosen their serial
@@ -18,9 +18,9 @@ from __future__ import annotations
 import numba as nb
 
 from flockzoo.sim._dynamics_kernels import step_serial as dynamics_step_serial
-from flockzoo.sim._field_task_kernels import task_worlds as field_task_worlds
+from flockzoo.sim._field_task_kernels import task_step_serial as field_task_step_serial
 from flockzoo.sim._lidar_kernels import lidar_serial
-from flockzoo.sim._task_kernels import task_worlds
+from flockzoo.sim._task_kernels import task_step_serial
 
 
 @nb.njit(cache=True, nogil=True)
@@ -109,18 +109,17 @@ def step_serial(
     truncated,
 ):
     """One flock_v0 step of every world: `physics_serial`'s arguments, then the rest as
-    `_task_kernels.task_worlds` takes them after the state and ranges."""
+    `task_step_serial` takes them after the state and ranges."""
     physics_serial(
         pos, theta, action, u, segments, dynamics, new_state, radius, range_min, range_max,
         cos_tab, sin_tab, grid_min, occupancy, ranges, steps,
     )  # fmt: skip
     new_pos, new_theta, new_v, new_omega, robot_contact, wall_contact = new_state
     path_seg, path_tangent, path_seg_len, path_start_len = path_arrays
-    task_worlds(
-        0, steps.shape[0], task_values, new_pos, pos, new_theta, new_v, new_omega, ranges,
-        action, robot_contact, wall_contact, steps, travelled, goal_reached, centroid_arc,
-        path_seg, path_tangent, path_seg_len, path_start_len, obs, reward, info, terminated,
-        truncated,
+    task_step_serial(
+        new_pos, pos, new_theta, new_v, new_omega, ranges, action, robot_contact, wall_contact,
+        steps, travelled, goal_reached, centroid_arc, path_seg, path_tangent, path_seg_len,
+        path_start_len, task_values, obs, reward, info, terminated, truncated, 1,
     )  # fmt: skip
 
 
@@ -155,7 +154,7 @@ def step_serial_v1(
     truncated,
 ):
     """One flock_v1 step of every world: `physics_serial`'s arguments, then the rest as
-    `_field_task_kernels.task_worlds` takes them after the state and ranges
+    `_field_task_kernels.task_step_serial` takes them after the state and ranges
     (`field_state`: field_distance, in_contact, start_distance, time_bound; `field_arrays`:
     the field's grids and params)."""
     physics_serial(
@@ -166,10 +165,9 @@ def step_serial_v1(
     field_distance, in_contact, start_distance, time_bound = field_state
     path_seg, path_tangent, path_seg_len, path_start_len = path_arrays
     grid_distance, grid_dir_x, grid_dir_y, grid_params = field_arrays
-    field_task_worlds(
-        0, steps.shape[0], task_values, new_pos, pos, new_theta, new_v, new_omega, ranges,
-        action, robot_contact, wall_contact, steps, travelled, goal_reached, field_distance,
-        in_contact, start_distance, time_bound, path_seg, path_tangent, path_seg_len,
-        path_start_len, grid_distance, grid_dir_x, grid_dir_y, grid_params, obs, reward, info,
-        terminated, truncated,
+    field_task_step_serial(
+        new_pos, pos, new_theta, new_v, new_omega, ranges, action, robot_contact, wall_contact,
+        steps, travelled, goal_reached, field_distance, in_contact, start_distance, time_bound,
+        path_seg, path_tangent, path_seg_len, path_start_len, grid_distance, grid_dir_x,
+        grid_dir_y, grid_params, task_values, obs, reward, info, terminated, truncated, 1,
     )  # fmt: skip

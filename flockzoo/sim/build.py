@@ -11,8 +11,9 @@ comes out:
 * its walls and obstacles as segments (S, 4), its path as a
   [`PathGeometry`][flockzoo.sim.path.PathGeometry] on the core's device and dtype, and, for
   flock_v1, its navigation field as arrays and tensors;
-* what the compiled task kernels read of it: the task parameters as a plain tuple
-  (`_task_shared.TaskParams`) and numpy views of the path's tensors.
+* what the compiled task kernels read of it: the task parameters as plain tuples
+  (`_task_kernels.TaskParams`, `_field_task_kernels.FieldTaskParams`) and numpy views of the
+  path's tensors.
 
 A `BuiltMap` is immutable and refers to no core: switching maps (`set_scenario`, a map seed
 drawn at reset) builds a new one and the core adopts it. Nothing here draws a random number,
@@ -33,7 +34,7 @@ from flockzoo.config import FlockConfig, check_seed
 from flockzoo.geometry import Scenario
 from flockzoo.geometry.field import NavigationField, build_field
 from flockzoo.scenarios.goal import fit_goal
-from flockzoo.sim._task_shared import TaskParams
+from flockzoo.sim import _field_task_kernels, _task_kernels
 from flockzoo.sim.path import PathGeometry
 
 ScenarioSource = str | os.PathLike[str] | Scenario
@@ -59,8 +60,8 @@ class BuiltMap:
         field_arrays: the field for the compiled kernels, `NavigationField.arrays()`
             (distance, dir_x, dir_y, params); () without a field.
         field_tensors: (distance, dir_x, dir_y) as tensors on the core's device; () without.
-        task_values: `tuple(TaskParams)`, what the compiled task step of either version
-            takes.
+        task_values: `tuple(TaskParams)`, what flock_v0's compiled task step takes.
+        field_values: `tuple(FieldTaskParams)`, what flock_v1's takes; () in flock_v0.
     """
 
     scenario: Scenario
@@ -74,6 +75,7 @@ class BuiltMap:
     field_arrays: tuple[np.ndarray, ...]
     field_tensors: tuple[torch.Tensor, ...]
     task_values: tuple[Any, ...]
+    field_values: tuple[Any, ...]
 
     def path_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """numpy views of the path's segments, tangent, seg_length and start_length, as the
@@ -123,9 +125,20 @@ def build_map(
     x0, y0, x1, y1 = (float(b) for b in built.bounds)
     field_arrays: tuple[np.ndarray, ...] = ()
     field_tensors: tuple[torch.Tensor, ...] = ()
+    field_values: tuple[Any, ...] = ()
     if field is not None:
         field_arrays = tuple(field.arrays())
         field_tensors = tuple(torch.tensor(a, device=device) for a in field_arrays[:3])
+    if config.version == 1:
+        field_values = tuple(
+            _field_task_kernels.FieldTaskParams.from_config(
+                config,
+                goal,
+                goal_radius,
+                task.robots_needed(n_agents, config.success_fraction),
+                path.length,
+            )
+        )
     return BuiltMap(
         scenario=built,
         source=source,
@@ -139,14 +152,9 @@ def build_map(
         field_tensors=field_tensors,
         # a plain tuple of the TaskParams: what task_step takes (it rebuilds them by name)
         task_values=tuple(
-            TaskParams.from_config(
-                config,
-                goal,
-                goal_radius,
-                task.robots_needed(n_agents, config.success_fraction),
-                path.length,
-            )
+            _task_kernels.TaskParams.from_config(config, goal, goal_radius, path.length)
         ),
+        field_values=field_values,
     )
 
 

@@ -28,6 +28,7 @@ def test_the_core_steps_on_the_map_the_builder_makes(version):
     np.testing.assert_array_equal(core.world.segments.numpy(), built.segments)
     torch.testing.assert_close(core.path.segments, built.path.segments, rtol=0, atol=0)
     assert core.map.task_values == built.task_values
+    assert core.map.field_values == built.field_values
     assert (built.field is None) == (version == 0) == (not built.field_tensors)
 
 
