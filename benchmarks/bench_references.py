@@ -44,7 +44,6 @@ from flockzoo.bench import SUITE_VERSION, TASKS, get_task, run_task, task_names
 from flockzoo.bench.report import finite_json
 from flockzoo.bench.scoring import BOOTSTRAP_REPS
 from flockzoo.bench.tasks import NO_LEARNING_HEADROOM
-from flockzoo.config import FlockConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))  # gain_search, a sibling script
@@ -108,9 +107,7 @@ def searched(task: str, directory: Path) -> dict[str, Any] | None:
                          f"{data['args']['task']!r}, not the constant law on {task!r}")  # fmt: skip
     from gain_search import boids_params  # imported here: it brings the trainer's modules
 
-    config = FlockConfig.from_options(
-        {k: v for k, v in TASKS[task].env_kwargs().items() if k in FlockConfig.field_names()}
-    )
+    config = TASKS[task].config()
     source = path.resolve().relative_to(ROOT) if path.resolve().is_relative_to(ROOT) else path
     return {"params": boids_params(np.asarray(data["theta"]), config),
             "source": str(source), "command": data["command"]}  # fmt: skip

@@ -183,9 +183,7 @@ class Adam:
 def search(args: argparse.Namespace, pool: Any) -> tuple[np.ndarray, list[dict]]:
     """The ES loop: (final parameters, one log row per generation)."""
     task = get_task(args.task)
-    config = FlockConfig.from_options(
-        {k: v for k, v in task.env_kwargs().items() if k in FlockConfig.field_names()}
-    )
+    config = task.config()
     net = make_net(config)
     theta = parameters_to_vector(net.mlp.parameters()).detach().double().numpy()
     if args.init is not None:

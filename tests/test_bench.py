@@ -274,3 +274,13 @@ def test_score_intervals_do_not_depend_on_what_ran_before(monkeypatch):
         seen.append((results[0].summary(), aggregate(results)))
         assert (np.random.get_state()[1] == before).all()  # noqa: NPY002
     assert seen[0] == seen[1] == seen[2]
+
+
+def test_a_tasks_config_is_its_env_options_with_a_policys_interface():
+    task = get_task("u-turn")
+    config = task.config(path_lookahead=4.0)
+    assert config.version == task.version and config.path_lookahead == 4.0
+    for name, value in task.env_options.items():
+        assert getattr(config, name) == value
+    with pytest.raises(ValueError, match="would change the task"):
+        task.config(n_agents=3)

@@ -263,10 +263,7 @@ def run_task(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {list(seeds)}")
-    kwargs = task.env_kwargs(**(interface or {}))
-    config = FlockConfig.from_options(
-        {k: v for k, v in kwargs.items() if k in FlockConfig.field_names()}
-    )
+    config = task.config(**(interface or {}))
     records: list[dict[str, float]] = []
     policy: Policy | None = None
     policy_seed: int | None = None

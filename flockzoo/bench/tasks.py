@@ -156,6 +156,15 @@ class TaskSpec:
             **interface,
         }
 
+    def config(self, **interface: Any) -> FlockConfig:
+        """The task's [`FlockConfig`][flockzoo.config.FlockConfig] (with a policy's
+        `interface` options, as `env_kwargs`): what a policy is built for, without the
+        env-only keywords (n_agents, scenario)."""
+        kwargs = self.env_kwargs(**interface)
+        return FlockConfig.from_options(
+            {k: v for k, v in kwargs.items() if k in FlockConfig.field_names()}
+        )
+
     def spawn_seed(self, seed: int, map_index: int) -> int:
         """Spawn seed of the episodes of evaluation seed `seed` on map number `map_index`."""
         if not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
