@@ -207,23 +207,22 @@ def add_searched(args: Any, command: str) -> int:
     refs = json.loads(args.out.read_text())
     args.episodes, args.seeds = refs["episodes"], refs["seeds"]
     entry = refs["references"].setdefault(SEARCHED, {"policy": "boids", "params": {}, "tasks": {}})
-    tasks = [t for t in args.tasks if t in refs["tasks"] and searched(t, args.searched)]
-    if not tasks:
+    gains = {t: g for t in args.tasks
+             if t in refs["tasks"] and (g := searched(t, args.searched)) is not None}  # fmt: skip
+    if not gains:
         raise SystemExit(f"no task of {args.tasks} has both a row in {args.out} and a search in "
                          f"{args.searched}")  # fmt: skip
-    with tqdm(total=len(tasks) * args.episodes * len(args.seeds), desc=SEARCHED, unit="ep") as bar:
-        for task in tasks:
-            gains = searched(task, args.searched)
-            assert gains is not None
-            entry["params"][task] = gains
-            entry["tasks"][task] = scored(task, "boids", gains["params"], {}, args, bar)
+    with tqdm(total=len(gains) * args.episodes * len(args.seeds), desc=SEARCHED, unit="ep") as bar:
+        for task, task_gains in gains.items():
+            entry["params"][task] = task_gains
+            entry["tasks"][task] = scored(task, "boids", task_gains["params"], {}, args, bar)
     entry["command"] = command
     order = list(refs["tasks"])
     entry["params"] = {t: entry["params"][t] for t in order if t in entry["params"]}
     entry["tasks"] = {t: entry["tasks"][t] for t in order if t in entry["tasks"]}
     refs["headroom"] = headrooms(refs["references"])
     args.out.write_text(json.dumps(finite_json(refs), indent=1, allow_nan=False) + "\n")
-    for task in tasks:
+    for task in gains:
         row, room = entry["tasks"][task], refs["headroom"][task]
         print(f"{task}: {SEARCHED} {row['score']:.3f} ({_num(row['time_to_goal'])} s); "
               f"best {room['best']} {room['best_score']:.3f}")  # fmt: skip
